@@ -1,0 +1,122 @@
+"""The ``emcsim`` command line.
+
+Bad input (a malformed scenario, an unknown key, an out-of-range value) gets
+one message naming the field, the value and what is allowed, and exit code 2,
+with no traceback. Figures are written atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from emcsim.config import ConfigError, Scenario, load_scenario
+
+__all__ = ["main"]
+
+
+def _overrides(pairs: Sequence[str]) -> dict[str, str]:
+    out = {}
+    for p in pairs:
+        if "=" not in p:
+            raise ConfigError(f"--set: {p!r} is not allowed; allowed: section.key=value")
+        k, v = p.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def _scenario(args: argparse.Namespace) -> Scenario:
+    sc = load_scenario(args.scenario)
+    return sc.with_overrides(_overrides(args.set)) if args.set else sc
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from emcsim.experiments.report import run_report
+
+    sc = _scenario(args)
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes: {args.episodes} is out of range; allowed: >= 1")
+    seed = sc.seed if args.seed is None else args.seed
+    if seed < 0:
+        raise ConfigError(f"--seed: {seed} is negative; allowed: >= 0")
+    report = run_report(sc, seed, args.episodes)
+    print(json.dumps(report.as_json(), indent=2) if args.json else report.table())
+    return 0
+
+
+def _cmd_map(args: argparse.Namespace) -> int:
+    from emcsim.plots.mapview import plot_map, save_figure
+    from emcsim.world.world import make_world
+
+    if args.map_id < 0:
+        raise ConfigError(f"MAP_ID: {args.map_id} is negative; allowed: >= 0")
+    w = make_world(args.map_id)
+    save_figure(plot_map(w.map, w.reference, title=f"map {args.map_id}"), args.output)
+    print(f"wrote {args.output}")
+    return 0
+
+
+def _cmd_library(args: argparse.Namespace) -> int:
+    from emcsim.plots.library import plot_library
+    from emcsim.plots.mapview import save_figure
+    from emcsim.world.world import make_world
+
+    sc = Scenario()
+    lib = make_world(sc.world.map_id, sc).library
+    save_figure(plot_library(lib), args.output)
+    print(f"wrote {args.output} (K={lib.K}, H={lib.H}, hash {lib.content_hash})")
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from emcsim.bench import run_bench
+
+    res = run_bench(quick=args.quick)
+    print(json.dumps(res, indent=2) if args.json else res["_table"])
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (exposed for the docs and tests)."""
+    p = argparse.ArgumentParser(prog="emcsim", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="run episodes of a scenario and print a table")
+    r.add_argument("scenario", type=Path)
+    r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    r.add_argument("--seed", type=int, default=None, help="first replication seed")
+    r.add_argument("--episodes", type=int, default=1)
+    r.add_argument("--json", action="store_true")
+    r.set_defaults(func=_cmd_run)
+
+    m = sub.add_parser("map", help="draw a map with its reference path")
+    m.add_argument("map_id", type=int)
+    m.add_argument("-o", "--output", type=Path, default=Path("map.png"))
+    m.set_defaults(func=_cmd_map)
+
+    lb = sub.add_parser("library", help="draw the motion-primitive library (Fig. 3)")
+    lb.add_argument("-o", "--output", type=Path, default=Path("lib.png"))
+    lb.set_defaults(func=_cmd_library)
+
+    b = sub.add_parser("bench", help="benchmark the engine and episodes")
+    b.add_argument("--json", action="store_true")
+    b.add_argument("--quick", action="store_true", help="fewer repeats")
+    b.set_defaults(func=_cmd_bench)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``emcsim`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ConfigError as exc:
+        print(f"emcsim: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

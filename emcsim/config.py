@@ -1,0 +1,417 @@
+"""Scenario configuration: frozen, keyword-only, validated dataclasses.
+
+A :class:`Scenario` is built once at the boundary (from TOML, the CLI or
+Python) and validated there; everything downstream sees only validated,
+immutable values. A plain ``dict`` exists only at the TOML/CLI edge.
+
+Every field declares its allowed values with :func:`spec`; a bad value raises
+:class:`ConfigError` whose message names the field (``mpc.c``), the value and
+what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "ConfigError",
+    "CostConfig",
+    "LibraryConfig",
+    "MpcConfig",
+    "ReferenceConfig",
+    "Scenario",
+    "VehicleConfig",
+    "WorldConfig",
+    "load_scenario",
+    "spec",
+]
+
+
+class ConfigError(ValueError):
+    """A scenario value is unknown, of the wrong type or out of range."""
+
+
+def spec(
+    default: Any,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    choices: tuple[Any, ...] | None = None,
+    length: int | None = None,
+    doc: str = "",
+) -> Any:
+    """Declare a config field with its default and its allowed values.
+
+    Parameters
+    ----------
+    default
+        Default value (tuples for sequences).
+    lo, hi : float, optional
+        Inclusive bounds, applied to a scalar or to every element of a tuple.
+    choices : tuple, optional
+        The allowed values of a string field.
+    length : int, optional
+        Required length of a tuple field.
+    doc : str
+        One line with the meaning and unit, shown in error messages.
+    """
+    meta = {"lo": lo, "hi": hi, "choices": choices, "length": length, "doc": doc}
+    return field(default=default, metadata=meta)
+
+
+def _allowed(meta: dict[str, Any]) -> str:
+    if meta["choices"] is not None:
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    lo, hi = meta["lo"], meta["hi"]
+    if lo is not None and hi is not None:
+        return f"a value in [{lo}, {hi}]"
+    if lo is not None:
+        return f"a value >= {lo}"
+    if hi is not None:
+        return f"a value <= {hi}"
+    return "any value"
+
+
+def _base_type(tp: Any) -> Any:
+    """Return (kind, element type) of a field annotation."""
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        return tuple, typing.get_args(tp)[0]
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return _base_type(args[0])[0], None
+    return tp, None
+
+
+def _check_scalar(name: str, value: Any, tp: Any, meta: dict[str, Any]) -> Any:
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name}: {value!r} is not a boolean; allowed: true or false")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{name}: {value!r} is not an integer; allowed: an integer, "
+                              f"{_allowed(meta)}")
+    elif tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{name}: {value!r} is not a number; allowed: {_allowed(meta)}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{name}: {value!r} is not finite; allowed: {_allowed(meta)}")
+    elif tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name}: {value!r} is not a string; allowed: {_allowed(meta)}")
+    if meta["choices"] is not None and value not in meta["choices"]:
+        raise ConfigError(f"{name}: {value!r} is not allowed; allowed: {_allowed(meta)}")
+    if meta["lo"] is not None and value < meta["lo"]:
+        raise ConfigError(f"{name}: {value!r} is out of range; allowed: {_allowed(meta)}")
+    if meta["hi"] is not None and value > meta["hi"]:
+        raise ConfigError(f"{name}: {value!r} is out of range; allowed: {_allowed(meta)}")
+    return value
+
+
+def _check_field(name: str, value: Any, annotation: Any, meta: dict[str, Any]) -> Any:
+    if value is None and "None" in str(annotation):
+        return None
+    kind, elem = _base_type(annotation)
+    if kind is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{name}: {value!r} is not a list; allowed: a list of "
+                              f"{meta['length'] or 'any number of'} values, each {_allowed(meta)}")
+        if meta["length"] is not None and len(value) != meta["length"]:
+            raise ConfigError(f"{name}: {list(value)!r} has {len(value)} values; allowed: "
+                              f"exactly {meta['length']}")
+        return tuple(_check_scalar(f"{name}[{i}]", v, elem, meta) for i, v in enumerate(value))
+    return _check_scalar(name, value, kind, meta)
+
+
+class _Section:
+    """Mixin: validation of every field on construction, dict round trip."""
+
+    _section: typing.ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        hints = typing.get_type_hints(type(self))
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            value = getattr(self, f.name)
+            checked = _check_field(f"{self._section}.{f.name}", value, hints[f.name],
+                                   dict(f.metadata))
+            object.__setattr__(self, f.name, checked)
+        self._check()
+
+    def _check(self) -> None:
+        """Cross-field checks of a section (override)."""
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> typing.Self:
+        """Build a section from a TOML table, refusing unknown keys."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"{cls._section}: {data!r} is not a table")
+        names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        for key in data:
+            if key not in names:
+                raise ConfigError(f"{cls._section}.{key}: unknown key; allowed keys: "
+                                  + ", ".join(sorted(names)))
+        return cls(**data)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the section as plain TOML-ready values."""
+        out = {}
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)
+            if v is not None:
+                out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class WorldConfig(_Section):
+    """The static 1x1 world (paper III-A2). Lengths in map units."""
+
+    _section: typing.ClassVar[str] = "world"
+    map_id: int = spec(160, lo=0, hi=2**31 - 1, doc="map seed")
+    n_obstacles: int = spec(50, lo=0, hi=400, doc="number of rectangular obstacles")
+    obstacle_min_size: float = spec(0.03, lo=0.001, hi=0.5, doc="smallest side, map units")
+    obstacle_max_size: float = spec(0.10, lo=0.001, hi=0.5, doc="largest side, map units")
+    clear_radius: float = spec(0.07, lo=0.0, hi=0.3, doc="obstacle-free disc at start/goal")
+    sdf_resolution: int = spec(512, lo=32, hi=4096, doc="signed-distance raster cells per unit")
+
+    def _check(self) -> None:
+        if self.obstacle_min_size > self.obstacle_max_size:
+            raise ConfigError(f"world.obstacle_min_size: {self.obstacle_min_size} is above "
+                              f"world.obstacle_max_size = {self.obstacle_max_size}; allowed: "
+                              "a value <= obstacle_max_size")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReferenceConfig(_Section):
+    """RRT* global planner of the reference path (paper III-A2)."""
+
+    _section: typing.ClassVar[str] = "reference"
+    iterations: int = spec(4000, lo=10, hi=200000, doc="RRT* samples")
+    step: float = spec(0.05, lo=0.001, hi=1.0, doc="steer distance, map units")
+    rewire_radius: float = spec(0.12, lo=0.001, hi=1.0, doc="RRT* neighbourhood radius")
+    goal_bias: float = spec(0.05, lo=0.0, hi=1.0, doc="probability of sampling the goal")
+    inflation: float = spec(0.025, lo=0.0, hi=0.2, doc="obstacle inflation for planning")
+    spacing: float = spec(0.005, lo=0.0005, hi=0.1, doc="resampling step of the path")
+
+
+@dataclass(frozen=True, kw_only=True)
+class VehicleConfig(_Section):
+    """MuSHR kinematic car scaled to map units (1 unit = 10 m; docs/model.md)."""
+
+    _section: typing.ClassVar[str] = "vehicle"
+    wheelbase: float = spec(0.033, lo=1e-4, hi=0.5, doc="L, map units")
+    speed: float = spec(0.2, lo=1e-3, hi=5.0, doc="v, map units per second")
+    max_steer: float = spec(0.34, lo=0.01, hi=1.2, doc="steering limit, rad")
+    radius: float = spec(0.01, lo=0.0, hi=0.2, doc="collision radius, map units")
+
+
+@dataclass(frozen=True, kw_only=True)
+class LibraryConfig(_Section):
+    """The motion-primitive library D_alpha (paper III-A1, V-A)."""
+
+    _section: typing.ClassVar[str] = "library"
+    K: int = spec(1000, lo=1, hi=100000, doc="number of primitives")
+    H: int = spec(10, lo=2, hi=64, doc="actions (and predicted poses) per primitive")
+    horizon_s: float = spec(1.0, lo=0.05, hi=10.0, doc="look-ahead time, s")
+    segments: int = spec(3, lo=1, hi=8, doc="piecewise-constant steering pieces")
+    branches: int = spec(11, lo=1, hi=64, doc="steering choices per segment")
+    steer_range: float = spec(0.34, lo=0.0, hi=1.2, doc="steering range +/-, rad")
+    selection: str = spec("dispersion", choices=("dispersion", "first"),
+                          doc="rule that keeps K of branches**segments candidates")
+
+    def _check(self) -> None:
+        n = self.branches**self.segments
+        if n < self.K:
+            raise ConfigError(f"library.K: {self.K} exceeds branches**segments = {n} "
+                              f"candidates; allowed: a value <= {n}")
+        if self.segments > self.H:
+            raise ConfigError(f"library.segments: {self.segments} exceeds library.H = "
+                              f"{self.H}; allowed: a value <= H")
+
+
+@dataclass(frozen=True, kw_only=True)
+class CostConfig(_Section):
+    """C(s,a) = w^T f(s,a) with the six features of paper III-A3 (docs/model.md).
+
+    Feature order: (Frechet distance, steering magnitude, distance from destination,
+    obstacle clearance, collision probability, extra penalty).
+    """
+
+    _section: typing.ClassVar[str] = "cost"
+    weights_far: tuple[float, ...] = spec(
+        (20.0, 0.5, 1.0, 4.0, 60.0, 20.0), lo=0.0, length=6,
+        doc="w when the destination is not in clear sight")
+    weights_near: tuple[float, ...] = spec(
+        (4.0, 0.5, 8.0, 4.0, 60.0, 20.0), lo=0.0, length=6,
+        doc="w when the destination is in clear sight")
+    sight_range: float = spec(0.3, lo=0.0, hi=2.0, doc="clear-sight range, map units")
+    clearance_margin: float = spec(0.03, lo=1e-4, hi=0.5, doc="d_safe of the clearance feature")
+
+
+@dataclass(frozen=True, kw_only=True)
+class MpcConfig(_Section):
+    """The agent's sampling-based MPC loop (paper II-A, III-A3, V-A)."""
+
+    _section: typing.ClassVar[str] = "mpc"
+    c: int = spec(10, lo=1, hi=100000, doc="agent samples per replan period")
+    replan_period_s: float = spec(0.01, lo=1e-4, hi=1.0, doc="T, s")
+    max_ticks: int = spec(1000, lo=1, hi=10**7, doc="episode limit in replan periods")
+    goal_tolerance: float = spec(0.03, lo=1e-4, hi=0.5, doc="arrival distance, map units")
+
+
+_SECTIONS: dict[str, type[_Section]] = {
+    "world": WorldConfig,
+    "reference": ReferenceConfig,
+    "vehicle": VehicleConfig,
+    "library": LibraryConfig,
+    "cost": CostConfig,
+    "mpc": MpcConfig,
+}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    """A complete, validated, immutable study description.
+
+    Build one in Python with keyword arguments, or from TOML with
+    :func:`load_scenario`. ``version`` is bumped whenever the meaning of a
+    scenario changes so that stored results stay comparable.
+    """
+
+    name: str = "default"
+    version: int = 1
+    seed: int = 0
+    world: WorldConfig = field(default_factory=WorldConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    library: LibraryConfig = field(default_factory=LibraryConfig)
+    cost: CostConfig = field(default_factory=CostConfig)
+    mpc: MpcConfig = field(default_factory=MpcConfig)
+
+    def __post_init__(self) -> None:
+        _check_scalar("name", self.name, str, spec("").metadata)  # type: ignore[attr-defined]
+        for key in ("version", "seed"):
+            _check_scalar(key, getattr(self, key), int,
+                          {"lo": 0, "hi": None, "choices": None, "length": None})
+        for key, cls in _SECTIONS.items():
+            if not isinstance(getattr(self, key), cls):
+                raise ConfigError(f"{key}: expected a {cls.__name__}")
+        if self.library.steer_range > self.vehicle.max_steer:
+            raise ConfigError(f"library.steer_range: {self.library.steer_range} exceeds "
+                              f"vehicle.max_steer = {self.vehicle.max_steer}; allowed: "
+                              "a value <= max_steer")
+
+    # -- dict / TOML edge -------------------------------------------------
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Scenario:
+        """Build a scenario from a parsed TOML document."""
+        top = {"name", "version", "seed", *_SECTIONS}
+        for key in data:
+            if key not in top:
+                raise ConfigError(f"{key}: unknown key; allowed keys: " + ", ".join(sorted(top)))
+        kwargs: dict[str, Any] = {k: data[k] for k in ("name", "version", "seed") if k in data}
+        for key, sec in _SECTIONS.items():
+            if key in data:
+                kwargs[key] = sec.from_dict(data[key])
+        return cls(**kwargs)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the scenario as a plain nested dict (TOML-ready)."""
+        out: dict[str, Any] = {"name": self.name, "version": self.version, "seed": self.seed}
+        for key in _SECTIONS:
+            out[key] = getattr(self, key).to_dict()
+        return out
+
+    def to_toml(self) -> str:
+        """Serialize to TOML text that :func:`load_scenario` reads back."""
+        return dict_to_toml(self.to_dict())
+
+    @property
+    def content_hash(self) -> str:
+        """A 16-hex-digit SHA-256 of the canonical content (name excluded)."""
+        d = self.to_dict()
+        d.pop("name")
+        text = json.dumps(d, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
+        """Return a copy with dotted-key overrides applied (``{"mpc.c": 20}``).
+
+        Values may be TOML literals given as strings (as from ``--set``).
+        """
+        d = self.to_dict()
+        for dotted, raw in overrides.items():
+            value = parse_literal(raw) if isinstance(raw, str) else raw
+            parts = dotted.split(".")
+            node = d
+            for p in parts[:-1]:
+                if p not in node or not isinstance(node[p], dict):
+                    raise ConfigError(f"{dotted}: unknown key; allowed sections: "
+                                      + ", ".join(sorted(_SECTIONS)))
+                node = node[p]
+            node[parts[-1]] = value
+        return Scenario.from_dict(d)
+
+
+def parse_literal(text: str) -> Any:
+    """Parse a TOML literal (``20``, ``0.5``, ``true``, ``[1, 2]``); else the string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def dict_to_toml(d: dict[str, Any], prefix: str = "") -> str:
+    """Write a nested dict of scalars, lists and tables as TOML."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if not isinstance(v, dict)]
+    for k, v in d.items():
+        if isinstance(v, dict):
+            name = f"{prefix}{k}"
+            lines.append(f"\n[{name}]")
+            body = dict_to_toml(v, prefix=name + ".")
+            if body:
+                lines.append(body)
+    return "\n".join(lines).strip() + "\n"
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file.
+
+    Raises
+    ------
+    ConfigError
+        On malformed TOML, unknown keys, wrong types or out-of-range values.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read the scenario file ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: malformed TOML ({exc})") from None
+    return Scenario.from_dict(data)

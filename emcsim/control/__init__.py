@@ -1,0 +1,1 @@
+"""The numba MPC engine: vehicle model, primitive library, cost, sampling."""

@@ -1,0 +1,204 @@
+"""The cost C(s, a) = w^T f(s, a) and its six features (paper III-A3).
+
+Pure numba kernels over arrays; :class:`emcsim.control.mpc.MpcEngine` prepares
+the arrays once per world. Feature order everywhere:
+
+==  ==========================  =============================================
+i   feature                     predicted primitive (mean over its H poses)
+==  ==========================  =============================================
+0   Frechet distance            discrete Frechet distance between the H
+                                predicted positions and the H reference points
+                                ahead of the car's nearest reference point,
+                                spaced by the primitive's step length
+1   steering magnitude          mean |delta| over the H actions, rad
+2   distance from destination   distance of the last predicted position
+3   obstacle clearance          mean of max(0, 1 - sdf / d_safe)
+4   collision probability       fraction of poses with sdf < r_check (car
+                                radius + half the pose spacing + one cell)
+5   extra penalty               1 on a blind-spot tick (every candidate
+                                collides); high-cost regions add here later
+==  ==========================  =============================================
+
+The true per-step cost of an executed action (the cost-to-go is its sum) uses
+the one-pose analogues of the same features at the new pose: distance to the
+reference path, |delta|, distance to the destination, clearance, an exact
+collision indicator, and the blind-spot indicator. docs/model.md gives the
+formulas. The weights ``w`` are ``weights_near`` when the destination is in
+clear sight (within ``sight_range`` and not occluded), else ``weights_far``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from emcsim.control.frechet import frechet_sq
+
+N_FEATURES = 6
+
+
+@nb.njit(cache=True)
+def sdf_at(sdf: np.ndarray, res: int, x: float, y: float) -> float:
+    """Raster signed distance at a position (nearest cell); -1 outside the map."""
+    if x < 0.0 or y < 0.0 or x >= 1.0 or y >= 1.0:
+        return -1.0
+    return sdf[int(y * res), int(x * res)]
+
+
+@nb.njit(cache=True)
+def nearest_reference_index(ref: np.ndarray, x: float, y: float) -> tuple[int, float]:
+    """Index of the nearest reference point and its squared distance."""
+    best = np.inf
+    bi = 0
+    for i in range(ref.shape[0]):
+        dx = ref[i, 0] - x
+        dy = ref[i, 1] - y
+        d = dx * dx + dy * dy
+        if d < best:
+            best = d
+            bi = i
+    return bi, best
+
+
+@nb.njit(cache=True)
+def reference_segment(ref: np.ndarray, spacing: float, n0: int, step_len: float,
+                      out: np.ndarray) -> None:
+    """Fill ``out`` (H, 2) with the reference points ahead of point ``n0``.
+
+    Point ``h`` lies at arc length ``(n0 + (h + 1) step_len / spacing)`` points
+    along the path (linear interpolation); past the end it is the destination.
+    """
+    m = ref.shape[0]
+    for h in range(out.shape[0]):
+        u = n0 + (h + 1) * step_len / spacing
+        i = int(u)
+        if i >= m - 1:
+            out[h, 0] = ref[m - 1, 0]
+            out[h, 1] = ref[m - 1, 1]
+        else:
+            f = u - i
+            out[h, 0] = ref[i, 0] + f * (ref[i + 1, 0] - ref[i, 0])
+            out[h, 1] = ref[i, 1] + f * (ref[i + 1, 1] - ref[i, 1])
+
+
+@nb.njit(cache=True)
+def clear_sight(sdf: np.ndarray, res: int, x: float, y: float, gx: float, gy: float,
+                sight_range: float) -> bool:
+    """Whether the destination is within ``sight_range`` and not occluded.
+
+    Sphere tracing on the raster: advance by the signed distance (at least
+    half a cell) until the destination is reached or an obstacle is hit.
+    """
+    dx = gx - x
+    dy = gy - y
+    dist = math.sqrt(dx * dx + dy * dy)
+    if dist > sight_range:
+        return False
+    if dist == 0.0:
+        return True
+    ux = dx / dist
+    uy = dy / dist
+    t = 0.0
+    h = 0.5 / res
+    while t < dist:
+        d = sdf_at(sdf, res, x + t * ux, y + t * uy)
+        if d <= 0.0:
+            return False
+        t += max(d, h)
+    return True
+
+
+@nb.njit(cache=True)
+def evaluate_primitives(x: float, y: float, theta: float, idx: np.ndarray, bx: np.ndarray,
+                        by: np.ndarray, steer: np.ndarray, seg: np.ndarray, gx: float,
+                        gy: float, w: np.ndarray, sdf: np.ndarray, res: int, d_safe: float,
+                        r_check: float, goal_tol: float, costs: np.ndarray,
+                        collides: np.ndarray, traj: np.ndarray, row: np.ndarray) -> None:
+    """Predicted cost of each sampled primitive from pose ``(x, y, theta)``.
+
+    Parameters
+    ----------
+    x, y, theta : float
+        The car's pose.
+    idx : ndarray, shape (B,), int64
+        Sampled primitive indices.
+    bx, by : ndarray, shape (K, H)
+        Body-frame predicted positions of the library.
+    steer : ndarray, shape (K,)
+        Mean |delta| of each primitive.
+    seg : ndarray, shape (H, 2)
+        The reference segment (see :func:`reference_segment`).
+    gx, gy : float
+        Destination.
+    w : ndarray, shape (6,)
+        Weights of the tick.
+    sdf : ndarray, shape (R, R)
+        Signed distance raster, ``res`` = R cells per unit.
+    d_safe : float
+        Clearance margin.
+    r_check : float
+        Collision radius of a predicted pose: the car radius plus half the
+        pose spacing plus one raster cell, so that the chord between two
+        checked poses is covered.
+    goal_tol : float
+        Arrival distance: a prediction that reaches the destination stops
+        there (later poses repeat the arrival pose).
+    costs : ndarray, shape (B,)
+        Output: w^T f of each sample, without the blind-spot term.
+    collides : ndarray, shape (B,), bool
+        Output: whether any predicted pose collides.
+    traj, row : ndarray
+        Scratch, shapes (H, 2) and (H,).
+    """
+    c = math.cos(theta)
+    s = math.sin(theta)
+    hh = bx.shape[1]
+    inv_h = 1.0 / hh
+    for k in range(idx.shape[0]):
+        j = idx[k]
+        clear = 0.0
+        coll = 0
+        arrived = False
+        px = x
+        py = y
+        for h in range(hh):
+            if not arrived:
+                px = x + c * bx[j, h] - s * by[j, h]
+                py = y + s * bx[j, h] + c * by[j, h]
+                arrived = (px - gx) ** 2 + (py - gy) ** 2 <= goal_tol * goal_tol
+            traj[h, 0] = px
+            traj[h, 1] = py
+            d = sdf_at(sdf, res, px, py)
+            if d < d_safe:
+                clear += 1.0 - d / d_safe
+            if d < r_check:
+                coll += 1
+        fr = math.sqrt(frechet_sq(traj, seg, row))
+        ex = traj[hh - 1, 0] - gx
+        ey = traj[hh - 1, 1] - gy
+        dg = math.sqrt(ex * ex + ey * ey)
+        costs[k] = (w[0] * fr + w[1] * steer[j] + w[2] * dg + w[3] * clear * inv_h
+                    + w[4] * coll * inv_h)
+        collides[k] = coll > 0
+
+
+@nb.njit(cache=True)
+def step_features(x: float, y: float, delta: float, ref: np.ndarray, gx: float, gy: float,
+                  sdf: np.ndarray, res: int, d_safe: float, collided: bool, blind: bool,
+                  out: np.ndarray) -> None:
+    """The six features of one executed step at the new position ``(x, y)``.
+
+    Fills ``out`` (6,): distance to the reference path, |delta|, distance to
+    the destination, clearance penalty, collision indicator, blind-spot
+    indicator.
+    """
+    _, d2 = nearest_reference_index(ref, x, y)
+    out[0] = math.sqrt(d2)
+    out[1] = abs(delta)
+    out[2] = math.sqrt((x - gx) ** 2 + (y - gy) ** 2)
+    d = sdf_at(sdf, res, x, y)
+    out[3] = max(0.0, 1.0 - d / d_safe)
+    out[4] = 1.0 if collided else 0.0
+    out[5] = 1.0 if blind else 0.0

@@ -1,0 +1,239 @@
+"""The numba MPC engine: sample -> evaluate -> argmin (paper II-A, III-A3).
+
+:class:`MpcEngine` is the thin Python side: it packs the world, the library
+and the cost model into :class:`EngineArrays` once, and exposes one call per
+replan tick. The kernels below are pure ``@njit`` functions over those arrays
+and know nothing of SimPy or of the network; the E-MPC agent (issue 3) calls
+the same :func:`plan_tick` and :func:`execute_step` that the standard-MPC
+episode kernel :func:`run_mpc_episode` calls, so both controllers share every
+floating-point operation.
+
+Blind spots (paper III-B): a tick at which every considered candidate
+collides. It is counted, the per-step cost carries the extra-penalty feature
+for it, and the car still executes the least-cost (least-bad) candidate.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+
+from emcsim.control.cost import (
+    N_FEATURES,
+    clear_sight,
+    evaluate_primitives,
+    nearest_reference_index,
+    reference_segment,
+    step_features,
+)
+from emcsim.control.vehicle import step
+from emcsim.world.maps import box_signed_distance
+
+__all__ = ["EngineArrays", "Scratch", "plan_tick", "execute_step", "run_mpc_episode",
+           "REASON_REACHED", "REASON_COLLISION", "REASON_TIMEOUT"]
+
+REASON_RUNNING = -1
+REASON_REACHED = 0
+REASON_COLLISION = 1
+REASON_TIMEOUT = 2
+
+
+class EngineArrays(NamedTuple):
+    """Everything a tick needs, as arrays and scalars (numba-friendly).
+
+    Shapes: ``bx, by, actions`` (K, H); ``steer`` (K,); ``ref`` (m, 2);
+    ``weights`` (2, 6) with row 0 far, row 1 near; ``sdf`` (R, R);
+    ``boxes`` (n, 4).
+    """
+
+    bx: np.ndarray
+    by: np.ndarray
+    actions: np.ndarray
+    steer: np.ndarray
+    ref: np.ndarray
+    spacing: float
+    step_len: float
+    gx: float
+    gy: float
+    weights: np.ndarray
+    sight_range: float
+    d_safe: float
+    r_car: float
+    r_check: float
+    sdf: np.ndarray
+    res: int
+    boxes: np.ndarray
+    speed: float
+    wheelbase: float
+    period: float
+    goal_tol: float
+
+
+class Scratch(NamedTuple):
+    """Work arrays reused across ticks (one set per caller)."""
+
+    seg: np.ndarray
+    traj: np.ndarray
+    row: np.ndarray
+    costs: np.ndarray
+    collides: np.ndarray
+    feats: np.ndarray
+
+
+def make_scratch(H: int, batch: int) -> Scratch:  # noqa: N803 - the paper's symbol
+    """Allocate scratch arrays for horizon ``H`` and up to ``batch`` samples."""
+    return Scratch(np.empty((H, 2)), np.empty((H, 2)), np.empty(H), np.empty(max(batch, 1)),
+                   np.empty(max(batch, 1), dtype=np.bool_), np.empty(N_FEATURES))
+
+
+@nb.njit(cache=True)
+def tick_weights(a: EngineArrays, x: float, y: float) -> np.ndarray:
+    """The weight row of a tick: near when the destination is in clear sight."""
+    near = clear_sight(a.sdf, a.res, x, y, a.gx, a.gy, a.sight_range)
+    return a.weights[1] if near else a.weights[0]
+
+
+@nb.njit(cache=True)
+def plan_tick(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray,
+              sc: Scratch) -> tuple[int, float, bool]:
+    """Evaluate the sampled primitives at a pose and return the best.
+
+    Parameters
+    ----------
+    a : EngineArrays
+    x, y, theta : float
+        Pose (the sender's state estimate).
+    idx : ndarray, shape (B,), int64
+        Sampled primitive indices, ``B >= 1``.
+    sc : Scratch
+
+    Returns
+    -------
+    best : int
+        Primitive index of the least-cost sample (first on ties).
+    cost : float
+        Its predicted cost.
+    all_collide : bool
+        Whether every sample collides (a blind spot for this sample set).
+    """
+    n0, _ = nearest_reference_index(a.ref, x, y)
+    reference_segment(a.ref, a.spacing, n0, a.step_len, sc.seg)
+    w = tick_weights(a, x, y)
+    b = idx.shape[0]
+    evaluate_primitives(x, y, theta, idx, a.bx, a.by, a.steer, sc.seg, a.gx, a.gy, w, a.sdf,
+                        a.res, a.d_safe, a.r_check, a.goal_tol, sc.costs, sc.collides,
+                        sc.traj, sc.row)
+    best_k = 0
+    all_c = True
+    for k in range(b):
+        if sc.costs[k] < sc.costs[best_k]:
+            best_k = k
+        all_c = all_c and sc.collides[k]
+    return idx[best_k], sc.costs[best_k], all_c
+
+
+@nb.njit(cache=True)
+def execute_step(a: EngineArrays, x: float, y: float, theta: float, j: int, blind: bool,
+                 speed: float, sc: Scratch) -> tuple[float, float, float, float, float, int]:
+    """Apply the first action of primitive ``j`` for one replan period.
+
+    Parameters
+    ----------
+    a : EngineArrays
+    x, y, theta : float
+        Pose before the step.
+    j : int
+        The executed primitive.
+    blind : bool
+        Whether the tick was a blind spot.
+    speed : float
+        True speed of the car during this step (map units per second).
+    sc : Scratch
+
+    Returns
+    -------
+    x, y, theta : float
+        New pose.
+    step_cost : float
+        True per-step cost C(s_t, a_t) with the weights of ``s_t``.
+    clearance : float
+        Exact signed distance of the new position to obstacles and walls.
+    reason : int
+        ``REASON_RUNNING``, ``REASON_REACHED`` or ``REASON_COLLISION``.
+    """
+    w = tick_weights(a, x, y)
+    delta = a.actions[j, 0]
+    nx, ny, nth = step(x, y, theta, delta, speed, a.wheelbase, a.period)
+    pt = np.empty((1, 2))
+    pt[0, 0] = nx
+    pt[0, 1] = ny
+    clearance = box_signed_distance(pt, a.boxes)[0]
+    collided = clearance < a.r_car
+    step_features(nx, ny, delta, a.ref, a.gx, a.gy, a.sdf, a.res, a.d_safe, collided, blind,
+                  sc.feats)
+    cost = 0.0
+    for i in range(N_FEATURES):
+        cost += w[i] * sc.feats[i]
+    reason = REASON_RUNNING
+    if collided:
+        reason = REASON_COLLISION
+    elif math.sqrt((nx - a.gx) ** 2 + (ny - a.gy) ** 2) <= a.goal_tol:
+        reason = REASON_REACHED
+    return nx, ny, nth, cost, clearance, reason
+
+
+@nb.njit(cache=True)
+def run_mpc_episode(a: EngineArrays, pose0: np.ndarray, indices: np.ndarray, sc: Scratch,
+                    trace_pose: np.ndarray, trace_j: np.ndarray,
+                    trace_cost: np.ndarray) -> tuple[int, int, float, float, int, float]:
+    """A whole standard-MPC episode.
+
+    Parameters
+    ----------
+    a : EngineArrays
+    pose0 : ndarray, shape (3,)
+    indices : ndarray, shape (T_max, c), int64
+        Local samples of every tick (drawn before the run from the agent's
+        stream; uniform sampling does not depend on the state).
+    sc : Scratch
+    trace_pose : ndarray, shape (T_max + 1, 3) or (0, 3)
+    trace_j : ndarray, shape (T_max,) or (0,)
+    trace_cost : ndarray, shape (T_max,) or (0,)
+        Optional per-tick trace (written when non-empty).
+
+    Returns
+    -------
+    ticks, reason, cost_to_go, path_length, blind_ticks, min_clearance
+    """
+    x, y, th = pose0[0], pose0[1], pose0[2]
+    tracing = trace_pose.shape[0] > 0
+    if tracing:
+        trace_pose[0] = pose0
+    cost_to_go = 0.0
+    path = 0.0
+    blind_ticks = 0
+    min_clear = np.inf
+    reason = REASON_TIMEOUT
+    t = 0
+    while t < indices.shape[0]:
+        j, _, blind = plan_tick(a, x, y, th, indices[t], sc)
+        nx, ny, nth, c, clear, r = execute_step(a, x, y, th, j, blind, a.speed, sc)
+        path += math.sqrt((nx - x) ** 2 + (ny - y) ** 2)
+        x, y, th = nx, ny, nth
+        cost_to_go += c
+        blind_ticks += 1 if blind else 0
+        min_clear = min(min_clear, clear)
+        if tracing:
+            trace_pose[t + 1, 0] = x
+            trace_pose[t + 1, 1] = y
+            trace_pose[t + 1, 2] = th
+            trace_j[t] = j
+            trace_cost[t] = c
+        t += 1
+        if r != REASON_RUNNING:
+            reason = r
+            break
+    return t, reason, cost_to_go, path, blind_ticks, min_clear

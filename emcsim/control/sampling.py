@@ -1,0 +1,31 @@
+"""Samplers: map uniforms to primitive indices (paper II-B1, IV-A, IV-D).
+
+Every sampler consumes uniforms ``u`` in ``[0, 1)`` drawn from a named stream
+and returns primitive indices. Drawing uniforms first and mapping them second
+keeps common random numbers across samplers: the uniform sampler maps
+``u -> floor(u K)``, the multinomial M(n, 1/K, ..., 1/K) of the paper, and a
+prior sampler (issue 4) maps the same ``u`` through its own inverse CDF.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["uniform_indices"]
+
+
+def uniform_indices(u: np.ndarray, K: int) -> np.ndarray:  # noqa: N803 - the paper's symbol
+    """Uniform sampling with replacement: ``floor(u K)``, clipped to ``K - 1``.
+
+    Parameters
+    ----------
+    u : ndarray
+        Uniforms in ``[0, 1)``, any shape.
+    K : int
+        Library size.
+
+    Returns
+    -------
+    ndarray of int64, the shape of ``u``.
+    """
+    return np.minimum((np.asarray(u) * K).astype(np.int64), K - 1)

@@ -1,0 +1,1 @@
+"""Experiments: statistics, sweeps, stores and the SLA planner."""

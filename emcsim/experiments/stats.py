@@ -1,0 +1,88 @@
+"""Honest error bars: t-intervals, Wilson intervals, paired differences."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+__all__ = ["Interval", "mean_ci", "wilson", "paired_difference"]
+
+
+@dataclass(frozen=True)
+class Interval:
+    """An estimate with a two-sided confidence interval.
+
+    Attributes
+    ----------
+    estimate, low, high : float
+    n : int
+        Sample size behind it.
+    confidence : float
+    """
+
+    estimate: float
+    low: float
+    high: float
+    n: int
+    confidence: float
+
+    @property
+    def half_width(self) -> float:
+        """Half the interval width."""
+        return 0.5 * (self.high - self.low)
+
+    def as_dict(self) -> dict[str, float]:
+        """Plain values for JSON."""
+        return {"estimate": self.estimate, "low": self.low, "high": self.high, "n": self.n,
+                "confidence": self.confidence}
+
+
+def mean_ci(x: np.ndarray | list[float], confidence: float = 0.95) -> Interval:
+    """Mean with a Student-t confidence interval (NaN bounds for n < 2).
+
+    Parameters
+    ----------
+    x : array_like, shape (n,)
+    confidence : float
+    """
+    a = np.asarray(x, dtype=float)
+    n = a.size
+    if n == 0:
+        return Interval(math.nan, math.nan, math.nan, 0, confidence)
+    m = float(a.mean())
+    if n < 2:
+        return Interval(m, math.nan, math.nan, n, confidence)
+    se = float(a.std(ddof=1)) / math.sqrt(n)
+    q = float(stats.t.ppf(0.5 + confidence / 2, n - 1))
+    return Interval(m, m - q * se, m + q * se, n, confidence)
+
+
+def wilson(k: int, n: int, confidence: float = 0.95) -> Interval:
+    """Wilson score interval of a proportion ``k / n``.
+
+    Examples
+    --------
+    >>> round(wilson(0, 10).high, 4)
+    0.2775
+    """
+    if n == 0:
+        return Interval(math.nan, 0.0, 1.0, 0, confidence)
+    z = float(stats.norm.ppf(0.5 + confidence / 2))
+    p = k / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return Interval(p, max(0.0, centre - half), min(1.0, centre + half), n, confidence)
+
+
+def paired_difference(a: np.ndarray | list[float], b: np.ndarray | list[float],
+                      confidence: float = 0.95) -> Interval:
+    """Mean of ``a - b`` over pairs with a t-interval (pairs share seeds)."""
+    x = np.asarray(a, dtype=float)
+    y = np.asarray(b, dtype=float)
+    if x.shape != y.shape:
+        raise ValueError(f"paired samples: shapes {x.shape} and {y.shape} differ")
+    return mean_ci(x - y, confidence)

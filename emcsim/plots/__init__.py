@@ -1,0 +1,1 @@
+"""Figures from records; imported by nothing above it."""

@@ -1,0 +1,1 @@
+"""Episodes: the agent's replan loop and the flat result record."""

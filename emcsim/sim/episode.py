@@ -1,0 +1,96 @@
+"""Build, run and record one episode.
+
+``run_episode(scenario, seed=...)`` is the entry point. The standard-MPC
+controller runs as one numba kernel (:func:`emcsim.control.mpc.run_mpc_episode`);
+its local samples come from the named stream ``("agent", 0)`` of the seed, so
+any controller run with the same seed sees the same local samples (common
+random numbers).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from emcsim.config import Scenario
+from emcsim.control.mpc import EngineArrays, make_scratch, run_mpc_episode
+from emcsim.control.sampling import uniform_indices
+from emcsim.rng import stream
+from emcsim.sim.result import REASONS, EpisodeResult, EpisodeTrace
+from emcsim.world.world import World, world_for
+
+__all__ = ["engine_arrays", "local_samples", "run_episode"]
+
+
+def engine_arrays(world: World, scenario: Scenario) -> EngineArrays:
+    """Pack a world and a scenario's cost model into engine arrays."""
+    lib = world.library
+    ref = world.reference
+    cost = scenario.cost
+    return EngineArrays(
+        bx=np.ascontiguousarray(lib.poses[:, :, 0]),
+        by=np.ascontiguousarray(lib.poses[:, :, 1]),
+        actions=lib.actions,
+        steer=np.ascontiguousarray(lib.steering_magnitude),
+        ref=np.ascontiguousarray(ref.points),
+        spacing=float(scenario.reference.spacing),
+        step_len=float(lib.speed * lib.dt),
+        gx=float(world.map.goal[0]),
+        gy=float(world.map.goal[1]),
+        weights=np.array([cost.weights_far, cost.weights_near], dtype=np.float64),
+        sight_range=cost.sight_range,
+        d_safe=cost.clearance_margin,
+        r_car=scenario.vehicle.radius,
+        r_check=scenario.vehicle.radius + 0.5 * lib.speed * lib.dt,
+        sdf=world.map.sdf,
+        res=int(world.map.resolution),
+        boxes=world.map.obstacles,
+        speed=scenario.vehicle.speed,
+        wheelbase=scenario.vehicle.wheelbase,
+        period=scenario.mpc.replan_period_s,
+        goal_tol=scenario.mpc.goal_tolerance,
+    )
+
+
+def local_samples(scenario: Scenario, seed: int, K: int, agent: int = 0) -> np.ndarray:  # noqa: N803
+    """The agent's uniform local samples for every tick, shape (T_max, c).
+
+    Drawn as uniforms ``u`` from the stream ``("agent", agent)`` and mapped to
+    ``floor(u K)``: the multinomial M(c, 1/K, ..., 1/K) of paper II-B1.
+    """
+    u = stream(seed, "agent", agent).random((scenario.mpc.max_ticks, scenario.mpc.c))
+    return uniform_indices(u, K)
+
+
+def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
+                trace: bool = False) -> EpisodeResult:
+    """Run one episode and return its record.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    seed : int
+        Replication seed (the root of every random stream of the episode).
+    controller : str
+        ``"mpc"`` (standard MPC).
+    trace : bool
+        Keep the per-tick trace.
+    """
+    if controller != "mpc":
+        raise ValueError(f"controller: {controller!r} is not allowed; allowed: 'mpc'")
+    world = world_for(scenario)
+    arrays = engine_arrays(world, scenario)
+    idx = local_samples(scenario, seed, world.library.K)
+    t_max = scenario.mpc.max_ticks
+    n = t_max if trace else 0
+    tp, tj, tc = np.empty((n + 1 if trace else 0, 3)), np.empty(n, np.int64), np.empty(n)
+    sc = make_scratch(world.library.H, scenario.mpc.c)
+    ticks, reason, ctg, path, blind, clear = run_mpc_episode(arrays, world.start_pose, idx, sc,
+                                                             tp, tj, tc)
+    tr = EpisodeTrace(tp[: ticks + 1].copy(), tj[:ticks].copy(), tc[:ticks].copy()) if trace \
+        else None
+    return EpisodeResult(
+        scenario_hash=scenario.content_hash, map_id=scenario.world.map_id, seed=seed,
+        controller=controller, valid=reason == 0, reason=REASONS[reason], ticks=int(ticks),
+        cost_to_go=float(ctg), path_length=float(path), blind_spot_ticks=int(blind),
+        min_clearance=float(clear), samples_evaluated=int(ticks * scenario.mpc.c),
+        generator_version=world.generator_version, trace=tr)

@@ -1,0 +1,1 @@
+"""The static world: seeded maps, reference paths, regions."""

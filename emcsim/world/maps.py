@@ -1,0 +1,207 @@
+"""Seeded 1x1 maps with rectangular obstacles and their signed distance raster.
+
+A map (paper III-A2) is the unit square with ``n_obstacles`` axis-aligned
+rectangles of random size. The map id is the seed of the generator: map 160 is
+the same map on every machine. The generator is versioned
+(:data:`GENERATOR_VERSION`); a change of the generator is a new version and is
+recorded with every result.
+
+Rules (docs/model.md, "World"):
+
+* start ``(0.05, 0.05)``, destination ``(0.95, 0.95)``; no obstacle overlaps
+  the disc of radius ``clear_radius`` around either (such a draw is redrawn);
+* the map border is a wall;
+* if the start and the destination are not connected in the free space eroded
+  by the car's radius, obstacles are removed last-drawn-first until they are;
+  the count is kept in :attr:`Map.obstacles_removed` and a map with a non-zero
+  count is not *solvable* in the paper's sense.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numba as nb
+import numpy as np
+import shapely
+from scipy import ndimage
+
+from emcsim.config import WorldConfig
+from emcsim.rng import stream
+
+__all__ = ["GENERATOR_VERSION", "START", "GOAL", "Map", "generate_map", "box_signed_distance"]
+
+GENERATOR_VERSION = 1
+START = (0.05, 0.05)
+GOAL = (0.95, 0.95)
+
+
+@dataclass(frozen=True, eq=False)
+class Map:
+    """A generated map.
+
+    Attributes
+    ----------
+    map_id : int
+        The seed.
+    obstacles : ndarray, shape (n, 4)
+        Rectangles ``(xmin, ymin, xmax, ymax)`` in map units.
+    start, goal : ndarray, shape (2,)
+        Start and destination positions.
+    sdf : ndarray, shape (R, R), float64
+        Signed distance to the nearest obstacle or wall at cell centres
+        ``((ix + 0.5) / R, (iy + 0.5) / R)``, indexed ``sdf[iy, ix]``;
+        negative inside obstacles.
+    resolution : int
+        ``R``, raster cells per map unit.
+    obstacles_removed : int
+        Obstacles dropped by the connectivity rule.
+    """
+
+    map_id: int
+    obstacles: np.ndarray
+    start: np.ndarray
+    goal: np.ndarray
+    sdf: np.ndarray
+    resolution: int
+    obstacles_removed: int
+
+    @property
+    def solvable(self) -> bool:
+        """True when the map needed no obstacle removal to connect start and goal."""
+        return self.obstacles_removed == 0
+
+    @cached_property
+    def geometry(self) -> shapely.MultiPolygon:
+        """The obstacles as one shapely geometry (union of the rectangles)."""
+        boxes = shapely.box(*self.obstacles.T) if len(self.obstacles) else []
+        return shapely.union_all(boxes) if len(self.obstacles) else shapely.MultiPolygon()
+
+    def exact_distance(self, points: np.ndarray) -> np.ndarray:
+        """Exact signed distance of ``(n, 2)`` points to obstacles and walls."""
+        pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+        return box_signed_distance(pts, self.obstacles)
+
+
+@nb.njit(cache=True)
+def _box_sd(px: float, py: float, b: np.ndarray) -> float:
+    cx = 0.5 * (b[0] + b[2])
+    cy = 0.5 * (b[1] + b[3])
+    hx = 0.5 * (b[2] - b[0])
+    hy = 0.5 * (b[3] - b[1])
+    dx = abs(px - cx) - hx
+    dy = abs(py - cy) - hy
+    ox = max(dx, 0.0)
+    oy = max(dy, 0.0)
+    return np.sqrt(ox * ox + oy * oy) + min(max(dx, dy), 0.0)
+
+
+@nb.njit(cache=True)
+def box_signed_distance(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Exact signed distance to the union of boxes and the unit-square walls.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+    boxes : ndarray, shape (m, 4)
+        ``(xmin, ymin, xmax, ymax)``.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Distance to the nearest obstacle or wall; negative inside an obstacle
+        or outside the square. (Inside overlapping boxes the value is the
+        deepest single-box penetration, a lower bound of the union's depth.)
+    """
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        px = points[i, 0]
+        py = points[i, 1]
+        d = min(min(px, 1.0 - px), min(py, 1.0 - py))
+        for j in range(boxes.shape[0]):
+            d = min(d, _box_sd(px, py, boxes[j]))
+        out[i] = d
+    return out
+
+
+def _draw_obstacles(cfg: WorldConfig) -> np.ndarray:
+    rng = stream(cfg.map_id, "map", GENERATOR_VERSION)
+    keep = np.array([START, GOAL])
+    boxes = []
+    for _ in range(cfg.n_obstacles):
+        for _attempt in range(1000):
+            w, h = rng.uniform(cfg.obstacle_min_size, cfg.obstacle_max_size, 2)
+            cx, cy = rng.uniform(0.0, 1.0, 2)
+            b = np.array([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2])
+            b = np.clip(b, 0.0, 1.0)
+            if all(_box_sd(p[0], p[1], b) > cfg.clear_radius for p in keep):
+                boxes.append(b)
+                break
+    return np.array(boxes, dtype=np.float64).reshape(-1, 4)
+
+
+def signed_distance_raster(obstacles: np.ndarray, resolution: int) -> np.ndarray:
+    """Signed distance raster by the Euclidean distance transform.
+
+    Occupancy is sampled at cell centres; the border is a wall. Distances are
+    from cell centre to the nearest occupied (or free) centre, shifted by half
+    a cell so that they approximate the distance to the boundary; the error
+    against :func:`box_signed_distance` is below one cell (tested).
+
+    Returns
+    -------
+    ndarray, shape (R, R)
+        Indexed ``[iy, ix]``.
+    """
+    r = resolution
+    c = (np.arange(r) + 0.5) / r
+    x, y = np.meshgrid(c, c)  # [iy, ix]
+    occ = np.zeros((r + 2, r + 2), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True  # walls one cell outside
+    inner = np.zeros((r, r), dtype=bool)
+    for b in obstacles:
+        inner |= (x >= b[0]) & (x <= b[2]) & (y >= b[1]) & (y <= b[3])
+    occ[1:-1, 1:-1] = inner
+    h = 1.0 / r
+    outside = ndimage.distance_transform_edt(~occ) * h - 0.5 * h
+    inside = ndimage.distance_transform_edt(occ) * h - 0.5 * h
+    sdf = np.where(occ, -inside, outside)[1:-1, 1:-1]
+    return np.ascontiguousarray(sdf, dtype=np.float64)
+
+
+def _connected(sdf: np.ndarray, clearance: float, a: np.ndarray, b: np.ndarray) -> bool:
+    free = sdf > clearance
+    labels, _ = ndimage.label(free)
+    r = sdf.shape[0]
+    ia = labels[min(int(a[1] * r), r - 1), min(int(a[0] * r), r - 1)]
+    ib = labels[min(int(b[1] * r), r - 1), min(int(b[0] * r), r - 1)]
+    return bool(ia != 0 and ia == ib)
+
+
+def generate_map(cfg: WorldConfig, clearance: float = 0.01) -> Map:
+    """Generate the map ``cfg.map_id``.
+
+    Parameters
+    ----------
+    cfg : WorldConfig
+        World parameters; ``cfg.map_id`` is the seed.
+    clearance : float
+        Car radius used by the connectivity rule, map units.
+
+    Returns
+    -------
+    Map
+    """
+    obstacles = _draw_obstacles(cfg)
+    start, goal = np.array(START), np.array(GOAL)
+    removed = 0
+    # Connectivity is judged on a coarse raster (fast); the kept map gets the full one.
+    coarse = min(cfg.sdf_resolution, 256)
+    while len(obstacles) and not _connected(
+        signed_distance_raster(obstacles, coarse), clearance + 1.0 / coarse, start, goal
+    ):
+        obstacles = obstacles[:-1]
+        removed += 1
+    sdf = signed_distance_raster(obstacles, cfg.sdf_resolution)
+    return Map(cfg.map_id, obstacles, start, goal, sdf, cfg.sdf_resolution, removed)

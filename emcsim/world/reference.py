@@ -1,0 +1,429 @@
+"""The global reference path: RRT* with shortcut smoothing, and its exact optimum.
+
+Paper section III-A2: "The reference path is established using the RRT*
+algorithm". :func:`plan_reference` implements RRT* (Karaman & Frazzoli, 2011)
+from the map's start to its destination in the unit square:
+
+* **Configuration space.** Every obstacle box ``(xmin, ymin, xmax, ymax)`` is
+  grown by ``inflation`` on each side (a box grown by the inflation, which is
+  the same set as ``shapely.buffer(box, inflation, join_style="mitre")``: the
+  corners stay square, it is *not* the rounded Minkowski sum with a disc). The
+  map walls are respected by keeping every node in the square
+  ``[inflation, 1 - inflation]^2``; since that square is convex, every edge
+  between two nodes stays in it too.
+* **Collision tests are exact.** A node is tested with
+  :func:`shapely.intersects_xy` and an edge with :func:`shapely.intersects` of
+  a :class:`shapely.LineString` against the prepared union of the grown boxes
+  (GEOS robust predicates, no sampling along the edge). Touching the grown
+  boundary counts as a collision.
+* **Parameters** (:class:`~emcsim.config.ReferenceConfig`): ``iterations``
+  samples; a sample is the destination with probability ``goal_bias``, else
+  uniform in the free square; the nearest node is *steered* towards it by at
+  most ``step``; the new node takes the cheapest collision-free parent among
+  the nodes within ``rewire_radius`` (fixed radius, not the shrinking
+  ``gamma (log n / n)^(1/2)`` ball), and then rewires those neighbours through
+  itself where that is cheaper (the cost change is propagated to the
+  rewired subtree).
+* **Goal connection.** After the iterations, the node with the least
+  ``cost + |node - goal|`` whose straight segment to the destination is
+  collision-free is joined to the destination.
+* **Shortcut smoothing** (deterministic, one pass): starting at waypoint
+  ``i = 0``, the farthest later waypoint ``j`` that ``i`` sees with a
+  collision-free segment is kept and the search continues from ``j``.
+* **Retries.** If no node reaches the destination, the tree keeps growing
+  until it has had twice the samples, up to three times (``iterations * 2**k``
+  samples in all, ``k = 1..3``); then :class:`RuntimeError`. If
+  the start and the destination are not connected at all in the inflated
+  space (checked first with :func:`visibility_shortest_path`), it raises
+  :class:`RuntimeError` at once.
+* **Determinism.** All draws come from ``stream(map_id, "reference")``: the
+  same map gives the same path on every run and machine.
+
+The smoothed polyline is resampled at constant arc-length spacing
+``spacing`` (:attr:`ReferencePath.points`).
+
+:func:`visibility_shortest_path` computes the exact shortest path in the same
+configuration space (grown boxes as polygons, the same walls) on the
+visibility graph; it is a lower bound of the RRT* length and is used to judge
+its quality (``analysis/reference_quality.py``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+import shapely
+
+from emcsim.config import ReferenceConfig
+from emcsim.rng import stream
+from emcsim.world.maps import Map
+
+__all__ = ["ReferencePath", "inflated_geometry", "plan_reference", "visibility_shortest_path"]
+
+_MAX_RETRIES = 3
+_EPS = 1e-12
+
+
+@dataclass(frozen=True, eq=False)
+class ReferencePath:
+    """A planned reference path.
+
+    Attributes
+    ----------
+    waypoints : ndarray, shape (n, 2), float64
+        Vertices of the planner's (shortcut-smoothed) polyline, ``waypoints[0]``
+        is the start and ``waypoints[-1]`` the destination.
+    points : ndarray, shape (m, 2), float64
+        The polyline resampled at constant arc-length spacing ``cfg.spacing``;
+        ``points[0]`` is the start and ``points[-1]`` the destination exactly
+        (the last spacing may be shorter).
+    cumlen : ndarray, shape (m,), float64
+        Arc length along the polyline at each of ``points``; ``cumlen[0] == 0``
+        and ``cumlen[-1] == length``.
+    length : float
+        Total length of the polyline, map units.
+    """
+
+    waypoints: np.ndarray
+    points: np.ndarray
+    cumlen: np.ndarray
+    length: float
+
+
+def inflated_geometry(m: Map, inflation: float) -> shapely.Geometry:
+    """Return the union of the obstacle boxes grown by ``inflation`` on each side.
+
+    Parameters
+    ----------
+    m : Map
+        The map.
+    inflation : float
+        Growth of every side, map units (square corners: mitre join).
+
+    Returns
+    -------
+    shapely.Geometry
+        A (Multi)Polygon, possibly empty; not clipped to the unit square.
+    """
+    if len(m.obstacles) == 0:
+        return shapely.MultiPolygon()
+    grown = m.obstacles + np.array([-inflation, -inflation, inflation, inflation])
+    return shapely.union_all(shapely.box(*grown.T))
+
+
+def _segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """LineStrings from ``a`` (k, 2) or (2,) to ``b`` (k, 2)."""
+    a = np.broadcast_to(a, b.shape)
+    return shapely.linestrings(np.stack([a, b], axis=1))
+
+
+def _free(geom: shapely.Geometry, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Exact test of segments ``a -> b``: True where they miss ``geom``."""
+    if len(b) == 0:
+        return np.zeros(0, dtype=bool)
+    return ~shapely.intersects(geom, _segments(a, b))
+
+
+def _check_endpoints(m: Map, geom: shapely.Geometry, inflation: float) -> None:
+    for name, p in (("start", m.start), ("goal", m.goal)):
+        if np.any(p < inflation) or np.any(p > 1.0 - inflation) or shapely.intersects_xy(
+            geom, p[0], p[1]
+        ):
+            raise ValueError(f"map {m.map_id}: the {name} {_fmt(p)} lies within the "
+                             f"inflation {inflation} of a wall or an obstacle")
+
+
+def _fmt(p: np.ndarray) -> str:
+    return "(" + ", ".join(f"{float(v):g}" for v in p) + ")"
+
+
+class _Tree:
+    """An RRT* tree in arrays; :meth:`grow` may be called again to extend it."""
+
+    def __init__(self, m: Map, geom: shapely.Geometry, cfg: ReferenceConfig,
+                 rng: np.random.Generator, capacity: int) -> None:
+        self.geom, self.cfg, self.rng = geom, cfg, rng
+        self.goal = np.asarray(m.goal, dtype=np.float64)
+        self.nodes = np.empty((capacity + 1, 2))
+        self.parent = np.full(capacity + 1, -1, dtype=np.int64)
+        self.cost = np.zeros(capacity + 1)
+        self.children: list[list[int]] = [[]]
+        self.nodes[0] = m.start
+        self.n = 1
+
+    def _reserve(self, extra: int) -> None:
+        need = self.n + extra
+        if need > len(self.cost):
+            grow = need - len(self.cost)
+            self.nodes = np.concatenate([self.nodes, np.empty((grow, 2))])
+            self.parent = np.concatenate([self.parent, np.full(grow, -1, dtype=np.int64)])
+            self.cost = np.concatenate([self.cost, np.zeros(grow)])
+
+    def grow(self, iterations: int) -> None:
+        """Draw ``iterations`` samples; extend and rewire the tree."""
+        cfg, geom, rng = self.cfg, self.geom, self.rng
+        lo, hi = cfg.inflation, 1.0 - cfg.inflation
+        radius = cfg.rewire_radius
+        self._reserve(iterations)
+        nodes, parent, cost, children = self.nodes, self.parent, self.cost, self.children
+        for _ in range(iterations):
+            n = self.n
+            q = self.goal if rng.random() < cfg.goal_bias else rng.uniform(lo, hi, 2)
+            diff = nodes[:n] - q
+            d2 = np.einsum("ij,ij->i", diff, diff)
+            near = int(np.argmin(d2))
+            dist = float(np.sqrt(d2[near]))
+            if dist < _EPS:
+                continue
+            t = min(1.0, cfg.step / dist)
+            new = nodes[near] + (q - nodes[near]) * t
+            if shapely.intersects_xy(geom, new[0], new[1]):
+                continue
+            # Neighbours of `new` lie within radius + |q - new| of q (one pass over nodes).
+            reach = radius + (1.0 - t) * dist + 1e-9
+            pre = np.flatnonzero(d2 <= reach * reach)
+            dn_pre = np.linalg.norm(nodes[pre] - new, axis=1)
+            sel = (dn_pre <= radius) | (pre == near)
+            nb, dn = pre[sel], dn_pre[sel]
+            keep = dn > _EPS
+            nb, dn = nb[keep], dn[keep]
+            if len(nb) == 0:
+                continue
+            # Choose parent: cheapest candidate first, exact edge tests in chunks.
+            through = cost[nb] + dn
+            order = np.argsort(through, kind="stable")
+            best = -1
+            for s in range(0, len(order), 16):
+                chunk = order[s:s + 16]
+                ok = np.flatnonzero(_free(geom, new, nodes[nb[chunk]]))
+                if len(ok):
+                    best = int(chunk[ok[0]])
+                    break
+            if best < 0:
+                continue
+            k = n
+            nodes[k] = new
+            parent[k] = nb[best]
+            cost[k] = through[best]
+            children[nb[best]].append(k)
+            children.append([])
+            self.n = n + 1
+            # Rewire the neighbours that become cheaper through the new node.
+            better = cost[k] + dn < cost[nb] - _EPS
+            better[best] = False
+            cand, dc = nb[better], dn[better]
+            if len(cand) == 0:
+                continue
+            ok = _free(geom, new, nodes[cand])
+            for j, d in zip(cand[ok].tolist(), dc[ok].tolist(), strict=True):
+                delta = cost[k] + d - cost[j]
+                children[parent[j]].remove(j)
+                parent[j] = k
+                children[k].append(j)
+                stack = [j]
+                while stack:
+                    u = stack.pop()
+                    cost[u] += delta
+                    stack.extend(children[u])
+
+    def connect_goal(self) -> np.ndarray | None:
+        """Join the cheapest node that sees the goal; return the path or None."""
+        n, nodes, goal = self.n, self.nodes, self.goal
+        dg = np.linalg.norm(nodes[:n] - goal, axis=1)
+        order = np.argsort(self.cost[:n] + dg, kind="stable")
+        for s in range(0, n, 64):
+            chunk = order[s:s + 64]
+            ok = dg[chunk] <= _EPS
+            rest = ~ok
+            ok[rest] = _free(self.geom, goal, nodes[chunk[rest]])
+            hit = np.flatnonzero(ok)
+            if len(hit):
+                i = int(chunk[hit[0]])
+                path = []
+                while i >= 0:
+                    path.append(nodes[i])
+                    i = int(self.parent[i])
+                path.reverse()
+                if dg[chunk[hit[0]]] > _EPS:
+                    path.append(goal)
+                out = np.array(path, dtype=np.float64)
+                out[-1] = goal
+                return out
+        return None
+
+
+def _shortcut(geom: shapely.Geometry, w: np.ndarray) -> np.ndarray:
+    """Greedy farthest-visible shortcut pass over a collision-free polyline."""
+    keep = [0]
+    i = 0
+    while i < len(w) - 1:
+        js = np.arange(i + 1, len(w))
+        ok = _free(geom, w[i], w[js])
+        ok[0] = True  # an edge of the planner's path, already tested
+        i = int(js[np.flatnonzero(ok)[-1]])
+        keep.append(i)
+    return w[keep].copy()
+
+
+def _resample(w: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray, float]:
+    seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
+    vert = np.concatenate([[0.0], np.cumsum(seg)])
+    length = float(vert[-1])
+    s = spacing * np.arange(int(np.floor(length / spacing)) + 1)
+    s = s[s < length - 1e-9 * max(spacing, 1.0)]
+    s = np.append(s, length)
+    pts = np.column_stack([np.interp(s, vert, w[:, 0]), np.interp(s, vert, w[:, 1])])
+    pts[0] = w[0]
+    pts[-1] = w[-1]
+    return pts, s, length
+
+
+def plan_reference(m: Map, cfg: ReferenceConfig) -> ReferencePath:
+    """Plan the reference path of a map with RRT* and shortcut smoothing.
+
+    Parameters
+    ----------
+    m : Map
+        The map; ``m.map_id`` seeds the stream ``"reference"``.
+    cfg : ReferenceConfig
+        ``iterations``, ``step``, ``rewire_radius``, ``goal_bias``,
+        ``inflation`` (growth of every obstacle side; nodes stay in
+        ``[inflation, 1 - inflation]^2``) and ``spacing`` of the resampling.
+
+    Returns
+    -------
+    ReferencePath
+        Waypoints ``(n, 2)`` of the smoothed path, its resampling ``(m, 2)``,
+        the arc lengths ``(m,)`` and the total length.
+
+    Raises
+    ------
+    ValueError
+        If the start or the destination lies within the inflation of an
+        obstacle or a wall.
+    RuntimeError
+        If the start and the destination are not connected in the inflated
+        space, or no path is found with ``iterations * 2**k`` samples,
+        ``k = 0..3``. The message names the map id.
+    """
+    geom = inflated_geometry(m, cfg.inflation)
+    shapely.prepare(geom)
+    _check_endpoints(m, geom, cfg.inflation)
+    # Fail fast where even the exact optimum (which may touch the grown
+    # boundary) finds no way through: no number of samples would help.
+    try:
+        visibility_shortest_path(m, cfg.inflation)
+    except ValueError:
+        raise RuntimeError(
+            f"map {m.map_id}: the start {_fmt(m.start)} and the destination {_fmt(m.goal)} "
+            f"are not connected with obstacles inflated by {cfg.inflation}; no "
+            "reference path exists") from None
+    rng = stream(m.map_id, "reference")
+    tree = _Tree(m, geom, cfg, rng, capacity=cfg.iterations)
+    tree.grow(cfg.iterations)
+    path = tree.connect_goal()
+    iterations = cfg.iterations
+    for _retry in range(_MAX_RETRIES):
+        if path is not None:
+            break
+        tree.grow(iterations)  # the tree keeps growing: its budget doubles
+        iterations *= 2
+        path = tree.connect_goal()
+    if path is None:
+        raise RuntimeError(
+            f"map {m.map_id}: RRT* found no path from {_fmt(m.start)} to {_fmt(m.goal)} "
+            f"with inflation {cfg.inflation} in {cfg.iterations} iterations and "
+            f"{_MAX_RETRIES} retries (up to {iterations} iterations)")
+    waypoints = _shortcut(geom, path)
+    points, cumlen, length = _resample(waypoints, cfg.spacing)
+    return ReferencePath(waypoints=waypoints, points=points, cumlen=cumlen, length=length)
+
+
+def _free_space(inflation: float, geom: shapely.Geometry) -> shapely.Geometry:
+    room = shapely.box(inflation, inflation, 1.0 - inflation, 1.0 - inflation)
+    return shapely.difference(room, geom)
+
+
+def _reflex_vertices(free: shapely.Geometry) -> np.ndarray:
+    """Vertices where the free space's interior angle exceeds 180 degrees.
+
+    These are the convex corners of the blocked set (grown obstacles and walls),
+    including the points where a grown obstacle meets the wall square.
+    """
+    out = []
+    for poly in shapely.get_parts(free):
+        poly = shapely.orient_polygons(poly)  # exterior CCW, holes CW: free side on the left
+        rings = [poly.exterior, *poly.interiors]
+        for ring in rings:
+            c = np.asarray(ring.coords)[:-1]
+            if len(c) < 3:
+                continue
+            prev = c - np.roll(c, 1, axis=0)
+            nxt = np.roll(c, -1, axis=0) - c
+            cross = prev[:, 0] * nxt[:, 1] - prev[:, 1] * nxt[:, 0]
+            out.append(c[cross < 0.0])
+    return np.concatenate(out) if out else np.zeros((0, 2))
+
+
+def visibility_shortest_path(m: Map, inflation: float) -> tuple[np.ndarray, float]:
+    """Exact shortest start-to-goal path among the grown obstacles.
+
+    The configuration space is that of :func:`plan_reference`: obstacle boxes
+    grown by ``inflation`` (square corners) and the wall square
+    ``[inflation, 1 - inflation]^2``. The free space ``F`` is that square less
+    the grown boxes; the nodes of the visibility graph are the start, the goal
+    and the reflex vertices of ``F`` (the convex corners of the grown obstacle
+    union, of its holes, and where it meets the walls); two nodes are joined
+    when ``F`` covers the segment between them (exact GEOS predicate: touching
+    a vertex or running along an edge is allowed), weighted by its Euclidean
+    length. Dijkstra (:func:`networkx.shortest_path`) gives the optimum, a
+    lower bound of every path that keeps out of the grown boxes.
+
+    Parameters
+    ----------
+    m : Map
+        The map.
+    inflation : float
+        Growth of every obstacle side and distance kept from the walls.
+
+    Returns
+    -------
+    path : ndarray, shape (k, 2), float64
+        The polyline from ``m.start`` to ``m.goal``.
+    length : float
+        Its length, map units.
+
+    Raises
+    ------
+    ValueError
+        If the start or the goal is blocked or no path exists.
+    """
+    geom = inflated_geometry(m, inflation)
+    _check_endpoints(m, geom, inflation)
+    free = _free_space(inflation, geom)
+    shapely.prepare(free)
+    corners = _reflex_vertices(free)
+    pts = np.concatenate([np.asarray(m.start, float)[None], np.asarray(m.goal, float)[None],
+                          corners])
+    pts = np.unique(pts, axis=0) if len(corners) else pts
+    # Put start at index 0 and goal at 1 (np.unique reorders).
+    i_s = int(np.flatnonzero(np.all(pts == m.start, axis=1))[0])
+    i_g = int(np.flatnonzero(np.all(pts == m.goal, axis=1))[0])
+    iu, ju = np.triu_indices(len(pts), k=1)
+    vis = shapely.covers(free, _segments(pts[iu], pts[ju]))
+    g = nx.Graph()
+    g.add_nodes_from(range(len(pts)))
+    w = np.linalg.norm(pts[iu] - pts[ju], axis=1)
+    g.add_weighted_edges_from(zip(iu[vis].tolist(), ju[vis].tolist(), w[vis].tolist(),
+                                  strict=True))
+    try:
+        idx = nx.shortest_path(g, i_s, i_g, weight="weight", method="dijkstra")
+    except nx.NetworkXNoPath:
+        raise ValueError(f"map {m.map_id}: no path from start to goal with inflation "
+                         f"{inflation}") from None
+    path = pts[idx].copy()
+    path[0], path[-1] = m.start, m.goal
+    length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    return path, length

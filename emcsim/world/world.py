@@ -1,0 +1,89 @@
+"""The World: map, reference path and primitive library, built once per config.
+
+Everything static an episode needs. :func:`make_world` caches worlds in the
+process (keyed by the frozen config sections), so a sweep builds each map's
+reference path and the shared library once per worker.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from emcsim.config import LibraryConfig, ReferenceConfig, Scenario, VehicleConfig, WorldConfig
+from emcsim.control.primitives import PrimitiveLibrary, build_library
+from emcsim.world.maps import GENERATOR_VERSION, Map, generate_map
+from emcsim.world.reference import ReferencePath, plan_reference
+
+__all__ = ["World", "make_world", "world_for"]
+
+#: Arc length along the reference path that sets the start heading, map units.
+HEADING_LOOKAHEAD = 0.05
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """The static world of one map.
+
+    Attributes
+    ----------
+    map : Map
+    reference : ReferencePath
+    library : PrimitiveLibrary
+        The shared library D_alpha at the nominal speed.
+    generator_version : int
+        Version of the map generator.
+    """
+
+    map: Map
+    reference: ReferencePath
+    library: PrimitiveLibrary
+    generator_version: int = GENERATOR_VERSION
+
+    @property
+    def start_pose(self) -> np.ndarray:
+        """Start pose: at the start, heading along the reference path.
+
+        The heading points at the reference point ``HEADING_LOOKAHEAD`` map
+        units of arc length ahead of the start.
+        """
+        ref = self.reference
+        i = int(np.searchsorted(ref.cumlen, HEADING_LOOKAHEAD))
+        i = min(max(i, 1), len(ref.points) - 1)
+        d = ref.points[i] - ref.points[0]
+        return np.array([ref.points[0, 0], ref.points[0, 1], math.atan2(d[1], d[0])])
+
+
+@lru_cache(maxsize=64)
+def _library(cfg: LibraryConfig, vehicle: VehicleConfig) -> PrimitiveLibrary:
+    return build_library(cfg, vehicle)
+
+
+@lru_cache(maxsize=256)
+def _world(world: WorldConfig, reference: ReferenceConfig, library: LibraryConfig,
+           vehicle: VehicleConfig) -> World:
+    m = generate_map(world, clearance=vehicle.radius)
+    return World(m, plan_reference(m, reference), _library(library, vehicle))
+
+
+def world_for(scenario: Scenario) -> World:
+    """The (cached) world of a scenario."""
+    return _world(scenario.world, scenario.reference, scenario.library, scenario.vehicle)
+
+
+def make_world(map_id: int, scenario: Scenario | None = None) -> World:
+    """Build (or fetch from the cache) the world of map ``map_id``.
+
+    Parameters
+    ----------
+    map_id : int
+        Map seed.
+    scenario : Scenario, optional
+        Supplies every other world, reference, library and vehicle parameter;
+        the defaults otherwise.
+    """
+    sc = scenario or Scenario()
+    return world_for(sc.with_overrides({"world.map_id": map_id}))
