@@ -42,21 +42,16 @@ def _fresh_process() -> dict[str, Any]:
 
 
 def _cli_one_episode() -> float:
-    t = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "emcsim", "run", _scenario_path(), "--episodes", "1"],
-                   capture_output=True, check=True)
-    return time.perf_counter() - t
-
-
-def _scenario_path() -> str:
-    import tempfile
-
     from emcsim.config import Scenario
 
-    fd, path = tempfile.mkstemp(suffix=".toml")
-    with os.fdopen(fd, "w") as f:
-        f.write(Scenario(name="bench").to_toml())
-    return path
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "bench.toml")
+        with open(path, "w") as f:
+            f.write(Scenario(name="bench").to_toml())
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "emcsim", "run", path, "--episodes", "1"],
+                       capture_output=True, check=True)
+        return time.perf_counter() - t
 
 
 def run_bench(quick: bool = False) -> dict[str, Any]:

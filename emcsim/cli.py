@@ -79,6 +79,24 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_study(args: argparse.Namespace) -> int:
+    from emcsim.experiments.study import run_study, study_figure, study_table
+    from emcsim.plots.mapview import save_figure
+
+    if args.episodes < 2:
+        raise ConfigError(f"--episodes: {args.episodes} is out of range; allowed: >= 2")
+    caps = tuple(int(c) for c in args.capacities.split(","))
+    if any(c < 0 for c in caps):
+        raise ConfigError(f"--capacities: {args.capacities!r} has a negative value; "
+                          "allowed: non-negative integers")
+    base = Scenario(name="study").with_overrides({"world.map_id": args.map})
+    rows = run_study(base, caps, range(args.seed, args.seed + args.episodes))
+    print(study_table(rows))
+    save_figure(study_figure(rows), args.output)
+    print(f"wrote {args.output}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for the docs and tests)."""
     p = argparse.ArgumentParser(prog="emcsim", description=__doc__.splitlines()[0])
@@ -100,6 +118,14 @@ def build_parser() -> argparse.ArgumentParser:
     lb = sub.add_parser("library", help="draw the motion-primitive library (Fig. 3)")
     lb.add_argument("-o", "--output", type=Path, default=Path("lib.png"))
     lb.set_defaults(func=_cmd_library)
+
+    st = sub.add_parser("study", help="a small paired MPC vs E-MPC study with a figure")
+    st.add_argument("--map", type=int, default=160)
+    st.add_argument("--episodes", type=int, default=10)
+    st.add_argument("--seed", type=int, default=0)
+    st.add_argument("--capacities", default="10,40,100", help="edge capacities c, comma list")
+    st.add_argument("-o", "--output", type=Path, default=Path("study.png"))
+    st.set_defaults(func=_cmd_study)
 
     b = sub.add_parser("bench", help="benchmark the engine and episodes")
     b.add_argument("--json", action="store_true")

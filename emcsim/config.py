@@ -27,6 +27,7 @@ __all__ = [
     "CostConfig",
     "LibraryConfig",
     "MpcConfig",
+    "NetworkConfig",
     "ReferenceConfig",
     "Scenario",
     "VehicleConfig",
@@ -270,6 +271,30 @@ class MpcConfig(_Section):
     goal_tolerance: float = spec(0.03, lo=1e-4, hi=0.5, doc="arrival distance, map units")
 
 
+@dataclass(frozen=True, kw_only=True)
+class NetworkConfig(_Section):
+    """Edge servers, radio and load (paper II-B1, IV-B, IV-E, V-B)."""
+
+    _section: typing.ClassVar[str] = "network"
+    n_servers: int = spec(1, lo=0, hi=1000, doc="N, number of edge servers")
+    capacities: tuple[int, ...] = spec((10,), lo=0, hi=100000,
+                                       doc="c_i values; each server draws one uniformly")
+    latency: int = spec(0, lo=0, hi=4, doc="E2E latency setting delta (0 = ideal)")
+    placement: str = spec("uniform", choices=("uniform", "voronoi"), doc="server placement")
+    availability: float = spec(1.0, lo=0.0, hi=1.0, doc="p, Bernoulli availability per move")
+    load_lambda: float = spec(0.0, lo=0.0, hi=1e6, doc="background arrival rate, 1/s")
+    load_mu: float = spec(1.0, lo=1e-9, hi=1e6, doc="background service rate, 1/s")
+    discipline: str = spec("fifo", choices=("fifo", "ps", "priority"),
+                           doc="processor discipline")
+    downlink_guard_s: float = spec(0.002, lo=0.0, hi=1.0,
+                                   doc="reply sent this long before the deadline")
+    coverage_resolution: int = spec(128, lo=8, hi=2048, doc="coverage raster cells per unit")
+
+    def _check(self) -> None:
+        if len(self.capacities) == 0:
+            raise ConfigError("network.capacities: [] is empty; allowed: at least one value")
+
+
 _SECTIONS: dict[str, type[_Section]] = {
     "world": WorldConfig,
     "reference": ReferenceConfig,
@@ -277,6 +302,7 @@ _SECTIONS: dict[str, type[_Section]] = {
     "library": LibraryConfig,
     "cost": CostConfig,
     "mpc": MpcConfig,
+    "network": NetworkConfig,
 }
 
 
@@ -298,6 +324,7 @@ class Scenario:
     library: LibraryConfig = field(default_factory=LibraryConfig)
     cost: CostConfig = field(default_factory=CostConfig)
     mpc: MpcConfig = field(default_factory=MpcConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
 
     def __post_init__(self) -> None:
         _check_scalar("name", self.name, str, spec("").metadata)  # type: ignore[attr-defined]
@@ -378,7 +405,10 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, int | float):
         return repr(v)
     if isinstance(v, str):
-        return json.dumps(v)
+        # UTF-8 is valid TOML (no surrogate escapes); control characters, DEL included,
+        # become \uXXXX escapes, which TOML requires
+        text = json.dumps(v, ensure_ascii=False)
+        return "".join(f"\\u{ord(ch):04x}" if ch == "\x7f" else ch for ch in text)
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     raise TypeError(f"cannot write {v!r} as TOML")

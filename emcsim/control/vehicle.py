@@ -11,7 +11,9 @@ step ``dt``::
 
 and on a straight line ``(v cos theta dt, v sin theta dt)`` when
 ``sin 2beta == 0`` exactly (``delta = 0``). The turning radius is
-``L / sin(2 beta)``.
+``L / sin(2 beta)``. The code evaluates the arc in the equivalent chord form
+``2 R sin(dtheta/2) (cos, sin)(theta + dtheta/2)``, which has no cancellation
+for tiny steering angles.
 """
 
 from __future__ import annotations
@@ -52,11 +54,12 @@ def step(x: float, y: float, theta: float, delta: float, v: float, wheelbase: fl
     if s2b == 0.0:
         return x + v * math.cos(theta) * dt, y + v * math.sin(theta) * dt, theta
     dtheta = (v / wheelbase) * s2b * dt
-    r = wheelbase / s2b
-    th1 = theta + dtheta
-    return (x + r * (math.sin(th1) - math.sin(theta)),
-            y + r * (math.cos(theta) - math.cos(th1)),
-            th1)
+    # sin(t + d) - sin(t) = 2 cos(t + d/2) sin(d/2) and cos(t) - cos(t + d) =
+    # 2 sin(t + d/2) sin(d/2): the same arc without the cancellation of the
+    # difference form when |delta| is tiny (R large).
+    chord = 2.0 * (wheelbase / s2b) * math.sin(0.5 * dtheta)
+    mid = theta + 0.5 * dtheta
+    return x + chord * math.cos(mid), y + chord * math.sin(mid), theta + dtheta
 
 
 @nb.njit(cache=True)

@@ -18,7 +18,10 @@ from emcsim.rng import stream
 from emcsim.sim.result import REASONS, EpisodeResult, EpisodeTrace
 from emcsim.world.world import World, world_for
 
-__all__ = ["engine_arrays", "local_samples", "run_episode"]
+__all__ = ["CONTROLLERS", "engine_arrays", "local_samples", "run_episode"]
+
+#: The controllers: standard MPC (agent alone) and E-MPC (agent + edge servers).
+CONTROLLERS = ("mpc", "empc")
 
 
 def engine_arrays(world: World, scenario: Scenario) -> EngineArrays:
@@ -75,11 +78,14 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
     trace : bool
         Keep the per-tick trace.
     """
-    if controller != "mpc":
-        raise ValueError(f"controller: {controller!r} is not allowed; allowed: 'mpc'")
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller: {controller!r} is not allowed; allowed: "
+                         + ", ".join(repr(c) for c in CONTROLLERS))
     world = world_for(scenario)
     arrays = engine_arrays(world, scenario)
     idx = local_samples(scenario, seed, world.library.K)
+    if controller == "empc":
+        return _run_empc(scenario, world, arrays, seed, idx, trace)
     t_max = scenario.mpc.max_ticks
     n = t_max if trace else 0
     tp, tj, tc = np.empty((n + 1 if trace else 0, 3)), np.empty(n, np.int64), np.empty(n)
@@ -94,3 +100,17 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
         cost_to_go=float(ctg), path_length=float(path), blind_spot_ticks=int(blind),
         min_clearance=float(clear), samples_evaluated=int(ticks * scenario.mpc.c),
         generator_version=world.generator_version, trace=tr)
+
+
+def _run_empc(scenario: Scenario, world: World, arrays: EngineArrays, seed: int,
+              idx: np.ndarray, trace: bool) -> EpisodeResult:
+    from emcsim.sim.empc import run_empc
+
+    out, tr = run_empc(scenario, arrays, world, seed, idx, trace)
+    return EpisodeResult(
+        scenario_hash=scenario.content_hash, map_id=scenario.world.map_id, seed=seed,
+        controller="empc", valid=out.reason == 0, reason=REASONS[out.reason],
+        ticks=out.ticks, cost_to_go=float(out.cost_to_go), path_length=float(out.path_length),
+        blind_spot_ticks=out.blind_ticks, min_clearance=float(out.min_clearance),
+        samples_evaluated=out.samples, generator_version=world.generator_version,
+        trace=tr, **out.net.fields())

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["EpisodeResult", "EpisodeTrace", "REASONS"]
+__all__ = ["EpisodeResult", "EpisodeTrace", "NetworkCounters", "REASONS"]
 
 REASONS = ("reached", "collision", "timeout")
 
@@ -30,6 +30,37 @@ class EpisodeTrace:
     poses: np.ndarray
     chosen: np.ndarray
     step_cost: np.ndarray
+
+
+@dataclass
+class NetworkCounters:
+    """Request outcomes of an E-MPC episode, by cause."""
+
+    requests: int = 0
+    replies: int = 0
+    uplink_lost: int = 0
+    uplink_late: int = 0
+    queue_wait: int = 0
+    no_window: int = 0
+    downlink_lost: int = 0
+    downlink_late: int = 0
+    unavailable: int = 0
+    ticks_with_reply: int = 0
+    edge_samples: int = 0
+    rtts: list[float] = dataclasses.field(default_factory=list)
+
+    def fields(self) -> dict[str, float]:
+        """The flat result fields these counters fill."""
+        r = np.asarray(self.rtts)
+        return {
+            "replies_in_time": self.replies, "uplink_lost": self.uplink_lost,
+            "uplink_late": self.uplink_late, "queue_wait_misses": self.queue_wait,
+            "no_window_misses": self.no_window, "downlink_lost": self.downlink_lost,
+            "downlink_late": self.downlink_late, "unavailable_server_ticks": self.unavailable,
+            "ticks_with_reply": self.ticks_with_reply, "edge_samples": self.edge_samples,
+            "rtt_mean_s": float(r.mean()) if r.size else float("nan"),
+            "rtt_p99_s": float(np.quantile(r, 0.99)) if r.size else float("nan"),
+        }
 
 
 @dataclass(frozen=True)
@@ -62,6 +93,14 @@ class EpisodeResult:
         Primitive evaluations by the agent (and, for E-MPC, the edge).
     generator_version : int
         Map generator version.
+    replies_in_time ... rtt_p99_s
+        E-MPC network outcomes (zero / NaN for standard MPC): replies received in time;
+        requests lost or late by cause (uplink lost, uplink too late for the compute
+        window, queue wait left no processor time, processor time too short for one
+        sample, downlink lost, downlink after the deadline); reachable servers that were
+        unavailable, summed over ticks; ticks with at least one in-time reply; samples
+        contributed by the edge; round-trip time of in-time replies, mean and 99th
+        percentile, s.
     """
 
     scenario_hash: str
@@ -77,6 +116,18 @@ class EpisodeResult:
     min_clearance: float
     samples_evaluated: int
     generator_version: int
+    replies_in_time: int = 0
+    uplink_lost: int = 0
+    uplink_late: int = 0
+    queue_wait_misses: int = 0
+    no_window_misses: int = 0
+    downlink_lost: int = 0
+    downlink_late: int = 0
+    unavailable_server_ticks: int = 0
+    ticks_with_reply: int = 0
+    edge_samples: int = 0
+    rtt_mean_s: float = float("nan")
+    rtt_p99_s: float = float("nan")
     trace: EpisodeTrace | None = dataclasses.field(default=None, compare=False, repr=False)
 
     def record(self) -> dict[str, Any]:

@@ -12,7 +12,8 @@ Rules (docs/model.md, "World"):
   the disc of radius ``clear_radius`` around either (such a draw is redrawn);
 * the map border is a wall;
 * if the start and the destination are not connected in the free space eroded
-  by the car's radius, obstacles are removed last-drawn-first until they are;
+  by the clearance (the planner's inflation, at least the car radius),
+  obstacles are removed last-drawn-first until they are;
   the count is kept in :attr:`Map.obstacles_removed` and a map with a non-zero
   count is not *solvable* in the paper's sense.
 """
@@ -179,7 +180,7 @@ def _connected(sdf: np.ndarray, clearance: float, a: np.ndarray, b: np.ndarray) 
     return bool(ia != 0 and ia == ib)
 
 
-def generate_map(cfg: WorldConfig, clearance: float = 0.01) -> Map:
+def generate_map(cfg: WorldConfig, clearance: float = 0.025) -> Map:
     """Generate the map ``cfg.map_id``.
 
     Parameters
@@ -187,7 +188,9 @@ def generate_map(cfg: WorldConfig, clearance: float = 0.01) -> Map:
     cfg : WorldConfig
         World parameters; ``cfg.map_id`` is the seed.
     clearance : float
-        Car radius used by the connectivity rule, map units.
+        Clearance of the connectivity rule, map units: the larger of the car radius
+        and the reference planner's obstacle inflation (0.025 by default), so that
+        every kept map has a reference path.
 
     Returns
     -------

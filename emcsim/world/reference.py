@@ -4,13 +4,11 @@ Paper section III-A2: "The reference path is established using the RRT*
 algorithm". :func:`plan_reference` implements RRT* (Karaman & Frazzoli, 2011)
 from the map's start to its destination in the unit square:
 
-* **Configuration space.** Every obstacle box ``(xmin, ymin, xmax, ymax)`` is
-  grown by ``inflation`` on each side (a box grown by the inflation, which is
-  the same set as ``shapely.buffer(box, inflation, join_style="mitre")``: the
-  corners stay square, it is *not* the rounded Minkowski sum with a disc). The
-  map walls are respected by keeping every node in the square
-  ``[inflation, 1 - inflation]^2``; since that square is convex, every edge
-  between two nodes stays in it too.
+* **Configuration space.** Every obstacle box is grown by ``inflation`` on
+  each side (the set ``shapely.buffer(box, inflation, join_style="mitre")``:
+  square corners, not the rounded Minkowski sum with a disc). The walls are
+  respected by keeping every node in the convex square
+  ``[inflation, 1 - inflation]^2``, so every edge stays in it too.
 * **Collision tests are exact.** A node is tested with
   :func:`shapely.intersects_xy` and an edge with :func:`shapely.intersects` of
   a :class:`shapely.LineString` against the prepared union of the grown boxes
@@ -32,10 +30,9 @@ from the map's start to its destination in the unit square:
   collision-free segment is kept and the search continues from ``j``.
 * **Retries.** If no node reaches the destination, the tree keeps growing
   until it has had twice the samples, up to three times (``iterations * 2**k``
-  samples in all, ``k = 1..3``); then :class:`RuntimeError`. If
-  the start and the destination are not connected at all in the inflated
-  space (checked first with :func:`visibility_shortest_path`), it raises
-  :class:`RuntimeError` at once.
+  samples in all, ``k = 1..3``); then :class:`RuntimeError`. If start and
+  destination are not connected at all in the inflated space (checked first
+  with :func:`visibility_shortest_path`), :class:`RuntimeError` comes at once.
 * **Determinism.** All draws come from ``stream(map_id, "reference")``: the
   same map gives the same path on every run and machine.
 
@@ -55,6 +52,7 @@ from dataclasses import dataclass
 import networkx as nx
 import numpy as np
 import shapely
+from shapely.geometry.polygon import orient
 
 from emcsim.config import ReferenceConfig
 from emcsim.rng import stream
@@ -121,16 +119,13 @@ def _segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _free(geom: shapely.Geometry, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Exact test of segments ``a -> b``: True where they miss ``geom``."""
-    if len(b) == 0:
-        return np.zeros(0, dtype=bool)
-    return ~shapely.intersects(geom, _segments(a, b))
+    return ~shapely.intersects(geom, _segments(a, b)) if len(b) else np.zeros(0, bool)
 
 
 def _check_endpoints(m: Map, geom: shapely.Geometry, inflation: float) -> None:
     for name, p in (("start", m.start), ("goal", m.goal)):
-        if np.any(p < inflation) or np.any(p > 1.0 - inflation) or shapely.intersects_xy(
-            geom, p[0], p[1]
-        ):
+        inside = np.all(p >= inflation) and np.all(p <= 1.0 - inflation)
+        if not inside or shapely.intersects_xy(geom, p[0], p[1]):
             raise ValueError(f"map {m.map_id}: the {name} {_fmt(p)} lies within the "
                              f"inflation {inflation} of a wall or an obstacle")
 
@@ -143,23 +138,21 @@ class _Tree:
     """An RRT* tree in arrays; :meth:`grow` may be called again to extend it."""
 
     def __init__(self, m: Map, geom: shapely.Geometry, cfg: ReferenceConfig,
-                 rng: np.random.Generator, capacity: int) -> None:
+                 rng: np.random.Generator) -> None:
         self.geom, self.cfg, self.rng = geom, cfg, rng
         self.goal = np.asarray(m.goal, dtype=np.float64)
-        self.nodes = np.empty((capacity + 1, 2))
-        self.parent = np.full(capacity + 1, -1, dtype=np.int64)
-        self.cost = np.zeros(capacity + 1)
+        self.nodes = np.asarray(m.start, dtype=np.float64).reshape(1, 2).copy()
+        self.parent = np.full(1, -1, dtype=np.int64)
+        self.cost = np.zeros(1)
         self.children: list[list[int]] = [[]]
-        self.nodes[0] = m.start
         self.n = 1
 
     def _reserve(self, extra: int) -> None:
-        need = self.n + extra
-        if need > len(self.cost):
-            grow = need - len(self.cost)
-            self.nodes = np.concatenate([self.nodes, np.empty((grow, 2))])
-            self.parent = np.concatenate([self.parent, np.full(grow, -1, dtype=np.int64)])
-            self.cost = np.concatenate([self.cost, np.zeros(grow)])
+        pad = self.n + extra - len(self.cost)
+        if pad > 0:
+            self.nodes = np.vstack([self.nodes, np.empty((pad, 2))])
+            self.parent = np.append(self.parent, np.full(pad, -1, dtype=np.int64))
+            self.cost = np.append(self.cost, np.zeros(pad))
 
     def grow(self, iterations: int) -> None:
         """Draw ``iterations`` samples; extend and rewire the tree."""
@@ -185,10 +178,8 @@ class _Tree:
             reach = radius + (1.0 - t) * dist + 1e-9
             pre = np.flatnonzero(d2 <= reach * reach)
             dn_pre = np.linalg.norm(nodes[pre] - new, axis=1)
-            sel = (dn_pre <= radius) | (pre == near)
+            sel = ((dn_pre <= radius) | (pre == near)) & (dn_pre > _EPS)
             nb, dn = pre[sel], dn_pre[sel]
-            keep = dn > _EPS
-            nb, dn = nb[keep], dn[keep]
             if len(nb) == 0:
                 continue
             # Choose parent: cheapest candidate first, exact edge tests in chunks.
@@ -230,34 +221,25 @@ class _Tree:
 
     def connect_goal(self) -> np.ndarray | None:
         """Join the cheapest node that sees the goal; return the path or None."""
-        n, nodes, goal = self.n, self.nodes, self.goal
-        dg = np.linalg.norm(nodes[:n] - goal, axis=1)
-        order = np.argsort(self.cost[:n] + dg, kind="stable")
-        for s in range(0, n, 64):
-            chunk = order[s:s + 64]
-            ok = dg[chunk] <= _EPS
-            rest = ~ok
-            ok[rest] = _free(self.geom, goal, nodes[chunk[rest]])
-            hit = np.flatnonzero(ok)
-            if len(hit):
-                i = int(chunk[hit[0]])
-                path = []
-                while i >= 0:
-                    path.append(nodes[i])
-                    i = int(self.parent[i])
-                path.reverse()
-                if dg[chunk[hit[0]]] > _EPS:
-                    path.append(goal)
-                out = np.array(path, dtype=np.float64)
-                out[-1] = goal
-                return out
-        return None
+        n, nodes, goal = self.n, self.nodes[:self.n], self.goal
+        dg = np.linalg.norm(nodes - goal, axis=1)
+        ok = dg <= _EPS
+        ok[~ok] = _free(self.geom, goal, nodes[~ok])
+        if not ok.any():
+            return None
+        i = int(np.argmin(np.where(ok, self.cost[:n] + dg, np.inf)))
+        path = [goal] if dg[i] > _EPS else []
+        while i >= 0:
+            path.append(nodes[i])
+            i = int(self.parent[i])
+        out = np.array(path[::-1], dtype=np.float64)
+        out[-1] = goal
+        return out
 
 
 def _shortcut(geom: shapely.Geometry, w: np.ndarray) -> np.ndarray:
     """Greedy farthest-visible shortcut pass over a collision-free polyline."""
-    keep = [0]
-    i = 0
+    keep, i = [0], 0
     while i < len(w) - 1:
         js = np.arange(i + 1, len(w))
         ok = _free(geom, w[i], w[js])
@@ -275,8 +257,7 @@ def _resample(w: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray, fl
     s = s[s < length - 1e-9 * max(spacing, 1.0)]
     s = np.append(s, length)
     pts = np.column_stack([np.interp(s, vert, w[:, 0]), np.interp(s, vert, w[:, 1])])
-    pts[0] = w[0]
-    pts[-1] = w[-1]
+    pts[0], pts[-1] = w[0], w[-1]
     return pts, s, length
 
 
@@ -321,7 +302,7 @@ def plan_reference(m: Map, cfg: ReferenceConfig) -> ReferencePath:
             f"are not connected with obstacles inflated by {cfg.inflation}; no "
             "reference path exists") from None
     rng = stream(m.map_id, "reference")
-    tree = _Tree(m, geom, cfg, rng, capacity=cfg.iterations)
+    tree = _Tree(m, geom, cfg, rng)
     tree.grow(cfg.iterations)
     path = tree.connect_goal()
     iterations = cfg.iterations
@@ -341,22 +322,16 @@ def plan_reference(m: Map, cfg: ReferenceConfig) -> ReferencePath:
     return ReferencePath(waypoints=waypoints, points=points, cumlen=cumlen, length=length)
 
 
-def _free_space(inflation: float, geom: shapely.Geometry) -> shapely.Geometry:
-    room = shapely.box(inflation, inflation, 1.0 - inflation, 1.0 - inflation)
-    return shapely.difference(room, geom)
-
-
 def _reflex_vertices(free: shapely.Geometry) -> np.ndarray:
     """Vertices where the free space's interior angle exceeds 180 degrees.
 
     These are the convex corners of the blocked set (grown obstacles and walls),
     including the points where a grown obstacle meets the wall square.
     """
-    out = []
+    out = [np.zeros((0, 2))]
     for poly in shapely.get_parts(free):
-        poly = shapely.orient_polygons(poly)  # exterior CCW, holes CW: free side on the left
-        rings = [poly.exterior, *poly.interiors]
-        for ring in rings:
+        poly = orient(poly, sign=1.0)  # exterior CCW, holes CW: free side on the left
+        for ring in [poly.exterior, *poly.interiors]:
             c = np.asarray(ring.coords)[:-1]
             if len(c) < 3:
                 continue
@@ -364,7 +339,7 @@ def _reflex_vertices(free: shapely.Geometry) -> np.ndarray:
             nxt = np.roll(c, -1, axis=0) - c
             cross = prev[:, 0] * nxt[:, 1] - prev[:, 1] * nxt[:, 0]
             out.append(c[cross < 0.0])
-    return np.concatenate(out) if out else np.zeros((0, 2))
+    return np.concatenate(out)
 
 
 def visibility_shortest_path(m: Map, inflation: float) -> tuple[np.ndarray, float]:
@@ -402,28 +377,22 @@ def visibility_shortest_path(m: Map, inflation: float) -> tuple[np.ndarray, floa
     """
     geom = inflated_geometry(m, inflation)
     _check_endpoints(m, geom, inflation)
-    free = _free_space(inflation, geom)
+    room = shapely.box(inflation, inflation, 1.0 - inflation, 1.0 - inflation)
+    free = shapely.difference(room, geom)
     shapely.prepare(free)
-    corners = _reflex_vertices(free)
-    pts = np.concatenate([np.asarray(m.start, float)[None], np.asarray(m.goal, float)[None],
-                          corners])
-    pts = np.unique(pts, axis=0) if len(corners) else pts
-    # Put start at index 0 and goal at 1 (np.unique reorders).
-    i_s = int(np.flatnonzero(np.all(pts == m.start, axis=1))[0])
-    i_g = int(np.flatnonzero(np.all(pts == m.goal, axis=1))[0])
+    corners = np.unique(_reflex_vertices(free), axis=0)
+    pts = np.vstack([m.start, m.goal, corners]).astype(np.float64)  # start 0, goal 1
     iu, ju = np.triu_indices(len(pts), k=1)
     vis = shapely.covers(free, _segments(pts[iu], pts[ju]))
+    w = np.linalg.norm(pts[iu] - pts[ju], axis=1)
     g = nx.Graph()
     g.add_nodes_from(range(len(pts)))
-    w = np.linalg.norm(pts[iu] - pts[ju], axis=1)
-    g.add_weighted_edges_from(zip(iu[vis].tolist(), ju[vis].tolist(), w[vis].tolist(),
-                                  strict=True))
+    g.add_weighted_edges_from(np.column_stack([iu[vis], ju[vis], w[vis]]).tolist())
     try:
-        idx = nx.shortest_path(g, i_s, i_g, weight="weight", method="dijkstra")
+        idx = nx.shortest_path(g, 0, 1, weight="weight", method="dijkstra")
     except nx.NetworkXNoPath:
         raise ValueError(f"map {m.map_id}: no path from start to goal with inflation "
                          f"{inflation}") from None
-    path = pts[idx].copy()
-    path[0], path[-1] = m.start, m.goal
+    path = pts[[int(i) for i in idx]]
     length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
     return path, length

@@ -65,7 +65,8 @@ def _library(cfg: LibraryConfig, vehicle: VehicleConfig) -> PrimitiveLibrary:
 @lru_cache(maxsize=256)
 def _world(world: WorldConfig, reference: ReferenceConfig, library: LibraryConfig,
            vehicle: VehicleConfig) -> World:
-    m = generate_map(world, clearance=vehicle.radius)
+    # connectivity is judged at the planner's inflation, so every kept map has a reference
+    m = generate_map(world, clearance=max(vehicle.radius, reference.inflation))
     return World(m, plan_reference(m, reference), _library(library, vehicle))
 
 

@@ -1,0 +1,1 @@
+"""Analysis scripts (run as ``python -m analysis.<name>``)."""

@@ -1,0 +1,1 @@
+"""The edge network: HARQ latency profiles, server coverage and server placement."""

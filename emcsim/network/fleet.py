@@ -1,0 +1,121 @@
+"""The edge fleet of one episode: placement, capacities, coverage, links, servers.
+
+Every random choice has its own named stream of the episode seed: ``placement``,
+``capacity``, ``availability``, ``uplink``/``downlink`` per server, ``server`` (its
+samples) and ``load`` (its background jobs) per server. Nothing here is shared with the
+agent's stream, so MPC and E-MPC keep common random numbers.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import simpy
+
+from emcsim.config import Scenario
+from emcsim.network.placement import PLACEMENTS
+from emcsim.network.radio import LATENCY_SETTINGS, Coverage, LatencySetting
+from emcsim.network.server import DISCIPLINES, EdgeServer
+from emcsim.rng import stream
+
+__all__ = ["Fleet", "build_fleet"]
+
+
+class Fleet:
+    """Servers and radio of one episode (built by :func:`build_fleet`).
+
+    Attributes
+    ----------
+    positions : ndarray, shape (N, 2)
+    capacities : ndarray, shape (N,)
+        ``c_i``, samples per replan period.
+    servers : list of EdgeServer
+    guard : float
+        A server sends its reply this long before the agent's deadline, s.
+    """
+
+    def __init__(self, env: simpy.Environment, scenario: Scenario, world, seed: int,
+                 positions: np.ndarray, capacities: np.ndarray,
+                 setting: LatencySetting) -> None:
+        net = scenario.network
+        self.env = env
+        self.period = scenario.mpc.replan_period_s
+        self.positions = positions
+        self.capacities = capacities
+        self.setting = setting
+        self.guard = 0.0 if setting.profile is None else net.downlink_guard_s
+        self.p = net.availability
+        n = len(positions)
+        self.coverage = (Coverage(world.map, positions, setting.coverage_range,
+                                  net.coverage_resolution) if n else None)
+        self._everyone = np.arange(n, dtype=np.int64)
+        self._avail = stream(seed, "availability")
+        self._up = [stream(seed, "uplink", i) for i in range(n)]
+        self._down = [stream(seed, "downlink", i) for i in range(n)]
+        self._samples = [stream(seed, "server", i) for i in range(n)]
+        discipline = DISCIPLINES[net.discipline]
+        self.loaded = net.load_lambda > 0.0
+        self.servers = [EdgeServer(env, discipline=discipline(), lam=net.load_lambda,
+                                   mu=net.load_mu, rng=stream(seed, "load", i))
+                        for i in range(n)]
+        self._started = np.zeros(n, dtype=bool)
+
+    @property
+    def max_samples(self) -> int:
+        """The largest per-reply sample count."""
+        return int(self.capacities.max()) if len(self.capacities) else 1
+
+    def reachable(self, x: float, y: float) -> np.ndarray:
+        """Servers whose coverage contains ``(x, y)``."""
+        if self.coverage is None:
+            return self._everyone
+        return self.coverage.covering(x, y)
+
+    def available(self, reach: np.ndarray) -> np.ndarray:
+        """Bernoulli(p) availability of each reachable server for this move."""
+        if self.p >= 1.0 or len(reach) == 0:
+            return reach
+        return reach[self._avail.random(len(reach)) < self.p]
+
+    def touch(self, i: int) -> None:
+        """Start server ``i``'s background stream when it first matters.
+
+        By stationarity and memorylessness an M/M/1 queue that no agent has reached
+        can start in its stationary state at the moment it is first reached.
+        """
+        if self.loaded and not self._started[i]:
+            self._started[i] = True
+            self.servers[i].start_background()
+
+    def uplink(self, i: int) -> float:
+        """One-way uplink latency to server ``i`` (inf when lost)."""
+        prof = self.setting.profile
+        return 0.0 if prof is None else float(prof.sample(self._up[i]))
+
+    def downlink(self, i: int) -> float:
+        """One-way downlink latency from server ``i`` (inf when lost)."""
+        prof = self.setting.profile
+        return 0.0 if prof is None else float(prof.sample(self._down[i]))
+
+    def samples_for(self, i: int, processor_time: float) -> int:
+        """Anytime compute: ``n = floor(c_i * processor_time / T)``."""
+        return int(math.floor(self.capacities[i] * processor_time / self.period + 1e-9))
+
+    def sample_stream(self, i: int) -> np.random.Generator:
+        """Server ``i``'s own sampling stream."""
+        return self._samples[i]
+
+
+def build_fleet(env: simpy.Environment, scenario: Scenario, world, seed: int) -> Fleet:
+    """Place the servers, draw their capacities and build their processes."""
+    net = scenario.network
+    setting = LATENCY_SETTINGS[net.latency]
+    n = net.n_servers
+    if n:
+        positions = PLACEMENTS[net.placement](world.map, n, stream(seed, "placement"))
+        caps = stream(seed, "capacity").choice(np.array(net.capacities, dtype=np.int64), n)
+    else:
+        positions = np.empty((0, 2))
+        caps = np.empty(0, dtype=np.int64)
+    return Fleet(env, scenario, world, seed, positions, caps, setting)

@@ -1,0 +1,162 @@
+"""Edge-server placement strategies on a map.
+
+Paper V-B places the servers "following a Voronoi diagram ... equally dividing
+the 1 x 1 map into multiple edge cloud regions". :func:`place_voronoi` reads
+that as a centroidal Voronoi tessellation (Lloyd's algorithm), started from
+:func:`place_uniform`. Strategies are looked up by name in :data:`PLACEMENTS`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import shapely
+import shapely.ops
+
+from emcsim.world.maps import Map
+
+__all__ = ["place_uniform", "place_voronoi", "voronoi_regions", "PLACEMENTS", "FREE_MARGIN"]
+
+FREE_MARGIN = 1e-4
+"""Distance (map units) from obstacles and walls at which a centroid that fell
+inside an obstacle is put back into free space."""
+
+_UNIT = shapely.box(0.0, 0.0, 1.0, 1.0)
+
+
+def place_uniform(m: Map, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Uniform positions in the free space of the unit square.
+
+    Candidates are drawn in rounds of ``max(n, 16)`` points, ``rng.random((k, 2))``;
+    those with ``m.exact_distance > 0`` (outside every obstacle, strictly
+    inside the square) are kept in draw order until ``n`` are found.
+
+    Parameters
+    ----------
+    m : Map
+    n : int
+        Number of points, ``>= 0``.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+    """
+    if n < 0:
+        raise ValueError(f"n: {n!r} is negative; allowed: an int >= 0")
+    out = np.empty((0, 2))
+    k = max(n, 16)
+    for _round in range(10_000):
+        if len(out) >= n:
+            break
+        cand = rng.random((k, 2))
+        out = np.concatenate([out, cand[m.exact_distance(cand) > 0.0]])
+    else:
+        raise RuntimeError(f"place_uniform: found {len(out)} of {n} free points; "
+                           f"map {m.map_id} has almost no free space")
+    return out[:n].copy()
+
+
+def voronoi_regions(points: np.ndarray) -> list[shapely.Polygon]:
+    """Voronoi cell of each point, clipped to the unit square, in point order.
+
+    Cells are matched to points by containment (a site lies in the interior
+    of its own cell), not by the order of shapely's output.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+        Distinct points in ``[0, 1]^2``.
+
+    Returns
+    -------
+    list of shapely.Polygon
+        ``regions[k]`` is the cell of ``points[k]``.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    n = len(pts)
+    if n and (pts.min() < 0.0 or pts.max() > 1.0 or not np.isfinite(pts).all()):
+        raise ValueError(f"points: {pts!r} has a point outside [0, 1]^2; allowed: the unit square")
+    if len(np.unique(pts, axis=0)) != n:
+        raise ValueError("points: duplicate points; allowed: distinct points")
+    if n == 0:
+        return []
+    if n == 1:
+        return [_UNIT]
+    diagram = shapely.voronoi_polygons(shapely.multipoints(pts), extend_to=_UNIT)
+    cells = shapely.intersection(np.asarray(shapely.get_parts(diagram)), _UNIT)
+    sites = shapely.points(pts)
+    tree = shapely.STRtree(cells)
+    site_idx, cell_idx = tree.query(sites, predicate="within")
+    found = np.bincount(site_idx, minlength=n)
+    if (found != 1).any():
+        bad = np.flatnonzero(found != 1)
+        raise ValueError(f"points: {pts[bad]!r} not in exactly one Voronoi cell; "
+                         "allowed: points separated by more than rounding error")
+    order = np.empty(n, dtype=np.int64)
+    order[site_idx] = cell_idx
+    return [cells[j] for j in order]
+
+
+def _free_region(m: Map, margin: float) -> shapely.Geometry:
+    """Unit square minus obstacles, eroded by ``margin`` (mitred corners)."""
+    inner = shapely.box(margin, margin, 1.0 - margin, 1.0 - margin)
+    if m.geometry.is_empty:
+        return inner
+    return inner.difference(shapely.buffer(m.geometry, margin, join_style="mitre"))
+
+
+def place_voronoi(m: Map, n: int, rng: np.random.Generator, iterations: int = 30
+                  ) -> np.ndarray:
+    """Centroidal Voronoi placement (Lloyd's algorithm).
+
+    Starts from :func:`place_uniform`; each iteration computes
+    :func:`voronoi_regions` of the points (cells clipped to the unit square,
+    obstacles ignored) and moves every point to its cell's centroid. A
+    centroid that is not in free space (inside an obstacle, or closer than
+    :data:`FREE_MARGIN` to one or to the border) is replaced by its nearest
+    point of the free space eroded by :data:`FREE_MARGIN`, i.e. projected
+    just outside the obstacle's boundary. Iteration stops early when no point
+    moves by more than 1e-12.
+
+    Parameters
+    ----------
+    m : Map
+    n : int
+        Number of servers.
+    rng : numpy.random.Generator
+        Consumed only by the uniform start.
+    iterations : int
+        Lloyd iterations, ``>= 0``.
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+        Points in free space.
+    """
+    if iterations < 0:
+        raise ValueError(f"iterations: {iterations!r} is negative; allowed: an int >= 0")
+    pts = place_uniform(m, n, rng)
+    if n < 1:
+        return pts
+    free = _free_region(m, FREE_MARGIN)
+    shapely.prepare(free)
+    for _it in range(iterations):
+        cells = voronoi_regions(pts)
+        cent = shapely.get_coordinates(shapely.centroid(cells))
+        bad = np.flatnonzero(~shapely.contains_xy(free, cent[:, 0], cent[:, 1]))
+        for k in bad:
+            near, _ = shapely.ops.nearest_points(free, shapely.Point(cent[k]))
+            cent[k] = (near.x, near.y)
+        moved = np.abs(cent - pts).max()
+        pts = cent
+        if moved <= 1e-12:
+            break
+    return pts
+
+
+Placement = Callable[[Map, int, np.random.Generator], np.ndarray]
+
+PLACEMENTS: dict[str, Placement] = {"uniform": place_uniform, "voronoi": place_voronoi}
+"""Placement strategies by name: ``PLACEMENTS[name](m, n, rng) -> (n, 2)``."""

@@ -1,0 +1,78 @@
+"""Tests of the named random streams."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from emcsim.rng import purpose_key, seed_sequence, stream
+
+
+def test_reproducible() -> None:
+    a = stream(7, "agent", 0).random(100)
+    b = stream(7, "agent", 0).random(100)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_purpose_key_is_sha256_prefix() -> None:
+    expected = int.from_bytes(hashlib.sha256(b"agent").digest()[:4], "little")
+    assert purpose_key("agent") == expected
+    assert purpose_key("agent") != purpose_key("server")
+
+
+@pytest.mark.parametrize(("a", "b"), [
+    ((7, "agent", 0), (7, "agent", 1)),
+    ((7, "agent", 0), (7, "server", 0)),
+    ((7, "agent", 0), (8, "agent", 0)),
+    ((7, "agent"), (7, "agent", 0)),
+    ((7, "agent", 0, 1), (7, "agent", 1, 0)),
+])
+def test_different_streams(a: tuple, b: tuple) -> None:
+    x = stream(*a).random(50)
+    y = stream(*b).random(50)
+    assert not np.array_equal(x, y)
+    # And not merely shifted copies of one another.
+    assert not np.isin(x, stream(*b).random(5000)).any()
+
+
+def test_independent_of_creation_order() -> None:
+    first = [stream(3, name, i).random(20) for name in ("agent", "server") for i in range(3)]
+    names = [(name, i) for name in ("agent", "server") for i in range(3)]
+    # Create in reverse order, and interleave other draws.
+    other: dict[tuple[str, int], np.ndarray] = {}
+    for name, i in reversed(names):
+        stream(3, "noise", i).random(1000)
+        other[(name, i)] = stream(3, name, i).random(20)
+    for (name, i), arr in zip(names, first, strict=True):
+        np.testing.assert_array_equal(other[(name, i)], arr)
+
+
+def test_stream_is_pcg64_of_seed_sequence() -> None:
+    ss = seed_sequence(5, "placement", 2)
+    assert ss.entropy == 5 and ss.spawn_key == (purpose_key("placement"), 2)
+    g = np.random.Generator(np.random.PCG64(np.random.SeedSequence(
+        entropy=5, spawn_key=(purpose_key("placement"), 2))))
+    np.testing.assert_array_equal(stream(5, "placement", 2).random(10), g.random(10))
+
+
+def test_roughly_uniform() -> None:
+    u = stream(0, "agent", 0).random(200_000)
+    assert abs(u.mean() - 0.5) < 4 * (1 / 12) ** 0.5 / 200_000**0.5
+    assert u.min() >= 0.0 and u.max() < 1.0
+
+
+@pytest.mark.parametrize("seed", [-1, -(2**40)])
+def test_negative_seed_refused(seed: int) -> None:
+    with pytest.raises(ValueError, match="seed"):
+        stream(seed, "agent", 0)
+    with pytest.raises(ValueError, match="negative"):
+        seed_sequence(seed, "agent")
+
+
+def test_does_not_touch_global_state() -> None:
+    # Reads (never seeds) the legacy global generator to show that it is left alone.
+    state = np.random.get_state()[1].copy()  # noqa: NPY002
+    stream(1, "agent", 0).random(10)
+    np.testing.assert_array_equal(np.random.get_state()[1], state)  # noqa: NPY002
