@@ -289,6 +289,8 @@ class NetworkConfig(_Section):
     downlink_guard_s: float = spec(0.002, lo=0.0, hi=1.0,
                                    doc="reply sent this long before the deadline")
     coverage_resolution: int = spec(128, lo=8, hi=2048, doc="coverage raster cells per unit")
+    agents: int = spec(1, lo=1, hi=1000, doc="agents on the map sharing the servers")
+    agent_stagger_s: float = spec(0.5, lo=0.0, hi=1e4, doc="start time of agent a is a times this")
 
     def _check(self) -> None:
         if len(self.capacities) == 0:

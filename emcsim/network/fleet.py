@@ -14,6 +14,7 @@ import numpy as np
 import simpy
 
 from emcsim.config import Scenario
+from emcsim.control.sampling import uniform_indices
 from emcsim.network.placement import PLACEMENTS
 from emcsim.network.radio import LATENCY_SETTINGS, Coverage, LatencySetting
 from emcsim.network.server import DISCIPLINES, EdgeServer
@@ -49,13 +50,18 @@ class Fleet:
         n = len(positions)
         self.coverage = (Coverage(world.map, positions, setting.coverage_range,
                                   net.coverage_resolution) if n else None)
+        self.n = n
         self._everyone = np.arange(n, dtype=np.int64)
         self._avail = stream(seed, "availability")
-        self._up = [stream(seed, "uplink", i) for i in range(n)]
-        self._down = [stream(seed, "downlink", i) for i in range(n)]
+        prof = setting.profile
+        self._up = [_Block(stream(seed, "uplink", i), prof) for i in range(n)]
+        self._down = [_Block(stream(seed, "downlink", i), prof) for i in range(n)]
         self._samples = [stream(seed, "server", i) for i in range(n)]
+        self._K = world.library.K
         discipline = DISCIPLINES[net.discipline]
         self.loaded = net.load_lambda > 0.0
+        # a server with no background load and one agent never has competing work
+        self.exclusive = not self.loaded and net.agents == 1
         self.servers = [EdgeServer(env, discipline=discipline(), lam=net.load_lambda,
                                    mu=net.load_mu, rng=stream(seed, "load", i))
                         for i in range(n)]
@@ -90,21 +96,55 @@ class Fleet:
 
     def uplink(self, i: int) -> float:
         """One-way uplink latency to server ``i`` (inf when lost)."""
-        prof = self.setting.profile
-        return 0.0 if prof is None else float(prof.sample(self._up[i]))
+        return self._up[i].next()
 
     def downlink(self, i: int) -> float:
         """One-way downlink latency from server ``i`` (inf when lost)."""
-        prof = self.setting.profile
-        return 0.0 if prof is None else float(prof.sample(self._down[i]))
+        return self._down[i].next()
+
+    def submit(self, i: int, t_send: float) -> simpy.Event:
+        """Enter a request into server ``i``'s processor now.
+
+        The event succeeds at ``t_send`` with the processor time the request received. A
+        server that can have no competing work (no background load, one agent) gives the
+        whole window, which is what its processor would compute; otherwise the request
+        goes through the server's event-driven processor.
+        """
+        if self.exclusive:
+            window = max(t_send - self.env.now, 0.0)
+            return self.env.timeout(window, value=window)
+        self.touch(i)
+        return self.servers[i].submit(t_send)
+
+    def server_samples(self, i: int, n: int) -> np.ndarray:
+        """``n`` uniform primitive indices from server ``i``'s own stream."""
+        return uniform_indices(self._samples[i].random(n), self._K)
 
     def samples_for(self, i: int, processor_time: float) -> int:
         """Anytime compute: ``n = floor(c_i * processor_time / T)``."""
         return int(math.floor(self.capacities[i] * processor_time / self.period + 1e-9))
 
-    def sample_stream(self, i: int) -> np.random.Generator:
-        """Server ``i``'s own sampling stream."""
-        return self._samples[i]
+
+
+class _Block:
+    """Latencies of one link stream, drawn in blocks (the same values as one by one)."""
+
+    __slots__ = ("rng", "profile", "buf", "pos")
+    SIZE = 512
+
+    def __init__(self, rng: np.random.Generator, profile) -> None:
+        self.rng, self.profile = rng, profile
+        self.buf = np.empty(0)
+        self.pos = 0
+
+    def next(self) -> float:
+        if self.profile is None:
+            return 0.0
+        if self.pos == len(self.buf):
+            self.buf = self.profile.sample(self.rng, self.SIZE)
+            self.pos = 0
+        self.pos += 1
+        return float(self.buf[self.pos - 1])
 
 
 def build_fleet(env: simpy.Environment, scenario: Scenario, world, seed: int) -> Fleet:

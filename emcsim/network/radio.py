@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 import shapely
 
@@ -209,6 +210,49 @@ coverage") follow the paper's text; ``delta3`` (A, 0.2) and ``delta4``
 """
 
 
+@nb.njit(cache=True)
+def _segment_hits_box(x0: float, y0: float, x1: float, y1: float, b: np.ndarray) -> bool:
+    """Whether the closed segment meets the closed box (Liang-Barsky clipping)."""
+    t0, t1 = 0.0, 1.0
+    dx, dy = x1 - x0, y1 - y0
+    for p, q in ((-dx, x0 - b[0]), (dx, b[2] - x0), (-dy, y0 - b[1]), (dy, b[3] - y0)):
+        if p == 0.0:
+            if q < 0.0:
+                return False
+        else:
+            r = q / p
+            if p < 0.0:
+                t0 = max(t0, r)
+            else:
+                t1 = min(t1, r)
+            if t0 > t1:
+                return False
+    return True
+
+
+@nb.njit(cache=True)
+def _coverage_raster(servers: np.ndarray, boxes: np.ndarray, coverage_range: float,
+                     r: int) -> np.ndarray:
+    """Exact coverage of every cell centre: in range and no box meets the segment."""
+    out = np.zeros((servers.shape[0], r, r), dtype=np.bool_)
+    r2 = coverage_range * coverage_range
+    for i in range(servers.shape[0]):
+        sx, sy = servers[i, 0], servers[i, 1]
+        for iy in range(r):
+            cy = (iy + 0.5) / r
+            for ix in range(r):
+                cx = (ix + 0.5) / r
+                if (cx - sx) ** 2 + (cy - sy) ** 2 > r2:
+                    continue
+                clear = True
+                for k in range(boxes.shape[0]):
+                    if _segment_hits_box(sx, sy, cx, cy, boxes[k]):
+                        clear = False
+                        break
+                out[i, iy, ix] = clear
+    return out
+
+
 class Coverage:
     """Which edge servers reach an agent: range and line of sight.
 
@@ -217,7 +261,9 @@ class Coverage:
     ``m.geometry`` (touching an obstacle's boundary blocks). With
     ``coverage_range=None`` every server covers the whole map.
 
-    Built once per (map, servers, setting). The exact test is precomputed at
+    Built once per (map, servers, setting). The exact test (a numba
+    Liang-Barsky clip of the segment against every obstacle box, equivalent to
+    shapely's ``intersects`` with their union) is precomputed at
     the centres ``((ix + 0.5) / R, (iy + 0.5) / R)`` of an ``R x R`` raster
     (cell size ``1 / R``) into ``raster[i, iy, ix]``; :meth:`covering` looks
     up the cell that contains the query point. The answer is therefore exact
@@ -266,20 +312,8 @@ class Coverage:
         if coverage_range is None:
             self.raster = np.ones((n, r, r), dtype=bool)
             return
-        c = (np.arange(r) + 0.5) / r
-        cx, cy = np.meshgrid(c, c)  # [iy, ix]
-        centres = np.stack([cx.ravel(), cy.ravel()], axis=1)
-        raster = np.zeros((n, r * r), dtype=bool)
-        for i, s in enumerate(servers):
-            near = np.flatnonzero(np.hypot(*(centres - s).T) <= coverage_range)
-            if near.size == 0:
-                continue
-            coords = np.empty((near.size, 2, 2))
-            coords[:, 0] = s
-            coords[:, 1] = centres[near]
-            lines = shapely.linestrings(coords)
-            raster[i, near] = ~shapely.intersects(lines, self._geometry)
-        self.raster = raster.reshape(n, r, r)
+        self.raster = _coverage_raster(servers, np.ascontiguousarray(m.obstacles),
+                                       float(coverage_range), r)
 
     def cell(self, x: float, y: float) -> tuple[int, int]:
         """Raster cell ``(ix, iy)`` that contains ``(x, y)``, clipped to the map."""

@@ -1,19 +1,28 @@
 """The E-MPC episode as SimPy processes (paper II-B1, III-B, IV-B, IV-E).
 
-One :class:`simpy.Environment` per episode. At each tick ``t0`` the agent
+One :class:`simpy.Environment` per episode, holding one process per agent, one processor
+process per loaded edge server (with its Poisson background stream), and timed link
+deliveries. At each tick ``t0`` an agent
 
-1. draws each server's availability (Bernoulli ``p``, at the beginning of the move),
-2. sends its state and previous cost-optimal primitive to every available server that
-   covers it (a request process per server: uplink delivery, the server's processor, the
-   anytime computation, downlink delivery), and runs its own ``c`` local samples,
-3. at its deadline ``t0 + T`` takes the least-cost candidate among its own and every reply
-   that has arrived, executes its first action, and re-plans.
+1. draws each covering server's availability (Bernoulli ``p``, at the beginning of the move),
+2. sends its state to every available server that covers it: the uplink delivery is a timed
+   event after a HARQ latency; on delivery the request enters the server's processor, which
+   it shares with background jobs and other agents' requests (FIFO, processor sharing or
+   priority); at the send time ``t_send = deadline - guard`` the server has computed
+   ``n = floor(c_i * processor_time / T)`` samples and sends the best; the downlink delivery is
+   another timed event;
+3. runs its own ``c`` local samples, and at its deadline ``t0 + T`` takes the least-cost
+   candidate among its own and every reply that has arrived, executes its first action, and
+   re-plans.
 
-A reply that arrives after the deadline is discarded and counted. Deadline misses are
-therefore the outcome of event timing (HARQ latencies, queueing behind background jobs,
-compute windows), never a number drawn in advance. The decision event is scheduled with a
-priority below SimPy's normal one, so a reply that arrives exactly at the deadline is
-processed before the decision (it is in time).
+A reply that arrives after the deadline is discarded and counted. Deadline misses are the
+outcome of event timing, never a number drawn in advance. The decision event has a priority
+below SimPy's normal one, so a reply arriving exactly at the deadline is in time.
+
+Speed: link deliveries are plain timeouts with callbacks (no generator per request), the
+servers' computations of a tick run as one batched numba call at ``t_send`` (all replies of a
+tick share the agent's broadcast state and the send time), and random draws come from
+per-stream blocks.
 """
 
 from __future__ import annotations
@@ -21,6 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba as nb
 import numpy as np
 import simpy
 from simpy.events import Event
@@ -30,15 +40,15 @@ from emcsim.control.mpc import (
     REASON_RUNNING,
     REASON_TIMEOUT,
     EngineArrays,
+    Scratch,
     execute_step,
     make_scratch,
     plan_tick,
 )
-from emcsim.control.sampling import uniform_indices
 from emcsim.network.fleet import Fleet, build_fleet
 from emcsim.sim.result import EpisodeTrace, NetworkCounters
 
-__all__ = ["run_empc", "EmpcOutcome"]
+__all__ = ["run_empc", "EmpcOutcome", "plan_many"]
 
 #: SimPy processes events of equal time by priority; NORMAL is 1. The agent decides last.
 DECISION_PRIORITY = 2
@@ -54,9 +64,24 @@ class _Decision(Event):
         env.schedule(self, DECISION_PRIORITY, delay)
 
 
+@nb.njit(cache=True)
+def plan_many(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray,
+              offsets: np.ndarray, out_j: np.ndarray, out_cost: np.ndarray,
+              out_allc: np.ndarray, sc: Scratch) -> None:
+    """:func:`plan_tick` for several servers' sample sets at one broadcast state.
+
+    ``idx[offsets[s]:offsets[s + 1]]`` are server ``s``'s samples (non-empty).
+    """
+    for s in range(offsets.shape[0] - 1):
+        j, c, allc = plan_tick(a, x, y, theta, idx[offsets[s]:offsets[s + 1]], sc)
+        out_j[s] = j
+        out_cost[s] = c
+        out_allc[s] = allc
+
+
 @dataclass
 class EmpcOutcome:
-    """What the E-MPC agent process returns."""
+    """What one E-MPC agent process leaves behind."""
 
     ticks: int = 0
     reason: int = REASON_TIMEOUT
@@ -71,104 +96,158 @@ class EmpcOutcome:
     step_cost: list[float] = field(default_factory=list)
 
 
-@dataclass
-class _Reply:
-    server: int
-    index: int
-    cost: float
-    all_collide: bool
-    samples: int
-    rtt: float
+class _Tick:
+    """The requests of one agent tick."""
+
+    __slots__ = ("pose", "t0", "deadline", "t_send", "pending", "computed", "inbox", "decided")
+
+    def __init__(self, pose: tuple[float, float, float], t0: float, deadline: float,
+                 t_send: float) -> None:
+        self.pose = pose
+        self.t0 = t0
+        self.deadline = deadline
+        self.t_send = t_send
+        self.pending = 0
+        self.computed: list[tuple[int, float]] = []
+        self.inbox: list[tuple[int, int, float, bool, int, float]] = []
+        self.decided = False
 
 
-def _request(env: simpy.Environment, fleet: Fleet, i: int, a: EngineArrays,
-             pose: tuple[float, float, float], t0: float, deadline: float,
-             inbox: list[_Reply], net: NetworkCounters, sc) -> simpy.events.Generator:
-    """One request to server ``i``: uplink, processor, anytime compute, downlink."""
-    srv = fleet.servers[i]
-    t_send = deadline - fleet.guard
-    up = fleet.uplink(i)
-    if not math.isfinite(up):
-        net.uplink_lost += 1
-        return
-    if t0 + up >= t_send:
-        net.uplink_late += 1
-        return
-    if up > 0:
-        yield env.timeout(up)
-    proc = yield srv.submit(t_send)
-    n = fleet.samples_for(i, proc)
-    if n <= 0:
-        if proc <= 0:
-            net.queue_wait += 1
-        else:
-            net.no_window += 1
-        return
-    idx = uniform_indices(fleet.sample_stream(i).random(n), a.bx.shape[0])
-    j, cost, allc = plan_tick(a, pose[0], pose[1], pose[2], idx, sc)
-    down = fleet.downlink(i)
-    if not math.isfinite(down):
-        net.downlink_lost += 1
-        return
-    if down > 0:
-        yield env.timeout(down)
-    if env.now > deadline:
-        net.downlink_late += 1
-        return
-    inbox.append(_Reply(i, int(j), float(cost), bool(allc), n, env.now - t0))
+class _Agent:
+    """One agent's replan loop and its request callbacks."""
 
+    def __init__(self, env: simpy.Environment, a: EngineArrays, fleet: Fleet,
+                 pose0: np.ndarray, local: np.ndarray, period: float, trace: bool,
+                 sc_agent: Scratch, sc_server: Scratch) -> None:
+        self.env, self.a, self.fleet = env, a, fleet
+        self.pose0, self.local, self.period, self.trace = pose0, local, period, trace
+        self.sc_agent, self.sc_server = sc_agent, sc_server
+        self.out = EmpcOutcome()
+        n = max(fleet.n, 1)
+        cap = fleet.max_samples * n
+        self._idx = np.empty(max(cap, 1), dtype=np.int64)
+        self._offsets = np.zeros(n + 1, dtype=np.int64)
+        self._j = np.empty(n, dtype=np.int64)
+        self._cost = np.empty(n)
+        self._allc = np.empty(n, dtype=np.bool_)
 
-def _agent(env: simpy.Environment, a: EngineArrays, fleet: Fleet, pose0: np.ndarray,
-           local: np.ndarray, period: float, out: EmpcOutcome, trace: bool,
-           sc_agent, sc_server) -> simpy.events.Generator:
-    x, y, th = (float(v) for v in pose0)
-    net = out.net
-    if trace:
-        out.poses.append((x, y, th))
-    for t in range(local.shape[0]):
-        t0 = env.now
-        deadline = t0 + period
-        reach = fleet.reachable(x, y)
-        avail = fleet.available(reach)
-        net.unavailable += len(reach) - len(avail)
-        inbox: list[_Reply] = []
-        for i in avail:
-            fleet.touch(i)
-            env.process(_request(env, fleet, int(i), a, (x, y, th), t0, deadline, inbox, net,
-                                 sc_server))
-        j, cost, blind = plan_tick(a, x, y, th, local[t], sc_agent)
-        out.samples += local.shape[1]
-        yield _Decision(env, period)
-        net.requests += len(avail)
-        net.replies += len(inbox)
-        if inbox:
-            net.ticks_with_reply += 1
-        for r in inbox:  # arrival order; ties keep the earlier candidate
-            out.samples += r.samples
-            net.edge_samples += r.samples
-            net.rtts.append(r.rtt)
-            blind = blind and r.all_collide
-            if r.cost < cost:
-                j, cost = r.index, r.cost
-        nx, ny, nth, c, clear, reason = execute_step(a, x, y, th, j, blind, a.speed, sc_agent)
-        out.path_length += math.hypot(nx - x, ny - y)
-        x, y, th = nx, ny, nth
-        out.cost_to_go += c
-        out.blind_ticks += int(blind)
-        out.min_clearance = min(out.min_clearance, clear)
-        out.ticks = t + 1
-        if trace:
+    # -- request path (callbacks, no generators) ---------------------------
+    def _arrive(self, tick: _Tick, i: int) -> None:
+        ev = self.fleet.submit(i, tick.t_send)
+        ev.callbacks.append(lambda e: self._computed(tick, i, e.value))
+
+    def _computed(self, tick: _Tick, i: int, proc: float) -> None:
+        tick.computed.append((i, proc))
+        if len(tick.computed) == tick.pending:
+            self._send(tick)
+
+    def _send(self, tick: _Tick) -> None:
+        fleet, net = self.fleet, self.out.net
+        servers, counts = [], []
+        pos = 0
+        offs = self._offsets
+        for i, proc in tick.computed:
+            n = fleet.samples_for(i, proc)
+            if n <= 0:
+                if proc <= 0:
+                    net.queue_wait += 1
+                else:
+                    net.no_window += 1
+                continue
+            self._idx[pos:pos + n] = fleet.server_samples(i, n)
+            servers.append(i)
+            counts.append(n)
+            pos += n
+            offs[len(servers)] = pos
+        if not servers:
+            return
+        x, y, th = tick.pose
+        plan_many(self.a, x, y, th, self._idx, offs[: len(servers) + 1], self._j, self._cost,
+                  self._allc, self.sc_server)
+        for s, i in enumerate(servers):
+            reply = (i, int(self._j[s]), float(self._cost[s]), bool(self._allc[s]), counts[s])
+            down = fleet.downlink(i)
+            if not math.isfinite(down):
+                net.downlink_lost += 1
+            elif down == 0.0:
+                self._deliver(tick, reply)
+            else:
+                ev = self.env.timeout(down)
+                ev.callbacks.append(lambda e, r=reply: self._deliver(tick, r))
+
+    def _deliver(self, tick: _Tick, reply: tuple[int, int, float, bool, int]) -> None:
+        if tick.decided or self.env.now > tick.deadline:
+            self.out.net.downlink_late += 1  # discarded: it cannot change the action
+            return
+        tick.inbox.append((*reply, self.env.now - tick.t0))
+
+    # -- the replan loop -----------------------------------------------------
+    def run(self, start_delay: float) -> simpy.events.Generator:
+        env, a, fleet, out = self.env, self.a, self.fleet, self.out
+        net = out.net
+        if start_delay > 0:
+            yield env.timeout(start_delay)
+        x, y, th = (float(v) for v in self.pose0)
+        if self.trace:
             out.poses.append((x, y, th))
-            out.chosen.append(int(j))
-            out.step_cost.append(float(c))
-        if reason != REASON_RUNNING:
-            out.reason = reason
-            break
+        c_local = self.local.shape[1]
+        for t in range(self.local.shape[0]):
+            t0 = env.now
+            deadline = t0 + self.period
+            tick = _Tick((x, y, th), t0, deadline, deadline - fleet.guard)
+            reach = fleet.reachable(x, y)
+            avail = fleet.available(reach)
+            net.unavailable += len(reach) - len(avail)
+            for i in avail:
+                i = int(i)
+                net.requests += 1
+                up = fleet.uplink(i)
+                if not math.isfinite(up):
+                    net.uplink_lost += 1
+                elif t0 + up >= tick.t_send:
+                    net.uplink_late += 1
+                else:
+                    tick.pending += 1
+                    if up == 0.0:
+                        self._arrive(tick, i)
+                    else:
+                        ev = env.timeout(up)
+                        ev.callbacks.append(lambda e, i=i, tk=tick: self._arrive(tk, i))
+            j, cost, blind = plan_tick(a, x, y, th, self.local[t], self.sc_agent)
+            out.samples += c_local
+            yield _Decision(env, self.period)
+            tick.decided = True
+            if tick.inbox:
+                net.ticks_with_reply += 1
+            for _i, rj, rcost, rallc, n, rtt in tick.inbox:  # arrival order; ties keep earlier
+                net.replies += 1
+                out.samples += n
+                net.edge_samples += n
+                net.rtts.append(rtt)
+                blind = blind and rallc
+                if rcost < cost:
+                    j, cost = rj, rcost
+            nx, ny, nth, c, clear, reason = execute_step(a, x, y, th, j, blind, a.speed,
+                                                         self.sc_agent)
+            out.path_length += math.hypot(nx - x, ny - y)
+            x, y, th = nx, ny, nth
+            out.cost_to_go += c
+            out.blind_ticks += int(blind)
+            out.min_clearance = min(out.min_clearance, clear)
+            out.ticks = t + 1
+            if self.trace:
+                out.poses.append((x, y, th))
+                out.chosen.append(int(j))
+                out.step_cost.append(float(c))
+            if reason != REASON_RUNNING:
+                out.reason = reason
+                break
 
 
-def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int, local: np.ndarray,
-             trace: bool = False) -> tuple[EmpcOutcome, EpisodeTrace | None]:
-    """Run one E-MPC episode of a single agent.
+def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
+             local: list[np.ndarray], trace: bool = False
+             ) -> tuple[list[EmpcOutcome], EpisodeTrace | None]:
+    """Run one E-MPC episode with ``len(local)`` agents sharing the servers.
 
     Parameters
     ----------
@@ -176,21 +255,32 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int, local: np.nd
     a : EngineArrays
     world : World
     seed : int
-    local : ndarray, shape (T_max, c)
-        The agent's local samples (the same as standard MPC's under the same seed).
+    local : list of ndarray, each shape (T_max, c)
+        Each agent's local samples (agent 0's equal standard MPC's under the same seed).
     trace : bool
+        Keep agent 0's per-tick trace.
+
+    Returns
+    -------
+    outcomes : list of EmpcOutcome
+        One per agent, agent 0 first.
+    trace : EpisodeTrace or None
     """
     env = simpy.Environment()
     fleet = build_fleet(env, scenario, world, seed)
-    out = EmpcOutcome()
     h = world.library.H
-    sc_agent = make_scratch(h, scenario.mpc.c)
-    sc_server = make_scratch(h, fleet.max_samples)
-    agent = env.process(_agent(env, a, fleet, world.start_pose, local,
-                               scenario.mpc.replan_period_s, out, trace, sc_agent, sc_server))
-    env.run(until=agent)  # background streams never end by themselves
+    agents = []
+    procs = []
+    for k, samples in enumerate(local):
+        ag = _Agent(env, a, fleet, world.start_pose, samples, scenario.mpc.replan_period_s,
+                    trace and k == 0, make_scratch(h, scenario.mpc.c),
+                    make_scratch(h, fleet.max_samples))
+        agents.append(ag)
+        procs.append(env.process(ag.run(k * scenario.network.agent_stagger_s)))
+    env.run(until=simpy.AllOf(env, procs))  # background streams never end by themselves
     tr = None
     if trace:
-        tr = EpisodeTrace(np.array(out.poses), np.array(out.chosen, dtype=np.int64),
-                          np.array(out.step_cost))
-    return out, tr
+        o = agents[0].out
+        tr = EpisodeTrace(np.array(o.poses), np.array(o.chosen, dtype=np.int64),
+                          np.array(o.step_cost))
+    return [ag.out for ag in agents], tr

@@ -106,7 +106,10 @@ def _run_empc(scenario: Scenario, world: World, arrays: EngineArrays, seed: int,
               idx: np.ndarray, trace: bool) -> EpisodeResult:
     from emcsim.sim.empc import run_empc
 
-    out, tr = run_empc(scenario, arrays, world, seed, idx, trace)
+    local = [idx] + [local_samples(scenario, seed, world.library.K, agent=k)
+                     for k in range(1, scenario.network.agents)]
+    outs, tr = run_empc(scenario, arrays, world, seed, local, trace)
+    out = outs[0]  # the tagged agent; the others load the servers
     return EpisodeResult(
         scenario_hash=scenario.content_hash, map_id=scenario.world.map_id, seed=seed,
         controller="empc", valid=out.reason == 0, reason=REASONS[out.reason],
