@@ -34,16 +34,26 @@ def _scenario(args: argparse.Namespace) -> Scenario:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from emcsim.experiments.paired import paired_json, paired_table, run_paired
     from emcsim.experiments.report import run_report
 
     sc = _scenario(args)
-    if args.episodes < 1:
-        raise ConfigError(f"--episodes: {args.episodes} is out of range; allowed: >= 1")
+    episodes = args.episodes
+    if episodes is None:
+        episodes = sc.sweep.replications if sc.sweep is not None else 1
+    if episodes < 1:
+        raise ConfigError(f"--episodes: {episodes} is out of range; allowed: >= 1")
     seed = sc.seed if args.seed is None else args.seed
     if seed < 0:
         raise ConfigError(f"--seed: {seed} is negative; allowed: >= 0")
-    report = run_report(sc, seed, args.episodes)
-    print(json.dumps(report.as_json(), indent=2) if args.json else report.table())
+    controller = args.controller or ("both" if sc.network.n_servers > 0 or sc.sweep else "mpc")
+    if controller != "both" and sc.sweep is None:
+        report = run_report(sc, seed, episodes, controller)
+        print(json.dumps(report.as_json(), indent=2) if args.json else report.table())
+        return 0
+    ctrls = ("mpc", "empc") if controller == "both" else (controller,)
+    cells = run_paired(sc, range(seed, seed + episodes), ctrls)
+    print(json.dumps(paired_json(sc, cells), indent=2) if args.json else paired_table(cells))
     return 0
 
 
@@ -80,7 +90,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    from emcsim.experiments.study import run_study, study_figure, study_table
+    from emcsim.experiments.paired import paired_table
+    from emcsim.experiments.study import run_study, study_figure
     from emcsim.plots.mapview import save_figure
 
     if args.episodes < 2:
@@ -89,10 +100,11 @@ def _cmd_study(args: argparse.Namespace) -> int:
     if any(c < 0 for c in caps):
         raise ConfigError(f"--capacities: {args.capacities!r} has a negative value; "
                           "allowed: non-negative integers")
-    base = Scenario(name="study").with_overrides({"world.map_id": args.map})
-    rows = run_study(base, caps, range(args.seed, args.seed + args.episodes))
-    print(study_table(rows))
-    save_figure(study_figure(rows), args.output)
+    if args.map < 0:
+        raise ConfigError(f"--map: {args.map} is negative; allowed: >= 0")
+    cells = run_study(args.map, caps, range(args.seed, args.seed + args.episodes))
+    print(paired_table(cells))
+    save_figure(study_figure(cells), args.output)
     print(f"wrote {args.output}")
     return 0
 
@@ -106,7 +118,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", type=Path)
     r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     r.add_argument("--seed", type=int, default=None, help="first replication seed")
-    r.add_argument("--episodes", type=int, default=1)
+    r.add_argument("--episodes", type=int, default=None,
+                   help="replications per cell (default: the sweep's, else 1)")
+    r.add_argument("--controller", choices=("mpc", "empc", "both"), default=None,
+                   help="default: both when the scenario has servers or a sweep")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=_cmd_run)
 

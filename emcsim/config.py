@@ -29,6 +29,7 @@ __all__ = [
     "MpcConfig",
     "NetworkConfig",
     "ReferenceConfig",
+    "SweepConfig",
     "Scenario",
     "VehicleConfig",
     "WorldConfig",
@@ -309,6 +310,87 @@ _SECTIONS: dict[str, type[_Section]] = {
 
 
 @dataclass(frozen=True, kw_only=True)
+class SweepConfig:
+    """A grid of cells over a base scenario (the ``[sweep]`` table).
+
+    ``axes`` maps an axis key to its values. A key is a dotted scenario field
+    (``"network.n_servers"``) or several joined by commas
+    (``"network.load_lambda,network.load_mu"``), whose values are then lists with
+    one entry per field (set together). Axes combine as a ``product`` or are
+    ``zip``-ped (equal lengths). ``replications`` episodes run per cell and
+    controller, on common seeds.
+    """
+
+    axes: tuple[tuple[str, tuple[Any, ...]], ...] = ()
+    mode: str = "product"
+    replications: int = 20
+    controllers: tuple[str, ...] = ("mpc", "empc")
+
+    def __post_init__(self) -> None:
+        meta = {"lo": None, "hi": None, "choices": ("product", "zip"), "length": None}
+        _check_scalar("sweep.mode", self.mode, str, meta)
+        _check_scalar("sweep.replications", self.replications, int,
+                      {"lo": 1, "hi": 10**7, "choices": None, "length": None})
+        if not self.controllers or any(c not in ("mpc", "empc") for c in self.controllers):
+            raise ConfigError(f"sweep.controllers: {list(self.controllers)!r} is not allowed; "
+                              "allowed: a non-empty list of 'mpc', 'empc'")
+        lengths = set()
+        for key, values in self.axes:
+            if len(values) == 0:
+                raise ConfigError(f"sweep.axes.{key}: [] is empty; allowed: at least one value")
+            n_fields = len(key.split(","))
+            if n_fields > 1:
+                for k, v in enumerate(values):
+                    if not isinstance(v, list | tuple) or len(v) != n_fields:
+                        raise ConfigError(f"sweep.axes.{key}[{k}]: {v!r} is not allowed; "
+                                          f"allowed: a list of {n_fields} values")
+            lengths.add(len(values))
+        if self.mode == "zip" and len(lengths) > 1:
+            raise ConfigError(f"sweep.axes: lengths {sorted(lengths)} differ; allowed: equal "
+                              "lengths with mode = 'zip'")
+
+    def overrides(self) -> list[dict[str, Any]]:
+        """The dotted-key overrides of every cell, in grid order."""
+        import itertools
+
+        per_axis = []
+        for key, values in self.axes:
+            fields = [k.strip() for k in key.split(",")]
+            per_axis.append([dict(zip(fields, v if len(fields) > 1 else [v], strict=True))
+                             for v in values])
+        combos = (itertools.product(*per_axis) if self.mode == "product"
+                  else zip(*per_axis, strict=True))
+        return [{k: v for part in combo for k, v in part.items()} for combo in combos]
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SweepConfig:
+        """Build from the ``[sweep]`` TOML table."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"sweep: {data!r} is not a table")
+        allowed = {"axes", "mode", "replications", "controllers"}
+        for key in data:
+            if key not in allowed:
+                raise ConfigError(f"sweep.{key}: unknown key; allowed keys: "
+                                  + ", ".join(sorted(allowed)))
+        axes = data.get("axes", {})
+        if not isinstance(axes, dict):
+            raise ConfigError(f"sweep.axes: {axes!r} is not a table")
+        for key, values in axes.items():
+            if not isinstance(values, list):
+                raise ConfigError(f"sweep.axes.{key}: {values!r} is not a list of values")
+        return cls(axes=tuple((k, tuple(v)) for k, v in axes.items()),
+                   mode=data.get("mode", "product"),
+                   replications=data.get("replications", 20),
+                   controllers=tuple(data.get("controllers", ("mpc", "empc"))))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``[sweep]`` table."""
+        return {"mode": self.mode, "replications": self.replications,
+                "controllers": list(self.controllers),
+                "axes": {k: list(v) for k, v in self.axes}}
+
+
+@dataclass(frozen=True, kw_only=True)
 class Scenario:
     """A complete, validated, immutable study description.
 
@@ -327,6 +409,7 @@ class Scenario:
     cost: CostConfig = field(default_factory=CostConfig)
     mpc: MpcConfig = field(default_factory=MpcConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
+    sweep: SweepConfig | None = None
 
     def __post_init__(self) -> None:
         _check_scalar("name", self.name, str, spec("").metadata)  # type: ignore[attr-defined]
@@ -340,12 +423,31 @@ class Scenario:
             raise ConfigError(f"library.steer_range: {self.library.steer_range} exceeds "
                               f"vehicle.max_steer = {self.vehicle.max_steer}; allowed: "
                               "a value <= max_steer")
+        if self.sweep is not None:
+            for key, values in self.sweep.axes:
+                fields = [k.strip() for k in key.split(",")]
+                for k, v in enumerate(values):
+                    vals = v if len(fields) > 1 else [v]
+                    try:
+                        self.cell(dict(zip(fields, vals, strict=True)))
+                    except ConfigError as exc:
+                        raise ConfigError(f"sweep.axes.{key}[{k}]: {exc}") from None
+
+    def cell(self, overrides: dict[str, Any]) -> Scenario:
+        """The cell scenario: overrides applied, without the sweep."""
+        return dataclasses.replace(self, sweep=None).with_overrides(overrides)
+
+    def cells(self) -> list[tuple[dict[str, Any], Scenario]]:
+        """Every cell of the sweep (just the base when there is none)."""
+        if self.sweep is None:
+            return [({}, self)]
+        return [(o, self.cell(o)) for o in self.sweep.overrides()]
 
     # -- dict / TOML edge -------------------------------------------------
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Scenario:
         """Build a scenario from a parsed TOML document."""
-        top = {"name", "version", "seed", *_SECTIONS}
+        top = {"name", "version", "seed", "sweep", *_SECTIONS}
         for key in data:
             if key not in top:
                 raise ConfigError(f"{key}: unknown key; allowed keys: " + ", ".join(sorted(top)))
@@ -353,6 +455,8 @@ class Scenario:
         for key, sec in _SECTIONS.items():
             if key in data:
                 kwargs[key] = sec.from_dict(data[key])
+        if "sweep" in data:
+            kwargs["sweep"] = SweepConfig.from_dict(data["sweep"])
         return cls(**kwargs)
 
     def to_dict(self) -> dict[str, Any]:
@@ -360,6 +464,8 @@ class Scenario:
         out: dict[str, Any] = {"name": self.name, "version": self.version, "seed": self.seed}
         for key in _SECTIONS:
             out[key] = getattr(self, key).to_dict()
+        if self.sweep is not None:
+            out["sweep"] = self.sweep.to_dict()
         return out
 
     def to_toml(self) -> str:
@@ -416,9 +522,14 @@ def _toml_value(v: Any) -> str:
     raise TypeError(f"cannot write {v!r} as TOML")
 
 
+def _toml_key(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
+
+
 def dict_to_toml(d: dict[str, Any], prefix: str = "") -> str:
     """Write a nested dict of scalars, lists and tables as TOML."""
-    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if not isinstance(v, dict)]
+    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in d.items()
+             if not isinstance(v, dict)]
     for k, v in d.items():
         if isinstance(v, dict):
             name = f"{prefix}{k}"

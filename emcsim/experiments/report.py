@@ -53,9 +53,9 @@ class Report:
         return "\n".join(rows)
 
 
-def run_report(scenario: Scenario, seed: int, episodes: int) -> Report:
-    """Run ``episodes`` standard-MPC episodes with seeds ``seed, seed+1, ...``."""
-    res = [run_episode(scenario, s) for s in range(seed, seed + episodes)]
+def run_report(scenario: Scenario, seed: int, episodes: int, controller: str = "mpc") -> Report:
+    """Run ``episodes`` episodes of one controller with seeds ``seed, seed+1, ...``."""
+    res = [run_episode(scenario, s, controller=controller) for s in range(seed, seed + episodes)]
     return Report(scenario, res)
 
 

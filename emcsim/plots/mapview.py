@@ -1,5 +1,9 @@
 """Top view of a map: obstacles, start, destination, reference and trajectories.
 
+Optionally also the edge fleet (paper Fig. 2): server positions with their
+capacities, coverage circles, Voronoi regions and per-server reply counts, and
+the high-cost regions (icy roads, mud) of paper Fig. 4c-d.
+
 Figures are built with :class:`matplotlib.figure.Figure` and the Agg canvas
 directly, so that no global pyplot state and no backend switch is involved;
 the module can be used from worker processes and tests alike.
@@ -12,18 +16,91 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import shapely
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PatchCollection
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle, Rectangle
+from matplotlib.patches import Circle, PathPatch, Rectangle
+from matplotlib.path import Path as MplPath
 
 from emcsim.world.maps import Map
 from emcsim.world.reference import ReferencePath
 
-__all__ = ["plot_map", "save_figure"]
+__all__ = ["plot_map", "save_figure", "shapely_path", "HIGH_COST_STYLES", "GIDS"]
 
 GOAL_TOLERANCE = 0.03
+
+#: Fill colour and label of each high-cost region kind (paper V-B: icy roads, mud areas).
+HIGH_COST_STYLES: dict[str, tuple[str, str]] = {
+    "icy": ("#8ecae6", "icy road"),
+    "mud": ("#8c510a", "mud area"),
+}
+
+#: ``gid`` of the artists :func:`plot_map` adds for each option, to find them again:
+#: one ``PathCollection`` (``servers``, one offset per server), one ``Annotation``
+#: per server (``capacity``), one ``Circle`` per server (``coverage``), one
+#: ``PathPatch`` per region (``region``), one ``PathPatch`` per high-cost region
+#: (``high_cost:<kind>``) and the colorbar axes of the reply counts (``replies``).
+GIDS = {
+    "servers": "servers",
+    "capacity": "capacity",
+    "coverage": "coverage",
+    "region": "region",
+    "high_cost": "high_cost",
+    "replies": "replies",
+}
+
+
+def shapely_path(geom: shapely.Geometry) -> MplPath:
+    """A matplotlib path of a polygonal shapely geometry (holes included).
+
+    Parameters
+    ----------
+    geom : shapely.Polygon or shapely.MultiPolygon or shapely.GeometryCollection
+        Only its polygonal parts are used.
+
+    Returns
+    -------
+    matplotlib.path.Path
+        One closed sub-path per ring; filled with the even-odd/non-zero rule a
+        hole stays empty because its ring runs opposite to the exterior's.
+
+    Raises
+    ------
+    TypeError
+        If ``geom`` has no polygonal part.
+    """
+    polys = [g for g in shapely.get_parts(geom) if isinstance(g, shapely.Polygon)
+             and not g.is_empty]
+    if not polys:
+        raise TypeError(f"geom: {geom.geom_type} has no polygon; allowed: a (multi)polygon")
+    verts: list[np.ndarray] = []
+    codes: list[np.ndarray] = []
+    for poly in polys:
+        poly = shapely.orient_polygons(poly) if hasattr(shapely, "orient_polygons") \
+            else shapely.geometry.polygon.orient(poly)
+        for ring in (poly.exterior, *poly.interiors):
+            xy = np.asarray(ring.coords, dtype=np.float64)[:, :2]
+            c = np.full(len(xy), MplPath.LINETO, dtype=MplPath.code_type)
+            c[0] = MplPath.MOVETO
+            c[-1] = MplPath.CLOSEPOLY
+            verts.append(xy)
+            codes.append(c)
+    return MplPath(np.concatenate(verts), np.concatenate(codes))
+
+
+def _per_server(name: str, values: np.ndarray | None, n: int | None) -> np.ndarray | None:
+    if values is None:
+        return None
+    v = np.asarray(values, dtype=np.float64)
+    if n is None:
+        raise ValueError(f"{name}: given without servers; allowed: only together with servers")
+    if v.shape != (n,):
+        raise ValueError(f"{name}: shape {v.shape} is not ({n},), one value per server")
+    if not np.isfinite(v).all() or (v < 0).any():
+        raise ValueError(f"{name}: {v!r} has a negative or non-finite value; allowed: >= 0")
+    return v
 
 
 def _new_axes(figsize: tuple[float, float] = (6.0, 6.0)) -> Axes:
@@ -41,6 +118,12 @@ def plot_map(
     ax: Axes | None = None,
     title: str | None = None,
     goal_tolerance: float = GOAL_TOLERANCE,
+    servers: np.ndarray | None = None,
+    capacities: np.ndarray | None = None,
+    coverage_range: float | None = None,
+    regions: list[shapely.Polygon] | None = None,
+    replies: np.ndarray | None = None,
+    regions_high_cost: list[tuple[str, shapely.Polygon]] | None = None,
 ) -> Figure:
     """Draw a map with its reference path and trajectories.
 
@@ -61,6 +144,26 @@ def plot_map(
         Axes title; defaults to ``"map <id>"``.
     goal_tolerance : float
         Radius of the arrival circle around the destination, map units.
+    servers : ndarray, shape (N, 2), optional
+        Edge-server positions, drawn as triangles (one scatter, ``gid="servers"``).
+    capacities : ndarray, shape (N,), optional
+        Capacity ``c_i`` of each server, written next to its triangle as
+        ``c=<value>`` (``gid="capacity"``). Needs ``servers``.
+    coverage_range : float, optional
+        Server reach (map units), one dashed circle per server
+        (``gid="coverage"``); ``None`` (whole-map coverage) draws none. Needs
+        ``servers``.
+    regions : list of shapely.Polygon, optional
+        Voronoi cells (e.g. :func:`emcsim.network.placement.voronoi_regions`),
+        thin grey outlines (``gid="region"``); one per server when ``servers``
+        is given.
+    replies : ndarray, shape (N,), optional
+        In-time replies of each server; the server triangles are then sized
+        and coloured by it (viridis, from 0) with a colorbar. Needs ``servers``.
+    regions_high_cost : list of (str, shapely.Polygon), optional
+        High-cost regions as ``(kind, polygon)``, ``kind`` in
+        :data:`HIGH_COST_STYLES` (``"icy"`` light blue, ``"mud"`` brown),
+        filled translucent (``gid="high_cost:<kind>"``).
 
     Returns
     -------
@@ -70,13 +173,51 @@ def plot_map(
     Raises
     ------
     ValueError
-        If a trajectory or the candidates do not have the shapes above.
+        If a trajectory, the candidates or a server option do not have the
+        shapes above, a per-server option comes without ``servers``, the
+        coverage range is not positive, or a high-cost kind is unknown.
     """
     if ax is None:
         ax = _new_axes()
     fig = ax.figure
     while not isinstance(fig, Figure):  # a SubFigure: its root figure
         fig = fig.figure
+
+    pos = None
+    if servers is not None:
+        pos = np.asarray(servers, dtype=np.float64)
+        if pos.ndim != 2 or pos.shape[1] != 2 or not np.isfinite(pos).all():
+            raise ValueError(f"servers: shape {pos.shape} is not (N, 2) of finite values")
+    n = None if pos is None else len(pos)
+    caps = _per_server("capacities", capacities, n)
+    reps = _per_server("replies", replies, n)
+    if coverage_range is not None:
+        if not np.isfinite(coverage_range) or coverage_range <= 0:
+            raise ValueError(f"coverage_range: {coverage_range!r} is not a positive number; "
+                             "allowed: > 0, or None for whole-map coverage")
+        if pos is None:
+            raise ValueError("coverage_range: given without servers; allowed: only together "
+                             "with servers")
+    if regions is not None and n is not None and len(regions) != n:
+        raise ValueError(f"regions: {len(regions)} regions for {n} servers; allowed: one each")
+    for kind, _poly in regions_high_cost or []:
+        if kind not in HIGH_COST_STYLES:
+            raise ValueError(f"regions_high_cost: kind {kind!r} is unknown; allowed: "
+                             + ", ".join(repr(k) for k in HIGH_COST_STYLES))
+
+    labelled: set[str] = set()
+    for kind, poly in regions_high_cost or []:
+        colour, label = HIGH_COST_STYLES[kind]
+        ax.add_patch(PathPatch(shapely_path(poly), facecolor=colour, edgecolor=colour,
+                               alpha=0.4, linewidth=0.8, zorder=0.5,
+                               gid=f"{GIDS['high_cost']}:{kind}",
+                               label=None if kind in labelled else label))
+        labelled.add(kind)
+
+    for k, cell in enumerate(regions or []):
+        ax.add_patch(PathPatch(shapely_path(cell), fill=False, edgecolor="0.45",
+                               linewidth=0.6, zorder=0.8, gid=GIDS["region"],
+                               label="Voronoi regions" if k == 0 else None))
 
     if len(m.obstacles):
         boxes = [Rectangle((b[0], b[1]), b[2] - b[0], b[3] - b[1]) for b in m.obstacles]
@@ -109,6 +250,33 @@ def plot_map(
             label="start", zorder=6)
     ax.plot(*m.goal, marker="*", color="red", markersize=13, linestyle="none",
             label="destination", zorder=6)
+
+    if pos is not None:
+        if coverage_range is not None:
+            for k, p in enumerate(pos):
+                ax.add_patch(Circle(tuple(p), coverage_range, fill=False,
+                                    edgecolor="tab:purple", linestyle="--", linewidth=0.6,
+                                    alpha=0.6, zorder=2.5, gid=GIDS["coverage"],
+                                    label=f"coverage r = {coverage_range:g}" if k == 0
+                                    else None))
+        label = f"edge servers ({len(pos)})"
+        if reps is None:
+            ax.scatter(pos[:, 0], pos[:, 1], marker="^", s=60, c="tab:purple",
+                       edgecolors="black", linewidths=0.5, zorder=7, gid=GIDS["servers"],
+                       label=label)
+        else:
+            top = max(float(reps.max(initial=0.0)), 1.0)
+            sc = ax.scatter(pos[:, 0], pos[:, 1], marker="^", s=30.0 + 170.0 * reps / top,
+                            c=reps, cmap="viridis", vmin=0.0, vmax=top, edgecolors="black",
+                            linewidths=0.5, zorder=7, gid=GIDS["servers"], label=label)
+            cbar = ax.figure.colorbar(sc, ax=ax, shrink=0.8, pad=0.02)
+            cbar.set_label("in-time replies per server")
+            cbar.ax.set_gid(GIDS["replies"])
+        if caps is not None:
+            for p, c in zip(pos, caps, strict=True):
+                ax.annotate(f"c={c:g}", xy=(p[0], p[1]), xytext=(4, 4),
+                            textcoords="offset points", fontsize=6, color="indigo",
+                            zorder=8, gid=GIDS["capacity"])
 
     ax.set_xlim(0.0, 1.0)
     ax.set_ylim(0.0, 1.0)
