@@ -58,14 +58,57 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_map(args: argparse.Namespace) -> int:
+    from emcsim.plots.animate import fleet_layout
     from emcsim.plots.mapview import plot_map, save_figure
-    from emcsim.world.world import make_world
+    from emcsim.world.regions import scenario_regions
+    from emcsim.world.world import world_for
 
     if args.map_id < 0:
         raise ConfigError(f"MAP_ID: {args.map_id} is negative; allowed: >= 0")
-    w = make_world(args.map_id)
-    save_figure(plot_map(w.map, w.reference, title=f"map {args.map_id}"), args.output)
+    base = load_scenario(args.scenario) if args.scenario else Scenario()
+    sc = base.with_overrides({"world.map_id": args.map_id, **_overrides(args.set)})
+    w = world_for(sc)
+    kw: dict = {}
+    trajectories = {}
+    if args.scenario:
+        lay = fleet_layout(sc, w, args.seed)
+        if len(lay["positions"]):
+            kw.update(servers=lay["positions"], capacities=lay["capacities"],
+                      coverage_range=lay["coverage_range"], regions=lay["regions"])
+        kw["regions_high_cost"] = scenario_regions(sc.sensing, w.reference) or None
+        from emcsim.sim.episode import run_episode
+
+        for ctrl in ("mpc", "empc") if sc.network.n_servers else ("mpc",):
+            r = run_episode(sc, args.seed, controller=ctrl, trace=True)
+            trajectories[f"{ctrl.upper()} ({r.reason}, cost {r.cost_to_go:.0f})"] = \
+                r.trace.poses[:, :2]
+    fig = plot_map(w.map, w.reference, trajectories=trajectories or None,
+                   title=f"map {args.map_id}", **kw)
+    save_figure(fig, args.output)
     print(f"wrote {args.output}")
+    return 0
+
+
+def _cmd_animate(args: argparse.Namespace) -> int:
+    from emcsim.plots.animate import animate_episode, fleet_layout, save_animation
+    from emcsim.sim.episode import run_episode
+    from emcsim.world.world import world_for
+
+    sc = _scenario(args)
+    if args.seed < 0:
+        raise ConfigError(f"--seed: {args.seed} is negative; allowed: >= 0")
+    if args.every < 1:
+        raise ConfigError(f"--every: {args.every} is out of range; allowed: >= 1")
+    w = world_for(sc)
+    r = run_episode(sc, args.seed, controller=args.controller, trace=True)
+    lay = fleet_layout(sc, w, args.seed)
+    anim = animate_episode(w, r.trace, servers=lay["positions"] if len(lay["positions"]) else None,
+                           coverage_range=lay["coverage_range"], reach_fn=lay["reach_fn"],
+                           capacities=lay["capacities"] if len(lay["positions"]) else None,
+                           every=args.every, period_s=lay["period_s"])
+    save_animation(anim, args.output)
+    print(f"wrote {args.output} ({r.controller}: {r.reason}, {r.ticks} ticks, "
+          f"cost-to-go {r.cost_to_go:.1f})")
     return 0
 
 
@@ -128,7 +171,21 @@ def build_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("map", help="draw a map with its reference path")
     m.add_argument("map_id", type=int)
     m.add_argument("-o", "--output", type=Path, default=Path("map.png"))
+    m.add_argument("--scenario", type=Path, default=None,
+                   help="draw this scenario's servers, coverage, Voronoi regions, high-cost "
+                        "regions and the MPC / E-MPC trajectories of --seed")
+    m.add_argument("--seed", type=int, default=0)
+    m.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     m.set_defaults(func=_cmd_map)
+
+    an = sub.add_parser("animate", help="render an episode as a GIF")
+    an.add_argument("scenario", type=Path)
+    an.add_argument("--seed", type=int, default=0)
+    an.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    an.add_argument("--controller", choices=("mpc", "empc"), default="empc")
+    an.add_argument("--every", type=int, default=5, help="ticks per frame")
+    an.add_argument("-o", "--output", type=Path, default=Path("episode.gif"))
+    an.set_defaults(func=_cmd_animate)
 
     lb = sub.add_parser("library", help="draw the motion-primitive library (Fig. 3)")
     lb.add_argument("-o", "--output", type=Path, default=Path("lib.png"))

@@ -29,6 +29,7 @@ __all__ = [
     "MpcConfig",
     "NetworkConfig",
     "ReferenceConfig",
+    "SensingConfig",
     "SweepConfig",
     "Scenario",
     "VehicleConfig",
@@ -298,6 +299,32 @@ class NetworkConfig(_Section):
             raise ConfigError("network.capacities: [] is empty; allowed: at least one value")
 
 
+@dataclass(frozen=True, kw_only=True)
+class SensingConfig(_Section):
+    """Localized sensing: icy roads and mud (paper II-B2, IV-C, V-B3).
+
+    With ``kind`` other than ``"none"`` the agent assumes the whole map is a region of that
+    kind (pessimistic); edge servers know the true regions inside their coverage.
+    """
+
+    _section: typing.ClassVar[str] = "sensing"
+    kind: str = spec("none", choices=("none", "icy", "mud"), doc="high-cost region kind")
+    icy_speed_factor: float = spec(1.2, lo=0.05, hi=10.0, doc="speed inside icy regions / v")
+    mud_speed_factor: float = spec(0.5, lo=0.05, hi=10.0, doc="speed inside mud / v")
+    icy_penalty: float = spec(0.25, lo=0.0, hi=1e6, doc="extra-penalty feature per step, icy")
+    mud_penalty: float = spec(0.25, lo=0.0, hi=1e6, doc="extra-penalty feature per step, mud")
+    region_size: float = spec(0.12, lo=0.0, hi=1.0, doc="side of the default regions")
+    fractions: tuple[float, ...] = spec((1 / 3, 2 / 3), lo=0.0, hi=1.0,
+                                        doc="arc fractions of the default regions' centres")
+    boxes: tuple[float, ...] = spec((), lo=0.0, hi=1.0,
+                                    doc="custom regions, flat [xmin, ymin, xmax, ymax, ...]")
+
+    def _check(self) -> None:
+        if len(self.boxes) % 4:
+            raise ConfigError(f"sensing.boxes: {list(self.boxes)!r} has {len(self.boxes)} "
+                              "values; allowed: a multiple of 4 (xmin, ymin, xmax, ymax)")
+
+
 _SECTIONS: dict[str, type[_Section]] = {
     "world": WorldConfig,
     "reference": ReferenceConfig,
@@ -306,6 +333,7 @@ _SECTIONS: dict[str, type[_Section]] = {
     "cost": CostConfig,
     "mpc": MpcConfig,
     "network": NetworkConfig,
+    "sensing": SensingConfig,
 }
 
 
@@ -409,6 +437,7 @@ class Scenario:
     cost: CostConfig = field(default_factory=CostConfig)
     mpc: MpcConfig = field(default_factory=MpcConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
     sweep: SweepConfig | None = None
 
     def __post_init__(self) -> None:

@@ -15,8 +15,11 @@ i   feature                     predicted primitive (mean over its H poses)
 3   obstacle clearance          mean of max(0, 1 - sdf / d_safe)
 4   collision probability       fraction of poses with sdf < r_check (car
                                 radius + half the pose spacing + one cell)
-5   extra penalty               1 on a blind-spot tick (every candidate
-                                collides); high-cost regions add here later
+5   extra penalty               mean region penalty of the poses (the agent
+                                assumes its kind everywhere; a server uses
+                                the regions it knows); the per-step cost adds
+                                1 on a blind-spot tick (every candidate
+                                collides)
 ==  ==========================  =============================================
 
 The true per-step cost of an executed action (the cost-to-go is its sum) uses
@@ -35,6 +38,7 @@ import numba as nb
 import numpy as np
 
 from emcsim.control.frechet import frechet_sq
+from emcsim.control.vehicle import step
 
 N_FEATURES = 6
 
@@ -114,7 +118,7 @@ def clear_sight(sdf: np.ndarray, res: int, x: float, y: float, gx: float, gy: fl
 def evaluate_primitives(x: float, y: float, theta: float, idx: np.ndarray, bx: np.ndarray,
                         by: np.ndarray, steer: np.ndarray, seg: np.ndarray, gx: float,
                         gy: float, w: np.ndarray, sdf: np.ndarray, res: int, d_safe: float,
-                        r_check: float, goal_tol: float, costs: np.ndarray,
+                        r_check: float, goal_tol: float, extra: float, costs: np.ndarray,
                         collides: np.ndarray, traj: np.ndarray, row: np.ndarray) -> None:
     """Predicted cost of each sampled primitive from pose ``(x, y, theta)``.
 
@@ -145,6 +149,9 @@ def evaluate_primitives(x: float, y: float, theta: float, idx: np.ndarray, bx: n
     goal_tol : float
         Arrival distance: a prediction that reaches the destination stops
         there (later poses repeat the arrival pose).
+    extra : float
+        The extra-penalty feature of every predicted pose (the pessimistic
+        agent's assumed region penalty; 0 without sensing).
     costs : ndarray, shape (B,)
         Output: w^T f of each sample, without the blind-spot term.
     collides : ndarray, shape (B,), bool
@@ -180,19 +187,74 @@ def evaluate_primitives(x: float, y: float, theta: float, idx: np.ndarray, bx: n
         ey = traj[hh - 1, 1] - gy
         dg = math.sqrt(ex * ex + ey * ey)
         costs[k] = (w[0] * fr + w[1] * steer[j] + w[2] * dg + w[3] * clear * inv_h
-                    + w[4] * coll * inv_h)
+                    + w[4] * coll * inv_h + w[5] * extra)
         collides[k] = coll > 0
+
+
+@nb.njit(cache=True)
+def evaluate_rollouts(x: float, y: float, theta: float, idx: np.ndarray, actions: np.ndarray,
+                      steer: np.ndarray, known: np.ndarray, region_speed: np.ndarray,
+                      region_penalty: np.ndarray, wheelbase: float, dt: float,
+                      seg: np.ndarray, gx: float, gy: float, w: np.ndarray, sdf: np.ndarray,
+                      res: int, d_safe: float, r_check: float, goal_tol: float,
+                      costs: np.ndarray, collides: np.ndarray, traj: np.ndarray,
+                      row: np.ndarray) -> None:
+    """Predicted costs with region-dependent dynamics (an edge server's estimate).
+
+    Like :func:`evaluate_primitives`, but each primitive is rolled out action by action:
+    an action starting in a cell of region id ``r`` (``known[iy, ix]``, the server's map of
+    the regions) moves at ``region_speed[r]``, and each predicted pose adds
+    ``region_penalty`` of its region to the extra-penalty feature (mean over poses).
+    """
+    hh = actions.shape[1]
+    inv_h = 1.0 / hh
+    for k in range(idx.shape[0]):
+        j = idx[k]
+        clear = 0.0
+        coll = 0
+        pen = 0.0
+        arrived = False
+        px, py, pth = x, y, theta
+        for h in range(hh):
+            if not arrived:
+                rid = region_at(known, res, px, py)
+                px, py, pth = step(px, py, pth, actions[j, h], region_speed[rid], wheelbase, dt)
+                arrived = (px - gx) ** 2 + (py - gy) ** 2 <= goal_tol * goal_tol
+            traj[h, 0] = px
+            traj[h, 1] = py
+            pen += region_penalty[region_at(known, res, px, py)]
+            d = sdf_at(sdf, res, px, py)
+            if d < d_safe:
+                clear += 1.0 - d / d_safe
+            if d < r_check:
+                coll += 1
+        fr = math.sqrt(frechet_sq(traj, seg, row))
+        ex = traj[hh - 1, 0] - gx
+        ey = traj[hh - 1, 1] - gy
+        dg = math.sqrt(ex * ex + ey * ey)
+        costs[k] = (w[0] * fr + w[1] * steer[j] + w[2] * dg + w[3] * clear * inv_h
+                    + w[4] * coll * inv_h + w[5] * pen * inv_h)
+        collides[k] = coll > 0
+
+
+@nb.njit(cache=True)
+def region_at(regions: np.ndarray, res: int, x: float, y: float) -> int:
+    """Region id at a position (nearest cell, clipped to the map)."""
+    ix = min(max(int(x * res), 0), res - 1)
+    iy = min(max(int(y * res), 0), res - 1)
+    return regions[iy, ix]
 
 
 @nb.njit(cache=True)
 def step_features(x: float, y: float, delta: float, ref: np.ndarray, gx: float, gy: float,
                   sdf: np.ndarray, res: int, d_safe: float, collided: bool, blind: bool,
-                  out: np.ndarray) -> None:
+                  region_pen: float, out: np.ndarray) -> None:
     """The six features of one executed step at the new position ``(x, y)``.
 
     Fills ``out`` (6,): distance to the reference path, |delta|, distance to
-    the destination, clearance penalty, collision indicator, blind-spot
-    indicator.
+    the destination, clearance penalty, collision indicator, and the extra
+    penalty: the blind-spot indicator plus the penalty of the region the new
+    position lies in.
     """
     _, d2 = nearest_reference_index(ref, x, y)
     out[0] = math.sqrt(d2)
@@ -201,4 +263,4 @@ def step_features(x: float, y: float, delta: float, ref: np.ndarray, gx: float, 
     d = sdf_at(sdf, res, x, y)
     out[3] = max(0.0, 1.0 - d / d_safe)
     out[4] = 1.0 if collided else 0.0
-    out[5] = 1.0 if blind else 0.0
+    out[5] = (1.0 if blind else 0.0) + region_pen

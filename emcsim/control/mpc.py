@@ -25,14 +25,17 @@ from emcsim.control.cost import (
     N_FEATURES,
     clear_sight,
     evaluate_primitives,
+    evaluate_rollouts,
     nearest_reference_index,
     reference_segment,
+    region_at,
     step_features,
 )
 from emcsim.control.vehicle import step
 from emcsim.world.maps import box_signed_distance
 
-__all__ = ["EngineArrays", "Scratch", "plan_tick", "execute_step", "run_mpc_episode",
+__all__ = ["EngineArrays", "Scratch", "plan_tick", "plan_tick_regions", "execute_step",
+           "run_mpc_episode",
            "REASON_REACHED", "REASON_COLLISION", "REASON_TIMEOUT"]
 
 REASON_RUNNING = -1
@@ -46,7 +49,10 @@ class EngineArrays(NamedTuple):
 
     Shapes: ``bx, by, actions`` (K, H); ``steer`` (K,); ``ref`` (m, 2);
     ``weights`` (2, 6) with row 0 far, row 1 near; ``sdf`` (R, R);
-    ``boxes`` (n, 4).
+    ``boxes`` (n, 4); ``regions`` (R, R) int8, the true region ids;
+    ``region_speed``, ``region_penalty`` (3,) indexed by region id (0 = road).
+    ``bx, by`` and ``extra`` are the agent's *belief* (its library and assumed
+    region penalty); ``regions`` is the truth, used only to execute steps.
     """
 
     bx: np.ndarray
@@ -70,6 +76,11 @@ class EngineArrays(NamedTuple):
     wheelbase: float
     period: float
     goal_tol: float
+    extra: float
+    regions: np.ndarray
+    region_speed: np.ndarray
+    region_penalty: np.ndarray
+    dt: float
 
 
 class Scratch(NamedTuple):
@@ -124,8 +135,8 @@ def plan_tick(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray
     w = tick_weights(a, x, y)
     b = idx.shape[0]
     evaluate_primitives(x, y, theta, idx, a.bx, a.by, a.steer, sc.seg, a.gx, a.gy, w, a.sdf,
-                        a.res, a.d_safe, a.r_check, a.goal_tol, sc.costs, sc.collides,
-                        sc.traj, sc.row)
+                        a.res, a.d_safe, a.r_check, a.goal_tol, a.extra, sc.costs,
+                        sc.collides, sc.traj, sc.row)
     best_k = 0
     all_c = True
     for k in range(b):
@@ -136,8 +147,31 @@ def plan_tick(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray
 
 
 @nb.njit(cache=True)
+def plan_tick_regions(a: EngineArrays, known: np.ndarray, x: float, y: float, theta: float,
+                      idx: np.ndarray, sc: Scratch) -> tuple[int, float, bool]:
+    """:func:`plan_tick` with a server's knowledge of the regions (``known``, (R, R) int8).
+
+    The server predicts with the true per-region dynamics and penalties where it knows the
+    regions (its state estimate s_hat = s_hat_edge U s_hat_agent, paper IV-C).
+    """
+    n0, _ = nearest_reference_index(a.ref, x, y)
+    reference_segment(a.ref, a.spacing, n0, a.step_len, sc.seg)
+    w = tick_weights(a, x, y)
+    evaluate_rollouts(x, y, theta, idx, a.actions, a.steer, known, a.region_speed,
+                      a.region_penalty, a.wheelbase, a.dt, sc.seg, a.gx, a.gy, w, a.sdf, a.res,
+                      a.d_safe, a.r_check, a.goal_tol, sc.costs, sc.collides, sc.traj, sc.row)
+    best_k = 0
+    all_c = True
+    for k in range(idx.shape[0]):
+        if sc.costs[k] < sc.costs[best_k]:
+            best_k = k
+        all_c = all_c and sc.collides[k]
+    return idx[best_k], sc.costs[best_k], all_c
+
+
+@nb.njit(cache=True)
 def execute_step(a: EngineArrays, x: float, y: float, theta: float, j: int, blind: bool,
-                 speed: float, sc: Scratch) -> tuple[float, float, float, float, float, int]:
+                 sc: Scratch) -> tuple[float, float, float, float, float, int, int]:
     """Apply the first action of primitive ``j`` for one replan period.
 
     Parameters
@@ -149,8 +183,6 @@ def execute_step(a: EngineArrays, x: float, y: float, theta: float, j: int, blin
         The executed primitive.
     blind : bool
         Whether the tick was a blind spot.
-    speed : float
-        True speed of the car during this step (map units per second).
     sc : Scratch
 
     Returns
@@ -163,17 +195,23 @@ def execute_step(a: EngineArrays, x: float, y: float, theta: float, j: int, blin
         Exact signed distance of the new position to obstacles and walls.
     reason : int
         ``REASON_RUNNING``, ``REASON_REACHED`` or ``REASON_COLLISION``.
+    region : int
+        Region id of the new position (0 = ordinary road).
+
+    The true speed is the speed of the region the car is in at the start of the step.
     """
     w = tick_weights(a, x, y)
     delta = a.actions[j, 0]
+    speed = a.region_speed[region_at(a.regions, a.res, x, y)]
     nx, ny, nth = step(x, y, theta, delta, speed, a.wheelbase, a.period)
     pt = np.empty((1, 2))
     pt[0, 0] = nx
     pt[0, 1] = ny
     clearance = box_signed_distance(pt, a.boxes)[0]
     collided = clearance < a.r_car
+    region = region_at(a.regions, a.res, nx, ny)
     step_features(nx, ny, delta, a.ref, a.gx, a.gy, a.sdf, a.res, a.d_safe, collided, blind,
-                  sc.feats)
+                  a.region_penalty[region], sc.feats)
     cost = 0.0
     for i in range(N_FEATURES):
         cost += w[i] * sc.feats[i]
@@ -182,13 +220,13 @@ def execute_step(a: EngineArrays, x: float, y: float, theta: float, j: int, blin
         reason = REASON_COLLISION
     elif math.sqrt((nx - a.gx) ** 2 + (ny - a.gy) ** 2) <= a.goal_tol:
         reason = REASON_REACHED
-    return nx, ny, nth, cost, clearance, reason
+    return nx, ny, nth, cost, clearance, reason, region
 
 
 @nb.njit(cache=True)
 def run_mpc_episode(a: EngineArrays, pose0: np.ndarray, indices: np.ndarray, sc: Scratch,
-                    trace_pose: np.ndarray, trace_j: np.ndarray,
-                    trace_cost: np.ndarray) -> tuple[int, int, float, float, int, float]:
+                    trace_pose: np.ndarray, trace_j: np.ndarray, trace_cost: np.ndarray,
+                    region_ticks: np.ndarray) -> tuple[int, int, float, float, int, float]:
     """A whole standard-MPC episode.
 
     Parameters
@@ -203,6 +241,8 @@ def run_mpc_episode(a: EngineArrays, pose0: np.ndarray, indices: np.ndarray, sc:
     trace_j : ndarray, shape (T_max,) or (0,)
     trace_cost : ndarray, shape (T_max,) or (0,)
         Optional per-tick trace (written when non-empty).
+    region_ticks : ndarray, shape (3,), int64
+        Output: executed ticks ending in each region id.
 
     Returns
     -------
@@ -220,7 +260,8 @@ def run_mpc_episode(a: EngineArrays, pose0: np.ndarray, indices: np.ndarray, sc:
     t = 0
     while t < indices.shape[0]:
         j, _, blind = plan_tick(a, x, y, th, indices[t], sc)
-        nx, ny, nth, c, clear, r = execute_step(a, x, y, th, j, blind, a.speed, sc)
+        nx, ny, nth, c, clear, r, region = execute_step(a, x, y, th, j, blind, sc)
+        region_ticks[region] += 1
         path += math.sqrt((nx - x) ** 2 + (ny - y) ** 2)
         x, y, th = nx, ny, nth
         cost_to_go += c

@@ -19,6 +19,7 @@ from emcsim.network.placement import PLACEMENTS
 from emcsim.network.radio import LATENCY_SETTINGS, Coverage, LatencySetting
 from emcsim.network.server import DISCIPLINES, EdgeServer
 from emcsim.rng import stream
+from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
 
 __all__ = ["Fleet", "build_fleet"]
 
@@ -66,6 +67,7 @@ class Fleet:
                                    mu=net.load_mu, rng=stream(seed, "load", i))
                         for i in range(n)]
         self._started = np.zeros(n, dtype=bool)
+        self.known = _known_regions(scenario, world, positions, setting, n)
 
     @property
     def max_samples(self) -> int:
@@ -124,6 +126,27 @@ class Fleet:
         """Anytime compute: ``n = floor(c_i * processor_time / T)``."""
         return int(math.floor(self.capacities[i] * processor_time / self.period + 1e-9))
 
+
+
+def _known_regions(scenario: Scenario, world, positions: np.ndarray, setting: LatencySetting,
+                   n: int) -> list[np.ndarray] | None:
+    """Each server's map of the regions: the truth inside its coverage range, the agent's
+    pessimistic assumption (the scenario's kind everywhere) outside (s_hat_edge U
+    s_hat_agent). ``None`` without localized sensing."""
+    sens = scenario.sensing
+    if sens.kind == "none":
+        return None
+    res = world.map.resolution
+    truth = region_raster(scenario_regions(sens, world.reference), res)
+    if setting.coverage_range is None:
+        return [truth] * n
+    c = (np.arange(res) + 0.5) / res
+    x, y = np.meshgrid(c, c)
+    out = []
+    for px, py in positions:
+        inside = (x - px) ** 2 + (y - py) ** 2 <= setting.coverage_range**2
+        out.append(np.where(inside, truth, np.int8(KIND_IDS[sens.kind])).astype(np.int8))
+    return out
 
 
 class _Block:

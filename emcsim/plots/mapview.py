@@ -163,7 +163,8 @@ def plot_map(
     regions_high_cost : list of (str, shapely.Polygon), optional
         High-cost regions as ``(kind, polygon)``, ``kind`` in
         :data:`HIGH_COST_STYLES` (``"icy"`` light blue, ``"mud"`` brown),
-        filled translucent (``gid="high_cost:<kind>"``).
+        filled translucent (``gid="high_cost:<kind>"``). Items with ``kind`` and
+        ``polygon`` attributes (:class:`emcsim.world.regions.Region`) are accepted too.
 
     Returns
     -------
@@ -200,13 +201,15 @@ def plot_map(
                              "with servers")
     if regions is not None and n is not None and len(regions) != n:
         raise ValueError(f"regions: {len(regions)} regions for {n} servers; allowed: one each")
-    for kind, _poly in regions_high_cost or []:
+    high_cost = [(r.kind, r.polygon) if hasattr(r, "polygon") else tuple(r)
+                 for r in regions_high_cost or []]
+    for kind, _poly in high_cost:
         if kind not in HIGH_COST_STYLES:
             raise ValueError(f"regions_high_cost: kind {kind!r} is unknown; allowed: "
                              + ", ".join(repr(k) for k in HIGH_COST_STYLES))
 
     labelled: set[str] = set()
-    for kind, poly in regions_high_cost or []:
+    for kind, poly in high_cost:
         colour, label = HIGH_COST_STYLES[kind]
         ax.add_patch(PathPatch(shapely_path(poly), facecolor=colour, edgecolor=colour,
                                alpha=0.4, linewidth=0.8, zorder=0.5,

@@ -44,6 +44,7 @@ from emcsim.control.mpc import (
     execute_step,
     make_scratch,
     plan_tick,
+    plan_tick_regions,
 )
 from emcsim.network.fleet import Fleet, build_fleet
 from emcsim.sim.result import EpisodeTrace, NetworkCounters
@@ -91,6 +92,7 @@ class EmpcOutcome:
     min_clearance: float = math.inf
     samples: int = 0
     net: NetworkCounters = field(default_factory=NetworkCounters)
+    region_ticks: list[int] = field(default_factory=lambda: [0, 0, 0])
     poses: list[tuple[float, float, float]] = field(default_factory=list)
     chosen: list[int] = field(default_factory=list)
     step_cost: list[float] = field(default_factory=list)
@@ -162,8 +164,14 @@ class _Agent:
         if not servers:
             return
         x, y, th = tick.pose
-        plan_many(self.a, x, y, th, self._idx, offs[: len(servers) + 1], self._j, self._cost,
-                  self._allc, self.sc_server)
+        if fleet.known is None:
+            plan_many(self.a, x, y, th, self._idx, offs[: len(servers) + 1], self._j,
+                      self._cost, self._allc, self.sc_server)
+        else:  # localized sensing: each server predicts with the regions it knows
+            for s, i in enumerate(servers):
+                self._j[s], self._cost[s], self._allc[s] = plan_tick_regions(
+                    self.a, fleet.known[i], x, y, th, self._idx[offs[s]:offs[s + 1]],
+                    self.sc_server)
         for s, i in enumerate(servers):
             reply = (i, int(self._j[s]), float(self._cost[s]), bool(self._allc[s]), counts[s])
             down = fleet.downlink(i)
@@ -227,8 +235,9 @@ class _Agent:
                 blind = blind and rallc
                 if rcost < cost:
                     j, cost = rj, rcost
-            nx, ny, nth, c, clear, reason = execute_step(a, x, y, th, j, blind, a.speed,
-                                                         self.sc_agent)
+            nx, ny, nth, c, clear, reason, region = execute_step(a, x, y, th, j, blind,
+                                                                 self.sc_agent)
+            out.region_ticks[region] += 1
             out.path_length += math.hypot(nx - x, ny - y)
             x, y, th = nx, ny, nth
             out.cost_to_go += c

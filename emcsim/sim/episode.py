@@ -16,6 +16,7 @@ from emcsim.control.mpc import EngineArrays, make_scratch, run_mpc_episode
 from emcsim.control.sampling import uniform_indices
 from emcsim.rng import stream
 from emcsim.sim.result import REASONS, EpisodeResult, EpisodeTrace
+from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
 from emcsim.world.world import World, world_for
 
 __all__ = ["CONTROLLERS", "engine_arrays", "local_samples", "run_episode"]
@@ -25,10 +26,25 @@ CONTROLLERS = ("mpc", "empc")
 
 
 def engine_arrays(world: World, scenario: Scenario) -> EngineArrays:
-    """Pack a world and a scenario's cost model into engine arrays."""
-    lib = world.library
+    """Pack a world and a scenario's cost model into engine arrays.
+
+    With localized sensing (``sensing.kind`` icy or mud) the agent's belief is pessimistic:
+    it predicts with that kind's library (the same actions at the kind's speed) and adds the
+    kind's penalty to every predicted pose; the true regions drive only the execution.
+    """
     ref = world.reference
     cost = scenario.cost
+    sens = scenario.sensing
+    v = scenario.vehicle.speed
+    speeds = np.array([v, v * sens.icy_speed_factor, v * sens.mud_speed_factor])
+    penalties = np.array([0.0, sens.icy_penalty, sens.mud_penalty])
+    lib = world.library
+    extra = 0.0
+    if sens.kind != "none":
+        kid = KIND_IDS[sens.kind]
+        lib = lib.at_speed(float(speeds[kid]))
+        extra = float(penalties[kid])
+    regions = region_raster(scenario_regions(sens, ref), world.map.resolution)
     return EngineArrays(
         bx=np.ascontiguousarray(lib.poses[:, :, 0]),
         by=np.ascontiguousarray(lib.poses[:, :, 1]),
@@ -47,10 +63,15 @@ def engine_arrays(world: World, scenario: Scenario) -> EngineArrays:
         sdf=world.map.sdf,
         res=int(world.map.resolution),
         boxes=world.map.obstacles,
-        speed=scenario.vehicle.speed,
+        speed=v,
         wheelbase=scenario.vehicle.wheelbase,
         period=scenario.mpc.replan_period_s,
         goal_tol=scenario.mpc.goal_tolerance,
+        extra=extra,
+        regions=regions,
+        region_speed=speeds,
+        region_penalty=penalties,
+        dt=float(lib.dt),
     )
 
 
@@ -90,8 +111,9 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
     n = t_max if trace else 0
     tp, tj, tc = np.empty((n + 1 if trace else 0, 3)), np.empty(n, np.int64), np.empty(n)
     sc = make_scratch(world.library.H, scenario.mpc.c)
+    region_ticks = np.zeros(3, dtype=np.int64)
     ticks, reason, ctg, path, blind, clear = run_mpc_episode(arrays, world.start_pose, idx, sc,
-                                                             tp, tj, tc)
+                                                             tp, tj, tc, region_ticks)
     tr = EpisodeTrace(tp[: ticks + 1].copy(), tj[:ticks].copy(), tc[:ticks].copy()) if trace \
         else None
     return EpisodeResult(
@@ -99,7 +121,8 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
         controller=controller, valid=reason == 0, reason=REASONS[reason], ticks=int(ticks),
         cost_to_go=float(ctg), path_length=float(path), blind_spot_ticks=int(blind),
         min_clearance=float(clear), samples_evaluated=int(ticks * scenario.mpc.c),
-        generator_version=world.generator_version, trace=tr)
+        generator_version=world.generator_version, ticks_icy=int(region_ticks[1]),
+        ticks_mud=int(region_ticks[2]), trace=tr)
 
 
 def _run_empc(scenario: Scenario, world: World, arrays: EngineArrays, seed: int,
@@ -116,4 +139,5 @@ def _run_empc(scenario: Scenario, world: World, arrays: EngineArrays, seed: int,
         ticks=out.ticks, cost_to_go=float(out.cost_to_go), path_length=float(out.path_length),
         blind_spot_ticks=out.blind_ticks, min_clearance=float(out.min_clearance),
         samples_evaluated=out.samples, generator_version=world.generator_version,
+        ticks_icy=int(out.region_ticks[1]), ticks_mud=int(out.region_ticks[2]),
         trace=tr, **out.net.fields())

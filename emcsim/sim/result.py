@@ -93,6 +93,8 @@ class EpisodeResult:
         Primitive evaluations by the agent (and, for E-MPC, the edge).
     generator_version : int
         Map generator version.
+    ticks_icy, ticks_mud : int
+        Executed ticks that ended inside an icy / mud region.
     replies_in_time ... rtt_p99_s
         E-MPC network outcomes (zero / NaN for standard MPC): replies received in time;
         requests lost or late by cause (uplink lost, uplink too late for the compute
@@ -116,6 +118,8 @@ class EpisodeResult:
     min_clearance: float
     samples_evaluated: int
     generator_version: int
+    ticks_icy: int = 0
+    ticks_mud: int = 0
     replies_in_time: int = 0
     uplink_lost: int = 0
     uplink_late: int = 0

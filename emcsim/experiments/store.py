@@ -1,0 +1,324 @@
+"""The result store: one SQLite file of episode records, written by the sweep driver.
+
+A store holds any number of sweeps. Each episode row is keyed by
+``(scenario_hash, cell, replication, controller)``, where ``scenario_hash`` is the
+content hash of the *base* (sweep) scenario and ``cell`` the index of the cell in
+its grid; inserts are ``INSERT OR IGNORE``, so re-running a sweep never duplicates
+a row. The record is kept whole as JSON, and its main numeric fields also as real
+columns for SQL queries.
+
+Only the driver process writes, one transaction per batch of rows, in WAL mode:
+a process killed at any point (``kill -9``) leaves the file consistent, holding
+exactly the batches committed before the kill.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sqlite3
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+__all__ = ["EpisodeRow", "ResultStore", "STORE_FORMAT", "SCHEMA_VERSION"]
+
+#: The ``meta.format`` value that marks an emcsim result store.
+STORE_FORMAT = "emcsim-result-store"
+#: Version of the table layout below.
+SCHEMA_VERSION = 1
+
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+
+#: Record fields copied into real columns of ``episodes`` (name, SQL type).
+RECORD_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("valid", "INTEGER"),
+    ("reason", "TEXT"),
+    ("ticks", "INTEGER"),
+    ("cost_to_go", "REAL"),
+    ("path_length", "REAL"),
+    ("blind_spot_ticks", "INTEGER"),
+    ("min_clearance", "REAL"),
+    ("samples_evaluated", "INTEGER"),
+    ("replies_in_time", "INTEGER"),
+    ("edge_samples", "INTEGER"),
+)
+
+_SCHEMA = f"""
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE runs (
+    scenario_hash TEXT NOT NULL,
+    emcsim_version TEXT NOT NULL,
+    name TEXT NOT NULL,
+    scenario_toml TEXT NOT NULL,
+    created REAL NOT NULL,
+    PRIMARY KEY (scenario_hash, emcsim_version)
+);
+CREATE TABLE episodes (
+    scenario_hash TEXT NOT NULL,
+    cell INTEGER NOT NULL,
+    replication INTEGER NOT NULL,
+    controller TEXT NOT NULL,
+    cell_hash TEXT NOT NULL,
+    overrides TEXT NOT NULL,
+    seed INTEGER NOT NULL,
+    emcsim_version TEXT NOT NULL,
+    created REAL NOT NULL,
+    {", ".join(f"{name} {kind}" for name, kind in RECORD_COLUMNS)},
+    record TEXT NOT NULL,
+    PRIMARY KEY (scenario_hash, cell, replication, controller)
+) WITHOUT ROWID;
+"""
+
+
+@dataclass(frozen=True)
+class EpisodeRow:
+    """One episode of a sweep, as handed to :meth:`ResultStore.add`.
+
+    Attributes
+    ----------
+    scenario_hash : str
+        Content hash of the base (sweep) scenario.
+    cell : int
+        Index of the cell in the sweep grid.
+    replication : int
+        Replication index r (the seed is the base seed + r).
+    controller : str
+        ``"mpc"`` or ``"empc"``.
+    cell_hash : str
+        Content hash of the cell scenario.
+    overrides : dict
+        The cell's dotted-key overrides.
+    seed : int
+        Replication seed.
+    record : dict
+        :meth:`emcsim.sim.result.EpisodeResult.record`.
+    emcsim_version : str
+        Version of the emcsim that computed the record.
+    """
+
+    scenario_hash: str
+    cell: int
+    replication: int
+    controller: str
+    cell_hash: str
+    overrides: dict[str, Any]
+    seed: int
+    record: dict[str, Any]
+    emcsim_version: str
+
+    @property
+    def key(self) -> tuple[int, int, str]:
+        """``(cell, replication, controller)``, unique within a sweep."""
+        return self.cell, self.replication, self.controller
+
+
+def _real(value: Any) -> Any:
+    """A record value as an SQL column value (NaN as NULL, bools as 0/1)."""
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+class ResultStore:
+    """An emcsim result store on one SQLite file.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The store file; created (with its folder) when missing and ``create`` is true.
+    create : bool
+        Create a missing store; with ``False`` a missing file raises
+        :class:`FileNotFoundError`.
+    check : bool
+        Run SQLite's ``quick_check`` on opening.
+
+    Raises
+    ------
+    ValueError
+        The file is not an emcsim result store, or it is corrupted; the message
+        names the path. Nothing is written to such a file.
+    """
+
+    def __init__(self, path: str | Path, *, create: bool = True, check: bool = True) -> None:
+        self.path = Path(path)
+        exists = self.path.exists() and self.path.stat().st_size > 0
+        if not exists and not create:
+            raise FileNotFoundError(f"{self.path}: no such result store")
+        if exists:
+            with open(self.path, "rb") as fh:
+                if fh.read(len(_SQLITE_MAGIC)) != _SQLITE_MAGIC:
+                    raise ValueError(f"{self.path}: not an emcsim result store "
+                                     "(not an SQLite database)")
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._conn: sqlite3.Connection | None = None
+        try:
+            conn = sqlite3.connect(self.path, isolation_level=None, timeout=30.0)
+        except sqlite3.Error as exc:
+            raise ValueError(f"{self.path}: cannot open the result store ({exc})") from None
+        try:
+            self._open(conn, check)
+        except sqlite3.DatabaseError as exc:
+            conn.close()
+            raise ValueError(f"{self.path}: corrupted result store ({exc})") from None
+        except ValueError:
+            conn.close()
+            raise
+        self._conn = conn
+
+    def _open(self, conn: sqlite3.Connection, check: bool) -> None:
+        tables = {r[0] for r in conn.execute(
+            "SELECT name FROM sqlite_master WHERE type = 'table'")}
+        if not tables:
+            conn.execute("PRAGMA journal_mode = WAL")
+            conn.execute("BEGIN IMMEDIATE")
+            for stmt in _SCHEMA.strip().split(";"):
+                if stmt.strip():
+                    conn.execute(stmt)
+            conn.executemany("INSERT INTO meta VALUES (?, ?)",
+                             [("format", STORE_FORMAT), ("schema_version", str(SCHEMA_VERSION))])
+            conn.execute("COMMIT")
+            return
+        meta = dict(conn.execute("SELECT key, value FROM meta")) if "meta" in tables else {}
+        if meta.get("format") != STORE_FORMAT or not {"runs", "episodes"} <= tables:
+            raise ValueError(f"{self.path}: not an emcsim result store "
+                             f"(an SQLite database with tables {sorted(tables)})")
+        if meta.get("schema_version") != str(SCHEMA_VERSION):
+            raise ValueError(f"{self.path}: result store schema version "
+                             f"{meta.get('schema_version')!r}; this emcsim reads "
+                             f"version {SCHEMA_VERSION}")
+        if check:
+            problems = [r[0] for r in conn.execute("PRAGMA quick_check")]
+            if problems != ["ok"]:
+                raise ValueError(f"{self.path}: corrupted result store ("
+                                 + "; ".join(problems[:3]) + ")")
+        conn.execute("PRAGMA journal_mode = WAL")
+        conn.execute("PRAGMA synchronous = NORMAL")
+
+    @property
+    def conn(self) -> sqlite3.Connection:
+        """The open connection (raises once closed)."""
+        if self._conn is None:
+            raise ValueError(f"{self.path}: the result store is closed")
+        return self._conn
+
+    # -- writing -----------------------------------------------------------
+    def add_run(self, scenario_hash: str, name: str, scenario_toml: str,
+                emcsim_version: str) -> None:
+        """Record the scenario text of a sweep (once per scenario and emcsim version)."""
+        with self._transaction() as conn:
+            conn.execute("INSERT OR IGNORE INTO runs VALUES (?, ?, ?, ?, ?)",
+                         (scenario_hash, emcsim_version, name, scenario_toml, time.time()))
+
+    def add(self, rows: Iterable[EpisodeRow]) -> int:
+        """Insert a batch of rows in one transaction, ignoring keys already stored.
+
+        Returns
+        -------
+        int
+            The number of rows inserted.
+        """
+        now = time.time()
+        values = [
+            (r.scenario_hash, r.cell, r.replication, r.controller, r.cell_hash,
+             json.dumps(r.overrides), r.seed, r.emcsim_version, now,
+             *(_real(r.record.get(name)) for name, _ in RECORD_COLUMNS),
+             json.dumps(r.record))
+            for r in rows
+        ]
+        if not values:
+            return 0
+        marks = ", ".join("?" * len(values[0]))
+        with self._transaction() as conn:
+            before = conn.total_changes
+            conn.executemany(f"INSERT OR IGNORE INTO episodes VALUES ({marks})", values)
+            return conn.total_changes - before
+
+    def _transaction(self) -> _Transaction:
+        return _Transaction(self.conn)
+
+    # -- reading -----------------------------------------------------------
+    def done_keys(self, scenario_hash: str) -> set[tuple[int, int, str]]:
+        """The ``(cell, replication, controller)`` keys stored for a sweep."""
+        cur = self.conn.execute(
+            "SELECT cell, replication, controller FROM episodes WHERE scenario_hash = ?",
+            (scenario_hash,))
+        return {(int(c), int(r), str(k)) for c, r, k in cur}
+
+    def count(self, scenario_hash: str | None = None) -> int:
+        """The number of stored episodes (of one sweep, or all)."""
+        if scenario_hash is None:
+            return int(self.conn.execute("SELECT count(*) FROM episodes").fetchone()[0])
+        return int(self.conn.execute("SELECT count(*) FROM episodes WHERE scenario_hash = ?",
+                                     (scenario_hash,)).fetchone()[0])
+
+    def runs(self) -> list[dict[str, Any]]:
+        """The stored sweeps: hash, emcsim version, name, scenario TOML, created time."""
+        cur = self.conn.execute("SELECT scenario_hash, emcsim_version, name, scenario_toml, "
+                                "created FROM runs ORDER BY created")
+        keys = ("scenario_hash", "emcsim_version", "name", "scenario_toml", "created")
+        return [dict(zip(keys, row, strict=True)) for row in cur]
+
+    def records(self, scenario_hash: str | None = None) -> list[dict[str, Any]]:
+        """The stored episodes in key order.
+
+        Returns
+        -------
+        list of dict
+            Each with ``scenario_hash`` (the base scenario's), ``cell``,
+            ``replication``, ``controller``, ``seed``, ``cell_hash``,
+            ``emcsim_version``, ``overrides`` (dict) and ``record`` (dict, exactly
+            :meth:`~emcsim.sim.result.EpisodeResult.record`).
+        """
+        sql = ("SELECT scenario_hash, cell, replication, controller, seed, cell_hash, "
+               "emcsim_version, overrides, record FROM episodes")
+        args: tuple[Any, ...] = ()
+        if scenario_hash is not None:
+            sql += " WHERE scenario_hash = ?"
+            args = (scenario_hash,)
+        sql += " ORDER BY scenario_hash, cell, replication, controller"
+        out = []
+        for h, cell, rep, ctrl, seed, ch, ver, ov, rec in self.conn.execute(sql, args):
+            out.append({"scenario_hash": h, "cell": cell, "replication": rep,
+                        "controller": ctrl, "seed": seed, "cell_hash": ch,
+                        "emcsim_version": ver, "overrides": json.loads(ov),
+                        "record": json.loads(rec)})
+        return out
+
+    def integrity_check(self) -> list[str]:
+        """SQLite's full ``integrity_check`` (``["ok"]`` when sound)."""
+        return [r[0] for r in self.conn.execute("PRAGMA integrity_check")]
+
+    def close(self) -> None:
+        """Close the store (idempotent)."""
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+
+    def __enter__(self) -> ResultStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"ResultStore({str(self.path)!r})"
+
+
+class _Transaction:
+    """``BEGIN IMMEDIATE`` ... ``COMMIT``, or ``ROLLBACK`` on an exception."""
+
+    def __init__(self, conn: sqlite3.Connection) -> None:
+        self.conn = conn
+
+    def __enter__(self) -> sqlite3.Connection:
+        self.conn.execute("BEGIN IMMEDIATE")
+        return self.conn
+
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        self.conn.execute("COMMIT" if exc_type is None else "ROLLBACK")

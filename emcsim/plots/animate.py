@@ -1,0 +1,339 @@
+"""Animated top view of one episode: the car, its trail, its chosen plan, the servers in reach.
+
+:func:`animate_episode` draws the static map once with :func:`emcsim.plots.mapview.plot_map`
+and updates a few artists per frame, on an Agg-backed :class:`matplotlib.figure.Figure`
+(no pyplot). :func:`save_animation` writes a GIF with Pillow, atomically.
+:func:`fleet_layout` rebuilds an episode's edge fleet (positions, capacities, coverage)
+from its scenario and seed, for the server overlay.
+
+Frames are taken every ``every`` ticks, plus the last tick (:func:`frame_ticks`): an
+episode of ``n`` executed ticks gives ``ceil(n / every) + 1`` frames.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import simpy
+from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.artist import Artist
+from matplotlib.collections import LineCollection
+
+from emcsim.config import MpcConfig, Scenario
+from emcsim.control.primitives import PrimitiveLibrary
+from emcsim.network.fleet import build_fleet
+from emcsim.network.placement import voronoi_regions
+from emcsim.network.radio import LATENCY_SETTINGS
+from emcsim.plots.mapview import plot_map
+from emcsim.sim.result import EpisodeTrace
+from emcsim.world.world import World
+
+__all__ = [
+    "animate_episode",
+    "fleet_layout",
+    "frame_ticks",
+    "primitives_in_world",
+    "save_animation",
+]
+
+#: Length of the heading arrow, map units.
+ARROW_LENGTH = 0.04
+
+ReachFn = Callable[[float, float], np.ndarray]
+CandidatesFn = Callable[[int, np.ndarray], np.ndarray | None]
+
+
+def frame_ticks(n_ticks: int, every: int) -> list[int]:
+    """The ticks shown by an animation of ``n_ticks`` executed ticks.
+
+    Parameters
+    ----------
+    n_ticks : int
+        Executed ticks, ``>= 0`` (the trace has ``n_ticks + 1`` poses).
+    every : int
+        Frame spacing in ticks, ``>= 1``.
+
+    Returns
+    -------
+    list of int
+        ``0, every, 2 every, ...`` below ``n_ticks``, then ``n_ticks``:
+        ``ceil(n_ticks / every) + 1`` ticks.
+    """
+    if n_ticks < 0:
+        raise ValueError(f"n_ticks: {n_ticks!r} is negative; allowed: an int >= 0")
+    if int(every) != every or every < 1:
+        raise ValueError(f"every: {every!r} is not an int >= 1")
+    return [*range(0, n_ticks, int(every)), n_ticks]
+
+
+def primitives_in_world(library: PrimitiveLibrary, pose: np.ndarray,
+                        indices: int | np.ndarray) -> np.ndarray:
+    """Predicted positions of primitives started at a pose, in the world frame.
+
+    Parameters
+    ----------
+    library : PrimitiveLibrary
+        Body-frame poses ``library.poses``, shape (K, H, 3).
+    pose : ndarray, shape (3,)
+        ``(x, y, theta)`` of the car.
+    indices : int or ndarray of int, shape (B,)
+        Primitive indices.
+
+    Returns
+    -------
+    ndarray, shape (H, 2) for an int, (B, H, 2) for an array
+        ``(x, y) + R(theta) p`` for each body-frame position ``p``, as in the
+        cost kernel.
+    """
+    x, y, th = (float(v) for v in np.asarray(pose, dtype=np.float64)[:3])
+    body = library.poses[np.asarray(indices, dtype=np.int64), :, :2]
+    c, s = math.cos(th), math.sin(th)
+    out = np.empty(body.shape, dtype=np.float64)
+    out[..., 0] = x + c * body[..., 0] - s * body[..., 1]
+    out[..., 1] = y + s * body[..., 0] + c * body[..., 1]
+    return out
+
+
+def fleet_layout(scenario: Scenario, world: World, seed: int) -> dict[str, Any]:
+    """The edge fleet of an episode, rebuilt from its scenario and seed.
+
+    :func:`emcsim.network.fleet.build_fleet` draws placement and capacities from
+    their own named streams of ``seed``, so this is the fleet the episode used.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    world : World
+        ``world_for(scenario)``.
+    seed : int
+        The episode's replication seed.
+
+    Returns
+    -------
+    dict
+        ``positions`` (N, 2); ``capacities`` (N,); ``coverage_range`` (float, or
+        ``None`` for whole-map coverage) of ``LATENCY_SETTINGS[scenario.network.latency]``;
+        ``regions``, the Voronoi cells of the positions (empty when N = 0);
+        ``reach_fn``, the fleet's ``reachable(x, y) -> indices`` (range and line of sight);
+        ``period_s``, the replan period.
+    """
+    fleet = build_fleet(simpy.Environment(), scenario, world, seed)
+    pos = np.asarray(fleet.positions, dtype=np.float64).reshape(-1, 2)
+    return {
+        "positions": pos,
+        "capacities": np.asarray(fleet.capacities),
+        "coverage_range": LATENCY_SETTINGS[scenario.network.latency].coverage_range,
+        "regions": voronoi_regions(pos) if len(pos) else [],
+        "reach_fn": fleet.reachable,
+        "period_s": scenario.mpc.replan_period_s,
+    }
+
+
+def _distance_reach(servers: np.ndarray, coverage_range: float | None) -> ReachFn:
+    everyone = np.arange(len(servers), dtype=np.int64)
+
+    def reach(x: float, y: float) -> np.ndarray:
+        if coverage_range is None:
+            return everyone
+        d = np.hypot(servers[:, 0] - x, servers[:, 1] - y)
+        return np.flatnonzero(d <= coverage_range)
+
+    return reach
+
+
+def animate_episode(
+    world: World,
+    trace: EpisodeTrace,
+    *,
+    servers: np.ndarray | None = None,
+    coverage_range: float | None = None,
+    candidates_fn: CandidatesFn | None = None,
+    reach_fn: ReachFn | None = None,
+    every: int = 5,
+    fps: float = 20,
+    capacities: np.ndarray | None = None,
+    regions: Sequence[Any] | None = None,
+    regions_high_cost: list[tuple[str, Any]] | None = None,
+    period_s: float = MpcConfig().replan_period_s,
+    title: str | None = None,
+) -> FuncAnimation:
+    """Animate an episode trace over its map.
+
+    Each frame (:func:`frame_ticks`) shows, at tick ``t``: the car at
+    ``trace.poses[t]`` (black dot and heading arrow), its executed trail
+    ``trace.poses[:t + 1]``, the predicted trajectory of the primitive it executes
+    at ``t`` (``trace.chosen[t]`` in the world frame, :func:`primitives_in_world`;
+    none at the last pose), the servers in reach (ringed in green and linked to
+    the car) and, if ``candidates_fn`` is given, its candidates.
+
+    Parameters
+    ----------
+    world : World
+        Map, reference and library of the episode.
+    trace : EpisodeTrace
+        ``run_episode(..., trace=True).trace``.
+    servers : ndarray, shape (N, 2), optional
+        Server positions (e.g. ``fleet_layout(...)["positions"]``).
+    coverage_range : float, optional
+        Dashed coverage circles, and the reach of the fallback ``reach_fn``.
+    candidates_fn : callable, optional
+        ``candidates_fn(t, pose) -> ndarray (B, H, 2)`` world-frame candidate
+        positions at tick ``t`` (or ``None``), drawn as thin translucent lines.
+    reach_fn : callable, optional
+        ``reach_fn(x, y) -> indices`` of the servers in reach, e.g.
+        ``Coverage.covering`` or ``fleet_layout(...)["reach_fn"]``. Without it,
+        servers within ``coverage_range`` (all when ``None``) are in reach,
+        ignoring line of sight.
+    every : int
+        Frame spacing in ticks, ``>= 1``.
+    fps : float
+        Frames per second of the animation (and of :func:`save_animation`).
+    capacities, regions, regions_high_cost
+        Passed to :func:`emcsim.plots.mapview.plot_map`.
+    period_s : float
+        Replan period, s; the title shows ``t * period_s``.
+    title : str, optional
+        Prefix of every frame's title; ``"map <id>"`` by default.
+
+    Returns
+    -------
+    matplotlib.animation.FuncAnimation
+        On an Agg-backed figure; ``anim.frame_ticks`` lists the ticks shown and
+        ``anim.fps`` the frame rate.
+
+    Raises
+    ------
+    ValueError
+        If the trace is inconsistent, ``every < 1`` or ``fps <= 0``.
+    """
+    poses = np.asarray(trace.poses, dtype=np.float64)
+    chosen = np.asarray(trace.chosen, dtype=np.int64)
+    if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) != len(chosen) + 1:
+        raise ValueError(f"trace: poses {poses.shape} and chosen {chosen.shape} are not "
+                         "(n + 1, 3) and (n,)")
+    if not fps > 0 or not math.isfinite(fps):
+        raise ValueError(f"fps: {fps!r} is not a positive number")
+    n = len(chosen)
+    ticks = frame_ticks(n, every)
+
+    pos = None if servers is None else np.asarray(servers, dtype=np.float64).reshape(-1, 2)
+    if pos is not None and reach_fn is None:
+        reach_fn = _distance_reach(pos, coverage_range)
+    head = title if title is not None else f"map {world.map.map_id}"
+
+    fig = plot_map(world.map, world.reference, servers=pos, capacities=capacities,
+                   coverage_range=coverage_range if pos is not None else None,
+                   regions=None if regions is None else list(regions),
+                   regions_high_cost=regions_high_cost, title=head)
+    ax = fig.axes[0]
+    cand = LineCollection([], colors="tab:blue", linewidths=0.5, alpha=0.3, zorder=2)
+    ax.add_collection(cand)
+    links = LineCollection([], colors="limegreen", linewidths=0.8, alpha=0.8, zorder=6.5)
+    ax.add_collection(links)
+    (trail,) = ax.plot([], [], color="tab:orange", linewidth=1.6, label="executed", zorder=8)
+    (plan,) = ax.plot([], [], color="tab:red", linestyle="--", linewidth=1.2,
+                      label="predicted (chosen)", zorder=8)
+    (car,) = ax.plot([], [], marker="o", color="black", markersize=6, linestyle="none",
+                     label="car", zorder=9)
+    arrow = ax.quiver([poses[0, 0]], [poses[0, 1]], [1.0], [0.0], angles="xy",
+                      scale_units="xy", scale=1.0 / ARROW_LENGTH, width=0.006, color="black",
+                      zorder=9)
+    in_reach = ax.scatter(np.empty(0), np.empty(0), marker="^", s=140, facecolors="none",
+                          edgecolors="limegreen", linewidths=1.8, zorder=7.5,
+                          label="servers in reach")
+    if pos is None:
+        in_reach.set_visible(False)
+        in_reach.set_label("_nolegend_")
+    ax.legend(loc="upper left", fontsize="x-small", framealpha=0.85)
+    artists: list[Artist] = [cand, links, trail, plan, car, arrow, in_reach, ax.title]
+
+    def update(t: int) -> list[Artist]:
+        x, y, th = poses[t]
+        trail.set_data(poses[: t + 1, 0], poses[: t + 1, 1])
+        car.set_data([x], [y])
+        arrow.set_offsets([[x, y]])
+        arrow.set_UVC([math.cos(th)], [math.sin(th)])
+        if t < n:
+            p = primitives_in_world(world.library, poses[t], int(chosen[t]))
+            plan.set_data(np.r_[x, p[:, 0]], np.r_[y, p[:, 1]])
+        else:
+            plan.set_data([], [])
+        if candidates_fn is not None:
+            c = candidates_fn(t, poses[t].copy())
+            if c is None:
+                cand.set_segments([])
+            else:
+                c = np.asarray(c, dtype=np.float64)
+                c = c[None] if c.ndim == 2 else c
+                if c.ndim != 3 or c.shape[-1] != 2:
+                    raise ValueError(f"candidates_fn: returned shape {c.shape}; "
+                                     "allowed: (B, H, 2)")
+                start = np.broadcast_to([x, y], (len(c), 1, 2))
+                cand.set_segments(list(np.concatenate([start, c], axis=1)))
+        if pos is not None and reach_fn is not None:
+            idx = np.asarray(reach_fn(float(x), float(y)), dtype=np.int64)
+            in_reach.set_offsets(pos[idx] if len(idx) else np.empty((0, 2)))
+            links.set_segments([[(x, y), tuple(pos[i])] for i in idx])
+            nr = f", {len(idx)}/{len(pos)} servers in reach"
+        else:
+            nr = ""
+        ax.set_title(f"{head}: tick {t}/{n}, t = {t * period_s:.2f} s{nr}")
+        return artists
+
+    anim = FuncAnimation(fig, update, frames=ticks, interval=1000.0 / fps, blit=False,
+                         repeat=False, cache_frame_data=False)
+    anim.frame_ticks = ticks  # type: ignore[attr-defined]
+    anim.fps = float(fps)  # type: ignore[attr-defined]
+    return anim
+
+
+def save_animation(anim: FuncAnimation, path: str | os.PathLike[str], *,
+                   fps: float | None = None, dpi: float = 100) -> Path:
+    """Write an animation as a GIF, atomically (temporary file in the same folder, rename).
+
+    Parameters
+    ----------
+    anim : matplotlib.animation.FuncAnimation
+        E.g. from :func:`animate_episode`.
+    path : str or path-like
+        Destination, ending in ``.gif``; its folder must exist.
+    fps : float, optional
+        Frame rate; ``anim.fps`` (set by :func:`animate_episode`) or 20 by default.
+    dpi : float
+        Resolution of the frames.
+
+    Returns
+    -------
+    pathlib.Path
+        The written path.
+
+    Raises
+    ------
+    ValueError
+        If the suffix is not ``.gif``.
+    FileNotFoundError
+        If the destination folder does not exist. On any error nothing is left
+        behind (the temporary file is removed, the destination untouched).
+    """
+    out = Path(path)
+    if out.suffix.lower() != ".gif":
+        raise ValueError(f"path: {str(out)!r} does not end in .gif; allowed: a .gif file")
+    if not out.parent.is_dir():
+        raise FileNotFoundError(f"path: folder {str(out.parent)!r} does not exist")
+    rate = float(fps if fps is not None else getattr(anim, "fps", 20.0))
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=".tmp.gif", dir=out.parent)
+    os.close(fd)
+    try:
+        anim.save(tmp, writer=PillowWriter(fps=rate), dpi=dpi)
+        os.replace(tmp, out)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return out
