@@ -110,6 +110,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
         valid += r.valid
     res["mpc_episode"] = {"map_id": sc.world.map_id, "c": sc.mpc.c, "episodes": n_ep,
                           "ticks_per_s_median": statistics.median(rates), "valid": valid}
+    res["empc"] = _bench_empc(quick)
     e, m, f = res["engine"], res["mpc_episode"], res["fresh_process"]
     res["_table"] = "\n".join([
         f"engine: {e['evals_per_s'] / 1e6:.2f} M evals/s ({e['ns_per_eval']:.0f} ns each; "
@@ -122,5 +123,77 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
         f"{f['peak_rss_mb']:.0f} MB",
         f"`emcsim run` one episode, fresh process, warm cache: "
         f"{res['cli_one_episode_s_warm_cache']:.2f} s",
+        *[f"E-MPC {k} (map 160, N=20 uniform, c_i in {{5,10,20,40}}, delta1, p=1{v['load']}): "
+          f"{v['ticks_per_s_median']:,.0f} ticks/s median of {v['repeats']} (setup included; "
+          f"{v['setup_s']:.3f} s setup), {v['events_per_tick']:.1f} SimPy events/tick, "
+          f"numba engine {v['numba_share']:.0%} of profiled time"
+          for k, v in res["empc"].items()],
     ])
     return res
+
+
+class _CountingEnv:
+    """A SimPy environment that counts scheduled events (benchmark only)."""
+
+    def __new__(cls):  # noqa: D102 - a factory
+        import simpy
+
+        class Counting(simpy.Environment):
+            scheduled = 0
+
+            def schedule(self, event, priority=1, delay=0):  # type: ignore[override]
+                Counting.scheduled += 1
+                super().schedule(event, priority, delay)
+
+        return Counting()
+
+
+def _bench_empc(quick: bool) -> dict[str, Any]:
+    import cProfile
+    import pstats
+
+    from emcsim.config import Scenario
+    from emcsim.sim.empc import run_empc
+    from emcsim.sim.episode import engine_arrays, local_samples, run_episode
+    from emcsim.world.world import world_for
+
+    base = Scenario().with_overrides({"network.n_servers": 20,
+                                      "network.capacities": [5, 10, 20, 40],
+                                      "network.latency": 1, "network.placement": "uniform"})
+    loads = {"W1": ({}, ""), "W2": ({"network.load_lambda": 50, "network.load_mu": 300},
+                                    ", M/M/1 (50, 300)")}
+    out = {}
+    reps = 3 if quick else 9
+    for name, (ov, label) in loads.items():
+        sc = base.with_overrides(ov)
+        run_episode(sc, 0, controller="empc")  # warm-up
+        rates = []
+        for s in range(reps):
+            t = time.perf_counter()
+            r = run_episode(sc, s, controller="empc")
+            rates.append(r.ticks / (time.perf_counter() - t))
+        world = world_for(sc)
+        a = engine_arrays(world, sc)
+        local = [local_samples(sc, 0, world.library.K)]
+        env = _CountingEnv()
+        t = time.perf_counter()
+        outs, _ = run_empc(sc, a, world, 0, local, env=env)
+        total = time.perf_counter() - t
+        events = type(env).scheduled
+        # setup: fleet (placement, coverage raster) on an empty episode
+        t = time.perf_counter()
+        run_empc(sc.with_overrides({"mpc.max_ticks": 1}), a, world, 0, [local[0][:1]])
+        setup = time.perf_counter() - t
+        prof = cProfile.Profile()
+        prof.enable()
+        run_empc(sc, a, world, 1, local)
+        prof.disable()
+        st = pstats.Stats(prof)
+        tot = sum(v[2] for v in st.stats.values())  # type: ignore[attr-defined]
+        numba_t = sum(v[2] for k, v in st.stats.items()  # type: ignore[attr-defined]
+                      if k[2] in ("plan_tick", "plan_many", "execute_step", "plan_tick_regions"))
+        out[name] = {"ticks_per_s_median": statistics.median(rates), "repeats": reps,
+                     "events_per_tick": events / max(outs[0].ticks, 1), "setup_s": setup,
+                     "episode_s": total, "numba_share": numba_t / tot if tot else 0.0,
+                     "load": label}
+    return out

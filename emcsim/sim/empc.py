@@ -254,7 +254,8 @@ class _Agent:
 
 
 def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
-             local: list[np.ndarray], trace: bool = False
+             local: list[np.ndarray], trace: bool = False,
+             env: simpy.Environment | None = None
              ) -> tuple[list[EmpcOutcome], EpisodeTrace | None]:
     """Run one E-MPC episode with ``len(local)`` agents sharing the servers.
 
@@ -268,6 +269,8 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
         Each agent's local samples (agent 0's equal standard MPC's under the same seed).
     trace : bool
         Keep agent 0's per-tick trace.
+    env : simpy.Environment, optional
+        A fresh environment to run in (e.g. an instrumented one); a new one by default.
 
     Returns
     -------
@@ -275,7 +278,7 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
         One per agent, agent 0 first.
     trace : EpisodeTrace or None
     """
-    env = simpy.Environment()
+    env = simpy.Environment() if env is None else env
     fleet = build_fleet(env, scenario, world, seed)
     h = world.library.H
     agents = []
