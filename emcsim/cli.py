@@ -80,6 +80,8 @@ def _cmd_map(args: argparse.Namespace) -> int:
 
         for ctrl in ("mpc", "empc") if sc.network.n_servers else ("mpc",):
             r = run_episode(sc, args.seed, controller=ctrl, trace=True)
+            if ctrl == "empc" and "servers" in kw:
+                kw["replies"] = r.trace.server_replies
             trajectories[f"{ctrl.upper()} ({r.reason}, cost {r.cost_to_go:.0f})"] = \
                 r.trace.poses[:, :2]
     fig = plot_map(w.map, w.reference, trajectories=trajectories or None,

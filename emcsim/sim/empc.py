@@ -96,6 +96,9 @@ class EmpcOutcome:
     poses: list[tuple[float, float, float]] = field(default_factory=list)
     chosen: list[int] = field(default_factory=list)
     step_cost: list[float] = field(default_factory=list)
+    replies_per_tick: list[int] = field(default_factory=list)
+    server_requests: np.ndarray | None = None
+    server_replies: np.ndarray | None = None
 
 
 class _Tick:
@@ -125,6 +128,8 @@ class _Agent:
         self.pose0, self.local, self.period, self.trace = pose0, local, period, trace
         self.sc_agent, self.sc_server = sc_agent, sc_server
         self.out = EmpcOutcome()
+        self.out.server_requests = np.zeros(fleet.n, dtype=np.int64)
+        self.out.server_replies = np.zeros(fleet.n, dtype=np.int64)
         n = max(fleet.n, 1)
         cap = fleet.max_samples * n
         self._idx = np.empty(max(cap, 1), dtype=np.int64)
@@ -209,6 +214,7 @@ class _Agent:
             for i in avail:
                 i = int(i)
                 net.requests += 1
+                out.server_requests[i] += 1
                 up = fleet.uplink(i)
                 if not math.isfinite(up):
                     net.uplink_lost += 1
@@ -227,8 +233,9 @@ class _Agent:
             tick.decided = True
             if tick.inbox:
                 net.ticks_with_reply += 1
-            for _i, rj, rcost, rallc, n, rtt in tick.inbox:  # arrival order; ties keep earlier
+            for ri, rj, rcost, rallc, n, rtt in tick.inbox:  # arrival order; ties keep earlier
                 net.replies += 1
+                out.server_replies[ri] += 1
                 out.samples += n
                 net.edge_samples += n
                 net.rtts.append(rtt)
@@ -248,6 +255,7 @@ class _Agent:
                 out.poses.append((x, y, th))
                 out.chosen.append(int(j))
                 out.step_cost.append(float(c))
+                out.replies_per_tick.append(len(tick.inbox))
             if reason != REASON_RUNNING:
                 out.reason = reason
                 break
@@ -294,5 +302,6 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
     if trace:
         o = agents[0].out
         tr = EpisodeTrace(np.array(o.poses), np.array(o.chosen, dtype=np.int64),
-                          np.array(o.step_cost))
+                          np.array(o.step_cost), o.server_requests, o.server_replies,
+                          np.array(o.replies_per_tick, dtype=np.int64))
     return [ag.out for ag in agents], tr

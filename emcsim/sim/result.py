@@ -25,11 +25,18 @@ class EpisodeTrace:
         Executed primitive index per tick.
     step_cost : ndarray, shape (n,)
         True per-step cost C(s_t, a_t).
+    server_requests, server_replies : ndarray, shape (N,), optional
+        E-MPC only: requests sent to and in-time replies received from each server.
+    replies_per_tick : ndarray, shape (n,), optional
+        E-MPC only: in-time replies at each tick.
     """
 
     poses: np.ndarray
     chosen: np.ndarray
     step_cost: np.ndarray
+    server_requests: np.ndarray | None = None
+    server_replies: np.ndarray | None = None
+    replies_per_tick: np.ndarray | None = None
 
 
 @dataclass
