@@ -28,6 +28,7 @@ __all__ = [
     "LibraryConfig",
     "MpcConfig",
     "NetworkConfig",
+    "PriorConfig",
     "ReferenceConfig",
     "SensingConfig",
     "SweepConfig",
@@ -325,6 +326,22 @@ class SensingConfig(_Section):
                               "values; allowed: a multiple of 4 (xmin, ymin, xmax, ymax)")
 
 
+@dataclass(frozen=True, kw_only=True)
+class PriorConfig(_Section):
+    """Localized observation histories at the edge (paper II-B3, IV-D, V-B4)."""
+
+    _section: typing.ClassVar[str] = "prior"
+    mode: str = spec("none", choices=("none", "history", "laplace"),
+                     doc="edge sampling prior: none (uniform), history (P_optimal), laplace")
+    beta: float = spec(0.0, lo=0.0, hi=1.0, doc="weight of the empirical distribution")
+    decimals: int = spec(2, lo=0, hi=6, doc="anchor precision of f_mapping")
+    omega: int = spec(3600, lo=1, hi=10**6, doc="Omega: prior runs collected")
+    trim: float = spec(0.10, lo=0.0, hi=0.49, doc="fraction dropped at each cost end")
+    source_seed_offset: int = spec(1_000_000, lo=0, hi=2**31 - 1,
+                                   doc="seeds of the collection runs start here")
+    cache_dir: str = spec(".emcsim-cache", doc="where built histories are kept")
+
+
 _SECTIONS: dict[str, type[_Section]] = {
     "world": WorldConfig,
     "reference": ReferenceConfig,
@@ -334,6 +351,7 @@ _SECTIONS: dict[str, type[_Section]] = {
     "mpc": MpcConfig,
     "network": NetworkConfig,
     "sensing": SensingConfig,
+    "prior": PriorConfig,
 }
 
 
@@ -438,6 +456,7 @@ class Scenario:
     mpc: MpcConfig = field(default_factory=MpcConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     sensing: SensingConfig = field(default_factory=SensingConfig)
+    prior: PriorConfig = field(default_factory=PriorConfig)
     sweep: SweepConfig | None = None
 
     def __post_init__(self) -> None:
@@ -506,6 +525,7 @@ class Scenario:
         """A 16-hex-digit SHA-256 of the canonical content (name excluded)."""
         d = self.to_dict()
         d.pop("name")
+        d["prior"].pop("cache_dir")  # where results are cached does not change them
         text = json.dumps(d, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 

@@ -57,12 +57,13 @@ import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numba as nb
 import numpy as np
 
-from emcsim.sim.result import EpisodeResult
+if TYPE_CHECKING:
+    from emcsim.sim.result import EpisodeResult
 
 __all__ = ["NO_ANCHOR", "LaplacePrior", "PriorHistory", "PriorSampler", "anchor_key",
            "anchor_keys", "anchor_xy", "cached_history", "collect_history", "history_hash",
@@ -94,18 +95,9 @@ def anchor_key(x: float, y: float, decimals: int) -> int:
 
 
 def anchor_keys(x: np.ndarray, y: np.ndarray, decimals: int) -> np.ndarray:
-    """Vectorised :func:`anchor_key`; raises ValueError for an out-of-range position.
+    """Vectorised :func:`anchor_key` (int64, the broadcast shape of ``x, y``).
 
-    Parameters
-    ----------
-    x, y : array_like
-        Positions, broadcast together.
-    decimals : int
-        Decimal places kept, 0..6.
-
-    Returns
-    -------
-    ndarray of int64, the broadcast shape.
+    Raises ValueError for a position out of range or not finite; ``decimals`` is 0..6.
     """
     _check_decimals(decimals)
     s = _SCALES[decimals]
@@ -162,6 +154,13 @@ class PriorHistory:
     scenario_hash: str
     omega: int | None = None
     info: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        _check_decimals(self.decimals)
+        o = self.offsets
+        if o.shape != (self.keys.size + 1,) or o[0] != 0 or o[-1] != self.idx.size \
+                or self.counts.shape != self.idx.shape or np.any(np.diff(o) <= 0):
+            raise ValueError("PriorHistory: inconsistent CSR arrays")
 
     @property
     def n_anchors(self) -> int:
@@ -326,19 +325,9 @@ def prior_indices(u: np.ndarray, x: float, y: float, keys: np.ndarray, offsets: 
                   out: np.ndarray) -> np.ndarray:
     """Map uniforms to indices under ``P_optimal`` at the anchor of ``(x, y)`` (numba).
 
-    Parameters
-    ----------
-    u : ndarray, shape (n,)
-        Uniforms in ``[0, 1)``.
-    x, y : float
-        Position of the sampling state.
-    keys, offsets, idx, cum : ndarray
-        :class:`PriorSampler` arrays; ``cum`` is ``P_E``'s CDF per anchor (last 1).
-    beta : float
-        Weight of ``P_E``, in ``[0, 1]``.
-    decimals, K : int
-    out : ndarray, shape (n,), int64
-        Filled and returned.
+    ``u`` (n,) are uniforms in ``[0, 1)``; ``keys, offsets, idx, cum`` the
+    :class:`PriorSampler` arrays (``cum``: ``P_E``'s CDF per anchor, last exactly 1);
+    ``beta`` in ``[0, 1]``; ``out`` (n,) int64 is filled and returned.
     """
     a = _find(keys, anchor_key(x, y, decimals))
     b = beta if a >= 0 else 0.0
@@ -371,8 +360,6 @@ class PriorSampler:
         The history's CSR arrays.
     cum : ndarray, shape (nnz,)
         ``P_E``'s cumulative probabilities per anchor, the last of each exactly 1.
-    beta : float
-    K, decimals : int
     """
 
     def __init__(self, history: PriorHistory, beta: float) -> None:
@@ -411,14 +398,9 @@ class PriorSampler:
 
 
 class LaplacePrior:
-    """The online rule of II-B3: ``p_j = (1 + count_j) / (K + |h_i|)`` per anchor.
+    """The online rule of II-B3, ``p_j = (1 + count_j) / (K + |h_i|)``, for K primitives.
 
-    Parameters
-    ----------
-    K : int
-        Library size.
-    decimals : int
-        Anchor precision.
+    Anchors as in :func:`anchor_key` with ``decimals``; one instance per edge node.
     """
 
     def __init__(self, K: int, decimals: int) -> None:  # noqa: N803
@@ -430,7 +412,7 @@ class LaplacePrior:
         return int(anchor_key(float(x), float(y), self.decimals))
 
     def observe(self, x: float, y: float, j: int) -> None:
-        """Add index ``j`` to the history of the anchor of ``(x, y)`` (O(K))."""
+        """Add ``j`` to the history at the anchor of ``(x, y)`` (O(K); ignored at NO_ANCHOR)."""
         if not 0 <= j < self.K:
             raise ValueError(f"j: {j} is outside [0, {self.K})")
         key = self._key(x, y)

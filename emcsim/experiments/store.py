@@ -16,14 +16,17 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sqlite3
+import tempfile
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["EpisodeRow", "ResultStore", "STORE_FORMAT", "SCHEMA_VERSION"]
+__all__ = ["EpisodeRow", "ResultStore", "SCHEMA_VERSION", "STORE_FORMAT", "export_results",
+           "load_results"]
 
 #: The ``meta.format`` value that marks an emcsim result store.
 STORE_FORMAT = "emcsim-result-store"
@@ -322,3 +325,54 @@ class _Transaction:
 
     def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
         self.conn.execute("COMMIT" if exc_type is None else "ROLLBACK")
+
+
+# -- tidy results ------------------------------------------------------------------------
+def load_results(path: str | os.PathLike[str], scenario_hash: str | None = None) -> Any:
+    """The stored episodes as a tidy :class:`pandas.DataFrame`, one row per episode.
+
+    Columns: ``sweep_hash`` (the base scenario's hash), ``cell``, ``replication``,
+    ``controller``, ``seed``, ``cell_hash``, one column per cell override named by
+    its dotted key (``network.n_servers``; list values as JSON text), then every
+    record field (``valid``, ``cost_to_go``, ...).
+    """
+    import pandas as pd
+
+    with ResultStore(path, create=False) as store:
+        rows = store.records(scenario_hash)
+    keys = ("cell", "replication", "controller", "seed", "cell_hash")
+    out = []
+    for r in rows:
+        row: dict[str, Any] = {"sweep_hash": r["scenario_hash"], **{k: r[k] for k in keys}}
+        for k, v in r["overrides"].items():
+            row[k] = json.dumps(v) if isinstance(v, list | dict) else v
+        row.update((k, v) for k, v in r["record"].items()
+                   if k not in ("scenario_hash", "controller", "seed"))
+        out.append(row)
+    return pd.DataFrame(out) if out else pd.DataFrame(columns=["sweep_hash", *keys])
+
+
+def export_results(path: str | os.PathLike[str], fmt: str, out: str | os.PathLike[str],
+                   scenario_hash: str | None = None) -> Path:
+    """Write :func:`load_results` as ``csv`` or ``parquet``, atomically; return the path."""
+    if fmt not in ("csv", "parquet"):
+        raise ValueError(f"fmt: {fmt!r} is not allowed; allowed: 'csv', 'parquet'")
+    df = load_results(path, scenario_hash)
+    dest = Path(out)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
+    os.close(fd)
+    try:
+        if fmt == "csv":
+            df.to_csv(tmp, index=False)
+        else:
+            try:
+                df.to_parquet(tmp, index=False)
+            except ImportError as exc:
+                raise ImportError(f"parquet export needs pyarrow ({exc}); install it with: "
+                                  "pip install pyarrow") from None
+        os.replace(tmp, dest)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return dest

@@ -68,6 +68,7 @@ class Fleet:
                         for i in range(n)]
         self._started = np.zeros(n, dtype=bool)
         self.known = _known_regions(scenario, world, positions, setting, n)
+        self.prior, self.laplace = _priors(scenario, n)
 
     @property
     def max_samples(self) -> int:
@@ -118,14 +119,48 @@ class Fleet:
         self.touch(i)
         return self.servers[i].submit(t_send)
 
-    def server_samples(self, i: int, n: int) -> np.ndarray:
-        """``n`` uniform primitive indices from server ``i``'s own stream."""
-        return uniform_indices(self._samples[i].random(n), self._K)
+    def server_samples(self, i: int, n: int, x: float, y: float) -> np.ndarray:
+        """``n`` primitive indices from server ``i``'s own stream at the broadcast position.
+
+        Uniform without a prior; with an observation history, ``P_optimal`` at anchors with
+        data (uniform elsewhere); with the Laplace rule, the server's own counts. The same
+        uniforms are mapped in every case, so beta = 0 is exactly uniform.
+        """
+        u = self._samples[i].random(n)
+        if self.prior is not None:
+            return self.prior.indices(u, x, y)
+        if self.laplace is not None:
+            return self.laplace[i].indices(u, x, y)
+        return uniform_indices(u, self._K)
+
+    def observe(self, i: int, x: float, y: float, j: int) -> None:
+        """Server ``i`` sent ``j`` as the min-cost index at ``(x, y)`` (Laplace rule)."""
+        if self.laplace is not None:
+            self.laplace[i].observe(x, y, j)
 
     def samples_for(self, i: int, processor_time: float) -> int:
         """Anytime compute: ``n = floor(c_i * processor_time / T)``."""
         return int(math.floor(self.capacities[i] * processor_time / self.period + 1e-9))
 
+
+
+def _priors(scenario: Scenario, n: int):
+    """The edge's sampling prior: a shared history sampler or per-server Laplace counts.
+
+    Laplace histories start empty in every episode (episodes stay independent); they grow
+    as agents pass the server within the episode.
+    """
+    p = scenario.prior
+    if p.mode == "history":
+        from emcsim.control.priors import PriorSampler
+        from emcsim.sim.history import history_for
+
+        return PriorSampler(history_for(scenario), p.beta), None
+    if p.mode == "laplace":
+        from emcsim.control.priors import LaplacePrior
+
+        return None, [LaplacePrior(scenario.library.K, p.decimals) for _ in range(n)]
+    return None, None
 
 
 def _known_regions(scenario: Scenario, world, positions: np.ndarray, setting: LatencySetting,

@@ -161,7 +161,7 @@ class _Agent:
                 else:
                     net.no_window += 1
                 continue
-            self._idx[pos:pos + n] = fleet.server_samples(i, n)
+            self._idx[pos:pos + n] = fleet.server_samples(i, n, tick.pose[0], tick.pose[1])
             servers.append(i)
             counts.append(n)
             pos += n
@@ -179,6 +179,7 @@ class _Agent:
                     self.sc_server)
         for s, i in enumerate(servers):
             reply = (i, int(self._j[s]), float(self._cost[s]), bool(self._allc[s]), counts[s])
+            fleet.observe(i, x, y, reply[1])
             down = fleet.downlink(i)
             if not math.isfinite(down):
                 net.downlink_lost += 1

@@ -1,0 +1,397 @@
+"""Run a scenario's sweep grid in parallel into a result store, resumably.
+
+A sweep is the grid ``cells x replications x controllers`` of a scenario with a
+``[sweep]`` table (one cell when there is none). Replication r runs on seed
+``scenario.seed + r`` in every cell and for every controller (common random
+numbers). :func:`run_sweep` drops the tasks already stored and submits the rest in
+batches to an executor (local process pool, Dask cluster, any Executor). Workers
+rebuild the cells from the base scenario's TOML text and return records; only the
+driver writes the store, one transaction per batch, so an interrupted sweep resumes
+where it stopped. Records do not depend on the executor or the number of workers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import multiprocessing
+import os
+import sys
+import time
+import tomllib
+from collections import Counter, deque
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, Executor, Future, wait
+from concurrent.futures.process import ProcessPoolExecutor
+from concurrent.futures.thread import ThreadPoolExecutor
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, NamedTuple, TextIO
+
+import emcsim
+from emcsim.config import ConfigError, Scenario, load_scenario
+from emcsim.experiments.store import EpisodeRow, ResultStore, export_results, load_results
+from emcsim.sim.episode import CONTROLLERS, run_episode
+
+__all__ = ["SweepError", "SweepSummary", "Task", "export_results", "load_results",
+           "make_batches", "plan_tasks", "run_sweep"]
+
+class SweepError(RuntimeError):
+    """A batch failed more often than the retry limit allows."""
+
+
+class Task(NamedTuple):
+    """One episode of a sweep: a cell, a replication and a controller, and its seed."""
+
+    cell: int
+    replication: int
+    controller: str
+    seed: int
+
+    @property
+    def key(self) -> tuple[int, int, str]:
+        """``(cell, replication, controller)``, the key of its store row."""
+        return self.cell, self.replication, self.controller
+
+
+@dataclass(frozen=True)
+class SweepSummary:
+    """What :func:`run_sweep` did: the sweep's key (the base scenario's content hash)
+    and store, the grid's ``cells`` and ``total`` episodes, the episodes ``skipped``
+    (stored before) and ``ran``, the ``restarts`` after worker crashes (pool
+    replacements and resubmissions) and the wall time ``elapsed_s``.
+    """
+
+    scenario_hash: str
+    store: Path
+    cells: int
+    total: int
+    skipped: int
+    ran: int
+    restarts: int
+    elapsed_s: float
+
+    @property
+    def episodes_per_s(self) -> float:
+        """Throughput of this run, episodes per second."""
+        return self.ran / self.elapsed_s if self.elapsed_s > 0 else float("nan")
+
+
+# -- planning -------------------------------------------------------------------
+def plan_tasks(scenario: Scenario, replications: int | None = None) -> list[Task]:
+    """Every task of a sweep, cell-major, then replication, then controller.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The base scenario; its ``[sweep]`` table gives the cells, replications and
+        controllers (one cell, one replication and both controllers without one).
+    replications : int, optional
+        Replications per cell and controller, instead of ``sweep.replications``.
+    """
+    sweep = scenario.sweep
+    reps = replications if replications is not None else sweep.replications if sweep else 1
+    if type(reps) is not int or reps < 1:
+        raise ConfigError(f"replications: {reps!r} is not allowed; allowed: an integer >= 1")
+    n_cells = len(sweep.overrides()) if sweep is not None else 1
+    controllers = sweep.controllers if sweep is not None else CONTROLLERS
+    return [Task(c, r, k, scenario.seed + r)
+            for c in range(n_cells) for r in range(reps) for k in controllers]
+
+
+def make_batches(tasks: Sequence[Task], size: int | None = None,
+                 parallelism: int = 1) -> list[tuple[Task, ...]]:
+    """Consecutive chunks of ``size`` tasks (default: about four batches per worker,
+    at most 32 tasks each)."""
+    size = size or max(1, min(32, math.ceil(len(tasks) / (4 * max(1, parallelism)))))
+    return [tuple(tasks[i:i + size]) for i in range(0, len(tasks), size)]
+
+
+# -- the worker side ---------------------------------------------------------------
+@lru_cache(maxsize=8)
+def _cells(scenario_toml: str) -> tuple[str, list[tuple[dict[str, Any], Scenario]]]:
+    base = Scenario.from_dict(tomllib.loads(scenario_toml))
+    return base.content_hash, base.cells()
+
+
+def _plain(value: Any) -> Any:
+    """A record value as a plain Python scalar (NumPy scalars unwrapped)."""
+    return value if isinstance(value, bool | int | float | str) else value.item()
+
+
+def _test_hooks() -> None:
+    """Fault injection, for the tests only (inactive unless the variables are set).
+
+    ``EMCSIM_TEST_CRASH_ONCE=<path>``: the first task to run while ``<path>`` does
+    not exist creates it and kills its worker process (``os._exit(1)``).
+    ``EMCSIM_TEST_TASK_DELAY_S=<s>``: every task sleeps this long first.
+    """
+    marker = os.environ.get("EMCSIM_TEST_CRASH_ONCE")
+    if marker:
+        with contextlib.suppress(FileExistsError):
+            os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            os._exit(1)
+    time.sleep(float(os.environ.get("EMCSIM_TEST_TASK_DELAY_S", 0)))
+
+
+def run_batch(scenario_toml: str, scenario_hash: str,
+              tasks: tuple[Task, ...]) -> tuple[str, list[EpisodeRow]]:
+    """Run a batch of tasks in a worker; return (emcsim version, rows).
+
+    The cell scenarios are rebuilt from the base scenario's TOML text (cached per
+    process), so a batch is a few kilobytes to send.
+    """
+    h, cells = _cells(scenario_toml)
+    if h != scenario_hash:
+        raise RuntimeError(f"worker rebuilt scenario {h}, expected {scenario_hash}: the "
+                           "worker's emcsim differs from the driver's")
+    rows = []
+    for t in tasks:
+        _test_hooks()
+        overrides, cell = cells[t.cell]
+        rec = run_episode(cell, t.seed, controller=t.controller).record()
+        rows.append(EpisodeRow(scenario_hash, t.cell, t.replication, t.controller,
+                               cell.content_hash, overrides, t.seed,
+                               {k: _plain(v) for k, v in rec.items()}, emcsim.__version__))
+    return emcsim.__version__, rows
+
+
+# -- executors --------------------------------------------------------------------------
+def _require_dask(scheduler: str) -> Any:
+    """The ``distributed`` module, or an ImportError that says how to install it."""
+    try:
+        import distributed
+    except ImportError:
+        raise ImportError(f"scheduler={scheduler!r} needs dask.distributed; install it "
+                          "with: pip install 'dask[distributed]'") from None
+    return distributed
+
+
+class _Pool:
+    """The executor a sweep submits to; replaces its own process pool when it breaks."""
+
+    def __init__(self, workers: int, executor: Executor | None, scheduler: str | None) -> None:
+        self.workers = workers
+        self.client: Any = None
+        self.owned = executor is None and scheduler is None
+        self.retryable: tuple[type[BaseException], ...] = (BrokenExecutor,)
+        if executor is not None:
+            self.ex = executor
+        elif scheduler is not None:
+            distributed = _require_dask(scheduler)
+            self.client = distributed.Client(scheduler)
+            self.ex = self.client.get_executor(pure=False)
+            self.retryable += (distributed.KilledWorker,)
+        else:
+            self.ex = self._new_pool()
+        self._at = -math.inf
+
+    def _new_pool(self) -> Executor:
+        if self.workers == 0:  # this process, one thread
+            return ThreadPoolExecutor(1)
+        # spawn: no fork of a process that holds numba/LLVM state or threads
+        return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+
+    def parallelism(self) -> int:
+        """Workers (a Dask cluster's threads, looked up every 5 s)."""
+        if self.client is not None and time.monotonic() - self._at > 5.0:
+            self._at, self.workers = time.monotonic(), sum(self.client.nthreads().values())
+        return max(1, int(getattr(self.ex, "_max_workers", self.workers)))
+
+    def replace(self, exc: BaseException) -> None:
+        if not self.owned:
+            raise RuntimeError(f"the executor broke ({exc!r}); the completed episodes are "
+                               "stored: run the sweep again to resume") from exc
+        self.ex.shutdown(wait=True, cancel_futures=True)
+        self.ex = self._new_pool()
+
+    def close(self, *, cancel: bool) -> None:
+        if self.owned:
+            self.ex.shutdown(wait=not cancel, cancel_futures=cancel)
+        if self.client is not None:
+            self.client.close()
+
+
+# -- progress --------------------------------------------------------------------------
+class _Progress:
+    """Cells done, episodes, rate and ETA: rewritten every 0.5 s on a terminal, else 10 s."""
+
+    def __init__(self, stream: TextIO | None, label: str, pending: Sequence[Task],
+                 cells: int, total: int) -> None:
+        self.stream, self.label, self.cells, self.total = stream, label, cells, total
+        self.left = Counter(t.cell for t in pending)
+        self.done, self.ran = total - len(pending), 0
+        self.t0 = self.last = time.monotonic()
+        self.tty = bool(stream is not None and stream.isatty())
+
+    def update(self, rows: Sequence[EpisodeRow]) -> None:
+        self.left.subtract(r.cell for r in rows)
+        self.done, self.ran = self.done + len(rows), self.ran + len(rows)
+        if time.monotonic() - self.last >= (0.5 if self.tty else 10.0):
+            self.write()
+
+    def write(self, final: bool = False) -> None:
+        if self.stream is None:
+            return
+        self.last = time.monotonic()
+        rate = self.ran / max(self.last - self.t0, 1e-9)
+        eta = time.strftime("%H:%M:%S", time.gmtime((self.total - self.done) / rate)) \
+            if rate > 0 else "?"
+        cells = self.cells - sum(1 for v in self.left.values() if v > 0)
+        line = (f"sweep {self.label}: cells {cells}/{self.cells}, episodes "
+                f"{self.done}/{self.total}, {rate:.1f} ep/s, ETA {eta}")
+        end = "\n" if final or not self.tty else ""
+        self.stream.write(("\r" if self.tty else "") + line + end)
+        self.stream.flush()
+
+
+# -- the driver --------------------------------------------------------------------------
+def _scenario_text(scenario: Scenario) -> str:
+    text = scenario.to_toml()
+    back = Scenario.from_dict(tomllib.loads(text))
+    if back.content_hash != scenario.content_hash:
+        raise RuntimeError(f"scenario {scenario.name!r} does not survive its TOML round "
+                           f"trip ({scenario.content_hash} -> {back.content_hash})")
+    return text
+
+
+def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.PathLike[str],
+              *, workers: int = 1, executor: Executor | None = None,
+              scheduler: str | None = None, replications: int | None = None,
+              progress: bool = True, batch_size: int | None = None,
+              max_retries: int = 3) -> SweepSummary:
+    """Run (or resume) a scenario's sweep into a result store; return a summary.
+
+    Parameters
+    ----------
+    scenario : Scenario or path
+        The base scenario, or a scenario TOML file (validated first: bad input raises
+        before the store is opened).
+    store_path : path
+        The SQLite result store (created when missing).
+    workers : int
+        Local worker processes (``0``: run in this process). With ``executor``, a hint
+        of its parallelism.
+    executor : concurrent.futures.Executor, optional
+        Submit to this executor instead (it is not shut down).
+    scheduler : str, optional
+        Address of a Dask scheduler (``"tcp://host:port"``); needs ``dask.distributed``.
+    replications : int, optional
+        Replications per cell and controller instead of ``sweep.replications``.
+    progress : bool
+        Write a progress line to stderr.
+    batch_size : int, optional
+        Tasks per batch (default: about four batches per worker, at most 32 tasks).
+    max_retries : int
+        Resubmissions of a batch whose worker died before the sweep gives up.
+
+    Raises
+    ------
+    ConfigError
+        Bad scenario or arguments; nothing is written.
+    ValueError
+        The store file is not an emcsim result store or is corrupted.
+    SweepError
+        A batch kept failing; the completed episodes are stored.
+    """
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    tasks = plan_tasks(sc, replications)
+    for name, value, lo in (("workers", workers, 0), ("batch_size", batch_size, 1),
+                            ("max_retries", max_retries, 0)):
+        if value is not None and (type(value) is not int or value < lo):
+            raise ConfigError(f"{name}: {value!r} is not allowed; allowed: an integer >= {lo}")
+    if executor is not None and scheduler is not None:
+        raise ConfigError("executor, scheduler: give at most one of them")
+    if scheduler is not None:
+        _require_dask(scheduler)
+    text, h = _scenario_text(sc), sc.content_hash
+    cell_hashes = [c.content_hash for _, c in sc.cells()]
+    t0 = time.monotonic()
+    store = ResultStore(store_path)
+    try:
+        done = store.done_keys(h)
+        pending = [t for t in tasks if t.key not in done]
+        summary = dict(scenario_hash=h, store=store.path, cells=len(cell_hashes),
+                       total=len(tasks), skipped=len(tasks) - len(pending))
+        if not pending:
+            store.add_run(h, sc.name, text, emcsim.__version__)
+            return SweepSummary(**summary, ran=0, restarts=0, elapsed_s=0.0)
+        prog = _Progress(sys.stderr if progress else None, f"{sc.name} {h}", pending,
+                         len(cell_hashes), len(tasks))
+
+        def on_rows(version: str, rows: list[EpisodeRow]) -> None:
+            if version != emcsim.__version__:
+                raise RuntimeError(f"a worker runs emcsim {version}, the driver "
+                                   f"{emcsim.__version__}; records would not be comparable")
+            for r in rows:
+                if r.cell_hash != cell_hashes[r.cell]:
+                    raise RuntimeError(f"cell {r.cell}: a worker built scenario "
+                                       f"{r.cell_hash}, expected {cell_hashes[r.cell]}")
+            store.add(rows)
+            prog.update(rows)
+
+        pool, cancel = _Pool(workers, executor, scheduler), True  # may fail: before any write
+        try:
+            store.add_run(h, sc.name, text, emcsim.__version__)
+            batches = make_batches(pending, batch_size, pool.parallelism())
+            restarts = _drive(pool, text, h, batches, on_rows, max_retries)
+            cancel = False
+        finally:
+            pool.close(cancel=cancel)
+            prog.write(final=True)
+        return SweepSummary(**summary, ran=prog.ran, restarts=restarts,
+                            elapsed_s=time.monotonic() - t0)
+    finally:
+        store.close()
+
+
+def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
+           on_rows: Callable[[str, list[EpisodeRow]], None], max_retries: int) -> int:
+    """Submit batches (a bounded window in flight), retry after crashes; return restarts."""
+    queue = deque(range(len(batches)))
+    attempts = [0] * len(batches)
+    inflight: dict[Future[Any], int] = {}
+    error: BaseException | None = None
+    broken: BaseException | None = None
+    restarts = 0
+    while True:
+        while error is None and broken is None and queue and \
+                len(inflight) < 2 * pool.parallelism():
+            i = queue.popleft()
+            try:
+                inflight[pool.ex.submit(run_batch, text, h, batches[i])] = i
+            except BrokenExecutor as exc:
+                queue.appendleft(i)
+                broken = exc
+        if not inflight:
+            if broken is not None and error is None and queue:
+                pool.replace(broken)  # a broken pool fails every future: now all are in
+                broken, restarts = None, restarts + 1
+                continue
+            break
+        finished, _ = wait(inflight, return_when=FIRST_COMPLETED)
+        for fut in finished:
+            i = inflight.pop(fut)
+            try:
+                version, rows = fut.result()
+                if error is None:
+                    on_rows(version, rows)
+            except pool.retryable as exc:
+                attempts[i] += 1
+                if isinstance(exc, BrokenExecutor):
+                    broken = exc
+                elif error is None:
+                    restarts += 1
+                if attempts[i] > max_retries and error is None:
+                    t = batches[i][0]
+                    error = SweepError(
+                        f"a batch of {len(batches[i])} tasks from cell {t.cell}, "
+                        f"replication {t.replication} failed {attempts[i]} times ({exc!r}); "
+                        "the completed episodes are stored: run again to resume")
+                queue.appendleft(i)
+            except Exception as exc:  # noqa: BLE001 - re-raised once the window drains
+                error = error or exc
+    if error is not None:
+        raise error
+    return restarts

@@ -1,0 +1,69 @@
+"""Building the observation histories D'_prior that edge servers sample from (IV-D).
+
+The paper collects its prior data from 3600 earlier runs on the same map (its 18 scenario
+options x 200 iterations). emcsim's collection runs are E-MPC episodes of the scenario
+itself with the prior switched off, on seeds ``source_seed_offset, +1, ...`` (disjoint from
+the evaluation seeds). The first ``Omega`` runs give the history of that ``Omega``
+(:func:`emcsim.control.priors.collect_history`: valid runs, the top and bottom 10 % by
+cost-to-go dropped, the executed primitive recorded at the anchor of every tick). The
+histories of several ``Omega`` are prefixes of one run sequence, so they are built together
+and cached as ``.npz`` files keyed by the collection scenario's hash.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import lru_cache
+from pathlib import Path
+
+from emcsim.config import PriorConfig, Scenario
+from emcsim.control.priors import PriorHistory, collect_history
+from emcsim.sim.episode import run_episode
+
+__all__ = ["source_scenario", "history_path", "build_histories", "history_for"]
+
+
+def source_scenario(scenario: Scenario) -> Scenario:
+    """The collection scenario: the same world and network with the prior off."""
+    p = scenario.prior
+    off = PriorConfig(mode="none", decimals=p.decimals, trim=p.trim,
+                      source_seed_offset=p.source_seed_offset, cache_dir=p.cache_dir)
+    return dataclasses.replace(scenario, prior=off, sweep=None, name="prior-source")
+
+
+def history_path(scenario: Scenario, omega: int) -> Path:
+    """Cache file of the history of ``omega`` collection runs."""
+    src = source_scenario(scenario)
+    return Path(scenario.prior.cache_dir) / f"history-{src.content_hash}-{omega}.npz"
+
+
+def build_histories(scenario: Scenario, omegas: list[int]) -> dict[int, PriorHistory]:
+    """Build (or load) the histories of every ``omega`` from one run sequence."""
+    src = source_scenario(scenario)
+    p = scenario.prior
+    want = sorted(set(omegas))
+    out: dict[int, PriorHistory] = {}
+    missing = []
+    for om in want:
+        path = history_path(scenario, om)
+        if path.exists():
+            out[om] = PriorHistory.load(path, K=scenario.library.K,
+                                        scenario_hash=f"{src.content_hash}-{om}")
+        else:
+            missing.append(om)
+    if missing:
+        runs = [run_episode(src, p.source_seed_offset + k, controller="empc", trace=True)
+                for k in range(max(missing))]
+        Path(p.cache_dir).mkdir(parents=True, exist_ok=True)
+        for om in missing:
+            h = collect_history(runs, scenario.library.K, p.decimals, p.trim, omega=om,
+                                scenario_hash=f"{src.content_hash}-{om}")
+            h.save(history_path(scenario, om))
+            out[om] = h
+    return out
+
+
+@lru_cache(maxsize=32)
+def history_for(scenario: Scenario) -> PriorHistory:
+    """The history of a scenario's ``prior.omega`` (built on first use, then cached)."""
+    return build_histories(scenario, [scenario.prior.omega])[scenario.prior.omega]
