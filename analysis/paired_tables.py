@@ -8,22 +8,37 @@ Prints one table per scenario and writes ``--json`` with every cell's aggregate.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
-import os
-import tempfile
 import time
+import tomllib
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from emcsim.config import load_scenario
+from emcsim.atomic import atomic_path
+from emcsim.config import Scenario, load_scenario, parse_literal
 from emcsim.experiments.paired import PairedCell, paired_json, paired_table, run_paired
+from emcsim.sim.history import prepare_histories
+
+
+def _customised(sc: Scenario, sets: list[str], axes: list[str]) -> Scenario:
+    if sets:
+        sc = sc.with_overrides(dict(s.split("=", 1) for s in sets))
+    if axes and sc.sweep is not None:
+        new = dict(sc.sweep.axes)
+        for a in axes:
+            k, v = a.split("=", 1)
+            new[k.strip()] = tuple(parse_literal(v.strip()))
+        sweep = dataclasses.replace(sc.sweep, axes=tuple(new.items()))
+        sc = dataclasses.replace(sc, sweep=sweep)
+    return sc
 
 
 def _cell(args: tuple[str, int, int, int]) -> PairedCell:
-    path, index, seed, episodes = args
-    sc = load_scenario(path)
+    text, index, seed, episodes = args
+    sc = Scenario.from_dict(tomllib.loads(text))
     ov, cell = sc.cells()[index]
     [res] = run_paired(cell, range(seed, seed + episodes))
     return PairedCell(res.label if not ov else ", ".join(f"{k.split('.')[-1]}={v}"
@@ -39,12 +54,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a base or sweep value, e.g. 'sweep.axes=...' is not "
+                        "supported; use keys like prior.decimals=3")
+    p.add_argument("--axis", action="append", default=[], metavar="KEY=[v1, v2]",
+                   help="replace a sweep axis's values (TOML list)")
     args = p.parse_args(argv)
     report: dict[str, Any] = {}
     for path in args.scenarios:
-        sc = load_scenario(path)
+        sc = _customised(load_scenario(path), args.set, args.axis)
         n = args.episodes or (sc.sweep.replications if sc.sweep else 1)
-        jobs = [(str(path), i, args.seed, n) for i in range(len(sc.cells()))]
+        prepare_histories(sc)  # once, here, not in every worker
+        text = sc.to_toml()
+        jobs = [(text, i, args.seed, n) for i in range(len(sc.cells()))]
         t = time.perf_counter()
         if args.workers > 1:
             with ProcessPoolExecutor(args.workers) as ex:
@@ -56,10 +78,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(paired_table(cells))
         report[sc.name] = paired_json(sc, cells)
     if args.json:
-        fd, tmp = tempfile.mkstemp(dir=args.json.parent or ".", suffix=".json")
-        with os.fdopen(fd, "w") as f:
-            json.dump(report, f)
-        os.replace(tmp, args.json)
+        with atomic_path(args.json) as tmp:
+            tmp.write_text(json.dumps(report))
     return 0
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -26,6 +27,21 @@ def _overrides(pairs: Sequence[str]) -> dict[str, str]:
         k, v = p.split("=", 1)
         out[k.strip()] = v.strip()
     return out
+
+
+def _strict(v):
+    """NaN and infinities become null: strict JSON for jq and JavaScript."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _strict(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_strict(x) for x in v]
+    return v
+
+
+def _json(obj) -> str:
+    return json.dumps(_strict(obj), indent=2, allow_nan=False)
 
 
 def _scenario(args: argparse.Namespace) -> Scenario:
@@ -49,11 +65,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     controller = args.controller or ("both" if sc.network.n_servers > 0 or sc.sweep else "mpc")
     if controller != "both" and sc.sweep is None:
         report = run_report(sc, seed, episodes, controller)
-        print(json.dumps(report.as_json(), indent=2) if args.json else report.table())
+        print(_json(report.as_json()) if args.json else report.table())
         return 0
     ctrls = ("mpc", "empc") if controller == "both" else (controller,)
     cells = run_paired(sc, range(seed, seed + episodes), ctrls)
-    print(json.dumps(paired_json(sc, cells), indent=2) if args.json else paired_table(cells))
+    print(_json(paired_json(sc, cells)) if args.json else paired_table(cells))
     return 0
 
 
@@ -130,7 +146,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from emcsim.bench import run_bench
 
     res = run_bench(quick=args.quick)
-    print(json.dumps(res, indent=2) if args.json else res["_table"])
+    print(_json(res) if args.json else res["_table"])
     return 0
 
 
@@ -141,7 +157,13 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
     if args.episodes < 2:
         raise ConfigError(f"--episodes: {args.episodes} is out of range; allowed: >= 2")
-    caps = tuple(int(c) for c in args.capacities.split(","))
+    try:
+        caps = tuple(int(c) for c in args.capacities.split(","))
+    except ValueError:
+        raise ConfigError(f"--capacities: {args.capacities!r} is not allowed; allowed: "
+                          "comma-separated non-negative integers") from None
+    if args.seed < 0:
+        raise ConfigError(f"--seed: {args.seed} is negative; allowed: >= 0")
     if any(c < 0 for c in caps):
         raise ConfigError(f"--capacities: {args.capacities!r} has a negative value; "
                           "allowed: non-negative integers")

@@ -65,5 +65,6 @@ def evaluate_numpy(a: EngineArrays, x: float, y: float, theta: float, idx: np.nd
             ca[:, i, j] = np.maximum(best, d2[:, i, j])
     fr = np.sqrt(ca[:, -1, -1])
     dg = np.hypot(px[:, -1] - a.gx, py[:, -1] - a.gy)
-    costs = w[0] * fr + w[1] * a.steer[idx] + w[2] * dg + w[3] * clear + w[4] * coll
+    costs = (w[0] * fr + w[1] * a.steer[idx] + w[2] * dg + w[3] * clear + w[4] * coll
+             + w[5] * a.extra)
     return costs, coll > 0

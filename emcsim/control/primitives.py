@@ -22,14 +22,13 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numba as nb
 import numpy as np
 
+from emcsim.atomic import atomic_path
 from emcsim.config import LibraryConfig, VehicleConfig
 from emcsim.control.vehicle import rollout
 
@@ -98,15 +97,9 @@ class PrimitiveLibrary:
     def save(self, path: str | Path) -> None:
         """Write the library as ``.npz`` (atomically)."""
         path = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
-        os.close(fd)
-        try:
-            np.savez(tmp, actions=self.actions, poses=self.poses,
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, actions=self.actions, poses=self.poses,
                      params=np.array([self.speed, self.dt, self.wheelbase]))
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
 
     @classmethod
     def load(cls, path: str | Path) -> PrimitiveLibrary:

@@ -53,7 +53,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,6 +60,8 @@ from typing import TYPE_CHECKING, Any
 
 import numba as nb
 import numpy as np
+
+from emcsim.atomic import atomic_path
 
 if TYPE_CHECKING:
     from emcsim.sim.result import EpisodeResult
@@ -186,15 +187,9 @@ class PriorHistory:
         path = Path(path)
         meta = {"format": _FORMAT, "K": self.K, "decimals": self.decimals,
                 "scenario_hash": self.scenario_hash, "omega": self.omega, "info": self.info}
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, keys=self.keys, offsets=self.offsets, idx=self.idx,
-                         counts=self.counts, meta=np.array(json.dumps(meta)))
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, keys=self.keys, offsets=self.offsets, idx=self.idx,
+                     counts=self.counts, meta=np.array(json.dumps(meta)))
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], *, K: int | None = None,  # noqa: N803

@@ -75,7 +75,9 @@ def wilson(k: int, n: int, confidence: float = 0.95) -> Interval:
     den = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return Interval(p, max(0.0, centre - half), min(1.0, centre + half), n, confidence)
+    # clamp so that rounding never puts the estimate outside its own interval
+    return Interval(p, min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half)), n,
+                    confidence)
 
 
 def paired_difference(a: np.ndarray | list[float], b: np.ndarray | list[float],

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,6 +24,7 @@ from matplotlib.animation import FuncAnimation, PillowWriter
 from matplotlib.artist import Artist
 from matplotlib.collections import LineCollection
 
+from emcsim.atomic import atomic_path
 from emcsim.config import MpcConfig, Scenario
 from emcsim.control.primitives import PrimitiveLibrary
 from emcsim.network.fleet import build_fleet
@@ -327,13 +327,6 @@ def save_animation(anim: FuncAnimation, path: str | os.PathLike[str], *,
     if not out.parent.is_dir():
         raise FileNotFoundError(f"path: folder {str(out.parent)!r} does not exist")
     rate = float(fps if fps is not None else getattr(anim, "fps", 20.0))
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=".tmp.gif", dir=out.parent)
-    os.close(fd)
-    try:
+    with atomic_path(out, suffix=".tmp.gif") as tmp:
         anim.save(tmp, writer=PillowWriter(fps=rate), dpi=dpi)
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return out

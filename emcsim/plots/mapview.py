@@ -12,7 +12,6 @@ the module can be used from worker processes and tests alike.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +23,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, PathPatch, Rectangle
 from matplotlib.path import Path as MplPath
 
+from emcsim.atomic import atomic_path
 from emcsim.world.maps import Map
 from emcsim.world.reference import ReferencePath
 
@@ -312,13 +312,6 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], *, dpi: float = 150) 
     out = Path(path)
     fmt = out.suffix.lstrip(".").lower() or "png"
     out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format=fmt, dpi=dpi)
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format=fmt, dpi=dpi)
     return out

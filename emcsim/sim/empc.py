@@ -260,6 +260,10 @@ class _Agent:
             if reason != REASON_RUNNING:
                 out.reason = reason
                 break
+        # replies still in flight when the agent stops would arrive after its last deadline
+        accounted = (net.replies + net.uplink_lost + net.uplink_late + net.queue_wait
+                     + net.no_window + net.downlink_lost + net.downlink_late)
+        net.downlink_late += net.requests - accounted
 
 
 def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,

@@ -67,3 +67,18 @@ def build_histories(scenario: Scenario, omegas: list[int]) -> dict[int, PriorHis
 def history_for(scenario: Scenario) -> PriorHistory:
     """The history of a scenario's ``prior.omega`` (built on first use, then cached)."""
     return build_histories(scenario, [scenario.prior.omega])[scenario.prior.omega]
+
+
+def prepare_histories(scenario: Scenario) -> int:
+    """Build every history the cells of ``scenario`` need, once, in this process.
+
+    Call it in a sweep's driver before dispatching cells, so that workers only load cached
+    files. Returns the number of histories available.
+    """
+    groups: dict[str, tuple[Scenario, set[int]]] = {}
+    for _, cell in scenario.cells():
+        if cell.prior.mode != "history":
+            continue
+        key = source_scenario(cell).content_hash
+        groups.setdefault(key, (cell, set()))[1].add(cell.prior.omega)
+    return sum(len(build_histories(cell, sorted(oms))) for cell, oms in groups.values())

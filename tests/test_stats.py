@@ -1,0 +1,105 @@
+"""Tests of the error bars: Student-t intervals, Wilson intervals, paired differences."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from emcsim.experiments.stats import Interval, mean_ci, paired_difference, wilson
+
+
+@pytest.mark.parametrize("n", [2, 3, 10, 57])
+@pytest.mark.parametrize("confidence", [0.9, 0.95, 0.99])
+def test_mean_ci_matches_scipy(n: int, confidence: float) -> None:
+    rng = np.random.default_rng(n * 100 + int(confidence * 100))
+    x = rng.normal(3.0, 2.0, n)
+    iv = mean_ci(x, confidence)
+    lo, hi = stats.t.interval(confidence, n - 1, loc=x.mean(), scale=stats.sem(x))
+    assert iv.estimate == pytest.approx(x.mean(), rel=1e-14)
+    assert iv.low == pytest.approx(lo, rel=1e-12, abs=1e-12)
+    assert iv.high == pytest.approx(hi, rel=1e-12, abs=1e-12)
+    assert (iv.n, iv.confidence) == (n, confidence)
+    assert iv.half_width == pytest.approx(0.5 * (hi - lo), rel=1e-12)
+
+
+def test_mean_ci_small_samples() -> None:
+    e = mean_ci([])
+    assert e.n == 0 and all(math.isnan(v) for v in (e.estimate, e.low, e.high))
+    one = mean_ci([4.5])
+    assert one.n == 1 and one.estimate == 4.5 and math.isnan(one.low) and math.isnan(one.high)
+    const = mean_ci([2.0, 2.0, 2.0])
+    assert (const.low, const.estimate, const.high) == (2.0, 2.0, 2.0)
+
+
+def test_mean_ci_coverage() -> None:
+    """2000 samples of n = 10: the 95% interval covers the true mean 93.5%-96.5% of the time."""
+    rng = np.random.default_rng(20240601)
+    mu = 1.7
+    cover = 0
+    for _ in range(2000):
+        iv = mean_ci(rng.normal(mu, 3.0, 10))
+        cover += iv.low <= mu <= iv.high
+    assert 0.935 <= cover / 2000 <= 0.965
+
+
+@pytest.mark.parametrize(("k", "n", "low", "high"), [
+    (0, 10, 0.0, 0.2775),
+    (5, 10, 0.2366, 0.7634),
+    (10, 10, 0.7225, 1.0),
+    (1, 20, 0.0089, 0.2361),
+    (50, 100, 0.4038, 0.5962),
+])
+def test_wilson_known_values(k: int, n: int, low: float, high: float) -> None:
+    iv = wilson(k, n)
+    assert iv.estimate == k / n and iv.n == n
+    assert iv.low == pytest.approx(low, abs=5e-5)
+    assert iv.high == pytest.approx(high, abs=5e-5)
+
+
+def test_wilson_formula_and_bounds() -> None:
+    z = stats.norm.ppf(0.975)
+    for n in (1, 7, 40):
+        for k in range(n + 1):
+            p = k / n
+            centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+            half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+            iv = wilson(k, n)
+            assert iv.low == pytest.approx(max(0.0, centre - half), abs=1e-12)
+            assert iv.high == pytest.approx(min(1.0, centre + half), abs=1e-12)
+            assert 0.0 <= iv.low <= p + 1e-15 and p - 1e-15 <= iv.high <= 1.0
+    # symmetric under k -> n - k
+    a, b = wilson(3, 11), wilson(8, 11)
+    assert a.low == pytest.approx(1 - b.high, abs=1e-12)
+    empty = wilson(0, 0)
+    assert empty.n == 0 and math.isnan(empty.estimate) and (empty.low, empty.high) == (0.0, 1.0)
+
+
+@pytest.mark.parametrize("n", [3, 7, 10, 13])
+def test_wilson_extremes_contain_estimate(n: int) -> None:
+    assert wilson(0, n).low == 0.0
+    assert wilson(n, n).high == 1.0
+
+
+def test_paired_difference() -> None:
+    rng = np.random.default_rng(5)
+    a = rng.normal(10, 1, 15)
+    b = a - 0.3 + rng.normal(0, 0.1, 15)
+    d = paired_difference(a, b)
+    ref = mean_ci(a - b)
+    assert d == ref
+    assert d.low > 0  # pairing removes the shared variation
+    assert paired_difference(list(a), list(b)) == ref
+    with pytest.raises(ValueError, match="shapes"):
+        paired_difference(a, b[:-1])
+    with pytest.raises(ValueError, match="shapes"):
+        paired_difference(a.reshape(3, 5), b)
+
+
+def test_interval_as_dict() -> None:
+    iv = Interval(1.0, 0.5, 1.5, 4, 0.95)
+    assert iv.as_dict() == {"estimate": 1.0, "low": 0.5, "high": 1.5, "n": 4,
+                            "confidence": 0.95}
+    assert iv.half_width == 0.5
