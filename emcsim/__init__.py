@@ -6,6 +6,7 @@ The public API, deliberately short::
 """
 
 from emcsim.config import ConfigError, Scenario, load_scenario
+from emcsim.control.engine import MpcEngine
 from emcsim.control.frechet import frechet_distance
 from emcsim.sim.episode import run_episode
 from emcsim.sim.result import EpisodeResult
@@ -16,6 +17,7 @@ __version__ = "0.1.0"
 __all__ = [
     "ConfigError",
     "EpisodeResult",
+    "MpcEngine",
     "Scenario",
     "World",
     "__version__",

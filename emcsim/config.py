@@ -339,6 +339,9 @@ class PriorConfig(_Section):
     trim: float = spec(0.10, lo=0.0, hi=0.49, doc="fraction dropped at each cost end")
     source_seed_offset: int = spec(1_000_000, lo=0, hi=2**31 - 1,
                                    doc="seeds of the collection runs start here")
+    source_capacities: tuple[int, ...] = spec((0, 10, 20, 40, 80, 100), lo=0, hi=100000,
+                                              doc="edge capacities the collection runs cycle "
+                                                  "through (scenario 1's options)")
     cache_dir: str = spec(".emcsim-cache", doc="where built histories are kept")
 
 

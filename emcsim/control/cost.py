@@ -1,6 +1,6 @@
 """The cost C(s, a) = w^T f(s, a) and its six features (paper III-A3).
 
-Pure numba kernels over arrays; :class:`emcsim.control.mpc.MpcEngine` prepares
+Pure numba kernels over arrays; :class:`emcsim.control.engine.MpcEngine` prepares
 the arrays once per world. Feature order everywhere:
 
 ==  ==========================  =============================================

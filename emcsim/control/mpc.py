@@ -1,8 +1,8 @@
 """The numba MPC engine: sample -> evaluate -> argmin (paper II-A, III-A3).
 
-:class:`MpcEngine` is the thin Python side: it packs the world, the library
-and the cost model into :class:`EngineArrays` once, and exposes one call per
-replan tick. The kernels below are pure ``@njit`` functions over those arrays
+:class:`emcsim.control.engine.MpcEngine` is the thin Python side: it packs the
+world, the library and the cost model into :class:`EngineArrays` once, and
+exposes one call per replan tick. The kernels below are pure ``@njit`` functions over those arrays
 and know nothing of SimPy or of the network; the E-MPC agent (issue 3) calls
 the same :func:`plan_tick` and :func:`execute_step` that the standard-MPC
 episode kernel :func:`run_mpc_episode` calls, so both controllers share every

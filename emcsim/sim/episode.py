@@ -12,67 +12,17 @@ from __future__ import annotations
 import numpy as np
 
 from emcsim.config import Scenario
+from emcsim.control.engine import engine_arrays
 from emcsim.control.mpc import EngineArrays, make_scratch, run_mpc_episode
 from emcsim.control.sampling import uniform_indices
 from emcsim.rng import stream
 from emcsim.sim.result import REASONS, EpisodeResult, EpisodeTrace
-from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
 from emcsim.world.world import World, world_for
 
 __all__ = ["CONTROLLERS", "engine_arrays", "local_samples", "run_episode"]
 
 #: The controllers: standard MPC (agent alone) and E-MPC (agent + edge servers).
 CONTROLLERS = ("mpc", "empc")
-
-
-def engine_arrays(world: World, scenario: Scenario) -> EngineArrays:
-    """Pack a world and a scenario's cost model into engine arrays.
-
-    With localized sensing (``sensing.kind`` icy or mud) the agent's belief is pessimistic:
-    it predicts with that kind's library (the same actions at the kind's speed) and adds the
-    kind's penalty to every predicted pose; the true regions drive only the execution.
-    """
-    ref = world.reference
-    cost = scenario.cost
-    sens = scenario.sensing
-    v = scenario.vehicle.speed
-    speeds = np.array([v, v * sens.icy_speed_factor, v * sens.mud_speed_factor])
-    penalties = np.array([0.0, sens.icy_penalty, sens.mud_penalty])
-    lib = world.library
-    extra = 0.0
-    if sens.kind != "none":
-        kid = KIND_IDS[sens.kind]
-        lib = lib.at_speed(float(speeds[kid]))
-        extra = float(penalties[kid])
-    regions = region_raster(scenario_regions(sens, ref), world.map.resolution)
-    return EngineArrays(
-        bx=np.ascontiguousarray(lib.poses[:, :, 0]),
-        by=np.ascontiguousarray(lib.poses[:, :, 1]),
-        actions=lib.actions,
-        steer=np.ascontiguousarray(lib.steering_magnitude),
-        ref=np.ascontiguousarray(ref.points),
-        spacing=float(scenario.reference.spacing),
-        step_len=float(lib.speed * lib.dt),
-        gx=float(world.map.goal[0]),
-        gy=float(world.map.goal[1]),
-        weights=np.array([cost.weights_far, cost.weights_near], dtype=np.float64),
-        sight_range=cost.sight_range,
-        d_safe=cost.clearance_margin,
-        r_car=scenario.vehicle.radius,
-        r_check=scenario.vehicle.radius + 0.5 * lib.speed * lib.dt,
-        sdf=world.map.sdf,
-        res=int(world.map.resolution),
-        boxes=world.map.obstacles,
-        speed=v,
-        wheelbase=scenario.vehicle.wheelbase,
-        period=scenario.mpc.replan_period_s,
-        goal_tol=scenario.mpc.goal_tolerance,
-        extra=extra,
-        regions=regions,
-        region_speed=speeds,
-        region_penalty=penalties,
-        dt=float(lib.dt),
-    )
 
 
 def local_samples(scenario: Scenario, seed: int, K: int, agent: int = 0) -> np.ndarray:  # noqa: N803

@@ -3,7 +3,10 @@
 The paper collects its prior data from 3600 earlier runs on the same map (its 18 scenario
 options x 200 iterations). emcsim's collection runs are E-MPC episodes of the scenario
 itself with the prior switched off, on seeds ``source_seed_offset, +1, ...`` (disjoint from
-the evaluation seeds). The first ``Omega`` runs give the history of that ``Omega``
+the evaluation seeds); run ``k`` gives every server the capacity
+``source_capacities[k % len]`` (by default scenario 1's options 0, 10, ..., 100, so every
+prefix mixes weak and strong edge assistance, as the paper's mix of scenario options
+does). The first ``Omega`` runs give the history of that ``Omega``
 (:func:`emcsim.control.priors.collect_history`: valid runs, the top and bottom 10 % by
 cost-to-go dropped, the executed primitive recorded at the anchor of every tick). The
 histories of several ``Omega`` are prefixes of one run sequence, so they are built together
@@ -27,7 +30,8 @@ def source_scenario(scenario: Scenario) -> Scenario:
     """The collection scenario: the same world and network with the prior off."""
     p = scenario.prior
     off = PriorConfig(mode="none", decimals=p.decimals, trim=p.trim,
-                      source_seed_offset=p.source_seed_offset, cache_dir=p.cache_dir)
+                      source_seed_offset=p.source_seed_offset,
+                      source_capacities=p.source_capacities, cache_dir=p.cache_dir)
     return dataclasses.replace(scenario, prior=off, sweep=None, name="prior-source")
 
 
@@ -52,8 +56,10 @@ def build_histories(scenario: Scenario, omegas: list[int]) -> dict[int, PriorHis
         else:
             missing.append(om)
     if missing:
-        runs = [run_episode(src, p.source_seed_offset + k, controller="empc", trace=True)
-                for k in range(max(missing))]
+        caps = p.source_capacities
+        variants = [src.with_overrides({"network.capacities": [c]}) for c in caps]
+        runs = [run_episode(variants[k % len(caps)], p.source_seed_offset + k,
+                            controller="empc", trace=True) for k in range(max(missing))]
         Path(p.cache_dir).mkdir(parents=True, exist_ok=True)
         for om in missing:
             h = collect_history(runs, scenario.library.K, p.decimals, p.trim, omega=om,

@@ -1,0 +1,141 @@
+"""The thin Python side of the numba engine: arrays prepared once, one call per tick.
+
+:func:`engine_arrays` packs a world and a scenario's vehicle, library and cost model into
+:class:`~emcsim.control.mpc.EngineArrays`; :class:`MpcEngine` wraps them with scratch space
+for scripting and notebooks. The SimPy agent and servers call the kernels directly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from emcsim.config import Scenario
+from emcsim.control.mpc import EngineArrays, make_scratch, plan_tick
+from emcsim.control.sampling import uniform_indices
+from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
+from emcsim.world.world import World
+
+__all__ = ["MpcEngine", "engine_arrays"]
+
+
+def engine_arrays(world: World, scenario: Scenario) -> EngineArrays:
+    """Pack a world and a scenario's cost model into engine arrays.
+
+    With localized sensing (``sensing.kind`` icy or mud) the agent's belief is pessimistic:
+    it predicts with that kind's library (the same actions at the kind's speed) and adds the
+    kind's penalty to every predicted pose; the true regions drive only the execution.
+    """
+    ref = world.reference
+    cost = scenario.cost
+    sens = scenario.sensing
+    v = scenario.vehicle.speed
+    speeds = np.array([v, v * sens.icy_speed_factor, v * sens.mud_speed_factor])
+    penalties = np.array([0.0, sens.icy_penalty, sens.mud_penalty])
+    lib = world.library
+    extra = 0.0
+    if sens.kind != "none":
+        kid = KIND_IDS[sens.kind]
+        lib = lib.at_speed(float(speeds[kid]))
+        extra = float(penalties[kid])
+    regions = region_raster(scenario_regions(sens, ref), world.map.resolution)
+    return EngineArrays(
+        bx=np.ascontiguousarray(lib.poses[:, :, 0]),
+        by=np.ascontiguousarray(lib.poses[:, :, 1]),
+        actions=lib.actions,
+        steer=np.ascontiguousarray(lib.steering_magnitude),
+        ref=np.ascontiguousarray(ref.points),
+        spacing=float(scenario.reference.spacing),
+        step_len=float(lib.speed * lib.dt),
+        gx=float(world.map.goal[0]),
+        gy=float(world.map.goal[1]),
+        weights=np.array([cost.weights_far, cost.weights_near], dtype=np.float64),
+        sight_range=cost.sight_range,
+        d_safe=cost.clearance_margin,
+        r_car=scenario.vehicle.radius,
+        r_check=scenario.vehicle.radius + 0.5 * lib.speed * lib.dt,
+        sdf=world.map.sdf,
+        res=int(world.map.resolution),
+        boxes=world.map.obstacles,
+        speed=v,
+        wheelbase=scenario.vehicle.wheelbase,
+        period=scenario.mpc.replan_period_s,
+        goal_tol=scenario.mpc.goal_tolerance,
+        extra=extra,
+        regions=regions,
+        region_speed=speeds,
+        region_penalty=penalties,
+        dt=float(lib.dt),
+    )
+
+
+
+class MpcEngine:
+    """Sampling-based MPC on one world: sample -> evaluate -> argmin.
+
+    Parameters
+    ----------
+    world : World
+    scenario : Scenario
+        Supplies the vehicle, the cost model and the agent's capacity ``mpc.c``.
+
+    Examples
+    --------
+    >>> from emcsim import Scenario, make_world
+    >>> sc = Scenario()
+    >>> eng = MpcEngine(make_world(160, sc), sc)
+    >>> best, cost, blind, costs = eng.plan(eng.world.start_pose, np.arange(10),
+    ...                                     return_costs=True)
+    >>> bool(cost == costs.min())
+    True
+    """
+
+    def __init__(self, world: World, scenario: Scenario) -> None:
+        self.world = world
+        self.scenario = scenario
+        self.arrays = engine_arrays(world, scenario)
+        self.K = world.library.K
+        self._scratch = make_scratch(world.library.H, self.K)
+
+    def plan(self, pose: np.ndarray, indices: np.ndarray | None = None, *,
+             count: int | None = None, rng: np.random.Generator | None = None,
+             return_costs: bool = False) -> tuple:
+        """Evaluate sampled primitives at ``pose`` and return the best.
+
+        Parameters
+        ----------
+        pose : array_like, shape (3,)
+        indices : ndarray of int, shape (B,), optional
+            The sampled primitive indices.
+        count : int, optional
+            Instead of ``indices``: draw ``count`` uniform samples from ``rng``.
+        rng : numpy.random.Generator, optional
+            Required with ``count``.
+        return_costs : bool
+            Also return the predicted cost of every sample, shape (B,).
+
+        Returns
+        -------
+        best : int
+            Primitive index of the least-cost sample.
+        cost : float
+            Its predicted cost.
+        blind : bool
+            Whether every sample collides.
+        costs : ndarray, shape (B,)
+            Only with ``return_costs``.
+        """
+        if indices is None:
+            if count is None or rng is None:
+                raise ValueError("indices: missing; allowed: an index array, or count= and rng=")
+            indices = uniform_indices(rng.random(count), self.K)
+        idx = np.ascontiguousarray(indices, dtype=np.int64)
+        if idx.ndim != 1 or idx.size == 0 or idx.min() < 0 or idx.max() >= self.K:
+            raise ValueError(f"indices: {idx!r} is not allowed; allowed: a non-empty 1-D array "
+                             f"of values in [0, {self.K})")
+        sc = self._scratch if idx.size <= self.K else make_scratch(self.world.library.H,
+                                                                   idx.size)
+        x, y, th = (float(v) for v in pose)
+        best, cost, blind = plan_tick(self.arrays, x, y, th, idx, sc)
+        if return_costs:
+            return int(best), float(cost), bool(blind), sc.costs[: idx.size].copy()
+        return int(best), float(cost), bool(blind)
