@@ -35,9 +35,13 @@ print(json.dumps({"import_and_world_s": t1 - t0, "first_episode_s": t2 - t1,
 """
 
 
-def _fresh_process() -> dict[str, Any]:
-    out = subprocess.run([sys.executable, "-c", _FIRST_CALL], capture_output=True, text=True,
-                         check=True, env=dict(os.environ))
+def _fresh_process(cold: bool = False) -> dict[str, Any]:
+    env = dict(os.environ)
+    with tempfile.TemporaryDirectory() as d:
+        if cold:  # an empty numba cache: every kernel compiles
+            env["NUMBA_CACHE_DIR"] = d
+        out = subprocess.run([sys.executable, "-c", _FIRST_CALL], capture_output=True,
+                             text=True, check=True, env=env)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -64,6 +68,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     from emcsim.world.world import world_for
 
     res: dict[str, Any] = {}
+    res["fresh_process_cold_cache"] = _fresh_process(cold=True)
     res["fresh_process"] = _fresh_process()
     res["cli_one_episode_s_warm_cache"] = _cli_one_episode()
 
@@ -121,6 +126,9 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
         f"fresh process: import+world {f['import_and_world_s']:.2f} s, first episode "
         f"(compile or cache load) {f['first_episode_s']:.2f} s, peak RSS "
         f"{f['peak_rss_mb']:.0f} MB",
+        f"cold numba cache (first-call compile): import+world "
+        f"{res['fresh_process_cold_cache']['import_and_world_s']:.2f} s, first episode "
+        f"{res['fresh_process_cold_cache']['first_episode_s']:.2f} s",
         f"`emcsim run` one episode, fresh process, warm cache: "
         f"{res['cli_one_episode_s_warm_cache']:.2f} s",
         *[f"E-MPC {k} (map 160, N=20 uniform, c_i in {{5,10,20,40}}, delta1, p=1{v['load']}): "
