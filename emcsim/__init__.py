@@ -5,12 +5,16 @@ The public API, deliberately short::
     from emcsim import Scenario, load_scenario, make_world, run_episode, frechet_distance
 """
 
-from emcsim.config import ConfigError, Scenario, load_scenario
-from emcsim.control.engine import MpcEngine
-from emcsim.control.frechet import frechet_distance
-from emcsim.sim.episode import run_episode
-from emcsim.sim.result import EpisodeResult
-from emcsim.world.world import World, make_world
+from emcsim._numba_cache import configure_cache
+
+configure_cache()  # before any kernel is defined
+
+from emcsim.config import ConfigError, Scenario, load_scenario  # noqa: E402
+from emcsim.control.engine import MpcEngine  # noqa: E402
+from emcsim.control.frechet import frechet_distance  # noqa: E402
+from emcsim.sim.episode import run_episode  # noqa: E402
+from emcsim.sim.result import EpisodeResult  # noqa: E402
+from emcsim.world.world import World, make_world  # noqa: E402
 
 __version__ = "0.1.0"
 

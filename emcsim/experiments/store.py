@@ -118,6 +118,20 @@ class EpisodeRow:
         return self.cell, self.replication, self.controller
 
 
+def _dump_record(record: dict[str, Any]) -> str:
+    """Strict JSON (SQLite's json functions read it): a non-finite float is null, and
+    its value is kept under ``"_nonfinite"``."""
+    bad = {k: repr(v) for k, v in record.items() if isinstance(v, float) and not math.isfinite(v)}
+    out = {k: None if k in bad else v for k, v in record.items()}
+    return json.dumps({**out, "_nonfinite": bad} if bad else out, allow_nan=False)
+
+
+def _load_record(text: str) -> dict[str, Any]:
+    rec = json.loads(text)
+    rec.update((k, float(v)) for k, v in rec.pop("_nonfinite", {}).items())
+    return rec
+
+
 def _real(value: Any) -> Any:
     """A record value as an SQL column value (NaN as NULL, bools as 0/1)."""
     if isinstance(value, bool):
@@ -229,9 +243,9 @@ class ResultStore:
         now = time.time()
         values = [
             (r.scenario_hash, r.cell, r.replication, r.controller, r.cell_hash,
-             json.dumps(r.overrides), r.seed, r.emcsim_version, now,
+             json.dumps(r.overrides, allow_nan=False), r.seed, r.emcsim_version, now,
              *(_real(r.record.get(name)) for name, _ in RECORD_COLUMNS),
-             json.dumps(r.record))
+             _dump_record(r.record))
             for r in rows
         ]
         if not values:
@@ -290,7 +304,7 @@ class ResultStore:
             out.append({"scenario_hash": h, "cell": cell, "replication": rep,
                         "controller": ctrl, "seed": seed, "cell_hash": ch,
                         "emcsim_version": ver, "overrides": json.loads(ov),
-                        "record": json.loads(rec)})
+                        "record": _load_record(rec)})
         return out
 
     def integrity_check(self) -> list[str]:

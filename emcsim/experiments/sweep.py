@@ -375,8 +375,6 @@ def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
             i = inflight.pop(fut)
             try:
                 version, rows = fut.result()
-                if error is None:
-                    on_rows(version, rows)
             except pool.retryable as exc:
                 attempts[i] += 1
                 if isinstance(exc, BrokenExecutor):
@@ -390,8 +388,11 @@ def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
                         f"replication {t.replication} failed {attempts[i]} times ({exc!r}); "
                         "the completed episodes are stored: run again to resume")
                 queue.appendleft(i)
+                continue
             except Exception as exc:  # noqa: BLE001 - re-raised once the window drains
                 error = error or exc
+                continue
+            on_rows(version, rows)  # a store error or a mismatched worker stops at once
     if error is not None:
         raise error
     return restarts

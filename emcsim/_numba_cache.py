@@ -1,0 +1,41 @@
+"""Keep numba's on-disk cache consistent with the whole package source.
+
+numba invalidates a cached function when *its own* file changes, not when a kernel it calls
+(in another file) changes: after an edit to ``vehicle.py`` a cached ``mpc.py`` kernel would
+still run the old step. emcsim therefore keeps its cache in a folder named by a hash of
+every module of the package, so any change of the source selects a fresh cache. An explicit
+``NUMBA_CACHE_DIR`` is respected as given.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+
+__all__ = ["configure_cache", "source_hash"]
+
+
+def source_hash() -> str:
+    """SHA-256 (16 hex digits) of the paths and contents of the package's modules."""
+    root = Path(__file__).parent
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def configure_cache() -> str | None:
+    """Point numba's cache at ``$XDG_CACHE_HOME/emcsim/numba/<source hash>``.
+
+    Returns the folder, or ``None`` when ``NUMBA_CACHE_DIR`` is set by the user.
+    """
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return None
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    folder = base / "emcsim" / "numba" / source_hash()
+    numba.config.CACHE_DIR = str(folder)
+    return str(folder)
