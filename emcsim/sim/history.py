@@ -19,6 +19,7 @@ import dataclasses
 from functools import lru_cache
 from pathlib import Path
 
+from emcsim._numba_cache import source_hash
 from emcsim.config import PriorConfig, Scenario
 from emcsim.control.priors import PriorHistory, collect_history
 from emcsim.sim.episode import run_episode
@@ -36,9 +37,14 @@ def source_scenario(scenario: Scenario) -> Scenario:
 
 
 def history_path(scenario: Scenario, omega: int) -> Path:
-    """Cache file of the history of ``omega`` collection runs."""
+    """Cache file of the history of ``omega`` collection runs.
+
+    Keyed by the collection scenario and by the package source (a code change that alters
+    the runs must not reuse histories built before it).
+    """
     src = source_scenario(scenario)
-    return Path(scenario.prior.cache_dir) / f"history-{src.content_hash}-{omega}.npz"
+    return (Path(scenario.prior.cache_dir)
+            / f"history-{src.content_hash}-{source_hash()}-{omega}.npz")
 
 
 def build_histories(scenario: Scenario, omegas: list[int]) -> dict[int, PriorHistory]:
