@@ -18,11 +18,18 @@ import numba
 __all__ = ["configure_cache", "source_hash"]
 
 
+#: The modules whose code decides simulation results (kernels and the models around them);
+#: experiments, plots and the CLI do not.
+MODEL_PARTS = ("config.py", "rng.py", "control", "world", "network", "sim")
+
+
 def source_hash() -> str:
-    """SHA-256 (16 hex digits) of the paths and contents of the package's modules."""
+    """SHA-256 (16 hex digits) of the paths and contents of the model's modules."""
     root = Path(__file__).parent
     h = hashlib.sha256()
-    for p in sorted(root.rglob("*.py")):
+    files = [p for part in MODEL_PARTS
+             for p in ([root / part] if part.endswith(".py") else (root / part).rglob("*.py"))]
+    for p in sorted(files):
         h.update(str(p.relative_to(root)).encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:16]

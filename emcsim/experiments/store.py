@@ -180,6 +180,9 @@ class ResultStore:
             raise ValueError(f"{self.path}: cannot open the result store ({exc})") from None
         try:
             self._open(conn, check)
+        except sqlite3.OperationalError as exc:  # locked, read-only, ...
+            conn.close()
+            raise ValueError(f"{self.path}: cannot open the result store ({exc})") from None
         except sqlite3.DatabaseError as exc:
             conn.close()
             raise ValueError(f"{self.path}: corrupted result store ({exc})") from None

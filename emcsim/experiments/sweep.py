@@ -117,7 +117,8 @@ def _cells(scenario_toml: str) -> tuple[str, list[tuple[dict[str, Any], Scenario
 
 def _plain(value: Any) -> Any:
     """A record value as a plain Python scalar (NumPy scalars unwrapped)."""
-    return value if isinstance(value, bool | int | float | str) else value.item()
+    return value if value is None or isinstance(value, bool | int | float | str) \
+        else value.item()
 
 
 def _test_hooks() -> None:
