@@ -12,6 +12,7 @@ configure_cache()  # before any kernel is defined
 from emcsim.config import ConfigError, Scenario, load_scenario  # noqa: E402
 from emcsim.control.engine import MpcEngine  # noqa: E402
 from emcsim.control.frechet import frechet_distance  # noqa: E402
+from emcsim.experiments.store import load_results  # noqa: E402
 from emcsim.sim.episode import run_episode  # noqa: E402
 from emcsim.sim.result import EpisodeResult  # noqa: E402
 from emcsim.world.world import World, make_world  # noqa: E402
@@ -26,6 +27,7 @@ __all__ = [
     "World",
     "__version__",
     "frechet_distance",
+    "load_results",
     "load_scenario",
     "make_world",
     "run_episode",

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -142,6 +143,40 @@ def _cmd_library(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from emcsim.experiments.sweep import SweepError, run_sweep
+
+    sc = _scenario(args)
+    try:
+        summary = run_sweep(sc, args.store, workers=args.workers, scheduler=args.scheduler,
+                            replications=args.replications, progress=not args.quiet)
+    except SweepError as exc:
+        print(f"emcsim: sweep stopped: {exc}; run the same command again to resume",
+              file=sys.stderr)
+        return 1
+    except ValueError as exc:  # not a store, corrupted, locked
+        raise ConfigError(str(exc)) from None
+    print(f"{summary.cells} cells, {summary.total} episodes: {summary.skipped} already stored, "
+          f"{summary.ran} run ({summary.episodes_per_s:.1f} episodes/s) into {args.store}")
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from emcsim.experiments.store import export_results
+
+    fmt = args.format or args.output.suffix.lstrip(".").lower()
+    if fmt not in ("csv", "parquet"):
+        raise ConfigError(f"--format: {fmt!r} is not allowed; allowed: 'csv', 'parquet'")
+    if not args.store.exists():
+        raise ConfigError(f"STORE: {str(args.store)!r} does not exist")
+    try:
+        export_results(args.store, fmt, args.output)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    print(f"wrote {args.output}")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from emcsim.bench import run_bench
 
@@ -222,6 +257,22 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--capacities", default="10,40,100", help="edge capacities c, comma list")
     st.add_argument("-o", "--output", type=Path, default=Path("study.png"))
     st.set_defaults(func=_cmd_study)
+
+    sw = sub.add_parser("sweep", help="run a scenario's sweep into a result store (resumable)")
+    sw.add_argument("scenario", type=Path)
+    sw.add_argument("--store", type=Path, required=True, help="SQLite result store")
+    sw.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    sw.add_argument("--scheduler", default=None, help="Dask scheduler, tcp://HOST:PORT")
+    sw.add_argument("--replications", type=int, default=None)
+    sw.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    sw.add_argument("--quiet", action="store_true", help="no progress line")
+    sw.set_defaults(func=_cmd_sweep)
+
+    ex = sub.add_parser("export", help="export a result store as CSV or Parquet")
+    ex.add_argument("store", type=Path)
+    ex.add_argument("-o", "--output", type=Path, required=True)
+    ex.add_argument("--format", choices=("csv", "parquet"), default=None)
+    ex.set_defaults(func=_cmd_export)
 
     b = sub.add_parser("bench", help="benchmark the engine and episodes")
     b.add_argument("--json", action="store_true")

@@ -18,12 +18,13 @@ import json
 import math
 import os
 import sqlite3
-import tempfile
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from emcsim.atomic import atomic_path
 
 __all__ = ["EpisodeRow", "ResultStore", "SCHEMA_VERSION", "STORE_FORMAT", "export_results",
            "load_results"]
@@ -377,9 +378,7 @@ def export_results(path: str | os.PathLike[str], fmt: str, out: str | os.PathLik
     df = load_results(path, scenario_hash)
     dest = Path(out)
     dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
-    os.close(fd)
-    try:
+    with atomic_path(dest) as tmp:
         if fmt == "csv":
             df.to_csv(tmp, index=False)
         else:
@@ -388,8 +387,4 @@ def export_results(path: str | os.PathLike[str], fmt: str, out: str | os.PathLik
             except ImportError as exc:
                 raise ImportError(f"parquet export needs pyarrow ({exc}); install it with: "
                                   "pip install pyarrow") from None
-        os.replace(tmp, dest)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return dest

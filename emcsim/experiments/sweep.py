@@ -33,6 +33,7 @@ import emcsim
 from emcsim.config import ConfigError, Scenario, load_scenario
 from emcsim.experiments.store import EpisodeRow, ResultStore, export_results, load_results
 from emcsim.sim.episode import CONTROLLERS, run_episode
+from emcsim.sim.history import prepare_histories
 
 __all__ = ["SweepError", "SweepSummary", "Task", "export_results", "load_results",
            "make_batches", "plan_tasks", "run_sweep"]
@@ -318,6 +319,7 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
         if not pending:
             store.add_run(h, sc.name, text, emcsim.__version__)
             return SweepSummary(**summary, ran=0, restarts=0, elapsed_s=0.0)
+        prepare_histories(sc)  # observation histories: built once here, loaded by workers
         prog = _Progress(sys.stderr if progress else None, f"{sc.name} {h}", pending,
                          len(cell_hashes), len(tasks))
 
