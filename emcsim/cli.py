@@ -12,10 +12,11 @@ import json
 import math
 import os
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from emcsim.config import ConfigError, Scenario, load_scenario
+from emcsim.config import ConfigError, Scenario, UnstableQueueWarning, load_scenario
 
 __all__ = ["main"]
 
@@ -65,13 +66,39 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--seed: {seed} is negative; allowed: >= 0")
     controller = args.controller or ("both" if sc.network.n_servers > 0 or sc.sweep else "mpc")
     if controller != "both" and sc.sweep is None:
-        report = run_report(sc, seed, episodes, controller)
+        if args.until_ci is not None:
+            report = _sequential_report(sc, seed, controller, args.until_ci, episodes,
+                                        args.max_episodes)
+        else:
+            report = run_report(sc, seed, episodes, controller)
         print(_json(report.as_json()) if args.json else report.table())
         return 0
     ctrls = ("mpc", "empc") if controller == "both" else (controller,)
     cells = run_paired(sc, range(seed, seed + episodes), ctrls)
     print(_json(paired_json(sc, cells)) if args.json else paired_table(cells))
     return 0
+
+
+def _sequential_report(sc: Scenario, seed: int, controller: str, rel: float, r_min: int,
+                       r_max: int):
+    from emcsim.experiments.report import Report
+    from emcsim.experiments.stats import sequential
+    from emcsim.sim.episode import run_episode
+
+    if not 0 < rel < 1:
+        raise ConfigError(f"--until-ci: {rel} is out of range; allowed: a value in (0, 1)")
+    if r_max < max(r_min, 2):
+        raise ConfigError(f"--max-episodes: {r_max} is out of range; allowed: >= "
+                          f"{max(r_min, 2)}")
+    results = []
+
+    def draw(r: int) -> float | None:
+        res = run_episode(sc, seed + r, controller=controller)
+        results.append(res)
+        return res.cost_to_go if res.valid else None
+
+    sequential(draw, rel_half_width=rel, r_min=max(r_min, 2), r_max=r_max)
+    return Report(sc, results)
 
 
 def _cmd_map(args: argparse.Namespace) -> int:
@@ -224,6 +251,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replications per cell (default: the sweep's, else 1)")
     r.add_argument("--controller", choices=("mpc", "empc", "both"), default=None,
                    help="default: both when the scenario has servers or a sweep")
+    r.add_argument("--until-ci", type=float, default=None, metavar="REL",
+                   help="sequential stopping (one controller): add episodes until the 95%% "
+                        "CI half-width of the mean cost is at most REL x the mean")
+    r.add_argument("--max-episodes", type=int, default=200,
+                   help="upper limit with --until-ci")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=_cmd_run)
 
@@ -281,11 +313,18 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _warn(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"emcsim: warning: {message}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``emcsim`` console script."""
     args = build_parser().parse_args(argv)
     try:
-        return int(args.func(args))
+        with warnings.catch_warnings():
+            warnings.simplefilter("once", UnstableQueueWarning)
+            warnings.showwarning = _warn
+            return int(args.func(args))
     except ConfigError as exc:
         print(f"emcsim: error: {exc}", file=sys.stderr)
         return 2

@@ -18,6 +18,7 @@ import math
 import tomllib
 import types
 import typing
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ __all__ = [
     "ReferenceConfig",
     "SensingConfig",
     "SweepConfig",
+    "UnstableQueueWarning",
     "Scenario",
     "VehicleConfig",
     "WorldConfig",
@@ -42,6 +44,10 @@ __all__ = [
 
 class ConfigError(ValueError):
     """A scenario value is unknown, of the wrong type or out of range."""
+
+
+class UnstableQueueWarning(UserWarning):
+    """A background load with lambda >= mu: allowed, but the queue grows without bound."""
 
 
 def spec(
@@ -298,6 +304,10 @@ class NetworkConfig(_Section):
     def _check(self) -> None:
         if len(self.capacities) == 0:
             raise ConfigError("network.capacities: [] is empty; allowed: at least one value")
+        if self.load_lambda > 0 and self.load_lambda >= self.load_mu:
+            warnings.warn(f"network.load_lambda: {self.load_lambda} >= network.load_mu = "
+                          f"{self.load_mu}: the M/M/1 queue is unstable (it grows without "
+                          "bound over the episode)", UnstableQueueWarning, stacklevel=2)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -103,3 +103,32 @@ def test_interval_as_dict() -> None:
     assert iv.as_dict() == {"estimate": 1.0, "low": 0.5, "high": 1.5, "n": 4,
                             "confidence": 0.95}
     assert iv.half_width == 0.5
+
+
+def test_sequential_stops_when_the_interval_is_narrow_enough() -> None:
+    from emcsim.experiments.stats import sequential
+
+    rng = np.random.default_rng(3)
+    pool = rng.normal(100.0, 10.0, 1000)
+    values, iv = sequential(lambda r: float(pool[r]), rel_half_width=0.02, r_min=10,
+                            r_max=500, batch=5)
+    # independently: the first n at which the t half-width drops below 2% of the mean
+    n_expected = None
+    for n in [10, *range(15, 501, 5)]:
+        x = pool[:n]
+        half = stats.t.ppf(0.975, n - 1) * x.std(ddof=1) / np.sqrt(n)
+        if half <= 0.02 * abs(x.mean()):
+            n_expected = n
+            break
+    assert len(values) == n_expected
+    assert iv.half_width <= 0.02 * iv.estimate
+
+
+def test_sequential_stops_at_r_max_and_skips_invalid() -> None:
+    from emcsim.experiments.stats import sequential
+
+    values, iv = sequential(lambda r: None if r % 2 else float(r), rel_half_width=1e-6,
+                            r_min=4, r_max=20, batch=4)
+    assert len(values) == 20 and iv.n == 10
+    with pytest.raises(ValueError, match="r_min"):
+        sequential(lambda r: 1.0, r_min=0)

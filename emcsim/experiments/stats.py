@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-__all__ = ["Interval", "mean_ci", "wilson", "paired_difference"]
+__all__ = ["Interval", "mean_ci", "wilson", "paired_difference", "sequential"]
 
 
 @dataclass(frozen=True)
@@ -88,3 +88,40 @@ def paired_difference(a: np.ndarray | list[float], b: np.ndarray | list[float],
     if x.shape != y.shape:
         raise ValueError(f"paired samples: shapes {x.shape} and {y.shape} differ")
     return mean_ci(x - y, confidence)
+
+
+def sequential(draw, *, rel_half_width: float = 0.05, r_min: int = 10, r_max: int = 200,
+               batch: int = 10, confidence: float = 0.95) -> tuple[list[float | None], Interval]:
+    """Replicate until the CI half-width of the mean is small enough, or ``r_max``.
+
+    Parameters
+    ----------
+    draw : callable
+        ``draw(r) -> float | None``: the value of replication ``r`` (``None`` for an
+        invalid episode, which counts as a replication but not in the mean).
+    rel_half_width : float
+        Stop once ``half_width <= rel_half_width * |mean|`` (after at least ``r_min``).
+    r_min, r_max, batch : int
+        Minimum and maximum replications; replications are added ``batch`` at a time.
+    confidence : float
+
+    Returns
+    -------
+    values : list
+        Every replication's value, in order.
+    interval : Interval
+        The final t-interval of the mean over the valid values.
+    """
+    if not (0 < r_min <= r_max and batch >= 1 and rel_half_width > 0):
+        raise ValueError(f"sequential: r_min={r_min}, r_max={r_max}, batch={batch}, "
+                         f"rel_half_width={rel_half_width} not allowed; allowed: "
+                         "0 < r_min <= r_max, batch >= 1, rel_half_width > 0")
+    values: list[float | None] = []
+    while len(values) < r_max:
+        start = len(values)
+        n = r_min - start if start < r_min else min(batch, r_max - start)
+        values.extend([draw(start + k) for k in range(n)])
+        iv = mean_ci([v for v in values if v is not None], confidence)
+        if iv.n >= 2 and iv.half_width <= rel_half_width * abs(iv.estimate):
+            break
+    return values, mean_ci([v for v in values if v is not None], confidence)
