@@ -134,7 +134,11 @@ class Fleet:
         return uniform_indices(u, self._K)
 
     def observe(self, i: int, x: float, y: float, j: int) -> None:
-        """Server ``i`` sent ``j`` as the min-cost index at ``(x, y)`` (Laplace rule)."""
+        """Server ``i`` learns that ``j`` was cost-optimal at ``(x, y)`` (Laplace rule).
+
+        The agent broadcasts its previous cost-optimal primitive with its state (paper
+        II-B3); a server adds it to the history of that state's anchor on delivery.
+        """
         if self.laplace is not None:
             self.laplace[i].observe(x, y, j)
 

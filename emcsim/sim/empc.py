@@ -5,7 +5,9 @@ process per loaded edge server (with its Poisson background stream), and timed l
 deliveries. At each tick ``t0`` an agent
 
 1. draws each covering server's availability (Bernoulli ``p``, at the beginning of the move),
-2. sends its state to every available server that covers it: the uplink delivery is a timed
+2. sends its state, with its previous cost-optimal primitive and the state it was chosen at,
+   to every available server that covers it (a Laplace-prior server adds that primitive to
+   its history on delivery, paper II-B3): the uplink delivery is a timed
    event after a HARQ latency; on delivery the request enters the server's processor, which
    it shares with background jobs and other agents' requests (FIFO, processor sharing or
    priority); at the send time ``t_send = deadline - guard`` the server has computed
@@ -104,11 +106,13 @@ class EmpcOutcome:
 class _Tick:
     """The requests of one agent tick."""
 
-    __slots__ = ("pose", "t0", "deadline", "t_send", "pending", "computed", "inbox", "decided")
+    __slots__ = ("pose", "t0", "deadline", "t_send", "pending", "computed", "inbox", "decided",
+                 "previous")
 
     def __init__(self, pose: tuple[float, float, float], t0: float, deadline: float,
-                 t_send: float) -> None:
+                 t_send: float, previous: tuple[float, float, int] | None) -> None:
         self.pose = pose
+        self.previous = previous  # (x, y, j) of the previous cost-optimal primitive
         self.t0 = t0
         self.deadline = deadline
         self.t_send = t_send
@@ -140,6 +144,8 @@ class _Agent:
 
     # -- request path (callbacks, no generators) ---------------------------
     def _arrive(self, tick: _Tick, i: int) -> None:
+        if tick.previous is not None:  # the broadcast alpha*_{t-1} joins the server's history
+            self.fleet.observe(i, *tick.previous)
         ev = self.fleet.submit(i, tick.t_send)
         ev.callbacks.append(lambda e: self._computed(tick, i, e.value))
 
@@ -179,7 +185,6 @@ class _Agent:
                     self.sc_server)
         for s, i in enumerate(servers):
             reply = (i, int(self._j[s]), float(self._cost[s]), bool(self._allc[s]), counts[s])
-            fleet.observe(i, x, y, reply[1])
             down = fleet.downlink(i)
             if not math.isfinite(down):
                 net.downlink_lost += 1
@@ -205,10 +210,11 @@ class _Agent:
         if self.trace:
             out.poses.append((x, y, th))
         c_local = self.local.shape[1]
+        previous = None
         for t in range(self.local.shape[0]):
             t0 = env.now
             deadline = t0 + self.period
-            tick = _Tick((x, y, th), t0, deadline, deadline - fleet.guard)
+            tick = _Tick((x, y, th), t0, deadline, deadline - fleet.guard, previous)
             reach = fleet.reachable(x, y)
             avail = fleet.available(reach)
             net.unavailable += len(reach) - len(avail)
@@ -243,6 +249,7 @@ class _Agent:
                 blind = blind and rallc
                 if rcost < cost:
                     j, cost = rj, rcost
+            previous = (x, y, int(j))  # broadcast with the next state (paper II-B3)
             nx, ny, nth, c, clear, reason, region = execute_step(a, x, y, th, j, blind,
                                                                  self.sc_agent)
             out.region_ticks[region] += 1

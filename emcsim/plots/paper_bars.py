@@ -1,0 +1,282 @@
+"""Bar charts of the paper's evaluation (Fig. 5a-f, Fig. 8), built from sweep records.
+
+Every function reads a :func:`emcsim.load_results` frame (one row per episode: ``cell``,
+``replication``, ``controller``, one column per sweep axis, the record fields ``valid``,
+``cost_to_go``, ``map_id``, ...), never the simulator. The cost-to-go is averaged over
+the *valid* episodes (destination reached without collision, paper V-C) with a 95%
+Student-t interval (:func:`emcsim.experiments.stats.mean_ci`); the E-MPC reduction is
+the paired difference over the replications where both controllers were valid (they run
+on common seeds). Figures are :class:`matplotlib.figure.Figure` objects on the Agg canvas
+(no pyplot).
+
+Artists carry ``gid`` values to find them again: the bars of each controller
+(``"mpc"``, ``"empc"``, one rectangle per group, groups left to right) and the reduction
+labels (``"reduction"``, one per group, in group order).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from emcsim.experiments.stats import Interval, mean_ci, paired_difference
+
+__all__ = ["AXIS_LABELS", "COLOURS", "axis_values", "bar_table", "fig5_bars",
+           "fig8_random_maps", "format_value", "map_column", "paired_reduction",
+           "parse_value"]
+
+#: Bar colour of each controller.
+COLOURS = {"mpc": "tab:gray", "empc": "tab:blue"}
+_NAMES = {"mpc": "MPC", "empc": "E-MPC"}
+
+#: Axis title of each sweep key the paper varies.
+AXIS_LABELS = {
+    "network.capacities": "edge capacity c",
+    "network.latency": "E2E latency setting δ",
+    "network.n_servers": "number of edge servers N",
+    "network.availability": "server availability p",
+    "world.map_id": "map",
+    "map_id": "map",
+}
+
+
+def parse_value(value: Any) -> Any:
+    """An axis value as Python: JSON text (list values in the store) decoded."""
+    if isinstance(value, str):
+        try:
+            return json.loads(value)
+        except ValueError:
+            return value
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _sort_key(value: Any) -> tuple[int, Any]:
+    v = parse_value(value)
+    if isinstance(v, list):
+        return 1, tuple(float(x) for x in v)
+    if isinstance(v, int | float):
+        return 0, (float(v),)
+    return 2, (str(v),)
+
+
+def format_value(value: Any) -> str:
+    """Tick label of an axis value: ``[0]`` -> ``0``, ``[5, 10]`` -> ``{5,10}``."""
+    v = parse_value(value)
+    if isinstance(v, list):
+        return f"{v[0]:g}" if len(v) == 1 else "{" + ",".join(f"{x:g}" for x in v) + "}"
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
+
+
+def axis_values(df: pd.DataFrame, axis: str) -> list[Any]:
+    """The distinct values of an axis column in plotting order (numeric, lists by content)."""
+    return sorted(df[axis].dropna().unique().tolist(), key=_sort_key)
+
+
+def map_column(df: pd.DataFrame) -> str:
+    """``"world.map_id"`` when it is a sweep axis, else the record's ``"map_id"``."""
+    for col in ("world.map_id", "map_id"):
+        if col in df.columns:
+            return col
+    raise ValueError("the frame has neither a 'world.map_id' nor a 'map_id' column")
+
+
+def _require(df: pd.DataFrame, columns: tuple[str, ...]) -> None:
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise ValueError(f"the frame lacks column(s) {missing}; it has {list(df.columns)}")
+
+
+def _valid(df: pd.DataFrame) -> pd.DataFrame:
+    return df[df["valid"].astype(bool)]
+
+
+def _cost(df: pd.DataFrame, controller: str) -> Interval:
+    sub = _valid(df[df["controller"] == controller])
+    return mean_ci(sub["cost_to_go"].to_numpy(dtype=float))
+
+
+def paired_reduction(df: pd.DataFrame) -> tuple[Interval, float]:
+    """Paired E-MPC - MPC cost-to-go over replications where both were valid.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Episodes of one group (a cell, or several cells: pairs are keyed by ``cell`` and
+        ``replication`` where those columns exist, else by ``seed``).
+
+    Returns
+    -------
+    (Interval, float)
+        The mean difference E-MPC - MPC with its 95% t-interval (``n`` = pairs), and
+        the same difference as a percentage of the paired MPC mean (negative: E-MPC is
+        cheaper; NaN without pairs).
+    """
+    keys = [k for k in ("cell", "replication") if k in df.columns] or ["seed"]
+    ok = _valid(df)
+    mpc = ok[ok["controller"] == "mpc"].set_index(keys)["cost_to_go"]
+    empc = ok[ok["controller"] == "empc"].set_index(keys)["cost_to_go"]
+    both = mpc.index.intersection(empc.index)
+    a = empc.loc[both].to_numpy(dtype=float)
+    b = mpc.loc[both].to_numpy(dtype=float)
+    diff = paired_difference(a, b)
+    base = float(b.mean()) if len(b) else math.nan
+    pct = 100.0 * diff.estimate / base if len(b) and base != 0 else math.nan
+    return diff, pct
+
+
+def bar_table(df: pd.DataFrame, axis: str) -> pd.DataFrame:
+    """The numbers behind :func:`fig5_bars`: one row per (map, axis value).
+
+    Columns: ``map``, ``value`` (as stored), ``label``; for ``mpc`` and ``empc``:
+    ``<c>_mean``, ``<c>_low``, ``<c>_high``, ``<c>_n`` (valid episodes), ``<c>_episodes``;
+    ``diff_mean``, ``diff_low``, ``diff_high``, ``pairs`` and ``reduction_pct``
+    (paired E-MPC - MPC, percent of MPC). With ``axis`` the map column, one row per map.
+    """
+    mcol = map_column(df)
+    _require(df, (axis, "controller", "valid", "cost_to_go"))
+    rows = []
+    for m in axis_values(df, mcol):
+        at_map = df[df[mcol] == m]
+        values = [m] if axis == mcol else axis_values(at_map, axis)
+        for v in values:
+            g = at_map if axis == mcol else at_map[at_map[axis] == v]
+            row: dict[str, Any] = {"map": parse_value(m), "value": v, "label": format_value(v)}
+            for c in ("mpc", "empc"):
+                iv = _cost(g, c)
+                row.update({f"{c}_mean": iv.estimate, f"{c}_low": iv.low,
+                            f"{c}_high": iv.high, f"{c}_n": iv.n,
+                            f"{c}_episodes": int((g["controller"] == c).sum())})
+            diff, pct = paired_reduction(g)
+            row.update(diff_mean=diff.estimate, diff_low=diff.low, diff_high=diff.high,
+                       pairs=diff.n, reduction_pct=pct)
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _errors(mean: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """Asymmetric error bars (2, n), zero where the interval is undefined."""
+    return np.nan_to_num(np.vstack([mean - low, high - mean]), nan=0.0)
+
+
+def _draw_groups(ax: Axes, table: pd.DataFrame, labels: list[str], annotate: bool) -> None:
+    x = np.arange(len(table), dtype=float)
+    width = 0.38
+    for k, c in enumerate(("mpc", "empc")):
+        mean = table[f"{c}_mean"].to_numpy(dtype=float)
+        err = _errors(mean, table[f"{c}_low"].to_numpy(dtype=float),
+                      table[f"{c}_high"].to_numpy(dtype=float))
+        ax.bar(x + (k - 0.5) * width, mean, width, yerr=err, capsize=3, color=COLOURS[c],
+               label=_NAMES[c], gid=c, error_kw={"linewidth": 0.8})
+    if annotate:
+        tops = np.fmax(table["mpc_high"].fillna(table["mpc_mean"]).to_numpy(dtype=float),
+                       table["empc_high"].fillna(table["empc_mean"]).to_numpy(dtype=float))
+        for xi, top, pct in zip(x, tops, table["reduction_pct"], strict=True):
+            text = "n/a" if not math.isfinite(pct) else f"{pct:+.0f}%"
+            ax.annotate(text, xy=(xi, top if math.isfinite(top) else 0.0), xytext=(0, 3),
+                        textcoords="offset points", ha="center", va="bottom", fontsize=7,
+                        gid="reduction")
+    ax.set_xticks(x, labels, rotation=0 if len(labels) <= 8 else 60, fontsize=8)
+    ax.margins(y=0.12)
+    ax.set_ylim(bottom=0.0)
+
+
+def _new_figure(width: float, height: float) -> Figure:
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def fig5_bars(df: pd.DataFrame, axis: str, title: str) -> Figure:
+    """Fig. 5: mean cost-to-go of MPC and E-MPC per value of a sweep axis, per map.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Episodes of one sweep (:func:`emcsim.load_results`).
+    axis : str
+        The varied axis column (``"network.capacities"``, ``"network.latency"``,
+        ``"network.n_servers"``, ``"network.availability"``); the map column
+        (``"world.map_id"``) for the sensing scenarios: then one panel, one group per map.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One panel per map (groups = axis values, left to right in :func:`axis_values`
+        order), two bars per group (``gid`` ``"mpc"``, ``"empc"``) with 95% t-interval
+        error bars, and above each group the paired E-MPC - MPC change in percent
+        (``gid="reduction"``). See :func:`bar_table` for the numbers.
+
+    Raises
+    ------
+    ValueError
+        If a needed column is missing or the frame is empty.
+    """
+    if df.empty:
+        raise ValueError("fig5_bars: the frame has no episodes")
+    table = bar_table(df, axis)
+    mcol = map_column(df)
+    single = axis == mcol
+    maps = [None] if single else list(dict.fromkeys(table["map"]))
+    fig = _new_figure(max(4.5, 0.6 * len(table) + 2.0) if single else
+                      4.2 * len(maps) + 0.5, 3.8)
+    axes = fig.subplots(1, len(maps), squeeze=False)[0]
+    for ax, m in zip(axes, maps, strict=True):
+        t = table if single else table[table["map"] == m].reset_index(drop=True)
+        labels = [f"map {v}" for v in t["map"]] if single else list(t["label"])
+        _draw_groups(ax, t, labels, annotate=True)
+        ax.set_xlabel("" if single else AXIS_LABELS.get(axis, axis))
+        if not single:
+            ax.set_title(f"map {m}", fontsize=10)
+    axes[0].set_ylabel("cost-to-go of valid episodes (95% CI)")
+    axes[0].legend(loc="upper right", fontsize="small")
+    fig.suptitle(title, fontsize=11)
+    return fig
+
+
+def fig8_random_maps(df: pd.DataFrame, title: str = "Random maps") -> Figure:
+    """Fig. 8: per map, the cost-to-go of MPC and E-MPC over all scenario options.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Episodes of a sweep over maps (``world.map_id`` or the record's ``map_id``) and
+        scenario options (the other axes; every cell of a map is one option).
+    title : str
+        Figure title; the mean over maps of the paired change is appended.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        One group per map id (ascending), bars of the mean cost-to-go of the valid
+        episodes pooled over the map's cells (equal replications per cell, so this is
+        the average over the options of the valid episodes) with 95% t-intervals, and
+        the paired change per map (``gid="reduction"``).
+    """
+    if df.empty:
+        raise ValueError("fig8_random_maps: the frame has no episodes")
+    mcol = map_column(df)
+    table = bar_table(df, mcol)
+    fig = _new_figure(max(6.0, 0.32 * len(table) + 1.5), 4.0)
+    ax = fig.add_subplot()
+    _draw_groups(ax, table, [str(v) for v in table["map"]], annotate=len(table) <= 20)
+    ax.set_xlabel("map id")
+    ax.set_ylabel("mean cost-to-go over all options (95% CI)")
+    ax.legend(loc="upper right", fontsize="small")
+    pct = table["reduction_pct"].to_numpy(dtype=float)
+    pct = pct[np.isfinite(pct)]
+    note = f" (mean paired change {pct.mean():+.1f}% over {len(pct)} maps)" if len(pct) else ""
+    ax.set_title(title + note, fontsize=10)
+    return fig
