@@ -116,6 +116,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     res["mpc_episode"] = {"map_id": sc.world.map_id, "c": sc.mpc.c, "episodes": n_ep,
                           "ticks_per_s_median": statistics.median(rates), "valid": valid}
     res["empc"] = _bench_empc(quick)
+    res["prior"] = _bench_prior(quick, res["empc"]["W1"]["ticks_per_s_median"])
     e, m, f = res["engine"], res["mpc_episode"], res["fresh_process"]
     res["_table"] = "\n".join([
         f"engine: {e['evals_per_s'] / 1e6:.2f} M evals/s ({e['ns_per_eval']:.0f} ns each; "
@@ -136,6 +137,12 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
           f"{v['setup_s']:.3f} s setup), {v['events_per_tick']:.1f} SimPy events/tick, "
           f"numba engine {v['numba_share']:.0%} of profiled time"
           for k, v in res["empc"].items()],
+        f"E-MPC W1 with an observation-history prior on every server (beta 0.5, Omega "
+        f"{res['prior']['omega']}): {res['prior']['ticks_per_s_median']:,.0f} ticks/s = "
+        f"{res['prior']['tick_cost_increase']:+.1%} tick cost vs uniform; collecting the "
+        f"history from {res['prior']['runs']} traced runs took "
+        f"{res['prior']['collect_s'] * 1e3:.0f} ms "
+        f"(~{res['prior']['collect_s_per_run'] * 3600:.2f} s for 3600 runs)",
     ])
     return res
 
@@ -205,3 +212,36 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
                      "episode_s": total, "numba_share": numba_t / tot if tot else 0.0,
                      "load": label}
     return out
+
+
+def _bench_prior(quick: bool, uniform_rate: float) -> dict[str, Any]:
+    import tempfile as _tf
+
+    from emcsim.config import Scenario
+    from emcsim.control.priors import collect_history
+    from emcsim.sim.episode import run_episode
+    from emcsim.sim.history import build_histories, source_scenario
+
+    omega = 30 if quick else 60
+    with _tf.TemporaryDirectory() as d:
+        sc = Scenario().with_overrides({
+            "network.n_servers": 20, "network.capacities": [5, 10, 20, 40],
+            "network.latency": 1, "prior.mode": "history", "prior.beta": 0.5,
+            "prior.omega": omega, "prior.cache_dir": d})
+        build_histories(sc, [omega])
+        run_episode(sc, 0, controller="empc")
+        rates = []
+        for s in range(3 if quick else 9):
+            t = time.perf_counter()
+            r = run_episode(sc, s, controller="empc")
+            rates.append(r.ticks / (time.perf_counter() - t))
+        src = source_scenario(sc)
+        runs = [run_episode(src, 10**6 + k, controller="empc", trace=True)
+                for k in range(10)]
+        t = time.perf_counter()
+        collect_history(runs, sc.library.K, sc.prior.decimals, sc.prior.trim)
+        collect = time.perf_counter() - t
+    rate = statistics.median(rates)
+    return {"omega": omega, "ticks_per_s_median": rate,
+            "tick_cost_increase": uniform_rate / rate - 1.0, "runs": len(runs),
+            "collect_s": collect, "collect_s_per_run": collect / len(runs)}

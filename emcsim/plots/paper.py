@@ -1,0 +1,244 @@
+"""The figures of the paper's evaluation (section V), from result stores.
+
+:data:`FIGURES` maps each figure name (``"5a"`` ... ``"5f"``, ``"6"``, ``"7"``, ``"8"``) to
+the scenario file in ``scenarios/`` whose sweep feeds it (``None`` for Fig. 8, whose sweep
+:func:`random_maps_scenario` builds), its builder and the varied axis.
+:func:`build_figure` draws a figure from a :func:`emcsim.load_results` frame;
+:func:`figure_from_store` picks the figure's sweep in a store (by scenario name, or an
+explicit hash) and draws it; ``emcsim plot`` is its command line. The builders live in
+:mod:`emcsim.plots.paper_bars` (Fig. 5, Fig. 8) and :mod:`emcsim.plots.paper_heatmaps`
+(Fig. 6, Fig. 7) and are re-exported here. :func:`fig4_map_views` is the exception that
+runs episodes itself: it draws the traces of MPC and E-MPC on one map and seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from emcsim.config import Scenario
+from emcsim.plots.paper_bars import bar_table, fig5_bars, fig8_random_maps, paired_reduction
+from emcsim.plots.paper_heatmaps import fig6_heatmap, fig7_heatmaps, sojourn_time, sort_loads
+
+__all__ = ["FIGURES", "RANDOM_MAPS_NAME", "RANDOM_MAP_OPTIONS", "TITLES", "bar_table",
+           "build_figure", "fig4_map_views", "fig5_bars", "fig6_heatmap", "fig7_heatmaps",
+           "fig8_random_maps", "figure_from_store", "figure_scenario_name",
+           "paired_reduction", "random_maps_scenario", "select_sweep", "sojourn_time",
+           "solvable_map_ids", "sort_loads"]
+
+#: Figure name -> (scenario file in ``scenarios/`` or None, builder, varied axis or None).
+FIGURES: dict[str, tuple[str | None, Callable[..., Figure], str | None]] = {
+    "5a": ("compute_capacity.toml", fig5_bars, "network.capacities"),
+    "5b": ("latency.toml", fig5_bars, "network.latency"),
+    "5c": ("density.toml", fig5_bars, "network.n_servers"),
+    "5d": ("availability.toml", fig5_bars, "network.availability"),
+    "5e": ("sensing_icy.toml", fig5_bars, "world.map_id"),
+    "5f": ("sensing_mud.toml", fig5_bars, "world.map_id"),
+    "6": ("histories.toml", fig6_heatmap, None),
+    "7": ("multi_agent.toml", fig7_heatmaps, None),
+    "8": (None, fig8_random_maps, None),
+}
+
+#: Figure titles, after the paper's captions.
+TITLES = {
+    "5a": "Fig. 5a: increased computational capacity (scenario 1)",
+    "5b": "Fig. 5b: E2E latency (scenario 2a)",
+    "5c": "Fig. 5c: density of edge servers (scenario 2b)",
+    "5d": "Fig. 5d: availability of edge servers (scenario 2c)",
+    "5e": "Fig. 5e: localized sensing, icy roads (scenario 3)",
+    "5f": "Fig. 5f: localized sensing, mud areas (scenario 3)",
+    "6": "Fig. 6: localized observation histories (scenario 4, map 160)",
+    "7": "Fig. 7: multi-agent server load (scenario 5, map 160)",
+    "8": "Fig. 8: random maps, scenarios 1 and 2a",
+}
+
+#: Name of the Fig. 8 sweep (:func:`random_maps_scenario`).
+RANDOM_MAPS_NAME = "random_maps"
+
+#: The scenario options of Fig. 8 as ``(n_servers, latency, capacities)``: scenario 1's
+#: one ideal server with c = 0 ... 100, and scenario 2a's 20 servers with c drawn from
+#: {5, 10, 20, 40} under latency settings 1 ... 4 (10 options; the paper speaks of 18).
+RANDOM_MAP_OPTIONS: tuple[tuple[int, int, tuple[int, ...]], ...] = (
+    *((1, 0, (c,)) for c in (0, 10, 20, 40, 80, 100)),
+    *((20, d, (5, 10, 20, 40)) for d in (1, 2, 3, 4)),
+)
+
+
+def figure_scenario_name(name: str) -> str:
+    """The scenario name (in the store's ``runs`` table) of a figure's sweep."""
+    if name not in FIGURES:
+        raise ValueError(f"figure: {name!r} is unknown; allowed: " + ", ".join(FIGURES))
+    file = FIGURES[name][0]
+    return RANDOM_MAPS_NAME if file is None else Path(file).stem
+
+
+def build_figure(name: str, df: pd.DataFrame) -> Figure:
+    """Draw figure ``name`` of :data:`FIGURES` from the episodes of its sweep."""
+    if name not in FIGURES:
+        raise ValueError(f"figure: {name!r} is unknown; allowed: " + ", ".join(FIGURES))
+    _, builder, axis = FIGURES[name]
+    if axis is not None:
+        return builder(df, axis, TITLES[name])
+    return builder(df, title=TITLES[name])
+
+
+def select_sweep(store_path: str | os.PathLike[str], name: str) -> str:
+    """The hash of figure ``name``'s sweep in a store.
+
+    The sweep whose scenario name is the figure's (:func:`figure_scenario_name`), the most
+    recently created one when there are several (e.g. a smoke run with ``--set`` and a
+    real run); the only sweep of a store that holds one.
+
+    Raises
+    ------
+    ValueError
+        The store is missing or not a store, or holds no matching sweep.
+    """
+    from emcsim.experiments.store import ResultStore
+
+    want = figure_scenario_name(name)
+    try:
+        with ResultStore(store_path, create=False) as store:
+            runs = store.runs()
+    except FileNotFoundError as exc:
+        raise ValueError(str(exc)) from None
+    matching = [r for r in runs if r["name"] == want]
+    if not matching and len({r["scenario_hash"] for r in runs}) == 1:
+        matching = runs
+    if not matching:
+        have = ", ".join(f"{r['name']} ({r['scenario_hash']})" for r in runs) or "none"
+        raise ValueError(f"{store_path}: no sweep of scenario {want!r} for figure {name}; "
+                         f"stored sweeps: {have}; pass the hash explicitly")
+    return max(matching, key=lambda r: r["created"])["scenario_hash"]
+
+
+def figure_from_store(store_path: str | os.PathLike[str], name: str,
+                      scenario_hash: str | None = None,
+                      replications: int | None = None) -> tuple[Figure, str]:
+    """Draw figure ``name`` from a store; return the figure and the sweep hash used.
+
+    Parameters
+    ----------
+    store_path : path
+        An emcsim result store.
+    name : str
+        A key of :data:`FIGURES`.
+    scenario_hash : str, optional
+        The sweep to draw (default: :func:`select_sweep`).
+    replications : int, optional
+        Use only replications ``0 .. replications - 1`` (default: all stored).
+
+    Raises
+    ------
+    ValueError
+        Unknown figure, not a store, no such sweep, or no episodes.
+    """
+    from emcsim.experiments.store import load_results
+
+    if name not in FIGURES:
+        raise ValueError(f"figure: {name!r} is unknown; allowed: " + ", ".join(FIGURES))
+    h = scenario_hash or select_sweep(store_path, name)
+    try:
+        df = load_results(store_path, h)
+    except FileNotFoundError as exc:
+        raise ValueError(str(exc)) from None
+    if replications is not None and not df.empty:
+        df = df[df["replication"] < replications]
+    if df.empty:
+        raise ValueError(f"{store_path}: sweep {h} has no stored episodes")
+    return build_figure(name, df), h
+
+
+def solvable_map_ids(n: int, scenario: Scenario | None = None, start: int = 0) -> list[int]:
+    """The first ``n`` map ids from ``start`` up whose map is solvable.
+
+    Solvable as :attr:`emcsim.world.maps.Map.solvable` with the world's clearance (the
+    larger of the car radius and the planner's inflation), under ``scenario``'s world
+    parameters (the defaults otherwise). The paper draws 40 maps from 100 seeds; with
+    the default world, 71 of the ids 0 ... 99 are solvable.
+    """
+    from emcsim.world.maps import generate_map
+
+    sc = scenario or Scenario()
+    clearance = max(sc.vehicle.radius, sc.reference.inflation)
+    out: list[int] = []
+    i = start
+    while len(out) < n:
+        cfg = dataclasses.replace(sc.world, map_id=i)
+        if generate_map(cfg, clearance=clearance).solvable:
+            out.append(i)
+        i += 1
+        if i - start > 100 * max(n, 1):
+            raise ValueError(f"fewer than {n} solvable maps among ids {start}..{i - 1}")
+    return out
+
+
+def random_maps_scenario(map_ids: list[int], base: Scenario | None = None,
+                         replications: int = 200) -> Scenario:
+    """The Fig. 8 sweep: ``map_ids`` x :data:`RANDOM_MAP_OPTIONS`, one product grid.
+
+    The options travel as one three-field axis
+    ``"network.n_servers,network.latency,network.capacities"``; ``base`` supplies every
+    other value (the defaults: uniform placement, availability 1, no load).
+    """
+    b = (base or Scenario()).to_dict()
+    b.pop("sweep", None)
+    b["name"] = RANDOM_MAPS_NAME
+    b["sweep"] = {"replications": replications, "axes": {
+        "world.map_id": [int(m) for m in map_ids],
+        "network.n_servers,network.latency,network.capacities":
+            [[n, d, list(c)] for n, d, c in RANDOM_MAP_OPTIONS]}}
+    return Scenario.from_dict(b)
+
+
+def fig4_map_views(scenario: Scenario, seed: int, title: str | None = None) -> Figure:
+    """Fig. 4: standard MPC and E-MPC on the same map and seed, side by side.
+
+    Runs both episodes with traces (the one figure that does not read records) and draws
+    each trajectory with :func:`emcsim.plots.mapview.plot_map`: the reference path, the
+    scenario's true high-cost regions on both panels, and on the E-MPC panel the edge
+    servers (sized by their in-time replies) with their coverage.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A cell scenario (a sweep table is ignored).
+    seed : int
+        The replication seed of both episodes.
+    title : str, optional
+        Figure title (default: the map id and seed).
+    """
+    from emcsim.plots.animate import fleet_layout
+    from emcsim.plots.mapview import plot_map
+    from emcsim.sim.episode import run_episode
+    from emcsim.world.regions import scenario_regions
+    from emcsim.world.world import world_for
+
+    sc = dataclasses.replace(scenario, sweep=None) if scenario.sweep is not None else scenario
+    world = world_for(sc)
+    high_cost = scenario_regions(sc.sensing, world.reference) or None
+    fig = Figure(figsize=(11.0, 5.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    for ax, ctrl in zip(axes, ("mpc", "empc"), strict=True):
+        r = run_episode(sc, seed, controller=ctrl, trace=True)
+        kw: dict[str, Any] = {}
+        if ctrl == "empc" and sc.network.n_servers > 0:
+            lay = fleet_layout(sc, world, seed)
+            kw.update(servers=lay["positions"], capacities=lay["capacities"],
+                      coverage_range=lay["coverage_range"], replies=r.trace.server_replies)
+        name = "standard MPC" if ctrl == "mpc" else "E-MPC"
+        label = f"{name} ({r.reason}, cost {r.cost_to_go:.0f})"
+        plot_map(world.map, world.reference, trajectories={label: r.trace.poses[:, :2]},
+                 regions_high_cost=high_cost, ax=ax,
+                 title=f"map {sc.world.map_id}: {name}, {r.blind_spot_ticks} blind-spot "
+                       f"ticks", **kw)
+    fig.suptitle(title or f"Fig. 4: map {sc.world.map_id}, seed {seed}", fontsize=11)
+    return fig
