@@ -188,6 +188,40 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from emcsim.experiments import sla
+    from emcsim.plots.mapview import save_figure
+
+    sc = _scenario(args)
+    if args.workers < 0:
+        raise ConfigError(f"--workers: {args.workers} is negative; allowed: >= 0")
+    ev = sla.EpisodeEvaluator(store=args.store, workers=args.workers if args.store else 0,
+                              mpc=args.relative_cost is not None)
+
+    def evaluate(cell: Scenario, reps: int) -> list:
+        if not args.quiet:
+            print(f"plan: N={cell.network.n_servers}, load ({cell.network.load_lambda:g}, "
+                  f"{cell.network.load_mu:g}), {reps} replications", file=sys.stderr)
+        return ev(cell, reps)
+
+    kw = dict(max_cost=args.max_cost, max_pof=args.max_pof, relative_cost=args.relative_cost,
+              confidence=args.confidence, replications=args.replications, evaluate=evaluate)
+    try:
+        plan = sla.plan_capacity(sc, **kw)
+        grid = sla.verify_monotonicity(sc, **kw) if args.full_grid else None
+    except ValueError as exc:  # bad thresholds; a file that is not a result store
+        raise ConfigError(str(exc)) from None
+    finally:
+        ev.close()
+    if args.json:
+        print(_json({"plan": plan.as_json(), "full_grid": grid and grid.as_json()}))
+    else:
+        print(plan.table() + (f"\n\nfull grid: {grid.table()}" if grid else ""))
+    save_figure(sla.plan_heatmap(grid or plan), args.output)
+    print(f"wrote {args.output}", file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
     from emcsim.experiments.store import export_results
 
@@ -201,6 +235,24 @@ def _cmd_export(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     print(f"wrote {args.output}")
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from emcsim.plots.mapview import save_figure
+    from emcsim.plots.paper import FIGURES, figure_from_store
+
+    if args.figure not in FIGURES:
+        raise ConfigError(f"--figure: {args.figure!r} is not allowed; allowed: "
+                          + ", ".join(FIGURES))
+    if not args.store.exists():
+        raise ConfigError(f"STORE: {str(args.store)!r} does not exist")
+    try:
+        fig, h = figure_from_store(args.store, args.figure, args.scenario_hash)
+    except ValueError as exc:  # not a store, no such sweep, no episodes, missing columns
+        raise ConfigError(str(exc)) from None
+    save_figure(fig, args.output)
+    print(f"wrote {args.output} (figure {args.figure}, sweep {h})")
     return 0
 
 
@@ -300,11 +352,42 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--quiet", action="store_true", help="no progress line")
     sw.set_defaults(func=_cmd_sweep)
 
+    pc = sub.add_parser("plan", help="fewest edge servers N meeting an SLA per load "
+                                     "(galloping search over the scenario's N axis)")
+    pc.add_argument("scenario", type=Path)
+    pc.add_argument("--max-cost", type=float, default=None,
+                    help="limit on the upper confidence bound of E-MPC's mean cost-to-go")
+    pc.add_argument("--max-pof", type=float, default=None,
+                    help="limit on the upper Wilson bound of the probability of failure")
+    pc.add_argument("--relative-cost", type=float, default=None,
+                    help="cost limit as a fraction of standard MPC's mean cost")
+    pc.add_argument("--confidence", type=float, default=0.95)
+    pc.add_argument("--replications", type=int, default=None)
+    pc.add_argument("--store", type=Path, default=None,
+                    help="SQLite result store (reused and resumable); default: in-process")
+    pc.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                    help="worker processes with --store")
+    pc.add_argument("--full-grid", action="store_true",
+                    help="also evaluate the whole grid and check monotonicity in N")
+    pc.add_argument("-o", "--output", type=Path, default=Path("frontier.png"))
+    pc.add_argument("--json", action="store_true")
+    pc.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    pc.add_argument("--quiet", action="store_true", help="no progress lines")
+    pc.set_defaults(func=_cmd_plan)
+
     ex = sub.add_parser("export", help="export a result store as CSV or Parquet")
     ex.add_argument("store", type=Path)
     ex.add_argument("-o", "--output", type=Path, required=True)
     ex.add_argument("--format", choices=("csv", "parquet"), default=None)
     ex.set_defaults(func=_cmd_export)
+
+    pl = sub.add_parser("plot", help="draw a paper figure (Fig. 5a-f, 6, 7, 8) from a store")
+    pl.add_argument("store", type=Path)
+    pl.add_argument("--figure", required=True, help="5a, 5b, 5c, 5d, 5e, 5f, 6, 7 or 8")
+    pl.add_argument("--scenario-hash", default=None,
+                    help="the sweep to draw (default: the latest of the figure's scenario)")
+    pl.add_argument("-o", "--output", type=Path, required=True)
+    pl.set_defaults(func=_cmd_plot)
 
     b = sub.add_parser("bench", help="benchmark the engine and episodes")
     b.add_argument("--json", action="store_true")

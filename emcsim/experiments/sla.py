@@ -1,13 +1,10 @@
 """SLA capacity planning: the fewest edge servers N that meet a service level per load.
 
-For each background load (lambda, mu) :func:`plan_capacity` finds the smallest candidate
-N whose E-MPC episodes meet the SLA *with confidence*: the upper end of the two-sided
-``confidence`` t-interval of the mean cost-to-go (valid episodes) is at most the cost
-limit, and the upper end of the two-sided Wilson interval of the probability of failure is
-at most ``max_pof``. The search assumes feasibility is monotone in N (more servers never
-hurt) and gallops (N index 0, 1, 3, 7, ...) then bisects; :func:`verify_monotonicity`
-evaluates the whole grid to check that assumption. Replication r runs on seed
-``scenario.seed + r`` in every cell (common random numbers across N and loads).
+A cell (N, load) meets the SLA when the upper ends of the two-sided ``confidence``
+t-interval of E-MPC's mean cost-to-go (valid episodes) and of the Wilson interval of its
+failure rate are within the limits. :func:`plan_capacity` gallops then bisects over the
+sorted N (assuming feasibility monotone in N); :func:`verify_monotonicity` checks that on
+the whole grid. Replication r runs on seed ``scenario.seed + r`` in every cell.
 """
 
 from __future__ import annotations
@@ -15,8 +12,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import multiprocessing
-from collections.abc import Callable, Generator, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from collections.abc import Callable, Generator
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,18 +23,22 @@ from matplotlib.figure import Figure
 
 from emcsim.config import ConfigError, NetworkConfig, Scenario, SweepConfig
 from emcsim.experiments.stats import Interval, mean_ci, wilson
+from emcsim.experiments.store import ResultStore
+from emcsim.experiments.sweep import run_sweep
+from emcsim.sim.episode import run_episode
 from emcsim.sim.result import EpisodeResult
 
-__all__ = ["SLA", "Evidence", "LoadPlan", "PlanResult", "MonotonicityReport", "EpisodeEvaluator",
-           "plan_capacity", "verify_monotonicity", "plan_heatmap", "sojourn_ms"]
+__all__ = ["SLA", "Evidence", "LoadPlan", "PlanResult", "EpisodeEvaluator", "plan_capacity",
+           "verify_monotonicity", "plan_heatmap", "sojourn_ms"]
 
 N_KEY = "network.n_servers"
 LOAD_KEY = "network.load_lambda,network.load_mu"
 Evaluate = Callable[[Scenario, int], list[EpisodeResult]]
+Load = tuple[float, float]
 _FIELDS = [f.name for f in dataclasses.fields(EpisodeResult) if f.name != "trace"]
 
 
-def sojourn_ms(load: tuple[float, float]) -> float:
+def sojourn_ms(load: Load) -> float:
     """M/M/1 mean sojourn time 1 / (mu - lambda) in ms; ``inf`` when lambda >= mu.
 
     >>> sojourn_ms((50, 300))
@@ -47,9 +48,13 @@ def sojourn_ms(load: tuple[float, float]) -> float:
     return 1000.0 / (mu - lam) if mu > lam else math.inf
 
 
+def _fmt(load: Load) -> str:
+    return f"({load[0]:g}, {load[1]:g})"
+
+
 @dataclass(frozen=True)
 class SLA:
-    """Service-level thresholds (validated: :class:`~emcsim.config.ConfigError`).
+    """Service-level thresholds (bad values raise :class:`~emcsim.config.ConfigError`).
 
     ``max_cost`` bounds the upper ``confidence`` t-bound of E-MPC's mean cost-to-go,
     ``relative_cost`` the same as a fraction of MPC's mean (both apply when given; at
@@ -67,23 +72,20 @@ class SLA:
                               "one cost threshold")
         for name, hi, allowed in (("max_cost", math.inf, "a finite number >= 0"),
                                   ("relative_cost", math.inf, "a finite number >= 0"),
-                                  ("max_pof", 1.0, "a number in [0, 1]"),
-                                  ("confidence", 1.0, "a number in (0, 1)")):
-            v = getattr(self, name)
-            if v is not None and not (isinstance(v, int | float) and 0 <= v <= hi
-                                      and math.isfinite(v)) or \
-                    name == "confidence" and v in (0, 1):
+                                  ("max_pof", 1, "a number in [0, 1]"),
+                                  ("confidence", 1, "a number in (0, 1)")):
+            v, conf = getattr(self, name), name == "confidence"
+            ok = isinstance(v, int | float) and math.isfinite(v) and 0 <= v <= hi
+            if (v is not None or conf) and (not ok or conf and v in (0, 1)):
                 raise ConfigError(f"{name}: {v!r} is out of range; allowed: {allowed}")
 
     def describe(self) -> str:
-        """One line, e.g. ``E-MPC cost upper 95% bound <= 550, PoF ... <= 0.4``."""
-        p = f"{self.confidence:.0%}"
-        cost = [f"{self.max_cost:g}"] if self.max_cost is not None else []
-        if self.relative_cost is not None:
-            cost.append(f"{self.relative_cost:g} x MPC mean")
-        return f"E-MPC cost upper {p} bound <= {' and <= '.join(cost)}" + (
-            f", PoF Wilson upper {p} bound <= {self.max_pof:g}" if self.max_pof is not None
-            else "")
+        """One line: ``E-MPC cost upper 95% bound <= 550, PoF Wilson ... <= 0.4``."""
+        p, pof = f"{self.confidence:.0%}", self.max_pof
+        cost = [f"{v:g}{t}" for v, t in ((self.max_cost, ""), (self.relative_cost,
+                                         " x MPC mean")) if v is not None]
+        return (f"E-MPC cost upper {p} bound <= {' and <= '.join(cost)}"
+                + (f", PoF Wilson upper {p} bound <= {pof:g}" if pof is not None else ""))
 
 
 @dataclass(frozen=True)
@@ -93,7 +95,7 @@ class Evidence:
     and ``order``, the position of the cell in its load's evaluation sequence."""
 
     n_servers: int
-    load: tuple[float, float]
+    load: Load
     cost: Interval
     pof: Interval
     threshold: float
@@ -105,9 +107,10 @@ class Evidence:
 
 @dataclass(frozen=True)
 class LoadPlan:
-    """The plan of one load: the chosen N (None: not satisfiable) and the evidence."""
+    """One load: the chosen N (None: not satisfiable), cells evaluated of ``grid_size``
+    candidates, and their evidence in evaluation order."""
 
-    load: tuple[float, float]
+    load: Load
     sojourn_ms: float
     chosen: int | None
     evaluations: int
@@ -117,40 +120,46 @@ class LoadPlan:
 
 @dataclass(frozen=True)
 class PlanResult:
-    """Per-load plans (sorted by M/M/1 sojourn, unstable last) and the SLA behind them;
-    ``evaluations`` of ``grid_size`` cells were run."""
+    """Per-load plans by M/M/1 sojourn (unstable last), the SLA, ``evaluations`` run of the
+    ``grid_size`` cells, and ``violations`` (:func:`verify_monotonicity`; None: unchecked):
+    each ``(load, n_ok, n_bad)``, ``n_ok`` the least feasible N, a larger ``n_bad`` not."""
 
     rows: tuple[LoadPlan, ...]
     n_values: tuple[int, ...]
     sla: SLA
     replications: int
     strategy: str
+    evaluations: int
+    grid_size: int
+    violations: tuple[tuple[Load, int, int], ...] | None = None
 
     @property
-    def evaluations(self) -> int:
-        return sum(r.evaluations for r in self.rows)
-
-    @property
-    def grid_size(self) -> int:
-        return sum(r.grid_size for r in self.rows)
+    def monotone(self) -> bool | None:
+        """Whether feasibility is monotone in N for every load (None: not checked)."""
+        return None if self.violations is None else not self.violations
 
     def table(self) -> str:
         """The plan and its evidence as fixed-width text."""
         out = [f"SLA: {self.sla.describe()}; {self.replications} replications; "
                f"N in {list(self.n_values)}; search {self.strategy}, "
-               f"{self.evaluations}/{self.grid_size} cells evaluated", "",
-               f"{'load (lambda, mu)':<18} {'sojourn ms':>10} {'evaluated':>9}  chosen N"]
+               f"{self.evaluations}/{self.grid_size} cells evaluated"]
+        if self.violations is not None:
+            out.append("feasibility is monotone in N for every load" if self.monotone else
+                       "feasibility is NOT monotone in N: " + "; ".join(
+                           f"{_fmt(ld)} meets at N={a} but fails at N={b}"
+                           for ld, a, b in self.violations))
+        out += ["", f"{'load (lambda, mu)':<18} {'sojourn ms':>10} {'evaluated':>9}  chosen N"]
         for r in self.rows:
             ch = r.chosen if r.chosen is not None else \
                 f"none: not satisfiable with N <= {max(self.n_values)}"
-            out.append(f"{_fmt_load(r.load):<18} {r.sojourn_ms:>10.2f} "
+            out.append(f"{_fmt(r.load):<18} {r.sojourn_ms:>10.2f} "
                        f"{f'{r.evaluations}/{r.grid_size}':>9}  {ch}")
         out += ["", f"{'load':<12} {'N':>4} {'#':>2} {'valid':>6} {'E-MPC cost [CI]':>26} "
                 f"{'limit':>8} {'PoF [Wilson]':>18}  verdict"]
         for r in self.rows:
             for e in sorted(r.evidence, key=lambda e: e.n_servers):
                 c, p = e.cost, e.pof
-                out.append(f"{_fmt_load(r.load):<12} {e.n_servers:>4} {e.order:>2} "
+                out.append(f"{_fmt(r.load):<12} {e.n_servers:>4} {e.order:>2} "
                            f"{f'{c.n}/{p.n}':>6} {c.estimate:>8.1f} [{c.low:>7.1f},"
                            f"{c.high:>7.1f}] {e.threshold:>8.1f} {p.estimate:>5.2f} "
                            f"[{p.low:.2f}, {p.high:.2f}]  "
@@ -159,89 +168,38 @@ class PlanResult:
 
     def as_json(self) -> dict[str, Any]:
         """Plain values for JSON (intervals as dicts)."""
-        return {**dataclasses.asdict(self), "evaluations": self.evaluations,
-                "grid_size": self.grid_size}
-
-
-@dataclass(frozen=True)
-class MonotonicityReport:
-    """The full grid (``result``, strategy ``"grid"``) and every (load, N_ok, N_bad) with
-    N_ok feasible and a larger N_bad infeasible; ``monotone`` when there is none."""
-
-    result: PlanResult
-    violations: tuple[tuple[tuple[float, float], int, int], ...]
-
-    @property
-    def monotone(self) -> bool:
-        return not self.violations
-
-    def table(self) -> str:
-        """A verdict line (naming the violations) above the grid's table."""
-        head = ("feasibility is monotone in N for every load" if self.monotone else
-                "feasibility is NOT monotone in N: " + "; ".join(
-                    f"{_fmt_load(ld)} meets at N={a} but fails at N={b}"
-                    for ld, a, b in self.violations))
-        return head + "\n\n" + self.result.table()
-
-    def as_json(self) -> dict[str, Any]:
-        """Plain values for JSON."""
-        return {"monotone": self.monotone, "grid": self.result.as_json(),
-                "violations": [{"load": list(ld), "feasible_n": a, "infeasible_n": b}
-                               for ld, a, b in self.violations]}
-
-
-def _fmt_load(load: tuple[float, float]) -> str:
-    return f"({load[0]:g}, {load[1]:g})"
+        return {**dataclasses.asdict(self), "monotone": self.monotone}
 
 
 # -- evaluation ------------------------------------------------------------------------
 class EpisodeEvaluator:
-    """The default ``evaluate``: E-MPC episodes of a cell (and MPC ones for relative SLAs)
-    on seeds ``cell.seed + r``, ``r < replications``.
+    """The default ``evaluate``: a cell's E-MPC episodes on seeds ``cell.seed + r``,
+    ``r < replications`` (with ``mpc``, MPC's too, once per seed: it ignores the network).
 
-    Parameters
-    ----------
-    store : path, optional
-        A result store: every cell runs through :func:`~emcsim.experiments.sweep.run_sweep`
-        as a one-cell sweep whose key does not depend on ``replications``, so a repeated
-        or interrupted plan reuses what is stored. ``None``: in this process, memoized.
-    workers : int
-        Worker processes with a store (``0``: this process); the cells of one search
-        round run concurrently on one shared pool.
-    mpc : bool
-        Also return MPC episodes (run once per seed: MPC does not depend on the network).
-    """
+    With a result ``store``, a cell is a one-cell sweep (``run_sweep``, on one pool of
+    ``workers`` processes, ``0``: this one) keyed independently of ``replications``, so
+    plans reuse and resume it. Without a store, episodes run here, memoized."""
 
-    def __init__(self, *, store: str | Path | None = None, workers: int = 0,
-                 mpc: bool = False) -> None:
+    def __init__(self, *, store: str | Path | None = None, workers: int = 0, mpc: bool = False
+                 ) -> None:
         self.store, self.workers, self.mpc = store, workers, mpc
         self._memo: dict[tuple[str, str, int], EpisodeResult] = {}
         self._pool: Executor | None = None
-        if store is not None and workers > 0:  # one pool for every cell (starts lazily)
-            self._pool = ProcessPoolExecutor(workers,
-                                             mp_context=multiprocessing.get_context("spawn"))
-        if store is not None:
-            from emcsim.experiments.store import ResultStore
-
-            ResultStore(store).close()  # create it once, before concurrent sweeps open it
+        if store is not None and workers > 0:  # one pool for every cell, started lazily
+            ctx = multiprocessing.get_context("spawn")
+            self._pool = ProcessPoolExecutor(workers, mp_context=ctx)
 
     def _jobs(self, cell: Scenario) -> list[tuple[Scenario, str]]:
         ref = dataclasses.replace(cell, network=NetworkConfig(), name=f"{cell.name}-mpc")
         return [(cell, "empc"), *([(ref, "mpc")] if self.mpc else [])]
 
     def _run(self, cell: Scenario, ctrl: str, reps: int) -> list[EpisodeResult]:
-        seeds = range(cell.seed, cell.seed + reps)
         if self.store is None:
-            from emcsim.sim.episode import run_episode
-
-            for s in seeds:
-                key = (cell.content_hash, ctrl, s)
-                if key not in self._memo:
-                    self._memo[key] = run_episode(cell, s, controller=ctrl)
-            return [self._memo[(cell.content_hash, ctrl, s)] for s in seeds]
-        from emcsim.experiments.store import ResultStore
-        from emcsim.experiments.sweep import run_sweep
-
+            keys = [(cell.content_hash, ctrl, s) for s in range(cell.seed, cell.seed + reps)]
+            for k in keys:
+                if k not in self._memo:
+                    self._memo[k] = run_episode(cell, k[2], controller=ctrl)
+            return [self._memo[k] for k in keys]
         sw = dataclasses.replace(cell, sweep=SweepConfig(replications=1, controllers=(ctrl,)))
         run_sweep(sw, self.store, workers=self.workers, executor=self._pool,
                   replications=reps, progress=False)
@@ -250,37 +208,18 @@ class EpisodeEvaluator:
         return [EpisodeResult(**{k: rec[k] for k in _FIELDS if k in rec}) for rec in recs]
 
     def __call__(self, cell: Scenario, replications: int) -> list[EpisodeResult]:
-        """The episodes of one cell."""
+        """The episodes of one cell: E-MPC's, then MPC's."""
         return [r for sc, ctrl in self._jobs(cell) for r in self._run(sc, ctrl, replications)]
-
-    def many(self, cells: Sequence[Scenario], replications: int) -> list[list[EpisodeResult]]:
-        """The episodes of several cells (concurrently with a store and workers)."""
-        jobs = {(sc.content_hash, ctrl): (sc, ctrl) for c in cells for sc, ctrl in self._jobs(c)}
-        if self.store is not None and self.workers > 0 and len(jobs) > 1:
-            from emcsim.sim.history import prepare_histories
-
-            for sc, _ in jobs.values():
-                prepare_histories(sc)  # serially: building a history is not thread-safe
-            with ThreadPoolExecutor(len(jobs)) as ex:
-                done = dict(zip(jobs, ex.map(lambda j: self._run(*j, replications),
-                                             jobs.values()), strict=True))
-        else:
-            done = {k: self._run(*j, replications) for k, j in jobs.items()}
-        return [[r for sc, ctrl in self._jobs(c) for r in done[(sc.content_hash, ctrl)]]
-                for c in cells]
 
     def close(self) -> None:
         """Shut the worker pool down (idempotent)."""
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown()
 
 
 # -- search ----------------------------------------------------------------------------
-Search = Generator[list[int], list[bool], int | None]
-
-
-def _gallop(k: int) -> Search:
+def _gallop(k: int) -> Generator[list[int], list[bool], int | None]:
     """Smallest feasible index of a monotone list: probe 0, 1, 3, 7, ... (then the last)
     until one is feasible, then bisect between it and the last infeasible probe."""
     lo, i, step = -1, 0, 1
@@ -295,14 +234,13 @@ def _gallop(k: int) -> Search:
     return hi
 
 
-def _grid(k: int) -> Search:
+def _grid(k: int) -> Generator[list[int], list[bool], int | None]:
     """Every index at once; the smallest feasible one."""
     ok = yield list(range(k))
     return next((i for i, f in enumerate(ok) if f), None)
 
 
-def _judge(sla: SLA, n: int, load: tuple[float, float], runs: list[EpisodeResult],
-           order: int) -> Evidence:
+def _judge(sla: SLA, n: int, load: Load, runs: list[EpisodeResult], order: int) -> Evidence:
     empc = [r for r in runs if r.controller == "empc"]
     mpc = [r for r in runs if r.controller == "mpc"]
     if not empc:
@@ -316,13 +254,9 @@ def _judge(sla: SLA, n: int, load: tuple[float, float], runs: list[EpisodeResult
         ref = mean_ci([r.cost_to_go for r in mpc if r.valid], sla.confidence)
         limits.append(sla.relative_cost * ref.estimate)
     limit = math.nan if any(math.isnan(v) for v in limits) else min(limits)
-    why = []
-    if math.isnan(limit):
-        why.append("no valid MPC episode")
-    elif math.isnan(cost.high):
-        why.append(f"cost bound undefined ({cost.n} valid episodes; need >= 2)")
-    elif cost.high > limit:
-        why.append(f"cost {cost.high:.1f} > {limit:.1f}")
+    why = ["no valid MPC episode"] if math.isnan(limit) else \
+        [f"cost bound undefined ({cost.n} valid episodes; need >= 2)"] if math.isnan(cost.high) \
+        else [f"cost {cost.high:.1f} > {limit:.1f}"] if cost.high > limit else []
     if sla.max_pof is not None and pof.high > sla.max_pof:
         why.append(f"PoF {pof.high:.2f} > {sla.max_pof:g}")
     return Evidence(n, load, cost, pof, limit, ref, not why, "; ".join(why), order)
@@ -334,8 +268,7 @@ def _axis(sc: Scenario, key: str) -> list[Any] | None:
 
 def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float | None,
                   relative_cost: float | None = None, confidence: float = 0.95,
-                  n_values: list[int] | None = None,
-                  loads: list[tuple[float, float]] | None = None,
+                  n_values: list[int] | None = None, loads: list[Load] | None = None,
                   replications: int | None = None, evaluate: Evaluate | None = None,
                   strategy: str = "gallop", store: str | Path | None = None,
                   workers: int = 0) -> PlanResult:
@@ -344,19 +277,11 @@ def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float 
     Parameters
     ----------
     scenario : Scenario
-        The base scenario. Its sweep may have only the axes ``network.n_servers`` (the
-        default ``n_values``) and ``network.load_lambda,network.load_mu`` (the default
-        ``loads``; without it, the scenario's own load).
-    max_cost : float or None
-        Limit on the upper ``confidence`` t-bound of E-MPC's mean cost-to-go.
-    max_pof : float or None
-        Limit on the upper ``confidence`` Wilson bound of the failure rate (None: none).
-    relative_cost : float, optional
-        Cost limit as a fraction of standard MPC's mean cost on the same seeds (with
-        ``max_cost`` too, both apply).
-    confidence : float
-        Level of the two-sided intervals whose upper ends are used; each upper end is a
-        one-sided bound at level ``(1 + confidence) / 2``.
+        Its sweep may have only the axes ``network.n_servers`` (default ``n_values``) and
+        ``network.load_lambda,network.load_mu`` (default ``loads``, else its own load).
+    max_cost, max_pof, relative_cost, confidence : float or None
+        The thresholds, see :class:`SLA`; the upper end of a two-sided ``confidence``
+        interval is a one-sided bound at level ``(1 + confidence) / 2``.
     n_values : list of int, optional
         Candidate server counts (sorted, deduplicated).
     loads : list of (lambda, mu), optional
@@ -364,34 +289,26 @@ def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float 
     replications : int, optional
         Episodes per cell (default: ``sweep.replications``, else 20).
     evaluate : callable, optional
-        ``evaluate(cell, replications) -> list[EpisodeResult]``: the E-MPC episodes of
-        the cell (and MPC ones on the same seeds for ``relative_cost``). An object with
-        ``many(cells, replications)`` gets each search round's cells together. Default:
+        ``evaluate(cell, replications) -> list[EpisodeResult]``: the cell's E-MPC
+        episodes (and MPC's, same seeds, for ``relative_cost``). Default:
         :class:`EpisodeEvaluator` with ``store`` and ``workers``.
     strategy : {"gallop", "grid"}
-        Galloping search then bisection over the sorted candidates (assumes feasibility
-        monotone in N), or every candidate (the smallest feasible one).
-
-    Raises
-    ------
-    ConfigError
-        Bad thresholds, candidates, loads, replications or strategy.
+        Galloping then bisection over the sorted candidates (assumes feasibility monotone
+        in N), or every candidate (the smallest feasible one). Bad input: ConfigError.
     """
     sla = SLA(max_cost, max_pof, relative_cost, confidence)
     if strategy not in ("gallop", "grid"):
         raise ConfigError(f"strategy: {strategy!r} is not allowed; allowed: 'gallop', 'grid'")
-    extra = [k for k, _ in (scenario.sweep.axes if scenario.sweep else ())
-             if k not in (N_KEY, LOAD_KEY)]
-    if extra:
+    if extra := [k for k, _ in (scenario.sweep.axes if scenario.sweep else ())
+                 if k not in (N_KEY, LOAD_KEY)]:
         raise ConfigError(f"sweep.axes: {extra} cannot be planned over; allowed: {N_KEY!r}, "
                           f"{LOAD_KEY!r} (fix the others with --set)")
     ns = sorted(set(n_values if n_values is not None else _axis(scenario, N_KEY) or []))
     if not ns or any(type(n) is not int or n < 0 for n in ns):
         raise ConfigError(f"n_values: {ns!r} is not allowed; allowed: non-negative integers "
                           f"(or a {N_KEY!r} sweep axis)")
-    net = scenario.network
-    loads = [tuple(map(float, ld)) for ld in (loads or _axis(scenario, LOAD_KEY)
-                                               or [(net.load_lambda, net.load_mu)])]
+    loads = [(float(a), float(b)) for a, b in loads or _axis(scenario, LOAD_KEY)
+             or [(scenario.network.load_lambda, scenario.network.load_mu)]]
     reps = replications if replications is not None else \
         scenario.sweep.replications if scenario.sweep else 20
     if type(reps) is not int or reps < 1:
@@ -400,7 +317,6 @@ def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float 
     cells = {(j, i): base.with_overrides({N_KEY: n, "network.load_lambda": ld[0],
                                           "network.load_mu": ld[1]})
              for j, ld in enumerate(loads) for i, n in enumerate(ns)}
-    owned = evaluate is None
     ev: Any = evaluate or EpisodeEvaluator(store=store, workers=workers,
                                            mpc=relative_cost is not None)
     searches = {j: (_gallop if strategy == "gallop" else _grid)(len(ns))
@@ -409,12 +325,11 @@ def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float 
     evidence: dict[int, dict[int, Evidence]] = {j: {} for j in searches}
     chosen: dict[int, int | None] = {}
     try:
-        while asked:
+        while asked:  # one round: every load's next probes
             todo = [(j, i) for j, idx in asked.items() for i in idx if i not in evidence[j]]
-            batch = [cells[t] for t in todo]
-            runs = ev.many(batch, reps) if hasattr(ev, "many") else [ev(c, reps) for c in batch]
-            for (j, i), rs in zip(todo, runs, strict=True):
-                evidence[j][i] = _judge(sla, ns[i], loads[j], list(rs), len(evidence[j]))
+            for j, i in todo:
+                evidence[j][i] = _judge(sla, ns[i], loads[j], list(ev(cells[j, i], reps)),
+                                        len(evidence[j]))
             for j, idx in list(asked.items()):
                 try:
                     asked[j] = searches[j].send([evidence[j][i].feasible for i in idx])
@@ -422,35 +337,35 @@ def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float 
                     chosen[j] = None if stop.value is None else ns[stop.value]
                     del asked[j]
     finally:
-        if owned:
+        if evaluate is None:
             ev.close()
-    rows = [LoadPlan(ld, sojourn_ms(ld), chosen[j], len(evidence[j]), len(ns),
-                     tuple(sorted(evidence[j].values(), key=lambda e: e.order)))
-            for j, ld in enumerate(loads)]
-    rows.sort(key=lambda r: r.sojourn_ms)
-    return PlanResult(tuple(rows), tuple(ns), sla, reps, strategy)
+    rows = sorted((LoadPlan(ld, sojourn_ms(ld), chosen[j], len(evidence[j]), len(ns),
+                            tuple(sorted(evidence[j].values(), key=lambda e: e.order)))
+                   for j, ld in enumerate(loads)), key=lambda r: r.sojourn_ms)
+    return PlanResult(tuple(rows), tuple(ns), sla, reps, strategy,
+                      sum(r.evaluations for r in rows), len(ns) * len(rows))
 
 
-def verify_monotonicity(scenario: Scenario, **kwargs: Any) -> MonotonicityReport:
-    """Evaluate the whole N x load grid once (``plan_capacity(..., strategy="grid")``, same
-    keyword arguments) and report where feasibility drops as N grows."""
+def verify_monotonicity(scenario: Scenario, **kwargs: Any) -> PlanResult:
+    """Evaluate the whole N x load grid once (``plan_capacity(..., strategy="grid")`` with
+    the same keyword arguments) and record in ``violations`` (see ``monotone``) every load
+    where feasibility drops as N grows. ``chosen`` is the smallest feasible N."""
     res = plan_capacity(scenario, **{**kwargs, "strategy": "grid"})
     bad = []
     for r in res.rows:
         ok = sorted((e.n_servers, e.feasible) for e in r.evidence)
         first = next((n for n, f in ok if f), None)
         bad += [(r.load, first, n) for n, f in ok if first is not None and n > first and not f]
-    return MonotonicityReport(res, tuple(bad))
+    return dataclasses.replace(res, violations=tuple(bad))
 
 
 # -- figure ----------------------------------------------------------------------------
-def plan_heatmap(result: PlanResult | MonotonicityReport) -> Figure:
+def plan_heatmap(result: PlanResult) -> Figure:
     """Heatmaps N x load of E-MPC mean cost and PoF (loads by sojourn, unstable last;
-    blank: not evaluated) with the SLA frontier: the lower edge of each load's chosen N
-    as a step line (``gid="frontier"``), a star on the chosen cell, "none" where no N
-    meets the SLA."""
-    res = result.result if isinstance(result, MonotonicityReport) else result
-    ns, rows = res.n_values, res.rows
+    blank: not evaluated) with the SLA frontier: a step line along the lower edge of each
+    load's chosen N (``gid="frontier"``), a box on the chosen cell, "none" above a load
+    that no candidate satisfies."""
+    ns, rows = result.n_values, result.rows
     grids = np.full((2, len(ns), len(rows)), np.nan)
     for j, r in enumerate(rows):
         for e in r.evidence:
@@ -458,27 +373,26 @@ def plan_heatmap(result: PlanResult | MonotonicityReport) -> Figure:
     fig = Figure(figsize=(6 + 1.1 * len(rows), 0.4 * len(ns) + 3), layout="constrained")
     xs = np.arange(len(rows))
     level = np.array([len(ns) if r.chosen is None else ns.index(r.chosen) for r in rows]) - 0.5
-    for k, (ax, title, cmap) in enumerate(zip(fig.subplots(1, 2), ("E-MPC mean cost-to-go",
-                                              "probability of failure"), ("viridis", "magma"),
-                                              strict=True)):
-        g = grids[k]
-        im = ax.imshow(np.ma.masked_invalid(g), origin="lower", aspect="auto", cmap=cmap)
+    titles = ("E-MPC mean cost-to-go (valid episodes)", "E-MPC probability of failure")
+    for k, ax in enumerate(fig.subplots(1, 2)):
+        im = ax.imshow(np.ma.masked_invalid(grids[k]), origin="lower", aspect="auto",
+                       cmap=("viridis", "magma")[k], vmin=0 if k else None, vmax=k or None)
         fig.colorbar(im, ax=ax)
-        for (i, j), v in np.ndenumerate(g):
+        for (i, j), v in np.ndenumerate(grids[k]):
             if not np.isnan(v):
-                ax.text(j, i, f"{v:.2f}" if k else f"{v:.0f}", ha="center",
-                        va="center", fontsize=7, color="w")
+                ax.text(j, i, f"{v:.2f}" if k else f"{v:.0f}", ha="center", va="center",
+                        fontsize=7, color="w" if im.norm(v) < 0.6 else "k")
         ax.step(np.r_[xs - 0.5, xs[-1] + 0.5], np.r_[level, level[-1]], where="post",
-                color="red", lw=2, gid="frontier", label="SLA frontier")
+                color="red", lw=2, gid="frontier")
         for j, r in enumerate(rows):
             if r.chosen is None:
                 ax.text(j, len(ns) - 0.5, "none", ha="center", va="bottom", color="red")
             else:
-                ax.plot(j, ns.index(r.chosen), "*", color="red", ms=10)
-        ax.set_xticks(xs, [f"{_fmt_load(r.load)}\n{r.sojourn_ms:.2g} ms" for r in rows],
+                ax.plot(j, ns.index(r.chosen), "s", mfc="none", mec="red", ms=14, mew=1.5)
+        ax.set_xticks(xs, [f"{_fmt(r.load)}\n{r.sojourn_ms:.2g} ms" for r in rows],
                       fontsize=7, rotation=45)
-        ax.set_yticks(range(len(ns)), [str(n) for n in ns])
-        ax.set_ylim(-0.5, len(ns) + 0.3)
-        ax.set(xlabel="load (lambda, mu), M/M/1 sojourn", ylabel="servers N", title=title)
-    fig.suptitle(res.sla.describe(), fontsize=9)
+        ax.set(yticks=range(len(ns)), yticklabels=[str(n) for n in ns], title=titles[k],
+               ylim=(-0.5, len(ns) + 0.3), xlabel="load (lambda, mu), M/M/1 mean sojourn",
+               ylabel="servers N")
+    fig.suptitle(f"{result.sla.describe()} (red: SLA frontier)", fontsize=9)
     return fig

@@ -101,8 +101,11 @@ def _valid(df: pd.DataFrame) -> pd.DataFrame:
     return df[df["valid"].astype(bool)]
 
 
-def _cost(df: pd.DataFrame, controller: str) -> Interval:
+def _cost(df: pd.DataFrame, controller: str, per_seed: bool = False) -> Interval:
     sub = _valid(df[df["controller"] == controller])
+    if per_seed:  # the seeds are the independent units: average each seed's cells first
+        keys = [k for k in ("sweep_hash", "replication") if k in sub.columns] or ["seed"]
+        return mean_ci(sub.groupby(keys)["cost_to_go"].mean().to_numpy(dtype=float))
     return mean_ci(sub["cost_to_go"].to_numpy(dtype=float))
 
 
@@ -112,8 +115,9 @@ def paired_reduction(df: pd.DataFrame) -> tuple[Interval, float]:
     Parameters
     ----------
     df : pandas.DataFrame
-        Episodes of one group (a cell, or several cells: pairs are keyed by ``cell`` and
-        ``replication`` where those columns exist, else by ``seed``).
+        Episodes of one group (a cell, or several cells, or several sweeps: pairs are
+        keyed by ``sweep_hash``, ``cell`` and ``replication`` where those columns exist,
+        by ``seed`` without ``replication``).
 
     Returns
     -------
@@ -122,7 +126,9 @@ def paired_reduction(df: pd.DataFrame) -> tuple[Interval, float]:
         the same difference as a percentage of the paired MPC mean (negative: E-MPC is
         cheaper; NaN without pairs).
     """
-    keys = [k for k in ("cell", "replication") if k in df.columns] or ["seed"]
+    keys = [k for k in ("sweep_hash", "cell", "replication") if k in df.columns]
+    if "replication" not in keys:
+        keys.append("seed")
     ok = _valid(df)
     mpc = ok[ok["controller"] == "mpc"].set_index(keys)["cost_to_go"]
     empc = ok[ok["controller"] == "empc"].set_index(keys)["cost_to_go"]
@@ -135,13 +141,16 @@ def paired_reduction(df: pd.DataFrame) -> tuple[Interval, float]:
     return diff, pct
 
 
-def bar_table(df: pd.DataFrame, axis: str) -> pd.DataFrame:
+def bar_table(df: pd.DataFrame, axis: str, per_seed: bool = False) -> pd.DataFrame:
     """The numbers behind :func:`fig5_bars`: one row per (map, axis value).
 
     Columns: ``map``, ``value`` (as stored), ``label``; for ``mpc`` and ``empc``:
-    ``<c>_mean``, ``<c>_low``, ``<c>_high``, ``<c>_n`` (valid episodes), ``<c>_episodes``;
-    ``diff_mean``, ``diff_low``, ``diff_high``, ``pairs`` and ``reduction_pct``
-    (paired E-MPC - MPC, percent of MPC). With ``axis`` the map column, one row per map.
+    ``<c>_mean``, ``<c>_low``, ``<c>_high``, ``<c>_n`` (valid episodes, or seeds with one
+    under ``per_seed``), ``<c>_episodes``; ``diff_mean``, ``diff_low``, ``diff_high``,
+    ``pairs`` and ``reduction_pct`` (paired E-MPC - MPC, percent of MPC). With ``axis``
+    the map column, one row per map. ``per_seed``: a group spans several cells that share
+    seeds (Fig. 8), so the cost of each replication is first averaged over its valid
+    episodes and the interval is taken over replications, the independent units.
     """
     mcol = map_column(df)
     _require(df, (axis, "controller", "valid", "cost_to_go"))
@@ -153,7 +162,7 @@ def bar_table(df: pd.DataFrame, axis: str) -> pd.DataFrame:
             g = at_map if axis == mcol else at_map[at_map[axis] == v]
             row: dict[str, Any] = {"map": parse_value(m), "value": v, "label": format_value(v)}
             for c in ("mpc", "empc"):
-                iv = _cost(g, c)
+                iv = _cost(g, c, per_seed)
                 row.update({f"{c}_mean": iv.estimate, f"{c}_low": iv.low,
                             f"{c}_high": iv.high, f"{c}_n": iv.n,
                             f"{c}_episodes": int((g["controller"] == c).sum())})
@@ -241,8 +250,10 @@ def fig5_bars(df: pd.DataFrame, axis: str, title: str) -> Figure:
         if not single:
             ax.set_title(f"map {m}", fontsize=10)
     axes[0].set_ylabel("cost-to-go of valid episodes (95% CI)")
-    axes[0].legend(loc="upper right", fontsize="small")
-    fig.suptitle(title, fontsize=11)
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=2,
+               fontsize="small")
+    fig.suptitle(f"{title}\n(labels: paired E-MPC - MPC change over the seeds where both "
+                 "are valid)", fontsize=10)
     return fig
 
 
@@ -260,21 +271,24 @@ def fig8_random_maps(df: pd.DataFrame, title: str = "Random maps") -> Figure:
     Returns
     -------
     matplotlib.figure.Figure
-        One group per map id (ascending), bars of the mean cost-to-go of the valid
-        episodes pooled over the map's cells (equal replications per cell, so this is
-        the average over the options of the valid episodes) with 95% t-intervals, and
-        the paired change per map (``gid="reduction"``).
+        One group per map id (ascending), bars of the mean over replications of each
+        replication's average cost-to-go over its valid episodes in the map's cells (the
+        options), with 95% t-intervals over replications (the options of one replication
+        share its seed, so they are not independent samples; standard MPC does not
+        depend on the options at all), and the paired change per map over all pairs of
+        the map (``gid="reduction"``, drawn for up to 20 maps).
     """
     if df.empty:
         raise ValueError("fig8_random_maps: the frame has no episodes")
     mcol = map_column(df)
-    table = bar_table(df, mcol)
+    table = bar_table(df, mcol, per_seed=True)
     fig = _new_figure(max(6.0, 0.32 * len(table) + 1.5), 4.0)
     ax = fig.add_subplot()
     _draw_groups(ax, table, [str(v) for v in table["map"]], annotate=len(table) <= 20)
     ax.set_xlabel("map id")
     ax.set_ylabel("mean cost-to-go over all options (95% CI)")
-    ax.legend(loc="upper right", fontsize="small")
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2,
+               fontsize="small")
     pct = table["reduction_pct"].to_numpy(dtype=float)
     pct = pct[np.isfinite(pct)]
     note = f" (mean paired change {pct.mean():+.1f}% over {len(pct)} maps)" if len(pct) else ""

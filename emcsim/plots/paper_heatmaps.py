@@ -39,7 +39,7 @@ def sort_loads(pairs: Sequence[tuple[float, float]]) -> list[tuple[float, float]
     Examples
     --------
     >>> sort_loads([(10, 100), (80, 100), (100, 500)])
-    [(100, 500), (10, 100), (80, 100)]
+    [(100.0, 500.0), (10.0, 100.0), (80.0, 100.0)]
     """
     return sorted(((float(a), float(b)) for a, b in pairs),
                   key=lambda p: (sojourn_time(*p), p))

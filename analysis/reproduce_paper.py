@@ -1,0 +1,182 @@
+"""Reproduce the figures of the paper's evaluation (Fig. 4 - 8) into PNG files.
+
+    python analysis/reproduce_paper.py                       # all figures, 10 replications
+    python analysis/reproduce_paper.py --figures 5a,6 --replications 50 --workers 16
+    python analysis/reproduce_paper.py --full                # the paper's 200 replications
+    python analysis/reproduce_paper.py --plan-only           # episodes per figure, no run
+
+For every requested figure the scenario's sweep is run (or resumed: the store keeps every
+episode, so a rerun only adds what is missing) into ``--store`` with
+:func:`emcsim.experiments.sweep.run_sweep`, then its episodes (replications
+``0 .. R-1``) are loaded and drawn with :mod:`emcsim.plots.paper` into ``--out``.
+Fig. 4 runs its four episodes itself (map 160 under scenario 1 with c = 100, map 878 with
+icy roads). ``--set section.key=value`` changes every scenario (and so its sweep hash),
+e.g. ``--set mpc.max_ticks=40`` for a smoke test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from emcsim.config import ConfigError, Scenario, load_scenario
+from emcsim.plots.paper import (
+    FIGURES,
+    build_figure,
+    fig4_map_views,
+    random_maps_scenario,
+    solvable_map_ids,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+ALL = ("4", *FIGURES)
+#: Fig. 4: (output name, scenario file, cell overrides, title).
+FIG4 = (
+    ("4ab", "compute_capacity.toml", {"world.map_id": 160, "network.capacities": [100]},
+     "Fig. 4a-b: map 160, scenario 1 with c = 100"),
+    ("4cd", "sensing_icy.toml", {"world.map_id": 878},
+     "Fig. 4c-d: map 878, icy roads (scenario 3)"),
+)
+
+
+def _overrides(pairs: Sequence[str]) -> dict[str, str]:
+    out = {}
+    for p in pairs:
+        if "=" not in p:
+            raise ConfigError(f"--set: {p!r} is not allowed; allowed: section.key=value")
+        k, v = p.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def _figures(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    bad = [n for n in names if n not in ALL]
+    if bad or not names:
+        raise ConfigError(f"--figures: {text!r} is not allowed; allowed: a comma list of "
+                          + ", ".join(ALL))
+    return [n for n in ALL if n in names]  # paper order, no duplicates
+
+
+def figure_scenario(name: str, sets: dict[str, str], maps_random: int) -> Scenario:
+    """The base scenario (with its sweep) of a figure, ``--set`` applied."""
+    file = FIGURES[name][0]
+    if file is None:
+        base = Scenario().with_overrides(sets) if sets else Scenario()
+        return random_maps_scenario(solvable_map_ids(maps_random, base), base)
+    sc = load_scenario(SCENARIOS / file)
+    return sc.with_overrides(sets) if sets else sc
+
+
+def _plan_line(name: str, sc: Scenario, reps: int) -> tuple[str, int]:
+    from emcsim.experiments.sweep import plan_tasks
+
+    n = len(plan_tasks(sc, reps))
+    cells = len(sc.cells())
+    extra = ""
+    omegas = {c.prior.omega for _, c in sc.cells() if c.prior.mode == "history"}
+    if omegas:
+        from emcsim.sim.history import history_path
+
+        missing = [o for o in omegas if not history_path(sc.cell({}), o).exists()]
+        extra = (f" + {max(omegas)} history collection runs in the driver"
+                 if missing else " (histories cached)")
+    return f"fig {name}: {sc.name}: {cells} cells x {reps} replications x " \
+           f"{len(sc.sweep.controllers) if sc.sweep else 2} controllers = {n} episodes{extra}", n
+
+
+def _command(name: str, sets: Sequence[str], args: argparse.Namespace, reps: int) -> str:
+    file = FIGURES[name][0]
+    src = f"scenarios/{file}" if file else f"<{name}: random_maps_scenario(...)>"
+    parts = ["emcsim", "sweep", src, "--store", str(args.store), "--replications", str(reps),
+             "--workers", str(args.workers)]
+    for s in sets:
+        parts += ["--set", s]
+    return " ".join(shlex.quote(p) if not p.startswith("<") else p for p in parts)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the sweeps and write the figures; return the exit status."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--store", type=Path, default=Path("results/paper.db"))
+    p.add_argument("--replications", type=int, default=10,
+                   help="replications per cell and controller (default 10)")
+    p.add_argument("--full", action="store_true", help="the paper's 200 replications")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--figures", default=",".join(ALL), help="comma list of " + ", ".join(ALL))
+    p.add_argument("--out", type=Path, default=Path("docs/figures"))
+    p.add_argument("--maps-random", type=int, default=40, help="maps of Fig. 8")
+    p.add_argument("--fig4-seed", type=int, default=0)
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    p.add_argument("--plan-only", action="store_true", help="print the episodes, run nothing")
+    p.add_argument("--quiet", action="store_true", help="no sweep progress line")
+    args = p.parse_args(argv)
+    try:
+        return _main(args)
+    except ConfigError as exc:
+        print(f"reproduce_paper: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _main(args: argparse.Namespace) -> int:
+    from emcsim.experiments.sweep import load_results, run_sweep
+    from emcsim.plots.mapview import save_figure
+
+    reps = 200 if args.full else args.replications
+    for key, value, lo in (("--replications", reps, 1), ("--workers", args.workers, 0),
+                           ("--maps-random", args.maps_random, 1),
+                           ("--fig4-seed", args.fig4_seed, 0)):
+        if value < lo:
+            raise ConfigError(f"{key}: {value} is out of range; allowed: >= {lo}")
+    names = _figures(args.figures)
+    sets = _overrides(args.set)
+    t_all = time.perf_counter()
+    total = 0
+    for name in names:
+        t0 = time.perf_counter()
+        if name == "4":
+            for out_name, file, cell, title in FIG4:
+                sc = load_scenario(SCENARIOS / file).cell(cell)
+                sc = sc.with_overrides(sets) if sets else sc
+                if args.plan_only:
+                    print(f"fig {out_name}: map {sc.world.map_id}, 2 traced episodes "
+                          f"(MPC, E-MPC; seed {args.fig4_seed})")
+                    total += 2
+                    continue
+                print(f"$ emcsim map {sc.world.map_id} --scenario scenarios/{file} --seed "
+                      f"{args.fig4_seed}  # {out_name}")
+                path = save_figure(fig4_map_views(sc, args.fig4_seed, title),
+                                   args.out / f"fig{out_name}.png")
+                print(f"wrote {path} ({time.perf_counter() - t0:.1f} s)")
+            continue
+        sc = figure_scenario(name, sets, args.maps_random)
+        line, n = _plan_line(name, sc, reps)
+        total += n
+        if args.plan_only:
+            print(line)
+            continue
+        print(f"$ {_command(name, args.set, args, reps)}  # {line}", flush=True)
+        summary = run_sweep(sc, args.store, workers=args.workers, replications=reps,
+                            progress=not args.quiet)
+        t_run = time.perf_counter() - t0
+        df = load_results(args.store, summary.scenario_hash)
+        df = df[df["replication"] < reps]
+        path = save_figure(build_figure(name, df), args.out / f"fig{name}.png")
+        print(f"wrote {path}: {summary.ran} episodes run, {summary.skipped} stored before, "
+              f"sweep {summary.scenario_hash}, {t_run:.1f} s sweep, "
+              f"{time.perf_counter() - t0:.1f} s in all", flush=True)
+    if args.plan_only:
+        print(f"total: {total} episodes at {reps} replications")
+    else:
+        print(f"done: {len(names)} figure(s) in {time.perf_counter() - t_all:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":  # workers are spawned processes: keep the top level guarded
+    raise SystemExit(main())
