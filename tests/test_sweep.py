@@ -328,3 +328,34 @@ def _has(module: str) -> bool:
     except ImportError:
         return False
     return True
+
+
+def test_mpc_episodes_are_shared_by_network_only_cells(tmp_path: Path) -> None:
+    """MPC runs once per (MPC-equivalent cells, replication); every stored row still equals
+    the record of running that cell directly."""
+    from emcsim.config import SweepConfig
+    from emcsim.sim.episode import run_episode
+
+    base = Scenario().with_overrides({"mpc.max_ticks": 60, "network.latency": 1})
+    sc = dataclasses.replace(base, sweep=SweepConfig(
+        axes=(("network.n_servers", (0, 3)), ("world.map_id", (160, 878))), replications=2))
+    tasks = plan_tasks(sc)
+    from emcsim.experiments.sweep import _share_mpc
+
+    dispatch, followers = _share_mpc(sc, tasks)
+    assert sum(t.controller == "mpc" for t in dispatch) == 2 * 2  # 2 maps x 2 replications
+    assert sum(len(v) for v in followers.values()) == 4
+    summary = run_sweep(sc, tmp_path / "s.db", workers=0, progress=False)
+    assert summary.ran == len(tasks)
+    with ResultStore(tmp_path / "s.db", create=False) as store:
+        rows = store.records(sc.content_hash)
+    assert len(rows) == len(tasks)
+    cells = sc.cells()
+    for row in rows:
+        direct = run_episode(cells[row["cell"]][1], row["seed"], controller=row["controller"])
+        assert _same_record(row["record"], direct.record())
+
+
+def _same_record(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(
+        a[k] == b[k] or (isinstance(a[k], float) and a[k] != a[k] and b[k] != b[k]) for k in a)

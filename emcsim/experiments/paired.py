@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from emcsim.config import NetworkConfig, Scenario
+from emcsim.config import Scenario
 from emcsim.experiments.stats import Interval, mean_ci, paired_difference, wilson
-from emcsim.sim.episode import run_episode
+from emcsim.sim.episode import mpc_equivalence_key, run_episode
 from emcsim.sim.result import EpisodeResult
 
 __all__ = ["PairedCell", "run_paired", "paired_table", "paired_json"]
@@ -64,7 +64,7 @@ def _label(overrides: dict[str, Any]) -> str:
 
 
 def _mpc_key(sc: Scenario, seed: int) -> tuple[str, int]:
-    return dataclasses.replace(sc, network=NetworkConfig(), name="mpc").content_hash, seed
+    return mpc_equivalence_key(sc), seed
 
 
 def run_paired(scenario: Scenario, seeds: range, controllers: tuple[str, ...] = ("mpc", "empc"),

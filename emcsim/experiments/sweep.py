@@ -13,6 +13,7 @@ where it stopped. Records do not depend on the executor or the number of workers
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import multiprocessing
 import os
@@ -32,7 +33,7 @@ from typing import Any, NamedTuple, TextIO
 import emcsim
 from emcsim.config import ConfigError, Scenario, load_scenario
 from emcsim.experiments.store import EpisodeRow, ResultStore, export_results, load_results
-from emcsim.sim.episode import CONTROLLERS, run_episode
+from emcsim.sim.episode import CONTROLLERS, mpc_equivalence_key, run_episode
 from emcsim.sim.history import prepare_histories
 
 __all__ = ["SweepError", "SweepSummary", "Task", "export_results", "load_results",
@@ -308,7 +309,8 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
     if scheduler is not None:
         _require_dask(scheduler)
     text, h = _scenario_text(sc), sc.content_hash
-    cell_hashes = [c.content_hash for _, c in sc.cells()]
+    cells = sc.cells()
+    cell_hashes = [c.content_hash for _, c in cells]
     t0 = time.monotonic()
     store = ResultStore(store_path)
     try:
@@ -320,6 +322,7 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
             store.add_run(h, sc.name, text, emcsim.__version__)
             return SweepSummary(**summary, ran=0, restarts=0, elapsed_s=0.0)
         prepare_histories(sc)  # observation histories: built once here, loaded by workers
+        dispatch, followers = _share_mpc(sc, pending)
         prog = _Progress(sys.stderr if progress else None, f"{sc.name} {h}", pending,
                          len(cell_hashes), len(tasks))
 
@@ -331,13 +334,15 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
                 if r.cell_hash != cell_hashes[r.cell]:
                     raise RuntimeError(f"cell {r.cell}: a worker built scenario "
                                        f"{r.cell_hash}, expected {cell_hashes[r.cell]}")
+            rows = rows + [_follow(r, c, cells) for r in rows
+                           for c in followers.get((r.cell, r.replication, r.controller), ())]
             store.add(rows)
             prog.update(rows)
 
         pool, cancel = _Pool(workers, executor, scheduler), True  # may fail: before any write
         try:
             store.add_run(h, sc.name, text, emcsim.__version__)
-            batches = make_batches(pending, batch_size, pool.parallelism())
+            batches = make_batches(dispatch, batch_size, pool.parallelism())
             restarts = _drive(pool, text, h, batches, on_rows, max_retries)
             cancel = False
         finally:
@@ -347,6 +352,39 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
                             elapsed_s=time.monotonic() - t0)
     finally:
         store.close()
+
+
+def _share_mpc(sc: Scenario, pending: list[Task]
+               ) -> tuple[list[Task], dict[tuple[int, int, str], list[int]]]:
+    """Dispatch one standard-MPC task per (MPC-equivalent cells, replication).
+
+    Cells that differ only in the network or prior sections have identical MPC episodes
+    (:func:`emcsim.sim.episode.mpc_equivalence_key`); the first pending one runs and the
+    driver stores copies for the others (``followers``).
+    """
+    keys = [mpc_equivalence_key(c) for _, c in sc.cells()]
+    lead: dict[tuple[str, int], Task] = {}
+    followers: dict[tuple[int, int, str], list[int]] = {}
+    dispatch = []
+    for t in pending:
+        if t.controller != "mpc":
+            dispatch.append(t)
+            continue
+        first = lead.setdefault((keys[t.cell], t.replication), t)
+        if first is t:
+            dispatch.append(t)
+        else:
+            followers.setdefault(first.key, []).append(t.cell)
+    return dispatch, followers
+
+
+def _follow(row: EpisodeRow, cell: int, cells: list[tuple[dict[str, Any], Scenario]]
+            ) -> EpisodeRow:
+    """The row of an MPC-equivalent cell: the same record under that cell's identity."""
+    overrides, sc = cells[cell]
+    record = {**row.record, "scenario_hash": sc.content_hash}
+    return dataclasses.replace(row, cell=cell, cell_hash=sc.content_hash,
+                               overrides=overrides, record=record)
 
 
 def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],

@@ -9,6 +9,8 @@ random numbers).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from emcsim.config import Scenario
@@ -19,10 +21,24 @@ from emcsim.rng import stream
 from emcsim.sim.result import REASONS, EpisodeResult, EpisodeTrace
 from emcsim.world.world import World, world_for
 
-__all__ = ["CONTROLLERS", "engine_arrays", "local_samples", "run_episode"]
+__all__ = ["CONTROLLERS", "engine_arrays", "local_samples", "mpc_equivalence_key",
+           "run_episode"]
 
 #: The controllers: standard MPC (agent alone) and E-MPC (agent + edge servers).
 CONTROLLERS = ("mpc", "empc")
+
+
+def mpc_equivalence_key(scenario: Scenario) -> str:
+    """A key shared by scenarios whose standard-MPC episodes are identical.
+
+    Standard MPC reads neither the network nor the prior section (the agent alone), so two
+    cells that differ only there give the same MPC record for a seed, up to
+    ``scenario_hash`` (tested). Sweeps and paired runs compute such episodes once.
+    """
+    from emcsim.config import NetworkConfig, PriorConfig
+
+    return dataclasses.replace(scenario, network=NetworkConfig(), prior=PriorConfig(),
+                               sweep=None, name="mpc").content_hash
 
 
 def local_samples(scenario: Scenario, seed: int, K: int, agent: int = 0) -> np.ndarray:  # noqa: N803
