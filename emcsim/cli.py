@@ -259,7 +259,12 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from emcsim.bench import run_bench
 
-    res = run_bench(quick=args.quick)
+    if args.sweep:
+        from emcsim.bench_sweep import run_sweep_bench
+
+        res = run_sweep_bench(quick=args.quick)
+    else:
+        res = run_bench(quick=args.quick)
     print(_json(res) if args.json else res["_table"])
     return 0
 
@@ -392,6 +397,8 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="benchmark the engine and episodes")
     b.add_argument("--json", action="store_true")
     b.add_argument("--quick", action="store_true", help="fewer repeats")
+    b.add_argument("--sweep", action="store_true",
+                   help="sweep throughput with 1 and 2 workers, and sweep memory (minutes)")
     b.set_defaults(func=_cmd_bench)
     return p
 

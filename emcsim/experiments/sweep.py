@@ -104,9 +104,9 @@ def plan_tasks(scenario: Scenario, replications: int | None = None) -> list[Task
 
 def make_batches(tasks: Sequence[Task], size: int | None = None,
                  parallelism: int = 1) -> list[tuple[Task, ...]]:
-    """Consecutive chunks of ``size`` tasks (default: about four batches per worker,
-    at most 32 tasks each)."""
-    size = size or max(1, min(32, math.ceil(len(tasks) / (4 * max(1, parallelism)))))
+    """Consecutive chunks of ``size`` tasks (default: about eight batches per worker,
+    at most 16 tasks each, so that the last batches balance the workers)."""
+    size = size or max(1, min(16, math.ceil(len(tasks) / (8 * max(1, parallelism)))))
     return [tuple(tasks[i:i + size]) for i in range(0, len(tasks), size)]
 
 
@@ -285,7 +285,7 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
     progress : bool
         Write a progress line to stderr.
     batch_size : int, optional
-        Tasks per batch (default: about four batches per worker, at most 32 tasks).
+        Tasks per batch (default: about eight batches per worker, at most 16 tasks).
     max_retries : int
         Resubmissions of a batch whose worker died before the sweep gives up.
 

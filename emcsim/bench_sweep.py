@@ -1,0 +1,89 @@
+"""``emcsim bench --sweep``: sweep throughput and memory (issue: experiments at scale).
+
+Measures episodes per second of scenario 2b cells (``scenarios/density.toml``: N servers
+under delta1, Voronoi placement) with 1 and 2 local workers, and the peak memory of a
+10,000-episode sweep with 2 workers (driver plus workers, each process's peak resident
+set). Nothing here is asserted by the tests.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["run_sweep_bench"]
+
+_MEMORY = """
+import json, resource, sys, time
+from emcsim.config import Scenario, SweepConfig
+from emcsim.experiments.sweep import run_sweep
+if __name__ == "__main__":
+    base = Scenario().with_overrides({"mpc.max_ticks": int(sys.argv[2]), "network.latency": 1,
+                                      "network.capacities": [5, 10, 20, 40]})
+    axes = (("network.n_servers", tuple(range(0, 50))),)
+    import dataclasses
+    sc = dataclasses.replace(base, sweep=SweepConfig(axes=axes, replications=200,
+                                                     controllers=("empc",)))
+    t = time.perf_counter()
+    s = run_sweep(sc, sys.argv[1], workers=2, progress=False)
+    me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    print(json.dumps({"episodes": s.ran, "elapsed_s": time.perf_counter() - t,
+                      "driver_peak_mb": me, "largest_worker_peak_mb": kids}))
+"""
+
+
+def _throughput(workers: int, replications: int, store: Path) -> dict[str, Any]:
+    from emcsim.config import SweepConfig, load_scenario
+    from emcsim.experiments.sweep import run_sweep
+
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "density.toml"
+    sc = load_scenario(path)
+    sweep = dataclasses.replace(sc.sweep, axes=(("world.map_id", (160,)),
+                                                ("network.n_servers", (5, 10, 15, 20))),
+                                replications=replications, controllers=("empc",))
+    sc = dataclasses.replace(sc, sweep=SweepConfig(**dataclasses.asdict(sweep)))
+    t = time.perf_counter()
+    s = run_sweep(sc, store, workers=workers, progress=False)
+    wall = time.perf_counter() - t
+    return {"workers": workers, "episodes": s.ran, "wall_s": wall,
+            "episodes_per_s": s.ran / wall}
+
+
+def run_sweep_bench(quick: bool = False) -> dict[str, Any]:
+    """Throughput with 1 and 2 workers, and the 10,000-episode memory figure."""
+    reps = 10 if quick else 60
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as d:
+        one = _throughput(1, reps, Path(d) / "w1.db")
+        two = _throughput(2, reps, Path(d) / "w2.db")
+        out["throughput"] = {"1": one, "2": two,
+                             "speedup": two["episodes_per_s"] / one["episodes_per_s"]}
+        ticks = 100 if quick else 300
+        env = dict(os.environ)
+        res = subprocess.run([sys.executable, "-c", _MEMORY, str(Path(d) / "mem.db"),
+                              str(ticks)], capture_output=True, text=True, check=True, env=env)
+        mem = json.loads(res.stdout.strip().splitlines()[-1])
+        mem["max_ticks"] = ticks
+        mem["total_peak_mb_upper_bound"] = (mem["driver_peak_mb"]
+                                            + 2 * mem["largest_worker_peak_mb"])
+        out["memory"] = mem
+    t1, t2, m = out["throughput"]["1"], out["throughput"]["2"], out["memory"]
+    out["_table"] = "\n".join([
+        f"sweep, scenario 2b cells (map 160, N in 5..20, E-MPC): 1 worker "
+        f"{t1['episodes_per_s']:.1f} episodes/s, 2 workers {t2['episodes_per_s']:.1f} "
+        f"episodes/s ({out['throughput']['speedup']:.2f}x; {t1['episodes']} episodes each, "
+        f"worker start-up included)",
+        f"{m['episodes']}-episode sweep, 2 workers, max_ticks {m['max_ticks']}: "
+        f"{m['elapsed_s']:.0f} s; peak RSS driver {m['driver_peak_mb']:.0f} MB, largest "
+        f"worker {m['largest_worker_peak_mb']:.0f} MB; total <= "
+        f"{m['total_peak_mb_upper_bound']:.0f} MB",
+    ])
+    return out
