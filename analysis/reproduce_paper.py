@@ -75,9 +75,10 @@ def figure_scenario(name: str, sets: dict[str, str], maps_random: int) -> Scenar
 
 
 def _plan_line(name: str, sc: Scenario, reps: int) -> tuple[str, int]:
-    from emcsim.experiments.sweep import plan_tasks
+    from emcsim.experiments.sweep import plan_tasks, share_mpc_tasks
 
-    n = len(plan_tasks(sc, reps))
+    tasks = plan_tasks(sc, reps)
+    n = len(share_mpc_tasks(sc, tasks)[0])  # standard MPC runs once per equivalent cells
     cells = len(sc.cells())
     extra = ""
     omegas = {c.prior.omega for _, c in sc.cells() if c.prior.mode == "history"}
@@ -88,7 +89,8 @@ def _plan_line(name: str, sc: Scenario, reps: int) -> tuple[str, int]:
         extra = (f" + {max(omegas)} history collection runs in the driver"
                  if missing else " (histories cached)")
     return f"fig {name}: {sc.name}: {cells} cells x {reps} replications x " \
-           f"{len(sc.sweep.controllers) if sc.sweep else 2} controllers = {n} episodes{extra}", n
+           f"{len(sc.sweep.controllers) if sc.sweep else 2} controllers = {len(tasks)} rows, " \
+           f"{n} episodes run{extra}", n
 
 
 def _command(name: str, sets: Sequence[str], args: argparse.Namespace, reps: int) -> str:

@@ -340,9 +340,9 @@ def test_mpc_episodes_are_shared_by_network_only_cells(tmp_path: Path) -> None:
     sc = dataclasses.replace(base, sweep=SweepConfig(
         axes=(("network.n_servers", (0, 3)), ("world.map_id", (160, 878))), replications=2))
     tasks = plan_tasks(sc)
-    from emcsim.experiments.sweep import _share_mpc
+    from emcsim.experiments.sweep import share_mpc_tasks
 
-    dispatch, followers = _share_mpc(sc, tasks)
+    dispatch, followers = share_mpc_tasks(sc, tasks)
     assert sum(t.controller == "mpc" for t in dispatch) == 2 * 2  # 2 maps x 2 replications
     assert sum(len(v) for v in followers.values()) == 4
     summary = run_sweep(sc, tmp_path / "s.db", workers=0, progress=False)

@@ -322,7 +322,7 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
             store.add_run(h, sc.name, text, emcsim.__version__)
             return SweepSummary(**summary, ran=0, restarts=0, elapsed_s=0.0)
         prepare_histories(sc)  # observation histories: built once here, loaded by workers
-        dispatch, followers = _share_mpc(sc, pending)
+        dispatch, followers = share_mpc_tasks(sc, pending)
         prog = _Progress(sys.stderr if progress else None, f"{sc.name} {h}", pending,
                          len(cell_hashes), len(tasks))
 
@@ -354,7 +354,7 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
         store.close()
 
 
-def _share_mpc(sc: Scenario, pending: list[Task]
+def share_mpc_tasks(sc: Scenario, pending: list[Task]
                ) -> tuple[list[Task], dict[tuple[int, int, str], list[int]]]:
     """Dispatch one standard-MPC task per (MPC-equivalent cells, replication).
 
