@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -50,7 +51,7 @@ def _throughput(workers: int, replications: int, store: Path) -> dict[str, Any]:
                                                 ("network.n_servers", (5, 10, 15, 20))),
                                 replications=replications, controllers=("empc",))
     sc = dataclasses.replace(sc, sweep=SweepConfig(**dataclasses.asdict(sweep)))
-    t = time.perf_counter()
+    t = time.perf_counter()  # pool start-up, worker imports and world builds included
     s = run_sweep(sc, store, workers=workers, progress=False)
     wall = time.perf_counter() - t
     return {"workers": workers, "episodes": s.ran, "wall_s": wall,
@@ -61,11 +62,16 @@ def run_sweep_bench(quick: bool = False) -> dict[str, Any]:
     """Throughput with 1 and 2 workers, and the 10,000-episode memory figure."""
     reps = 10 if quick else 60
     out: dict[str, Any] = {}
+    repeats = 1 if quick else 3
     with tempfile.TemporaryDirectory() as d:
-        one = _throughput(1, reps, Path(d) / "w1.db")
-        two = _throughput(2, reps, Path(d) / "w2.db")
-        out["throughput"] = {"1": one, "2": two,
-                             "speedup": two["episodes_per_s"] / one["episodes_per_s"]}
+        runs = {w: [_throughput(w, reps, Path(d) / f"w{w}-{k}.db") for k in range(repeats)]
+                for w in (1, 2)}
+        med = {w: statistics.median(r["episodes_per_s"] for r in runs[w]) for w in runs}
+        out["throughput"] = {"1": {**runs[1][0], "episodes_per_s": med[1]},
+                             "2": {**runs[2][0], "episodes_per_s": med[2]},
+                             "repeats": repeats, "speedup": med[2] / med[1],
+                             "all": {str(w): [r["episodes_per_s"] for r in runs[w]]
+                                     for w in runs}}
         ticks = 100 if quick else 300
         env = dict(os.environ)
         res = subprocess.run([sys.executable, "-c", _MEMORY, str(Path(d) / "mem.db"),
@@ -79,8 +85,9 @@ def run_sweep_bench(quick: bool = False) -> dict[str, Any]:
     out["_table"] = "\n".join([
         f"sweep, scenario 2b cells (map 160, N in 5..20, E-MPC): 1 worker "
         f"{t1['episodes_per_s']:.1f} episodes/s, 2 workers {t2['episodes_per_s']:.1f} "
-        f"episodes/s ({out['throughput']['speedup']:.2f}x; {t1['episodes']} episodes each, "
-        f"worker start-up included)",
+        f"episodes/s ({out['throughput']['speedup']:.2f}x; medians of "
+        f"{out['throughput']['repeats']} runs of {t1['episodes']} episodes, worker start-up "
+        f"included)",
         f"{m['episodes']}-episode sweep, 2 workers, max_ticks {m['max_ticks']}: "
         f"{m['elapsed_s']:.0f} s; peak RSS driver {m['driver_peak_mb']:.0f} MB, largest "
         f"worker {m['largest_worker_peak_mb']:.0f} MB; total <= "

@@ -104,10 +104,20 @@ def plan_tasks(scenario: Scenario, replications: int | None = None) -> list[Task
 
 def make_batches(tasks: Sequence[Task], size: int | None = None,
                  parallelism: int = 1) -> list[tuple[Task, ...]]:
-    """Consecutive chunks of ``size`` tasks (default: about eight batches per worker,
-    at most 16 tasks each, so that the last batches balance the workers)."""
-    size = size or max(1, min(16, math.ceil(len(tasks) / (8 * max(1, parallelism)))))
-    return [tuple(tasks[i:i + size]) for i in range(0, len(tasks), size)]
+    """Consecutive chunks of tasks.
+
+    With ``size``, chunks of that many tasks. By default the sizes are *guided*: each
+    batch takes a quarter of the remaining tasks per worker, at most 16 and at least 1, so
+    early batches keep the per-task overhead small and the last ones are short enough that
+    no worker waits long for another at the end.
+    """
+    n, p = len(tasks), max(1, parallelism)
+    out, i = [], 0
+    while i < n:
+        step = size or max(1, min(16, math.ceil((n - i) / (4 * p))))
+        out.append(tuple(tasks[i:i + step]))
+        i += step
+    return out
 
 
 # -- the worker side ---------------------------------------------------------------
@@ -285,7 +295,7 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
     progress : bool
         Write a progress line to stderr.
     batch_size : int, optional
-        Tasks per batch (default: about eight batches per worker, at most 16 tasks).
+        Tasks per batch (default: guided sizes, at most 16, shrinking towards the end).
     max_retries : int
         Resubmissions of a batch whose worker died before the sweep gives up.
 
