@@ -20,7 +20,7 @@ __all__ = ["configure_cache", "source_hash"]
 
 #: The modules whose code decides simulation results (kernels and the models around them);
 #: experiments, plots and the CLI do not.
-MODEL_PARTS = ("config.py", "rng.py", "control", "world", "network", "sim")
+MODEL_PARTS = ("config.py", "validation.py", "rng.py", "control", "world", "network", "sim")
 
 
 def source_hash() -> str:

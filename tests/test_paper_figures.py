@@ -320,7 +320,10 @@ def test_reproduce_paper_plan_only(capsys: pytest.CaptureFixture[str], tmp_path:
     out = capsys.readouterr().out
     assert "fig 5a: compute_capacity: 12 cells x 10 replications x 2 controllers = 240" in out
     assert "fig 7: multi_agent: 81 cells x 10 replications x 2 controllers = 1620" in out
-    assert "total: 1860 episodes" in out and not (tmp_path / "none.db").exists()
+    # standard MPC runs once per MPC-equivalent cells: fig 5a has 12 E-MPC cells and 2 maps,
+    # fig 7 81 E-MPC cells on one map -> (120 + 20) + (810 + 10) episodes run
+    assert "240 rows, 140 episodes run" in out and "1620 rows, 820 episodes run" in out
+    assert "total: 960 episodes" in out and not (tmp_path / "none.db").exists()
     assert reproduce_paper.main(["--figures", "5z", "--plan-only"]) == 2
 
 

@@ -1,0 +1,202 @@
+"""Validation machinery of the scenario sections, and the TOML writer.
+
+Every config field declares its allowed values with :func:`spec`; :class:`_Section`
+checks them on construction, so a bad value raises :class:`ConfigError` whose message
+names the field (``mpc.c``), the value and what is allowed. A ``dict`` exists only at
+the TOML/CLI edge.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+import types
+import typing
+from dataclasses import field
+from typing import Any
+
+__all__ = ["ConfigError", "UnstableQueueWarning", "spec", "parse_literal", "dict_to_toml"]
+
+
+class ConfigError(ValueError):
+    """A scenario value is unknown, of the wrong type or out of range."""
+
+
+class UnstableQueueWarning(UserWarning):
+    """A background load with lambda >= mu: allowed, but the queue grows without bound."""
+
+
+def spec(
+    default: Any,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    choices: tuple[Any, ...] | None = None,
+    length: int | None = None,
+    doc: str = "",
+) -> Any:
+    """Declare a config field with its default and its allowed values.
+
+    Parameters
+    ----------
+    default
+        Default value (tuples for sequences).
+    lo, hi : float, optional
+        Inclusive bounds, applied to a scalar or to every element of a tuple.
+    choices : tuple, optional
+        The allowed values of a string field.
+    length : int, optional
+        Required length of a tuple field.
+    doc : str
+        One line with the meaning and unit, shown in error messages.
+    """
+    meta = {"lo": lo, "hi": hi, "choices": choices, "length": length, "doc": doc}
+    return field(default=default, metadata=meta)
+
+
+def _allowed(meta: dict[str, Any]) -> str:
+    if meta["choices"] is not None:
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    lo, hi = meta["lo"], meta["hi"]
+    if lo is not None and hi is not None:
+        return f"a value in [{lo}, {hi}]"
+    if lo is not None:
+        return f"a value >= {lo}"
+    if hi is not None:
+        return f"a value <= {hi}"
+    return "any value"
+
+
+def _base_type(tp: Any) -> Any:
+    """Return (kind, element type) of a field annotation."""
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        return tuple, typing.get_args(tp)[0]
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return _base_type(args[0])[0], None
+    return tp, None
+
+
+def _check_scalar(name: str, value: Any, tp: Any, meta: dict[str, Any]) -> Any:
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name}: {value!r} is not a boolean; allowed: true or false")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{name}: {value!r} is not an integer; allowed: an integer, "
+                              f"{_allowed(meta)}")
+    elif tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{name}: {value!r} is not a number; allowed: {_allowed(meta)}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{name}: {value!r} is not finite; allowed: {_allowed(meta)}")
+    elif tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name}: {value!r} is not a string; allowed: {_allowed(meta)}")
+    if meta["choices"] is not None and value not in meta["choices"]:
+        raise ConfigError(f"{name}: {value!r} is not allowed; allowed: {_allowed(meta)}")
+    if meta["lo"] is not None and value < meta["lo"]:
+        raise ConfigError(f"{name}: {value!r} is out of range; allowed: {_allowed(meta)}")
+    if meta["hi"] is not None and value > meta["hi"]:
+        raise ConfigError(f"{name}: {value!r} is out of range; allowed: {_allowed(meta)}")
+    return value
+
+
+def _check_field(name: str, value: Any, annotation: Any, meta: dict[str, Any]) -> Any:
+    if value is None and "None" in str(annotation):
+        return None
+    kind, elem = _base_type(annotation)
+    if kind is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{name}: {value!r} is not a list; allowed: a list of "
+                              f"{meta['length'] or 'any number of'} values, each {_allowed(meta)}")
+        if meta["length"] is not None and len(value) != meta["length"]:
+            raise ConfigError(f"{name}: {list(value)!r} has {len(value)} values; allowed: "
+                              f"exactly {meta['length']}")
+        return tuple(_check_scalar(f"{name}[{i}]", v, elem, meta) for i, v in enumerate(value))
+    return _check_scalar(name, value, kind, meta)
+
+
+class _Section:
+    """Mixin: validation of every field on construction, dict round trip."""
+
+    _section: typing.ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        hints = typing.get_type_hints(type(self))
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            value = getattr(self, f.name)
+            checked = _check_field(f"{self._section}.{f.name}", value, hints[f.name],
+                                   dict(f.metadata))
+            object.__setattr__(self, f.name, checked)
+        self._check()
+
+    def _check(self) -> None:
+        """Cross-field checks of a section (override)."""
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> typing.Self:
+        """Build a section from a TOML table, refusing unknown keys."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"{cls._section}: {data!r} is not a table")
+        names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        for key in data:
+            if key not in names:
+                raise ConfigError(f"{cls._section}.{key}: unknown key; allowed keys: "
+                                  + ", ".join(sorted(names)))
+        return cls(**data)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the section as plain TOML-ready values."""
+        out = {}
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)
+            if v is not None:
+                out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+
+def parse_literal(text: str) -> Any:
+    """Parse a TOML literal (``20``, ``0.5``, ``true``, ``[1, 2]``); else the string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, str):
+        # UTF-8 is valid TOML (no surrogate escapes); control characters, DEL included,
+        # become \uXXXX escapes, which TOML requires
+        text = json.dumps(v, ensure_ascii=False)
+        return "".join(f"\\u{ord(ch):04x}" if ch == "\x7f" else ch for ch in text)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def _toml_key(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
+
+
+def dict_to_toml(d: dict[str, Any], prefix: str = "") -> str:
+    """Write a nested dict of scalars, lists and tables as TOML."""
+    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in d.items()
+             if not isinstance(v, dict)]
+    for k, v in d.items():
+        if isinstance(v, dict):
+            name = f"{prefix}{k}"
+            lines.append(f"\n[{name}]")
+            body = dict_to_toml(v, prefix=name + ".")
+            if body:
+                lines.append(body)
+    return "\n".join(lines).strip() + "\n"
