@@ -32,6 +32,7 @@ from emcsim.plots.paper import (
     random_maps_scenario,
     solvable_map_ids,
 )
+from emcsim.validation import parse_overrides
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -43,16 +44,6 @@ FIG4 = (
     ("4cd", "sensing_icy.toml", {"world.map_id": 878},
      "Fig. 4c-d: map 878, icy roads (scenario 3)"),
 )
-
-
-def _overrides(pairs: Sequence[str]) -> dict[str, str]:
-    out = {}
-    for p in pairs:
-        if "=" not in p:
-            raise ConfigError(f"--set: {p!r} is not allowed; allowed: section.key=value")
-        k, v = p.split("=", 1)
-        out[k.strip()] = v.strip()
-    return out
 
 
 def _figures(text: str) -> list[str]:
@@ -137,7 +128,7 @@ def _main(args: argparse.Namespace) -> int:
         if value < lo:
             raise ConfigError(f"{key}: {value} is out of range; allowed: >= {lo}")
     names = _figures(args.figures)
-    sets = _overrides(args.set)
+    sets = parse_overrides(args.set)
     t_all = time.perf_counter()
     total = 0
     for name in names:

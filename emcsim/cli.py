@@ -17,18 +17,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from emcsim.config import ConfigError, Scenario, UnstableQueueWarning, load_scenario
+from emcsim.validation import parse_overrides
 
 __all__ = ["main"]
-
-
-def _overrides(pairs: Sequence[str]) -> dict[str, str]:
-    out = {}
-    for p in pairs:
-        if "=" not in p:
-            raise ConfigError(f"--set: {p!r} is not allowed; allowed: section.key=value")
-        k, v = p.split("=", 1)
-        out[k.strip()] = v.strip()
-    return out
 
 
 def _strict(v):
@@ -48,7 +39,7 @@ def _json(obj) -> str:
 
 def _scenario(args: argparse.Namespace) -> Scenario:
     sc = load_scenario(args.scenario)
-    return sc.with_overrides(_overrides(args.set)) if args.set else sc
+    return sc.with_overrides(parse_overrides(args.set)) if args.set else sc
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -110,7 +101,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
     if args.map_id < 0:
         raise ConfigError(f"MAP_ID: {args.map_id} is negative; allowed: >= 0")
     base = load_scenario(args.scenario) if args.scenario else Scenario()
-    sc = base.with_overrides({"world.map_id": args.map_id, **_overrides(args.set)})
+    sc = base.with_overrides({"world.map_id": args.map_id, **parse_overrides(args.set)})
     w = world_for(sc)
     kw: dict = {}
     trajectories = {}

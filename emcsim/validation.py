@@ -17,7 +17,8 @@ import typing
 from dataclasses import field
 from typing import Any
 
-__all__ = ["ConfigError", "UnstableQueueWarning", "spec", "parse_literal", "dict_to_toml"]
+__all__ = ["ConfigError", "UnstableQueueWarning", "spec", "parse_literal", "parse_overrides",
+           "dict_to_toml"]
 
 
 class ConfigError(ValueError):
@@ -200,3 +201,20 @@ def dict_to_toml(d: dict[str, Any], prefix: str = "") -> str:
             if body:
                 lines.append(body)
     return "\n".join(lines).strip() + "\n"
+
+
+def parse_overrides(pairs: list[str] | tuple[str, ...]) -> dict[str, str]:
+    """``["mpc.c=20", ...]`` (as from ``--set``) as ``{"mpc.c": "20", ...}``.
+
+    Raises
+    ------
+    ConfigError
+        A pair without ``=``.
+    """
+    out = {}
+    for p in pairs:
+        if "=" not in p:
+            raise ConfigError(f"--set: {p!r} is not allowed; allowed: section.key=value")
+        k, v = p.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out

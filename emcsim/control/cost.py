@@ -201,7 +201,11 @@ def evaluate_rollouts(x: float, y: float, theta: float, idx: np.ndarray, actions
                       row: np.ndarray) -> None:
     """Predicted costs with region-dependent dynamics (an edge server's estimate).
 
-    Like :func:`evaluate_primitives`, but each primitive is rolled out action by action:
+    Like :func:`evaluate_primitives`, but each primitive is rolled out action by action.
+    The per-pose clearance and collision sums are written out again in both kernels on
+    purpose: a shared scoring helper needs a second pass over the poses and cost 40 % of
+    the engine's speed (211 ns against 152 ns per evaluation, ``emcsim bench``).
+    Here:
     an action starting in a cell of region id ``r`` (``known[iy, ix]``, the server's map of
     the regions) moves at ``region_speed[r]``, and each predicted pose adds
     ``region_penalty`` of its region to the extra-penalty feature (mean over poses).
