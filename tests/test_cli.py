@@ -152,3 +152,28 @@ def test_module_entry_point(tmp_path: Path) -> None:
                           text=True, cwd=tmp_path, env=env, timeout=120, check=False)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["episodes"][0]["ticks"] == 10
+
+
+def test_sweep_refuses_bad_beta_and_warns_on_unstable_queue(tmp_path, capsys) -> None:
+    """Bad scenario input exits 2 without touching an existing store; lambda >= mu is
+    allowed but warned about."""
+    from emcsim.cli import main as cli
+
+    good = tmp_path / "good.toml"
+    good.write_text('[mpc]\nmax_ticks = 20\n[network]\nn_servers = 1\n'
+                    '[sweep]\nreplications = 1\n[sweep.axes]\n"network.latency" = [0]\n')
+    store = tmp_path / "s.db"
+    assert cli(["sweep", str(good), "--store", str(store), "--workers", "0", "--quiet"]) == 0
+    before = store.read_bytes()
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[prior]\nbeta = 1.5\n[sweep.axes]\n"network.latency" = [0]\n')
+    capsys.readouterr()
+    assert cli(["sweep", str(bad), "--store", str(store), "--workers", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "prior.beta" in err and "1.5" in err and "Traceback" not in err
+    assert store.read_bytes() == before
+    unstable = tmp_path / "unstable.toml"
+    unstable.write_text('[mpc]\nmax_ticks = 10\n[network]\nn_servers = 0\n'
+                        'load_lambda = 200.0\nload_mu = 100.0\n')
+    assert cli(["run", str(unstable), "--controller", "mpc"]) == 0
+    assert "unstable" in capsys.readouterr().err
