@@ -169,7 +169,8 @@ def animate_episode(
     ``trace.poses[t]`` (black dot and heading arrow), its executed trail
     ``trace.poses[:t + 1]``, the predicted trajectory of the primitive it executes
     at ``t`` (``trace.chosen[t]`` in the world frame, :func:`primitives_in_world`;
-    none at the last pose), the servers in reach (ringed in green and linked to
+    none at the last pose), the number of edge replies that arrived in time at ``t``
+    (E-MPC traces), the servers in reach (ringed in green and linked to
     the car) and, if ``candidates_fn`` is given, its candidates.
 
     Parameters
@@ -283,6 +284,9 @@ def animate_episode(
             nr = f", {len(idx)}/{len(pos)} servers in reach"
         else:
             nr = ""
+        rp = getattr(trace, "replies_per_tick", None)
+        if rp is not None and t < len(rp):
+            nr += f", {int(rp[t])} replies in time"
         ax.set_title(f"{head}: tick {t}/{n}, t = {t * period_s:.2f} s{nr}")
         return artists
 
