@@ -57,7 +57,7 @@ class Fleet:
         prof = setting.profile
         self._up = [_Block(stream(seed, "uplink", i), prof) for i in range(n)]
         self._down = [_Block(stream(seed, "downlink", i), prof) for i in range(n)]
-        self._samples = [stream(seed, "server", i) for i in range(n)]
+        self._samples = [_Uniforms(stream(seed, "server", i)) for i in range(n)]
         self._K = world.library.K
         discipline = DISCIPLINES[net.discipline]
         self.loaded = net.load_lambda > 0.0
@@ -126,7 +126,7 @@ class Fleet:
         data (uniform elsewhere); with the Laplace rule, the server's own counts. The same
         uniforms are mapped in every case, so beta = 0 is exactly uniform.
         """
-        u = self._samples[i].random(n)
+        u = self._samples[i].take(n)
         if self.prior is not None:
             return self.prior.indices(u, x, y)
         if self.laplace is not None:
@@ -186,6 +186,27 @@ def _known_regions(scenario: Scenario, world, positions: np.ndarray, setting: La
         inside = (x - px) ** 2 + (y - py) ** 2 <= setting.coverage_range**2
         out.append(np.where(inside, truth, np.int8(KIND_IDS[sens.kind])).astype(np.int8))
     return out
+
+
+class _Uniforms:
+    """A stream's uniforms drawn in blocks; ``take(n)`` gives the next ``n``, the same
+    values as ``rng.random(n)`` call by call."""
+
+    __slots__ = ("rng", "buf", "pos")
+    SIZE = 4096
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self.buf = np.empty(0)
+        self.pos = 0
+
+    def take(self, n: int) -> np.ndarray:
+        if self.pos + n > len(self.buf):
+            rest = self.buf[self.pos:]
+            self.buf = np.concatenate([rest, self.rng.random(max(self.SIZE, n))])
+            self.pos = 0
+        self.pos += n
+        return self.buf[self.pos - n:self.pos]
 
 
 class _Block:
