@@ -18,6 +18,7 @@ from emcsim.control.sampling import uniform_indices
 from emcsim.network.placement import PLACEMENTS
 from emcsim.network.radio import LATENCY_SETTINGS, Coverage, LatencySetting
 from emcsim.network.server import DISCIPLINES, EdgeServer
+from emcsim.network.workload import FifoWorkloadServer
 from emcsim.rng import stream
 from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
 
@@ -59,13 +60,11 @@ class Fleet:
         self._down = [_Block(stream(seed, "downlink", i), prof) for i in range(n)]
         self._samples = [_Uniforms(stream(seed, "server", i)) for i in range(n)]
         self._K = world.library.K
-        discipline = DISCIPLINES[net.discipline]
         self.loaded = net.load_lambda > 0.0
         # a server with no background load and one agent never has competing work
         self.exclusive = not self.loaded and net.agents == 1
-        self.servers = [EdgeServer(env, discipline=discipline(), lam=net.load_lambda,
-                                   mu=net.load_mu, rng=stream(seed, "load", i))
-                        for i in range(n)]
+        self.servers = [_make_server(env, net.discipline, net.load_lambda, net.load_mu,
+                                     stream(seed, "load", i)) for i in range(n)]
         self._started = np.zeros(n, dtype=bool)
         self.known = _known_regions(scenario, world, positions, setting, n)
         self.prior, self.laplace = _priors(scenario, n)
@@ -146,6 +145,15 @@ class Fleet:
         """Anytime compute: ``n = floor(c_i * processor_time / T)``."""
         return int(math.floor(self.capacities[i] * processor_time / self.period + 1e-9))
 
+
+
+def _make_server(env: simpy.Environment, discipline: str, lam: float, mu: float,
+                 rng: np.random.Generator):
+    """FIFO by the event-free workload recursion (the same processor times as the general
+    processor, tested); processor sharing and priority by the event-driven processor."""
+    if discipline == "fifo":
+        return FifoWorkloadServer(env, lam=lam, mu=mu, rng=rng)
+    return EdgeServer(env, discipline=DISCIPLINES[discipline](), lam=lam, mu=mu, rng=rng)
 
 
 def _priors(scenario: Scenario, n: int):
