@@ -9,9 +9,10 @@ prior sampler (issue 4) maps the same ``u`` through its own inverse CDF.
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
-__all__ = ["uniform_indices"]
+__all__ = ["uniform_indices", "uniform_into"]
 
 
 def uniform_indices(u: np.ndarray, K: int) -> np.ndarray:  # noqa: N803 - the paper's symbol
@@ -29,3 +30,10 @@ def uniform_indices(u: np.ndarray, K: int) -> np.ndarray:  # noqa: N803 - the pa
     ndarray of int64, the shape of ``u``.
     """
     return np.minimum((np.asarray(u) * K).astype(np.int64), K - 1)
+
+
+@nb.njit(cache=True)
+def uniform_into(u: np.ndarray, K: int, out: np.ndarray) -> None:  # noqa: N803
+    """:func:`uniform_indices` written into ``out`` (one call, for the hot path)."""
+    for k in range(u.shape[0]):
+        out[k] = min(int(u[k] * K), K - 1)

@@ -14,7 +14,7 @@ import numpy as np
 import simpy
 
 from emcsim.config import Scenario
-from emcsim.control.sampling import uniform_indices
+from emcsim.control.sampling import uniform_into
 from emcsim.network.placement import PLACEMENTS
 from emcsim.network.radio import LATENCY_SETTINGS, Coverage, LatencySetting
 from emcsim.network.server import DISCIPLINES, EdgeServer
@@ -118,19 +118,21 @@ class Fleet:
         self.touch(i)
         return self.servers[i].submit(t_send)
 
-    def server_samples(self, i: int, n: int, x: float, y: float) -> np.ndarray:
-        """``n`` primitive indices from server ``i``'s own stream at the broadcast position.
+    def server_samples(self, i: int, x: float, y: float, out: np.ndarray) -> None:
+        """Fill ``out`` with primitive indices from server ``i``'s own stream at the
+        broadcast position.
 
         Uniform without a prior; with an observation history, ``P_optimal`` at anchors with
         data (uniform elsewhere); with the Laplace rule, the server's own counts. The same
         uniforms are mapped in every case, so beta = 0 is exactly uniform.
         """
-        u = self._samples[i].take(n)
+        u = self._samples[i].take(out.shape[0])
         if self.prior is not None:
-            return self.prior.indices(u, x, y)
-        if self.laplace is not None:
-            return self.laplace[i].indices(u, x, y)
-        return uniform_indices(u, self._K)
+            out[:] = self.prior.indices(u, x, y)
+        elif self.laplace is not None:
+            out[:] = self.laplace[i].indices(u, x, y)
+        else:
+            uniform_into(u, self._K, out)
 
     def observe(self, i: int, x: float, y: float, j: int) -> None:
         """Server ``i`` learns that ``j`` was cost-optimal at ``(x, y)`` (Laplace rule).

@@ -167,7 +167,7 @@ class _Agent:
                 else:
                     net.no_window += 1
                 continue
-            self._idx[pos:pos + n] = fleet.server_samples(i, n, tick.pose[0], tick.pose[1])
+            fleet.server_samples(i, tick.pose[0], tick.pose[1], self._idx[pos:pos + n])
             servers.append(i)
             counts.append(n)
             pos += n
