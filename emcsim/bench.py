@@ -17,6 +17,7 @@ import time
 from typing import Any
 
 import numpy as np
+import simpy
 
 __all__ = ["run_bench"]
 
@@ -147,20 +148,16 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     return res
 
 
-class _CountingEnv:
+class _CountingEnv(simpy.Environment):
     """A SimPy environment that counts scheduled events (benchmark only)."""
 
-    def __new__(cls):  # noqa: D102 - a factory
-        import simpy
+    def __init__(self) -> None:
+        super().__init__()
+        self.scheduled = 0
 
-        class Counting(simpy.Environment):
-            scheduled = 0
-
-            def schedule(self, event, priority=1, delay=0):  # type: ignore[override]
-                Counting.scheduled += 1
-                super().schedule(event, priority, delay)
-
-        return Counting()
+    def schedule(self, event, priority=1, delay=0):  # type: ignore[override]
+        self.scheduled += 1
+        super().schedule(event, priority, delay)
 
 
 def _bench_empc(quick: bool) -> dict[str, Any]:
@@ -194,7 +191,7 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
         t = time.perf_counter()
         outs, _ = run_empc(sc, a, world, 0, local, env=env)
         total = time.perf_counter() - t
-        events = type(env).scheduled
+        events = env.scheduled
         # setup: fleet (placement, coverage raster) on an empty episode
         t = time.perf_counter()
         run_empc(sc.with_overrides({"mpc.max_ticks": 1}), a, world, 0, [local[0][:1]])

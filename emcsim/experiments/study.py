@@ -8,6 +8,8 @@ difference E-MPC - MPC.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -23,8 +25,7 @@ def study_scenario(map_id: int, capacities: tuple[int, ...]) -> Scenario:
                                                   "network.n_servers": 1,
                                                   "network.latency": 0})
     axes = (("network.capacities", tuple([c] for c in capacities)),)
-    return Scenario(**{**{f: getattr(base, f) for f in base.__dataclass_fields__},
-                       "sweep": SweepConfig(axes=axes)})
+    return dataclasses.replace(base, sweep=SweepConfig(axes=axes))
 
 
 def run_study(map_id: int, capacities: tuple[int, ...], seeds: range) -> list[PairedCell]:

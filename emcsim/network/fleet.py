@@ -65,7 +65,6 @@ class Fleet:
         self.exclusive = not self.loaded and net.agents == 1
         self.servers = [_make_server(env, net.discipline, net.load_lambda, net.load_mu,
                                      stream(seed, "load", i)) for i in range(n)]
-        self._started = np.zeros(n, dtype=bool)
         self.known = _known_regions(scenario, world, positions, setting, n)
         self.prior, self.laplace = _priors(scenario, n)
 
@@ -86,16 +85,6 @@ class Fleet:
             return reach
         return reach[self._avail.random(len(reach)) < self.p]
 
-    def touch(self, i: int) -> None:
-        """Start server ``i``'s background stream when it first matters.
-
-        By stationarity and memorylessness an M/M/1 queue that no agent has reached
-        can start in its stationary state at the moment it is first reached.
-        """
-        if self.loaded and not self._started[i]:
-            self._started[i] = True
-            self.servers[i].start_background()
-
     def uplink(self, i: int) -> float:
         """One-way uplink latency to server ``i`` (inf when lost)."""
         return self._up[i].next()
@@ -110,12 +99,13 @@ class Fleet:
         The event succeeds at ``t_send`` with the processor time the request received. A
         server that can have no competing work (no background load, one agent) gives the
         whole window, which is what its processor would compute; otherwise the request
-        goes through the server's event-driven processor.
+        goes through the server's processor. A server starts its background stream at its
+        first request: by stationarity and memorylessness an M/M/1 queue that no agent
+        has reached can start in its stationary state at the moment it is first reached.
         """
         if self.exclusive:
             window = max(t_send - self.env.now, 0.0)
             return self.env.timeout(window, value=window)
-        self.touch(i)
         return self.servers[i].submit(t_send)
 
     def server_samples(self, i: int, x: float, y: float, out: np.ndarray) -> None:
