@@ -20,7 +20,7 @@ from typing import Any
 from emcsim.atomic import atomic_path
 from emcsim.config import Scenario, load_scenario, parse_literal
 from emcsim.experiments.paired import PairedCell, paired_json, paired_table, run_paired
-from emcsim.sim.history import prepare_histories
+from emcsim.sim.episode import prepare_histories
 from emcsim.validation import parse_overrides
 
 

@@ -216,8 +216,8 @@ def _bench_prior(quick: bool, uniform_rate: float) -> dict[str, Any]:
 
     from emcsim.config import Scenario
     from emcsim.control.priors import collect_history
-    from emcsim.sim.episode import run_episode
-    from emcsim.sim.history import build_histories, source_scenario
+    from emcsim.sim.episode import build_histories, run_episode
+    from emcsim.sim.history import source_scenario
 
     omega = 30 if quick else 60
     with _tf.TemporaryDirectory() as d:

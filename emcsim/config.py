@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from emcsim.network.requests import REQUEST_MODELS
 from emcsim.validation import (
     ConfigError,
     UnstableQueueWarning,
@@ -48,6 +49,10 @@ __all__ = [
     "load_scenario",
     "spec",
 ]
+
+
+#: The values of ``network.agent_phase``.
+AGENT_PHASES = ("random", "locked")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -167,8 +172,19 @@ class NetworkConfig(_Section):
     coverage_resolution: int = spec(128, lo=8, hi=2048, doc="coverage raster cells per unit")
     agents: int = spec(1, lo=1, hi=1000, doc="agents on the map sharing the servers")
     agent_stagger_s: float = spec(0.5, lo=0.0, hi=1e4, doc="start time of agent a is a times this")
+    agent_phase: str = spec("random", choices=AGENT_PHASES,
+                            doc="replan clocks: random phase in [0, T) per agent, or locked")
+    request_model: str = spec("auto", choices=REQUEST_MODELS,
+                              doc="what a request asks of a server (auto: mm1 with "
+                                  "background load, anytime without)")
+    request_samples: int = spec(0, lo=0, hi=10**6,
+                                doc="samples a request asks for at most (0 = unbounded)")
 
     def _check(self) -> None:
+        if self.request_model == "mm1_virtual" and self.discipline != "fifo":
+            raise ConfigError(f"network.request_model: 'mm1_virtual' is not defined with "
+                              f"network.discipline = {self.discipline!r}; allowed: "
+                              "discipline 'fifo', or request_model 'mm1' / 'anytime'")
         if len(self.capacities) == 0:
             raise ConfigError("network.capacities: [] is empty; allowed: at least one value")
         if self.load_lambda > 0 and self.load_lambda >= self.load_mu:

@@ -8,7 +8,8 @@ import numpy as np
 
 from emcsim import Scenario, run_episode
 from emcsim.control.priors import PriorHistory
-from emcsim.sim.history import build_histories, history_path, source_scenario
+from emcsim.sim.episode import build_histories
+from emcsim.sim.history import history_path, source_scenario
 
 
 def _base(tmp_path: Path) -> Scenario:

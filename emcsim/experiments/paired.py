@@ -70,7 +70,7 @@ def _mpc_key(sc: Scenario, seed: int) -> tuple[str, int]:
 def run_paired(scenario: Scenario, seeds: range, controllers: tuple[str, ...] = ("mpc", "empc"),
                progress: Callable[[int, int], None] | None = None) -> list[PairedCell]:
     """Run every cell of ``scenario`` for every controller on ``seeds``."""
-    from emcsim.sim.history import prepare_histories
+    from emcsim.sim.episode import prepare_histories
 
     prepare_histories(scenario)
     cells = scenario.cells()

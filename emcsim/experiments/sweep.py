@@ -33,8 +33,7 @@ from typing import Any, NamedTuple, TextIO
 import emcsim
 from emcsim.config import ConfigError, Scenario, load_scenario
 from emcsim.experiments.store import EpisodeRow, ResultStore, export_results, load_results
-from emcsim.sim.episode import CONTROLLERS, mpc_equivalence_key, run_episode
-from emcsim.sim.history import prepare_histories
+from emcsim.sim.episode import CONTROLLERS, mpc_equivalence_key, prepare_histories, run_episode
 
 __all__ = ["SweepError", "SweepSummary", "Task", "export_results", "load_results",
            "make_batches", "plan_tasks", "run_sweep"]

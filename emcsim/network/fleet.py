@@ -2,8 +2,14 @@
 
 Every random choice has its own named stream of the episode seed: ``placement``,
 ``capacity``, ``availability``, ``uplink``/``downlink`` per server, ``server`` (its
-samples) and ``load`` (its background jobs) per server. Nothing here is shared with the
-agent's stream, so MPC and E-MPC keep common random numbers.
+samples), ``load`` (its background jobs) and ``request`` (the service times of agent
+requests under the M/M/1 request models) per server. Nothing here is shared with the
+agent's stream, so MPC and E-MPC keep common random numbers, and the background load is
+the same under every request model.
+
+What a request asks of a server and what its reply carries is the request model
+(:mod:`emcsim.network.requests`); :meth:`Fleet.submit` carries it out with the server's
+queue.
 """
 
 from __future__ import annotations
@@ -14,9 +20,17 @@ import numpy as np
 import simpy
 
 from emcsim.config import Scenario
+from emcsim.control.priors import LaplacePrior
 from emcsim.control.sampling import uniform_into
 from emcsim.network.placement import PLACEMENTS
 from emcsim.network.radio import LATENCY_SETTINGS, Coverage, LatencySetting
+from emcsim.network.requests import (
+    QUEUE_WAIT,
+    budget_time,
+    resolve,
+    sample_count,
+    served_window,
+)
 from emcsim.network.server import DISCIPLINES, EdgeServer
 from emcsim.network.workload import FifoWorkloadServer
 from emcsim.rng import stream
@@ -40,7 +54,7 @@ class Fleet:
 
     def __init__(self, env: simpy.Environment, scenario: Scenario, world, seed: int,
                  positions: np.ndarray, capacities: np.ndarray,
-                 setting: LatencySetting) -> None:
+                 setting: LatencySetting, prior=None) -> None:
         net = scenario.network
         self.env = env
         self.period = scenario.mpc.replan_period_s
@@ -61,12 +75,23 @@ class Fleet:
         self._samples = [_Uniforms(stream(seed, "server", i)) for i in range(n)]
         self._K = world.library.K
         self.loaded = net.load_lambda > 0.0
-        # a server with no background load and one agent never has competing work
-        self.exclusive = not self.loaded and net.agents == 1
+        self.model = resolve(net.request_model, net.load_lambda)
+        self.budget = net.request_samples
+        self._caps = [float(c) for c in capacities]
+        self._need = [budget_time(self.budget, c, self.period) for c in self._caps]
+        self._fifo = net.discipline == "fifo"
+        if self.model != "anytime":
+            mean = 1.0 / net.load_mu
+            self._service = [_Exponentials(stream(seed, "request", i), mean) for i in range(n)]
+        # an anytime server with no background load and one agent never has competing work
+        self.exclusive = self.model == "anytime" and not self.loaded and net.agents == 1
         self.servers = [_make_server(env, net.discipline, net.load_lambda, net.load_mu,
                                      stream(seed, "load", i)) for i in range(n)]
         self.known = _known_regions(scenario, world, positions, setting, n)
-        self.prior, self.laplace = _priors(scenario, n)
+        self.prior = prior
+        self._prior_missing = scenario.prior.mode == "history" and prior is None
+        self.laplace = ([LaplacePrior(scenario.library.K, scenario.prior.decimals)
+                         for _ in range(n)] if scenario.prior.mode == "laplace" else None)
 
     @property
     def max_samples(self) -> int:
@@ -94,19 +119,69 @@ class Fleet:
         return self._down[i].next()
 
     def submit(self, i: int, t_send: float) -> simpy.Event:
-        """Enter a request into server ``i``'s processor now.
+        """Enter an agent request into server ``i`` now, under the scenario's request model.
 
-        The event succeeds at ``t_send`` with the processor time the request received. A
-        server that can have no competing work (no background load, one agent) gives the
-        whole window, which is what its processor would compute; otherwise the request
-        goes through the server's processor. A server starts its background stream at its
-        first request: by stationarity and memorylessness an M/M/1 queue that no agent
-        has reached can start in its stationary state at the moment it is first reached.
+        The event succeeds when the request's computation ends (at ``t_send``, or earlier
+        when its sample budget is done first), with its sample code
+        (:mod:`emcsim.network.requests`): the samples its reply carries, or a miss. A
+        server that can have no competing work (anytime, no background load, one agent)
+        gives the whole window, which is what its processor would compute. A server starts
+        its background stream at its first request: by stationarity and memorylessness an
+        M/M/1 queue that no agent has reached can start in its stationary state at the
+        moment it is first reached.
         """
-        if self.exclusive:
-            window = max(t_send - self.env.now, 0.0)
-            return self.env.timeout(window, value=window)
-        return self.servers[i].submit(t_send)
+        env = self.env
+        now = env.now
+        cap, period, budget = self._caps[i], self.period, self.budget
+        if self.model == "anytime":
+            need = self._need[i]
+            if self.exclusive:
+                window = max(t_send - now, 0.0)
+                tau = min(window, need)
+                t_end = now + tau if tau < window else t_send
+            elif self._fifo:
+                tau, t_end = self.servers[i].anytime(t_send, need)
+            else:
+                return self.servers[i].submit(
+                    t_send, need, value=lambda tau: sample_count(cap, tau, period, budget))
+            return env.timeout(max(t_end - now, 0.0),
+                               value=sample_count(cap, tau, period, budget))
+        work = self._service[i].next()
+        if not self._fifo:
+            return self._queued(i, t_send, work)
+        srv = self.servers[i]
+        t_served = srv.customer(work) if self.model == "mm1" else srv.virtual(work)
+        t_end, code = served_window(t_served, t_send, cap, period, budget)
+        return env.timeout(max(t_end - now, 0.0), value=code)
+
+    def _queued(self, i: int, t_send: float, work: float) -> simpy.Event:
+        """An M/M/1 request through the event-driven processor (processor sharing,
+        priority): its service ends at an event; then its window is computed; a request
+        still in service at ``t_send`` gets :data:`QUEUE_WAIT` then (it stays in the
+        queue until served)."""
+        env = self.env
+        out = env.event()
+        decided = [False]
+
+        def served(_: simpy.Event) -> None:
+            if decided[0]:
+                return
+            decided[0] = True
+            t_end, code = served_window(env.now, t_send, self._caps[i], self.period,
+                                        self.budget)
+            if t_end <= env.now:
+                out.succeed(code)
+            else:
+                env.timeout(t_end - env.now).callbacks.append(lambda _: out.succeed(code))
+
+        def late(_: simpy.Event) -> None:
+            if not decided[0]:
+                decided[0] = True
+                out.succeed(QUEUE_WAIT)
+
+        self.servers[i].submit(math.inf, work).callbacks.append(served)
+        env.timeout(max(t_send - env.now, 0.0)).callbacks.append(late)
+        return out
 
     def server_samples(self, i: int, x: float, y: float, out: np.ndarray) -> None:
         """Fill ``out`` with primitive indices from server ``i``'s own stream at the
@@ -116,6 +191,9 @@ class Fleet:
         data (uniform elsewhere); with the Laplace rule, the server's own counts. The same
         uniforms are mapped in every case, so beta = 0 is exactly uniform.
         """
+        if self._prior_missing:
+            raise ValueError("prior: this fleet was built without the PriorSampler that "
+                             "prior.mode = 'history' samples from")
         u = self._samples[i].take(out.shape[0])
         if self.prior is not None:
             out[:] = self.prior.indices(u, x, y)
@@ -133,11 +211,6 @@ class Fleet:
         if self.laplace is not None:
             self.laplace[i].observe(x, y, j)
 
-    def samples_for(self, i: int, processor_time: float) -> int:
-        """Anytime compute: ``n = floor(c_i * processor_time / T)``."""
-        return int(math.floor(self.capacities[i] * processor_time / self.period + 1e-9))
-
-
 
 def _make_server(env: simpy.Environment, discipline: str, lam: float, mu: float,
                  rng: np.random.Generator):
@@ -146,25 +219,6 @@ def _make_server(env: simpy.Environment, discipline: str, lam: float, mu: float,
     if discipline == "fifo":
         return FifoWorkloadServer(env, lam=lam, mu=mu, rng=rng)
     return EdgeServer(env, discipline=DISCIPLINES[discipline](), lam=lam, mu=mu, rng=rng)
-
-
-def _priors(scenario: Scenario, n: int):
-    """The edge's sampling prior: a shared history sampler or per-server Laplace counts.
-
-    Laplace histories start empty in every episode (episodes stay independent); they grow
-    as agents pass the server within the episode.
-    """
-    p = scenario.prior
-    if p.mode == "history":
-        from emcsim.control.priors import PriorSampler
-        from emcsim.sim.history import history_for
-
-        return PriorSampler(history_for(scenario), p.beta), None
-    if p.mode == "laplace":
-        from emcsim.control.priors import LaplacePrior
-
-        return None, [LaplacePrior(scenario.library.K, p.decimals) for _ in range(n)]
-    return None, None
 
 
 def _known_regions(scenario: Scenario, world, positions: np.ndarray, setting: LatencySetting,
@@ -209,6 +263,25 @@ class _Uniforms:
         return self.buf[self.pos - n:self.pos]
 
 
+class _Exponentials:
+    """Exponential draws of one stream with the given mean, in blocks."""
+
+    __slots__ = ("rng", "mean", "buf", "pos")
+    SIZE = 512
+
+    def __init__(self, rng: np.random.Generator, mean: float) -> None:
+        self.rng, self.mean = rng, mean
+        self.buf = np.empty(0)
+        self.pos = 0
+
+    def next(self) -> float:
+        if self.pos == len(self.buf):
+            self.buf = self.rng.exponential(self.mean, self.SIZE)
+            self.pos = 0
+        self.pos += 1
+        return float(self.buf[self.pos - 1])
+
+
 class _Block:
     """Latencies of one link stream, drawn in blocks (the same values as one by one)."""
 
@@ -230,8 +303,14 @@ class _Block:
         return float(self.buf[self.pos - 1])
 
 
-def build_fleet(env: simpy.Environment, scenario: Scenario, world, seed: int) -> Fleet:
-    """Place the servers, draw their capacities and build their processes."""
+def build_fleet(env: simpy.Environment, scenario: Scenario, world, seed: int,
+                prior=None) -> Fleet:
+    """Place the servers, draw their capacities and build their processes.
+
+    ``prior`` is the edge's shared sampling prior (a
+    :class:`emcsim.control.priors.PriorSampler`) when ``prior.mode = "history"``; the
+    episode layer builds it (histories come from earlier episodes).
+    """
     net = scenario.network
     setting = LATENCY_SETTINGS[net.latency]
     n = net.n_servers
@@ -241,4 +320,4 @@ def build_fleet(env: simpy.Environment, scenario: Scenario, world, seed: int) ->
     else:
         positions = np.empty((0, 2))
         caps = np.empty(0, dtype=np.int64)
-    return Fleet(env, scenario, world, seed, positions, caps, setting)
+    return Fleet(env, scenario, world, seed, positions, caps, setting, prior)

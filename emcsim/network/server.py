@@ -9,12 +9,18 @@ Each edge server has one processor. It is shared by two kinds of work:
   ``mu`` (1/s), so with ``rho = lam / mu < 1`` the sojourn time of a job under
   FIFO is exp(``mu - lam``). :meth:`EdgeServer.add_job` adds one ordinary
   (background-class) job with given work, e.g. for tests.
-* **Agent requests** -- "anytime" computations. :meth:`EdgeServer.submit`
-  enters a request at ``env.now``; it takes whatever processor time it is given
-  until ``deadline_send``, the instant the server must send its reply. Its event
-  succeeds at ``deadline_send`` with the processor time (s) received in
-  ``[arrival, deadline_send]``; the caller turns it into a sample count
-  ``n = floor(c * processor_time / T)``. Several requests may be present at once.
+* **Agent requests** (:meth:`EdgeServer.submit`), of two kinds
+  (:mod:`emcsim.network.requests` decides which):
+
+  - *anytime* computations: a request entered at ``env.now`` takes whatever processor
+    time it is given until ``deadline_send``, the instant the server must send its reply,
+    or until it has received its sample budget's ``work``; its event succeeds then with
+    the processor time (s) received, which the caller turns into a sample count
+    ``n = floor(c * processor_time / T)``;
+  - *M/M/1 customers* (``deadline_send = inf``): a request with its own service ``work``
+    that leaves when it has received it; its event succeeds at its departure.
+
+  Several requests may be present at once.
 
 Disciplines
 -----------
@@ -93,6 +99,7 @@ class Job:
     deadline: float
     done: simpy.Event | None
     received: float = 0.0
+    value: Any = None
 
 
 class Discipline(Protocol):
@@ -173,6 +180,8 @@ class EdgeServer:
         Agent requests that received no processor time.
     agent_times : list of float
         Processor time of each served agent request, in order of service.
+    agent_sojourns : list of float
+        Sojourn (s) of every agent request that was an M/M/1 customer, in departure order.
     """
 
     def __init__(
@@ -205,6 +214,7 @@ class EdgeServer:
         self.agent_served = 0
         self.agent_zero = 0
         self.agent_times: list[float] = []
+        self.agent_sojourns: list[float] = []
         self._sojourns: list[float] = []
         self._jobs: list[Job] = []
         self._n_agents = 0
@@ -249,26 +259,42 @@ class EdgeServer:
             self._fill_stationary()
         self.env.process(self._background(at - now))
 
-    def submit(self, deadline_send: float) -> simpy.Event:
-        """Enter an anytime agent request now.
+    def submit(self, deadline_send: float = math.inf, work: float = math.inf,
+               value: Any = None) -> simpy.Event:
+        """Enter an agent request now.
+
+        An anytime request (finite ``deadline_send``) takes whatever processor time it is
+        given until its send time, or until it has received ``work`` s (its sample budget),
+        whichever comes first. An M/M/1 customer (``deadline_send = inf``, finite ``work``)
+        leaves when its service ``work`` is done.
 
         Parameters
         ----------
         deadline_send : float
             Time (s) at which the server sends its reply, ``>= env.now``.
+        work : float
+            Processor time (s) after which the request is done; ``inf`` by default.
+        value : callable, optional
+            Maps the processor time received to the event's value (default: itself).
 
         Returns
         -------
         simpy.Event
-            Succeeds at ``deadline_send`` with the processor time (s) the
-            request received in ``[env.now, deadline_send]``.
+            Succeeds when the request leaves (at ``deadline_send`` or when its work is
+            done) with the processor time (s) it received (or ``value`` of it).
         """
         now = self.env.now
         if not deadline_send >= now:
             raise ValueError(f"deadline_send: {deadline_send} is before env.now = {now}")
+        if not work > 0.0:
+            raise ValueError(f"work: {work} must be > 0")
+        if deadline_send == math.inf and work == math.inf:
+            raise ValueError("deadline_send, work: one of them must be finite")
         self.start_background()
         done = self.env.event()
-        self._arrive(Job(True, now, math.inf, float(deadline_send), done))
+        job = Job(True, now, float(work), float(deadline_send), done)
+        job.value = value
+        self._arrive(job)
         return done
 
     def add_job(self, work_s: float) -> simpy.Event:
@@ -380,8 +406,10 @@ class EdgeServer:
             self.agent_served += 1
             self.agent_zero += t == 0.0
             self.agent_times.append(t)
+            if job.deadline == math.inf:
+                self.agent_sojourns.append(now - job.arrival)
             if job.done is not None:
-                job.done.succeed(t)
+                job.done.succeed(t if job.value is None else job.value(t))
             return
         self.background_completed += 1
         sojourn = now - job.arrival

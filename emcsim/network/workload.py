@@ -1,17 +1,29 @@
 """A FIFO edge server by Lindley's workload recursion: exact and event-free.
 
 Under FIFO, what an arriving request meets is the server's unfinished work ``V(t)`` (the
-virtual waiting time): it starts after ``V``, holds the processor until its send time,
-and everything that arrives later waits behind it. ``V`` jumps by each background job's
-exp(mu) work at its Poisson arrival, by each request's processor time ``tau`` at the
-request, and drains at rate 1 in between. So the queue needs no events of its own: the
-background arrivals up to the present are drawn when a request arrives (in the same order
-as :class:`emcsim.network.server.EdgeServer` draws them: gap, work, gap, work, ... after
-the same stationary start), and the request's processor time follows by arithmetic.
+virtual waiting time): it starts after ``V`` and everything that arrives later waits behind
+it. ``V`` jumps by each background job's exp(mu) work at its Poisson arrival, by the work
+each request brings, and drains at rate 1 in between. So the queue needs no events of its
+own: the background arrivals up to the present are drawn when a request arrives (in the
+same order as :class:`emcsim.network.server.EdgeServer` draws them: gap, work, gap, work,
+... after the same stationary start), and the request's start and end follow by
+arithmetic. FIFO is non-preemptive and later arrivals never overtake, so everything about
+a request is known when it arrives; the caller schedules the one event that matters (its
+end, when the reply can be sent).
+
+Three kinds of request (see :mod:`emcsim.network.requests`):
+
+* :meth:`FifoWorkloadServer.anytime` -- an anytime computation: it holds the processor
+  from its start until its work budget is done or its send time, whichever comes first;
+* :meth:`FifoWorkloadServer.customer` -- an M/M/1 customer with its own service work: it
+  waits ``V`` and is served, and later arrivals wait behind its work too;
+* :meth:`FifoWorkloadServer.virtual` -- a virtual customer: it experiences the wait ``V``
+  and its own service, but adds no work (the delay of an M/M/1 queue loaded by the
+  background alone).
 
 This is the same FIFO M/M/1 model as the general event-driven processor (which serves the
 processor-sharing and priority disciplines and the validation against theory); the tests
-check that both give the same processor times on the same streams.
+check that both give the same processor and departure times on the same streams.
 """
 
 from __future__ import annotations
@@ -36,6 +48,16 @@ class FifoWorkloadServer:
         The server's load stream; required when ``lam > 0``.
     start : {"stationary", "empty"}
         The queue when the background starts (stationary M/M/1 state when ``lam < mu``).
+
+    Attributes
+    ----------
+    agent_served : int
+        Agent requests entered (any kind).
+    agent_zero : int
+        Anytime requests that received no processor time.
+    agent_sojourns : list of float
+        Sojourn (wait plus service, s) of every customer and virtual request, in arrival
+        order.
     """
 
     def __init__(self, env: simpy.Environment, *, lam: float = 0.0, mu: float = 1.0,
@@ -49,6 +71,7 @@ class FifoWorkloadServer:
         self._started = False
         self.agent_served = 0
         self.agent_zero = 0
+        self.agent_sojourns: list[float] = []
 
     def start_background(self) -> None:
         """Start the background stream now (once), in the stationary state if stable."""
@@ -76,14 +99,59 @@ class FifoWorkloadServer:
         self.v = max(0.0, self.v - (now - self.t))
         self.t = now
 
-    def submit(self, deadline_send: float) -> simpy.Event:
-        """Enter an anytime request now; the event succeeds at ``deadline_send`` with the
-        processor time it received."""
+    def _now(self) -> float:
         now = self.env.now
         self.start_background()
         self._advance(now)
-        tau = max(0.0, deadline_send - (now + self.v))
-        self.v += tau  # it holds the processor until its send time
         self.agent_served += 1
+        return now
+
+    def anytime(self, deadline_send: float, need: float = math.inf) -> tuple[float, float]:
+        """Enter an anytime request now.
+
+        Parameters
+        ----------
+        deadline_send : float
+            The send time, s (absolute).
+        need : float
+            Processor time (s) that the request's sample budget takes; ``inf`` for an
+            unbounded request, which holds the processor until its send time.
+
+        Returns
+        -------
+        tau : float
+            Processor time received, s.
+        t_end : float
+            When its computation ends (and the reply can be sent): ``deadline_send``, or
+            earlier when the budget is done first.
+        """
+        now = self._now()
+        start = now + self.v
+        tau = max(0.0, min(deadline_send - start, need))
+        self.v += tau  # it holds the processor until it is done
         self.agent_zero += tau == 0.0
-        return self.env.timeout(max(deadline_send - now, 0.0), value=tau)
+        t_end = start + tau if (tau == need and start + tau < deadline_send) else deadline_send
+        return tau, t_end
+
+    def submit(self, deadline_send: float, need: float = math.inf) -> simpy.Event:
+        """:meth:`anytime` as an event: it succeeds at the request's end with the
+        processor time it received."""
+        now = self.env.now
+        tau, t_end = self.anytime(deadline_send, need)
+        return self.env.timeout(max(t_end - now, 0.0), value=tau)
+
+    def customer(self, work: float) -> float:
+        """Enter an M/M/1 customer with ``work`` s of service now; return its departure
+        time. It waits for the work ahead of it, and later arrivals wait behind it."""
+        now = self._now()
+        self.v += work
+        self.agent_sojourns.append(self.v)
+        return now + self.v
+
+    def virtual(self, work: float) -> float:
+        """The departure time of a customer with ``work`` s of service arriving now, without
+        adding it to the queue (the virtual sojourn ``V(now) + work``)."""
+        now = self._now()
+        s = self.v + work
+        self.agent_sojourns.append(s)
+        return now + s

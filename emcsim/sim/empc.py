@@ -30,6 +30,7 @@ per-stream blocks.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numba as nb
@@ -49,12 +50,17 @@ from emcsim.control.mpc import (
     plan_tick_regions,
 )
 from emcsim.network.fleet import Fleet, build_fleet
+from emcsim.rng import stream
 from emcsim.sim.result import EpisodeTrace, NetworkCounters
 
-__all__ = ["run_empc", "EmpcOutcome", "plan_many"]
+__all__ = ["EmpcOutcome", "agent_phases", "agent_starts", "plan_many", "run_empc"]
 
 #: SimPy processes events of equal time by priority; NORMAL is 1. The agent decides last.
 DECISION_PRIORITY = 2
+
+#: A computation that ends this much (s) before the send time is sent at once; the others
+#: of a tick are sent together at the send time (rounding of event times stays below it).
+_EARLY = 1e-9
 
 
 class _Decision(Event):
@@ -117,7 +123,7 @@ class _Tick:
         self.deadline = deadline
         self.t_send = t_send
         self.pending = 0
-        self.computed: list[tuple[int, float]] = []
+        self.computed: list[tuple[int, int]] = []
         self.inbox: list[tuple[int, int, float, bool, int, float]] = []
         self.decided = False
 
@@ -149,31 +155,39 @@ class _Agent:
         ev = self.fleet.submit(i, tick.t_send)
         ev.callbacks.append(lambda e: self._computed(tick, i, e.value))
 
-    def _computed(self, tick: _Tick, i: int, proc: float) -> None:
-        tick.computed.append((i, proc))
-        if len(tick.computed) == tick.pending:
-            self._send(tick)
+    def _computed(self, tick: _Tick, i: int, code: int) -> None:
+        """Server ``i``'s computation for ``tick`` ended now with sample code ``code``.
 
-    def _send(self, tick: _Tick) -> None:
+        Replies that end at the send time are sent together when the last of the tick's
+        requests has ended (one batched engine call); a reply whose sample budget was done
+        earlier is sent at once."""
+        if code <= 0:
+            if code < 0:
+                self.out.net.queue_wait += 1
+            else:
+                self.out.net.no_window += 1
+            tick.pending -= 1
+        elif self.env.now < tick.t_send - _EARLY:
+            tick.pending -= 1
+            self._send(tick, [(i, code)])
+        else:
+            tick.computed.append((i, code))
+        if tick.computed and len(tick.computed) == tick.pending:
+            self._send(tick, tick.computed)
+            tick.computed = []
+            tick.pending = 0
+
+    def _send(self, tick: _Tick, computed: list[tuple[int, int]]) -> None:
         fleet, net = self.fleet, self.out.net
         servers, counts = [], []
         pos = 0
         offs = self._offsets
-        for i, proc in tick.computed:
-            n = fleet.samples_for(i, proc)
-            if n <= 0:
-                if proc <= 0:
-                    net.queue_wait += 1
-                else:
-                    net.no_window += 1
-                continue
+        for i, n in computed:
             fleet.server_samples(i, tick.pose[0], tick.pose[1], self._idx[pos:pos + n])
             servers.append(i)
             counts.append(n)
             pos += n
             offs[len(servers)] = pos
-        if not servers:
-            return
         x, y, th = tick.pose
         if fleet.known is None:
             plan_many(self.a, x, y, th, self._idx, offs[: len(servers) + 1], self._j,
@@ -273,9 +287,35 @@ class _Agent:
         net.downlink_late += net.requests - accounted
 
 
+def agent_phases(scenario: Scenario, seed: int, agents: int) -> np.ndarray:
+    """Each agent's replan-clock phase in ``[0, T)``, s.
+
+    ``agent_phase = "random"``: agent ``k >= 1`` draws its phase uniformly from its own
+    stream ``("phase", k)``; agent 0, the tagged agent, keeps phase 0 (its clock is the
+    reference; only the agents' relative phases matter to servers whose background load
+    is stationary). ``"locked"``: every phase is 0, so agents staggered by a multiple of
+    ``T`` re-plan at the same instants.
+    """
+    period = scenario.mpc.replan_period_s
+    out = np.zeros(agents)
+    if scenario.network.agent_phase == "random":
+        for k in range(1, agents):
+            out[k] = stream(seed, "phase", k).random() * period
+    return out
+
+
+def agent_starts(scenario: Scenario, seed: int, agents: int) -> np.ndarray:
+    """Start times of the agents, s: agent ``k`` starts at ``k * agent_stagger_s`` plus its
+    phase (:func:`agent_phases`)."""
+    stagger = scenario.network.agent_stagger_s
+    return np.array([k * stagger for k in range(agents)]) + agent_phases(scenario, seed,
+                                                                         agents)
+
+
 def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
              local: list[np.ndarray], trace: bool = False,
-             env: simpy.Environment | None = None
+             env: simpy.Environment | None = None, prior=None,
+             on_fleet: Callable[[Fleet], None] | None = None,
              ) -> tuple[list[EmpcOutcome], EpisodeTrace | None]:
     """Run one E-MPC episode with ``len(local)`` agents sharing the servers.
 
@@ -291,6 +331,11 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
         Keep agent 0's per-tick trace.
     env : simpy.Environment, optional
         A fresh environment to run in (e.g. an instrumented one); a new one by default.
+    prior : PriorSampler, optional
+        The edge's observation-history sampler (``prior.mode = "history"``).
+    on_fleet : callable, optional
+        Called with the episode's :class:`~emcsim.network.fleet.Fleet` once it is built
+        (to inspect its servers after the run, e.g. in tests).
 
     Returns
     -------
@@ -299,16 +344,19 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
     trace : EpisodeTrace or None
     """
     env = simpy.Environment() if env is None else env
-    fleet = build_fleet(env, scenario, world, seed)
+    fleet = build_fleet(env, scenario, world, seed, prior)
+    if on_fleet is not None:
+        on_fleet(fleet)
     h = world.library.H
     agents = []
     procs = []
+    starts = agent_starts(scenario, seed, len(local))
     for k, samples in enumerate(local):
         ag = _Agent(env, a, fleet, world.start_pose, samples, scenario.mpc.replan_period_s,
                     trace and k == 0, make_scratch(h, scenario.mpc.c),
                     make_scratch(h, fleet.max_samples))
         agents.append(ag)
-        procs.append(env.process(ag.run(k * scenario.network.agent_stagger_s)))
+        procs.append(env.process(ag.run(float(starts[k]))))
     env.run(until=simpy.AllOf(env, procs))  # background streams never end by themselves
     tr = None
     if trace:

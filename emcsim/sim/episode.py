@@ -18,11 +18,12 @@ from emcsim.control.engine import engine_arrays
 from emcsim.control.mpc import EngineArrays, make_scratch, run_mpc_episode
 from emcsim.control.sampling import uniform_indices
 from emcsim.rng import stream
+from emcsim.sim import history as _history
 from emcsim.sim.result import REASONS, EpisodeResult, EpisodeTrace
 from emcsim.world.world import World, world_for
 
-__all__ = ["CONTROLLERS", "engine_arrays", "local_samples", "mpc_equivalence_key",
-           "run_episode"]
+__all__ = ["CONTROLLERS", "build_histories", "engine_arrays", "local_samples",
+           "mpc_equivalence_key", "prepare_histories", "run_episode"]
 
 #: The controllers: standard MPC (agent alone) and E-MPC (agent + edge servers).
 CONTROLLERS = ("mpc", "empc")
@@ -91,13 +92,35 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
         ticks_mud=int(region_ticks[2]), trace=tr)
 
 
+def edge_prior(scenario: Scenario):
+    """The edge's shared history sampler for ``prior.mode = "history"`` (None otherwise):
+    the history of ``prior.omega`` collection runs, built on first use and cached."""
+    if scenario.prior.mode != "history":
+        return None
+    from emcsim.control.priors import PriorSampler
+
+    return PriorSampler(_history.history_for(scenario, run_episode), scenario.prior.beta)
+
+
+def build_histories(scenario: Scenario, omegas: list[int]) -> dict:
+    """:func:`emcsim.sim.history.build_histories` with this module's episode runner."""
+    return _history.build_histories(scenario, omegas, run_episode)
+
+
+def prepare_histories(scenario: Scenario) -> int:
+    """:func:`emcsim.sim.history.prepare_histories` with this module's episode runner:
+    build every history the cells of ``scenario`` need, once, in this process."""
+    return _history.prepare_histories(scenario, run_episode)
+
+
 def _run_empc(scenario: Scenario, world: World, arrays: EngineArrays, seed: int,
               idx: np.ndarray, trace: bool) -> EpisodeResult:
     from emcsim.sim.empc import run_empc
 
     local = [idx] + [local_samples(scenario, seed, world.library.K, agent=k)
                      for k in range(1, scenario.network.agents)]
-    outs, tr = run_empc(scenario, arrays, world, seed, local, trace)
+    outs, tr = run_empc(scenario, arrays, world, seed, local, trace,
+                        prior=edge_prior(scenario))
     out = outs[0]  # the tagged agent; the others load the servers
     return EpisodeResult(
         scenario_hash=scenario.content_hash, map_id=scenario.world.map_id, seed=seed,

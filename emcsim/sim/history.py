@@ -11,20 +11,27 @@ does). The first ``Omega`` runs give the history of that ``Omega``
 cost-to-go dropped, the executed primitive recorded at the anchor of every tick). The
 histories of several ``Omega`` are prefixes of one run sequence, so they are built together
 and cached as ``.npz`` files keyed by the collection scenario's hash.
+
+The collection runs are episodes, and an episode with a history prior needs a history, so
+this module does not import the episode layer: every builder takes the episode runner
+``run`` (``run(scenario, seed, controller="empc", trace=True)``), and
+:mod:`emcsim.sim.episode` passes its own ``run_episode`` (its ``build_histories`` and
+``prepare_histories`` are these functions with the runner bound).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
 
 from emcsim._numba_cache import source_hash
 from emcsim.config import PriorConfig, Scenario
 from emcsim.control.priors import PriorHistory, collect_history
-from emcsim.sim.episode import run_episode
 
-__all__ = ["source_scenario", "history_path", "build_histories", "history_for"]
+__all__ = ["build_histories", "history_for", "history_path", "prepare_histories",
+           "source_scenario"]
 
 
 def source_scenario(scenario: Scenario) -> Scenario:
@@ -47,8 +54,13 @@ def history_path(scenario: Scenario, omega: int) -> Path:
             / f"history-{src.content_hash}-{source_hash()}-{omega}.npz")
 
 
-def build_histories(scenario: Scenario, omegas: list[int]) -> dict[int, PriorHistory]:
-    """Build (or load) the histories of every ``omega`` from one run sequence."""
+#: The episode runner the builders call: ``run(scenario, seed, controller=..., trace=...)``.
+Runner = Callable[..., object]
+
+
+def build_histories(scenario: Scenario, omegas: list[int], run: Runner
+                    ) -> dict[int, PriorHistory]:
+    """Build (or load) the histories of every ``omega`` from one run sequence of ``run``."""
     src = source_scenario(scenario)
     p = scenario.prior
     want = sorted(set(omegas))
@@ -64,7 +76,7 @@ def build_histories(scenario: Scenario, omegas: list[int]) -> dict[int, PriorHis
     if missing:
         caps = p.source_capacities
         variants = [src.with_overrides({"network.capacities": [c]}) for c in caps]
-        runs = [run_episode(variants[k % len(caps)], p.source_seed_offset + k,
+        runs = [run(variants[k % len(caps)], p.source_seed_offset + k,
                             controller="empc", trace=True) for k in range(max(missing))]
         Path(p.cache_dir).mkdir(parents=True, exist_ok=True)
         for om in missing:
@@ -76,12 +88,12 @@ def build_histories(scenario: Scenario, omegas: list[int]) -> dict[int, PriorHis
 
 
 @lru_cache(maxsize=32)
-def history_for(scenario: Scenario) -> PriorHistory:
+def history_for(scenario: Scenario, run: Runner) -> PriorHistory:
     """The history of a scenario's ``prior.omega`` (built on first use, then cached)."""
-    return build_histories(scenario, [scenario.prior.omega])[scenario.prior.omega]
+    return build_histories(scenario, [scenario.prior.omega], run)[scenario.prior.omega]
 
 
-def prepare_histories(scenario: Scenario) -> int:
+def prepare_histories(scenario: Scenario, run: Runner) -> int:
     """Build every history the cells of ``scenario`` need, once, in this process.
 
     Call it in a sweep's driver before dispatching cells, so that workers only load cached
@@ -93,4 +105,4 @@ def prepare_histories(scenario: Scenario) -> int:
             continue
         key = source_scenario(cell).content_hash
         groups.setdefault(key, (cell, set()))[1].add(cell.prior.omega)
-    return sum(len(build_histories(cell, sorted(oms))) for cell, oms in groups.values())
+    return sum(len(build_histories(cell, sorted(oms), run)) for cell, oms in groups.values())

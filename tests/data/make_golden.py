@@ -1,6 +1,7 @@
 """Write ``golden_anytime.json``: E-MPC records of the existing scenarios before request models.
 
-The file was written once by this script at commit d241285 (the last commit before
+Each case stores the cell's whole scenario (the scenario files have changed since). The
+file was written once by this script at commit d241285 (the last commit before
 ``network.request_model``, ``network.request_samples`` and ``network.agent_phase`` existed).
 ``tests/test_request_models.py`` checks that ``request_model = "anytime"`` with an
 unbounded budget (and ``agent_phase = "locked"`` for several agents) still gives these
@@ -59,7 +60,7 @@ def main() -> None:
                 rec = r.record()
                 rec.pop("scenario_hash")
                 out.append({"file": name, "cell": ci, "overrides": {**over, **extra},
-                            "seed": sc.seed + seed, "record": rec,
+                            "scenario": cell.to_dict(), "seed": sc.seed + seed, "record": rec,
                             "trace": _digest(r.trace)})
     text = json.dumps(out, indent=1, sort_keys=True, allow_nan=True)
     (Path(__file__).parent / "golden_anytime.json").write_text(text + "\n")
