@@ -187,7 +187,7 @@ def test_fleet_layout_is_the_episode_fleet(scenario, world, layout):
                                                            layout["positions"], strict=True))
     x, y = world.start_pose[:2]
     idx = layout["reach_fn"](x, y)
-    assert set(idx.tolist()) <= set(range(N))
+    assert set(idx) <= set(range(N))
     d = np.hypot(*(layout["positions"][idx] - [x, y]).T)
     assert (d <= 0.4 + 1.0 / scenario.network.coverage_resolution).all()
     empty = fleet_layout(scenario.with_overrides({"network.n_servers": 0}), world, 3)

@@ -67,13 +67,16 @@ class Fleet:
         self.coverage = (Coverage(world.map, positions, setting.coverage_range,
                                   net.coverage_resolution) if n else None)
         self.n = n
-        self._everyone = np.arange(n, dtype=np.int64)
+        self._everyone = list(range(n))
+        self._reach: dict[int, list[int]] = {}
         self._avail = stream(seed, "availability")
         prof = setting.profile
         self._up = [_Block(stream(seed, "uplink", i), prof) for i in range(n)]
+        #: per server, the uplink latency blocks (``uplinks[i].next()``: :meth:`uplink`)
+        self.uplinks = self._up
         self._down = [_Block(stream(seed, "downlink", i), prof) for i in range(n)]
         self._samples = [_Uniforms(stream(seed, "server", i)) for i in range(n)]
-        self._K = world.library.K
+        self._K = self.K = world.library.K
         self.loaded = net.load_lambda > 0.0
         self.model = resolve(net.request_model, net.load_lambda)
         self.budget = net.request_samples
@@ -90,6 +93,8 @@ class Fleet:
         self.known = _known_regions(scenario, world, positions, setting, n)
         self.prior = prior
         self._prior_missing = scenario.prior.mode == "history" and prior is None
+        #: servers sample uniformly (no history, no Laplace prior): see :meth:`uniforms`
+        self.plain = scenario.prior.mode == "none"
         self.laplace = ([LaplacePrior(scenario.library.K, scenario.prior.decimals)
                          for _ in range(n)] if scenario.prior.mode == "laplace" else None)
 
@@ -98,17 +103,24 @@ class Fleet:
         """The largest per-reply sample count."""
         return int(self.capacities.max()) if len(self.capacities) else 1
 
-    def reachable(self, x: float, y: float) -> np.ndarray:
-        """Servers whose coverage contains ``(x, y)``."""
+    def reachable(self, x: float, y: float) -> list[int]:
+        """Servers whose coverage contains ``(x, y)``, ascending (one list per raster cell,
+        computed on first use)."""
         if self.coverage is None:
             return self._everyone
-        return self.coverage.covering(x, y)
+        ix, iy = self.coverage.cell(x, y)
+        key = iy * self.coverage.resolution + ix
+        got = self._reach.get(key)
+        if got is None:
+            got = self._reach[key] = self.coverage.covering(x, y).tolist()
+        return got
 
-    def available(self, reach: np.ndarray) -> np.ndarray:
+    def available(self, reach: list[int]) -> list[int]:
         """Bernoulli(p) availability of each reachable server for this move."""
         if self.p >= 1.0 or len(reach) == 0:
             return reach
-        return reach[self._avail.random(len(reach)) < self.p]
+        u = self._avail.random(len(reach))
+        return [i for i, ui in zip(reach, u.tolist(), strict=True) if ui < self.p]
 
     def uplink(self, i: int) -> float:
         """One-way uplink latency to server ``i`` (inf when lost)."""
@@ -118,20 +130,24 @@ class Fleet:
         """One-way downlink latency from server ``i`` (inf when lost)."""
         return self._down[i].next()
 
-    def submit(self, i: int, t_send: float) -> simpy.Event:
+    def request(self, i: int, t_send: float) -> tuple[float, int] | simpy.Event:
         """Enter an agent request into server ``i`` now, under the scenario's request model.
 
-        The event succeeds when the request's computation ends (at ``t_send``, or earlier
-        when its sample budget is done first), with its sample code
-        (:mod:`emcsim.network.requests`): the samples its reply carries, or a miss. A
-        server that can have no competing work (anytime, no background load, one agent)
+        A request's computation ends at ``t_send``, or earlier when its sample budget is
+        done first; its result is a sample code (:mod:`emcsim.network.requests`): the
+        samples its reply carries, or a miss. Under FIFO (and for a server that can have no
+        competing work) everything is known on arrival and ``(t_end, code)`` is returned:
+        the caller schedules the event at ``t_end``. Through the event-driven processor
+        (processor sharing, priority) an event is returned that succeeds at ``t_end`` with
+        the code.
+
+        A server that can have no competing work (anytime, no background load, one agent)
         gives the whole window, which is what its processor would compute. A server starts
         its background stream at its first request: by stationarity and memorylessness an
         M/M/1 queue that no agent has reached can start in its stationary state at the
         moment it is first reached.
         """
-        env = self.env
-        now = env.now
+        now = self.env.now
         cap, period, budget = self._caps[i], self.period, self.budget
         if self.model == "anytime":
             need = self._need[i]
@@ -144,15 +160,22 @@ class Fleet:
             else:
                 return self.servers[i].submit(
                     t_send, need, value=lambda tau: sample_count(cap, tau, period, budget))
-            return env.timeout(max(t_end - now, 0.0),
-                               value=sample_count(cap, tau, period, budget))
+            return t_end, sample_count(cap, tau, period, budget)
         work = self._service[i].next()
         if not self._fifo:
             return self._queued(i, t_send, work)
         srv = self.servers[i]
         t_served = srv.customer(work) if self.model == "mm1" else srv.virtual(work)
-        t_end, code = served_window(t_served, t_send, cap, period, budget)
-        return env.timeout(max(t_end - now, 0.0), value=code)
+        return served_window(t_served, t_send, cap, period, budget)
+
+    def submit(self, i: int, t_send: float) -> simpy.Event:
+        """:meth:`request` as an event: it succeeds at the computation's end with the
+        sample code."""
+        r = self.request(i, t_send)
+        if isinstance(r, simpy.Event):
+            return r
+        t_end, code = r
+        return self.env.timeout(max(t_end - self.env.now, 0.0), value=code)
 
     def _queued(self, i: int, t_send: float, work: float) -> simpy.Event:
         """An M/M/1 request through the event-driven processor (processor sharing,
@@ -201,6 +224,11 @@ class Fleet:
             out[:] = self.laplace[i].indices(u, x, y)
         else:
             uniform_into(u, self._K, out)
+
+    def uniforms(self, i: int, n: int) -> np.ndarray:
+        """The next ``n`` uniforms of server ``i``'s sample stream: with no prior, its
+        samples are ``floor(u K)`` of them (what :meth:`server_samples` maps)."""
+        return self._samples[i].take(n)
 
     def observe(self, i: int, x: float, y: float, j: int) -> None:
         """Server ``i`` learns that ``j`` was cost-optimal at ``(x, y)`` (Laplace rule).

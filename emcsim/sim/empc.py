@@ -39,6 +39,7 @@ import simpy
 from simpy.events import Event
 
 from emcsim.config import Scenario
+from emcsim.control.fastcall import entry_point
 from emcsim.control.mpc import (
     REASON_RUNNING,
     REASON_TIMEOUT,
@@ -49,6 +50,7 @@ from emcsim.control.mpc import (
     plan_tick,
     plan_tick_regions,
 )
+from emcsim.control.sampling import uniform_into
 from emcsim.network.fleet import Fleet, build_fleet
 from emcsim.rng import stream
 from emcsim.sim.result import EpisodeTrace, NetworkCounters
@@ -128,32 +130,93 @@ class _Tick:
         self.decided = False
 
 
+class _Kernels:
+    """The engine kernels of one episode, resolved to their compiled entry points once
+    (:func:`emcsim.control.fastcall.entry_point`): the agent loop calls them with arguments
+    of fixed types, and numba's per-call typing of the EngineArrays tuple would cost more
+    than a 10-sample tick's evaluation."""
+
+    def __init__(self, a: EngineArrays, agent: _Agent, fleet: Fleet) -> None:
+        x, y, th = (float(v) for v in agent.pose0)
+        row = agent.local[0]
+        self.plan_tick = entry_point(plan_tick, a, x, y, th, row, agent.sc_agent)
+        self.execute_step = entry_point(execute_step, a, x, y, th, 0, False, agent.sc_agent)
+        idx, offs = agent._idx, agent._offsets
+        self.plan_many = entry_point(plan_many, a, x, y, th, idx, offs[:1], agent._j,
+                                     agent._cost, agent._allc, agent.sc_server)
+        self.uniform_into = entry_point(uniform_into, agent._u[:1], fleet.K, idx[:1])
+        self.plan_tick_regions = plan_tick_regions
+        if fleet.known is not None and fleet.n:
+            self.plan_tick_regions = entry_point(plan_tick_regions, a, fleet.known[0], x, y,
+                                                 th, idx[:1], agent.sc_server)
+
+
 class _Agent:
     """One agent's replan loop and its request callbacks."""
 
     def __init__(self, env: simpy.Environment, a: EngineArrays, fleet: Fleet,
                  pose0: np.ndarray, local: np.ndarray, period: float, trace: bool,
-                 sc_agent: Scratch, sc_server: Scratch) -> None:
-        self.env, self.a, self.fleet = env, a, fleet
+                 sc_agent: Scratch, sc_server: Scratch, kernels: _Kernels) -> None:
+        self.env, self.a, self.fleet, self.kernels = env, a, fleet, kernels
         self.pose0, self.local, self.period, self.trace = pose0, local, period, trace
         self.sc_agent, self.sc_server = sc_agent, sc_server
         self.out = EmpcOutcome()
-        self.out.server_requests = np.zeros(fleet.n, dtype=np.int64)
-        self.out.server_replies = np.zeros(fleet.n, dtype=np.int64)
         n = max(fleet.n, 1)
         cap = fleet.max_samples * n
         self._idx = np.empty(max(cap, 1), dtype=np.int64)
+        self._u = np.empty(max(cap, 1))
         self._offsets = np.zeros(n + 1, dtype=np.int64)
         self._j = np.empty(n, dtype=np.int64)
         self._cost = np.empty(n)
         self._allc = np.empty(n, dtype=np.bool_)
 
     # -- request path (callbacks, no generators) ---------------------------
-    def _arrive(self, tick: _Tick, i: int) -> None:
-        if tick.previous is not None:  # the broadcast alpha*_{t-1} joins the server's history
-            self.fleet.observe(i, *tick.previous)
-        ev = self.fleet.submit(i, tick.t_send)
-        ev.callbacks.append(lambda e: self._computed(tick, i, e.value))
+    def _arrive_all(self, tick: _Tick, servers: list[int]) -> None:
+        """Requests of ``tick`` reach ``servers`` now (in this order).
+
+        The computations that end at the send time are one event (they were entered
+        together, so it takes their place among the events of that instant); a reply whose
+        budget is done earlier gets its own event; the event-driven processor gives one
+        event per request."""
+        fleet, env = self.fleet, self.env
+        now = env.now
+        t_send = tick.t_send
+        batch = []
+        for i in servers:
+            if tick.previous is not None:  # alpha*_{t-1} joins the server's history
+                fleet.observe(i, *tick.previous)
+            r = fleet.request(i, t_send)
+            if r.__class__ is tuple:
+                t_end, code = r
+                if t_end < t_send - _EARLY:
+                    env.timeout(t_end - now).callbacks.append(
+                        lambda e, i=i, c=code: self._computed(tick, i, c))
+                else:
+                    batch.append((i, code))
+            else:
+                r.callbacks.append(lambda e, i=i: self._computed(tick, i, e.value))
+        if batch:
+            env.timeout(max(t_send - now, 0.0)).callbacks.append(
+                lambda e: self._computed_all(tick, batch))
+
+    def _computed_all(self, tick: _Tick, batch: list[tuple[int, int]]) -> None:
+        """:meth:`_computed` for computations that all end now, at the send time (the
+        tick's replies cannot be complete before the last of them)."""
+        net = self.out.net
+        computed = tick.computed
+        for i, code in batch:
+            if code > 0:
+                computed.append((i, code))
+            else:
+                tick.pending -= 1
+                if code < 0:
+                    net.queue_wait += 1
+                else:
+                    net.no_window += 1
+        if computed and len(computed) == tick.pending:
+            self._send(tick, computed)
+            tick.computed = []
+            tick.pending = 0
 
     def _computed(self, tick: _Tick, i: int, code: int) -> None:
         """Server ``i``'s computation for ``tick`` ended now with sample code ``code``.
@@ -182,21 +245,33 @@ class _Agent:
         servers, counts = [], []
         pos = 0
         offs = self._offsets
-        for i, n in computed:
-            fleet.server_samples(i, tick.pose[0], tick.pose[1], self._idx[pos:pos + n])
-            servers.append(i)
-            counts.append(n)
-            pos += n
-            offs[len(servers)] = pos
         x, y, th = tick.pose
+        idx = self._idx
+        if fleet.plain:  # uniform sampling: one mapping of every server's uniforms
+            ubuf = self._u
+            for i, n in computed:
+                ubuf[pos:pos + n] = fleet.uniforms(i, n)
+                servers.append(i)
+                counts.append(n)
+                pos += n
+                offs[len(servers)] = pos
+            self.kernels.uniform_into(ubuf[:pos], fleet.K, idx[:pos])
+        else:
+            for i, n in computed:
+                fleet.server_samples(i, x, y, idx[pos:pos + n])
+                servers.append(i)
+                counts.append(n)
+                pos += n
+                offs[len(servers)] = pos
         if fleet.known is None:
-            plan_many(self.a, x, y, th, self._idx, offs[: len(servers) + 1], self._j,
-                      self._cost, self._allc, self.sc_server)
+            self.kernels.plan_many(self.a, x, y, th, self._idx, offs[: len(servers) + 1],
+                                   self._j, self._cost, self._allc, self.sc_server)
         else:  # localized sensing: each server predicts with the regions it knows
             for s, i in enumerate(servers):
-                self._j[s], self._cost[s], self._allc[s] = plan_tick_regions(
+                self._j[s], self._cost[s], self._allc[s] = self.kernels.plan_tick_regions(
                     self.a, fleet.known[i], x, y, th, self._idx[offs[s]:offs[s + 1]],
                     self.sc_server)
+        downs: dict[float, list[tuple[int, int, float, bool, int]]] = {}
         for s, i in enumerate(servers):
             reply = (i, int(self._j[s]), float(self._cost[s]), bool(self._allc[s]), counts[s])
             down = fleet.downlink(i)
@@ -204,9 +279,21 @@ class _Agent:
                 net.downlink_lost += 1
             elif down == 0.0:
                 self._deliver(tick, reply)
+            elif down in downs:
+                downs[down].append(reply)
             else:
-                ev = self.env.timeout(down)
-                ev.callbacks.append(lambda e, r=reply: self._deliver(tick, r))
+                downs[down] = [reply]
+        for down, replies in downs.items():  # replies arriving together: one event
+            self.env.timeout(down).callbacks.append(
+                lambda e, rs=replies: self._deliver_all(tick, rs))
+
+    def _deliver_all(self, tick: _Tick, replies: list) -> None:
+        now = self.env.now
+        if tick.decided or now > tick.deadline:
+            self.out.net.downlink_late += len(replies)  # discarded: too late to matter
+            return
+        rtt = now - tick.t0
+        tick.inbox.extend((*r, rtt) for r in replies)
 
     def _deliver(self, tick: _Tick, reply: tuple[int, int, float, bool, int]) -> None:
         if tick.decided or self.env.now > tick.deadline:
@@ -225,6 +312,10 @@ class _Agent:
             out.poses.append((x, y, th))
         c_local = self.local.shape[1]
         previous = None
+        uplinks = fleet.uplinks
+        k_plan, k_step = self.kernels.plan_tick, self.kernels.execute_step
+        requests = [0] * fleet.n  # per server, for the trace
+        replies = [0] * fleet.n
         for t in range(self.local.shape[0]):
             t0 = env.now
             deadline = t0 + self.period
@@ -232,23 +323,30 @@ class _Agent:
             reach = fleet.reachable(x, y)
             avail = fleet.available(reach)
             net.unavailable += len(reach) - len(avail)
+            net.requests += len(avail)
+            ups: dict[float, list[int]] = {}
             for i in avail:
-                i = int(i)
-                net.requests += 1
-                out.server_requests[i] += 1
-                up = fleet.uplink(i)
+                requests[i] += 1
+                up = uplinks[i].next()
                 if not math.isfinite(up):
                     net.uplink_lost += 1
                 elif t0 + up >= tick.t_send:
                     net.uplink_late += 1
                 else:
                     tick.pending += 1
-                    if up == 0.0:
-                        self._arrive(tick, i)
+                    if up in ups:
+                        ups[up].append(i)
                     else:
-                        ev = env.timeout(up)
-                        ev.callbacks.append(lambda e, i=i, tk=tick: self._arrive(tk, i))
-            j, cost, blind = plan_tick(a, x, y, th, self.local[t], self.sc_agent)
+                        ups[up] = [i]
+            # uplinks that arrive at the same instant are one event (the HARQ ladder makes
+            # most of a tick's uplinks arrive together); the servers keep their order
+            now_servers = ups.pop(0.0, None)
+            if now_servers is not None:
+                self._arrive_all(tick, now_servers)
+            for up, servers in ups.items():
+                env.timeout(up).callbacks.append(
+                    lambda e, sv=servers, tk=tick: self._arrive_all(tk, sv))
+            j, cost, blind = k_plan(a, x, y, th, self.local[t], self.sc_agent)
             out.samples += c_local
             yield _Decision(env, self.period)
             tick.decided = True
@@ -256,7 +354,7 @@ class _Agent:
                 net.ticks_with_reply += 1
             for ri, rj, rcost, rallc, n, rtt in tick.inbox:  # arrival order; ties keep earlier
                 net.replies += 1
-                out.server_replies[ri] += 1
+                replies[ri] += 1
                 out.samples += n
                 net.edge_samples += n
                 net.rtts.append(rtt)
@@ -264,8 +362,8 @@ class _Agent:
                 if rcost < cost:
                     j, cost = rj, rcost
             previous = (x, y, int(j))  # broadcast with the next state (paper II-B3)
-            nx, ny, nth, c, clear, reason, region = execute_step(a, x, y, th, j, blind,
-                                                                 self.sc_agent)
+            nx, ny, nth, c, clear, reason, region = k_step(a, x, y, th, j, blind,
+                                                           self.sc_agent)
             out.region_ticks[region] += 1
             out.path_length += math.hypot(nx - x, ny - y)
             x, y, th = nx, ny, nth
@@ -281,6 +379,8 @@ class _Agent:
             if reason != REASON_RUNNING:
                 out.reason = reason
                 break
+        out.server_requests = np.array(requests, dtype=np.int64)
+        out.server_replies = np.array(replies, dtype=np.int64)
         # replies still in flight when the agent stops would arrive after its last deadline
         accounted = (net.replies + net.uplink_lost + net.uplink_late + net.queue_wait
                      + net.no_window + net.downlink_lost + net.downlink_late)
@@ -351,10 +451,13 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
     agents = []
     procs = []
     starts = agent_starts(scenario, seed, len(local))
+    kernels = None
     for k, samples in enumerate(local):
         ag = _Agent(env, a, fleet, world.start_pose, samples, scenario.mpc.replan_period_s,
                     trace and k == 0, make_scratch(h, scenario.mpc.c),
-                    make_scratch(h, fleet.max_samples))
+                    make_scratch(h, fleet.max_samples), kernels)
+        if kernels is None:
+            kernels = ag.kernels = _Kernels(a, ag, fleet)
         agents.append(ag)
         procs.append(env.process(ag.run(float(starts[k]))))
     env.run(until=simpy.AllOf(env, procs))  # background streams never end by themselves
