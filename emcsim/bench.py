@@ -117,6 +117,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     res["mpc_episode"] = {"map_id": sc.world.map_id, "c": sc.mpc.c, "episodes": n_ep,
                           "ticks_per_s_median": statistics.median(rates), "valid": valid}
     res["empc"] = _bench_empc(quick)
+    res["agents"] = _bench_agents(quick)
     res["prior"] = _bench_prior(quick, res["empc"]["W1"]["ticks_per_s_median"])
     e, m, f = res["engine"], res["mpc_episode"], res["fresh_process"]
     res["_table"] = "\n".join([
@@ -138,6 +139,11 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
           f"{v['setup_s']:.3f} s setup), {v['events_per_tick']:.1f} SimPy events/tick, "
           f"numba engine {v['numba_share']:.0%} of profiled time"
           for k, v in res["empc"].items()],
+        *[f"explicit agents ({v['model']}{v['label']}, 20 servers, delta1, random phases, "
+          f"stagger {v['stagger_s']} s): "
+          + ", ".join(f"K={k}: {r:,.0f}" for k, r in v["agent_ticks_per_s_median"].items())
+          + " agent-ticks/s (median of " + str(v["repeats"]) + ")"
+          for v in res["agents"].values()],
         f"E-MPC W1 with an observation-history prior on every server (beta 0.5, Omega "
         f"{res['prior']['omega']}): {res['prior']['ticks_per_s_median']:,.0f} ticks/s = "
         f"{res['prior']['tick_cost_increase']:+.1%} tick cost vs uniform; collecting the "
@@ -173,7 +179,7 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
                                       "network.capacities": [5, 10, 20, 40],
                                       "network.latency": 1, "network.placement": "uniform"})
     loads = {"W1": ({}, ""), "W2": ({"network.load_lambda": 50, "network.load_mu": 300},
-                                    ", M/M/1 (50, 300)")}
+                                    ", M/M/1 (50, 300), request model mm1")}
     out = {}
     reps = 3 if quick else 9
     for name, (ov, label) in loads.items():
@@ -202,12 +208,49 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
         prof.disable()
         st = pstats.Stats(prof)
         tot = sum(v[2] for v in st.stats.values())  # type: ignore[attr-defined]
+        kernels = ("plan_tick", "plan_many", "execute_step", "plan_tick_regions",
+                   "uniform_into")  # jitted calls, or their entry points (built-in methods)
         numba_t = sum(v[2] for k, v in st.stats.items()  # type: ignore[attr-defined]
-                      if k[2] in ("plan_tick", "plan_many", "execute_step", "plan_tick_regions"))
+                      if k[2] in kernels or any(k[2].endswith(f".{n}>") for n in kernels))
         out[name] = {"ticks_per_s_median": statistics.median(rates), "repeats": reps,
                      "events_per_tick": events / max(outs[0].ticks, 1), "setup_s": setup,
                      "episode_s": total, "numba_share": numba_t / tot if tot else 0.0,
                      "load": label}
+    return out
+
+
+def _bench_agents(quick: bool) -> dict[str, Any]:
+    """Multi-agent throughput: agent-ticks per second with K explicit agents sharing 20
+    servers (map 160, c_i in {5, 10, 20, 40}, delta1, stagger 0.5 s, random phases), under
+    the anytime model and under mm1 (mu = 500/s); every agent's ticks count."""
+    from emcsim.config import Scenario
+    from emcsim.sim.empc import run_empc
+    from emcsim.sim.episode import engine_arrays, local_samples
+    from emcsim.world.world import world_for
+
+    base = Scenario().with_overrides({"network.n_servers": 20,
+                                      "network.capacities": [5, 10, 20, 40],
+                                      "network.latency": 1, "network.agent_stagger_s": 0.5})
+    models = {"anytime": ({"network.request_model": "anytime"}, ""),
+              "mm1": ({"network.request_model": "mm1", "network.load_mu": 500.0},
+                      ", mu 500/s")}
+    reps = 1 if quick else 3
+    out = {}
+    for name, (ov, label) in models.items():
+        rates = {}
+        for k in (1, 16, 64):
+            sc = base.with_overrides({**ov, "network.agents": k})
+            world = world_for(sc)
+            a = engine_arrays(world, sc)
+            got = []
+            for s in range(reps):
+                local = [local_samples(sc, s, world.library.K, agent=i) for i in range(k)]
+                t = time.perf_counter()
+                outs, _ = run_empc(sc, a, world, s, local)
+                got.append(sum(o.ticks for o in outs) / (time.perf_counter() - t))
+            rates[k] = statistics.median(got)
+        out[name] = {"model": name, "label": label, "stagger_s": 0.5, "repeats": reps,
+                     "agent_ticks_per_s_median": rates}
     return out
 
 
