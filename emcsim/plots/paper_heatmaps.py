@@ -83,8 +83,8 @@ def _pof(g: pd.DataFrame) -> float:
 def _draw(ax: Axes, mat: np.ndarray, origin: str, cmap: str, fmt: str, label: str,
           vmin: float | None = None, vmax: float | None = None) -> None:
     im = ax.imshow(mat, origin=origin, cmap=cmap, aspect="auto", vmin=vmin, vmax=vmax)
-    finite = mat[np.isfinite(mat)]
-    mid = float(np.mean([finite.min(), finite.max()])) if finite.size else 0.0
+    lo, hi = im.norm.vmin, im.norm.vmax  # the colour scale, fixed or from the data
+    mid = 0.5 * (lo + hi) if lo is not None and hi is not None else 0.0
     for i in range(mat.shape[0]):
         for j in range(mat.shape[1]):
             v = mat[i, j]

@@ -1,0 +1,70 @@
+"""The stand-in calibration: inverting the stand-in's curve, and a small end-to-end run."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from analysis import calibrate_standin as cal
+from emcsim.experiments.stats import Interval
+
+
+def _iv(est: float, half: float) -> Interval:
+    return Interval(est, est - half, est + half, 10, 0.95)
+
+
+LAM = np.array([0.0, 100.0, 200.0, 300.0, 400.0])
+MEAN = np.array([30.0, 25.0, 18.0, 10.0, 2.0])
+
+
+def test_equivalent_lambda_inverts_the_curve_exactly() -> None:
+    band = np.full(5, 1.0)
+    got = cal.equivalent_lambda(LAM, MEAN, MEAN - band, MEAN + band, _iv(21.5, 0.5))
+    assert got["estimate"] == pytest.approx(150.0)  # halfway between 25 and 18
+    # band [m - 1, m + 1] meets [21, 22] from m = 23 (lambda 128.6) to m = 20 (171.4)
+    assert got["low"] == pytest.approx(100 + 2 / 7 * 100)
+    assert got["high"] == pytest.approx(100 + 5 / 7 * 100)
+    assert got["low"] <= got["estimate"] <= got["high"] and got["censored"] is None
+
+
+def test_equivalent_lambda_is_censored_at_the_ends_and_ignores_noise_upwards() -> None:
+    zero = np.zeros(5)
+    top = cal.equivalent_lambda(LAM, MEAN, MEAN, MEAN, _iv(31.0, 0.1))
+    assert top["estimate"] == 0.0 and top["censored"] == "below"
+    bottom = cal.equivalent_lambda(LAM, MEAN, MEAN, MEAN, _iv(1.0, 0.1))
+    assert math.isinf(bottom["estimate"]) and bottom["censored"] == "above"
+    assert math.isinf(bottom["high"])
+    bumpy = np.array([30.0, 25.0, 26.0, 10.0, 2.0])  # noise: the curve cannot rise
+    got = cal.equivalent_lambda(LAM, bumpy, bumpy + zero, bumpy, _iv(25.0, 0.0))
+    assert got["estimate"] == pytest.approx(100.0)
+
+
+def test_small_calibration_end_to_end(tmp_path, capsys) -> None:
+    out = tmp_path / "c.png"
+    rc = cal.main(["--replications", "2", "--set", "mpc.max_ticks=60",
+                   "--set", "network.n_servers=4", "--lambdas", "0,250",
+                   "--store", str(tmp_path / "c.db"), "-o", str(out), "--json"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    res = json.loads(text)
+    assert [r["agents"] for r in res["explicit"]] == [1, 2, 4, 8, 16, 32, 64]
+    one = res["explicit"][0]
+    zero = res["standin"][0]
+    # one explicit car and the stand-in at lambda = 0 are the same episodes (same seeds)
+    assert one["samples_per_tick"] == zero["samples_per_tick"]
+    assert one["lambda_equivalent"]["estimate"] == 0.0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # resumable: a second run reuses the store (same answer)
+    assert cal.main(["--replications", "2", "--set", "mpc.max_ticks=60",
+                     "--set", "network.n_servers=4", "--lambdas", "0,250",
+                     "--store", str(tmp_path / "c.db"), "--json"]) == 0
+    assert capsys.readouterr().out == text
+
+
+def test_bad_arguments_exit_2(capsys) -> None:
+    assert cal.main(["--lambdas", "5"]) == 2
+    assert "--lambdas" in capsys.readouterr().err
+    assert cal.main(["--replications", "1"]) == 2
