@@ -10,13 +10,18 @@ episode, so a rerun only adds what is missing) into ``--store`` with
 :func:`emcsim.experiments.sweep.run_sweep`, then its episodes (replications
 ``0 .. R-1``) are loaded and drawn with :mod:`emcsim.plots.paper` into ``--out``.
 Fig. 4 runs its four episodes itself (map 160 under scenario 1 with c = 100, map 878 with
-icy roads). ``--set section.key=value`` changes every scenario (and so its sweep hash),
-e.g. ``--set mpc.max_ticks=40`` for a smoke test.
+icy roads). Fig. 8's ``--maps-random`` maps are chosen by
+:func:`emcsim.plots.paper.fig8_map_ids` (the first solvable ids on which standard MPC
+completes at least one of the R replications, so every map has an MPC value; it runs those
+MPC episodes first, also under ``--plan-only``); the choice and every skipped id with its
+reason go to ``<out>/fig8_maps.json``. ``--set section.key=value`` changes every scenario
+(and so its sweep hash), e.g. ``--set mpc.max_ticks=40`` for a smoke test.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shlex
 import sys
@@ -27,10 +32,11 @@ from pathlib import Path
 from emcsim.config import ConfigError, Scenario, load_scenario
 from emcsim.plots.paper import (
     FIGURES,
+    MapSelection,
     build_figure,
     fig4_map_views,
+    fig8_map_ids,
     random_maps_scenario,
-    solvable_map_ids,
 )
 from emcsim.validation import parse_overrides
 
@@ -55,14 +61,20 @@ def _figures(text: str) -> list[str]:
     return [n for n in ALL if n in names]  # paper order, no duplicates
 
 
-def figure_scenario(name: str, sets: dict[str, str], maps_random: int) -> Scenario:
-    """The base scenario (with its sweep) of a figure, ``--set`` applied."""
+def figure_scenario(name: str, sets: dict[str, str], maps_random: int,
+                    replications: int = 10) -> tuple[Scenario, MapSelection | None]:
+    """The base scenario (with its sweep) of a figure, ``--set`` applied, and for Fig. 8
+    the choice of its ``maps_random`` maps at ``replications`` (None for the others)."""
     file = FIGURES[name][0]
     if file is None:
         base = Scenario().with_overrides(sets) if sets else Scenario()
-        return random_maps_scenario(solvable_map_ids(maps_random, base), base)
+        try:
+            sel = fig8_map_ids(maps_random, base, replications)
+        except ValueError as exc:
+            raise ConfigError(f"--maps-random: {exc}") from None
+        return random_maps_scenario(list(sel.ids), base), sel
     sc = load_scenario(SCENARIOS / file)
-    return sc.with_overrides(sets) if sets else sc
+    return (sc.with_overrides(sets) if sets else sc), None
 
 
 def _plan_line(name: str, sc: Scenario, reps: int) -> tuple[str, int]:
@@ -86,7 +98,8 @@ def _plan_line(name: str, sc: Scenario, reps: int) -> tuple[str, int]:
 
 def _command(name: str, sets: Sequence[str], args: argparse.Namespace, reps: int) -> str:
     file = FIGURES[name][0]
-    src = f"scenarios/{file}" if file else f"<{name}: random_maps_scenario(...)>"
+    src = f"scenarios/{file}" if file else \
+        f"<{name}: random_maps_scenario(fig8_map_ids({args.maps_random}, R={reps}))>"
     parts = ["emcsim", "sweep", src, "--store", str(args.store), "--replications", str(reps),
              "--workers", str(args.workers)]
     for s in sets:
@@ -148,7 +161,10 @@ def _main(args: argparse.Namespace) -> int:
                                    args.out / f"fig{out_name}.png")
                 print(f"wrote {path} ({time.perf_counter() - t0:.1f} s)")
             continue
-        sc = figure_scenario(name, sets, args.maps_random)
+        sc, sel = figure_scenario(name, sets, args.maps_random, reps)
+        if sel is not None:
+            print(f"fig {name} maps: {', '.join(map(str, sel.ids))}: {sel.summary()}",
+                  flush=True)
         line, n = _plan_line(name, sc, reps)
         total += n
         if args.plan_only:
@@ -160,7 +176,12 @@ def _main(args: argparse.Namespace) -> int:
         t_run = time.perf_counter() - t0
         df = load_results(args.store, summary.scenario_hash)
         df = df[df["replication"] < reps]
-        path = save_figure(build_figure(name, df), args.out / f"fig{name}.png")
+        path = save_figure(build_figure(name, df, sel), args.out / f"fig{name}.png")
+        if sel is not None:
+            manifest = args.out / f"fig{name}_maps.json"
+            manifest.write_text(json.dumps({"figure": name, "sweep": summary.scenario_hash,
+                                            **sel.to_dict()}, indent=1) + "\n")
+            print(f"wrote {manifest}: {len(sel.ids)} maps, {len(sel.skipped)} ids skipped")
         print(f"wrote {path}: {summary.ran} episodes run, {summary.skipped} stored before, "
               f"sweep {summary.scenario_hash}, {t_run:.1f} s sweep, "
               f"{time.perf_counter() - t0:.1f} s in all", flush=True)

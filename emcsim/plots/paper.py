@@ -8,14 +8,17 @@ the scenario file in ``scenarios/`` whose sweep feeds it (``None`` for Fig. 8, w
 explicit hash) and draws it; ``emcsim plot`` is its command line. The builders live in
 :mod:`emcsim.plots.paper_bars` (Fig. 5, Fig. 8) and :mod:`emcsim.plots.paper_heatmaps`
 (Fig. 6, Fig. 7) and are re-exported here. :func:`fig4_map_views` is the exception that
-runs episodes itself: it draws the traces of MPC and E-MPC on one map and seed.
+runs episodes itself: it draws the traces of MPC and E-MPC on one map and seed; and
+:func:`fig8_map_ids`, which chooses Fig. 8's maps, runs standard MPC to screen them.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+from collections import Counter
 from collections.abc import Callable
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -23,13 +26,22 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from emcsim.config import Scenario
-from emcsim.plots.paper_bars import bar_table, fig5_bars, fig8_random_maps, paired_reduction
+from emcsim.config import Scenario, WorldConfig
+from emcsim.plots.paper_bars import (
+    SKIP_UNSOLVABLE,
+    MapSelection,
+    bar_table,
+    fig5_bars,
+    fig8_random_maps,
+    mpc_never_valid,
+    paired_reduction,
+)
 from emcsim.plots.paper_heatmaps import fig6_heatmap, fig7_heatmaps, sojourn_time, sort_loads
 
-__all__ = ["FIGURES", "RANDOM_MAPS_NAME", "RANDOM_MAP_OPTIONS", "TITLES", "bar_table",
-           "build_figure", "fig4_map_views", "fig5_bars", "fig6_heatmap", "fig7_heatmaps",
-           "fig8_random_maps", "figure_from_store", "figure_scenario_name",
+__all__ = ["FIGURES", "RANDOM_MAPS_NAME", "RANDOM_MAP_OPTIONS", "SKIP_UNSOLVABLE", "TITLES",
+           "MapSelection", "bar_table", "build_figure", "fig4_map_views", "fig5_bars",
+           "fig6_heatmap", "fig7_heatmaps", "fig8_map_ids", "fig8_random_maps",
+           "figure_from_store", "figure_scenario_name", "mpc_never_valid",
            "paired_reduction", "random_maps_scenario", "select_sweep", "sojourn_time",
            "solvable_map_ids", "sort_loads"]
 
@@ -79,13 +91,22 @@ def figure_scenario_name(name: str) -> str:
     return RANDOM_MAPS_NAME if file is None else Path(file).stem
 
 
-def build_figure(name: str, df: pd.DataFrame) -> Figure:
-    """Draw figure ``name`` of :data:`FIGURES` from the episodes of its sweep."""
+def build_figure(name: str, df: pd.DataFrame, selection: MapSelection | None = None
+                 ) -> Figure:
+    """Draw figure ``name`` of :data:`FIGURES` from the episodes of its sweep.
+
+    ``selection``: Fig. 8 only, the :func:`fig8_map_ids` choice of its maps (stated on
+    the figure).
+    """
     if name not in FIGURES:
         raise ValueError(f"figure: {name!r} is unknown; allowed: " + ", ".join(FIGURES))
     _, builder, axis = FIGURES[name]
+    if selection is not None and builder is not fig8_random_maps:
+        raise ValueError(f"figure {name}: a map selection applies to Fig. 8 only")
     if axis is not None:
         return builder(df, axis, TITLES[name])
+    if selection is not None:
+        return builder(df, title=TITLES[name], selection=selection)
     return builder(df, title=TITLES[name])
 
 
@@ -156,28 +177,120 @@ def figure_from_store(store_path: str | os.PathLike[str], name: str,
     return build_figure(name, df), h
 
 
+def _clearance(scenario: Scenario) -> float:
+    """The clearance the world judges connectivity at (car radius or planner inflation)."""
+    return max(scenario.vehicle.radius, scenario.reference.inflation)
+
+
+@lru_cache(maxsize=4096)
+def _solvable_world(world: WorldConfig, clearance: float) -> bool:
+    from emcsim.world.maps import generate_map
+
+    return generate_map(world, clearance=clearance).solvable
+
+
+def _solvable(scenario: Scenario, map_id: int) -> bool:
+    """Whether map ``map_id`` needs no obstacle removal (answers cached per world config)."""
+    return _solvable_world(dataclasses.replace(scenario.world, map_id=map_id),
+                           _clearance(scenario))
+
+
 def solvable_map_ids(n: int, scenario: Scenario | None = None, start: int = 0) -> list[int]:
     """The first ``n`` map ids from ``start`` up whose map is solvable.
 
     Solvable as :attr:`emcsim.world.maps.Map.solvable` with the world's clearance (the
     larger of the car radius and the planner's inflation), under ``scenario``'s world
     parameters (the defaults otherwise). The paper draws 40 maps from 100 seeds; with
-    the default world, 71 of the ids 0 ... 99 are solvable.
+    the default world, 71 of the ids 0 ... 99 are solvable. Fig. 8 uses
+    :func:`fig8_map_ids`, which also asks standard MPC to complete an episode.
     """
-    from emcsim.world.maps import generate_map
-
     sc = scenario or Scenario()
-    clearance = max(sc.vehicle.radius, sc.reference.inflation)
     out: list[int] = []
     i = start
     while len(out) < n:
-        cfg = dataclasses.replace(sc.world, map_id=i)
-        if generate_map(cfg, clearance=clearance).solvable:
+        if _solvable(sc, i):
             out.append(i)
         i += 1
         if i - start > 100 * max(n, 1):
             raise ValueError(f"fewer than {n} solvable maps among ids {start}..{i - 1}")
     return out
+
+
+def _mpc_valid(scenario: Scenario, seed: int) -> bool:
+    from emcsim.sim.episode import run_episode
+
+    return run_episode(scenario, seed, controller="mpc").valid
+
+
+def fig8_map_ids(n: int, scenario: Scenario | None = None, replications: int = 10,
+                 start: int = 0, *,
+                 mpc_valid: Callable[[Scenario, int], bool] = _mpc_valid,
+                 max_ids: int | None = None) -> MapSelection:
+    """The maps of Fig. 8: the first ``n`` ids from ``start`` up that are solvable and on
+    which standard MPC completes at least one of the ``replications`` Fig. 8 runs.
+
+    Id ``i`` qualifies when its map is solvable (:func:`solvable_map_ids`' test) and
+    ``mpc_valid(cell, scenario.seed + r)`` holds for some ``r < replications``, with
+    ``cell`` the base scenario at ``world.map_id = i`` (its sweep table dropped). These are
+    the seeds the sweep gives replication ``r`` (:func:`emcsim.experiments.sweep.plan_tasks`),
+    and standard MPC reads neither the network nor the prior section, so a screened episode
+    is the very MPC record the Fig. 8 sweep stores for that map and seed (every option of
+    :func:`random_maps_scenario` shares it). Replications of a map stop at its first valid
+    episode.
+
+    Parameters
+    ----------
+    n : int
+        Maps to choose.
+    scenario : Scenario, optional
+        The base scenario (world, vehicle, reference, library, MPC settings and seed;
+        the defaults otherwise).
+    replications : int
+        ``R``, the replications Fig. 8 runs.
+    start : int
+        The first id considered.
+    mpc_valid : callable, optional
+        ``(scenario, seed) -> bool``: whether the standard-MPC episode is valid (reached
+        the destination without collision); default :func:`emcsim.sim.episode.run_episode`.
+    max_ids : int, optional
+        Ids to try before giving up (default ``100 n``).
+
+    Returns
+    -------
+    MapSelection
+        The chosen ids and every skipped id below the last one, with its reason
+        (:data:`SKIP_UNSOLVABLE` or :func:`mpc_never_valid`).
+
+    Raises
+    ------
+    ValueError
+        Fewer than ``n`` ids qualify among the ``max_ids`` tried, or bad arguments.
+    """
+    if n < 0 or replications < 1:
+        raise ValueError(f"n = {n}, replications = {replications}: need n >= 0 and "
+                         "replications >= 1")
+    sc = scenario or Scenario()
+    if sc.sweep is not None:
+        sc = dataclasses.replace(sc, sweep=None)
+    limit = max_ids if max_ids is not None else 100 * max(n, 1)
+    never = mpc_never_valid(replications)
+    ids: list[int] = []
+    skipped: list[tuple[int, str]] = []
+    i = start
+    while len(ids) < n:
+        if i - start >= limit:
+            raise ValueError(f"fewer than {n} maps qualify among ids {start}..{i - 1} "
+                             f"({len(ids)} did; skipped: {dict(Counter(r for _, r in skipped))})")
+        if not _solvable(sc, i):
+            skipped.append((i, SKIP_UNSOLVABLE))
+        else:
+            cell = sc.with_overrides({"world.map_id": i})
+            if any(mpc_valid(cell, sc.seed + r) for r in range(replications)):
+                ids.append(i)
+            else:
+                skipped.append((i, never))
+        i += 1
+    return MapSelection(tuple(ids), tuple(skipped), replications, sc.seed, start)
 
 
 def random_maps_scenario(map_ids: list[int], base: Scenario | None = None,

@@ -11,13 +11,16 @@ on common seeds). Figures are :class:`matplotlib.figure.Figure` objects on the A
 
 Artists carry ``gid`` values to find them again: the bars of each controller
 (``"mpc"``, ``"empc"``, one rectangle per group, groups left to right) and the reduction
-labels (``"reduction"``, one per group, in group order).
+labels (``"reduction"``, one per group, in group order). :class:`MapSelection` records how
+Fig. 8's maps were chosen, for the figure to state it.
 """
 
 from __future__ import annotations
 
 import json
 import math
+from collections import Counter
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -28,9 +31,9 @@ from matplotlib.figure import Figure
 
 from emcsim.experiments.stats import Interval, mean_ci, paired_difference
 
-__all__ = ["AXIS_LABELS", "COLOURS", "axis_values", "bar_table", "fig5_bars",
-           "fig8_random_maps", "format_value", "map_column", "paired_reduction",
-           "parse_value"]
+__all__ = ["AXIS_LABELS", "COLOURS", "SKIP_UNSOLVABLE", "MapSelection", "axis_values",
+           "bar_table", "fig5_bars", "fig8_random_maps", "format_value", "map_column",
+           "mpc_never_valid", "paired_reduction", "parse_value"]
 
 #: Bar colour of each controller.
 COLOURS = {"mpc": "tab:gray", "empc": "tab:blue"}
@@ -257,7 +260,72 @@ def fig5_bars(df: pd.DataFrame, axis: str, title: str) -> Figure:
     return fig
 
 
-def fig8_random_maps(df: pd.DataFrame, title: str = "Random maps") -> Figure:
+#: Skip reason of :func:`emcsim.plots.paper.fig8_map_ids`: the generator removed obstacles
+#: to connect the map.
+SKIP_UNSOLVABLE = "unsolvable"
+
+
+def mpc_never_valid(replications: int) -> str:
+    """Skip reason of :func:`emcsim.plots.paper.fig8_map_ids`: no valid standard-MPC
+    episode in the replications."""
+    return f"MPC never valid in {replications} replications"
+
+
+@dataclass(frozen=True)
+class MapSelection:
+    """The maps of Fig. 8 and every id passed over on the way (a record: it is chosen by
+    :func:`emcsim.plots.paper.fig8_map_ids`, which runs standard MPC; the figure states it).
+
+    Attributes
+    ----------
+    ids : tuple of int
+        The chosen map ids, increasing.
+    skipped : tuple of (int, str)
+        ``(map_id, reason)`` of every id below the last chosen one (from ``start``) that
+        was not chosen, increasing; the reason is :data:`SKIP_UNSOLVABLE` or
+        :func:`mpc_never_valid`.
+    replications : int
+        ``R``: a chosen map has a valid standard-MPC episode on one of the seeds
+        ``seed ... seed + R - 1``.
+    seed : int
+        The base scenario's seed (replication r runs on ``seed + r``).
+    start : int
+        The first id considered.
+    """
+
+    ids: tuple[int, ...]
+    skipped: tuple[tuple[int, str], ...]
+    replications: int
+    seed: int
+    start: int = 0
+
+    def counts(self) -> dict[str, int]:
+        """Skipped ids per reason (reasons that occurred only)."""
+        return dict(Counter(reason for _, reason in self.skipped))
+
+    @property
+    def rule(self) -> str:
+        """The rule in words, for a figure note."""
+        return (f"the first {len(self.ids)} solvable map ids from {self.start} on which "
+                f"standard MPC completes >= 1 of {self.replications} episodes (seeds "
+                f"{self.seed}..{self.seed + self.replications - 1})")
+
+    def summary(self) -> str:
+        """One line: the rule and the skipped ids per reason."""
+        c = self.counts()
+        n_mpc = c.get(mpc_never_valid(self.replications), 0)
+        return (f"{self.rule}; {len(self.skipped)} ids skipped "
+                f"({c.get(SKIP_UNSOLVABLE, 0)} unsolvable, {n_mpc} MPC never valid)")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The selection as JSON-ready values (for a run's manifest)."""
+        return {"rule": self.rule, "ids": list(self.ids), "replications": self.replications,
+                "seed": self.seed, "start": self.start, "skipped_counts": self.counts(),
+                "skipped": [{"map_id": m, "reason": r} for m, r in self.skipped]}
+
+
+def fig8_random_maps(df: pd.DataFrame, title: str = "Random maps",
+                     selection: MapSelection | None = None) -> Figure:
     """Fig. 8: per map, the cost-to-go of MPC and E-MPC over all scenario options.
 
     Parameters
@@ -267,6 +335,10 @@ def fig8_random_maps(df: pd.DataFrame, title: str = "Random maps") -> Figure:
         scenario options (the other axes; every cell of a map is one option).
     title : str
         Figure title; the mean over maps of the paired change is appended.
+    selection : MapSelection, optional
+        How the maps were chosen (:func:`emcsim.plots.paper.fig8_map_ids`): its rule and
+        skipped ids are a second line of the title. The frame's maps
+        must be the selection's ids.
 
     Returns
     -------
@@ -277,10 +349,20 @@ def fig8_random_maps(df: pd.DataFrame, title: str = "Random maps") -> Figure:
         share its seed, so they are not independent samples; standard MPC does not
         depend on the options at all), and the paired change per map over all pairs of
         the map (``gid="reduction"``, drawn for up to 20 maps).
+
+    Raises
+    ------
+    ValueError
+        The frame is empty, or its maps are not the selection's ids.
     """
     if df.empty:
         raise ValueError("fig8_random_maps: the frame has no episodes")
     mcol = map_column(df)
+    if selection is not None:
+        have = {int(parse_value(m)) for m in df[mcol].unique()}
+        if have != set(selection.ids):
+            raise ValueError(f"fig8_random_maps: the frame's maps {sorted(have)} are not the "
+                             f"selection's ids {list(selection.ids)}")
     table = bar_table(df, mcol, per_seed=True)
     fig = _new_figure(max(6.0, 0.32 * len(table) + 1.5), 4.0)
     ax = fig.add_subplot()
@@ -292,5 +374,6 @@ def fig8_random_maps(df: pd.DataFrame, title: str = "Random maps") -> Figure:
     pct = table["reduction_pct"].to_numpy(dtype=float)
     pct = pct[np.isfinite(pct)]
     note = f" (mean paired change {pct.mean():+.1f}% over {len(pct)} maps)" if len(pct) else ""
-    ax.set_title(title + note, fontsize=10)
+    rule = "" if selection is None else "\nmaps: " + selection.summary()
+    ax.set_title(title + note + rule, fontsize=10)
     return fig
