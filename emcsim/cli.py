@@ -179,37 +179,76 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _int_list(name: str, text: str | None) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        out = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(f"{name}: {text!r} is not allowed; allowed: comma-separated "
+                          "integers") from None
+    if not out:
+        raise ConfigError(f"{name}: {text!r} is empty; allowed: at least one integer")
+    return out
+
+
 def _cmd_plan(args: argparse.Namespace) -> int:
+    import shlex
+
+    from emcsim.atomic import atomic_path
     from emcsim.experiments import sla
+    from emcsim.experiments.plan_eval import StoreEvaluator
+    from emcsim.experiments.plan_report import plan_report
     from emcsim.plots.mapview import save_figure
+    from emcsim.plots.plan import plan_heatmap
 
     sc = _scenario(args)
     if args.workers < 0:
         raise ConfigError(f"--workers: {args.workers} is negative; allowed: >= 0")
-    ev = sla.EpisodeEvaluator(store=args.store, workers=args.workers if args.store else 0,
-                              mpc=args.relative_cost is not None)
+    maps, agents = _int_list("--maps", args.maps), _int_list("--agents", args.agents)
+    ev = StoreEvaluator(args.store, args.workers) if args.store else None
 
-    def evaluate(cell: Scenario, reps: int) -> list:
+    def progress(reqs: list) -> None:
         if not args.quiet:
-            print(f"plan: N={cell.network.n_servers}, load ({cell.network.load_lambda:g}, "
-                  f"{cell.network.load_mu:g}), {reps} replications", file=sys.stderr)
-        return ev(cell, reps)
+            cells = {(r.scenario.world.map_id, r.scenario.network.n_servers,
+                      r.scenario.network.load_lambda, r.scenario.network.load_mu,
+                      r.scenario.network.agents) for r in reqs}
+            print(f"plan: {len(cells)} cells, up to {max(r.replications for r in reqs)} "
+                  "replications", file=sys.stderr)
 
-    kw = dict(max_cost=args.max_cost, max_pof=args.max_pof, relative_cost=args.relative_cost,
-              confidence=args.confidence, replications=args.replications, evaluate=evaluate)
     try:
-        plan = sla.plan_capacity(sc, **kw)
-        grid = sla.verify_monotonicity(sc, **kw) if args.full_grid else None
+        plan = sla.plan_capacity(
+            sc, max_cost=args.max_cost, max_pof=args.max_pof,
+            relative_cost=args.relative_cost, confidence=args.confidence,
+            replications=args.replications, batch=args.batch,
+            max_replications=args.max_replications, maps=maps, agents=agents,
+            map_rule=args.map_rule, strategy="grid" if args.full_grid else "gallop",
+            evaluate=ev, on_round=progress)
     except ValueError as exc:  # bad thresholds; a file that is not a result store
         raise ConfigError(str(exc)) from None
     finally:
-        ev.close()
+        if ev is not None:
+            ev.close()
+    doc = plan.as_json()
     if args.json:
-        print(_json({"plan": plan.as_json(), "full_grid": grid and grid.as_json()}))
+        print(_json(doc))
     else:
-        print(plan.table() + (f"\n\nfull grid: {grid.table()}" if grid else ""))
-    save_figure(sla.plan_heatmap(grid or plan), args.output)
-    print(f"wrote {args.output}", file=sys.stderr if args.json else sys.stdout)
+        print(plan.table())
+    out = sys.stderr if args.json else sys.stdout
+    if args.output is not None:
+        save_figure(plan_heatmap(plan), args.output)
+        print(f"wrote {args.output}", file=out)
+    if args.report is not None:
+        fig = None
+        if args.output is not None:
+            try:
+                fig = str(args.output.resolve().relative_to(args.report.resolve().parent))
+            except ValueError:
+                fig = str(args.output.resolve())
+        command = "emcsim " + shlex.join(sys.argv[1:] if args.argv is None else args.argv)
+        with atomic_path(args.report) as tmp:
+            tmp.write_text(plan_report(plan, figure=fig, command=command))
+        print(f"wrote {args.report}", file=out)
     return 0
 
 
@@ -349,24 +388,44 @@ def build_parser() -> argparse.ArgumentParser:
     sw.set_defaults(func=_cmd_sweep)
 
     pc = sub.add_parser("plan", help="fewest edge servers N meeting an SLA per load "
-                                     "(galloping search over the scenario's N axis)")
+                                     "(adaptive replications, galloping search over N)")
     pc.add_argument("scenario", type=Path)
     pc.add_argument("--max-cost", type=float, default=None,
-                    help="limit on the upper confidence bound of E-MPC's mean cost-to-go")
-    pc.add_argument("--max-pof", type=float, default=None,
-                    help="limit on the upper Wilson bound of the probability of failure")
+                    help="limit on E-MPC's mean cost-to-go")
     pc.add_argument("--relative-cost", type=float, default=None,
                     help="cost limit as a fraction of standard MPC's mean cost")
-    pc.add_argument("--confidence", type=float, default=0.95)
-    pc.add_argument("--replications", type=int, default=None)
+    pc.add_argument("--max-pof", type=float, default=None,
+                    help="limit on E-MPC's probability of failure")
+    pc.add_argument("--confidence", type=float, default=0.95,
+                    help="chance that a decided cell is right (default 0.95)")
+    pc.add_argument("--replications", type=int, default=None,
+                    help="replications of a cell's first look (default: the scenario's "
+                         "sweep.replications, else 10)")
+    pc.add_argument("--batch", type=int, default=None,
+                    help="replications added per further look (default: --replications)")
+    pc.add_argument("--max-replications", type=int, default=None,
+                    help="cap per cell; still undecided there, a cell is 'undecided' "
+                         "(default: 8 x --replications)")
+    pc.add_argument("--maps", default=None,
+                    help="comma-separated map ids (default: the scenario's world.map_id "
+                         "axis, else its map)")
+    pc.add_argument("--map-rule", choices=("worst", "pooled"), default="worst",
+                    help="the SLA must hold on every map (worst) or on their episodes "
+                         "together (pooled)")
+    pc.add_argument("--agents", default=None,
+                    help="comma-separated numbers of explicit cars K to plan for "
+                         "(default: the scenario's network.agents axis)")
     pc.add_argument("--store", type=Path, default=None,
                     help="SQLite result store (reused and resumable); default: in-process")
     pc.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                     help="worker processes with --store")
     pc.add_argument("--full-grid", action="store_true",
-                    help="also evaluate the whole grid and check monotonicity in N")
-    pc.add_argument("-o", "--output", type=Path, default=Path("frontier.png"))
-    pc.add_argument("--json", action="store_true")
+                    help="evaluate every N of every load (and name any contradiction of "
+                         "monotonicity)")
+    pc.add_argument("-o", "--output", type=Path, default=Path("frontier.png"),
+                    help="the figure (default frontier.png)")
+    pc.add_argument("--report", type=Path, default=None, help="write a Markdown report")
+    pc.add_argument("--json", action="store_true", help="print the plan as JSON")
     pc.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     pc.add_argument("--quiet", action="store_true", help="no progress lines")
     pc.set_defaults(func=_cmd_plan)
@@ -401,6 +460,7 @@ def _warn(message, category, filename, lineno, file=None, line=None) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``emcsim`` console script."""
     args = build_parser().parse_args(argv)
+    args.argv = None if argv is None else list(argv)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("once", UnstableQueueWarning)

@@ -1,250 +1,428 @@
-"""Tests of the SLA capacity planner: the galloping search against brute force, the
-monotonicity check, relative thresholds, unsatisfiable loads, the heatmap and the CLI."""
+"""The capacity planner: decisions, adaptive replications, the monotone frontier, map sets,
+K cars, thresholds refused before running, stores that resume, analyse and plot, the figure
+and the report."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from collections import namedtuple
 from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy import stats
 
+from emcsim import load_results
 from emcsim.cli import main
-from emcsim.config import ConfigError, Scenario, UnstableQueueWarning, load_scenario
+from emcsim.config import ConfigError, Scenario
 from emcsim.experiments.sla import (
-    _gallop,
+    FEASIBLE,
+    INFEASIBLE,
+    UNDECIDED,
+    Schedule,
+    answer_of,
+    judge,
     plan_capacity,
-    plan_heatmap,
-    sojourn_ms,
-    verify_monotonicity,
+    required_replications,
 )
-from emcsim.experiments.store import ResultStore
-from emcsim.plots.mapview import save_figure
-from emcsim.sim.result import EpisodeResult
+from emcsim.experiments.stats import wilson
+from emcsim.plots.plan import frontier_levels, plan_heatmap
 
 ROOT = Path(__file__).resolve().parents[1]
-MULTI = load_scenario(ROOT / "scenarios" / "multi_agent.toml")  # 9 N x 9 loads
-REPS = 20
+Ep = namedtuple("Ep", "valid cost_to_go")
+
+# -- decisions --------------------------------------------------------------------------
 
 
-def _record(seed: int, controller: str, valid: bool, cost: float) -> EpisodeResult:
-    return EpisodeResult(scenario_hash="stub", map_id=160, seed=seed, controller=controller,
-                         valid=valid, reason="reached" if valid else "collision", ticks=700,
-                         cost_to_go=cost, path_length=1.4, blind_spot_ticks=0,
-                         min_clearance=0.02, samples_evaluated=7000, generator_version=1)
+def test_judge_decides_only_when_both_intervals_are_on_one_side() -> None:
+    rng = np.random.default_rng(1)
+    low = list(900 + 10 * rng.standard_normal(30))
+    assert judge(low, 30, 0, 1000, 0.4, 0.95).decision == FEASIBLE
+    assert judge(low, 30, 0, 1000, None, 0.95).decision == FEASIBLE
+    high = [c + 200 for c in low]
+    d = judge(high, 30, 0, 1000, 0.4, 0.95)
+    assert d.decision == INFEASIBLE and "cost" in d.why
+    near = [c + 100 for c in low]  # mean 1000: straddles
+    assert judge(near, 30, 0, 1000, 0.4, 0.95).decision == UNDECIDED
+    # cost fine but PoF decidedly too high: infeasible; PoF straddling: undecided
+    assert judge(low[:10], 30, 20, 1000, 0.4, 0.95).decision == INFEASIBLE
+    assert judge(low[:20], 30, 10, 1000, 0.4, 0.95).decision == UNDECIDED
+    # fewer than two valid episodes or no cost limit: never feasible
+    assert judge([900.0], 30, 29, 1000, None, 0.95).decision == UNDECIDED
+    assert judge(low, 30, 0, math.nan, None, 0.95).decision == UNDECIDED
 
 
-def stub(cell: Scenario, reps: int) -> list[EpisodeResult]:
-    """Synthetic episodes: mean cost and failure probability fall with N and rise with the
-    load's sojourn time; seed r draws the same noise in every cell (common random numbers),
-    so the failures are nested in N. MPC: mean 1000, always valid."""
-    n, net = cell.network.n_servers, cell.network
-    w = min(sojourn_ms((net.load_lambda, net.load_mu)), 60.0)
-    out = []
-    for r in range(reps):
-        seed = cell.seed + r
-        eps, u, e_mpc = np.random.default_rng(seed).normal(size=3)
-        p_fail = min(0.95, w / (4.0 * n))
-        out.append(_record(seed, "empc", bool(stats.norm.cdf(u) >= p_fail),
-                           400.0 + 1200.0 * w / n + 15.0 * eps))
-        out.append(_record(seed, "mpc", True, 1000.0 + 20.0 * e_mpc))
-    return out
+def test_schedule_points_looks_and_level() -> None:
+    s = Schedule(10, 10, 45)
+    assert s.points == [10, 20, 30, 40, 45] and s.looks == 5
+    assert s.level(0.95) == pytest.approx(1 - 0.05 / 5)
+    assert s.after(10) == 20 and s.after(45) is None
+    for bad in ((0, 1, 1), (5, 0, 10), (10, 10, 5)):
+        with pytest.raises(ConfigError):
+            Schedule(*bad)
 
 
-class Counting:
-    """A stub wrapper that counts the cells it is asked for."""
-
-    def __init__(self, fn=stub) -> None:
-        self.fn, self.calls = fn, []
-
-    def __call__(self, cell: Scenario, reps: int) -> list[EpisodeResult]:
-        self.calls.append((cell.network.n_servers, cell.network.load_lambda,
-                           cell.network.load_mu))
-        return self.fn(cell, reps)
+def test_required_replications_is_the_smallest_sufficient_cap() -> None:
+    s = Schedule(10, 10, 30)
+    need = required_replications(0.05, s, 0.95)
+    assert need is not None and need > 30
+    for cap, ok in ((need, True), (need - 1, False)):
+        sch = Schedule(10, 10, cap)
+        assert (wilson(0, cap, sch.level(0.95)).high <= 0.05) is ok
+    assert required_replications(0.5, s, 0.95) is None
 
 
-def brute_force(evaluate, max_cost=None, max_pof=None, relative=None, conf=0.95):
-    """Independent reference: every cell of the grid, the smallest N meeting the SLA."""
-    z = stats.norm.ppf(0.5 + conf / 2)
-    ns = sorted(dict(MULTI.sweep.axes)["network.n_servers"])
-    out = {}
-    for lam, mu in dict(MULTI.sweep.axes)["network.load_lambda,network.load_mu"]:
-        out[(float(lam), float(mu))] = None
-        for n in ns:
-            cell = MULTI.cell({"network.n_servers": n, "network.load_lambda": lam,
-                               "network.load_mu": mu})
-            runs = evaluate(cell, REPS)
-            e = [r for r in runs if r.controller == "empc"]
-            c = np.array([r.cost_to_go for r in e if r.valid])
-            upper = c.mean() + stats.t.ppf(0.5 + conf / 2, c.size - 1) * c.std(ddof=1) \
-                / math.sqrt(c.size) if c.size >= 2 else math.inf
-            limit = min(x for x in (max_cost, relative and relative * np.mean(
-                [r.cost_to_go for r in runs if r.controller == "mpc" and r.valid]))
-                if x is not None)
-            k, m = sum(not r.valid for r in e), len(e)
-            p = k / m
-            wil = (p + z * z / (2 * m) + z * math.sqrt(p * (1 - p) / m + z * z / (4 * m * m))) \
-                / (1 + z * z / m)
-            if upper <= limit and (max_pof is None or max(p, min(1.0, wil)) <= max_pof):
-                out[(float(lam), float(mu))] = n
-                break
-    return out
-
-
-@pytest.mark.parametrize("k", range(1, 13))
-def test_gallop_finds_first_feasible_in_few_probes(k: int) -> None:
-    for first in range(k + 1):  # first == k: nothing feasible
-        search, probes = _gallop(k), []
-        try:
-            ask = next(search)
-            while True:
-                probes += ask
-                ask = search.send([i >= first for i in ask])
-        except StopIteration as stop:
-            assert stop.value == (first if first < k else None)
-        assert len(probes) == len(set(probes)) <= 2 * math.ceil(math.log2(k)) + 1 if k > 1 \
-            else probes == [0]
-
-
-def test_gallop_matches_brute_force_with_fewer_evaluations() -> None:
-    ev = Counting()
-    plan = plan_capacity(MULTI, max_cost=600.0, max_pof=0.4, replications=REPS, evaluate=ev)
-    truth = brute_force(stub, max_cost=600.0, max_pof=0.4)
-    assert {r.load: r.chosen for r in plan.rows} == truth
-    assert any(v is not None for v in truth.values()) and len(set(truth.values())) > 2
-    assert plan.grid_size == 81 and plan.evaluations == len(ev.calls) < 81
-    assert max(r.evaluations for r in plan.rows) <= 6  # 0, 1, 3, 7, then two bisections
-    assert len(set(ev.calls)) == len(ev.calls)  # no cell evaluated twice
-    grid = verify_monotonicity(MULTI, max_cost=600.0, max_pof=0.4, replications=REPS,
-                               evaluate=stub)
-    assert grid.monotone and grid.violations == () and grid.evaluations == 81
-    assert [r.chosen for r in grid.rows] == [r.chosen for r in plan.rows]
-    # rows sorted by M/M/1 sojourn, the unstable load (80, 100) last
-    soj = [r.sojourn_ms for r in plan.rows]
-    assert soj == sorted(soj) and plan.rows[-1].load == (80.0, 100.0)
-    for r in plan.rows:  # the evidence says why: every probe below the choice fails
-        assert r.evaluations == len(r.evidence) and r.grid_size == 9
-        for e in r.evidence:
-            assert e.cost.n <= e.pof.n == REPS and e.pof.low <= e.pof.estimate <= e.pof.high
-            assert e.feasible == (r.chosen is not None and e.n_servers >= r.chosen)
-            assert e.feasible or e.why
-    assert "chosen N" in plan.table() and plan.as_json()["rows"][0]["evidence"]
-
-
-def test_unsatisfiable_loads_say_so() -> None:
-    plan = plan_capacity(MULTI, max_cost=480.0, max_pof=0.1, replications=REPS, evaluate=stub)
-    truth = brute_force(stub, max_cost=480.0, max_pof=0.1)
-    assert {r.load: r.chosen for r in plan.rows} == truth
-    assert truth[(80.0, 100.0)] is None and plan.rows[-1].chosen is None
-    assert "none: not satisfiable with N <= 45" in plan.table()
-    with pytest.warns(UnstableQueueWarning):
-        unstable = plan_capacity(MULTI, max_cost=480.0, max_pof=0.1, replications=REPS,
-                                 loads=[(200, 100), (10, 100), (50, 300)], evaluate=stub)
-    assert [r.load for r in unstable.rows] == [(50.0, 300.0), (10.0, 100.0), (200.0, 100.0)]
-    assert math.isinf(unstable.rows[-1].sojourn_ms) and unstable.rows[-1].chosen is None
-
-
-def test_verify_monotonicity_detects_a_planted_violation() -> None:
-    def planted(cell: Scenario, reps: int) -> list[EpisodeResult]:
-        runs = stub(cell, reps)
-        net = cell.network
-        if (net.n_servers, net.load_lambda, net.load_mu) == (30, 50, 300):
-            runs = [_record(r.seed, r.controller, False, r.cost_to_go) for r in runs]
-        return runs
-
-    clean = verify_monotonicity(MULTI, max_cost=600.0, max_pof=0.4, replications=REPS,
-                                evaluate=stub)
-    first = next(r.chosen for r in clean.rows if r.load == (50.0, 300.0))
-    assert first is not None and first < 30
-    bad = verify_monotonicity(MULTI, max_cost=600.0, max_pof=0.4, replications=REPS,
-                              evaluate=planted)
-    assert not bad.monotone and bad.violations == (((50.0, 300.0), first, 30),)
-    assert "NOT monotone" in bad.table() and "N=30" in bad.table()
-
-
-def test_relative_threshold() -> None:
-    plan = plan_capacity(MULTI, max_cost=None, max_pof=0.4, relative_cost=0.6,
-                         replications=REPS, evaluate=stub)
-    truth = brute_force(stub, max_pof=0.4, relative=0.6)
-    assert {r.load: r.chosen for r in plan.rows} == truth
-    mpc = np.mean([r.cost_to_go for r in stub(MULTI, REPS) if r.controller == "mpc"])
-    for e in plan.rows[0].evidence:
-        assert e.threshold == pytest.approx(0.6 * mpc) and e.mpc_cost.n == REPS
-    both = plan_capacity(MULTI, max_cost=550.0, max_pof=None, relative_cost=0.6,
-                         replications=REPS, evaluate=stub)
-    assert all(e.threshold == pytest.approx(min(550.0, 0.6 * mpc))
-               for r in both.rows for e in r.evidence)
-    with pytest.raises(ValueError, match="MPC episodes"):
-        plan_capacity(MULTI, max_cost=None, max_pof=0.4, relative_cost=0.6, replications=2,
-                      evaluate=lambda c, n: [r for r in stub(c, n) if r.controller == "empc"])
-
-
-@pytest.mark.parametrize("kwargs", [
-    {"max_cost": -1.0, "max_pof": 0.4}, {"max_cost": 500.0, "max_pof": 1.5},
-    {"max_cost": None, "max_pof": 0.4}, {"max_cost": math.nan, "max_pof": 0.4},
-    {"max_cost": None, "max_pof": 0.4, "relative_cost": -0.5},
-    {"max_cost": 500.0, "max_pof": 0.4, "confidence": 1.0},
-    {"max_cost": 500.0, "max_pof": 0.4, "strategy": "linear"},
-    {"max_cost": 500.0, "max_pof": 0.4, "n_values": []},
-    {"max_cost": 500.0, "max_pof": 0.4, "replications": 0},
+@pytest.mark.parametrize("decisions, answer, status, bad", [
+    ({0: INFEASIBLE, 1: FEASIBLE, 2: FEASIBLE}, 20, "met", ()),
+    ({0: FEASIBLE}, 10, "met", ()),
+    ({0: UNDECIDED, 1: FEASIBLE}, 20, UNDECIDED, ()),
+    ({0: INFEASIBLE, 2: INFEASIBLE}, None, "none", ()),
+    ({0: INFEASIBLE, 2: UNDECIDED}, None, UNDECIDED, ()),
+    ({0: FEASIBLE, 1: INFEASIBLE, 2: FEASIBLE}, 30, "met", ((10, 20),)),
 ])
-def test_bad_input_raises_config_error(kwargs: dict) -> None:
-    calls = Counting()
-    with pytest.raises(ConfigError):
-        plan_capacity(MULTI, evaluate=calls, **kwargs)
-    assert calls.calls == []
+def test_answer_status_and_contradictions(decisions, answer, status, bad) -> None:
+    assert answer_of(decisions, [10, 20, 30]) == (answer, status, bad)
 
 
-def test_other_sweep_axes_are_refused() -> None:
-    sc = load_scenario(ROOT / "scenarios" / "latency.toml")
-    with pytest.raises(ConfigError, match="cannot be planned over"):
-        plan_capacity(sc, max_cost=500.0, max_pof=0.4, n_values=[1, 2], evaluate=stub)
+# -- a synthetic cell function with a known monotone frontier ---------------------------
+NS = [5, 10, 15, 20, 25, 30, 35, 40, 45]
+LOADS = [(10, 100), (50, 300), (80, 400), (20, 200), (80, 100)]
+TRUE = {(10, 100): 6, (50, 300): 3, (80, 400): 0, (20, 200): 8, (80, 100): None}
+LIMIT, SIGMA, GAP = 1000.0, 100.0, 60.0
 
 
-def test_heatmap_renders_with_frontier(tmp_path: Path) -> None:
-    for res in (plan_capacity(MULTI, max_cost=480.0, max_pof=0.1, replications=REPS,
-                              evaluate=stub),
-                verify_monotonicity(MULTI, max_cost=600.0, max_pof=0.4, replications=REPS,
-                                    evaluate=stub)):
-        fig = plan_heatmap(res)
-        axes = [ax for ax in fig.axes if ax.images]
-        assert len(axes) == 2
-        ns = list(res.n_values)
-        for ax in axes:
-            (line,) = [ln for ln in ax.lines if ln.get_gid() == "frontier"]
-            y = line.get_ydata()[:-1] + 0.5
-            assert list(y) == [len(ns) if r.chosen is None else ns.index(r.chosen)
-                               for r in res.rows]
-        out = save_figure(fig, tmp_path / "frontier.png")
-        assert out.read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
+def true_mean(load: tuple[float, float], n: int) -> float:
+    """GAP below the limit from the true answer's index on, GAP above it before; 30 per
+    candidate further away (monotone in N)."""
+    a, i = TRUE[load], NS.index(n)
+    a = len(NS) if a is None else a
+    return LIMIT - GAP - 30.0 * (i - a) if i >= a else LIMIT + GAP + 30.0 * (a - 1 - i)
 
 
-def test_cli_plan_end_to_end_with_store(tmp_path: Path, capsys: pytest.CaptureFixture[str]
-                                        ) -> None:
+MAX_R = 200
+
+
+class Synthetic:
+    """Episodes with normal costs around :func:`true_mean`: replication r shares half of
+    its noise across cells (common random numbers), the rest per cell; never fails."""
+
+    def __init__(self, trial: int) -> None:
+        self.trial = trial
+        self.shared = np.random.default_rng([trial]).standard_normal(MAX_R)
+        self._own: dict[int, np.ndarray] = {}
+
+    def costs(self, load: tuple[float, float], n: int, reps: int) -> np.ndarray:
+        cid = NS.index(n) * 16 + LOADS.index(load)
+        if cid not in self._own:
+            self._own[cid] = np.random.default_rng([self.trial, cid]).standard_normal(MAX_R)
+        noise = (self.shared[:reps] + self._own[cid][:reps]) / 2**0.5
+        return true_mean(load, n) + SIGMA * noise
+
+    def __call__(self, requests):
+        out = []
+        for rq in requests:
+            net = rq.scenario.network
+            c = self.costs((net.load_lambda, net.load_mu), net.n_servers, rq.replications)
+            out.append([Ep(True, float(v)) for v in c])
+        return out
+
+
+def _plan(trial: int, **kw):
+    ev = Synthetic(trial)
+    res = plan_capacity(Scenario(), max_cost=LIMIT, max_pof=None, n_values=NS, loads=LOADS,
+                        replications=10, batch=10, max_replications=80, evaluate=ev, **kw)
+    return res, res.episodes
+
+
+def _truth() -> dict:
+    return {ld: (None if a is None else NS[a]) for ld, a in TRUE.items()}
+
+
+def test_adaptive_planner_finds_the_true_frontier_and_spends_less_than_a_fixed_grid() -> None:
+    """200 seeded trials at confidence 0.95: the whole frontier (5 loads) is right in at
+    least 95 % of them (the decided-cell error is bounded by 5 %; the frontier needs a few
+    decisions per load). Then the full grid at a fixed R, decided by an independent
+    t-interval, needs more episodes for the same accuracy."""
+    hits, spent, decided = 0, [], 0
+    truth = _truth()
+    for trial in range(200):
+        res, episodes = _plan(trial)
+        got = {(ld.load.lam, ld.load.mu): ld.answer for ld in res.loads}
+        hits += got == {(float(a), float(b)): v for (a, b), v in truth.items()}
+        spent.append(episodes)
+        decided += sum(ld.status in ("met", "none") for ld in res.loads)
+    accuracy = hits / 200
+    assert accuracy >= 0.95
+    assert decided / (200 * len(LOADS)) >= 0.95  # few loads end undecided at the cap
+    # the fixed-R full grid, decided independently (95 % t upper bound <= limit)
+    fixed = None
+    for reps in range(10, MAX_R + 1, 10):
+        ok = 0
+        q = stats.t.ppf(0.975, reps - 1)
+        for trial in range(200):
+            ev = Synthetic(trial)
+            right = True
+            for load in LOADS:
+                up = []
+                for n in NS:
+                    c = ev.costs((float(load[0]), float(load[1])), n, reps)
+                    up.append(c.mean() + q * c.std(ddof=1) / reps**0.5)
+                feasible = [u <= LIMIT for u in up]
+                ans = next((NS[i] for i in range(len(NS)) if all(feasible[i:])), None)
+                right &= ans == truth[load]
+            ok += right
+        if ok / 200 >= accuracy:
+            fixed = reps * len(NS) * len(LOADS)
+            break
+    assert fixed is not None
+    assert np.mean(spent) < fixed, (np.mean(spent), fixed)
+
+
+def test_full_grid_strategy_evaluates_everything_and_agrees() -> None:
+    res, _ = _plan(3, strategy="grid")
+    assert res.evaluations == res.grid_size and res.monotone
+    assert {(ld.load.lam, ld.load.mu): ld.answer for ld in res.loads} == \
+        {(float(a), float(b)): v for (a, b), v in _truth().items()}
+
+
+def test_undecided_cells_at_the_cap_are_reported_with_their_intervals() -> None:
+    """A cell exactly at the limit cannot be decided: it reaches the cap undecided, and
+    its load's answer says so."""
+    class AtLimit(Synthetic):
+        def __call__(self, requests):
+            return [[Ep(True, LIMIT + SIGMA * np.random.default_rng([r, 7]).standard_normal())
+                     for r in range(rq.replications)] for rq in requests]
+
+    res = plan_capacity(Scenario(), max_cost=LIMIT, max_pof=None, n_values=[5, 10],
+                        loads=[(10, 100)], replications=5, max_replications=20,
+                        evaluate=AtLimit(0))
+    (ld,) = res.loads
+    assert ld.status == UNDECIDED and ld.answer is None
+    assert all(c.decision == UNDECIDED and c.replications == 20 for c in ld.cells)
+    assert all(c.verdict.cost.low < LIMIT < c.verdict.cost.high for c in ld.cells)
+
+
+# -- maps and cars ----------------------------------------------------------------------
+class PerMap(Synthetic):
+    """Map 2 needs two more candidates than map 1 (its answer index is shifted)."""
+
+    def __call__(self, requests):
+        out = []
+        for rq in requests:
+            sc = rq.scenario
+            shift = 2 if sc.world.map_id == 2 else 0
+            i = min(NS.index(sc.network.n_servers) - shift, len(NS) - 1)
+            m = true_mean((50, 300), NS[max(i, 0)]) + (60.0 if i < 0 else 0.0)
+            out.append([Ep(True, m + SIGMA * np.random.default_rng(
+                [r, sc.world.map_id, i + 10]).standard_normal())
+                for r in range(rq.replications)])
+        return out
+
+
+def test_worst_case_over_a_map_set_takes_the_hardest_map_with_evidence_per_map() -> None:
+    res = plan_capacity(Scenario(), max_cost=LIMIT, max_pof=None, n_values=NS,
+                        loads=[(50, 300)], maps=[1, 2], replications=10, max_replications=80,
+                        evaluate=PerMap(0))
+    (ld,) = res.loads
+    assert ld.answer == NS[3 + 2] and ld.status == "met"
+    cell = next(c for c in ld.cells if c.n_servers == ld.answer)
+    assert [m.map_id for m in cell.maps] == [1, 2]
+    assert all(m.verdict.decision == FEASIBLE for m in cell.maps)
+    below = next(c for c in ld.cells if c.n_servers == NS[4])
+    assert {m.map_id: m.verdict.decision for m in below.maps}[2] == INFEASIBLE
+    pooled = plan_capacity(Scenario(), max_cost=LIMIT, max_pof=None, n_values=NS,
+                           loads=[(50, 300)], maps=[1, 2], map_rule="pooled",
+                           replications=10, max_replications=80, evaluate=PerMap(0))
+    assert pooled.loads[0].answer <= ld.answer  # the pooled mean is never harder
+
+
+def test_cars_are_a_load_axis() -> None:
+    seen = []
+
+    class Cars(Synthetic):
+        def __call__(self, requests):
+            out = []
+            for rq in requests:
+                k, n = rq.scenario.network.agents, rq.scenario.network.n_servers
+                seen.append(k)
+                # 4 cars need 20 servers, 16 cars 40
+                m = 800.0 if n >= {4: 20, 16: 40}[k] else 1200.0
+                out.append([Ep(True, m + np.random.default_rng([r, n, k]).standard_normal())
+                            for r in range(rq.replications)])
+            return out
+
+    res = plan_capacity(Scenario(), max_cost=LIMIT, max_pof=None, n_values=[10, 20, 40],
+                        agents=[16, 4], replications=5, evaluate=Cars(0))
+    assert [(ld.load.agents, ld.answer) for ld in res.loads] == [(4, 20), (16, 40)]
+    assert set(seen) == {4, 16}
+    assert res.as_json()["loads"][0]["label"] == "K=4"
+
+
+# -- the real thing, through the CLI and a store ----------------------------------------
+TINY = """name = "multi_agent"
+seed = 0
+[mpc]
+max_ticks = 700
+[network]
+request_model = "mm1"
+capacities = [10, 40]
+latency = 1
+[sweep]
+replications = 4
+[sweep.axes]
+"network.n_servers" = [1, 4, 16]
+"network.load_lambda,network.load_mu" = [[10, 200], [50, 400]]
+"""
+
+
+def _argv(toml: Path, db: Path, *extra: str) -> list[str]:
+    return ["plan", str(toml), "--relative-cost", "0.9", "--max-pof", "0.6",
+            "--replications", "4", "--max-replications", "12", "--store", str(db),
+            "--workers", "0", "--quiet", *extra]
+
+
+def test_cli_plan_json_figure_report_store_and_plot(tmp_path: Path, capsys) -> None:
     toml = tmp_path / "tiny.toml"
-    toml.write_text('name = "plan-tiny"\nseed = 0\n[mpc]\nmax_ticks = 40\n[network]\n'
-                    'capacities = [10, 40]\nlatency = 1\n[sweep]\nreplications = 2\n'
-                    '[sweep.axes]\n"network.n_servers" = [1, 4]\n'
-                    '"network.load_lambda,network.load_mu" = [[10, 200]]\n')
-    db, png = tmp_path / "plan.db", tmp_path / "frontier.png"
-    argv = ["plan", str(toml), "--max-cost", "5000", "--max-pof", "0.5", "--store", str(db),
-            "--workers", "0", "--replications", "2", "-o", str(png), "--quiet"]
-    assert main([*argv, "--json"]) == 0
-    doc = json.loads(capsys.readouterr().out)["plan"]
-    (row,) = doc["rows"]
-    assert row["load"] == [10.0, 200.0] and row["grid_size"] == 2
-    assert [e["pof"]["n"] for e in row["evidence"]] == [2] * row["evaluations"]
-    assert png.read_bytes().startswith(b"\x89PNG")
-    with ResultStore(db, create=False) as st:
-        stored = st.count()
-    assert stored == 2 * row["evaluations"]
-    assert main([*argv, "--full-grid"]) == 0  # reuses the store: nothing new for stored cells
-    out = capsys.readouterr().out
-    assert "chosen N" in out and "monotone" in out
-    with ResultStore(db, create=False) as st:
-        assert st.count() == 4
-    assert main(["plan", str(toml), "--max-cost", "1", "--max-pof", "2", "--quiet"]) == 2
-    assert main(["plan", str(toml), "--max-pof", "0.2", "--quiet"]) == 2
-    assert "max_cost" in capsys.readouterr().err
+    toml.write_text(TINY)
+    db, png, md = tmp_path / "plan.db", tmp_path / "plan.png", tmp_path / "plan.md"
+    assert main([*_argv(toml, db), "--json", "-o", str(png), "--report", str(md)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert [ld["load"]["lambda"] for ld in doc["loads"]] == [50.0, 10.0]  # by sojourn
+    for ld in doc["loads"]:
+        assert ld["status"] in ("met", "none", "undecided")
+        assert set(ld) >= {"load", "answer", "status", "cells"}
+        for c in ld["cells"]:
+            assert set(c) >= {"n_servers", "replications", "decision", "cost", "pof"}
+            assert set(c["cost"]) >= {"estimate", "low", "high"}
+            assert c["decision"] in (FEASIBLE, INFEASIBLE, UNDECIDED)
+            assert 4 <= c["replications"] <= 12
+    assert doc["replications"] == {"start": 4, "batch": 4, "max": 12, "looks": 3,
+                                   "per_look_confidence": pytest.approx(1 - 0.05 / 3)}
+    # the store analyses like a sweep: one row per episode, N, the load and the map
+    df = load_results(db)
+    e = df[df["controller"] == "empc"]
+    assert len(e) == doc["episodes"]["empc"]
+    assert {"network.n_servers", "network.load_lambda", "network.load_mu",
+            "world.map_id"} <= set(df.columns)
+    for ld in doc["loads"]:
+        for c in ld["cells"]:
+            rows = e[(e["network.n_servers"] == c["n_servers"])
+                     & (e["network.load_lambda"] == ld["load"]["lambda"])]
+            assert len(rows) == c["replications"]
+    text = md.read_text()
+    assert "## Answers" in text and "plan.png" in text and "emcsim plan" in text
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # emcsim plot draws Fig. 7 from the plan store
+    fig7 = tmp_path / "fig7.png"
+    assert main(["plot", str(db), "--figure", "7", "-o", str(fig7)]) == 0
+    assert fig7.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "figure 7" in capsys.readouterr().out
+    # planning again reuses every stored episode
+    n = len(df)
+    assert main([*_argv(toml, db), "--json", "-o", str(png)]) == 0
+    assert json.loads(capsys.readouterr().out)["loads"] == doc["loads"]
+    assert len(load_results(db)) == n
+
+
+def test_figure_frontier_is_the_printed_answer() -> None:
+    res, _ = _plan(5)
+    fig = plan_heatmap(res)
+    axes = [ax for ax in fig.axes if ax.images]
+    assert len(axes) == 2
+    for ax in axes:
+        (line,) = [ln for ln in ax.lines if ln.get_gid() == "frontier"]
+        y = list(line.get_ydata()[:-1] + 0.5)
+        assert y == frontier_levels(res)
+        assert y == [len(NS) if ld.answer is None else NS.index(ld.answer)
+                     for ld in res.loads]
+        labels = [t.get_text() for t in ax.texts if t.get_gid() == "cell"]
+        assert len(labels) == res.evaluations  # one label per evaluated cell
+        assert "not run" in [t.get_text() for t in ax.texts]
+    assert "cost limit map 160: 1000" in fig._suptitle.get_text()
+
+
+def test_killed_plan_resumes_with_identical_answers(tmp_path: Path) -> None:
+    toml = tmp_path / "tiny.toml"
+    toml.write_text(TINY)
+    ref_db, db = tmp_path / "ref.db", tmp_path / "killed.db"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, "-m", "emcsim"]
+    ref = subprocess.run([*cmd, *_argv(toml, ref_db), "--json", "-o", str(tmp_path / "a.png")],
+                         capture_output=True, text=True, env=env, check=True)
+    proc = subprocess.Popen([*cmd, *_argv(toml, db), "--json", "-o", str(tmp_path / "b.png")],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+        if db.exists():
+            try:
+                with sqlite3.connect(db) as c:
+                    if c.execute("SELECT count(*) FROM episodes").fetchone()[0] >= 8:
+                        break
+            except sqlite3.Error:
+                pass
+    killed = proc.poll() is None
+    if killed:
+        proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    again = subprocess.run([*cmd, *_argv(toml, db), "--json", "-o", str(tmp_path / "c.png")],
+                           capture_output=True, text=True, env=env, check=True)
+    a, b = json.loads(ref.stdout), json.loads(again.stdout)
+    assert a["loads"] == b["loads"]
+    assert killed, "the plan finished before it could be killed"
+
+
+@pytest.mark.parametrize("extra, names", [
+    (["--max-replications", "0"], ["max_replications", "0"]),
+    (["--max-replications", "-3"], ["max_replications", "-3"]),
+    (["--replications", "0"], ["replications", "0"]),
+    (["--maps", ""], ["--maps"]),
+    (["--maps", "1,x"], ["--maps", "1,x"]),
+    (["--max-pof", "0.01"], ["max_pof", "0.01", "max_replications >="]),
+    (["--set", "sweep.axes.nope=1"], []),
+])
+def test_bad_plans_exit_2_before_running(tmp_path: Path, capsys, extra, names) -> None:
+    toml = tmp_path / "tiny.toml"
+    toml.write_text(TINY)
+    db = tmp_path / "p.db"
+    argv = ["plan", str(toml), "--relative-cost", "0.9", "--store", str(db), "--quiet",
+            "--replications", "4", "--max-replications", "12", *extra]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    for n in names:
+        assert n in err, (n, err)
+    assert not db.exists()
+
+
+def test_unknown_load_axis_and_empty_maps_are_refused(tmp_path: Path, capsys) -> None:
+    toml = tmp_path / "axis.toml"
+    toml.write_text(TINY.replace('"network.n_servers" = [1, 4, 16]',
+                                 '"network.n_servers" = [1, 4, 16]\n"network.latency" = [1, 2]'))
+    assert main(["plan", str(toml), "--max-cost", "900", "--quiet"]) == 2
+    assert "network.latency" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="maps"):
+        plan_capacity(Scenario(), max_cost=1.0, max_pof=None, n_values=[1], maps=[])
+    with pytest.raises(ConfigError, match="map_rule"):
+        plan_capacity(Scenario(), max_cost=1.0, max_pof=None, n_values=[1], map_rule="best")
+
+
+def test_the_howto_shows_the_refusal_the_cli_prints(capsys) -> None:
+    """docs/howto-plan.md shows the message for an unreachable PoF limit: it is the CLI's."""
+    import re
+
+    text = (ROOT / "docs" / "howto-plan.md").read_text()
+    block = re.search(r"```text\n(emcsim: error: max_pof.*?)```", text, re.S).group(1)
+    shown = " ".join(block.split())
+    argv = ["plan", str(ROOT / "scenarios" / "multi_agent.toml"), "--relative-cost", "0.75",
+            "--max-pof", "0.05", "--replications", "10", "--max-replications", "80",
+            "--quiet"]
+    assert main(argv) == 2
+    assert capsys.readouterr().err.strip() == shown

@@ -1,64 +1,120 @@
-"""SLA capacity planning: the fewest edge servers N that meet a service level per load.
+"""SLA capacity planning: the fewest edge servers N that meet a service level, per load.
 
-A cell (N, load) meets the SLA when the upper ends of the two-sided ``confidence``
-t-interval of E-MPC's mean cost-to-go (valid episodes) and of the Wilson interval of its
-failure rate are within the limits. :func:`plan_capacity` gallops then bisects over the
-sorted N (assuming feasibility monotone in N); :func:`verify_monotonicity` checks that on
-the whole grid. Replication r runs on seed ``scenario.seed + r`` in every cell.
+The question of paper IV-E / V-B5 (Fig. 7): how many servers must be deployed so that
+E-MPC meets a service-level agreement on cost-to-go and probability of failure (PoF) under
+a given load? The planner answers it per load, with the evidence behind every answer.
+
+**Cells and their decisions.** A cell is a load (an M/M/1 background pair ``(lambda,
+mu)``, a number of explicit cars ``K``, or both) and a server count ``N``, on a set of
+maps. It runs E-MPC episodes on seeds ``seed + r`` (the same seeds for every N, load and
+map, and for standard MPC: common random numbers) and is **decided** once the intervals
+of its E-MPC mean cost (valid episodes, Student t) and of its PoF (Wilson) each lie wholly
+on one side of their limits:
+
+- *feasible*: cost upper bound <= the cost limit and PoF upper bound <= the PoF limit;
+- *infeasible*: cost lower bound > the cost limit, or PoF lower bound > the PoF limit;
+- otherwise it gains replications in batches (:class:`Schedule`) up to a cap, and a cell
+  still open at the cap is *undecided*.
+
+The cost limit is absolute (``max_cost``) or relative (``relative_cost`` times standard
+MPC's mean cost over the cap's seeds on the same map, a fixed reference computed first).
+Because a cell is looked at after every batch, each look uses intervals at the per-look
+confidence ``1 - (1 - confidence) / looks`` (Bonferroni over the looks), so the chance that
+a decided cell is wrong is at most ``1 - confidence`` however many looks it took.
+
+**Maps.** With several maps, ``map_rule="worst"`` (default) decides a cell on every map
+(feasible when feasible on all; infeasible when infeasible on one) and ``"pooled"`` decides
+it on the episodes of all maps together (equal replications per map, the relative limit
+from MPC's pooled mean). The evidence is kept per map.
+
+**Search.** Per load, over the sorted candidates: galloping (probe index 0, 1, 3, 7, ...,
+the last) until a probe is decided feasible, then bisection between it and the last probe
+that was not; an undecided probe counts as not feasible (so the answer errs towards more
+servers). Bisection ends with the neighbour below the answer evaluated, which confirms it.
+The search assumes feasibility monotone in N; ``strategy="grid"`` (or ``full_grid``)
+evaluates every candidate instead, and every result names the decided cells that
+contradict monotonicity.
+
+**The answer** for a load is the smallest evaluated N from which every larger evaluated N
+is decided feasible. Its status is ``"met"`` when the neighbour below it is decided
+infeasible (or it is the smallest candidate), ``"undecided"`` when a cell that could change
+it is undecided (the answer is then an upper bound), and ``"none"`` when the largest
+candidate is decided infeasible.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import multiprocessing
-from collections.abc import Callable, Generator
-from concurrent.futures import Executor, ProcessPoolExecutor
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
+from collections.abc import Callable, Generator, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
 
-import numpy as np
-from matplotlib.figure import Figure
-
-from emcsim.config import ConfigError, NetworkConfig, Scenario, SweepConfig
+from emcsim.config import ConfigError, Scenario, SweepConfig
 from emcsim.experiments.stats import Interval, mean_ci, wilson
-from emcsim.experiments.store import ResultStore
-from emcsim.experiments.sweep import run_sweep
-from emcsim.sim.episode import run_episode
-from emcsim.sim.result import EpisodeResult
 
-__all__ = ["SLA", "Evidence", "LoadPlan", "PlanResult", "EpisodeEvaluator", "plan_capacity",
-           "verify_monotonicity", "plan_heatmap", "sojourn_ms"]
+__all__ = ["AGENTS_KEY", "LOAD_KEY", "MAP_KEY", "N_KEY", "CellPlan", "Decision", "Load",
+           "LoadAnswer", "MapEvidence", "PlanGrid", "PlanResult", "Request", "SLA",
+           "Schedule", "judge", "plan_capacity", "required_replications", "sojourn_ms"]
 
 N_KEY = "network.n_servers"
 LOAD_KEY = "network.load_lambda,network.load_mu"
-Evaluate = Callable[[Scenario, int], list[EpisodeResult]]
-Load = tuple[float, float]
-_FIELDS = [f.name for f in dataclasses.fields(EpisodeResult) if f.name != "trace"]
+AGENTS_KEY = "network.agents"
+MAP_KEY = "world.map_id"
+PLAN_AXES = (MAP_KEY, LOAD_KEY, AGENTS_KEY, N_KEY)
+FEASIBLE, INFEASIBLE, UNDECIDED = "feasible", "infeasible", "undecided"
 
 
-def sojourn_ms(load: Load) -> float:
-    """M/M/1 mean sojourn time 1 / (mu - lambda) in ms; ``inf`` when lambda >= mu.
-
-    >>> sojourn_ms((50, 300))
-    4.0
-    """
+def sojourn_ms(load: tuple[float, float]) -> float:
+    """The M/M/1 mean sojourn ``1 / (mu - lambda)`` in ms (inf when unstable; 0 without
+    background load)."""
     lam, mu = load
-    return 1000.0 / (mu - lam) if mu > lam else math.inf
+    if lam <= 0.0:
+        return 0.0
+    return math.inf if lam >= mu else 1000.0 / (mu - lam)
 
 
-def _fmt(load: Load) -> str:
-    return f"({load[0]:g}, {load[1]:g})"
+@dataclass(frozen=True)
+class Load:
+    """One load of a plan: an M/M/1 background pair and a number of explicit cars."""
+
+    lam: float
+    mu: float
+    agents: int = 1
+
+    @property
+    def sojourn_ms(self) -> float:
+        """The background's M/M/1 mean sojourn, ms (0 without background)."""
+        return sojourn_ms((self.lam, self.mu))
+
+    def overrides(self) -> dict[str, Any]:
+        """The scenario values of this load."""
+        return {"network.load_lambda": self.lam, "network.load_mu": self.mu,
+                "network.agents": self.agents}
+
+    def label(self, mm1: bool = True, cars: bool = False) -> str:
+        """``(lambda, mu)``, ``K=...`` or both."""
+        parts = ([f"({self.lam:g}, {self.mu:g})"] if mm1 else []) + \
+            ([f"K={self.agents}"] if cars else [])
+        return " ".join(parts) or "scenario load"
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain values for JSON."""
+        return {"lambda": self.lam, "mu": self.mu, "agents": self.agents,
+                "sojourn_ms": None if math.isinf(self.sojourn_ms) else self.sojourn_ms}
+
+    def sort_key(self) -> tuple[int, float]:
+        """Fewer cars first, then the shorter sojourn (unstable last)."""
+        return self.agents, self.sojourn_ms
 
 
 @dataclass(frozen=True)
 class SLA:
     """Service-level thresholds (bad values raise :class:`~emcsim.config.ConfigError`).
 
-    ``max_cost`` bounds the upper ``confidence`` t-bound of E-MPC's mean cost-to-go,
-    ``relative_cost`` the same as a fraction of MPC's mean (both apply when given; at
-    least one is needed), ``max_pof`` the upper Wilson bound of the failure rate.
+    ``max_cost`` bounds E-MPC's mean cost-to-go, ``relative_cost`` the same as a fraction
+    of standard MPC's mean (both apply when given; at least one is needed), ``max_pof``
+    the failure rate; ``confidence`` is the chance that a decided cell is right.
     """
 
     max_cost: float | None
@@ -75,324 +131,667 @@ class SLA:
                                   ("max_pof", 1, "a number in [0, 1]"),
                                   ("confidence", 1, "a number in (0, 1)")):
             v, conf = getattr(self, name), name == "confidence"
-            ok = isinstance(v, int | float) and math.isfinite(v) and 0 <= v <= hi
+            ok = isinstance(v, int | float) and not isinstance(v, bool) and \
+                math.isfinite(v) and 0 <= v <= hi
             if (v is not None or conf) and (not ok or conf and v in (0, 1)):
                 raise ConfigError(f"{name}: {v!r} is out of range; allowed: {allowed}")
 
     def describe(self) -> str:
-        """One line: ``E-MPC cost upper 95% bound <= 550, PoF Wilson ... <= 0.4``."""
-        p, pof = f"{self.confidence:.0%}", self.max_pof
+        """One line: ``E-MPC mean cost <= 0.75 x MPC mean, PoF <= 0.4, 95% confidence``."""
         cost = [f"{v:g}{t}" for v, t in ((self.max_cost, ""), (self.relative_cost,
                                          " x MPC mean")) if v is not None]
-        return (f"E-MPC cost upper {p} bound <= {' and <= '.join(cost)}"
-                + (f", PoF Wilson upper {p} bound <= {pof:g}" if pof is not None else ""))
+        pof = f", PoF <= {self.max_pof:g}" if self.max_pof is not None else ""
+        return (f"E-MPC mean cost-to-go <= {' and <= '.join(cost)}{pof}, decided at "
+                f"{self.confidence:.0%} confidence")
 
 
 @dataclass(frozen=True)
-class Evidence:
-    """One evaluated (N, load) cell: E-MPC cost (valid episodes) and PoF intervals, the
-    cost limit it was held to, the MPC reference (relative SLAs), the verdict and why,
-    and ``order``, the position of the cell in its load's evaluation sequence."""
+class Schedule:
+    """Replications per cell: ``start``, then ``batch`` more at a time, up to ``cap``."""
 
-    n_servers: int
-    load: Load
+    start: int
+    batch: int
+    cap: int
+
+    def __post_init__(self) -> None:
+        for name, v in (("replications", self.start), ("batch", self.batch),
+                        ("max_replications", self.cap)):
+            if type(v) is not int or v < 1:
+                raise ConfigError(f"{name}: {v!r} is not allowed; allowed: an integer >= 1")
+        if self.cap < self.start:
+            raise ConfigError(f"max_replications: {self.cap} is below replications = "
+                              f"{self.start}; allowed: max_replications >= replications")
+        if self.cap > 10**6:
+            raise ConfigError(f"max_replications: {self.cap} is not allowed; allowed: at "
+                              "most 1000000")
+
+    @property
+    def points(self) -> list[int]:
+        """The replication counts at which a cell is looked at."""
+        out = list(range(self.start, self.cap, self.batch))
+        return out + [self.cap]
+
+    @property
+    def looks(self) -> int:
+        """How many times a cell may be looked at."""
+        return len(self.points)
+
+    def level(self, confidence: float) -> float:
+        """The per-look confidence, ``1 - (1 - confidence) / looks``."""
+        return 1.0 - (1.0 - confidence) / self.looks
+
+    def after(self, r: int) -> int | None:
+        """The next replication count after ``r`` (None at the cap)."""
+        return next((p for p in self.points if p > r), None)
+
+
+def required_replications(max_pof: float, schedule: Schedule, confidence: float,
+                          maps: int = 1) -> int | None:
+    """The smallest cap at which zero failures can decide ``PoF <= max_pof``, or None when
+    ``schedule.cap`` already suffices (``maps`` pooled maps multiply the episodes)."""
+    def upper(cap: int) -> float:
+        sch = dataclasses.replace(schedule, cap=cap)
+        return wilson(0, cap * maps, sch.level(confidence)).high
+
+    if upper(schedule.cap) <= max_pof:
+        return None
+    cap = schedule.cap
+    while upper(cap) > max_pof:
+        cap *= 2
+        if cap > 10**7:
+            return 10**7
+    lo, hi = cap // 2, cap
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if upper(mid) <= max_pof else (mid, hi)
+    return hi
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One verdict: the cost and PoF intervals at the per-look level, the cost limit they
+    were held to, the decision and why."""
+
+    decision: str
     cost: Interval
     pof: Interval
-    threshold: float
-    mpc_cost: Interval | None
-    feasible: bool
+    limit: float
     why: str
-    order: int
+
+
+def judge(costs: Sequence[float], episodes: int, failures: int, limit: float,
+          max_pof: float | None, level: float) -> Decision:
+    """Decide a cell from its valid episodes' ``costs``, ``failures`` of ``episodes``.
+
+    Feasible when both upper bounds are within their limits, infeasible when a lower bound
+    is beyond one, else undecided (a cost interval needs two valid episodes; a NaN limit,
+    no valid MPC episode, never decides the cost).
+    """
+    cost = mean_ci(list(costs), level)
+    pof = wilson(failures, episodes, level)
+    good, bad, why = [], [], []
+    if math.isnan(limit) or math.isnan(cost.high):
+        why.append("no cost limit (no valid MPC episode)" if math.isnan(limit) else
+                   f"cost interval undefined ({cost.n} valid episodes)")
+    elif cost.high <= limit:
+        good.append("cost")
+    elif cost.low > limit:
+        bad.append(f"cost {cost.low:.1f} > {limit:.1f}")
+    else:
+        why.append(f"cost [{cost.low:.1f}, {cost.high:.1f}] straddles {limit:.1f}")
+    if max_pof is None or pof.high <= max_pof:
+        good.append("pof")
+    elif pof.low > max_pof:
+        bad.append(f"PoF {pof.low:.2f} > {max_pof:g}")
+    else:
+        why.append(f"PoF [{pof.low:.2f}, {pof.high:.2f}] straddles {max_pof:g}")
+    if bad:
+        return Decision(INFEASIBLE, cost, pof, limit, "; ".join(bad))
+    if len(good) == 2:
+        return Decision(FEASIBLE, cost, pof, limit, "meets")
+    return Decision(UNDECIDED, cost, pof, limit, "; ".join(why))
 
 
 @dataclass(frozen=True)
-class LoadPlan:
-    """One load: the chosen N (None: not satisfiable), cells evaluated of ``grid_size``
-    candidates, and their evidence in evaluation order."""
+class MapEvidence:
+    """One map's episodes of a cell: replications run and its verdict."""
+
+    map_id: int
+    replications: int
+    verdict: Decision
+
+
+@dataclass(frozen=True)
+class CellPlan:
+    """One evaluated (load, N) cell: the combined verdict over the maps, the replications
+    per map, its position in its load's search, and the evidence per map."""
+
+    n_servers: int
+    replications: int
+    verdict: Decision
+    order: int
+    maps: tuple[MapEvidence, ...]
+
+    @property
+    def decision(self) -> str:
+        """``"feasible"``, ``"infeasible"`` or ``"undecided"``."""
+        return self.verdict.decision
+
+    def as_json(self) -> dict[str, Any]:
+        """The cell as in ``emcsim plan --json``."""
+        v = self.verdict
+        return {"n_servers": self.n_servers, "replications": self.replications,
+                "decision": v.decision, "why": v.why, "limit": v.limit,
+                "cost": _iv(v.cost), "pof": _iv(v.pof), "order": self.order,
+                "maps": [{"map_id": m.map_id, "replications": m.replications,
+                          "decision": m.verdict.decision, "limit": m.verdict.limit,
+                          "cost": _iv(m.verdict.cost), "pof": _iv(m.verdict.pof)}
+                         for m in self.maps]}
+
+
+def _iv(iv: Interval) -> dict[str, Any]:
+    return {"estimate": iv.estimate, "low": iv.low, "high": iv.high, "n": iv.n}
+
+
+@dataclass(frozen=True)
+class LoadAnswer:
+    """One load: its answer and status, the contradictions of monotonicity among its
+    decided cells (``(feasible N, larger infeasible N)``), and its evaluated cells in
+    order of N."""
 
     load: Load
-    sojourn_ms: float
-    chosen: int | None
-    evaluations: int
+    answer: int | None
+    status: str
+    contradictions: tuple[tuple[int, int], ...]
+    cells: tuple[CellPlan, ...]
     grid_size: int
-    evidence: tuple[Evidence, ...]
+
+    def as_json(self, mm1: bool, cars: bool) -> dict[str, Any]:
+        """The load as in ``emcsim plan --json``."""
+        return {"load": self.load.as_dict(), "label": self.load.label(mm1, cars),
+                "answer": self.answer, "status": self.status,
+                "contradictions": [list(c) for c in self.contradictions],
+                "evaluated": len(self.cells), "grid_size": self.grid_size,
+                "cells": [c.as_json() for c in self.cells]}
 
 
 @dataclass(frozen=True)
 class PlanResult:
-    """Per-load plans by M/M/1 sojourn (unstable last), the SLA, ``evaluations`` run of the
-    ``grid_size`` cells, and ``violations`` (:func:`verify_monotonicity`; None: unchecked):
-    each ``(load, n_ok, n_bad)``, ``n_ok`` the least feasible N, a larger ``n_bad`` not."""
+    """A plan: one :class:`LoadAnswer` per load (fewer cars first, then by sojourn), the
+    SLA and how it was decided, and what was spent."""
 
-    rows: tuple[LoadPlan, ...]
+    loads: tuple[LoadAnswer, ...]
     n_values: tuple[int, ...]
+    maps: tuple[int, ...]
+    map_rule: str
     sla: SLA
-    replications: int
+    schedule: Schedule
     strategy: str
-    evaluations: int
-    grid_size: int
-    violations: tuple[tuple[Load, int, int], ...] | None = None
+    episodes: int
+    mpc_episodes: int
+    mpc_reference: dict[int, Interval]
+    mm1_axis: bool = True
+    cars_axis: bool = False
+    scenario_name: str = ""
+    seed: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
-    def monotone(self) -> bool | None:
-        """Whether feasibility is monotone in N for every load (None: not checked)."""
-        return None if self.violations is None else not self.violations
+    def level(self) -> float:
+        """The per-look confidence of every interval."""
+        return self.schedule.level(self.sla.confidence)
+
+    @property
+    def evaluations(self) -> int:
+        """Cells evaluated."""
+        return sum(len(ld.cells) for ld in self.loads)
+
+    @property
+    def grid_size(self) -> int:
+        """Cells in the whole grid."""
+        return len(self.n_values) * len(self.loads)
+
+    @property
+    def monotone(self) -> bool:
+        """No decided cells contradict monotonicity in N."""
+        return not any(ld.contradictions for ld in self.loads)
+
+    def label(self, load: Load) -> str:
+        """The load's label with the plan's axes."""
+        return load.label(self.mm1_axis, self.cars_axis)
+
+    def limits(self) -> dict[int, float]:
+        """The absolute cost limit per map."""
+        out = {}
+        for m in self.maps:
+            vals = [self.sla.max_cost] if self.sla.max_cost is not None else []
+            if self.sla.relative_cost is not None:
+                vals.append(self.sla.relative_cost * self.mpc_reference[m].estimate)
+            out[m] = min(vals)
+        return out
+
+    def header(self) -> str:
+        """What was asked and how it was decided, in two lines."""
+        s = self.schedule
+        lim = ", ".join(f"map {m}: {v:.1f}" for m, v in self.limits().items())
+        return (f"SLA: {self.sla.describe()}; cost limit {lim}\n"
+                f"maps {list(self.maps)} ({self.map_rule}); N in {list(self.n_values)}; "
+                f"{s.start} replications, +{s.batch} per look, at most {s.cap} "
+                f"({s.looks} looks at {self.level:.4f} each); search {self.strategy}; "
+                f"{self.evaluations}/{self.grid_size} cells; {self.episodes} E-MPC and "
+                f"{self.mpc_episodes} MPC episodes")
 
     def table(self) -> str:
-        """The plan and its evidence as fixed-width text."""
-        out = [f"SLA: {self.sla.describe()}; {self.replications} replications; "
-               f"N in {list(self.n_values)}; search {self.strategy}, "
-               f"{self.evaluations}/{self.grid_size} cells evaluated"]
-        if self.violations is not None:
-            out.append("feasibility is monotone in N for every load" if self.monotone else
-                       "feasibility is NOT monotone in N: " + "; ".join(
-                           f"{_fmt(ld)} meets at N={a} but fails at N={b}"
-                           for ld, a, b in self.violations))
-        out += ["", f"{'load (lambda, mu)':<18} {'sojourn ms':>10} {'evaluated':>9}  chosen N"]
-        for r in self.rows:
-            ch = r.chosen if r.chosen is not None else \
-                f"none: not satisfiable with N <= {max(self.n_values)}"
-            out.append(f"{_fmt(r.load):<18} {r.sojourn_ms:>10.2f} "
-                       f"{f'{r.evaluations}/{r.grid_size}':>9}  {ch}")
-        out += ["", f"{'load':<12} {'N':>4} {'#':>2} {'valid':>6} {'E-MPC cost [CI]':>26} "
-                f"{'limit':>8} {'PoF [Wilson]':>18}  verdict"]
-        for r in self.rows:
-            for e in sorted(r.evidence, key=lambda e: e.n_servers):
-                c, p = e.cost, e.pof
-                out.append(f"{_fmt(r.load):<12} {e.n_servers:>4} {e.order:>2} "
-                           f"{f'{c.n}/{p.n}':>6} {c.estimate:>8.1f} [{c.low:>7.1f},"
-                           f"{c.high:>7.1f}] {e.threshold:>8.1f} {p.estimate:>5.2f} "
-                           f"[{p.low:.2f}, {p.high:.2f}]  "
-                           + ("meets" if e.feasible else "fails: " + e.why))
+        """The answers and their evidence as fixed-width text."""
+        out = [self.header(), "",
+               f"{'load':<22} {'sojourn ms':>10} {'cells':>6}  {'answer':>6}  status"]
+        for ld in self.loads:
+            ans = "-" if ld.answer is None else str(ld.answer)
+            note = ""
+            if ld.contradictions:
+                note = "; contradicts monotonicity: " + ", ".join(
+                    f"feasible at N={a} but infeasible at N={b}" for a, b in ld.contradictions)
+            w = ld.load.sojourn_ms
+            out.append(f"{self.label(ld.load):<22} {w:>10.2f} "
+                       f"{f'{len(ld.cells)}/{ld.grid_size}':>6}  {ans:>6}  {ld.status}{note}")
+        out += ["", f"{'load':<22} {'N':>4} {'#':>2} {'reps':>5} {'E-MPC cost [CI]':>26} "
+                f"{'limit':>8} {'PoF [CI]':>18}  decision"]
+        for ld in self.loads:
+            for c in ld.cells:
+                v = c.verdict
+                co, p = v.cost, v.pof
+                out.append(f"{self.label(ld.load):<22} {c.n_servers:>4} {c.order:>2} "
+                           f"{c.replications:>5} {co.estimate:>8.1f} [{co.low:>7.1f},"
+                           f"{co.high:>7.1f}] {v.limit:>8.1f} {p.estimate:>5.2f} "
+                           f"[{p.low:.2f}, {p.high:.2f}]  {v.decision}"
+                           + ("" if v.decision == FEASIBLE else f": {v.why}"))
         return "\n".join(out)
 
     def as_json(self) -> dict[str, Any]:
-        """Plain values for JSON (intervals as dicts)."""
-        return {**dataclasses.asdict(self), "monotone": self.monotone}
+        """One JSON document: the SLA, the schedule, what was spent and every load."""
+        s = self.schedule
+        return {"scenario": self.scenario_name, "seed": self.seed,
+                "sla": dataclasses.asdict(self.sla), "maps": list(self.maps),
+                "map_rule": self.map_rule, "n_values": list(self.n_values),
+                "strategy": self.strategy,
+                "replications": {"start": s.start, "batch": s.batch, "max": s.cap,
+                                 "looks": s.looks, "per_look_confidence": self.level},
+                "cost_limits": {str(m): v for m, v in self.limits().items()},
+                "mpc_reference": {str(m): _iv(v) for m, v in self.mpc_reference.items()},
+                "episodes": {"empc": self.episodes, "mpc": self.mpc_episodes},
+                "monotone": self.monotone, **self.extra,
+                "loads": [ld.as_json(self.mm1_axis, self.cars_axis) for ld in self.loads]}
 
 
-# -- evaluation ------------------------------------------------------------------------
-class EpisodeEvaluator:
-    """The default ``evaluate``: a cell's E-MPC episodes on seeds ``cell.seed + r``,
-    ``r < replications`` (with ``mpc``, MPC's too, once per seed: it ignores the network).
+# -- the grid ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Request:
+    """Episodes wanted: replications ``0 .. replications - 1`` of ``controller`` in
+    ``scenario``, which is cell ``cell`` of the plan's sweep ``sweep``
+    (:attr:`PlanGrid.sweep`)."""
 
-    With a result ``store``, a cell is a one-cell sweep (``run_sweep``, on one pool of
-    ``workers`` processes, ``0``: this one) keyed independently of ``replications``, so
-    plans reuse and resume it. Without a store, episodes run here, memoized."""
-
-    def __init__(self, *, store: str | Path | None = None, workers: int = 0, mpc: bool = False
-                 ) -> None:
-        self.store, self.workers, self.mpc = store, workers, mpc
-        self._memo: dict[tuple[str, str, int], EpisodeResult] = {}
-        self._pool: Executor | None = None
-        if store is not None and workers > 0:  # one pool for every cell, started lazily
-            ctx = multiprocessing.get_context("spawn")
-            self._pool = ProcessPoolExecutor(workers, mp_context=ctx)
-
-    def _jobs(self, cell: Scenario) -> list[tuple[Scenario, str]]:
-        ref = dataclasses.replace(cell, network=NetworkConfig(), name=f"{cell.name}-mpc")
-        return [(cell, "empc"), *([(ref, "mpc")] if self.mpc else [])]
-
-    def _run(self, cell: Scenario, ctrl: str, reps: int) -> list[EpisodeResult]:
-        if self.store is None:
-            keys = [(cell.content_hash, ctrl, s) for s in range(cell.seed, cell.seed + reps)]
-            for k in keys:
-                if k not in self._memo:
-                    self._memo[k] = run_episode(cell, k[2], controller=ctrl)
-            return [self._memo[k] for k in keys]
-        sw = dataclasses.replace(cell, sweep=SweepConfig(replications=1, controllers=(ctrl,)))
-        run_sweep(sw, self.store, workers=self.workers, executor=self._pool,
-                  replications=reps, progress=False)
-        with ResultStore(self.store, create=False, check=False) as st:
-            recs = [r["record"] for r in st.records(sw.content_hash) if r["replication"] < reps]
-        return [EpisodeResult(**{k: rec[k] for k in _FIELDS if k in rec}) for rec in recs]
-
-    def __call__(self, cell: Scenario, replications: int) -> list[EpisodeResult]:
-        """The episodes of one cell: E-MPC's, then MPC's."""
-        return [r for sc, ctrl in self._jobs(cell) for r in self._run(sc, ctrl, replications)]
-
-    def close(self) -> None:
-        """Shut the worker pool down (idempotent)."""
-        pool, self._pool = self._pool, None
-        if pool is not None:
-            pool.shutdown()
+    cell: int
+    scenario: Scenario
+    controller: str
+    replications: int
+    sweep: Scenario
 
 
-# -- search ----------------------------------------------------------------------------
-def _gallop(k: int) -> Generator[list[int], list[bool], int | None]:
-    """Smallest feasible index of a monotone list: probe 0, 1, 3, 7, ... (then the last)
-    until one is feasible, then bisect between it and the last infeasible probe."""
+class Evaluator(Protocol):
+    """Runs requests; returns each one's records for replications ``0 .. R - 1`` in order
+    (objects with ``valid`` and ``cost_to_go``)."""
+
+    def __call__(self, requests: list[Request]) -> list[list[Any]]: ...
+
+
+class PlanGrid:
+    """The plan's grid as one sweep: maps x loads x N (a result store keys every episode
+    under this sweep and its cell, so a plan resumes and its store analyses like a sweep).
+
+    Parameters
+    ----------
+    base : Scenario
+        Without a sweep.
+    maps, loads, n_values
+        The axes; each load sets ``network.load_lambda``, ``network.load_mu`` and
+        ``network.agents``.
+    """
+
+    def __init__(self, base: Scenario, maps: Sequence[int], loads: Sequence[Load],
+                 n_values: Sequence[int]) -> None:
+        self.base, self.maps, self.loads, self.ns = base, list(maps), list(loads), list(n_values)
+        axes = ((MAP_KEY, tuple(self.maps)),
+                ("network.load_lambda,network.load_mu,network.agents",
+                 tuple((ld.lam, ld.mu, ld.agents) for ld in self.loads)),
+                (N_KEY, tuple(self.ns)))
+        # sweep.replications does not enter the episodes (the planner asks for the
+        # replications it needs), so it is fixed: the key does not depend on the cap
+        self.sweep = dataclasses.replace(base, sweep=SweepConfig(
+            axes=axes, replications=1, controllers=("empc", "mpc")))
+
+    def index(self, m: int, j: int, i: int) -> int:
+        """The sweep cell of map index ``m``, load ``j``, candidate ``i``."""
+        return (m * len(self.loads) + j) * len(self.ns) + i
+
+    def scenario(self, m: int, j: int, i: int) -> Scenario:
+        """That cell's scenario."""
+        return self.base.with_overrides({MAP_KEY: self.maps[m], **self.loads[j].overrides(),
+                                         N_KEY: self.ns[i]})
+
+
+# -- the search -------------------------------------------------------------------------
+def _gallop(k: int) -> Generator[list[int], list[bool], None]:
+    """Probe 0, 1, 3, 7, ... (then the last) until one is feasible, then bisect between it
+    and the last probe that was not."""
     lo, i, step = -1, 0, 1
     while not (yield [i])[0]:
         if i == k - 1:
-            return None
+            return
         lo, i, step = i, min(i + step, k - 1), 2 * step
     hi = i
     while hi - lo > 1:
         mid = (lo + hi) // 2
         lo, hi = (lo, mid) if (yield [mid])[0] else (mid, hi)
-    return hi
 
 
-def _grid(k: int) -> Generator[list[int], list[bool], int | None]:
-    """Every index at once; the smallest feasible one."""
-    ok = yield list(range(k))
-    return next((i for i, f in enumerate(ok) if f), None)
+def _grid(k: int) -> Generator[list[int], list[bool], None]:
+    """Every index at once."""
+    yield list(range(k))
 
 
-def _judge(sla: SLA, n: int, load: Load, runs: list[EpisodeResult], order: int) -> Evidence:
-    empc = [r for r in runs if r.controller == "empc"]
-    mpc = [r for r in runs if r.controller == "mpc"]
-    if not empc:
-        raise ValueError(f"evaluate returned no E-MPC episode for N={n}, load {load}")
-    cost = mean_ci([r.cost_to_go for r in empc if r.valid], sla.confidence)
-    pof = wilson(sum(not r.valid for r in empc), len(empc), sla.confidence)
-    ref, limits = None, [sla.max_cost] if sla.max_cost is not None else []
-    if sla.relative_cost is not None:
-        if not mpc:
-            raise ValueError("relative_cost needs MPC episodes; evaluate returned none")
-        ref = mean_ci([r.cost_to_go for r in mpc if r.valid], sla.confidence)
-        limits.append(sla.relative_cost * ref.estimate)
-    limit = math.nan if any(math.isnan(v) for v in limits) else min(limits)
-    why = ["no valid MPC episode"] if math.isnan(limit) else \
-        [f"cost bound undefined ({cost.n} valid episodes; need >= 2)"] if math.isnan(cost.high) \
-        else [f"cost {cost.high:.1f} > {limit:.1f}"] if cost.high > limit else []
-    if sla.max_pof is not None and pof.high > sla.max_pof:
-        why.append(f"PoF {pof.high:.2f} > {sla.max_pof:g}")
-    return Evidence(n, load, cost, pof, limit, ref, not why, "; ".join(why), order)
+def answer_of(decisions: dict[int, str], ns: Sequence[int]
+              ) -> tuple[int | None, str, tuple[tuple[int, int], ...]]:
+    """The answer, status and contradictions of one load's evaluated cells (index ->
+    decision); see the module docstring."""
+    idx = sorted(decisions)
+    answer = None
+    for i in idx:
+        if all(decisions[j] == FEASIBLE for j in idx if j >= i):
+            answer = i
+            break
+    if answer is not None:
+        below = [j for j in idx if j < answer]
+        status = "met" if answer == 0 or (below and decisions[below[-1]] == INFEASIBLE) \
+            else UNDECIDED
+    else:
+        status = "none" if decisions[idx[-1]] == INFEASIBLE else UNDECIDED
+    bad = tuple((ns[a], ns[b]) for a in idx for b in idx
+                if a < b and decisions[a] == FEASIBLE and decisions[b] == INFEASIBLE)
+    return (None if answer is None else ns[answer]), status, bad
 
 
+# -- the planner ------------------------------------------------------------------------
 def _axis(sc: Scenario, key: str) -> list[Any] | None:
     return next((list(v) for k, v in (sc.sweep.axes if sc.sweep else ()) if k == key), None)
 
 
+def _loads(scenario: Scenario, loads: Sequence[Any] | None, agents: Sequence[int] | None
+           ) -> tuple[list[Load], bool, bool]:
+    net = scenario.network
+    pairs = loads if loads is not None else _axis(scenario, LOAD_KEY)
+    cars = agents if agents is not None else _axis(scenario, AGENTS_KEY)
+    mm1 = pairs is not None or cars is None
+    pairs = pairs if pairs is not None else [(net.load_lambda, net.load_mu)]
+    cars = list(cars) if cars is not None else [net.agents]
+    for p in pairs:
+        if not (isinstance(p, list | tuple) and len(p) == 2 and all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                and v >= 0 for v in p) and p[1] > 0):
+            raise ConfigError(f"loads: {p!r} is not allowed; allowed: [lambda, mu] with "
+                              "lambda >= 0 and mu > 0")
+    for k in cars:
+        if type(k) is not int or not 1 <= k <= 1000:
+            raise ConfigError(f"agents: {k!r} is not allowed; allowed: an integer in "
+                              "[1, 1000]")
+    out = sorted({Load(float(a), float(b), int(k)) for a, b in pairs for k in cars},
+                 key=Load.sort_key)
+    return out, mm1, agents is not None or _axis(scenario, AGENTS_KEY) is not None
+
+
 def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float | None,
                   relative_cost: float | None = None, confidence: float = 0.95,
-                  n_values: list[int] | None = None, loads: list[Load] | None = None,
-                  replications: int | None = None, evaluate: Evaluate | None = None,
-                  strategy: str = "gallop", store: str | Path | None = None,
-                  workers: int = 0) -> PlanResult:
-    """The smallest N meeting the SLA for each load.
+                  n_values: Sequence[int] | None = None, loads: Sequence[Any] | None = None,
+                  agents: Sequence[int] | None = None, maps: Sequence[int] | None = None,
+                  map_rule: str = "worst", replications: int | None = None,
+                  batch: int | None = None, max_replications: int | None = None,
+                  strategy: str = "gallop", evaluate: Evaluator | None = None,
+                  on_round: Callable[[list[Request]], None] | None = None) -> PlanResult:
+    """The fewest servers N meeting the SLA for each load, with adaptive replications.
 
     Parameters
     ----------
     scenario : Scenario
-        Its sweep may have only the axes ``network.n_servers`` (default ``n_values``) and
-        ``network.load_lambda,network.load_mu`` (default ``loads``, else its own load).
-    max_cost, max_pof, relative_cost, confidence : float or None
-        The thresholds, see :class:`SLA`; the upper end of a two-sided ``confidence``
-        interval is a one-sided bound at level ``(1 + confidence) / 2``.
-    n_values : list of int, optional
-        Candidate server counts (sorted, deduplicated).
-    loads : list of (lambda, mu), optional
-        Background loads; the result lists them by sojourn time, unstable last.
-    replications : int, optional
-        Episodes per cell (default: ``sweep.replications``, else 20).
-    evaluate : callable, optional
-        ``evaluate(cell, replications) -> list[EpisodeResult]``: the cell's E-MPC
-        episodes (and MPC's, same seeds, for ``relative_cost``). Default:
-        :class:`EpisodeEvaluator` with ``store`` and ``workers``.
+        Its sweep may have the axes ``network.n_servers`` (default ``n_values``),
+        ``network.load_lambda,network.load_mu`` (default ``loads``), ``network.agents``
+        (default ``agents``) and ``world.map_id`` (default ``maps``); others are refused.
+    max_cost, max_pof, relative_cost, confidence
+        The thresholds (:class:`SLA`).
+    n_values, loads, agents, maps
+        Candidate server counts, M/M/1 pairs ``(lambda, mu)``, numbers of explicit cars and
+        map ids; loads are the product of pairs and car counts.
+    map_rule : {"worst", "pooled"}
+        The SLA holds on every map, or on the maps' episodes together.
+    replications, batch, max_replications : int
+        The :class:`Schedule`: replications of a cell's first look (default
+        ``sweep.replications``, else 10), added per further look (default the first), and
+        the cap (default 8 times the first).
     strategy : {"gallop", "grid"}
-        Galloping then bisection over the sorted candidates (assumes feasibility monotone
-        in N), or every candidate (the smallest feasible one). Bad input: ConfigError.
+        The search (module docstring); ``"grid"`` evaluates every candidate.
+    evaluate : Evaluator, optional
+        Runs the episodes (default: in this process, memoized; see
+        :mod:`emcsim.experiments.plan_eval` for a result store and workers).
+    on_round : callable, optional
+        Called with each round's requests before they run (progress).
+
+    Raises
+    ------
+    ConfigError
+        Bad thresholds, axes or counts, or a PoF limit that zero failures cannot reach
+        within the cap (the message names the replications needed).
     """
     sla = SLA(max_cost, max_pof, relative_cost, confidence)
     if strategy not in ("gallop", "grid"):
         raise ConfigError(f"strategy: {strategy!r} is not allowed; allowed: 'gallop', 'grid'")
+    if map_rule not in ("worst", "pooled"):
+        raise ConfigError(f"map_rule: {map_rule!r} is not allowed; allowed: 'worst', "
+                          "'pooled'")
     if extra := [k for k, _ in (scenario.sweep.axes if scenario.sweep else ())
-                 if k not in (N_KEY, LOAD_KEY)]:
-        raise ConfigError(f"sweep.axes: {extra} cannot be planned over; allowed: {N_KEY!r}, "
-                          f"{LOAD_KEY!r} (fix the others with --set)")
-    ns = sorted(set(n_values if n_values is not None else _axis(scenario, N_KEY) or []))
+                 if k not in PLAN_AXES]:
+        raise ConfigError(f"sweep.axes: {extra} cannot be planned over; allowed: "
+                          + ", ".join(repr(a) for a in PLAN_AXES) + " (fix the others with "
+                          "--set)")
+    ns = n_values if n_values is not None else _axis(scenario, N_KEY)
     if not ns or any(type(n) is not int or n < 0 for n in ns):
-        raise ConfigError(f"n_values: {ns!r} is not allowed; allowed: non-negative integers "
-                          f"(or a {N_KEY!r} sweep axis)")
-    loads = [(float(a), float(b)) for a, b in loads or _axis(scenario, LOAD_KEY)
-             or [(scenario.network.load_lambda, scenario.network.load_mu)]]
-    reps = replications if replications is not None else \
-        scenario.sweep.replications if scenario.sweep else 20
-    if type(reps) is not int or reps < 1:
-        raise ConfigError(f"replications: {reps!r} is not allowed; allowed: an integer >= 1")
+        raise ConfigError(f"n_values: {ns!r} is not allowed; allowed: a non-empty list of "
+                          f"non-negative integers (or a {N_KEY!r} sweep axis)")
+    ns = sorted(set(ns))
+    map_ids = maps if maps is not None else _axis(scenario, MAP_KEY) or \
+        [scenario.world.map_id]
+    if not map_ids or any(type(m) is not int or not 0 <= m < 2**31 for m in map_ids):
+        raise ConfigError(f"maps: {list(map_ids)!r} is not allowed; allowed: a non-empty list "
+                          "of map ids in [0, 2**31 - 1]")
+    map_ids = sorted(set(map_ids))
+    load_list, mm1_axis, cars_axis = _loads(scenario, loads, agents)
+    start = replications if replications is not None else \
+        scenario.sweep.replications if scenario.sweep else 10
+    sched = Schedule(start, batch if batch is not None else start,
+                     max_replications if max_replications is not None else 8 * start)
+    level = sched.level(confidence)
+    if max_pof is not None:
+        need = required_replications(max_pof, sched, confidence,
+                                     len(map_ids) if map_rule == "pooled" else 1)
+        if need is not None:
+            hi = wilson(0, sched.cap * (len(map_ids) if map_rule == "pooled" else 1),
+                        level).high
+            raise ConfigError(
+                f"max_pof: {max_pof:g} cannot be met within max_replications = {sched.cap}: "
+                f"zero failures give a Wilson upper bound of {hi:.3f} at the per-look "
+                f"confidence {level:.4f} ({sched.looks} looks); allowed: max_replications "
+                f">= {need}, or a larger max_pof")
     base = dataclasses.replace(scenario, sweep=None)
-    cells = {(j, i): base.with_overrides({N_KEY: n, "network.load_lambda": ld[0],
-                                          "network.load_mu": ld[1]})
-             for j, ld in enumerate(loads) for i, n in enumerate(ns)}
-    ev: Any = evaluate or EpisodeEvaluator(store=store, workers=workers,
-                                           mpc=relative_cost is not None)
-    searches = {j: (_gallop if strategy == "gallop" else _grid)(len(ns))
-                for j in range(len(loads))}
-    asked = {j: next(s) for j, s in searches.items()}
-    evidence: dict[int, dict[int, Evidence]] = {j: {} for j in searches}
-    chosen: dict[int, int | None] = {}
-    try:
-        while asked:  # one round: every load's next probes
-            todo = [(j, i) for j, idx in asked.items() for i in idx if i not in evidence[j]]
-            for j, i in todo:
-                evidence[j][i] = _judge(sla, ns[i], loads[j], list(ev(cells[j, i], reps)),
-                                        len(evidence[j]))
+    grid = PlanGrid(base, map_ids, load_list, ns)
+    ev = evaluate if evaluate is not None else LocalEvaluator()
+    return _Planner(grid, sla, sched, map_rule, strategy, ev, on_round, mm1_axis,
+                    cars_axis, scenario).run()
+
+
+class LocalEvaluator:
+    """Episodes in this process, memoized by (scenario, controller, seed)."""
+
+    def __init__(self) -> None:
+        self._memo: dict[tuple[str, str, int], Any] = {}
+
+    def __call__(self, requests: list[Request]) -> list[list[Any]]:
+        from emcsim.sim.episode import run_episode
+
+        out = []
+        for rq in requests:
+            sc = rq.scenario
+            got = []
+            for s in range(sc.seed, sc.seed + rq.replications):
+                key = (sc.content_hash, rq.controller, s)
+                if key not in self._memo:
+                    self._memo[key] = run_episode(sc, s, controller=rq.controller)
+                got.append(self._memo[key])
+            out.append(got)
+        return out
+
+
+class _Planner:
+    """The adaptive search over one grid (see :func:`plan_capacity`)."""
+
+    def __init__(self, grid: PlanGrid, sla: SLA, sched: Schedule, map_rule: str,
+                 strategy: str, ev: Evaluator, on_round, mm1_axis: bool, cars_axis: bool,
+                 scenario: Scenario) -> None:
+        self.grid, self.sla, self.sched, self.rule = grid, sla, sched, map_rule
+        self.strategy, self.ev, self.on_round = strategy, ev, on_round
+        self.mm1_axis, self.cars_axis, self.scenario = mm1_axis, cars_axis, scenario
+        self.level = sched.level(sla.confidence)
+        self.runs: dict[tuple[int, int, int], list[Any]] = {}  # (map, load, N index)
+        self.mpc: dict[int, Interval] = {}
+        self.mpc_episodes = 0
+
+    # -- episodes ------------------------------------------------------------------
+    def _run(self, wanted: dict[tuple[int, int, int], int]) -> None:
+        """Bring every (map, load, N) cell to the replications wanted."""
+        g = self.grid
+        reqs = [Request(g.index(*k), g.scenario(*k), "empc", r, g.sweep)
+                for k, r in wanted.items()]
+        if not reqs:
+            return
+        if self.on_round is not None:
+            self.on_round(reqs)
+        for k, got in zip(wanted, self.ev(reqs), strict=True):
+            self.runs[k] = list(got)
+
+    def _reference(self) -> None:
+        """Standard MPC's mean cost per map over the cap's seeds (relative limits)."""
+        if self.sla.relative_cost is None:
+            return
+        g = self.grid
+        reqs = [Request(g.index(m, 0, 0), g.scenario(m, 0, 0), "mpc", self.sched.cap,
+                        g.sweep) for m in range(len(g.maps))]
+        for m, got in enumerate(self.ev(reqs)):
+            self.mpc_episodes += len(got)
+            self.mpc[g.maps[m]] = mean_ci([r.cost_to_go for r in got if r.valid],
+                                          self.sla.confidence)
+
+    def _limit(self, maps: Sequence[int]) -> float:
+        vals = [self.sla.max_cost] if self.sla.max_cost is not None else []
+        if self.sla.relative_cost is not None:
+            vals.append(self.sla.relative_cost * float(
+                sum(self.mpc[m].estimate * self.mpc[m].n for m in maps)
+                / max(sum(self.mpc[m].n for m in maps), 1))
+                if all(self.mpc[m].n for m in maps) else math.nan)
+        return min(vals) if not any(math.isnan(v) for v in vals) else math.nan
+
+    # -- verdicts ------------------------------------------------------------------
+    def _verdict(self, runs: list[Any], maps: Sequence[int]) -> Decision:
+        costs = [r.cost_to_go for r in runs if r.valid]
+        return judge(costs, len(runs), sum(not r.valid for r in runs), self._limit(maps),
+                     self.sla.max_pof, self.level)
+
+    def _cell(self, j: int, i: int) -> tuple[Decision, list[MapEvidence], dict]:
+        """The cell's combined verdict, its per-map evidence, and the replications each of
+        its maps still needs (empty when the cell is resolved)."""
+        g = self.grid
+        per = []
+        for m, mid in enumerate(g.maps):
+            runs = self.runs.get((m, j, i), [])
+            per.append(MapEvidence(mid, len(runs), self._verdict(runs, [mid]) if runs
+                                   else judge([], 0, 0, math.nan, None, self.level)))
+        more: dict[tuple[int, int, int], int] = {}
+        if self.rule == "pooled":
+            runs = [r for m in range(len(g.maps)) for r in self.runs.get((m, j, i), [])]
+            verdict = self._verdict(runs, g.maps) if runs else per[0].verdict
+            r = min(e.replications for e in per)
+            if verdict.decision == UNDECIDED and (nxt := self._next(r)) is not None:
+                more = {(m, j, i): nxt for m in range(len(g.maps))}
+            return verdict, per, more
+        decisions = [e.verdict.decision for e in per]
+        if INFEASIBLE in decisions:
+            verdict = next(e.verdict for e in per if e.verdict.decision == INFEASIBLE)
+            return verdict, per, {}
+        open_maps = [m for m, e in enumerate(per) if e.verdict.decision == UNDECIDED]
+        for m in open_maps:
+            nxt = self._next(per[m].replications)
+            if nxt is not None:
+                more[(m, j, i)] = nxt
+        if not open_maps:
+            # feasible on every map: report the map with the highest cost bound
+            verdict = max((e.verdict for e in per), key=lambda v: v.cost.high)
+        else:
+            verdict = next(e.verdict for e in per if e.verdict.decision == UNDECIDED)
+            if len(per) > 1:
+                verdict = dataclasses.replace(
+                    verdict, why=f"map {per[open_maps[0]].map_id}: {verdict.why}")
+        return verdict, per, more
+
+    def _next(self, r: int) -> int | None:
+        return self.sched.start if r == 0 else self.sched.after(r)
+
+    def _resolve(self, cells: list[tuple[int, int]]) -> None:
+        """Run the cells' batches until each is decided or at its cap."""
+        while True:
+            wanted: dict[tuple[int, int, int], int] = {}
+            for j, i in cells:
+                wanted.update(self._cell(j, i)[2])
+            if not wanted:
+                return
+            self._run(wanted)
+
+    # -- the search ----------------------------------------------------------------
+    def run(self) -> PlanResult:
+        g = self.grid
+        self._reference()
+        k = len(g.ns)
+        search = _gallop if self.strategy == "gallop" else _grid
+        gens = {j: search(k) for j in range(len(g.loads))}
+        asked = {j: next(gen) for j, gen in gens.items()}
+        order: dict[int, dict[int, int]] = {j: {} for j in gens}
+        while asked:  # one round: every load's next probes, resolved together
+            probes = [(j, i) for j, idx in asked.items() for i in idx]
+            for j, i in probes:
+                order[j].setdefault(i, len(order[j]))
+            self._resolve(probes)
             for j, idx in list(asked.items()):
+                ok = [self._cell(j, i)[0].decision == FEASIBLE for i in idx]
                 try:
-                    asked[j] = searches[j].send([evidence[j][i].feasible for i in idx])
-                except StopIteration as stop:
-                    chosen[j] = None if stop.value is None else ns[stop.value]
+                    asked[j] = gens[j].send(ok)
+                except StopIteration:
                     del asked[j]
-    finally:
-        if evaluate is None:
-            ev.close()
-    rows = sorted((LoadPlan(ld, sojourn_ms(ld), chosen[j], len(evidence[j]), len(ns),
-                            tuple(sorted(evidence[j].values(), key=lambda e: e.order)))
-                   for j, ld in enumerate(loads)), key=lambda r: r.sojourn_ms)
-    return PlanResult(tuple(rows), tuple(ns), sla, reps, strategy,
-                      sum(r.evaluations for r in rows), len(ns) * len(rows))
-
-
-def verify_monotonicity(scenario: Scenario, **kwargs: Any) -> PlanResult:
-    """Evaluate the whole N x load grid once (``plan_capacity(..., strategy="grid")`` with
-    the same keyword arguments) and record in ``violations`` (see ``monotone``) every load
-    where feasibility drops as N grows. ``chosen`` is the smallest feasible N."""
-    res = plan_capacity(scenario, **{**kwargs, "strategy": "grid"})
-    bad = []
-    for r in res.rows:
-        ok = sorted((e.n_servers, e.feasible) for e in r.evidence)
-        first = next((n for n, f in ok if f), None)
-        bad += [(r.load, first, n) for n, f in ok if first is not None and n > first and not f]
-    return dataclasses.replace(res, violations=tuple(bad))
-
-
-# -- figure ----------------------------------------------------------------------------
-def plan_heatmap(result: PlanResult) -> Figure:
-    """Heatmaps N x load of E-MPC mean cost and PoF (loads by sojourn, unstable last;
-    blank: not evaluated) with the SLA frontier: a step line along the lower edge of each
-    load's chosen N (``gid="frontier"``), a box on the chosen cell, "none" above a load
-    that no candidate satisfies."""
-    ns, rows = result.n_values, result.rows
-    grids = np.full((2, len(ns), len(rows)), np.nan)
-    for j, r in enumerate(rows):
-        for e in r.evidence:
-            grids[:, ns.index(e.n_servers), j] = e.cost.estimate, e.pof.estimate
-    fig = Figure(figsize=(6 + 1.1 * len(rows), 0.4 * len(ns) + 3), layout="constrained")
-    xs = np.arange(len(rows))
-    level = np.array([len(ns) if r.chosen is None else ns.index(r.chosen) for r in rows]) - 0.5
-    titles = ("E-MPC mean cost-to-go (valid episodes)", "E-MPC probability of failure")
-    for k, ax in enumerate(fig.subplots(1, 2)):
-        im = ax.imshow(np.ma.masked_invalid(grids[k]), origin="lower", aspect="auto",
-                       cmap=("viridis", "magma")[k], vmin=0 if k else None, vmax=k or None)
-        fig.colorbar(im, ax=ax)
-        for (i, j), v in np.ndenumerate(grids[k]):
-            if not np.isnan(v):
-                ax.text(j, i, f"{v:.2f}" if k else f"{v:.0f}", ha="center", va="center",
-                        fontsize=7, color="w" if im.norm(v) < 0.6 else "k")
-        ax.step(np.r_[xs - 0.5, xs[-1] + 0.5], np.r_[level, level[-1]], where="post",
-                color="red", lw=2, gid="frontier")
-        for j, r in enumerate(rows):
-            if r.chosen is None:
-                ax.text(j, len(ns) - 0.5, "none", ha="center", va="bottom", color="red")
-            else:
-                ax.plot(j, ns.index(r.chosen), "s", mfc="none", mec="red", ms=14, mew=1.5)
-        ax.set_xticks(xs, [f"{_fmt(r.load)}\n{r.sojourn_ms:.2g} ms" for r in rows],
-                      fontsize=7, rotation=45)
-        ax.set(yticks=range(len(ns)), yticklabels=[str(n) for n in ns], title=titles[k],
-               ylim=(-0.5, len(ns) + 0.3), xlabel="load (lambda, mu), M/M/1 mean sojourn",
-               ylabel="servers N")
-    fig.suptitle(f"{result.sla.describe()} (red: SLA frontier)", fontsize=9)
-    return fig
+        answers = []
+        for j, ld in enumerate(g.loads):
+            cells = []
+            for i in sorted(order[j]):
+                verdict, per, _ = self._cell(j, i)
+                reps = max(e.replications for e in per)
+                cells.append(CellPlan(g.ns[i], reps, verdict, order[j][i], tuple(per)))
+            decisions = {i: self._cell(j, i)[0].decision for i in order[j]}
+            ans, status, bad = answer_of(decisions, g.ns)
+            answers.append(LoadAnswer(ld, ans, status, bad, tuple(cells), k))
+        episodes = sum(len(v) for v in self.runs.values())
+        return PlanResult(tuple(answers), tuple(g.ns), tuple(g.maps), self.rule, self.sla,
+                          self.sched, self.strategy, episodes, self.mpc_episodes,
+                          dict(self.mpc), self.mm1_axis, self.cars_axis,
+                          self.scenario.name, self.scenario.seed)

@@ -285,8 +285,9 @@ class ResultStore:
         keys = ("scenario_hash", "emcsim_version", "name", "scenario_toml", "created")
         return [dict(zip(keys, row, strict=True)) for row in cur]
 
-    def records(self, scenario_hash: str | None = None) -> list[dict[str, Any]]:
-        """The stored episodes in key order.
+    def records(self, scenario_hash: str | None = None,
+                cells: Iterable[int] | None = None) -> list[dict[str, Any]]:
+        """The stored episodes in key order (of one sweep; of some of its ``cells``).
 
         Returns
         -------
@@ -302,6 +303,10 @@ class ResultStore:
         if scenario_hash is not None:
             sql += " WHERE scenario_hash = ?"
             args = (scenario_hash,)
+            if cells is not None:
+                want = sorted({int(c) for c in cells})
+                sql += f" AND cell IN ({', '.join('?' * len(want))})"
+                args += tuple(want)
         sql += " ORDER BY scenario_hash, cell, replication, controller"
         out = []
         for h, cell, rep, ctrl, seed, ch, ver, ov, rec in self.conn.execute(sql, args):

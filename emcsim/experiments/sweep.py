@@ -21,7 +21,7 @@ import sys
 import time
 import tomllib
 from collections import Counter, deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, Executor, Future, wait
 from concurrent.futures.process import ProcessPoolExecutor
 from concurrent.futures.thread import ThreadPoolExecutor
@@ -272,7 +272,8 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
               *, workers: int = 1, executor: Executor | None = None,
               scheduler: str | None = None, replications: int | None = None,
               progress: bool = True, batch_size: int | None = None,
-              max_retries: int = 3) -> SweepSummary:
+              max_retries: int = 3,
+              only: Collection[tuple[int, int, str]] | None = None) -> SweepSummary:
     """Run (or resume) a scenario's sweep into a result store; return a summary.
 
     Parameters
@@ -297,6 +298,9 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
         Tasks per batch (default: guided sizes, at most 16, shrinking towards the end).
     max_retries : int
         Resubmissions of a batch whose worker died before the sweep gives up.
+    only : collection of (cell, replication, controller), optional
+        Run only these tasks of the grid (the capacity planner asks for the cells and
+        replications it needs); ``replications`` must cover them.
 
     Raises
     ------
@@ -309,6 +313,9 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     tasks = plan_tasks(sc, replications)
+    if only is not None:
+        wanted = set(only)
+        tasks = [t for t in tasks if t.key in wanted]
     for name, value, lo in (("workers", workers, 0), ("batch_size", batch_size, 1),
                             ("max_retries", max_retries, 0)):
         if value is not None and (type(value) is not int or value < lo):
