@@ -402,10 +402,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="replications of a cell's first look (default: the scenario's "
                          "sweep.replications, else 10)")
     pc.add_argument("--batch", type=int, default=None,
-                    help="replications added per further look (default: --replications)")
+                    help="replications added per further look (default 0: double them)")
     pc.add_argument("--max-replications", type=int, default=None,
                     help="cap per cell; still undecided there, a cell is 'undecided' "
-                         "(default: 8 x --replications)")
+                         "(default: 32 x --replications)")
     pc.add_argument("--maps", default=None,
                     help="comma-separated map ids (default: the scenario's world.map_id "
                          "axis, else its map)")

@@ -64,7 +64,9 @@ def test_schedule_points_looks_and_level() -> None:
     assert s.points == [10, 20, 30, 40, 45] and s.looks == 5
     assert s.level(0.95) == pytest.approx(1 - 0.05 / 5)
     assert s.after(10) == 20 and s.after(45) is None
-    for bad in ((0, 1, 1), (5, 0, 10), (10, 10, 5)):
+    d = Schedule(10, 0, 320)
+    assert d.points == [10, 20, 40, 80, 160, 320] and d.after(40) == 80
+    for bad in ((0, 1, 1), (5, -1, 10), (10, 10, 5)):
         with pytest.raises(ConfigError):
             Schedule(*bad)
 
@@ -303,7 +305,7 @@ def test_cli_plan_json_figure_report_store_and_plot(tmp_path: Path, capsys) -> N
             assert set(c["cost"]) >= {"estimate", "low", "high"}
             assert c["decision"] in (FEASIBLE, INFEASIBLE, UNDECIDED)
             assert 4 <= c["replications"] <= 12
-    assert doc["replications"] == {"start": 4, "batch": 4, "max": 12, "looks": 3,
+    assert doc["replications"] == {"start": 4, "batch": "doubling", "max": 12, "looks": 3,
                                    "per_look_confidence": pytest.approx(1 - 0.05 / 3)}
     # the store analyses like a sweep: one row per episode, N, the load and the map
     df = load_results(db)

@@ -44,8 +44,9 @@ def plan_report(result: PlanResult, *, figure: str | None, command: str) -> str:
               f"{list(result.n_values)}.", "",
               f"**Decisions.** A cell starts with {s.start} replications (seeds "
               f"{result.seed}, {result.seed + 1}, ...; the same for every cell and for MPC) "
-              f"and gains {s.batch} at a time until its cost and PoF intervals each lie on "
-              f"one side of their limits, or {s.cap} replications (then it is undecided). "
+              f"and gains more ({'doubling' if not s.batch else f'{s.batch} at a time'}) "
+              f"until its cost and PoF intervals each lie on one side of their limits, or "
+              f"{s.cap} replications (then it is undecided). "
               f"Every look uses {result.level:.2%} intervals ({s.looks} looks, Bonferroni), "
               f"so a decided cell is wrong with probability at most "
               f"{1 - result.sla.confidence:.0%}. Search: {result.strategy}.", "",

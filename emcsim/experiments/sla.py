@@ -147,17 +147,19 @@ class SLA:
 
 @dataclass(frozen=True)
 class Schedule:
-    """Replications per cell: ``start``, then ``batch`` more at a time, up to ``cap``."""
+    """Replications per cell: ``start``, then ``batch`` more at a time (``batch = 0``:
+    doubling at every look), up to ``cap``."""
 
     start: int
     batch: int
     cap: int
 
     def __post_init__(self) -> None:
-        for name, v in (("replications", self.start), ("batch", self.batch),
-                        ("max_replications", self.cap)):
-            if type(v) is not int or v < 1:
-                raise ConfigError(f"{name}: {v!r} is not allowed; allowed: an integer >= 1")
+        for name, v, lo in (("replications", self.start, 1), ("batch", self.batch, 0),
+                            ("max_replications", self.cap, 1)):
+            if type(v) is not int or v < lo:
+                raise ConfigError(f"{name}: {v!r} is not allowed; allowed: an integer "
+                                  f">= {lo}")
         if self.cap < self.start:
             raise ConfigError(f"max_replications: {self.cap} is below replications = "
                               f"{self.start}; allowed: max_replications >= replications")
@@ -168,13 +170,21 @@ class Schedule:
     @property
     def points(self) -> list[int]:
         """The replication counts at which a cell is looked at."""
-        out = list(range(self.start, self.cap, self.batch))
+        out, r = [], self.start
+        while r < self.cap:
+            out.append(r)
+            r = r + self.batch if self.batch else 2 * r
         return out + [self.cap]
 
     @property
     def looks(self) -> int:
         """How many times a cell may be looked at."""
         return len(self.points)
+
+    def describe(self) -> str:
+        """``10, doubling to 320`` or ``10, +10 to 80``."""
+        step = "doubling" if not self.batch else f"+{self.batch}"
+        return f"{self.start}, {step} to {self.cap}"
 
     def level(self, confidence: float) -> float:
         """The per-look confidence, ``1 - (1 - confidence) / looks``."""
@@ -376,8 +386,8 @@ class PlanResult:
         lim = ", ".join(f"map {m}: {v:.1f}" for m, v in self.limits().items())
         return (f"SLA: {self.sla.describe()}; cost limit {lim}\n"
                 f"maps {list(self.maps)} ({self.map_rule}); N in {list(self.n_values)}; "
-                f"{s.start} replications, +{s.batch} per look, at most {s.cap} "
-                f"({s.looks} looks at {self.level:.4f} each); search {self.strategy}; "
+                f"replications {s.describe()} ({s.looks} looks at {self.level:.4f} each); "
+                f"search {self.strategy}; "
                 f"{self.evaluations}/{self.grid_size} cells; {self.episodes} E-MPC and "
                 f"{self.mpc_episodes} MPC episodes")
 
@@ -414,8 +424,10 @@ class PlanResult:
                 "sla": dataclasses.asdict(self.sla), "maps": list(self.maps),
                 "map_rule": self.map_rule, "n_values": list(self.n_values),
                 "strategy": self.strategy,
-                "replications": {"start": s.start, "batch": s.batch, "max": s.cap,
-                                 "looks": s.looks, "per_look_confidence": self.level},
+                "replications": {"start": s.start,
+                                 "batch": s.batch if s.batch else "doubling",
+                                 "max": s.cap, "looks": s.looks,
+                                 "per_look_confidence": self.level},
                 "cost_limits": {str(m): v for m, v in self.limits().items()},
                 "mpc_reference": {str(m): _iv(v) for m, v in self.mpc_reference.items()},
                 "episodes": {"empc": self.episodes, "mpc": self.mpc_episodes},
@@ -573,8 +585,8 @@ def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float 
         The SLA holds on every map, or on the maps' episodes together.
     replications, batch, max_replications : int
         The :class:`Schedule`: replications of a cell's first look (default
-        ``sweep.replications``, else 10), added per further look (default the first), and
-        the cap (default 8 times the first).
+        ``sweep.replications``, else 10), added per further look (default 0: doubling at
+        every look), and the cap (default 32 times the first).
     strategy : {"gallop", "grid"}
         The search (module docstring); ``"grid"`` evaluates every candidate.
     evaluate : Evaluator, optional
@@ -614,8 +626,8 @@ def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float 
     load_list, mm1_axis, cars_axis = _loads(scenario, loads, agents)
     start = replications if replications is not None else \
         scenario.sweep.replications if scenario.sweep else 10
-    sched = Schedule(start, batch if batch is not None else start,
-                     max_replications if max_replications is not None else 8 * start)
+    sched = Schedule(start, batch if batch is not None else 0,
+                     max_replications if max_replications is not None else 32 * start)
     level = sched.level(confidence)
     if max_pof is not None:
         need = required_replications(max_pof, sched, confidence,

@@ -101,7 +101,7 @@ def plan_heatmap(result: PlanResult) -> Figure:
     s = result.schedule
     lim = ", ".join(f"map {m}: {v:.0f}" for m, v in result.limits().items())
     fig.suptitle(f"{result.sla.describe()}\ncost limit {lim}; maps {list(result.maps)} "
-                 f"({result.map_rule}); {s.start}+{s.batch}/look, at most {s.cap} "
-                 f"replications, {result.episodes} E-MPC episodes; red: the answer "
+                 f"({result.map_rule}); replications {s.describe()}, "
+                 f"{result.episodes} E-MPC episodes; red: the answer "
                  "(ok feasible, x infeasible, ? undecided)", fontsize=8)
     return fig
