@@ -240,11 +240,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         print(f"wrote {args.output}", file=out)
     if args.report is not None:
         fig = None
-        if args.output is not None:
-            try:
-                fig = str(args.output.resolve().relative_to(args.report.resolve().parent))
-            except ValueError:
-                fig = str(args.output.resolve())
+        if args.output is not None:  # the figure as the report's Markdown links it
+            fig = os.path.relpath(args.output.resolve(), args.report.resolve().parent)
         command = "emcsim " + shlex.join(sys.argv[1:] if args.argv is None else args.argv)
         with atomic_path(args.report) as tmp:
             tmp.write_text(plan_report(plan, figure=fig, command=command))
