@@ -206,6 +206,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     if args.workers < 0:
         raise ConfigError(f"--workers: {args.workers} is negative; allowed: >= 0")
     maps, agents = _int_list("--maps", args.maps), _int_list("--agents", args.agents)
+    servers = _int_list("--servers", args.servers)
     ev = StoreEvaluator(args.store, args.workers) if args.store else None
 
     def progress(reqs: list) -> None:
@@ -222,6 +223,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             relative_cost=args.relative_cost, confidence=args.confidence,
             replications=args.replications, batch=args.batch,
             max_replications=args.max_replications, maps=maps, agents=agents,
+            n_values=servers,
             map_rule=args.map_rule, strategy="grid" if args.full_grid else "gallop",
             evaluate=ev, on_round=progress)
     except ValueError as exc:  # bad thresholds; a file that is not a result store
@@ -409,6 +411,9 @@ def build_parser() -> argparse.ArgumentParser:
     pc.add_argument("--map-rule", choices=("worst", "pooled"), default="worst",
                     help="the SLA must hold on every map (worst) or on their episodes "
                          "together (pooled)")
+    pc.add_argument("--servers", default=None,
+                    help="comma-separated candidate server counts N (default: the "
+                         "scenario's network.n_servers axis)")
     pc.add_argument("--agents", default=None,
                     help="comma-separated numbers of explicit cars K to plan for "
                          "(default: the scenario's network.agents axis)")

@@ -428,3 +428,17 @@ def test_the_howto_shows_the_refusal_the_cli_prints(capsys) -> None:
             "--quiet"]
     assert main(argv) == 2
     assert capsys.readouterr().err.strip() == shown
+
+
+def test_servers_and_agents_options_set_the_axes(tmp_path: Path, capsys) -> None:
+    argv = ["plan", str(ROOT / "scenarios" / "fleet_plan.toml"), "--relative-cost", "0.8",
+            "--max-replications", "4", "--replications", "2", "--servers", "2,6",
+            "--agents", "2", "--set", "mpc.max_ticks=40", "--quiet", "--json",
+            "-o", str(tmp_path / "f.png")]
+    assert main(argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["n_values"] == [2, 6]
+    assert [ld["load"]["agents"] for ld in doc["loads"]] == [2]
+    assert doc["loads"][0]["label"] == "K=2"
+    assert main([*argv[:-2], "--servers", "a"]) == 2
+    assert "--servers" in capsys.readouterr().err
