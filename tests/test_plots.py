@@ -82,7 +82,7 @@ def test_plot_map_all_options_counts_and_png(world, layout, tmp_path):
     sizes = markers.get_sizes()
     assert np.argmax(sizes) == 3 and np.argmin(sizes) == 0  # scaled by replies
     assert len(_with_gid(ax, GIDS["capacity"])) == N
-    assert [t.get_text() for t in _with_gid(ax, GIDS["capacity"])] == [f"c={c:g}" for c in caps]
+    assert [t.get_text() for t in _with_gid(ax, GIDS["capacity"])] == [f"c = {c:g}" for c in caps]
     circles = _with_gid(ax, GIDS["coverage"])
     assert len(circles) == N
     assert all(math.isclose(c.get_radius(), 0.4) for c in circles)
@@ -229,7 +229,7 @@ def test_animate_episode_writes_gif(world, episode, layout, tmp_path):
     x, y = tr.poses[-1, :2]
     np.testing.assert_allclose(ring.get_offsets(),
                                layout["positions"][layout["reach_fn"](x, y)].reshape(-1, 2))
-    assert ax.get_title().startswith(f"map 160: tick {n}/{n}, t = {n * 0.01:.2f} s")
+    assert ax.get_title().startswith(f"map 160\ntick {n}/{n}, t = {n * 0.01:.2f} s")
 
 
 def test_animate_episode_without_servers(world, episode, tmp_path):

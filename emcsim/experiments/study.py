@@ -35,17 +35,27 @@ def run_study(map_id: int, capacities: tuple[int, ...], seeds: range) -> list[Pa
 
 def study_figure(cells: list[PairedCell]) -> Figure:
     """Bar chart of mean cost-to-go with 95% CIs (MPC first, then E-MPC per cell)."""
-    fig = Figure(figsize=(7, 4))
+    fig = Figure(figsize=(7, 4), layout="constrained")
     ax = fig.add_subplot()
-    labels = ["MPC"] + [f"E-MPC {c.label}" for c in cells]
+    labels = ["MPC"] + [f"E-MPC\nc = {_capacity(c)}" for c in cells]
     ivs = [cells[0].cost("mpc")] + [c.cost("empc") for c in cells]
     est = np.array([i.estimate for i in ivs])
     err = np.array([[i.estimate - i.low, i.high - i.estimate] for i in ivs]).T
     ax.bar(range(len(ivs)), est, yerr=np.nan_to_num(err), capsize=4,
            color=["tab:gray"] + ["tab:blue"] * len(cells))
-    ax.set_xticks(range(len(ivs)), labels, rotation=20)
-    ax.set_ylabel("cost-to-go of valid episodes (95% CI)")
+    for k, iv in enumerate(ivs):  # the n behind each interval
+        ax.text(k, 0.0, f"n={iv.n}", ha="center", va="bottom", fontsize=7, color="white")
+    ax.set_xticks(range(len(ivs)), labels)
+    ax.set_xlabel("controller; edge capacity c (samples per 10 ms period)")
+    ax.set_ylabel("mean cost-to-go of valid episodes (95% CI)")
     ax.set_title(f"Increased computational capacity (scenario 1, map "
                  f"{cells[0].results['mpc'][0].map_id})")
-    fig.tight_layout()
     return fig
+
+
+def _capacity(cell: PairedCell) -> str:
+    """``10`` for a cell whose override is ``network.capacities = [10]``."""
+    caps = cell.overrides.get("network.capacities")
+    if isinstance(caps, list | tuple):
+        return ", ".join(f"{c:g}" for c in caps)
+    return cell.label

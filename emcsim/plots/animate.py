@@ -251,7 +251,8 @@ def animate_episode(
     if pos is None:
         in_reach.set_visible(False)
         in_reach.set_label("_nolegend_")
-    ax.legend(loc="upper left", fontsize="x-small", framealpha=0.85)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncols=3, fontsize="x-small",
+              frameon=False)  # below the map: it covers nothing
     artists: list[Artist] = [cand, links, trail, plan, car, arrow, in_reach, ax.title]
 
     def update(t: int) -> list[Artist]:
@@ -287,7 +288,7 @@ def animate_episode(
         rp = getattr(trace, "replies_per_tick", None)
         if rp is not None and t < len(rp):
             nr += f", {int(rp[t])} replies in time"
-        ax.set_title(f"{head}: tick {t}/{n}, t = {t * period_s:.2f} s{nr}")
+        ax.set_title(f"{head}\ntick {t}/{n}, t = {t * period_s:.2f} s{nr}", fontsize=9)
         return artists
 
     anim = FuncAnimation(fig, update, frames=ticks, interval=1000.0 / fps, blit=False,

@@ -27,6 +27,6 @@ def plot_library(lib: PrimitiveLibrary, title: str | None = None) -> Figure:
     ax.autoscale()
     ax.set_xlabel("x (map units, body frame)")
     ax.set_ylabel("y (map units, body frame)")
-    ax.set_title(title or f"D_alpha: K={lib.K}, H={lib.H}, v={lib.speed:g}/s, "
-                 f"horizon {lib.dt * lib.H:g} s")
+    ax.set_title(title or rf"library $D_\alpha$: K = {lib.K} primitives, H = {lib.H} actions, "
+                 f"v = {lib.speed:g} map units/s, horizon {lib.dt * lib.H:g} s", fontsize=9)
     return fig

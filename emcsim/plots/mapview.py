@@ -277,7 +277,7 @@ def plot_map(
             cbar.ax.set_gid(GIDS["replies"])
         if caps is not None:
             for p, c in zip(pos, caps, strict=True):
-                ax.annotate(f"c={c:g}", xy=(p[0], p[1]), xytext=(4, 4),
+                ax.annotate(f"c = {c:g}", xy=(p[0], p[1]), xytext=(4, -9),
                             textcoords="offset points", fontsize=6, color="indigo",
                             zorder=8, gid=GIDS["capacity"])
 
@@ -287,7 +287,9 @@ def plot_map(
     ax.set_xlabel("x (map units)")
     ax.set_ylabel("y (map units)")
     ax.set_title(f"map {m.map_id}" if title is None else title)
-    ax.legend(loc="upper left", fontsize="small", framealpha=0.85)
+    # the legend goes below the map, where it covers no obstacle, server or path
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncols=3, fontsize="small",
+              frameon=False)
     return fig
 
 

@@ -337,7 +337,7 @@ def fig4_map_views(scenario: Scenario, seed: int, title: str | None = None) -> F
     sc = dataclasses.replace(scenario, sweep=None) if scenario.sweep is not None else scenario
     world = world_for(sc)
     high_cost = scenario_regions(sc.sensing, world.reference) or None
-    fig = Figure(figsize=(11.0, 5.6), layout="constrained")
+    fig = Figure(figsize=(11.0, 7.0), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 2)
     for ax, ctrl in zip(axes, ("mpc", "empc"), strict=True):

@@ -41,10 +41,10 @@ _NAMES = {"mpc": "MPC", "empc": "E-MPC"}
 
 #: Axis title of each sweep key the paper varies.
 AXIS_LABELS = {
-    "network.capacities": "edge capacity c",
-    "network.latency": "E2E latency setting δ",
+    "network.capacities": "edge capacity c (samples per 10 ms period)",
+    "network.latency": "E2E latency setting δ (HARQ profile, coverage range)",
     "network.n_servers": "number of edge servers N",
-    "network.availability": "server availability p",
+    "network.availability": "server availability p (probability per move)",
     "world.map_id": "map",
     "map_id": "map",
 }
@@ -190,6 +190,9 @@ def _draw_groups(ax: Axes, table: pd.DataFrame, labels: list[str], annotate: boo
                       table[f"{c}_high"].to_numpy(dtype=float))
         ax.bar(x + (k - 0.5) * width, mean, width, yerr=err, capsize=3, color=COLOURS[c],
                label=_NAMES[c], gid=c, error_kw={"linewidth": 0.8})
+        for xi, n in zip(x, table[f"{c}_n"], strict=True):  # the n behind each interval
+            ax.text(xi + (k - 0.5) * width, 0.0, f"n={int(n)}", rotation=90, ha="center",
+                    va="bottom", fontsize=6, color="white", gid="n")
     if annotate:
         tops = np.fmax(table["mpc_high"].fillna(table["mpc_mean"]).to_numpy(dtype=float),
                        table["empc_high"].fillna(table["empc_mean"]).to_numpy(dtype=float))
@@ -252,7 +255,8 @@ def fig5_bars(df: pd.DataFrame, axis: str, title: str) -> Figure:
         ax.set_xlabel("" if single else AXIS_LABELS.get(axis, axis))
         if not single:
             ax.set_title(f"map {m}", fontsize=10)
-    axes[0].set_ylabel("cost-to-go of valid episodes (95% CI)")
+    for ax in axes:  # every panel has its own scale
+        ax.set_ylabel("mean cost-to-go of valid episodes (95% CI)")
     fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=2,
                fontsize="small")
     fig.suptitle(f"{title}\n(labels: paired E-MPC - MPC change over the seeds where both "

@@ -195,7 +195,7 @@ def fig7_heatmaps(df: pd.DataFrame, title: str = "Multi-agent scenario") -> Figu
         _draw(ax, mat, "lower", cmap, fmt, label, lo, hi)
         ax.set_xticks(range(len(loads)), labels, fontsize=7)
         ax.set_yticks(range(len(ns)), [str(n) for n in ns], fontsize=8)
-        ax.set_xlabel("(λ, μ) of the M/M/1 background load, by mean sojourn time")
+        ax.set_xlabel("(λ, μ) of the M/M/1 background load (1/s), by mean sojourn time")
         ax.set_ylabel("N, edge servers")
         ax.set_title(name, fontsize=10)
     note = _mpc_note(df)

@@ -102,6 +102,6 @@ def plan_heatmap(result: PlanResult) -> Figure:
     lim = ", ".join(f"map {m}: {v:.0f}" for m, v in result.limits().items())
     fig.suptitle(f"{result.sla.describe()}\ncost limit {lim}; maps {list(result.maps)} "
                  f"({result.map_rule}); replications {s.describe()}, "
-                 f"{result.episodes} E-MPC episodes; red: the answer "
+                 f"{result.episodes} E-MPC episodes\nred: the answer "
                  "(ok feasible, x infeasible, ? undecided)", fontsize=8)
     return fig

@@ -1,0 +1,215 @@
+"""Figures explain themselves: nothing clipped, legends over no data, labelled colorbars and
+axes with units, human tick labels.
+
+Every figure builder is drawn on small data; then every title, axis label, tick label and
+legend must lie inside the canvas, every colorbar must have a label, and every data axis
+must have labels (with a unit in parentheses, or none where the quantity has none)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from emcsim.config import Scenario
+
+
+def _episodes(cells: list[dict], reps: int, cost, valid) -> pd.DataFrame:
+    rng = np.random.default_rng(0)
+    rows = []
+    for i, axes in enumerate(cells):
+        for r in range(reps):
+            for ctrl in ("mpc", "empc"):
+                rows.append({"sweep_hash": "h", "cell": i, "replication": r,
+                             "controller": ctrl, "seed": r, **axes,
+                             "valid": bool(valid(axes, ctrl, r)),
+                             "cost_to_go": float(cost(axes, ctrl, r) + rng.normal(0, 5))})
+    return pd.DataFrame(rows)
+
+
+def _boxes(fig: Figure):
+    """(what, bbox) of every text-like artist that must be visible."""
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    r = canvas.get_renderer()
+    out = []
+    texts = list(fig.texts)
+    if fig._suptitle is not None:
+        texts.append(fig._suptitle)
+    for ax in fig.axes:
+        texts += [ax.title, ax._left_title, ax._right_title, ax.xaxis.label, ax.yaxis.label]
+        for axis in (ax.xaxis, ax.yaxis):  # the ticks drawn: inside the view interval
+            lo, hi = sorted(axis.get_view_interval())
+            texts += [t.label1 for t in axis.get_major_ticks()
+                      if lo - 1e-9 <= t.get_loc() <= hi + 1e-9 and t.label1.get_visible()]
+        if ax.get_legend() is not None:
+            out.append(("legend", ax.get_legend().get_window_extent(r)))
+    if fig.legends:
+        out += [("figure legend", lg.get_window_extent(r)) for lg in fig.legends]
+    out += [(repr(t.get_text())[:60], t.get_window_extent(r)) for t in texts
+            if t.get_visible() and t.get_text()]
+    return out, fig.bbox
+
+
+def check(fig: Figure) -> list[str]:
+    """The problems of a figure (empty when it explains itself)."""
+    bad = []
+    boxes, canvas = _boxes(fig)
+    for what, b in boxes:
+        if b.x0 < canvas.x0 - 1 or b.y0 < canvas.y0 - 1 or b.x1 > canvas.x1 + 1 \
+                or b.y1 > canvas.y1 + 1:
+            bad.append(f"clipped: {what}")
+    for ax in fig.axes:
+        if ax.get_label() == "<colorbar>":
+            if not (ax.get_ylabel() or ax.get_xlabel()):
+                bad.append("colorbar without a label")
+            continue
+        if not ax.axison or not ax.get_visible():
+            continue
+        if ax.images or ax.lines or ax.patches or ax.collections:
+            for name, get, shared in (("x", "get_xlabel", ax.get_shared_x_axes()),
+                                      ("y", "get_ylabel", ax.get_shared_y_axes())):
+                # a label on one of the axes it shares with (a row of panels) is enough
+                if not any(getattr(a, get)() for a in shared.get_siblings(ax)):
+                    bad.append(f"{ax.get_title()!r}: no {name} label")
+        for t in [*ax.get_xticklabels(), *ax.get_yticklabels()]:
+            s = t.get_text()
+            if "=[" in s or s.startswith("capacities") or "D_alpha" in s:
+                bad.append(f"raw tick label {s!r}")
+    if fig._suptitle is not None and "D_alpha" in fig._suptitle.get_text():
+        bad.append("raw D_alpha")
+    return bad
+
+
+# -- the builders ----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def world():
+    from emcsim.world.world import world_for
+
+    return world_for(Scenario())
+
+
+def _capacity_frame() -> pd.DataFrame:
+    cells = [{"world.map_id": m, "map_id": m, "network.capacities": c}
+             for m in (160, 878) for c in ("[0]", "[10]", "[100]")]
+
+    def cost(ax, ctrl, r):
+        c = json.loads(ax["network.capacities"])[0]
+        return 1000.0 * (1.0 if ctrl == "mpc" else 1.0 - c / 250) + 3 * r
+
+    return _episodes(cells, 6, cost, lambda ax, ctrl, r: (r + len(ctrl)) % 5 != 0)
+
+
+def _latency_frame() -> pd.DataFrame:
+    cells = [{"world.map_id": m, "map_id": m, "network.latency": d}
+             for m in (160, 878) for d in (1, 2, 3, 4)]
+    return _episodes(cells, 6, lambda ax, ctrl, r: 900 + 20 * ax["network.latency"],
+                     lambda *a: True)
+
+
+def _fig7_frame() -> pd.DataFrame:
+    loads = [(10, 100), (50, 300), (100, 500), (80, 100)]
+    cells = [{"network.n_servers": n, "network.load_lambda": a, "network.load_mu": b}
+             for n in (5, 20, 45) for a, b in loads]
+    return _episodes(cells, 5, lambda ax, ctrl, r: 1500 - 10 * ax["network.n_servers"],
+                     lambda ax, ctrl, r: r % 4 != 0)
+
+
+def _fig6_frame() -> pd.DataFrame:
+    cells = [{"prior.beta": b, "prior.omega": o} for b in (0.0, 0.5, 1.0) for o in (180, 900)]
+    return _episodes(cells, 5, lambda ax, ctrl, r: 1000 - 100 * ax["prior.beta"],
+                     lambda *a: True)
+
+
+def _fig8_frame() -> pd.DataFrame:
+    cells = [{"world.map_id": m, "map_id": m,
+              "network.n_servers,network.latency,network.capacities": o}
+             for m in (3, 7, 11) for o in ('[1, 0, [10]]', '[20, 1, [5, 10, 20, 40]]')]
+    return _episodes(cells, 5, lambda ax, ctrl, r: 800 + 50 * (ctrl == "mpc"),
+                     lambda *a: True)
+
+
+def builders(world):
+    from emcsim.plots.library import plot_library
+    from emcsim.plots.mapview import plot_map
+    from emcsim.plots.paper import (
+        fig4_map_views,
+        fig5_bars,
+        fig6_heatmap,
+        fig7_heatmaps,
+    )
+
+    yield "map", lambda: plot_map(world.map, reference=world.reference,
+                                  servers=np.array([[0.3, 0.3], [0.7, 0.6]]),
+                                  coverage_range=0.4, capacities=np.array([10, 40]),
+                                  replies=np.array([3, 0])).figure
+    yield "library", lambda: plot_library(world.library)
+    yield "fig4", lambda: fig4_map_views(Scenario().with_overrides(
+        {"mpc.max_ticks": 60, "network.n_servers": 4, "network.latency": 1}), 0)
+    yield "fig5a", lambda: fig5_bars(_capacity_frame(), "network.capacities", "Fig. 5a")
+    yield "fig5b", lambda: fig5_bars(_latency_frame(), "network.latency",
+                                     "Fig. 5b: latency settings, 20 servers")
+    yield "fig6", lambda: fig6_heatmap(_fig6_frame())
+    yield "fig7", lambda: fig7_heatmaps(_fig7_frame())
+    yield "fig8", lambda: _fig8()
+    yield "study", lambda: _study()
+    yield "plan", lambda: _plan_figure()
+    yield "animation", lambda: _animation_frame(world)
+
+
+def _animation_frame(world):
+    from emcsim.plots.animate import animate_episode, fleet_layout
+    from emcsim.sim.episode import run_episode
+
+    sc = Scenario().with_overrides({"mpc.max_ticks": 40, "network.n_servers": 6,
+                                    "network.latency": 1})
+    r = run_episode(sc, 0, controller="empc", trace=True)
+    lay = fleet_layout(sc, world, 0)
+    anim = animate_episode(world, r.trace, servers=lay["positions"],
+                           coverage_range=lay["coverage_range"], reach_fn=lay["reach_fn"],
+                           capacities=lay["capacities"],
+                           title="map 160, delta1, N = 6: a long prefix for the title")
+    anim._func(anim.frame_ticks[-1])  # draw the last frame (the longest title)
+    return anim._fig
+
+
+def _fig8():
+    from emcsim.plots.paper import fig8_random_maps
+
+    return fig8_random_maps(_fig8_frame())
+
+
+def _study():
+    from emcsim.experiments.study import run_study, study_figure
+
+    sc = Scenario().with_overrides({"mpc.max_ticks": 700})
+    cells = run_study(sc.world.map_id, (10, 100), range(3))
+    return study_figure(cells)
+
+
+def _plan_figure():
+    from collections import namedtuple
+
+    from emcsim.experiments.sla import plan_capacity
+    from emcsim.plots.plan import plan_heatmap
+
+    ep = namedtuple("Ep", "valid cost_to_go")
+
+    def ev(requests):
+        return [[ep(True, 400 + 8000 / rq.scenario.network.n_servers + (r % 3))
+                 for r in range(rq.replications)] for rq in requests]
+
+    res = plan_capacity(Scenario(), max_cost=900, max_pof=None, n_values=[5, 10, 20, 40],
+                        loads=[(10, 100), (50, 300)], replications=4, evaluate=ev)
+    return plan_heatmap(res)
+
+
+@pytest.mark.parametrize("name", ["map", "library", "fig4", "fig5a", "fig5b", "fig6",
+                                  "fig7", "fig8", "study", "plan", "animation"])
+def test_figure_explains_itself(name, world) -> None:
+    fig = dict(builders(world))[name]()
+    assert check(fig) == []
