@@ -2,7 +2,7 @@
 
 The public API, deliberately short::
 
-    from emcsim import Scenario, load_scenario, make_world, run_episode, frechet_distance
+    from emcsim import Scenario, load_scenario, make_world, run_episode, run_paired
 """
 
 from emcsim._numba_cache import configure_cache
@@ -12,6 +12,7 @@ configure_cache()  # before any kernel is defined
 from emcsim.config import ConfigError, Scenario, load_scenario  # noqa: E402
 from emcsim.control.engine import MpcEngine  # noqa: E402
 from emcsim.control.frechet import frechet_distance  # noqa: E402
+from emcsim.experiments.paired import PairedCell, paired_table, run_paired  # noqa: E402
 from emcsim.experiments.store import load_results  # noqa: E402
 from emcsim.sim.episode import run_episode  # noqa: E402
 from emcsim.sim.result import EpisodeResult  # noqa: E402
@@ -23,6 +24,7 @@ __all__ = [
     "ConfigError",
     "EpisodeResult",
     "MpcEngine",
+    "PairedCell",
     "Scenario",
     "World",
     "__version__",
@@ -30,5 +32,7 @@ __all__ = [
     "load_results",
     "load_scenario",
     "make_world",
+    "paired_table",
     "run_episode",
+    "run_paired",
 ]

@@ -174,6 +174,7 @@ def _animation_frame(world):
                            capacities=lay["capacities"],
                            title="map 160, delta1, N = 6: a long prefix for the title")
     anim._func(anim.frame_ticks[-1])  # draw the last frame (the longest title)
+    anim._fig._emcsim_anim = anim  # keep the animation alive with its figure
     return anim._fig
 
 
