@@ -1,0 +1,317 @@
+"""Districts: an operator's own streets, read from GeoJSON (paper III-A2, V-B2, V-B5).
+
+A district file is a GeoJSON ``FeatureCollection`` in a planar frame with a declared length
+unit. Every feature has ``properties.role``:
+
+``"obstacle"``
+    A ``Polygon`` or ``MultiPolygon`` (holes allowed): a building or any area the car may
+    not enter.
+``"start"``, ``"goal"``
+    ``Point`` features that pair by ``properties.route`` (a name; default ``""``, the only
+    pair). A start may carry ``properties.heading`` (radians, counter-clockwise from +x).
+``"route"``
+    A ``LineString`` to follow as the reference path instead of RRT*; ``properties.route``
+    names the route (its first and last points are its start and goal unless a start or a
+    goal of that name is given).
+``"site"``
+    A ``Point`` where a server can go, with optional ``properties.name`` (unique) and
+    ``properties.capacity`` (samples per replan period, a positive integer).
+
+The collection has a top-level member ``"emcsim": {"unit": "m", "extent": [xmin, ymin,
+xmax, ymax]}``; ``unit`` is one of :data:`UNITS`. Everything is converted to metres here,
+once (:class:`District` holds metres); the world layer maps metres to map units.
+
+Every problem is a :class:`~emcsim.config.ConfigError` with one line naming the file, the
+feature (by index and role) and what is allowed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import shapely
+import shapely.affinity
+from shapely.geometry import shape
+
+from emcsim.config import ConfigError
+
+__all__ = ["District", "Route", "Site", "UNITS", "load_district", "parse_district"]
+
+#: Length units a district may declare, in metres.
+UNITS = {"m": 1.0, "km": 1000.0, "ft": 0.3048}
+ROLES = ("obstacle", "start", "goal", "route", "site")
+
+
+@dataclass(frozen=True)
+class Route:
+    """One route, metres: start and goal, an optional start heading and an optional line
+    to follow (shape (n, 2))."""
+
+    name: str
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    heading: float | None = None
+    line: tuple[tuple[float, float], ...] | None = None
+
+
+@dataclass(frozen=True)
+class Site:
+    """A candidate server site, metres."""
+
+    name: str
+    position: tuple[float, float]
+    capacity: int | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class District:
+    """A district in metres.
+
+    Attributes
+    ----------
+    extent : tuple of float
+        ``(xmin, ymin, xmax, ymax)``.
+    obstacles : tuple of shapely.Polygon
+        Every obstacle polygon (MultiPolygons split), valid, inside the extent.
+    routes : tuple of Route
+        In the order of the file (pairs by name).
+    sites : tuple of Site
+    digest : str
+        SHA-256 of the file's bytes (part of the scenario's content hash).
+    """
+
+    name: str
+    extent: tuple[float, float, float, float]
+    obstacles: tuple[shapely.Polygon, ...]
+    routes: tuple[Route, ...]
+    sites: tuple[Site, ...]
+    digest: str
+
+    @property
+    def geometry(self) -> shapely.Geometry:
+        """The union of the obstacles."""
+        return shapely.union_all(list(self.obstacles)) if self.obstacles else \
+            shapely.MultiPolygon()
+
+    def route(self, name: str | None = None) -> Route:
+        """The route of that name (default: the first)."""
+        if name is None:
+            return self.routes[0]
+        for r in self.routes:
+            if r.name == name:
+                return r
+        raise ConfigError(f"world.route: {name!r} is not a route of {self.name}; allowed: "
+                          + ", ".join(repr(r.name) for r in self.routes))
+
+    def to_geojson(self) -> dict[str, Any]:
+        """The district as a GeoJSON document (metres), readable by :func:`parse_district`."""
+        feats: list[dict[str, Any]] = [
+            {"type": "Feature", "properties": {"role": "obstacle"},
+             "geometry": shapely.geometry.mapping(p)} for p in self.obstacles]
+        for r in self.routes:
+            start_props: dict[str, Any] = {"role": "start", "route": r.name}
+            if r.heading is not None:
+                start_props["heading"] = r.heading
+            feats.append({"type": "Feature", "properties": start_props,
+                          "geometry": {"type": "Point", "coordinates": list(r.start)}})
+            feats.append({"type": "Feature", "properties": {"role": "goal", "route": r.name},
+                          "geometry": {"type": "Point", "coordinates": list(r.goal)}})
+            if r.line is not None:
+                feats.append({"type": "Feature", "properties": {"role": "route",
+                                                                "route": r.name},
+                              "geometry": {"type": "LineString",
+                                           "coordinates": [list(p) for p in r.line]}})
+        for s in self.sites:
+            props: dict[str, Any] = {"role": "site", "name": s.name}
+            if s.capacity is not None:
+                props["capacity"] = s.capacity
+            feats.append({"type": "Feature", "properties": props,
+                          "geometry": {"type": "Point", "coordinates": list(s.position)}})
+        return {"type": "FeatureCollection", "emcsim": {"unit": "m",
+                                                        "extent": list(self.extent)},
+                "features": feats}
+
+
+def load_district(path: str | Path) -> District:
+    """Read and validate a district file (see the module docstring).
+
+    Raises
+    ------
+    ConfigError
+        Unreadable or not UTF-8 JSON, or any problem of :func:`parse_district`.
+    """
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read the district file ({exc.strerror})") from None
+    try:
+        doc = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{p}: not a GeoJSON file ({type(exc).__name__}: "
+                          f"{str(exc).splitlines()[0]})") from None
+    return parse_district(doc, str(p), hashlib.sha256(raw).hexdigest())
+
+
+def _num(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _point(f: dict, where: str, scale: float) -> tuple[float, float]:
+    g = f.get("geometry")
+    if not isinstance(g, dict) or g.get("type") != "Point":
+        raise ConfigError(f"{where}: geometry {_type(g)} is not allowed; allowed: a Point")
+    c = g.get("coordinates")
+    if not (isinstance(c, list) and len(c) in (2, 3) and all(_num(v) for v in c)):
+        raise ConfigError(f"{where}: coordinates {c!r} are not allowed; allowed: [x, y]")
+    return float(c[0]) * scale, float(c[1]) * scale
+
+
+def _type(g: Any) -> str:
+    return repr(g.get("type")) if isinstance(g, dict) else repr(g)
+
+
+def _geometry(f: dict, where: str, scale: float) -> shapely.Geometry:
+    g = f.get("geometry")
+    try:
+        geom = shape(g)
+    except Exception as exc:  # noqa: BLE001 - shapely raises several types here
+        raise ConfigError(f"{where}: geometry {_type(g)} is malformed ({exc})") from None
+    return shapely.affinity.scale(geom, scale, scale, origin=(0.0, 0.0)) if scale != 1 \
+        else geom
+
+
+def parse_district(doc: Any, name: str = "district", digest: str = "") -> District:
+    """Validate a parsed GeoJSON document and convert it to metres.
+
+    Raises
+    ------
+    ConfigError
+        One line: what is wrong, where, and what is allowed.
+    """
+    if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
+        got = doc.get("type") if isinstance(doc, dict) else type(doc).__name__
+        raise ConfigError(f"{name}: type {got!r} is not allowed; allowed: a GeoJSON "
+                          "FeatureCollection")
+    meta = doc.get("emcsim")
+    if not isinstance(meta, dict):
+        raise ConfigError(f"{name}: the member 'emcsim' is missing; allowed: "
+                          '"emcsim": {"unit": "m", "extent": [xmin, ymin, xmax, ymax]}')
+    unit = meta.get("unit")
+    if unit not in UNITS:
+        raise ConfigError(f"{name}: emcsim.unit {unit!r} is not allowed; allowed: one of "
+                          + ", ".join(repr(u) for u in UNITS))
+    scale = UNITS[unit]
+    ext = meta.get("extent")
+    if not (isinstance(ext, list) and len(ext) == 4 and all(_num(v) for v in ext)
+            and ext[0] < ext[2] and ext[1] < ext[3]):
+        raise ConfigError(f"{name}: emcsim.extent {ext!r} is not allowed; allowed: "
+                          "[xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax")
+    extent = tuple(float(v) * scale for v in ext)
+    box = shapely.box(*extent)
+    feats = doc.get("features")
+    if not isinstance(feats, list):
+        raise ConfigError(f"{name}: features {type(feats).__name__} is not allowed; allowed: "
+                          "a list of Features")
+    obstacles: list[shapely.Polygon] = []
+    starts: dict[str, tuple[tuple[float, float], float | None, str]] = {}
+    goals: dict[str, tuple[tuple[float, float], str]] = {}
+    lines: dict[str, tuple[tuple[tuple[float, float], ...], str]] = {}
+    sites: list[Site] = []
+    for k, f in enumerate(feats):
+        if not isinstance(f, dict) or f.get("type") != "Feature":
+            raise ConfigError(f"{name}: features[{k}] is not a GeoJSON Feature")
+        props = f.get("properties")
+        role = props.get("role") if isinstance(props, dict) else None
+        where = f"{name}: features[{k}] ({role})"
+        if role not in ROLES:
+            raise ConfigError(f"{name}: features[{k}]: properties.role {role!r} is not "
+                              "allowed; allowed: one of " + ", ".join(map(repr, ROLES)))
+        route = props.get("route", "")
+        if not isinstance(route, str):
+            raise ConfigError(f"{where}: properties.route {route!r} is not a name")
+        if role == "obstacle":
+            geom = _geometry(f, where, scale)
+            if geom.geom_type not in ("Polygon", "MultiPolygon"):
+                raise ConfigError(f"{where}: geometry {geom.geom_type!r} is not allowed; "
+                                  "allowed: a Polygon or MultiPolygon")
+            if not geom.is_valid:
+                raise ConfigError(f"{where}: the polygon is not valid "
+                                  f"({shapely.is_valid_reason(geom)}); allowed: simple "
+                                  "rings that do not cross themselves")
+            if geom.is_empty or geom.area <= 0:
+                raise ConfigError(f"{where}: the polygon has no area")
+            if not box.contains(geom):
+                raise ConfigError(f"{where}: the polygon leaves emcsim.extent {list(ext)}")
+            obstacles += list(geom.geoms) if geom.geom_type == "MultiPolygon" else [geom]
+        elif role in ("start", "goal"):
+            p = _point(f, where, scale)
+            if not box.contains(shapely.Point(p)):
+                raise ConfigError(f"{where}: {p} is outside emcsim.extent {list(ext)}")
+            table: dict[str, Any] = starts if role == "start" else goals
+            if route in table:
+                raise ConfigError(f"{where}: a second {role} for route {route!r}; allowed: "
+                                  "one start and one goal per route")
+            if role == "start":
+                h = props.get("heading")
+                if h is not None and not _num(h):
+                    raise ConfigError(f"{where}: properties.heading {h!r} is not allowed; "
+                                      "allowed: radians, a finite number")
+                starts[route] = (p, None if h is None else float(h), where)
+            else:
+                goals[route] = (p, where)
+        elif role == "route":
+            geom = _geometry(f, where, scale)
+            if geom.geom_type != "LineString" or len(geom.coords) < 2 or geom.length <= 0:
+                raise ConfigError(f"{where}: geometry {geom.geom_type!r} is not allowed; "
+                                  "allowed: a LineString of at least two distinct points")
+            if route in lines:
+                raise ConfigError(f"{where}: a second line for route {route!r}")
+            if not box.contains(geom):
+                raise ConfigError(f"{where}: the line leaves emcsim.extent {list(ext)}")
+            lines[route] = (tuple((float(x), float(y)) for x, y, *_ in geom.coords), where)
+        else:
+            p = _point(f, where, scale)
+            sname = props.get("name", f"site{len(sites)}")
+            cap = props.get("capacity")
+            if not isinstance(sname, str) or any(s.name == sname for s in sites):
+                raise ConfigError(f"{where}: properties.name {sname!r} is not allowed; "
+                                  "allowed: a unique name")
+            if cap is not None and (type(cap) is not int or cap < 1):
+                raise ConfigError(f"{where}: properties.capacity {cap!r} is not allowed; "
+                                  "allowed: a positive integer (samples per period)")
+            if not box.contains(shapely.Point(p)):
+                raise ConfigError(f"{where}: {p} is outside emcsim.extent {list(ext)}")
+            sites.append(Site(sname, p, cap))
+    union = shapely.union_all(obstacles) if obstacles else shapely.MultiPolygon()
+    routes: list[Route] = []
+    for rname in dict.fromkeys([*starts, *goals, *lines]):
+        line = lines.get(rname)
+        s = starts.get(rname)
+        g = goals.get(rname)
+        start = s[0] if s else (line[0][0] if line else None)
+        goal = g[0] if g else (line[0][-1] if line else None)
+        if start is None or goal is None:
+            which = "goal" if start is not None else "start"
+            raise ConfigError(f"{name}: route {rname!r} has no {which}; allowed: a start and "
+                              "a goal per route (or a route line)")
+        for what, p in (("start", start), ("goal", goal)):
+            if union.covers(shapely.Point(p)):
+                where = (s if what == "start" else g)[-1] if (s if what == "start" else g) \
+                    else lines[rname][1]
+                raise ConfigError(f"{where}: the {what} {p} of route {rname!r} is inside an "
+                                  "obstacle")
+        if line is not None and shapely.LineString(line[0]).intersects(union):
+            raise ConfigError(f"{line[1]}: route {rname!r} crosses an obstacle")
+        routes.append(Route(rname, start, goal, None if s is None else s[1],
+                            None if line is None else line[0]))
+    if not routes:
+        raise ConfigError(f"{name}: no route; allowed: at least one start and goal (or a "
+                          "route line)")
+    return District(Path(name).stem, extent, tuple(obstacles), tuple(routes), tuple(sites),
+                    digest)
