@@ -5,15 +5,23 @@ numba invalidates a cached function when *its own* file changes, not when a kern
 still run the old step. emcsim therefore keeps its cache in a folder named by a hash of
 every module of the package, so any change of the source selects a fresh cache. An explicit
 ``NUMBA_CACHE_DIR`` is respected as given.
+
+The folder holds pickled index files that numba loads, so it is created owner-only
+(``0o700``, as is the emcsim cache directory around it, :mod:`emcsim.caches`); a folder that
+belongs to another user is not used (numba then caches in a fresh private temporary folder).
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import tempfile
+import warnings
 from pathlib import Path
 
 import numba
+
+from emcsim.caches import cache_root, private_dir
 
 __all__ = ["configure_cache", "source_hash"]
 
@@ -36,13 +44,21 @@ def source_hash() -> str:
 
 
 def configure_cache() -> str | None:
-    """Point numba's cache at ``$XDG_CACHE_HOME/emcsim/numba/<source hash>``.
+    """Point numba's cache at ``<emcsim cache directory>/numba/<source hash>``, owner-only.
 
-    Returns the folder, or ``None`` when ``NUMBA_CACHE_DIR`` is set by the user.
+    The cache directory is ``$EMCSIM_CACHE_DIR``, else ``$XDG_CACHE_HOME/emcsim``, else
+    ``~/.cache/emcsim``. Returns the folder, or ``None`` when ``NUMBA_CACHE_DIR`` is set by
+    the user.
     """
     if os.environ.get("NUMBA_CACHE_DIR"):
         return None
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    folder = base / "emcsim" / "numba" / source_hash()
+    root = cache_root()
+    folder = root / "numba" / source_hash()
+    try:
+        private_dir(folder, root)
+    except (OSError, ValueError) as exc:
+        folder = Path(tempfile.mkdtemp(prefix="emcsim-numba-"))  # mkdtemp: owner-only
+        warnings.warn(f"emcsim: cannot use {root} for numba's cache ({exc}); caching in "
+                      f"{folder} for this process", RuntimeWarning, stacklevel=2)
     numba.config.CACHE_DIR = str(folder)
     return str(folder)

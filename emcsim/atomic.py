@@ -13,7 +13,48 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_path"]
+__all__ = ["atomic_path", "check_output_path"]
+
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def check_output_path(path: str | os.PathLike[str]) -> Path:
+    """Check that a file can be written at ``path`` before any work is done; return it.
+
+    Missing parent folders are allowed (the writers create them). An existing SQLite file
+    (a result store) is never a valid destination: writing a figure or an export over it
+    would lose the stored episodes.
+
+    Raises
+    ------
+    ValueError
+        ``path`` is empty or a directory, a parent is not a directory, the folder is
+        read-only, or ``path`` is an SQLite database. The message starts with the path.
+    """
+    if str(path) == "" or (isinstance(path, str) and not path.strip()):
+        raise ValueError(f"{str(path)!r} is empty; allowed: a file path")
+    out = Path(path)
+    if out.is_dir():
+        raise ValueError(f"{out}: is a directory; allowed: a file path")
+    folder = out.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise ValueError(f"{out}: {folder} is not a directory; allowed: a path whose "
+                         "parents are folders")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ValueError(f"{out}: the folder {folder} is read-only; allowed: a file in a "
+                         "folder this user can write")
+    if out.is_file():
+        try:
+            with open(out, "rb") as fh:
+                head = fh.read(len(_SQLITE_MAGIC))
+        except OSError:
+            head = b""
+        if head == _SQLITE_MAGIC:
+            raise ValueError(f"{out}: is an SQLite database (a result store?); allowed: "
+                             "a new file or one that is not a store")
+    return out
 
 
 @contextmanager

@@ -1,8 +1,12 @@
 """The ``emcsim`` command line.
 
-Bad input (a malformed scenario, an unknown key, an out-of-range value) gets
-one message naming the field, the value and what is allowed, and exit code 2,
-with no traceback. Figures are written atomically.
+Bad input (a malformed scenario, an unknown key, an out-of-range value, a bad
+argument, store path, output path or scheduler) gets one line naming the field
+or argument, the value and what is allowed, and exit code 2, with no traceback;
+it is refused before anything is computed or written, so no store is changed or
+created. Ctrl-C ends with one line and exit code 130 (a sweep says how many
+episodes are stored: run the same command to resume). Figures, reports and
+exports are written atomically; their missing folders are created.
 """
 
 from __future__ import annotations
@@ -12,12 +16,21 @@ import json
 import math
 import os
 import sys
+import typing
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from emcsim.config import ConfigError, Scenario, UnstableQueueWarning, load_scenario
-from emcsim.validation import parse_overrides
+from emcsim.config import (
+    MAX_SEED,
+    MAX_SWEEP_REPLICATIONS,
+    ConfigError,
+    Scenario,
+    UnstableQueueWarning,
+    load_scenario,
+)
+from emcsim.experiments.sweep import MAX_EPISODES, SweepInterrupted, max_workers
+from emcsim.validation import parse_overrides, show
 
 __all__ = ["main"]
 
@@ -37,6 +50,21 @@ def _json(obj) -> str:
     return json.dumps(_strict(obj), indent=2, allow_nan=False)
 
 
+def _int_arg(name: str, value: int, lo: int, hi: int, why: str = "") -> int:
+    """An integer argument inside [lo, hi], or a ConfigError naming it."""
+    if not lo <= value <= hi:
+        raise ConfigError(f"{name}: {show(value)} is out of range; allowed: {lo} to {hi}{why}")
+    return value
+
+
+def _seeds(name: str, seed: int, count: int) -> None:
+    """Seeds ``seed .. seed + count - 1`` must fit an SQLite INTEGER."""
+    _int_arg(name, seed, 0, MAX_SEED)
+    if seed + count - 1 > MAX_SEED:
+        raise ConfigError(f"{name}: {seed} with {count} episodes reaches seed "
+                          f"{seed + count - 1}; allowed: seed + episodes - 1 <= {MAX_SEED}")
+
+
 def _scenario(args: argparse.Namespace) -> Scenario:
     sc = load_scenario(args.scenario)
     return sc.with_overrides(parse_overrides(args.set)) if args.set else sc
@@ -52,10 +80,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
         episodes = sc.sweep.replications if sc.sweep is not None else 1
     if episodes < 1:
         raise ConfigError(f"--episodes: {episodes} is out of range; allowed: >= 1")
+    _int_arg("--episodes", episodes, 1, MAX_EPISODES)
+    _int_arg("--max-episodes", args.max_episodes, 2, MAX_EPISODES)
     seed = sc.seed if args.seed is None else args.seed
     if seed < 0:
         raise ConfigError(f"--seed: {seed} is negative; allowed: >= 0")
+    _seeds("--seed", seed, max(episodes, args.max_episodes if args.until_ci else 1))
     controller = args.controller or ("both" if sc.network.n_servers > 0 or sc.sweep else "mpc")
+    n = len(sc.cells()) * episodes * (2 if controller == "both" else 1)
+    if n > MAX_EPISODES:
+        raise ConfigError(f"--episodes: {episodes} gives {n} episodes over the scenario's "
+                          f"cells and controllers; allowed: at most {MAX_EPISODES}")
     if controller != "both" and sc.sweep is None:
         if args.until_ci is not None:
             report = _sequential_report(sc, seed, controller, args.until_ci, episodes,
@@ -81,6 +116,7 @@ def _sequential_report(sc: Scenario, seed: int, controller: str, rel: float, r_m
     if r_max < max(r_min, 2):
         raise ConfigError(f"--max-episodes: {r_max} is out of range; allowed: >= "
                           f"{max(r_min, 2)}")
+    _int_arg("--max-episodes", r_max, max(r_min, 2), MAX_EPISODES)
     results = []
 
     def draw(r: int) -> float | None:
@@ -100,6 +136,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
 
     if args.map_id < 0:
         raise ConfigError(f"MAP_ID: {args.map_id} is negative; allowed: >= 0")
+    _int_arg("--seed", args.seed, 0, MAX_SEED)
     base = load_scenario(args.scenario) if args.scenario else Scenario()
     sc = base.with_overrides({"world.map_id": args.map_id, **parse_overrides(args.set)})
     w = world_for(sc)
@@ -136,6 +173,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         raise ConfigError(f"--seed: {args.seed} is negative; allowed: >= 0")
     if args.every < 1:
         raise ConfigError(f"--every: {args.every} is out of range; allowed: >= 1")
+    _int_arg("--seed", args.seed, 0, MAX_SEED)
     w = world_for(sc)
     r = run_episode(sc, args.seed, controller=args.controller, trace=True)
     lay = fleet_layout(sc, w, args.seed)
@@ -143,6 +181,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
                            coverage_range=lay["coverage_range"], reach_fn=lay["reach_fn"],
                            capacities=lay["capacities"] if len(lay["positions"]) else None,
                            every=args.every, period_s=lay["period_s"])
+    args.output.parent.mkdir(parents=True, exist_ok=True)
     save_animation(anim, args.output)
     print(f"wrote {args.output} ({r.controller}: {r.reason}, {r.ticks} ticks, "
           f"cost-to-go {r.cost_to_go:.1f})")
@@ -162,20 +201,37 @@ def _cmd_library(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from emcsim.experiments.sweep import SweepError, run_sweep
+    from emcsim.experiments.store import StoreError, check_store_path
+    from emcsim.experiments.sweep import ClusterError, SweepError, check_scheduler, run_sweep
 
+    if args.replications is not None:
+        _int_arg("--replications", args.replications, 1, MAX_SWEEP_REPLICATIONS)
+    try:
+        check_store_path(args.store, write=True)
+        if args.scheduler is not None:
+            check_scheduler(args.scheduler)
+    except StoreError as exc:
+        raise ConfigError(f"--store: {exc}") from None
+    except ClusterError as exc:
+        raise ConfigError(f"--scheduler: {show(exc.address)} {exc.detail}") from None
     sc = _scenario(args)
     try:
         summary = run_sweep(sc, args.store, workers=args.workers, scheduler=args.scheduler,
                             replications=args.replications, progress=not args.quiet)
     except SweepError as exc:
-        print(f"emcsim: sweep stopped: {exc}; run the same command again to resume",
-              file=sys.stderr)
+        print(f"emcsim: sweep stopped: {_one_line(str(exc))}; run the same command again to "
+              "resume", file=sys.stderr)
         return 1
-    except ValueError as exc:  # not a store, corrupted, locked
+    except StoreError as exc:  # a directory, read-only, not a store, corrupted, in use
+        raise ConfigError(f"--store: {exc}") from None
+    except ClusterError as exc:  # unreachable, or a worker that cannot run this emcsim
+        raise ConfigError(f"--scheduler: {show(exc.address)} {exc.detail}") from None
+    except ValueError as exc:
         raise ConfigError(str(exc)) from None
+    restarts = summary.restarts
     print(f"{summary.cells} cells, {summary.total} episodes: {summary.skipped} already stored, "
-          f"{summary.ran} run ({summary.episodes_per_s:.1f} episodes/s) into {args.store}")
+          f"{summary.ran} run ({summary.episodes_per_s:.1f} episodes/s) into {args.store}; "
+          f"{restarts} worker restart{'' if restarts == 1 else 's'} (batches retried)")
     return 0
 
 
@@ -257,14 +313,22 @@ def _cmd_export(args: argparse.Namespace) -> int:
     fmt = args.format or args.output.suffix.lstrip(".").lower()
     if fmt not in ("csv", "parquet"):
         raise ConfigError(f"--format: {fmt!r} is not allowed; allowed: 'csv', 'parquet'")
-    if not args.store.exists():
-        raise ConfigError(f"STORE: {str(args.store)!r} does not exist")
+    _existing_store(args.store)
     try:
         export_results(args.store, fmt, args.output)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     print(f"wrote {args.output}")
     return 0
+
+
+def _existing_store(path: Path) -> None:
+    """STORE of export and plot: an existing file."""
+    if not path.exists():
+        raise ConfigError(f"STORE: {str(path)!r} does not exist")
+    if path.is_dir():
+        raise ConfigError(f"STORE: {str(path)!r} is a directory; allowed: a result store "
+                          "file")
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
@@ -274,8 +338,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     if args.figure not in FIGURES:
         raise ConfigError(f"--figure: {args.figure!r} is not allowed; allowed: "
                           + ", ".join(FIGURES))
-    if not args.store.exists():
-        raise ConfigError(f"STORE: {str(args.store)!r} does not exist")
+    _existing_store(args.store)
     try:
         fig, h = figure_from_store(args.store, args.figure, args.scenario_hash)
     except ValueError as exc:  # not a store, no such sweep, no episodes, missing columns
@@ -305,6 +368,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
     if args.episodes < 2:
         raise ConfigError(f"--episodes: {args.episodes} is out of range; allowed: >= 2")
+    _int_arg("--episodes", args.episodes, 2, MAX_EPISODES)
     try:
         caps = tuple(int(c) for c in args.capacities.split(","))
     except ValueError:
@@ -317,6 +381,8 @@ def _cmd_study(args: argparse.Namespace) -> int:
                           "allowed: non-negative integers")
     if args.map < 0:
         raise ConfigError(f"--map: {args.map} is negative; allowed: >= 0")
+    _int_arg("--map", args.map, 0, 2**31 - 1)
+    _seeds("--seed", args.seed, args.episodes)
     cells = run_study(args.map, caps, range(args.seed, args.seed + args.episodes))
     print(paired_table(cells))
     save_figure(study_figure(cells), args.output)
@@ -324,9 +390,16 @@ def _cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors on one line (the usage is one ``--help`` away)."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for the docs and tests)."""
-    p = argparse.ArgumentParser(prog="emcsim", description=__doc__.splitlines()[0])
+    p = _Parser(prog="emcsim", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="run episodes of a scenario and print a table")
@@ -378,8 +451,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     sw = sub.add_parser("sweep", help="run a scenario's sweep into a result store (resumable)")
     sw.add_argument("scenario", type=Path)
-    sw.add_argument("--store", type=Path, required=True, help="SQLite result store")
-    sw.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    sw.add_argument("--store", type=str, required=True,
+                    help="SQLite result store (created, with its folder, when missing; one "
+                         "sweep writes a store at a time)")
+    sw.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                    help="local worker processes, 0 to 4 per CPU (0: in this process)")
     sw.add_argument("--scheduler", default=None, help="Dask scheduler, tcp://HOST:PORT")
     sw.add_argument("--replications", type=int, default=None)
     sw.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
@@ -434,7 +510,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     ex = sub.add_parser("export", help="export a result store as CSV or Parquet")
     ex.add_argument("store", type=Path)
-    ex.add_argument("-o", "--output", type=Path, required=True)
+    ex.add_argument("-o", "--output", type=Path, required=True,
+                    help="the file to write (its missing folders are created)")
     ex.add_argument("--format", choices=("csv", "parquet"), default=None)
     ex.set_defaults(func=_cmd_export)
 
@@ -456,7 +533,40 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _warn(message, category, filename, lineno, file=None, line=None) -> None:
-    print(f"emcsim: warning: {message}", file=sys.stderr)
+    print(f"emcsim: warning: {_one_line(str(message))}", file=sys.stderr)
+
+
+def _one_line(text: str) -> str:
+    """A message as one printable line: control and format characters escaped."""
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                   for c in text)
+
+
+#: Output arguments, checked before a command does any work.
+_OUTPUTS = (("output", "-o/--output"), ("report", "--report"))
+
+
+def _check_arguments(args: argparse.Namespace) -> None:
+    """Generic checks before a command runs: output paths (writable, not a directory, not
+    a store or the command's own input) and the worker count."""
+    from emcsim.atomic import check_output_path
+
+    inputs = [getattr(args, k, None) for k in ("scenario", "store")]
+    for attr, flag in _OUTPUTS:
+        out = getattr(args, attr, None)
+        if out is None:
+            continue
+        try:
+            check_output_path(out)
+        except ValueError as exc:
+            raise ConfigError(f"{flag}: {exc}") from None
+        for inp in inputs:
+            if inp is not None and str(inp) and Path(out).exists() and Path(inp).exists() \
+                    and os.path.samefile(out, inp):
+                raise ConfigError(f"{flag}: {str(out)!r} is the command's input file; "
+                                  "allowed: another file")
+    if args.command in ("sweep", "plan"):
+        _int_arg("--workers", args.workers, 0, max_workers(), " (4 per CPU)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -467,10 +577,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("once", UnstableQueueWarning)
             warnings.showwarning = _warn
+            _check_arguments(args)
             return int(args.func(args))
     except ConfigError as exc:
-        print(f"emcsim: error: {exc}", file=sys.stderr)
+        print(f"emcsim: error: {_one_line(str(exc))}", file=sys.stderr)
         return 2
+    except SweepInterrupted as exc:  # the workers are stopped, the episodes stored
+        print(f"emcsim: {_one_line(str(exc))}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print("emcsim: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

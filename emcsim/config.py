@@ -14,9 +14,12 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
+import re
 import tomllib
 import typing
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,11 +31,18 @@ from emcsim.validation import (
     _check_scalar,
     _Section,
     dict_to_toml,
+    key_text,
     parse_literal,
+    show,
     spec,
 )
 
 __all__ = [
+    "MAX_CELLS",
+    "MAX_NAME",
+    "MAX_SCENARIO_BYTES",
+    "MAX_SEED",
+    "MAX_SWEEP_REPLICATIONS",
     "ConfigError",
     "CostConfig",
     "LibraryConfig",
@@ -53,6 +63,36 @@ __all__ = [
 
 #: The values of ``network.agent_phase``.
 AGENT_PHASES = ("random", "locked")
+
+#: The largest seed: replication seeds are stored as SQLite INTEGERs (signed 64 bits).
+MAX_SEED = 2**63 - 1
+#: The most characters of a scenario name (printable ones only).
+MAX_NAME = 200
+#: The most cells of a sweep grid (checked before the grid is built).
+MAX_CELLS = 100_000
+#: The most replications of a sweep (``sweep.replications``).
+MAX_SWEEP_REPLICATIONS = 10**6
+#: The largest scenario file ``load_scenario`` reads.
+MAX_SCENARIO_BYTES = 1 << 20
+
+#: A folder name inside the emcsim cache directory (``prior.cache_dir``): parts of letters,
+#: digits, ``.``, ``_`` and ``-`` (not ``.`` or ``..``) joined by ``/``.
+_CACHE_PART = re.compile(r"[A-Za-z0-9._-]+")
+_CACHE_ALLOWED = ("a folder under the emcsim cache directory: names of letters, digits, "
+                  "'.', '_' and '-' joined by '/' (no '..')")
+
+
+def _check_cache_dir(value: str) -> None:
+    """``prior.cache_dir``: a relative folder confined to the cache directory, or (from code
+    and the command line only, see :func:`load_scenario`) an absolute folder."""
+    name = "prior.cache_dir"
+    if not value.isprintable() or len(value) > 4096:
+        raise ConfigError(f"{name}: {show(value)} is not allowed; allowed: {_CACHE_ALLOWED}")
+    if Path(value).is_absolute() and value.startswith("/"):
+        return
+    parts = value.split("/")
+    if any(not _CACHE_PART.fullmatch(p) or p in (".", "..") for p in parts):
+        raise ConfigError(f"{name}: {show(value)} is not allowed; allowed: {_CACHE_ALLOWED}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -235,7 +275,13 @@ class PriorConfig(_Section):
     source_capacities: tuple[int, ...] = spec((0, 10, 20, 40, 80, 100), lo=0, hi=100000,
                                               doc="edge capacities the collection runs cycle "
                                                   "through (scenario 1's options)")
-    cache_dir: str = spec(".emcsim-cache", doc="where built histories are kept")
+    cache_dir: str = spec("histories",
+                          doc="where built histories are kept: a folder under the emcsim "
+                              "cache directory (docs/design.md, \"Hardening, concurrency and "
+                              "caches\")")
+
+    def _check(self) -> None:
+        _check_cache_dir(self.cache_dir)
 
 
 _SECTIONS: dict[str, type[_Section]] = {
@@ -249,6 +295,26 @@ _SECTIONS: dict[str, type[_Section]] = {
     "sensing": SensingConfig,
     "prior": PriorConfig,
 }
+
+
+#: Fields an axis may not sweep: they do not tell cells apart (``prior.cache_dir`` is outside
+#: the content hash; seeds come from the replications).
+_NOT_AXES = {"prior.cache_dir"}
+
+
+def _check_axis_field(label: str, dotted: str) -> None:
+    """An axis field must be ``section.key`` of a scenario section (not the name, the seed,
+    the version, a whole section or the sweep itself), and not :data:`_NOT_AXES`."""
+    parts = dotted.split(".")
+    section = _SECTIONS.get(parts[0]) if len(parts) == 2 else None
+    names = {f.name for f in dataclasses.fields(section)} if section is not None else set()
+    if section is None or parts[1] not in names:
+        raise ConfigError(f"{label}: {key_text(dotted)} is not allowed; allowed: a dotted "
+                          "scenario field section.key (sections "
+                          + ", ".join(sorted(_SECTIONS)) + ")")
+    if dotted in _NOT_AXES:
+        raise ConfigError(f"{label}: {dotted} does not tell cells apart (it is outside the "
+                          "content hash); allowed: any other section.key")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -272,24 +338,53 @@ class SweepConfig:
         meta = {"lo": None, "hi": None, "choices": ("product", "zip"), "length": None}
         _check_scalar("sweep.mode", self.mode, str, meta)
         _check_scalar("sweep.replications", self.replications, int,
-                      {"lo": 1, "hi": 10**7, "choices": None, "length": None})
-        if not self.controllers or any(c not in ("mpc", "empc") for c in self.controllers):
-            raise ConfigError(f"sweep.controllers: {list(self.controllers)!r} is not allowed; "
-                              "allowed: a non-empty list of 'mpc', 'empc'")
-        lengths = set()
-        for key, values in self.axes:
+                      {"lo": 1, "hi": MAX_SWEEP_REPLICATIONS, "choices": None, "length": None})
+        ctrls = self.controllers
+        if not isinstance(ctrls, tuple | list) or not ctrls \
+                or any(not isinstance(c, str) or c not in ("mpc", "empc") for c in ctrls) \
+                or len(set(ctrls)) != len(ctrls):
+            raise ConfigError(f"sweep.controllers: {show(ctrls)} is not allowed; allowed: a "
+                              "non-empty list of 'mpc', 'empc', each at most once")
+        if not isinstance(self.axes, tuple | list):
+            raise ConfigError(f"sweep.axes: {show(self.axes)} is not a table")
+        lengths = []
+        seen: dict[str, str] = {}  # field -> the axis key that sets it
+        for entry in self.axes:
+            if not isinstance(entry, tuple | list) or len(entry) != 2:
+                raise ConfigError(f"sweep.axes: {show(entry)} is not allowed; allowed: "
+                                  "(key, values) pairs")
+            key, values = entry
+            if not isinstance(key, str):
+                raise ConfigError(f"sweep.axes: key {show(key)} is not a string; allowed: a "
+                                  "dotted scenario field such as 'network.n_servers'")
+            label = f"sweep.axes.{key_text(key)}"
+            if not isinstance(values, tuple | list):
+                raise ConfigError(f"{label}: {show(values)} is not a list of values")
             if len(values) == 0:
-                raise ConfigError(f"sweep.axes.{key}: [] is empty; allowed: at least one value")
-            n_fields = len(key.split(","))
-            if n_fields > 1:
+                raise ConfigError(f"{label}: [] is empty; allowed: at least one value")
+            fields = [k.strip() for k in key.split(",")]
+            for f in fields:
+                _check_axis_field(label, f)
+                if f in seen:
+                    where = "twice in this key" if seen[f] == key else \
+                        f"also by sweep.axes.{key_text(seen[f])}"
+                    raise ConfigError(f"{label}: {f} is set {where}; allowed: each field on "
+                                      "one axis only")
+                seen[f] = key
+            if len(fields) > 1:
                 for k, v in enumerate(values):
-                    if not isinstance(v, list | tuple) or len(v) != n_fields:
-                        raise ConfigError(f"sweep.axes.{key}[{k}]: {v!r} is not allowed; "
-                                          f"allowed: a list of {n_fields} values")
-            lengths.add(len(values))
-        if self.mode == "zip" and len(lengths) > 1:
-            raise ConfigError(f"sweep.axes: lengths {sorted(lengths)} differ; allowed: equal "
-                              "lengths with mode = 'zip'")
+                    if not isinstance(v, list | tuple) or len(v) != len(fields):
+                        raise ConfigError(f"{label}[{k}]: {show(v)} is not allowed; "
+                                          f"allowed: a list of {len(fields)} values")
+            lengths.append(len(values))
+        if self.mode == "zip" and len(set(lengths)) > 1:
+            raise ConfigError(f"sweep.axes: lengths {sorted(set(lengths))} differ; allowed: "
+                              "equal lengths with mode = 'zip'")
+        n = (math.prod(lengths) if self.mode == "product" else max(lengths, default=1)) \
+            if lengths else 1
+        if n > MAX_CELLS:
+            raise ConfigError(f"sweep.axes: {n} cells ({' x '.join(map(str, lengths))}); "
+                              f"allowed: at most {MAX_CELLS} cells per sweep")
 
     def overrides(self) -> list[dict[str, Any]]:
         """The dotted-key overrides of every cell, in grid order."""
@@ -308,22 +403,27 @@ class SweepConfig:
     def from_dict(cls, data: dict[str, Any]) -> SweepConfig:
         """Build from the ``[sweep]`` TOML table."""
         if not isinstance(data, dict):
-            raise ConfigError(f"sweep: {data!r} is not a table")
+            raise ConfigError(f"sweep: {show(data)} is not a table")
         allowed = {"axes", "mode", "replications", "controllers"}
         for key in data:
             if key not in allowed:
-                raise ConfigError(f"sweep.{key}: unknown key; allowed keys: "
+                raise ConfigError(f"sweep.{key_text(key)}: unknown key; allowed keys: "
                                   + ", ".join(sorted(allowed)))
         axes = data.get("axes", {})
         if not isinstance(axes, dict):
-            raise ConfigError(f"sweep.axes: {axes!r} is not a table")
+            raise ConfigError(f"sweep.axes: {show(axes)} is not a table")
         for key, values in axes.items():
             if not isinstance(values, list):
-                raise ConfigError(f"sweep.axes.{key}: {values!r} is not a list of values")
+                raise ConfigError(f"sweep.axes.{key_text(key)}: {show(values)} is not a list "
+                                  "of values")
+        controllers = data.get("controllers", ("mpc", "empc"))
+        if not isinstance(controllers, list | tuple):
+            raise ConfigError(f"sweep.controllers: {show(controllers)} is not a list; "
+                              "allowed: a non-empty list of 'mpc', 'empc'")
         return cls(axes=tuple((k, tuple(v)) for k, v in axes.items()),
                    mode=data.get("mode", "product"),
                    replications=data.get("replications", 20),
-                   controllers=tuple(data.get("controllers", ("mpc", "empc"))))
+                   controllers=tuple(controllers))
 
     def to_dict(self) -> dict[str, Any]:
         """The ``[sweep]`` table."""
@@ -357,9 +457,13 @@ class Scenario:
 
     def __post_init__(self) -> None:
         _check_scalar("name", self.name, str, spec("").metadata)  # type: ignore[attr-defined]
-        for key in ("version", "seed"):
+        if not self.name.isprintable() or len(self.name) > MAX_NAME:
+            raise ConfigError(f"name: {show(self.name)} is not allowed; allowed: at most "
+                              f"{MAX_NAME} printable characters (no control or format "
+                              "characters, no escape sequences)")
+        for key, hi in (("version", 2**31 - 1), ("seed", MAX_SEED)):
             _check_scalar(key, getattr(self, key), int,
-                          {"lo": 0, "hi": None, "choices": None, "length": None})
+                          {"lo": 0, "hi": hi, "choices": None, "length": None})
         for key, cls in _SECTIONS.items():
             if not isinstance(getattr(self, key), cls):
                 raise ConfigError(f"{key}: expected a {cls.__name__}")
@@ -367,15 +471,36 @@ class Scenario:
             raise ConfigError(f"library.steer_range: {self.library.steer_range} exceeds "
                               f"vehicle.max_steer = {self.vehicle.max_steer}; allowed: "
                               "a value <= max_steer")
+        if self.sweep is not None and not isinstance(self.sweep, SweepConfig):
+            raise ConfigError(f"sweep: {show(self.sweep)} is not a SweepConfig")
         if self.sweep is not None:
-            for key, values in self.sweep.axes:
-                fields = [k.strip() for k in key.split(",")]
-                for k, v in enumerate(values):
-                    vals = v if len(fields) > 1 else [v]
-                    try:
-                        self.cell(dict(zip(fields, vals, strict=True)))
-                    except ConfigError as exc:
-                        raise ConfigError(f"sweep.axes.{key}[{k}]: {exc}") from None
+            self._check_axes()
+
+    def _check_axes(self) -> None:
+        """Every axis value gives a valid cell, and no two cells are the same cell."""
+        assert self.sweep is not None
+        per_axis = []
+        for key, values in self.sweep.axes:
+            fields = [k.strip() for k in key.split(",")]
+            hashes: dict[str, int] = {}
+            for k, v in enumerate(values):
+                vals = v if len(fields) > 1 else [v]
+                try:
+                    h = self.cell(dict(zip(fields, vals, strict=True))).content_hash
+                except ConfigError as exc:
+                    raise ConfigError(f"sweep.axes.{key_text(key)}[{k}]: {exc}") from None
+                if h in hashes and self.sweep.mode == "product":
+                    raise ConfigError(f"sweep.axes.{key_text(key)}[{k}]: {show(v)} gives the "
+                                      f"same cell as [{hashes[h]}]; allowed: distinct values")
+                hashes.setdefault(h, k)
+            per_axis.append(fields)
+        if self.sweep.mode == "zip":
+            seen: dict[str, int] = {}
+            for k, (_, cell) in enumerate(self.cells()):
+                j = seen.setdefault(cell.content_hash, k)
+                if j != k:
+                    raise ConfigError(f"sweep.axes: cell {k} is the same cell as cell {j}; "
+                                      "allowed: zipped axes whose combinations differ")
 
     def cell(self, overrides: dict[str, Any]) -> Scenario:
         """The cell scenario: overrides applied, without the sweep."""
@@ -394,7 +519,8 @@ class Scenario:
         top = {"name", "version", "seed", "sweep", *_SECTIONS}
         for key in data:
             if key not in top:
-                raise ConfigError(f"{key}: unknown key; allowed keys: " + ", ".join(sorted(top)))
+                raise ConfigError(f"{key_text(key)}: unknown key; allowed keys: "
+                                  + ", ".join(sorted(top)))
         kwargs: dict[str, Any] = {k: data[k] for k in ("name", "version", "seed") if k in data}
         for key, sec in _SECTIONS.items():
             if key in data:
@@ -429,7 +555,21 @@ class Scenario:
         """Return a copy with dotted-key overrides applied (``{"mpc.c": 20}``).
 
         Values may be TOML literals given as strings (as from ``--set``).
+
+        Raises
+        ------
+        TypeError
+            ``overrides`` is not a mapping of dotted-key strings.
+        ConfigError
+            An unknown key or a bad value.
         """
+        if not isinstance(overrides, Mapping):
+            raise TypeError(f"overrides: {show(overrides)} is not a mapping; allowed: a dict "
+                            "of dotted keys, such as {'mpc.c': 20}")
+        for dotted in overrides:
+            if not isinstance(dotted, str):
+                raise TypeError(f"overrides: key {show(dotted)} is not a string; allowed: "
+                                "dotted keys such as 'mpc.c'")
         d = self.to_dict()
         for dotted, raw in overrides.items():
             value = parse_literal(raw) if isinstance(raw, str) else raw
@@ -437,7 +577,7 @@ class Scenario:
             node = d
             for p in parts[:-1]:
                 if p not in node or not isinstance(node[p], dict):
-                    raise ConfigError(f"{dotted}: unknown key; allowed sections: "
+                    raise ConfigError(f"{key_text(dotted)}: unknown key; allowed sections: "
                                       + ", ".join(sorted(_SECTIONS)))
                 node = node[p]
             node[parts[-1]] = value
@@ -447,18 +587,42 @@ class Scenario:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file.
 
+    A scenario file is data: it may not choose where emcsim writes, so an absolute
+    ``prior.cache_dir`` is refused here (code and ``--set`` may give one).
+
     Raises
     ------
     ConfigError
-        On malformed TOML, unknown keys, wrong types or out-of-range values.
+        On a file that cannot be read, is larger than :data:`MAX_SCENARIO_BYTES` or is not
+        UTF-8; malformed TOML; unknown keys, wrong types or out-of-range values. The
+        message names the file or the field.
     """
     p = Path(path)
     try:
-        text = p.read_text()
+        with open(p, "rb") as fh:
+            raw = fh.read(MAX_SCENARIO_BYTES + 1)
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read the scenario file ({exc.strerror})") from None
+    if len(raw) > MAX_SCENARIO_BYTES:
+        raise ConfigError(f"{p}: the scenario file is larger than {MAX_SCENARIO_BYTES} bytes; "
+                          "allowed: a TOML scenario file up to 1 MiB")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: the scenario file is not UTF-8 text (byte "
+                          f"0x{raw[exc.start]:02x} at offset {exc.start}); allowed: a UTF-8 "
+                          "TOML file") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: malformed TOML ({exc})") from None
-    return Scenario.from_dict(data)
+    except (ValueError, RecursionError) as exc:  # a 5000-digit integer, nesting too deep
+        reason = "nested too deeply" if isinstance(exc, RecursionError) else \
+            str(exc).split(";")[0].split(":")[0]
+        raise ConfigError(f"{p}: malformed TOML ({reason})") from None
+    sc = Scenario.from_dict(data)
+    if Path(sc.prior.cache_dir).is_absolute():
+        raise ConfigError(f"prior.cache_dir: {show(sc.prior.cache_dir)} is an absolute path "
+                          f"in the scenario file {p}; a scenario file may not choose where "
+                          f"emcsim writes; allowed: {_CACHE_ALLOWED}")
+    return sc

@@ -43,13 +43,16 @@ def seed_sequence(seed: int, name: str, *index: int) -> np.random.SeedSequence:
     Parameters
     ----------
     seed : int
-        Root seed (the episode's replication seed), non-negative.
+        Root seed (the episode's replication seed), non-negative; a ``bool``, a float or a
+        string raises TypeError.
     name : str
         Purpose of the stream.
     *index : int
         Further integers that tell streams of one purpose apart (agent id,
         server id, ...).
     """
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        raise TypeError(f"seed: {seed!r} is not an integer; allowed: an integer >= 0")
     if seed < 0:
         raise ValueError(f"seed: {seed} is negative; a seed must be >= 0")
     return np.random.SeedSequence(entropy=seed, spawn_key=(purpose_key(name), *index))

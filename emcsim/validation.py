@@ -18,7 +18,7 @@ from dataclasses import field
 from typing import Any
 
 __all__ = ["ConfigError", "UnstableQueueWarning", "spec", "parse_literal", "parse_overrides",
-           "dict_to_toml"]
+           "dict_to_toml", "show"]
 
 
 class ConfigError(ValueError):
@@ -57,6 +57,21 @@ def spec(
     return field(default=default, metadata=meta)
 
 
+def show(value: Any, limit: int = 120) -> str:
+    """``repr(value)`` for a message: one line, at most about ``limit`` characters.
+
+    Integers too long to print (Python refuses more than 4300 digits) are described by
+    their size instead.
+    """
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 256:
+        return f"<an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits>"
+    try:
+        text = repr(value)
+    except ValueError:  # a nested integer too long to print
+        return f"<a {type(value).__name__} too large to show>"
+    return text if len(text) <= limit else text[: limit - 20] + " ... " + text[-15:]
+
+
 def _allowed(meta: dict[str, Any]) -> str:
     if meta["choices"] is not None:
         return "one of " + ", ".join(repr(c) for c in meta["choices"])
@@ -82,29 +97,34 @@ def _base_type(tp: Any) -> Any:
 
 
 def _check_scalar(name: str, value: Any, tp: Any, meta: dict[str, Any]) -> Any:
+    v = show(value)
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{name}: {value!r} is not a boolean; allowed: true or false")
+            raise ConfigError(f"{name}: {v} is not a boolean; allowed: true or false")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{name}: {value!r} is not an integer; allowed: an integer, "
+            raise ConfigError(f"{name}: {v} is not an integer; allowed: an integer, "
                               f"{_allowed(meta)}")
     elif tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{name}: {value!r} is not a number; allowed: {_allowed(meta)}")
-        value = float(value)
+            raise ConfigError(f"{name}: {v} is not a number; allowed: {_allowed(meta)}")
+        try:
+            value = float(value)
+        except OverflowError:
+            raise ConfigError(f"{name}: {v} is out of range; allowed: "
+                              f"{_allowed(meta)}") from None
         if not math.isfinite(value):
-            raise ConfigError(f"{name}: {value!r} is not finite; allowed: {_allowed(meta)}")
+            raise ConfigError(f"{name}: {v} is not finite; allowed: {_allowed(meta)}")
     elif tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{name}: {value!r} is not a string; allowed: {_allowed(meta)}")
+            raise ConfigError(f"{name}: {v} is not a string; allowed: {_allowed(meta)}")
     if meta["choices"] is not None and value not in meta["choices"]:
-        raise ConfigError(f"{name}: {value!r} is not allowed; allowed: {_allowed(meta)}")
+        raise ConfigError(f"{name}: {v} is not allowed; allowed: {_allowed(meta)}")
     if meta["lo"] is not None and value < meta["lo"]:
-        raise ConfigError(f"{name}: {value!r} is out of range; allowed: {_allowed(meta)}")
+        raise ConfigError(f"{name}: {v} is out of range; allowed: {_allowed(meta)}")
     if meta["hi"] is not None and value > meta["hi"]:
-        raise ConfigError(f"{name}: {value!r} is out of range; allowed: {_allowed(meta)}")
+        raise ConfigError(f"{name}: {v} is out of range; allowed: {_allowed(meta)}")
     return value
 
 
@@ -114,10 +134,10 @@ def _check_field(name: str, value: Any, annotation: Any, meta: dict[str, Any]) -
     kind, elem = _base_type(annotation)
     if kind is tuple:
         if not isinstance(value, list | tuple):
-            raise ConfigError(f"{name}: {value!r} is not a list; allowed: a list of "
+            raise ConfigError(f"{name}: {show(value)} is not a list; allowed: a list of "
                               f"{meta['length'] or 'any number of'} values, each {_allowed(meta)}")
         if meta["length"] is not None and len(value) != meta["length"]:
-            raise ConfigError(f"{name}: {list(value)!r} has {len(value)} values; allowed: "
+            raise ConfigError(f"{name}: {show(list(value))} has {len(value)} values; allowed: "
                               f"exactly {meta['length']}")
         return tuple(_check_scalar(f"{name}[{i}]", v, elem, meta) for i, v in enumerate(value))
     return _check_scalar(name, value, kind, meta)
@@ -144,12 +164,12 @@ class _Section:
     def from_dict(cls, data: dict[str, Any]) -> typing.Self:
         """Build a section from a TOML table, refusing unknown keys."""
         if not isinstance(data, dict):
-            raise ConfigError(f"{cls._section}: {data!r} is not a table")
+            raise ConfigError(f"{cls._section}: {show(data)} is not a table")
         names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
         for key in data:
             if key not in names:
-                raise ConfigError(f"{cls._section}.{key}: unknown key; allowed keys: "
-                                  + ", ".join(sorted(names)))
+                raise ConfigError(f"{cls._section}.{key_text(key)}: unknown key; allowed "
+                                  "keys: " + ", ".join(sorted(names)))
         return cls(**data)
 
     def to_dict(self) -> dict[str, Any]:
@@ -162,11 +182,16 @@ class _Section:
         return out
 
 
+def key_text(key: Any) -> str:
+    """A key as it may appear in a one-line message (``repr`` unless plain printable text)."""
+    return key if isinstance(key, str) and key.isprintable() else show(key)
+
+
 def parse_literal(text: str) -> Any:
     """Parse a TOML literal (``20``, ``0.5``, ``true``, ``[1, 2]``); else the string."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, ValueError, RecursionError):
         return text
 
 
@@ -214,7 +239,7 @@ def parse_overrides(pairs: list[str] | tuple[str, ...]) -> dict[str, str]:
     out = {}
     for p in pairs:
         if "=" not in p:
-            raise ConfigError(f"--set: {p!r} is not allowed; allowed: section.key=value")
+            raise ConfigError(f"--set: {show(p)} is not allowed; allowed: section.key=value")
         k, v = p.split("=", 1)
         out[k.strip()] = v.strip()
     return out

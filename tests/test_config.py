@@ -226,10 +226,15 @@ def test_load_scenario_errors(tmp_path: Path) -> None:
 
 def test_toml_round_trip_non_bmp_name() -> None:
     # JSON's surrogate-pair escapes (\\ud83d...) are not valid TOML; the writer must avoid them.
-    s = Scenario(name="map \U0001f600 \u00e9 \t tab")
+    s = Scenario(name="map \U0001f600 \u00e9 tab")
     assert _round_trip(s) == s
 
 
-def test_toml_round_trip_control_character_name() -> None:
-    s = Scenario(name="a\x7fb")
-    assert _round_trip(s) == s
+def test_toml_writer_escapes_control_characters() -> None:
+    # names are printable (issue 10), but the writer still escapes what TOML requires
+    from emcsim.validation import dict_to_toml
+
+    for text in ("a\x7fb", "tab\there", "x\u001b[2J", "\U0001f600"):
+        assert tomllib.loads(dict_to_toml({"v": text}))["v"] == text
+    for name in ("a\x7fb", "tab\there"):
+        _raises(lambda n=name: Scenario(name=n), "name", "printable")

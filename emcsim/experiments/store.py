@@ -10,24 +10,48 @@ columns for SQL queries.
 Only the driver process writes, one transaction per batch of rows, in WAL mode:
 a process killed at any point (``kill -9``) leaves the file consistent, holding
 exactly the batches committed before the kill.
+
+Concurrency: any number of processes may open (and create) one store at the same time;
+the schema is created once, inside an ``IMMEDIATE`` transaction, with a busy timeout and
+retries. A sweep driver also takes the store's *writer lock* (:meth:`ResultStore.lock`, an
+advisory ``flock`` on the file, released when the store is closed or the process dies), so
+a second sweep into the same store is refused with :class:`StoreBusyError` instead of
+computing every episode again. Readers never need the lock. A store the user cannot write
+(or in a read-only folder) is refused for writing before anything is created beside it,
+and opened read-only for reading.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import sqlite3
 import time
-from collections.abc import Iterable
+import urllib.parse
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from emcsim.atomic import atomic_path
+from emcsim.atomic import atomic_path, check_output_path
 
-__all__ = ["EpisodeRow", "ResultStore", "SCHEMA_VERSION", "STORE_FORMAT", "export_results",
-           "load_results"]
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: no writer lock
+    fcntl = None  # type: ignore[assignment]
+
+__all__ = ["EpisodeRow", "ResultStore", "SCHEMA_VERSION", "STORE_FORMAT", "StoreBusyError",
+           "StoreError", "check_store_path", "export_results", "load_results"]
+
+
+class StoreError(ValueError):
+    """A result store path or file that cannot be used; the message names the path."""
+
+
+class StoreBusyError(StoreError):
+    """Another sweep holds the store's writer lock."""
 
 #: The ``meta.format`` value that marks an emcsim result store.
 STORE_FORMAT = "emcsim-result-store"
@@ -163,63 +187,103 @@ class ResultStore:
     """
 
     def __init__(self, path: str | Path, *, create: bool = True, check: bool = True) -> None:
+        exists = check_store_path(path, write=create)
         self.path = Path(path)
-        exists = self.path.exists() and self.path.stat().st_size > 0
         if not exists and not create:
             raise FileNotFoundError(f"{self.path}: no such result store")
         if exists:
-            with open(self.path, "rb") as fh:
-                if fh.read(len(_SQLITE_MAGIC)) != _SQLITE_MAGIC:
-                    raise ValueError(f"{self.path}: not an emcsim result store "
-                                     "(not an SQLite database)")
+            _check_magic(self.path)
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
+        #: Opened read-only: ``create=False`` on a store this user cannot write.
+        self.readonly = not create and not _writable(self.path)
         self._conn: sqlite3.Connection | None = None
+        self._lock_fd: int | None = None
         try:
-            conn = sqlite3.connect(self.path, isolation_level=None, timeout=30.0)
+            conn = sqlite3.connect(self._uri(), uri=True, isolation_level=None, timeout=30.0)
         except sqlite3.Error as exc:
-            raise ValueError(f"{self.path}: cannot open the result store ({exc})") from None
+            raise StoreError(f"{self.path}: cannot open the result store ({exc})") from None
         try:
-            self._open(conn, check)
+            _retry_busy(lambda: self._open(conn, check))
         except sqlite3.OperationalError as exc:  # locked, read-only, ...
             conn.close()
-            raise ValueError(f"{self.path}: cannot open the result store ({exc})") from None
+            raise StoreError(f"{self.path}: cannot open the result store ({exc})") from None
         except sqlite3.DatabaseError as exc:
             conn.close()
-            raise ValueError(f"{self.path}: corrupted result store ({exc})") from None
+            raise StoreError(f"{self.path}: corrupted result store ({exc})") from None
         except ValueError:
             conn.close()
             raise
         self._conn = conn
 
+    def _uri(self) -> str:
+        path = urllib.parse.quote(str(self.path.absolute()))
+        if not self.readonly:
+            return f"file:{path}"
+        wal = Path(f"{self.path}-wal")
+        if not wal.exists() or wal.stat().st_size == 0:
+            return f"file:{path}?mode=ro&immutable=1"  # nothing to recover: create nothing
+        return f"file:{path}?mode=ro"
+
     def _open(self, conn: sqlite3.Connection, check: bool) -> None:
-        tables = {r[0] for r in conn.execute(
-            "SELECT name FROM sqlite_master WHERE type = 'table'")}
-        if not tables:
+        tables = _tables(conn)
+        if not tables and not self.readonly:
+            # a new store; another process may be creating it at this very moment
             conn.execute("PRAGMA journal_mode = WAL")
-            conn.execute("BEGIN IMMEDIATE")
-            for stmt in _SCHEMA.strip().split(";"):
-                if stmt.strip():
-                    conn.execute(stmt)
-            conn.executemany("INSERT INTO meta VALUES (?, ?)",
-                             [("format", STORE_FORMAT), ("schema_version", str(SCHEMA_VERSION))])
-            conn.execute("COMMIT")
-            return
+            conn.execute("BEGIN IMMEDIATE")  # waits (busy timeout) for the other creator
+            try:
+                if not _tables(conn):
+                    for stmt in _SCHEMA.strip().split(";"):
+                        if stmt.strip():
+                            conn.execute(stmt)
+                    conn.executemany("INSERT INTO meta VALUES (?, ?)",
+                                     [("format", STORE_FORMAT),
+                                      ("schema_version", str(SCHEMA_VERSION))])
+                conn.execute("COMMIT")
+            except BaseException:
+                conn.execute("ROLLBACK")
+                raise
+            tables = _tables(conn)
         meta = dict(conn.execute("SELECT key, value FROM meta")) if "meta" in tables else {}
         if meta.get("format") != STORE_FORMAT or not {"runs", "episodes"} <= tables:
-            raise ValueError(f"{self.path}: not an emcsim result store "
+            raise StoreError(f"{self.path}: not an emcsim result store "
                              f"(an SQLite database with tables {sorted(tables)})")
         if meta.get("schema_version") != str(SCHEMA_VERSION):
-            raise ValueError(f"{self.path}: result store schema version "
+            raise StoreError(f"{self.path}: result store schema version "
                              f"{meta.get('schema_version')!r}; this emcsim reads "
                              f"version {SCHEMA_VERSION}")
         if check:
             problems = [r[0] for r in conn.execute("PRAGMA quick_check")]
             if problems != ["ok"]:
-                raise ValueError(f"{self.path}: corrupted result store ("
+                raise StoreError(f"{self.path}: corrupted result store ("
                                  + "; ".join(problems[:3]) + ")")
-        conn.execute("PRAGMA journal_mode = WAL")
-        conn.execute("PRAGMA synchronous = NORMAL")
+        if not self.readonly:
+            conn.execute("PRAGMA journal_mode = WAL")
+            conn.execute("PRAGMA synchronous = NORMAL")
+
+    def lock(self) -> None:
+        """Take the writer lock of this store (for the sweep driver); held until
+        :meth:`close` or the end of the process.
+
+        Raises
+        ------
+        StoreBusyError
+            Another process (another sweep) holds it.
+        """
+        if fcntl is None or self._lock_fd is not None:
+            return
+        fd = os.open(self.path, os.O_RDONLY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise StoreBusyError(f"{self.path}: in use by another emcsim sweep; allowed: one "
+                                 "sweep per store at a time (wait for it to finish, then run "
+                                 "the same command to add what it did not)") from None
+        except OSError:  # a file system without flock: run unlocked
+            os.close(fd)
+            return
+        self._lock_fd = fd
 
     @property
     def conn(self) -> sqlite3.Connection:
@@ -321,10 +385,13 @@ class ResultStore:
         return [r[0] for r in self.conn.execute("PRAGMA integrity_check")]
 
     def close(self) -> None:
-        """Close the store (idempotent)."""
+        """Close the store and release its writer lock (idempotent)."""
         if self._conn is not None:
             self._conn.close()
             self._conn = None
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
 
     def __enter__(self) -> ResultStore:
         return self
@@ -334,6 +401,82 @@ class ResultStore:
 
     def __repr__(self) -> str:
         return f"ResultStore({str(self.path)!r})"
+
+
+def _tables(conn: sqlite3.Connection) -> set[str]:
+    return {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+
+
+def _retry_busy(fn: Callable[[], None], deadline_s: float = 30.0) -> None:
+    """Run ``fn``, again after "database is locked" (another process creating the store:
+    changing the journal mode does not wait for the busy timeout)."""
+    t_end, delay = time.monotonic() + deadline_s, 0.01
+    while True:
+        try:
+            return fn()
+        except sqlite3.OperationalError as exc:
+            text = str(exc)
+            if ("locked" not in text and "busy" not in text) or time.monotonic() > t_end:
+                raise
+        time.sleep(delay)
+        delay = min(0.2, delay * 2)
+
+
+def _writable(path: Path) -> bool:
+    folder = path.absolute().parent
+    return os.access(path, os.W_OK) and os.access(folder, os.W_OK | os.X_OK)
+
+
+def _check_magic(path: Path) -> None:
+    """The file starts with SQLite's header (re-read briefly: another process may be
+    writing the first page of a new store this very moment)."""
+    for attempt in range(6):
+        with open(path, "rb") as fh:
+            head = fh.read(len(_SQLITE_MAGIC))
+        if head == _SQLITE_MAGIC:
+            return
+        if path.stat().st_size >= 4096 or attempt == 5:
+            break
+        time.sleep(0.05 * (attempt + 1))
+    raise StoreError(f"{path}: not an emcsim result store (not an SQLite database)")
+
+
+def check_store_path(path: str | os.PathLike[str], *, write: bool) -> bool:
+    """Check a store path before anything is opened or created; return whether a store
+    file (non-empty) exists there.
+
+    Raises
+    ------
+    TypeError
+        ``path`` is not a ``str`` or path-like.
+    StoreError
+        An empty path, a directory, a parent that is a file, or (``write``) a store or a
+        folder this user cannot write (SQLite would leave ``-wal``/``-shm`` files behind).
+    """
+    if not isinstance(path, str | os.PathLike):
+        raise TypeError(f"store path: {path!r} is not a path; allowed: a str or a pathlib.Path")
+    if str(path) == "" or (isinstance(path, str) and not path.strip()):
+        raise StoreError(f"{str(path)!r} is empty; allowed: the path of a result store file")
+    p = Path(path)
+    if p.is_dir():
+        raise StoreError(f"{p}: is a directory; allowed: a result store file (created when "
+                         "missing)")
+    exists = p.exists() and p.stat().st_size > 0
+    folder = p.absolute().parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise StoreError(f"{p}: {folder} is not a directory; allowed: a path whose parents "
+                         "are folders")
+    if write:
+        if p.exists() and not os.access(p, os.W_OK):
+            raise StoreError(f"{p}: the store is read-only; allowed: a store this user can "
+                             "write (or read it with emcsim export / plot)")
+        if not os.access(folder, os.W_OK | os.X_OK):
+            what = "the store's folder" if p.exists() else "cannot create the store: its folder"
+            raise StoreError(f"{p}: {what} {folder} is read-only (SQLite writes its -wal and "
+                             "-shm files beside the store); allowed: a writable folder")
+    return exists
 
 
 class _Transaction:
@@ -377,11 +520,19 @@ def load_results(path: str | os.PathLike[str], scenario_hash: str | None = None)
 
 def export_results(path: str | os.PathLike[str], fmt: str, out: str | os.PathLike[str],
                    scenario_hash: str | None = None) -> Path:
-    """Write :func:`load_results` as ``csv`` or ``parquet``, atomically; return the path."""
+    """Write :func:`load_results` as ``csv`` or ``parquet``, atomically; return the path.
+
+    Missing parent folders of ``out`` are created (as for figures). ``out`` may not be a
+    directory, a result store (or any SQLite file) or sit in a read-only folder: a
+    ValueError naming it comes before anything is read or written.
+    """
     if fmt not in ("csv", "parquet"):
         raise ValueError(f"fmt: {fmt!r} is not allowed; allowed: 'csv', 'parquet'")
+    dest = check_output_path(out)
+    with contextlib.suppress(OSError):
+        if dest.exists() and os.path.samefile(dest, path):
+            raise ValueError(f"{dest}: is the result store itself; allowed: another file")
     df = load_results(path, scenario_hash)
-    dest = Path(out)
     dest.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(dest) as tmp:
         if fmt == "csv":

@@ -8,6 +8,13 @@ batches to an executor (local process pool, Dask cluster, any Executor). Workers
 rebuild the cells from the base scenario's TOML text and return records; only the
 driver writes the store, one transaction per batch, so an interrupted sweep resumes
 where it stopped. Records do not depend on the executor or the number of workers.
+
+Processes (:mod:`emcsim.experiments.executors`): local workers ignore Ctrl-C and exit
+within about a second of their driver's death, even a ``kill -9``. Ctrl-C in the driver
+stops the workers and raises :class:`SweepInterrupted` with the count of stored episodes.
+A Dask cluster is checked before any store is created: an unreachable scheduler or a
+worker that cannot run this emcsim raises :class:`ClusterError`, and a cluster left
+without workers stops the sweep.
 """
 
 from __future__ import annotations
@@ -15,7 +22,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
-import multiprocessing
 import os
 import sys
 import time
@@ -23,23 +29,58 @@ import tomllib
 from collections import Counter, deque
 from collections.abc import Callable, Collection, Sequence
 from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, Executor, Future, wait
-from concurrent.futures.process import ProcessPoolExecutor
-from concurrent.futures.thread import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, NamedTuple, TextIO
 
 import emcsim
-from emcsim.config import ConfigError, Scenario, load_scenario
-from emcsim.experiments.store import EpisodeRow, ResultStore, export_results, load_results
+from emcsim.config import MAX_SEED, ConfigError, Scenario, load_scenario
+from emcsim.experiments.executors import (
+    ClusterError,
+    SweepError,
+    _Pool,
+    _require_dask,
+    _sigint_ignored,
+    check_scheduler,
+    max_workers,
+    worker_init,
+    worker_pool,
+)
+from emcsim.experiments.store import (
+    EpisodeRow,
+    ResultStore,
+    check_store_path,
+    export_results,
+    load_results,
+)
 from emcsim.sim.episode import CONTROLLERS, mpc_equivalence_key, prepare_histories, run_episode
+from emcsim.validation import show
+from emcsim.world.world import world_for
 
-__all__ = ["SweepError", "SweepSummary", "Task", "export_results", "load_results",
-           "make_batches", "plan_tasks", "run_sweep"]
+__all__ = ["MAX_EPISODES", "ClusterError", "SweepError", "SweepInterrupted", "SweepSummary",
+           "Task", "check_scheduler", "export_results", "load_results", "make_batches",
+           "max_workers", "plan_tasks", "run_sweep", "worker_init", "worker_pool"]
 
-class SweepError(RuntimeError):
-    """A batch failed more often than the retry limit allows."""
+#: The most episodes one sweep may plan (cells x replications x controllers): a clear
+#: bound instead of minutes of planning and then a MemoryError.
+MAX_EPISODES = 10**6
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a sweep: the workers are stopped, the stored episodes kept.
+
+    Attributes ``stored`` and ``total`` count the sweep's episodes in the store and in
+    its grid; ``store`` is the store's path.
+    """
+
+    def __init__(self, stored: int, total: int, store: Path) -> None:
+        super().__init__(f"sweep interrupted: {stored} of {total} episodes stored in {store}; "
+                         "run the same command to resume")
+        self.stored, self.total, self.store = stored, total, store
+
+    def __str__(self) -> str:
+        return str(self.args[0])
 
 
 class Task(NamedTuple):
@@ -80,7 +121,8 @@ class SweepSummary:
 
 
 # -- planning -------------------------------------------------------------------
-def plan_tasks(scenario: Scenario, replications: int | None = None) -> list[Task]:
+def plan_tasks(scenario: Scenario, replications: int | None = None, *,
+               only: Collection[tuple[int, int, str]] | None = None) -> list[Task]:
     """Every task of a sweep, cell-major, then replication, then controller.
 
     Parameters
@@ -90,13 +132,43 @@ def plan_tasks(scenario: Scenario, replications: int | None = None) -> list[Task
         controllers (one cell, one replication and both controllers without one).
     replications : int, optional
         Replications per cell and controller, instead of ``sweep.replications``.
+    only : collection of (cell, replication, controller), optional
+        Just these tasks of the grid (keys outside it are dropped), in the same order;
+        the bounds then apply to them, not to the whole grid.
+
+    Raises
+    ------
+    ConfigError
+        Replications below 1, more than :data:`MAX_EPISODES` episodes, or a last seed
+        ``seed + replications - 1`` above :data:`emcsim.config.MAX_SEED`.
     """
     sweep = scenario.sweep
     reps = replications if replications is not None else sweep.replications if sweep else 1
     if type(reps) is not int or reps < 1:
-        raise ConfigError(f"replications: {reps!r} is not allowed; allowed: an integer >= 1")
+        raise ConfigError(f"replications: {show(reps)} is not allowed; allowed: an integer "
+                          ">= 1")
     n_cells = len(sweep.overrides()) if sweep is not None else 1
-    controllers = sweep.controllers if sweep is not None else CONTROLLERS
+    controllers = tuple(sweep.controllers if sweep is not None else CONTROLLERS)
+    if only is not None:
+        rank = {k: i for i, k in enumerate(controllers)}
+        keys = sorted({(c, r, k) for c, r, k in only
+                       if 0 <= c < n_cells and 0 <= r < reps and k in rank},
+                      key=lambda key: (key[0], key[1], rank[key[2]]))
+        last = max((r for _, r, _ in keys), default=0)
+        total, what = len(keys), "the tasks asked for"
+    else:
+        keys, last = None, reps - 1
+        total = n_cells * reps * len(controllers)
+        what = f"{n_cells} cells x {reps} replications x {len(controllers)} controllers"
+    if total > MAX_EPISODES:
+        raise ConfigError(f"replications: {reps} gives {total} episodes ({what}); allowed: "
+                          f"at most {MAX_EPISODES} episodes per sweep")
+    if scenario.seed + last > MAX_SEED:
+        raise ConfigError(f"replications: {reps} replications from seed {scenario.seed} reach "
+                          f"seed {scenario.seed + last}; allowed: seed + replications - 1 "
+                          f"<= {MAX_SEED} (seeds are stored as SQLite integers)")
+    if keys is not None:
+        return [Task(c, r, k, scenario.seed + r) for c, r, k in keys]
     return [Task(c, r, k, scenario.seed + r)
             for c in range(n_cells) for r in range(reps) for k in controllers]
 
@@ -169,62 +241,6 @@ def run_batch(scenario_toml: str, scenario_hash: str,
     return emcsim.__version__, rows
 
 
-# -- executors --------------------------------------------------------------------------
-def _require_dask(scheduler: str) -> Any:
-    """The ``distributed`` module, or an ImportError that says how to install it."""
-    try:
-        import distributed
-    except ImportError:
-        raise ImportError(f"scheduler={scheduler!r} needs dask.distributed; install it "
-                          "with: pip install 'dask[distributed]'") from None
-    return distributed
-
-
-class _Pool:
-    """The executor a sweep submits to; replaces its own process pool when it breaks."""
-
-    def __init__(self, workers: int, executor: Executor | None, scheduler: str | None) -> None:
-        self.workers = workers
-        self.client: Any = None
-        self.owned = executor is None and scheduler is None
-        self.retryable: tuple[type[BaseException], ...] = (BrokenExecutor,)
-        if executor is not None:
-            self.ex = executor
-        elif scheduler is not None:
-            distributed = _require_dask(scheduler)
-            self.client = distributed.Client(scheduler)
-            self.ex = self.client.get_executor(pure=False)
-            self.retryable += (distributed.KilledWorker,)
-        else:
-            self.ex = self._new_pool()
-        self._at = -math.inf
-
-    def _new_pool(self) -> Executor:
-        if self.workers == 0:  # this process, one thread
-            return ThreadPoolExecutor(1)
-        # spawn: no fork of a process that holds numba/LLVM state or threads
-        return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
-
-    def parallelism(self) -> int:
-        """Workers (a Dask cluster's threads, looked up every 5 s)."""
-        if self.client is not None and time.monotonic() - self._at > 5.0:
-            self._at, self.workers = time.monotonic(), sum(self.client.nthreads().values())
-        return max(1, int(getattr(self.ex, "_max_workers", self.workers)))
-
-    def replace(self, exc: BaseException) -> None:
-        if not self.owned:
-            raise RuntimeError(f"the executor broke ({exc!r}); the completed episodes are "
-                               "stored: run the sweep again to resume") from exc
-        self.ex.shutdown(wait=True, cancel_futures=True)
-        self.ex = self._new_pool()
-
-    def close(self, *, cancel: bool) -> None:
-        if self.owned:
-            self.ex.shutdown(wait=not cancel, cancel_futures=cancel)
-        if self.client is not None:
-            self.client.close()
-
-
 # -- progress --------------------------------------------------------------------------
 class _Progress:
     """Cells done, episodes, rate and ETA: rewritten every 0.5 s on a terminal, else 10 s."""
@@ -273,7 +289,8 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
               scheduler: str | None = None, replications: int | None = None,
               progress: bool = True, batch_size: int | None = None,
               max_retries: int = 3,
-              only: Collection[tuple[int, int, str]] | None = None) -> SweepSummary:
+              only: Collection[tuple[int, int, str]] | None = None,
+              no_worker_timeout_s: float = 120.0) -> SweepSummary:
     """Run (or resume) a scenario's sweep into a result store; return a summary.
 
     Parameters
@@ -282,10 +299,11 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
         The base scenario, or a scenario TOML file (validated first: bad input raises
         before the store is opened).
     store_path : path
-        The SQLite result store (created when missing).
+        The SQLite result store (created when missing, once the scenario, the first cell's
+        world and the cluster have been checked).
     workers : int
-        Local worker processes (``0``: run in this process). With ``executor``, a hint
-        of its parallelism.
+        Local worker processes, at most :func:`max_workers` (``0``: run in this process).
+        With ``executor``, a hint of its parallelism.
     executor : concurrent.futures.Executor, optional
         Submit to this executor instead (it is not shut down).
     scheduler : str, optional
@@ -301,48 +319,76 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
     only : collection of (cell, replication, controller), optional
         Run only these tasks of the grid (the capacity planner asks for the cells and
         replications it needs); ``replications`` must cover them.
+    no_worker_timeout_s : float
+        With ``scheduler``: stop when the cluster has had no workers this long.
 
     Raises
     ------
     ConfigError
-        Bad scenario or arguments; nothing is written.
+        Bad scenario or arguments, or no reference path on the first cell's map
+        (:class:`~emcsim.world.reference.NoReferencePathError`); nothing is written.
+    ClusterError
+        (a ConfigError) A malformed or unreachable scheduler, or a worker that cannot run
+        this emcsim; no store is created.
     ValueError
-        The store file is not an emcsim result store or is corrupted.
+        (:class:`~emcsim.experiments.store.StoreError`) The store path cannot be used: a
+        directory, read-only, not an emcsim result store, corrupted, or in use by another
+        sweep (:class:`~emcsim.experiments.store.StoreBusyError`).
     SweepError
-        A batch kept failing; the completed episodes are stored.
+        A batch kept failing, or the cluster lost every worker; the completed episodes are
+        stored.
+    SweepInterrupted
+        (a KeyboardInterrupt) Ctrl-C: the workers are stopped, the completed episodes
+        stored.
     """
+    if not isinstance(scenario, Scenario | str | os.PathLike):
+        raise TypeError(f"scenario: a {type(scenario).__name__} is not a Scenario or a path; "
+                        "allowed: a Scenario, or a scenario TOML file")
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    tasks = plan_tasks(sc, replications)
-    if only is not None:
-        wanted = set(only)
-        tasks = [t for t in tasks if t.key in wanted]
+    tasks = plan_tasks(sc, replications, only=only)
     for name, value, lo in (("workers", workers, 0), ("batch_size", batch_size, 1),
                             ("max_retries", max_retries, 0)):
         if value is not None and (type(value) is not int or value < lo):
-            raise ConfigError(f"{name}: {value!r} is not allowed; allowed: an integer >= {lo}")
+            raise ConfigError(f"{name}: {show(value)} is not allowed; allowed: an integer "
+                              f">= {lo}")
+    if executor is None and scheduler is None and workers > max_workers():
+        raise ConfigError(f"workers: {workers} is out of range; allowed: 0 to {max_workers()} "
+                          f"(4 per CPU)")
     if executor is not None and scheduler is not None:
         raise ConfigError("executor, scheduler: give at most one of them")
     if scheduler is not None:
+        check_scheduler(scheduler)
         _require_dask(scheduler)
     text, h = _scenario_text(sc), sc.content_hash
     cells = sc.cells()
     cell_hashes = [c.content_hash for _, c in cells]
     t0 = time.monotonic()
-    store = ResultStore(store_path)
+    # an existing store is opened (checked and locked) now; a new one is created only
+    # once the work can start, so bad input leaves no empty store behind
+    store = ResultStore(store_path) if check_store_path(store_path, write=True) else None
+    pool: _Pool | None = None
     try:
-        done = store.done_keys(h)
+        if store is not None:
+            store.lock()
+        done = store.done_keys(h) if store is not None else set()
         pending = [t for t in tasks if t.key not in done]
-        summary = dict(scenario_hash=h, store=store.path, cells=len(cell_hashes),
+        summary = dict(scenario_hash=h, store=Path(store_path), cells=len(cell_hashes),
                        total=len(tasks), skipped=len(tasks) - len(pending))
         if not pending:
+            store = store or _new_store(store_path)
             store.add_run(h, sc.name, text, emcsim.__version__)
             return SweepSummary(**summary, ran=0, restarts=0, elapsed_s=0.0)
+        world_for(cells[pending[0].cell][1])  # no reference path: a ConfigError, now
         prepare_histories(sc)  # observation histories: built once here, loaded by workers
         dispatch, followers = share_mpc_tasks(sc, pending)
+        pool = _Pool(workers, executor, scheduler, no_worker_timeout_s)  # before any write
+        store = store or _new_store(store_path)
         prog = _Progress(sys.stderr if progress else None, f"{sc.name} {h}", pending,
                          len(cell_hashes), len(tasks))
+        run_added = False
 
         def on_rows(version: str, rows: list[EpisodeRow]) -> None:
+            nonlocal run_added
             if version != emcsim.__version__:
                 raise RuntimeError(f"a worker runs emcsim {version}, the driver "
                                    f"{emcsim.__version__}; records would not be comparable")
@@ -352,22 +398,48 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
                                        f"{r.cell_hash}, expected {cell_hashes[r.cell]}")
             rows = rows + [_follow(r, c, cells) for r in rows
                            for c in followers.get((r.cell, r.replication, r.controller), ())]
+            if not run_added:  # the sweep's scenario goes in with its first episodes
+                store.add_run(h, sc.name, text, emcsim.__version__)
+                run_added = True
             store.add(rows)
             prog.update(rows)
 
-        pool, cancel = _Pool(workers, executor, scheduler), True  # may fail: before any write
+        cancel = True
         try:
-            store.add_run(h, sc.name, text, emcsim.__version__)
             batches = make_batches(dispatch, batch_size, pool.parallelism())
             restarts = _drive(pool, text, h, batches, on_rows, max_retries)
             cancel = False
+        except KeyboardInterrupt:
+            with _sigint_ignored():
+                pool.close(cancel=True, terminate=True)
+                pool = None
+                prog.write(final=True)
+                keys = {t.key for t in tasks}
+                stored = len(store.done_keys(h) & keys)
+            raise SweepInterrupted(stored, len(tasks), store.path) from None
         finally:
-            pool.close(cancel=cancel)
-            prog.write(final=True)
+            if pool is not None:
+                pool.close(cancel=cancel)
+                pool = None
+                prog.write(final=True)
         return SweepSummary(**summary, ran=prog.ran, restarts=restarts,
                             elapsed_s=time.monotonic() - t0)
     finally:
+        if pool is not None:
+            pool.close(cancel=True)
+        if store is not None:
+            store.close()
+
+
+def _new_store(path: str | os.PathLike[str]) -> ResultStore:
+    """Create (or open, when another process just created it) the store, and lock it."""
+    store = ResultStore(path)
+    try:
+        store.lock()
+    except BaseException:
         store.close()
+        raise
+    return store
 
 
 def share_mpc_tasks(sc: Scenario, pending: list[Task]
@@ -413,11 +485,10 @@ def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
     broken: BaseException | None = None
     restarts = 0
     while True:
-        while error is None and broken is None and queue and \
-                len(inflight) < 2 * pool.parallelism():
+        while error is None and broken is None and queue and len(inflight) < pool.window:
             i = queue.popleft()
             try:
-                inflight[pool.ex.submit(run_batch, text, h, batches[i])] = i
+                inflight[pool.submit(run_batch, text, h, batches[i])] = i
             except BrokenExecutor as exc:
                 queue.appendleft(i)
                 broken = exc
@@ -427,7 +498,8 @@ def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
                 broken, restarts = None, restarts + 1
                 continue
             break
-        finished, _ = wait(inflight, return_when=FIRST_COMPLETED)
+        finished, _ = wait(inflight, timeout=1.0, return_when=FIRST_COMPLETED)
+        pool.check_workers()  # Dask (every 2 s): new workers run this emcsim; some are left
         for fut in finished:
             i = inflight.pop(fut)
             try:

@@ -12,6 +12,12 @@ cost-to-go dropped, the executed primitive recorded at the anchor of every tick)
 histories of several ``Omega`` are prefixes of one run sequence, so they are built together
 and cached as ``.npz`` files keyed by the collection scenario's hash.
 
+The files live in :func:`history_dir`: ``prior.cache_dir`` is a folder *under the emcsim
+cache directory* (:func:`emcsim.caches.cache_root`; ``histories`` by default), created
+owner-only. Only code and ``--set`` may name an absolute folder instead; a scenario file
+cannot (:func:`emcsim.config.load_scenario`), so scenario files never choose where emcsim
+writes.
+
 The collection runs are episodes, and an episode with a history prior needs a history, so
 this module does not import the episode layer: every builder takes the episode runner
 ``run`` (``run(scenario, seed, controller="empc", trace=True)``), and
@@ -27,11 +33,12 @@ from functools import lru_cache
 from pathlib import Path
 
 from emcsim._numba_cache import source_hash
+from emcsim.caches import cache_root, private_dir
 from emcsim.config import PriorConfig, Scenario
 from emcsim.control.priors import PriorHistory, collect_history
 
-__all__ = ["build_histories", "history_for", "history_path", "prepare_histories",
-           "source_scenario"]
+__all__ = ["build_histories", "history_dir", "history_for", "history_path",
+           "prepare_histories", "source_scenario"]
 
 
 def source_scenario(scenario: Scenario) -> Scenario:
@@ -43,6 +50,20 @@ def source_scenario(scenario: Scenario) -> Scenario:
     return dataclasses.replace(scenario, prior=off, sweep=None, name="prior-source")
 
 
+def history_dir(scenario: Scenario) -> Path:
+    """The folder of a scenario's history files: ``prior.cache_dir`` under the emcsim cache
+    directory, or that folder itself when it is absolute (given by code or ``--set``)."""
+    d = Path(scenario.prior.cache_dir)
+    return d if d.is_absolute() else cache_root() / d
+
+
+def _make_history_dir(scenario: Scenario) -> Path:
+    d = Path(scenario.prior.cache_dir)
+    if d.is_absolute():
+        return private_dir(d)
+    return private_dir(cache_root() / d, cache_root())
+
+
 def history_path(scenario: Scenario, omega: int) -> Path:
     """Cache file of the history of ``omega`` collection runs.
 
@@ -50,8 +71,7 @@ def history_path(scenario: Scenario, omega: int) -> Path:
     the runs must not reuse histories built before it).
     """
     src = source_scenario(scenario)
-    return (Path(scenario.prior.cache_dir)
-            / f"history-{src.content_hash}-{source_hash()}-{omega}.npz")
+    return history_dir(scenario) / f"history-{src.content_hash}-{source_hash()}-{omega}.npz"
 
 
 #: The episode runner the builders call: ``run(scenario, seed, controller=..., trace=...)``.
@@ -78,7 +98,7 @@ def build_histories(scenario: Scenario, omegas: list[int], run: Runner
         variants = [src.with_overrides({"network.capacities": [c]}) for c in caps]
         runs = [run(variants[k % len(caps)], p.source_seed_offset + k,
                             controller="empc", trace=True) for k in range(max(missing))]
-        Path(p.cache_dir).mkdir(parents=True, exist_ok=True)
+        _make_history_dir(scenario)
         for om in missing:
             h = collect_history(runs, scenario.library.K, p.decimals, p.trim, omega=om,
                                 scenario_hash=f"{src.content_hash}-{om}")

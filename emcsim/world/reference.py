@@ -30,9 +30,10 @@ from the map's start to its destination in the unit square:
   collision-free segment is kept and the search continues from ``j``.
 * **Retries.** If no node reaches the destination, the tree keeps growing
   until it has had twice the samples, up to three times (``iterations * 2**k``
-  samples in all, ``k = 1..3``); then :class:`RuntimeError`. If start and
-  destination are not connected at all in the inflated space (checked first
-  with :func:`visibility_shortest_path`), :class:`RuntimeError` comes at once.
+  samples in all, ``k = 1..3``); then :class:`NoReferencePathError` (a
+  ``ConfigError`` naming ``reference.iterations``, and a ``RuntimeError``). If
+  start and destination are not connected at all in the inflated space (checked
+  first with :func:`visibility_shortest_path`), it comes at once.
 * **Determinism.** All draws come from ``stream(map_id, "reference")``: the
   same map gives the same path on every run and machine.
 
@@ -54,11 +55,20 @@ import numpy as np
 import shapely
 from shapely.geometry.polygon import orient
 
-from emcsim.config import ReferenceConfig
+from emcsim.config import ConfigError, ReferenceConfig
 from emcsim.rng import stream
 from emcsim.world.maps import Map
 
-__all__ = ["ReferencePath", "inflated_geometry", "plan_reference", "visibility_shortest_path"]
+__all__ = ["NoReferencePathError", "ReferencePath", "inflated_geometry", "plan_reference",
+           "visibility_shortest_path"]
+
+
+class NoReferencePathError(ConfigError, RuntimeError):
+    """The scenario's map and ``[reference]`` settings give no reference path.
+
+    A :class:`~emcsim.config.ConfigError` (bad input: the message names the field to
+    change), and a :class:`RuntimeError` as it was before, for callers that catch that.
+    """
 
 _MAX_RETRIES = 3
 _EPS = 1e-12
@@ -126,8 +136,10 @@ def _check_endpoints(m: Map, geom: shapely.Geometry, inflation: float) -> None:
     for name, p in (("start", m.start), ("goal", m.goal)):
         inside = np.all(p >= inflation) and np.all(p <= 1.0 - inflation)
         if not inside or shapely.intersects_xy(geom, p[0], p[1]):
-            raise ValueError(f"map {m.map_id}: the {name} {_fmt(p)} lies within the "
-                             f"inflation {inflation} of a wall or an obstacle")
+            raise NoReferencePathError(
+                f"reference.inflation: {inflation} puts the {name} {_fmt(p)} of map "
+                f"{m.map_id} (world.map_id) within the inflation of a wall or an obstacle; "
+                "allowed: a smaller inflation, a larger world.clear_radius or another map")
 
 
 def _fmt(p: np.ndarray) -> str:
@@ -281,13 +293,12 @@ def plan_reference(m: Map, cfg: ReferenceConfig) -> ReferencePath:
 
     Raises
     ------
-    ValueError
-        If the start or the destination lies within the inflation of an
-        obstacle or a wall.
-    RuntimeError
-        If the start and the destination are not connected in the inflated
-        space, or no path is found with ``iterations * 2**k`` samples,
-        ``k = 0..3``. The message names the map id.
+    NoReferencePathError
+        (a ConfigError and a RuntimeError) if the start or the destination lies
+        within the inflation of an obstacle or a wall, the start and the
+        destination are not connected in the inflated space, or no path is found
+        with ``iterations * 2**k`` samples, ``k = 0..3``. The message names the
+        field to change and the map id.
     """
     geom = inflated_geometry(m, cfg.inflation)
     shapely.prepare(geom)
@@ -297,10 +308,11 @@ def plan_reference(m: Map, cfg: ReferenceConfig) -> ReferencePath:
     try:
         visibility_shortest_path(m, cfg.inflation)
     except ValueError:
-        raise RuntimeError(
-            f"map {m.map_id}: the start {_fmt(m.start)} and the destination {_fmt(m.goal)} "
-            f"are not connected with obstacles inflated by {cfg.inflation}; no "
-            "reference path exists") from None
+        raise NoReferencePathError(
+            f"reference.inflation: {cfg.inflation}: on map {m.map_id} (world.map_id) the "
+            f"start {_fmt(m.start)} and the destination {_fmt(m.goal)} are not connected "
+            "with obstacles inflated this much, so no reference path exists; allowed: a "
+            "smaller inflation or another map") from None
     rng = stream(m.map_id, "reference")
     tree = _Tree(m, geom, cfg, rng)
     tree.grow(cfg.iterations)
@@ -313,10 +325,11 @@ def plan_reference(m: Map, cfg: ReferenceConfig) -> ReferencePath:
         iterations *= 2
         path = tree.connect_goal()
     if path is None:
-        raise RuntimeError(
-            f"map {m.map_id}: RRT* found no path from {_fmt(m.start)} to {_fmt(m.goal)} "
-            f"with inflation {cfg.inflation} in {cfg.iterations} iterations and "
-            f"{_MAX_RETRIES} retries (up to {iterations} iterations)")
+        raise NoReferencePathError(
+            f"reference.iterations: {cfg.iterations} is too few for map {m.map_id} "
+            f"(world.map_id): RRT* found no path from {_fmt(m.start)} to {_fmt(m.goal)} "
+            f"with inflation {cfg.inflation} in {_MAX_RETRIES} retries (up to {iterations} "
+            "iterations); allowed: more iterations (the default 4000) or another map")
     waypoints = _shortcut(geom, path)
     points, cumlen, length = _resample(waypoints, cfg.spacing)
     return ReferencePath(waypoints=waypoints, points=points, cumlen=cumlen, length=length)

@@ -71,7 +71,17 @@ def _world(world: WorldConfig, reference: ReferenceConfig, library: LibraryConfi
 
 
 def world_for(scenario: Scenario) -> World:
-    """The (cached) world of a scenario."""
+    """The (cached) world of a scenario.
+
+    Raises
+    ------
+    TypeError
+        ``scenario`` is not a :class:`~emcsim.config.Scenario` (a dict, a path).
+    """
+    if not isinstance(scenario, Scenario):
+        hint = "Scenario.from_dict(d)" if isinstance(scenario, dict) else "load_scenario(path)"
+        raise TypeError(f"scenario: a {type(scenario).__name__} is not a Scenario; allowed: "
+                        f"a Scenario (build one with {hint})")
     return _world(scenario.world, scenario.reference, scenario.library, scenario.vehicle)
 
 

@@ -1,0 +1,349 @@
+"""The executors a sweep submits to: spawned local worker processes, a Dask cluster, or
+any ``concurrent.futures.Executor`` (used by :mod:`emcsim.experiments.sweep`).
+
+Local workers are spawned with :func:`worker_init`, so they ignore Ctrl-C (the driver
+stops them) and exit within about a second of their driver's death, even a ``kill -9`` (a
+parent-death signal on Linux, a watch thread everywhere). A Dask cluster is checked before
+it is used: a malformed or unreachable scheduler, or a worker that cannot run this emcsim
+(missing, another version or source), raises :class:`ClusterError`; a cluster left without
+workers stops the sweep with :class:`SweepError`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import multiprocessing
+import os
+import re
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import BrokenExecutor, Executor, Future
+from concurrent.futures.process import ProcessPoolExecutor
+from typing import Any
+
+import emcsim
+from emcsim.config import ConfigError
+from emcsim.validation import show
+
+__all__ = ["ClusterError", "SweepError", "check_scheduler", "max_workers", "worker_init",
+           "worker_pool"]
+
+
+def max_workers() -> int:
+    """The most local worker processes a sweep starts: 4 per CPU."""
+    return 4 * (os.cpu_count() or 1)
+
+
+class SweepError(RuntimeError):
+    """A batch failed more often than the retry limit allows, or the cluster has no
+    workers left."""
+
+
+class ClusterError(ConfigError):
+    """A Dask scheduler address that is malformed or cannot be reached, or a worker that
+    cannot run this emcsim. ``address`` and ``detail`` give the parts of the message."""
+
+    def __init__(self, address: Any, detail: str) -> None:
+        super().__init__(f"scheduler: {show(address)} {detail}")
+        self.address, self.detail = address, detail
+
+
+# -- worker processes ---------------------------------------------------------------------
+def worker_init(driver_pid: int, parent_signal: bool = True) -> None:
+    """Initializer of a sweep's worker processes.
+
+    Ctrl-C is ignored (a terminal sends it to the whole process group; the driver stops
+    its workers itself), and the worker exits as soon as its driver is gone, however the
+    driver ended: on Linux the kernel sends it SIGKILL when the driver dies
+    (``PR_SET_PDEATHSIG``, when ``parent_signal``: the pool is used from the thread that
+    spawns the workers), and on every platform a daemon thread checks the parent process id
+    every 0.5 s (it runs whenever the worker's Python code does, between numba calls).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    if parent_signal and sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)
+    if os.getppid() != driver_pid:  # the driver died before the signal was set up
+        os._exit(1)
+    threading.Thread(target=_watch_driver, args=(driver_pid,), daemon=True,
+                     name="emcsim-driver-watch").start()
+
+
+def _watch_driver(driver_pid: int) -> None:
+    while os.getppid() == driver_pid:
+        time.sleep(0.5)
+    os._exit(1)
+
+
+def worker_pool(workers: int) -> ProcessPoolExecutor:
+    """A process pool of ``workers`` spawned sweep workers (:func:`worker_init`).
+
+    Use it from one thread (the one that submits: Python spawns the workers there). A
+    pool passed to :func:`run_sweep` as ``executor`` is not shut down by it.
+    """
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=worker_init,
+                               initargs=(os.getpid(),
+                                         threading.current_thread() is threading.main_thread()))
+
+
+@contextlib.contextmanager
+def _sigint_blocked():
+    """Block SIGINT in this thread while workers may be spawned: a child inherits the mask,
+    so a Ctrl-C before its :func:`worker_init` ran cannot print a traceback from it; the
+    driver gets the signal once the mask is restored."""
+    if not hasattr(signal, "pthread_sigmask") or \
+            threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """Ignore a second Ctrl-C while an interrupted sweep cleans up."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+class _InlineExecutor(Executor):
+    """``workers=0``: run each batch at once in the calling thread (so that Ctrl-C and a
+    debugger reach the episode itself)."""
+
+    _max_workers = 1
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        fut: Future[Any] = Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except Exception as exc:  # noqa: BLE001 - handed over like any executor's
+            fut.set_exception(exc)
+        return fut
+
+
+# -- Dask ------------------------------------------------------------------------------------
+_SCHEDULER = re.compile(r"(?:(?P<scheme>[a-z]+)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|"
+                        r"[A-Za-z0-9][A-Za-z0-9._-]*):(?P<port>[0-9]+)")
+_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+_SCHEDULER_ALLOWED = ("allowed: tcp://HOST:PORT (or tls://, ws://, wss://, ucx://; "
+                      "HOST:PORT means tcp), PORT in 1..65535")
+
+
+def check_scheduler(address: Any) -> str:
+    """Check the form of a Dask scheduler address (nothing is contacted); return it.
+
+    Raises
+    ------
+    ClusterError
+        Not a string, empty, an unknown scheme, no port or a port outside 1..65535.
+    """
+    if not isinstance(address, str) or not address.strip():
+        raise ClusterError(address, f"is not a scheduler address; {_SCHEDULER_ALLOWED}")
+    if address.startswith("inproc://") and len(address) > len("inproc://"):
+        return address  # an in-process cluster (LocalCluster(processes=False))
+    m = _SCHEDULER.fullmatch(address)
+    if m is None or (m["scheme"] is not None and m["scheme"] not in _SCHEMES):
+        raise ClusterError(address, f"is not a scheduler address; {_SCHEDULER_ALLOWED}")
+    if not 1 <= int(m["port"]) <= 65535:
+        raise ClusterError(address, f"has port {int(m['port'])}; {_SCHEDULER_ALLOWED}")
+    return address
+
+
+def _require_dask(scheduler: str) -> Any:
+    """The ``distributed`` module, or an ImportError that says how to install it."""
+    try:
+        import distributed
+    except ImportError:
+        raise ImportError(f"scheduler={scheduler!r} needs dask.distributed; install it "
+                          "with: pip install 'dask[distributed]'") from None
+    return distributed
+
+
+def _identity() -> tuple[str, str]:
+    """This process's emcsim: (version, source hash)."""
+    from emcsim._numba_cache import source_hash
+
+    return emcsim.__version__, source_hash()
+
+
+def _probe() -> Callable[[], tuple[str, str, str]]:
+    """A function that reports a worker's emcsim. Defined in a closure so that cloudpickle
+    sends it by value: it loads on a worker without emcsim and says so."""
+
+    def probe() -> tuple[str, str, str]:
+        try:
+            import emcsim as mod
+            from emcsim._numba_cache import source_hash
+
+            return "ok", mod.__version__, source_hash()
+        except Exception as exc:  # noqa: BLE001 - the report is the point
+            return "error", f"{type(exc).__name__}: {exc}", ""
+
+    return probe
+
+
+def _connect(distributed: Any, address: str) -> Any:
+    """A client of the scheduler, or ClusterError (the connect timeout is Dask's
+    ``distributed.comm.timeouts.connect``, 30 s by default)."""
+    import logging
+
+    quiet = [logging.getLogger(n) for n in ("distributed", "distributed.client",
+                                             "distributed.comm", "distributed.core")]
+    levels = [lg.level for lg in quiet]
+    for lg in quiet:
+        lg.setLevel(logging.CRITICAL)
+    try:
+        return distributed.Client(address, set_as_default=False)
+    except (OSError, TimeoutError) as exc:
+        reason = " ".join(str(exc).split())[:200] or type(exc).__name__
+        raise ClusterError(address, f"cannot be reached ({reason}); allowed: the address of "
+                           "a running Dask scheduler") from None
+    finally:
+        for lg, lv in zip(quiet, levels, strict=True):
+            lg.setLevel(lv)
+
+
+class _Pool:
+    """The executor a sweep submits to; replaces its own process pool when it breaks.
+
+    With a Dask scheduler it also checks every worker's emcsim (at connection and as workers
+    join) and stops the sweep when the cluster has had no workers for
+    ``no_worker_timeout_s``.
+    """
+
+    def __init__(self, workers: int, executor: Executor | None, scheduler: str | None,
+                 no_worker_timeout_s: float = 120.0) -> None:
+        self.workers = workers
+        self.client: Any = None
+        self.address = scheduler
+        self.owned = executor is None and scheduler is None
+        self.retryable: tuple[type[BaseException], ...] = (BrokenExecutor,)
+        self.no_worker_timeout_s = no_worker_timeout_s
+        self._checked: set[str] = set()
+        self._check_at = -math.inf
+        self._no_workers_since: float | None = None
+        if executor is not None:
+            self.ex = executor
+        elif scheduler is not None:
+            distributed = _require_dask(scheduler)
+            self.client = _connect(distributed, scheduler)
+            try:
+                self.check_workers(force=True)
+            except BaseException:
+                self.client.close()
+                raise
+            self.ex = self.client.get_executor(pure=False)
+            self.retryable += (distributed.KilledWorker,)
+        else:
+            self.ex = self._new_pool()
+        self._at = -math.inf
+
+    @property
+    def window(self) -> int:
+        """Batches in flight at most."""
+        return 1 if isinstance(self.ex, _InlineExecutor) else 2 * self.parallelism()
+
+    def _new_pool(self) -> Executor:
+        if self.workers == 0:  # this process, this thread
+            return _InlineExecutor()
+        # spawn: no fork of a process that holds numba/LLVM state or threads
+        return worker_pool(self.workers)
+
+    def submit(self, *args: Any) -> Future[Any]:
+        if isinstance(self.ex, ProcessPoolExecutor):
+            with _sigint_blocked():  # workers may be spawned here
+                return self.ex.submit(*args)
+        return self.ex.submit(*args)
+
+    def parallelism(self) -> int:
+        """Workers (a Dask cluster's threads, looked up every 5 s)."""
+        if self.client is not None and time.monotonic() - self._at > 5.0:
+            self._at, self.workers = time.monotonic(), sum(self.client.nthreads().values())
+        return max(1, int(getattr(self.ex, "_max_workers", self.workers)))
+
+    def check_workers(self, force: bool = False) -> None:
+        """Dask only: every worker runs this emcsim; the cluster still has workers.
+
+        Raises
+        ------
+        ClusterError
+            A worker without emcsim, or with another version or source.
+        SweepError
+            No worker for ``no_worker_timeout_s`` seconds.
+        """
+        now = time.monotonic()
+        if self.client is None or (not force and now - self._check_at < 2.0):
+            return
+        self._check_at = now
+        workers = set(self.client.scheduler_info(n_workers=-1).get("workers", {}))
+        if workers:
+            self._no_workers_since = None
+        else:
+            since = self._no_workers_since = self._no_workers_since or now
+            if now - since > self.no_worker_timeout_s:
+                raise SweepError(f"the Dask cluster at {self.address} has had no workers for "
+                                 f"{self.no_worker_timeout_s:g} s; start workers (with emcsim "
+                                 f"{emcsim.__version__}), then run again to resume")
+        new = sorted(workers - self._checked)
+        if not new:
+            return
+        version, source = _identity()
+        got = self.client.run(_probe(), workers=new, on_error="return")
+        for addr in new:
+            res = got.get(addr)
+            if res is None:  # the worker left meanwhile
+                continue
+            if isinstance(res, BaseException) or res[0] != "ok":
+                why = f"{type(res).__name__}: {res}" if isinstance(res, BaseException) \
+                    else res[1]
+                raise ClusterError(self.address, f"has a worker, {addr}, that cannot run "
+                                   f"emcsim ({why}); allowed: workers with emcsim {version} "
+                                   "installed")
+            if (res[1], res[2]) != (version, source):
+                raise ClusterError(self.address, f"has a worker, {addr}, with emcsim {res[1]} "
+                                   f"(source {res[2]}); allowed: workers with this emcsim, "
+                                   f"{version} (source {source}): records would differ")
+            self._checked.add(addr)
+
+    def replace(self, exc: BaseException) -> None:
+        if not self.owned:
+            raise RuntimeError(f"the executor broke ({exc!r}); the completed episodes are "
+                               "stored: run the sweep again to resume") from exc
+        self.ex.shutdown(wait=True, cancel_futures=True)
+        self.ex = self._new_pool()
+
+    def close(self, *, cancel: bool, terminate: bool = False) -> None:
+        """Shut the pool down; ``terminate``: stop the worker processes now."""
+        if self.owned:
+            if terminate and isinstance(self.ex, ProcessPoolExecutor):
+                procs = list((getattr(self.ex, "_processes", None) or {}).values())
+                for p in procs:
+                    with contextlib.suppress(Exception):
+                        p.terminate()
+                for p in procs:
+                    with contextlib.suppress(Exception):
+                        p.join(timeout=5)
+                        if p.is_alive():
+                            p.kill()
+            self.ex.shutdown(wait=not cancel, cancel_futures=cancel)
+        if self.client is not None:
+            with contextlib.suppress(Exception):
+                self.client.close()
