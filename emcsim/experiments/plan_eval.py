@@ -11,14 +11,13 @@ the map, the load and N as columns).
 
 from __future__ import annotations
 
-import multiprocessing
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
 from emcsim.experiments.sla import Request
 from emcsim.experiments.store import ResultStore
-from emcsim.experiments.sweep import run_sweep
+from emcsim.experiments.sweep import run_sweep, worker_pool
 from emcsim.sim.result import EpisodeResult
 
 __all__ = ["StoreEvaluator"]
@@ -45,9 +44,9 @@ class StoreEvaluator:
         self.ran = 0
 
     def _executor(self) -> Executor | None:
+        """The sweep workers' pool (spawned, exiting with this process), started once."""
         if self.workers > 0 and self._pool is None:
-            ctx = multiprocessing.get_context("spawn")
-            self._pool = ProcessPoolExecutor(self.workers, mp_context=ctx)
+            self._pool = worker_pool(self.workers)
         return self._pool
 
     def __call__(self, requests: list[Request]) -> list[list[Any]]:
