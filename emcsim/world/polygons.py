@@ -1,0 +1,122 @@
+"""Polygon obstacles for the numba kernels: edge arrays, exact distance, line of sight.
+
+Districts (``emcsim/world/district.py``) have polygon buildings, with holes. The kernels
+take them as flat arrays, built once by :func:`polygon_arrays`:
+
+- ``edges``, shape (E, 4): every ring edge ``(x0, y0, x1, y1)`` of every polygon, exterior
+  and holes;
+- ``offsets``, shape (P + 1,): polygon ``p``'s edges are ``edges[offsets[p]:offsets[p+1]]``.
+
+A point is inside polygon ``p`` when a ray from it crosses that polygon's edges an odd number
+of times (even-odd rule over all its rings, so a hole is outside). The signed distance is
+the distance to the nearest edge, negative inside an obstacle.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numba as nb
+import numpy as np
+import shapely
+
+__all__ = ["polygon_arrays", "polygon_signed_distance", "polygons_signed_distance",
+           "segment_hits_polygons"]
+
+
+def polygon_arrays(polygons: Sequence[shapely.Polygon]) -> tuple[np.ndarray, np.ndarray]:
+    """The ``(edges, offsets)`` arrays of ``polygons`` (see the module docstring)."""
+    edges: list[np.ndarray] = []
+    offsets = [0]
+    for p in polygons:
+        for ring in (p.exterior, *p.interiors):
+            c = np.asarray(ring.coords, dtype=np.float64)[:, :2]
+            edges.append(np.hstack([c[:-1], c[1:]]))
+        offsets.append(offsets[-1] + sum(len(r.coords) - 1 for r in (p.exterior,
+                                                                       *p.interiors)))
+    e = np.vstack(edges) if edges else np.empty((0, 4))
+    return np.ascontiguousarray(e), np.asarray(offsets, dtype=np.int64)
+
+
+@nb.njit(cache=True)
+def _segment_distance2(px: float, py: float, x0: float, y0: float, x1: float,
+                       y1: float) -> float:
+    dx, dy = x1 - x0, y1 - y0
+    ll = dx * dx + dy * dy
+    t = 0.0 if ll == 0.0 else ((px - x0) * dx + (py - y0) * dy) / ll
+    t = min(max(t, 0.0), 1.0)
+    qx, qy = x0 + t * dx - px, y0 + t * dy - py
+    return qx * qx + qy * qy
+
+
+@nb.njit(cache=True)
+def polygon_signed_distance(px: float, py: float, edges: np.ndarray,
+                            offsets: np.ndarray) -> float:
+    """Signed distance of ``(px, py)`` to the polygons (inf without any); negative inside."""
+    best = np.inf
+    inside = False
+    for p in range(offsets.shape[0] - 1):
+        crossing = False
+        for k in range(offsets[p], offsets[p + 1]):
+            x0, y0, x1, y1 = edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
+            d2 = _segment_distance2(px, py, x0, y0, x1, y1)
+            if d2 < best:
+                best = d2
+            if (y0 > py) != (y1 > py):
+                xc = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
+                if px < xc:
+                    crossing = not crossing
+        inside = inside or crossing
+    d = np.sqrt(best)
+    return -d if inside else d
+
+
+@nb.njit(cache=True)
+def polygons_signed_distance(points: np.ndarray, edges: np.ndarray,
+                             offsets: np.ndarray) -> np.ndarray:
+    """:func:`polygon_signed_distance` of every row of ``points`` (n, 2)."""
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        out[i] = polygon_signed_distance(points[i, 0], points[i, 1], edges, offsets)
+    return out
+
+
+@nb.njit(cache=True)
+def _orient(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) -> float:
+    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+
+@nb.njit(cache=True)
+def _on_segment(ax: float, ay: float, bx: float, by: float, px: float, py: float) -> bool:
+    return min(ax, bx) <= px <= max(ax, bx) and min(ay, by) <= py <= max(ay, by)
+
+
+@nb.njit(cache=True)
+def _segments_meet(ax: float, ay: float, bx: float, by: float, cx: float, cy: float,
+                   dx: float, dy: float) -> bool:
+    d1 = _orient(cx, cy, dx, dy, ax, ay)
+    d2 = _orient(cx, cy, dx, dy, bx, by)
+    d3 = _orient(ax, ay, bx, by, cx, cy)
+    d4 = _orient(ax, ay, bx, by, dx, dy)
+    if ((d1 > 0 and d2 < 0) or (d1 < 0 and d2 > 0)) and \
+            ((d3 > 0 and d4 < 0) or (d3 < 0 and d4 > 0)):
+        return True
+    if d1 == 0 and _on_segment(cx, cy, dx, dy, ax, ay):
+        return True
+    if d2 == 0 and _on_segment(cx, cy, dx, dy, bx, by):
+        return True
+    if d3 == 0 and _on_segment(ax, ay, bx, by, cx, cy):
+        return True
+    return d4 == 0 and _on_segment(ax, ay, bx, by, dx, dy)
+
+
+@nb.njit(cache=True)
+def segment_hits_polygons(ax: float, ay: float, bx: float, by: float, edges: np.ndarray,
+                          offsets: np.ndarray) -> bool:
+    """Whether the closed segment meets a polygon (crosses or touches an edge, or lies
+    inside one): shapely's ``intersects`` of the segment and the polygons."""
+    for k in range(edges.shape[0]):
+        if _segments_meet(ax, ay, bx, by, edges[k, 0], edges[k, 1], edges[k, 2],
+                          edges[k, 3]):
+            return True
+    return polygon_signed_distance(ax, ay, edges, offsets) < 0.0
