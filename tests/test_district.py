@@ -42,12 +42,12 @@ def test_a_valid_district_parses_with_holes_routes_and_sites(tmp_path: Path) -> 
     p = tmp_path / "d.geojson"
     p.write_text(json.dumps(_doc()))
     d = load_district(p)
-    assert d.extent == (0, 0, 100, 100) and len(d.obstacles) == 2
+    assert d.extent == (0, 0, 10, 10) and len(d.obstacles) == 2  # 100 m = 10 map units
     assert len(d.obstacles[1].interiors) == 1  # the hole survives
     r1, r2 = d.routes
-    assert (r1.name, r1.start, r1.goal, r1.heading, r1.line) == ("r1", (5, 5), (95, 95), 0.5,
-                                                                 None)
-    assert r2.start == (5, 95) and r2.goal == (95, 5) and len(r2.line) == 3
+    assert (r1.name, r1.start, r1.goal, r1.heading, r1.line) == ("r1", (0.5, 0.5),
+                                                                 (9.5, 9.5), 0.5, None)
+    assert r2.start == (0.5, 9.5) and r2.goal == (9.5, 0.5) and len(r2.line) == 3
     assert [(s.name, s.capacity) for s in d.sites] == [("roof", 40), ("site1", None)]
     assert len(d.digest) == 64
     again = parse_district(d.to_geojson(), "again")  # round trip
@@ -56,13 +56,20 @@ def test_a_valid_district_parses_with_holes_routes_and_sites(tmp_path: Path) -> 
     assert again.routes == d.routes and again.sites == d.sites
 
 
-def test_units_convert_to_metres() -> None:
+def test_units_and_the_frame_convert_to_map_units() -> None:
     doc = _doc()
     doc["emcsim"]["unit"] = "km"
     d = parse_district(doc)
-    assert d.extent == (0, 0, 100_000, 100_000)
-    assert d.routes[0].start == (5000, 5000)
-    assert d.obstacles[0].area == pytest.approx(400e6)
+    assert d.extent == (0, 0, 10_000, 10_000)  # 100 km
+    assert d.routes[0].start == (500, 500)
+    assert d.obstacles[0].area == pytest.approx(4e6)
+    shifted = _doc()
+    shifted["emcsim"]["extent"] = [-50, 0, 100, 100]  # the origin moves to the corner
+    assert parse_district(shifted).routes[0].start == (5.5, 0.5)
+    mapunits = _doc()
+    mapunits["emcsim"]["unit"] = "map"
+    m = parse_district(mapunits)
+    assert m.routes[0].start == (5.0, 5.0) and m.obstacles[0].bounds == (20, 20, 40, 40)
 
 
 def _mutate(fn):

@@ -26,7 +26,7 @@ def test_signed_distance_matches_shapely(polys) -> None:
     edges, offs = polygon_arrays(polys)
     union = shapely.union_all(polys)
     boundary = union.boundary
-    pts = np.random.default_rng(0).uniform(0, 160, (4000, 2))
+    pts = np.random.default_rng(0).uniform(0, 16, (4000, 2))
     pts = np.vstack([pts, [[5.0, 5.0], [2.0, 2.0]]])  # inside the hole, inside the ring
     got = polygons_signed_distance(pts, edges, offs)
     geo = shapely.points(pts)
@@ -40,8 +40,8 @@ def test_line_of_sight_matches_shapely(polys) -> None:
     edges, offs = polygon_arrays(polys)
     union = shapely.union_all(polys)
     rng = np.random.default_rng(1)
-    a = rng.uniform(0, 160, (3000, 2))
-    b = a + rng.normal(0, 25, (3000, 2))
+    a = rng.uniform(0, 16, (3000, 2))
+    b = a + rng.normal(0, 2.5, (3000, 2))
     segs = shapely.linestrings(np.stack([a, b], axis=1))
     want = shapely.intersects(segs, union)
     got = np.array([segment_hits_polygons(*p, *q, edges, offs) for p, q in zip(a, b,

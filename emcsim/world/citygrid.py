@@ -1,5 +1,7 @@
 """A city-grid district generator: Manhattan-like blocks of irregular buildings.
 
+Sizes are in metres; the district is returned in map units (1 map unit = 10 m).
+
 ``blocks_x x blocks_y`` square blocks of side ``block_size`` separated by streets of width
 ``street_width`` (metres), the outer ring of streets included. Each block is cut into one to
 four lots; each lot holds one building, set back from the lot edges by a random margin and,
@@ -17,10 +19,11 @@ import json
 
 import numpy as np
 import shapely
+import shapely.affinity
 
 from emcsim.config import ConfigError
 from emcsim.rng import stream
-from emcsim.world.district import District, Route, Site
+from emcsim.world.district import METRES_PER_MAP_UNIT, District, Route, Site
 
 __all__ = ["city_grid"]
 
@@ -59,7 +62,8 @@ def _building(rng: np.random.Generator, lot: tuple, irregularity: float) -> shap
 def city_grid(*, blocks_x: int = 4, blocks_y: int = 4, block_size: float = 40.0,
               street_width: float = 10.0, irregularity: float = 0.5,
               seed: int = 0) -> District:
-    """Generate a city-grid district, metres (see the module docstring).
+    """Generate a city-grid district (sizes in metres; the district in map units, see the
+    module docstring).
 
     Raises
     ------
@@ -95,5 +99,13 @@ def city_grid(*, blocks_x: int = 4, blocks_y: int = 4, block_size: float = 40.0,
     sites = tuple(Site(f"x{i}y{j}", corner(i, j)) for j in range(blocks_y + 1)
                   for i in range(blocks_x + 1))
     spec = json.dumps([blocks_x, blocks_y, block_size, street_width, irregularity, seed])
-    return District(f"citygrid-{seed}", (0.0, 0.0, width, height), tuple(buildings), routes,
-                    sites, hashlib.sha256(spec.encode()).hexdigest())
+    f = 1.0 / METRES_PER_MAP_UNIT  # metres to map units, once
+
+    def pt(p: tuple[float, float]) -> tuple[float, float]:
+        return p[0] * f, p[1] * f
+
+    polys = tuple(shapely.affinity.scale(b, f, f, origin=(0.0, 0.0)) for b in buildings)
+    return District(f"citygrid-{seed}", (0.0, 0.0, width * f, height * f), polys,
+                    tuple(Route(r.name, pt(r.start), pt(r.goal)) for r in routes),
+                    tuple(Site(s.name, pt(s.position)) for s in sites),
+                    hashlib.sha256(spec.encode()).hexdigest())

@@ -18,8 +18,10 @@ unit. Every feature has ``properties.role``:
     ``properties.capacity`` (samples per replan period, a positive integer).
 
 The collection has a top-level member ``"emcsim": {"unit": "m", "extent": [xmin, ymin,
-xmax, ymax]}``; ``unit`` is one of :data:`UNITS`. Everything is converted to metres here,
-once (:class:`District` holds metres); the world layer maps metres to map units.
+xmax, ymax]}``; ``unit`` is one of :data:`UNITS`. Everything is converted here, once, to the
+model's map units (1 map unit = :data:`METRES_PER_MAP_UNIT` m, docs/model.md) in a frame
+whose origin is the extent's lower-left corner: :class:`District` holds map units. A file
+in ``"map"`` units with its extent at the origin is taken as it is, bit for bit.
 
 Every problem is a :class:`~emcsim.config.ConfigError` with one line naming the file, the
 feature (by index and role) and what is allowed.
@@ -40,17 +42,20 @@ from shapely.geometry import shape
 
 from emcsim.config import ConfigError
 
-__all__ = ["District", "Route", "Site", "UNITS", "load_district", "parse_district"]
+__all__ = ["METRES_PER_MAP_UNIT", "UNITS", "District", "Route", "Site", "load_district",
+           "parse_district"]
 
+#: Metres in one map unit (docs/model.md, "Units").
+METRES_PER_MAP_UNIT = 10.0
 #: Length units a district may declare, in metres.
-UNITS = {"m": 1.0, "km": 1000.0, "ft": 0.3048}
+UNITS = {"m": 1.0, "km": 1000.0, "ft": 0.3048, "map": METRES_PER_MAP_UNIT}
 ROLES = ("obstacle", "start", "goal", "route", "site")
 
 
 @dataclass(frozen=True)
 class Route:
-    """One route, metres: start and goal, an optional start heading and an optional line
-    to follow (shape (n, 2))."""
+    """One route, map units: start and goal, an optional start heading and an optional line
+    to follow."""
 
     name: str
     start: tuple[float, float]
@@ -61,7 +66,7 @@ class Route:
 
 @dataclass(frozen=True)
 class Site:
-    """A candidate server site, metres."""
+    """A candidate server site, map units."""
 
     name: str
     position: tuple[float, float]
@@ -70,12 +75,12 @@ class Site:
 
 @dataclass(frozen=True, eq=False)
 class District:
-    """A district in metres.
+    """A district in map units, its extent's lower-left corner at the origin.
 
     Attributes
     ----------
     extent : tuple of float
-        ``(xmin, ymin, xmax, ymax)``.
+        ``(0, 0, width, height)``, map units.
     obstacles : tuple of shapely.Polygon
         Every obstacle polygon (MultiPolygons split), valid, inside the extent.
     routes : tuple of Route
@@ -108,8 +113,19 @@ class District:
         raise ConfigError(f"world.route: {name!r} is not a route of {self.name}; allowed: "
                           + ", ".join(repr(r.name) for r in self.routes))
 
+    @property
+    def width(self) -> float:
+        """Extent along x, map units."""
+        return self.extent[2]
+
+    @property
+    def height(self) -> float:
+        """Extent along y, map units."""
+        return self.extent[3]
+
     def to_geojson(self) -> dict[str, Any]:
-        """The district as a GeoJSON document (metres), readable by :func:`parse_district`."""
+        """The district as a GeoJSON document (map units), readable by
+        :func:`parse_district`."""
         feats: list[dict[str, Any]] = [
             {"type": "Feature", "properties": {"role": "obstacle"},
              "geometry": shapely.geometry.mapping(p)} for p in self.obstacles]
@@ -132,7 +148,7 @@ class District:
                 props["capacity"] = s.capacity
             feats.append({"type": "Feature", "properties": props,
                           "geometry": {"type": "Point", "coordinates": list(s.position)}})
-        return {"type": "FeatureCollection", "emcsim": {"unit": "m",
+        return {"type": "FeatureCollection", "emcsim": {"unit": "map",
                                                         "extent": list(self.extent)},
                 "features": feats}
 
@@ -162,28 +178,43 @@ def _num(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _point(f: dict, where: str, scale: float) -> tuple[float, float]:
+class _Frame:
+    """File coordinates to map units: subtract the extent's corner, then scale."""
+
+    def __init__(self, x0: float, y0: float, scale: float) -> None:
+        self.x0, self.y0, self.scale = x0, y0, scale
+
+    def point(self, x: float, y: float) -> tuple[float, float]:
+        return (x - self.x0) * self.scale, (y - self.y0) * self.scale
+
+    def geometry(self, g: shapely.Geometry) -> shapely.Geometry:
+        if self.x0 == 0.0 and self.y0 == 0.0 and self.scale == 1.0:
+            return g  # bit for bit
+        g = shapely.affinity.translate(g, -self.x0, -self.y0)
+        return shapely.affinity.scale(g, self.scale, self.scale, origin=(0.0, 0.0))
+
+
+def _point(f: dict, where: str, frame: _Frame) -> tuple[float, float]:
     g = f.get("geometry")
     if not isinstance(g, dict) or g.get("type") != "Point":
         raise ConfigError(f"{where}: geometry {_type(g)} is not allowed; allowed: a Point")
     c = g.get("coordinates")
     if not (isinstance(c, list) and len(c) in (2, 3) and all(_num(v) for v in c)):
         raise ConfigError(f"{where}: coordinates {c!r} are not allowed; allowed: [x, y]")
-    return float(c[0]) * scale, float(c[1]) * scale
+    return frame.point(float(c[0]), float(c[1]))
 
 
 def _type(g: Any) -> str:
     return repr(g.get("type")) if isinstance(g, dict) else repr(g)
 
 
-def _geometry(f: dict, where: str, scale: float) -> shapely.Geometry:
+def _geometry(f: dict, where: str, frame: _Frame) -> shapely.Geometry:
     g = f.get("geometry")
     try:
         geom = shape(g)
     except Exception as exc:  # noqa: BLE001 - shapely raises several types here
         raise ConfigError(f"{where}: geometry {_type(g)} is malformed ({exc})") from None
-    return shapely.affinity.scale(geom, scale, scale, origin=(0.0, 0.0)) if scale != 1 \
-        else geom
+    return frame.geometry(geom)
 
 
 def parse_district(doc: Any, name: str = "district", digest: str = "") -> District:
@@ -206,13 +237,13 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
     if unit not in UNITS:
         raise ConfigError(f"{name}: emcsim.unit {unit!r} is not allowed; allowed: one of "
                           + ", ".join(repr(u) for u in UNITS))
-    scale = UNITS[unit]
     ext = meta.get("extent")
     if not (isinstance(ext, list) and len(ext) == 4 and all(_num(v) for v in ext)
             and ext[0] < ext[2] and ext[1] < ext[3]):
         raise ConfigError(f"{name}: emcsim.extent {ext!r} is not allowed; allowed: "
                           "[xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax")
-    extent = tuple(float(v) * scale for v in ext)
+    frame = _Frame(float(ext[0]), float(ext[1]), UNITS[unit] / METRES_PER_MAP_UNIT)
+    extent = (0.0, 0.0, *frame.point(float(ext[2]), float(ext[3])))
     box = shapely.box(*extent)
     feats = doc.get("features")
     if not isinstance(feats, list):
@@ -236,7 +267,7 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
         if not isinstance(route, str):
             raise ConfigError(f"{where}: properties.route {route!r} is not a name")
         if role == "obstacle":
-            geom = _geometry(f, where, scale)
+            geom = _geometry(f, where, frame)
             if geom.geom_type not in ("Polygon", "MultiPolygon"):
                 raise ConfigError(f"{where}: geometry {geom.geom_type!r} is not allowed; "
                                   "allowed: a Polygon or MultiPolygon")
@@ -250,7 +281,7 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
                 raise ConfigError(f"{where}: the polygon leaves emcsim.extent {list(ext)}")
             obstacles += list(geom.geoms) if geom.geom_type == "MultiPolygon" else [geom]
         elif role in ("start", "goal"):
-            p = _point(f, where, scale)
+            p = _point(f, where, frame)
             if not box.contains(shapely.Point(p)):
                 raise ConfigError(f"{where}: {p} is outside emcsim.extent {list(ext)}")
             table: dict[str, Any] = starts if role == "start" else goals
@@ -266,7 +297,7 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
             else:
                 goals[route] = (p, where)
         elif role == "route":
-            geom = _geometry(f, where, scale)
+            geom = _geometry(f, where, frame)
             if geom.geom_type != "LineString" or len(geom.coords) < 2 or geom.length <= 0:
                 raise ConfigError(f"{where}: geometry {geom.geom_type!r} is not allowed; "
                                   "allowed: a LineString of at least two distinct points")
@@ -276,7 +307,7 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
                 raise ConfigError(f"{where}: the line leaves emcsim.extent {list(ext)}")
             lines[route] = (tuple((float(x), float(y)) for x, y, *_ in geom.coords), where)
         else:
-            p = _point(f, where, scale)
+            p = _point(f, where, frame)
             sname = props.get("name", f"site{len(sites)}")
             cap = props.get("capacity")
             if not isinstance(sname, str) or any(s.name == sname for s in sites):

@@ -20,6 +20,7 @@ Rules (docs/model.md, "World"):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -30,8 +31,10 @@ from scipy import ndimage
 
 from emcsim.config import WorldConfig
 from emcsim.rng import stream
+from emcsim.world.polygons import polygon_signed_distance
 
-__all__ = ["GENERATOR_VERSION", "START", "GOAL", "Map", "generate_map", "box_signed_distance"]
+__all__ = ["GENERATOR_VERSION", "START", "GOAL", "Map", "box_signed_distance", "generate_map",
+           "raster_shape", "signed_distance", "signed_distance_raster"]
 
 GENERATOR_VERSION = 1
 START = (0.05, 0.05)
@@ -67,22 +70,41 @@ class Map:
     sdf: np.ndarray
     resolution: int
     obstacles_removed: int
+    polygons: tuple[shapely.Polygon, ...] = ()
+    width: float = 1.0
+    height: float = 1.0
 
     @property
     def solvable(self) -> bool:
         """True when the map needed no obstacle removal to connect start and goal."""
         return self.obstacles_removed == 0
 
+    @property
+    def unit_square(self) -> bool:
+        """The seeded maps' world: the unit square with box obstacles only."""
+        return not self.polygons and self.width == 1.0 and self.height == 1.0
+
     @cached_property
-    def geometry(self) -> shapely.MultiPolygon:
-        """The obstacles as one shapely geometry (union of the rectangles)."""
-        boxes = shapely.box(*self.obstacles.T) if len(self.obstacles) else []
-        return shapely.union_all(boxes) if len(self.obstacles) else shapely.MultiPolygon()
+    def geometry(self) -> shapely.Geometry:
+        """The obstacles as one shapely geometry (union of the boxes and polygons)."""
+        parts = list(shapely.box(*self.obstacles.T)) if len(self.obstacles) else []
+        parts += list(self.polygons)
+        return shapely.union_all(parts) if parts else shapely.MultiPolygon()
+
+    @cached_property
+    def polygon_edges(self) -> tuple[np.ndarray, np.ndarray]:
+        """The polygons as ``(edges, offsets)`` (:func:`emcsim.world.polygons.polygon_arrays`)."""
+        from emcsim.world.polygons import polygon_arrays
+
+        return polygon_arrays(self.polygons)
 
     def exact_distance(self, points: np.ndarray) -> np.ndarray:
         """Exact signed distance of ``(n, 2)`` points to obstacles and walls."""
         pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
-        return box_signed_distance(pts, self.obstacles)
+        if self.unit_square:
+            return box_signed_distance(pts, self.obstacles)
+        edges, offs = self.polygon_edges
+        return signed_distance(pts, self.obstacles, self.width, self.height, edges, offs)
 
 
 @nb.njit(cache=True)
@@ -126,6 +148,27 @@ def box_signed_distance(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     return out
 
 
+@nb.njit(cache=True)
+def signed_distance(points: np.ndarray, boxes: np.ndarray, width: float, height: float,
+                    edges: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Exact signed distance to boxes, polygons and the walls of ``[0, width] x [0,
+    height]`` (polygons as :func:`emcsim.world.polygons.polygon_arrays`).
+
+    With the unit square and no polygons it equals :func:`box_signed_distance`.
+    """
+    out = np.empty(points.shape[0])
+    for i in range(points.shape[0]):
+        px = points[i, 0]
+        py = points[i, 1]
+        d = min(min(px, width - px), min(py, height - py))
+        for j in range(boxes.shape[0]):
+            d = min(d, _box_sd(px, py, boxes[j]))
+        if offsets.shape[0] > 1:
+            d = min(d, polygon_signed_distance(px, py, edges, offsets))
+        out[i] = d
+    return out
+
+
 def _draw_obstacles(cfg: WorldConfig) -> np.ndarray:
     rng = stream(cfg.map_id, "map", GENERATOR_VERSION)
     keep = np.array([START, GOAL])
@@ -142,27 +185,40 @@ def _draw_obstacles(cfg: WorldConfig) -> np.ndarray:
     return np.array(boxes, dtype=np.float64).reshape(-1, 4)
 
 
-def signed_distance_raster(obstacles: np.ndarray, resolution: int) -> np.ndarray:
+def raster_shape(resolution: int, width: float = 1.0, height: float = 1.0) -> tuple[int, int]:
+    """``(rows, columns)`` of a raster of ``resolution`` cells per map unit over the world."""
+    return int(math.ceil(height * resolution - 1e-9)), int(math.ceil(width * resolution - 1e-9))
+
+
+def signed_distance_raster(obstacles: np.ndarray, resolution: int, width: float = 1.0,
+                           height: float = 1.0,
+                           polygons: tuple[shapely.Polygon, ...] = ()) -> np.ndarray:
     """Signed distance raster by the Euclidean distance transform.
 
-    Occupancy is sampled at cell centres; the border is a wall. Distances are
-    from cell centre to the nearest occupied (or free) centre, shifted by half
-    a cell so that they approximate the distance to the boundary; the error
-    against :func:`box_signed_distance` is below one cell (tested).
+    Occupancy is sampled at cell centres (a centre on an obstacle's boundary is occupied);
+    the border of ``[0, width] x [0, height]`` is a wall. Distances are from cell centre to
+    the nearest occupied (or free) centre, shifted by half a cell so that they approximate
+    the distance to the boundary; the error against the exact distance is below one cell
+    (tested).
 
     Returns
     -------
-    ndarray, shape (R, R)
-        Indexed ``[iy, ix]``.
+    ndarray, shape :func:`raster_shape`
+        Indexed ``[iy, ix]``; ``resolution`` cells per map unit.
     """
     r = resolution
-    c = (np.arange(r) + 0.5) / r
-    x, y = np.meshgrid(c, c)  # [iy, ix]
-    occ = np.zeros((r + 2, r + 2), dtype=bool)
+    ny, nx = raster_shape(r, width, height)
+    x, y = np.meshgrid((np.arange(nx) + 0.5) / r, (np.arange(ny) + 0.5) / r)  # [iy, ix]
+    occ = np.zeros((ny + 2, nx + 2), dtype=bool)
     occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True  # walls one cell outside
-    inner = np.zeros((r, r), dtype=bool)
+    inner = np.zeros((ny, nx), dtype=bool)
     for b in obstacles:
         inner |= (x >= b[0]) & (x <= b[2]) & (y >= b[1]) & (y <= b[3])
+    for poly in polygons:
+        x0, y0, x1, y1 = poly.bounds
+        win = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)  # test the bounding box only
+        if win.any():
+            inner[win] |= shapely.intersects_xy(poly, x[win], y[win])
     occ[1:-1, 1:-1] = inner
     h = 1.0 / r
     outside = ndimage.distance_transform_edt(~occ) * h - 0.5 * h
@@ -171,12 +227,14 @@ def signed_distance_raster(obstacles: np.ndarray, resolution: int) -> np.ndarray
     return np.ascontiguousarray(sdf, dtype=np.float64)
 
 
-def _connected(sdf: np.ndarray, clearance: float, a: np.ndarray, b: np.ndarray) -> bool:
+def _connected(sdf: np.ndarray, clearance: float, a: np.ndarray, b: np.ndarray,
+               resolution: int | None = None) -> bool:
     free = sdf > clearance
     labels, _ = ndimage.label(free)
-    r = sdf.shape[0]
-    ia = labels[min(int(a[1] * r), r - 1), min(int(a[0] * r), r - 1)]
-    ib = labels[min(int(b[1] * r), r - 1), min(int(b[0] * r), r - 1)]
+    ny, nx = sdf.shape
+    r = nx if resolution is None else resolution
+    ia = labels[min(int(a[1] * r), ny - 1), min(int(a[0] * r), nx - 1)]
+    ib = labels[min(int(b[1] * r), ny - 1), min(int(b[0] * r), nx - 1)]
     return bool(ia != 0 and ia == ib)
 
 
