@@ -17,17 +17,20 @@ from emcsim.world.polygons import (
 @pytest.fixture(scope="module")
 def polys():
     d = city_grid(blocks_x=3, blocks_y=3, irregularity=0.8, seed=5)
-    holed = shapely.Polygon([(1, 1), (9, 1), (9, 9), (1, 9)], [[(3, 3), (7, 3), (7, 7),
-                                                               (3, 7)]])
+    holed = shapely.Polygon([(20, 1), (28, 1), (28, 9), (20, 9)],
+                            [[(22, 3), (26, 3), (26, 7), (22, 7)]])  # beside the grid
     return [*d.obstacles, holed]
 
 
 def test_signed_distance_matches_shapely(polys) -> None:
+    """Non-overlapping polygons (the generator's buildings and a holed square): inside,
+    the depth is the distance to the boundary; overlapping obstacles would give the
+    deepest single-polygon depth, a lower bound (as for boxes)."""
     edges, offs = polygon_arrays(polys)
     union = shapely.union_all(polys)
     boundary = union.boundary
-    pts = np.random.default_rng(0).uniform(0, 16, (4000, 2))
-    pts = np.vstack([pts, [[5.0, 5.0], [2.0, 2.0]]])  # inside the hole, inside the ring
+    pts = np.random.default_rng(0).uniform(0, 30, (4000, 2))
+    pts = np.vstack([pts, [[24.0, 5.0], [21.0, 2.0]]])  # inside the hole, inside the ring
     got = polygons_signed_distance(pts, edges, offs)
     geo = shapely.points(pts)
     inside = shapely.covers(union, geo)
@@ -40,7 +43,7 @@ def test_line_of_sight_matches_shapely(polys) -> None:
     edges, offs = polygon_arrays(polys)
     union = shapely.union_all(polys)
     rng = np.random.default_rng(1)
-    a = rng.uniform(0, 16, (3000, 2))
+    a = rng.uniform(0, 30, (3000, 2))
     b = a + rng.normal(0, 2.5, (3000, 2))
     segs = shapely.linestrings(np.stack([a, b], axis=1))
     want = shapely.intersects(segs, union)
