@@ -12,6 +12,7 @@ what is allowed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -97,10 +98,27 @@ def _check_cache_dir(value: str) -> None:
 
 @dataclass(frozen=True, kw_only=True)
 class WorldConfig(_Section):
-    """The static 1x1 world (paper III-A2). Lengths in map units."""
+    """The static world (paper III-A2). Lengths in map units (1 map unit = 10 m).
+
+    ``kind = "random"``: the paper's seeded 1 x 1 maps of rectangles (``map_id`` is the
+    seed); ``"file"``: a GeoJSON district (``source``, docs/howto-own-world.md);
+    ``"grid"``: a generated city grid (``grid_*``, seeded by ``map_id``).
+    """
 
     _section: typing.ClassVar[str] = "world"
-    map_id: int = spec(160, lo=0, hi=2**31 - 1, doc="map seed")
+    kind: str = spec("random", choices=("random", "file", "grid"),
+                     doc="seeded rectangles, a GeoJSON district file, or a city grid")
+    source: str = spec("", doc="the district file (kind 'file'), relative to the scenario "
+                               "file's folder")
+    route: str = spec("", doc="the district's route to drive (default: its first)")
+    grid_blocks_x: int = spec(4, lo=1, hi=50, doc="city grid: blocks along x")
+    grid_blocks_y: int = spec(4, lo=1, hi=50, doc="city grid: blocks along y")
+    grid_block_m: float = spec(40.0, lo=1.0, hi=1000.0, doc="city grid: block side, metres")
+    grid_street_m: float = spec(10.0, lo=1.0, hi=200.0, doc="city grid: street width, metres")
+    grid_irregularity: float = spec(0.5, lo=0.0, hi=1.0,
+                                    doc="city grid: setbacks and L-shaped buildings")
+    map_id: int = spec(160, lo=0, hi=2**31 - 1, doc="map seed (the grid's seed; a label for a "
+                                                     "district file)")
     n_obstacles: int = spec(50, lo=0, hi=400, doc="number of rectangular obstacles")
     obstacle_min_size: float = spec(0.03, lo=0.001, hi=0.5, doc="smallest side, map units")
     obstacle_max_size: float = spec(0.10, lo=0.001, hi=0.5, doc="largest side, map units")
@@ -112,6 +130,9 @@ class WorldConfig(_Section):
             raise ConfigError(f"world.obstacle_min_size: {self.obstacle_min_size} is above "
                               f"world.obstacle_max_size = {self.obstacle_max_size}; allowed: "
                               "a value <= obstacle_max_size")
+        if self.kind == "file" and not self.source:
+            raise ConfigError("world.source: '' is empty with world.kind = 'file'; allowed: "
+                              "the path of a GeoJSON district file")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -120,8 +141,8 @@ class ReferenceConfig(_Section):
 
     _section: typing.ClassVar[str] = "reference"
     iterations: int = spec(4000, lo=10, hi=200000, doc="RRT* samples")
-    step: float = spec(0.05, lo=0.001, hi=1.0, doc="steer distance, map units")
-    rewire_radius: float = spec(0.12, lo=0.001, hi=1.0, doc="RRT* neighbourhood radius")
+    step: float = spec(0.05, lo=0.001, hi=50.0, doc="steer distance, map units")
+    rewire_radius: float = spec(0.12, lo=0.001, hi=50.0, doc="RRT* neighbourhood radius")
     goal_bias: float = spec(0.05, lo=0.0, hi=1.0, doc="probability of sampling the goal")
     inflation: float = spec(0.025, lo=0.0, hi=0.2, doc="obstacle inflation for planning")
     spacing: float = spec(0.005, lo=0.0005, hi=0.1, doc="resampling step of the path")
@@ -548,6 +569,8 @@ class Scenario:
         d = self.to_dict()
         d.pop("name")
         d["prior"].pop("cache_dir")  # where results are cached does not change them
+        if self.world.kind == "file":  # a district counts by its bytes, not by its path
+            d["world"]["source"] = source_digest(self.world.source)
         text = json.dumps(d, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -582,6 +605,31 @@ class Scenario:
                 node = node[p]
             node[parts[-1]] = value
         return Scenario.from_dict(d)
+
+
+def _confined_source(source: str, scenario_file: Path) -> str:
+    """A scenario file's ``world.source`` as an absolute path inside the file's folder tree
+    (a scenario file is data: it may not point outside its own folder)."""
+    root = scenario_file.resolve().parent
+    target = (root / source).resolve()
+    if Path(source).is_absolute() or not target.is_relative_to(root):
+        raise ConfigError(f"world.source: {show(source)} leaves the folder of the scenario "
+                          f"file {scenario_file}; allowed: a path inside {root}")
+    return str(target)
+
+
+@functools.lru_cache(maxsize=64)
+def _digest(path: str, mtime_ns: int, size: int) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def source_digest(source: str) -> str:
+    """SHA-256 of a district file's bytes (``"missing:<path>"`` when it cannot be read)."""
+    try:
+        st = Path(source).stat()
+        return _digest(str(Path(source).resolve()), st.st_mtime_ns, st.st_size)
+    except OSError:
+        return f"missing:{source}"
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -621,6 +669,9 @@ def load_scenario(path: str | Path) -> Scenario:
             str(exc).split(";")[0].split(":")[0]
         raise ConfigError(f"{p}: malformed TOML ({reason})") from None
     sc = Scenario.from_dict(data)
+    if sc.world.source:
+        sc = dataclasses.replace(sc, world=dataclasses.replace(
+            sc.world, source=_confined_source(sc.world.source, p)))
     if Path(sc.prior.cache_dir).is_absolute():
         raise ConfigError(f"prior.cache_dir: {show(sc.prior.cache_dir)} is an absolute path "
                           f"in the scenario file {p}; a scenario file may not choose where "

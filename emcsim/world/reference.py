@@ -101,7 +101,7 @@ class ReferencePath:
 
 
 def inflated_geometry(m: Map, inflation: float) -> shapely.Geometry:
-    """Return the union of the obstacle boxes grown by ``inflation`` on each side.
+    """Return the union of the obstacles (boxes and polygons) grown by ``inflation``.
 
     Parameters
     ----------
@@ -115,10 +115,15 @@ def inflated_geometry(m: Map, inflation: float) -> shapely.Geometry:
     shapely.Geometry
         A (Multi)Polygon, possibly empty; not clipped to the unit square.
     """
-    if len(m.obstacles) == 0:
+    parts = []
+    if len(m.obstacles):
+        grown = m.obstacles + np.array([-inflation, -inflation, inflation, inflation])
+        parts = list(shapely.box(*grown.T))
+    # polygons grow with mitred corners, as the boxes do
+    parts += [shapely.buffer(p, inflation, join_style="mitre") for p in m.polygons]
+    if not parts:
         return shapely.MultiPolygon()
-    grown = m.obstacles + np.array([-inflation, -inflation, inflation, inflation])
-    return shapely.union_all(shapely.box(*grown.T))
+    return shapely.union_all(parts)
 
 
 def _segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -134,7 +139,8 @@ def _free(geom: shapely.Geometry, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _check_endpoints(m: Map, geom: shapely.Geometry, inflation: float) -> None:
     for name, p in (("start", m.start), ("goal", m.goal)):
-        inside = np.all(p >= inflation) and np.all(p <= 1.0 - inflation)
+        inside = np.all(p >= inflation) and p[0] <= m.width - inflation and \
+            p[1] <= m.height - inflation
         if not inside or shapely.intersects_xy(geom, p[0], p[1]):
             raise NoReferencePathError(
                 f"reference.inflation: {inflation} puts the {name} {_fmt(p)} of map "
@@ -152,6 +158,7 @@ class _Tree:
     def __init__(self, m: Map, geom: shapely.Geometry, cfg: ReferenceConfig,
                  rng: np.random.Generator) -> None:
         self.geom, self.cfg, self.rng = geom, cfg, rng
+        self.width, self.height = m.width, m.height
         self.goal = np.asarray(m.goal, dtype=np.float64)
         self.nodes = np.asarray(m.start, dtype=np.float64).reshape(1, 2).copy()
         self.parent = np.full(1, -1, dtype=np.int64)
@@ -169,7 +176,11 @@ class _Tree:
     def grow(self, iterations: int) -> None:
         """Draw ``iterations`` samples; extend and rewire the tree."""
         cfg, geom, rng = self.cfg, self.geom, self.rng
-        lo, hi = cfg.inflation, 1.0 - cfg.inflation
+        lo = cfg.inflation
+        if self.width == self.height:  # the square (the seeded maps): scalar bounds
+            hi: float | np.ndarray = self.width - cfg.inflation
+        else:
+            hi = np.array([self.width, self.height]) - cfg.inflation
         radius = cfg.rewire_radius
         self._reserve(iterations)
         nodes, parent, cost, children = self.nodes, self.parent, self.cost, self.children
@@ -261,6 +272,25 @@ def _shortcut(geom: shapely.Geometry, w: np.ndarray) -> np.ndarray:
     return w[keep].copy()
 
 
+def _tighten(geom: shapely.Geometry, w: np.ndarray, spacing: float,
+             rounds: int = 3) -> np.ndarray:
+    """String pulling: densify the polyline at ``spacing`` and shortcut it again, a few
+    rounds (each never lengthens it; the path tends to the taut one within ``spacing``).
+    Used for districts, whose long straight streets leave RRT*'s zig-zags that one
+    shortcut pass cannot remove; the seeded maps keep the single pass (their records)."""
+    for _ in range(rounds):
+        dense, _, _ = _resample(w, spacing)
+        shorter = _shortcut(geom, dense)
+        if _length(shorter) >= _length(w) - 1e-12:
+            break
+        w = shorter
+    return w
+
+
+def _length(w: np.ndarray) -> float:
+    return float(np.sum(np.linalg.norm(np.diff(w, axis=0), axis=1)))
+
+
 def _resample(w: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray, float]:
     seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
     vert = np.concatenate([[0.0], np.cumsum(seg)])
@@ -273,6 +303,15 @@ def _resample(w: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray, fl
     return pts, s, length
 
 
+def reference_from_line(line: np.ndarray, spacing: float) -> ReferencePath:
+    """A given polyline (a district's route) as the reference path, resampled at
+    ``spacing`` (no planning)."""
+    keep = np.r_[True, np.linalg.norm(np.diff(line, axis=0), axis=1) > 0]
+    waypoints = np.ascontiguousarray(line[keep], dtype=np.float64)
+    points, cumlen, length = _resample(waypoints, spacing)
+    return ReferencePath(waypoints=waypoints, points=points, cumlen=cumlen, length=length)
+
+
 def plan_reference(m: Map, cfg: ReferenceConfig) -> ReferencePath:
     """Plan the reference path of a map with RRT* and shortcut smoothing.
 
@@ -282,8 +321,8 @@ def plan_reference(m: Map, cfg: ReferenceConfig) -> ReferencePath:
         The map; ``m.map_id`` seeds the stream ``"reference"``.
     cfg : ReferenceConfig
         ``iterations``, ``step``, ``rewire_radius``, ``goal_bias``,
-        ``inflation`` (growth of every obstacle side; nodes stay in
-        ``[inflation, 1 - inflation]^2``) and ``spacing`` of the resampling.
+        ``inflation`` (growth of every obstacle side; nodes stay in the world's extent
+        shrunk by it) and ``spacing`` of the resampling.
 
     Returns
     -------
@@ -331,6 +370,8 @@ def plan_reference(m: Map, cfg: ReferenceConfig) -> ReferencePath:
             f"with inflation {cfg.inflation} in {_MAX_RETRIES} retries (up to {iterations} "
             "iterations); allowed: more iterations (the default 4000) or another map")
     waypoints = _shortcut(geom, path)
+    if not m.unit_square:  # districts: pull the path taut around the building corners
+        waypoints = _tighten(geom, waypoints, cfg.step / 10, rounds=5)
     points, cumlen, length = _resample(waypoints, cfg.spacing)
     return ReferencePath(waypoints=waypoints, points=points, cumlen=cumlen, length=length)
 
@@ -390,7 +431,7 @@ def visibility_shortest_path(m: Map, inflation: float) -> tuple[np.ndarray, floa
     """
     geom = inflated_geometry(m, inflation)
     _check_endpoints(m, geom, inflation)
-    room = shapely.box(inflation, inflation, 1.0 - inflation, 1.0 - inflation)
+    room = shapely.box(inflation, inflation, m.width - inflation, m.height - inflation)
     free = shapely.difference(room, geom)
     shapely.prepare(free)
     corners = np.unique(_reflex_vertices(free), axis=0)

@@ -13,10 +13,19 @@ from functools import lru_cache
 
 import numpy as np
 
-from emcsim.config import LibraryConfig, ReferenceConfig, Scenario, VehicleConfig, WorldConfig
+from emcsim.config import (
+    LibraryConfig,
+    ReferenceConfig,
+    Scenario,
+    VehicleConfig,
+    WorldConfig,
+    source_digest,
+)
 from emcsim.control.primitives import PrimitiveLibrary, build_library
+from emcsim.world.district import District
+from emcsim.world.district_world import district_for, district_map
 from emcsim.world.maps import GENERATOR_VERSION, Map, generate_map
-from emcsim.world.reference import ReferencePath, plan_reference
+from emcsim.world.reference import ReferencePath, plan_reference, reference_from_line
 
 __all__ = ["World", "make_world", "world_for"]
 
@@ -42,15 +51,19 @@ class World:
     reference: ReferencePath
     library: PrimitiveLibrary
     generator_version: int = GENERATOR_VERSION
+    district: District | None = None
+    heading: float | None = None
 
     @property
     def start_pose(self) -> np.ndarray:
         """Start pose: at the start, heading along the reference path.
 
         The heading points at the reference point ``HEADING_LOOKAHEAD`` map
-        units of arc length ahead of the start.
+        units of arc length ahead of the start (or is the district route's own heading).
         """
         ref = self.reference
+        if self.heading is not None:
+            return np.array([ref.points[0, 0], ref.points[0, 1], self.heading])
         i = int(np.searchsorted(ref.cumlen, HEADING_LOOKAHEAD))
         i = min(max(i, 1), len(ref.points) - 1)
         d = ref.points[i] - ref.points[0]
@@ -64,10 +77,20 @@ def _library(cfg: LibraryConfig, vehicle: VehicleConfig) -> PrimitiveLibrary:
 
 @lru_cache(maxsize=256)
 def _world(world: WorldConfig, reference: ReferenceConfig, library: LibraryConfig,
-           vehicle: VehicleConfig) -> World:
-    # connectivity is judged at the planner's inflation, so every kept map has a reference
-    m = generate_map(world, clearance=max(vehicle.radius, reference.inflation))
-    return World(m, plan_reference(m, reference), _library(library, vehicle))
+           vehicle: VehicleConfig, digest: str = "") -> World:
+    if world.kind == "random":
+        # connectivity is judged at the planner's inflation, so every kept map has a
+        # reference
+        m = generate_map(world, clearance=max(vehicle.radius, reference.inflation))
+        return World(m, plan_reference(m, reference), _library(library, vehicle))
+    d = district_for(world)
+    m, route = district_map(d, world)
+    if route.line is not None:  # the route given as a line: it is the reference
+        ref = reference_from_line(np.asarray(route.line, dtype=np.float64),
+                                  reference.spacing)
+    else:
+        ref = plan_reference(m, reference)
+    return World(m, ref, _library(library, vehicle), district=d, heading=route.heading)
 
 
 def world_for(scenario: Scenario) -> World:
@@ -82,7 +105,9 @@ def world_for(scenario: Scenario) -> World:
         hint = "Scenario.from_dict(d)" if isinstance(scenario, dict) else "load_scenario(path)"
         raise TypeError(f"scenario: a {type(scenario).__name__} is not a Scenario; allowed: "
                         f"a Scenario (build one with {hint})")
-    return _world(scenario.world, scenario.reference, scenario.library, scenario.vehicle)
+    w = scenario.world
+    digest = source_digest(w.source) if w.kind == "file" else ""  # an edited file rebuilds
+    return _world(w, scenario.reference, scenario.library, scenario.vehicle, digest)
 
 
 def make_world(map_id: int, scenario: Scenario | None = None) -> World:
