@@ -29,6 +29,7 @@ feature (by index and role) and what is allowed.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -123,9 +124,25 @@ class District:
         """Extent along y, map units."""
         return self.extent[3]
 
-    def to_geojson(self) -> dict[str, Any]:
-        """The district as a GeoJSON document (map units), readable by
-        :func:`parse_district`."""
+    def to_geojson(self, unit: str = "map") -> dict[str, Any]:
+        """The district as a GeoJSON document in ``unit`` (one of :data:`UNITS`), readable
+        by :func:`parse_district`."""
+        if unit not in UNITS:
+            raise ConfigError(f"unit: {unit!r} is not allowed; allowed: one of "
+                              + ", ".join(repr(u) for u in UNITS))
+        f = METRES_PER_MAP_UNIT / UNITS[unit]
+        if f != 1.0:
+            return dataclasses.replace(self, extent=tuple(v * f for v in self.extent),
+                                       obstacles=tuple(shapely.affinity.scale(
+                                           p, f, f, origin=(0.0, 0.0))
+                                           for p in self.obstacles),
+                                       routes=tuple(_scaled_route(r, f) for r in self.routes),
+                                       sites=tuple(dataclasses.replace(
+                                           s, position=(s.position[0] * f, s.position[1] * f))
+                                           for s in self.sites))._geojson(unit)
+        return self._geojson(unit)
+
+    def _geojson(self, unit: str) -> dict[str, Any]:
         feats: list[dict[str, Any]] = [
             {"type": "Feature", "properties": {"role": "obstacle"},
              "geometry": shapely.geometry.mapping(p)} for p in self.obstacles]
@@ -148,9 +165,17 @@ class District:
                 props["capacity"] = s.capacity
             feats.append({"type": "Feature", "properties": props,
                           "geometry": {"type": "Point", "coordinates": list(s.position)}})
-        return {"type": "FeatureCollection", "emcsim": {"unit": "map",
+        return {"type": "FeatureCollection", "emcsim": {"unit": unit,
                                                         "extent": list(self.extent)},
                 "features": feats}
+
+
+def _scaled_route(r: Route, f: float) -> Route:
+    def pt(p: tuple[float, float]) -> tuple[float, float]:
+        return p[0] * f, p[1] * f
+
+    return dataclasses.replace(r, start=pt(r.start), goal=pt(r.goal),
+                               line=None if r.line is None else tuple(pt(p) for p in r.line))
 
 
 def load_district(path: str | Path) -> District:
