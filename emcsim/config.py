@@ -62,6 +62,16 @@ __all__ = [
 ]
 
 
+#: Metres in one map unit (docs/model.md, "Units").
+METRES_PER_MAP_UNIT = 10.0
+
+def _in_metres(default: Any) -> Any:
+    """A map-unit default as metres."""
+    if isinstance(default, tuple):
+        return tuple(v * METRES_PER_MAP_UNIT for v in default)
+    return default * METRES_PER_MAP_UNIT
+
+
 #: The values of ``network.agent_phase``.
 AGENT_PHASES = ("random", "locked")
 
@@ -119,10 +129,16 @@ class WorldConfig(_Section):
                                     doc="city grid: setbacks and L-shaped buildings")
     map_id: int = spec(160, lo=0, hi=2**31 - 1, doc="map seed (the grid's seed; a label for a "
                                                      "district file)")
+    length_unit: str = spec("map", choices=("map", "m"),
+                            doc="unit of every length and speed of the scenario: map units "
+                                "(1 = 10 m) or metres")
     n_obstacles: int = spec(50, lo=0, hi=400, doc="number of rectangular obstacles")
-    obstacle_min_size: float = spec(0.03, lo=0.001, hi=0.5, doc="smallest side, map units")
-    obstacle_max_size: float = spec(0.10, lo=0.001, hi=0.5, doc="largest side, map units")
-    clear_radius: float = spec(0.07, lo=0.0, hi=0.3, doc="obstacle-free disc at start/goal")
+    obstacle_min_size: float = spec(0.03, lo=0.001, hi=5.0, doc="smallest side, map units",
+                                    dim="length")
+    obstacle_max_size: float = spec(0.10, lo=0.001, hi=5.0, doc="largest side, map units",
+                                    dim="length")
+    clear_radius: float = spec(0.07, lo=0.0, hi=3.0, doc="obstacle-free disc at start/goal",
+                               dim="length")
     sdf_resolution: int = spec(512, lo=32, hi=4096, doc="signed-distance raster cells per unit")
 
     def _check(self) -> None:
@@ -141,11 +157,14 @@ class ReferenceConfig(_Section):
 
     _section: typing.ClassVar[str] = "reference"
     iterations: int = spec(4000, lo=10, hi=200000, doc="RRT* samples")
-    step: float = spec(0.05, lo=0.001, hi=50.0, doc="steer distance, map units")
-    rewire_radius: float = spec(0.12, lo=0.001, hi=50.0, doc="RRT* neighbourhood radius")
+    step: float = spec(0.05, lo=0.001, hi=500.0, doc="steer distance, map units", dim="length")
+    rewire_radius: float = spec(0.12, lo=0.001, hi=500.0, doc="RRT* neighbourhood radius",
+                                dim="length")
     goal_bias: float = spec(0.05, lo=0.0, hi=1.0, doc="probability of sampling the goal")
-    inflation: float = spec(0.025, lo=0.0, hi=0.2, doc="obstacle inflation for planning")
-    spacing: float = spec(0.005, lo=0.0005, hi=0.1, doc="resampling step of the path")
+    inflation: float = spec(0.025, lo=0.0, hi=2.0, doc="obstacle inflation for planning",
+                            dim="length")
+    spacing: float = spec(0.005, lo=0.0005, hi=1.0, doc="resampling step of the path",
+                          dim="length")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -153,10 +172,10 @@ class VehicleConfig(_Section):
     """MuSHR kinematic car scaled to map units (1 unit = 10 m; docs/model.md)."""
 
     _section: typing.ClassVar[str] = "vehicle"
-    wheelbase: float = spec(0.033, lo=1e-4, hi=0.5, doc="L, map units")
-    speed: float = spec(0.2, lo=1e-3, hi=5.0, doc="v, map units per second")
+    wheelbase: float = spec(0.033, lo=1e-4, hi=5.0, doc="L, map units", dim="length")
+    speed: float = spec(0.2, lo=1e-3, hi=50.0, doc="v, map units per second", dim="speed")
     max_steer: float = spec(0.34, lo=0.01, hi=1.2, doc="steering limit, rad")
-    radius: float = spec(0.01, lo=0.0, hi=0.2, doc="collision radius, map units")
+    radius: float = spec(0.01, lo=0.0, hi=2.0, doc="collision radius, map units", dim="length")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -198,8 +217,10 @@ class CostConfig(_Section):
     weights_near: tuple[float, ...] = spec(
         (4.0, 0.5, 8.0, 4.0, 60.0, 20.0), lo=0.0, length=6,
         doc="w when the destination is in clear sight")
-    sight_range: float = spec(0.3, lo=0.0, hi=2.0, doc="clear-sight range, map units")
-    clearance_margin: float = spec(0.03, lo=1e-4, hi=0.5, doc="d_safe of the clearance feature")
+    sight_range: float = spec(0.3, lo=0.0, hi=200.0, doc="clear-sight range, map units",
+                              dim="length")
+    clearance_margin: float = spec(0.03, lo=1e-4, hi=5.0, doc="d_safe of the clearance feature",
+                                   dim="length")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -210,7 +231,8 @@ class MpcConfig(_Section):
     c: int = spec(10, lo=1, hi=100000, doc="agent samples per replan period")
     replan_period_s: float = spec(0.01, lo=1e-4, hi=1.0, doc="T, s")
     max_ticks: int = spec(1000, lo=1, hi=10**7, doc="episode limit in replan periods")
-    goal_tolerance: float = spec(0.03, lo=1e-4, hi=0.5, doc="arrival distance, map units")
+    goal_tolerance: float = spec(0.03, lo=1e-4, hi=5.0, doc="arrival distance, map units",
+                                 dim="length")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -231,6 +253,8 @@ class NetworkConfig(_Section):
     downlink_guard_s: float = spec(0.002, lo=0.0, hi=1.0,
                                    doc="reply sent this long before the deadline")
     coverage_resolution: int = spec(128, lo=8, hi=2048, doc="coverage raster cells per unit")
+    coverage_range: float = spec(0.0, lo=0.0, hi=1e4, dim="length",
+                                 doc="reach of a server (0: the latency setting's)")
     agents: int = spec(1, lo=1, hi=1000, doc="agents on the map sharing the servers")
     agent_stagger_s: float = spec(0.5, lo=0.0, hi=1e4, doc="start time of agent a is a times this")
     agent_phase: str = spec("random", choices=AGENT_PHASES,
@@ -268,10 +292,11 @@ class SensingConfig(_Section):
     mud_speed_factor: float = spec(0.5, lo=0.05, hi=10.0, doc="speed inside mud / v")
     icy_penalty: float = spec(0.25, lo=0.0, hi=1e6, doc="extra-penalty feature per step, icy")
     mud_penalty: float = spec(0.25, lo=0.0, hi=1e6, doc="extra-penalty feature per step, mud")
-    region_size: float = spec(0.12, lo=0.0, hi=1.0, doc="side of the default regions")
+    region_size: float = spec(0.12, lo=0.0, hi=100.0, doc="side of the default regions",
+                              dim="length")
     fractions: tuple[float, ...] = spec((1 / 3, 2 / 3), lo=0.0, hi=1.0,
                                         doc="arc fractions of the default regions' centres")
-    boxes: tuple[float, ...] = spec((), lo=0.0, hi=1.0,
+    boxes: tuple[float, ...] = spec((), lo=0.0, hi=1e4, dim="length",
                                     doc="custom regions, flat [xmin, ymin, xmax, ymax, ...]")
 
     def _check(self) -> None:
@@ -523,6 +548,33 @@ class Scenario:
                     raise ConfigError(f"sweep.axes: cell {k} is the same cell as cell {j}; "
                                       "allowed: zipped axes whose combinations differ")
 
+    def in_map_units(self) -> Scenario:
+        """The scenario with every length and speed in map units (itself when it is).
+
+        With ``world.length_unit = "m"`` the scenario's lengths (fields declared with
+        ``dim="length"``) are metres and its speeds metres per second; they are divided by
+        :data:`METRES_PER_MAP_UNIT` here, once, and everything downstream (worlds, the
+        engine, the network) works in map units. The scenario's identity
+        (:attr:`content_hash`) stays the declared one.
+        """
+        if self.world.length_unit == "map":
+            return self
+        k = METRES_PER_MAP_UNIT
+        kwargs: dict[str, Any] = {}
+        for key in _SECTIONS:
+            sec = getattr(self, key)
+            changes: dict[str, Any] = {}
+            for fl in dataclasses.fields(sec):
+                if fl.metadata.get("dim") in ("length", "speed"):
+                    v = getattr(sec, fl.name)
+                    changes[fl.name] = tuple(x / k for x in v) if isinstance(v, tuple) \
+                        else v / k
+            if key == "world":
+                changes["length_unit"] = "map"
+            if changes:
+                kwargs[key] = dataclasses.replace(sec, **changes)
+        return dataclasses.replace(self, **kwargs)
+
     def cell(self, overrides: dict[str, Any]) -> Scenario:
         """The cell scenario: overrides applied, without the sweep."""
         return dataclasses.replace(self, sweep=None).with_overrides(overrides)
@@ -543,9 +595,15 @@ class Scenario:
                 raise ConfigError(f"{key_text(key)}: unknown key; allowed keys: "
                                   + ", ".join(sorted(top)))
         kwargs: dict[str, Any] = {k: data[k] for k in ("name", "version", "seed") if k in data}
+        metres = isinstance(data.get("world"), dict) and data["world"].get("length_unit") == "m"
         for key, sec in _SECTIONS.items():
-            if key in data:
-                kwargs[key] = sec.from_dict(data[key])
+            given = data.get(key, {}) if isinstance(data.get(key, {}), dict) else data[key]
+            if metres and isinstance(given, dict):  # a length left out is its default, in m
+                given = {**{f.name: _in_metres(f.default) for f in dataclasses.fields(sec)
+                            if f.metadata.get("dim") in ("length", "speed")
+                            and f.name not in given}, **given}
+            if key in data or (metres and given):
+                kwargs[key] = sec.from_dict(given)
         if "sweep" in data:
             kwargs["sweep"] = SweepConfig.from_dict(data["sweep"])
         return cls(**kwargs)
@@ -594,6 +652,18 @@ class Scenario:
                 raise TypeError(f"overrides: key {show(dotted)} is not a string; allowed: "
                                 "dotted keys such as 'mpc.c'")
         d = self.to_dict()
+        unit = overrides.get("world.length_unit")
+        unit = parse_literal(unit) if isinstance(unit, str) and unit not in ("m", "map") \
+            else unit
+        if unit in ("m", "map") and unit != self.world.length_unit:
+            # switching the declared unit keeps the quantities: rescale every length
+            f = METRES_PER_MAP_UNIT if unit == "m" else 1.0 / METRES_PER_MAP_UNIT
+            for key, sec in _SECTIONS.items():
+                for fl in dataclasses.fields(sec):
+                    if fl.metadata.get("dim") in ("length", "speed"):
+                        v = d[key][fl.name]
+                        d[key][fl.name] = [x * f for x in v] if isinstance(v, list | tuple) \
+                            else v * f
         for dotted, raw in overrides.items():
             value = parse_literal(raw) if isinstance(raw, str) else raw
             parts = dotted.split(".")

@@ -37,6 +37,7 @@ def spec(
     choices: tuple[Any, ...] | None = None,
     length: int | None = None,
     doc: str = "",
+    dim: str | None = None,
 ) -> Any:
     """Declare a config field with its default and its allowed values.
 
@@ -52,8 +53,12 @@ def spec(
         Required length of a tuple field.
     doc : str
         One line with the meaning and unit, shown in error messages.
+    dim : {"length", "speed"}, optional
+        A length (map units) or a speed (map units per second): a scenario that declares
+        ``world.length_unit = "m"`` gives it in metres (or metres per second), converted
+        once (:meth:`emcsim.config.Scenario.in_map_units`).
     """
-    meta = {"lo": lo, "hi": hi, "choices": choices, "length": length, "doc": doc}
+    meta = {"lo": lo, "hi": hi, "choices": choices, "length": length, "doc": doc, "dim": dim}
     return field(default=default, metadata=meta)
 
 

@@ -121,7 +121,7 @@ def test_wrong_type(section: str, key: str, value: Any, shown: str) -> None:
 @pytest.mark.parametrize(("section", "key", "value", "shown"), [
     ("world", "n_obstacles", 401, "401"),
     ("world", "n_obstacles", -1, "-1"),
-    ("world", "clear_radius", 0.31, "0.31"),
+    ("world", "clear_radius", 3.1, "3.1"),  # lengths allow metre-declared districts
     ("vehicle", "speed", 0.0, "0.0"),
     ("library", "H", 65, "65"),
     ("mpc", "c", 0, "0"),
