@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+
 from emcsim.config import METRES_PER_MAP_UNIT, Scenario, load_scenario
 
 SECTIONS = ("world", "reference", "vehicle", "cost", "mpc", "sensing", "network")
@@ -31,8 +32,8 @@ def test_given_metres_are_converted_and_the_identity_is_the_declared_one(tmp_pat
     sc = load_scenario(p)
     mu = sc.in_map_units()
     assert mu.world.length_unit == "map"
-    assert (mu.vehicle.speed, mu.vehicle.wheelbase, mu.network.coverage_range,
-            mu.reference.step) == (0.3, 0.029, 12.0, 0.5)
+    got = (mu.vehicle.speed, mu.vehicle.wheelbase, mu.network.coverage_range, mu.reference.step)
+    assert got == (3.0 / 10, 0.29 / 10, 120.0 / 10, 5.0 / 10)  # one division, as documented
     assert mu.vehicle.radius == Scenario().vehicle.radius  # a default stays a default
     assert mu.content_hash != sc.content_hash  # records keep the declared scenario's hash
     assert METRES_PER_MAP_UNIT == 10.0
