@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-
 from emcsim.config import METRES_PER_MAP_UNIT, Scenario, load_scenario
 
 SECTIONS = ("world", "reference", "vehicle", "cost", "mpc", "sensing", "network")
