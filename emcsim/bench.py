@@ -1,8 +1,12 @@
 """``emcsim bench``: speed (and quality) of the engine and of episodes.
 
 Reports first-call cost (compile or cache load, measured in a fresh process)
-apart from steady state. Nothing here is asserted by the tests; the figures
-are printed (and returned as JSON).
+apart from steady state. Every episode figure is also given as a ratio to the SimPy floor
+measured in the same process (:func:`simpy_floor`: bare timeouts per second), so that
+figures from machines of different speed, or from one machine under different load, can be
+compared: ``event_equivalents_per_tick = floor rate / ticks per second`` is the cost of a
+tick in bare SimPy events. Nothing here is asserted by the tests; the figures are printed
+(and returned as JSON).
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from typing import Any
 import numpy as np
 import simpy
 
-__all__ = ["run_bench"]
+__all__ = ["run_bench", "simpy_floor"]
 
 _FIRST_CALL = """
 import json, time, resource
@@ -34,6 +38,32 @@ t2 = time.perf_counter()
 print(json.dumps({"import_and_world_s": t1 - t0, "first_episode_s": t2 - t1,
                   "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
+
+
+def simpy_floor(n: int = 100_000, repeats: int = 5) -> float:
+    """SimPy's floor on this machine: bare timeouts per second.
+
+    One process in a fresh :class:`simpy.Environment` yields ``n`` timeouts one after
+    another (each is created, scheduled, processed and resumes the process: what the
+    cheapest event of a simulation costs); the median rate of ``repeats`` runs.
+    """
+    return statistics.median(_floor_runs(n, repeats))
+
+
+def _floor_runs(n: int, repeats: int) -> list[float]:
+    rates = []
+    for _ in range(repeats):
+        env = simpy.Environment()
+
+        def loop(env: simpy.Environment):
+            for _ in range(n):
+                yield env.timeout(1.0)
+
+        env.process(loop(env))
+        t = time.perf_counter()
+        env.run()
+        rates.append(n / (time.perf_counter() - t))
+    return rates
 
 
 def _fresh_process(cold: bool = False) -> dict[str, Any]:
@@ -63,7 +93,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     """Run the benchmarks and return their figures (``_table`` is the text form)."""
     from emcsim.config import Scenario
     from emcsim.control.cost import nearest_reference_index, reference_segment
-    from emcsim.control.mpc import make_scratch, plan_tick, tick_weights
+    from emcsim.control.mpc import make_scratch, plan_at, plan_tick, tick_weights
     from emcsim.control.numpy_cost import evaluate_numpy
     from emcsim.sim.episode import engine_arrays, run_episode
     from emcsim.world.world import world_for
@@ -85,27 +115,39 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     x, y = world.reference.points[len(world.reference.points) // 3]
     th = 0.7
     plan_tick(a, x, y, th, idx, scratch)
-    reps = 200 if quick else 2000
-    times = []
-    for _ in range(5):
-        t = time.perf_counter()
-        for _ in range(reps):
-            plan_tick(a, x, y, th, idx, scratch)
-        times.append((time.perf_counter() - t) / (reps * batch))
-    ns = statistics.median(times) * 1e9
     n0, _ = nearest_reference_index(a.ref, x, y)
     seg = np.empty((lib.H, 2))
     reference_segment(a.ref, a.spacing, n0, a.step_len, seg)
     w = tick_weights(a, x, y)
+    segs = np.empty((lib.H, 2))
+    plan_at(a, x, y, th, idx, segs, scratch)
+    reps = 200 if quick else 2000
     np_reps = 5 if quick else 20
-    t = time.perf_counter()
-    for _ in range(np_reps):
-        evaluate_numpy(a, x, y, th, idx, seg, w)
-    np_ns = (time.perf_counter() - t) / (np_reps * batch) * 1e9
+    times, np_times, best_times, ratios = [], [], [], []
+    for _ in range(5):  # the three side by side in each round: the ratio sees one load
+        t = time.perf_counter()
+        for _ in range(reps):
+            plan_tick(a, x, y, th, idx, scratch)
+        times.append((time.perf_counter() - t) / (reps * batch))
+        t = time.perf_counter()
+        for _ in range(np_reps):
+            evaluate_numpy(a, x, y, th, idx, seg, w)
+        np_times.append((time.perf_counter() - t) / (np_reps * batch))
+        t = time.perf_counter()
+        for _ in range(reps):
+            plan_at(a, x, y, th, idx, segs, scratch)
+        best_times.append((time.perf_counter() - t) / (reps * batch))
+        ratios.append(np_times[-1] / times[-1])
+    ns = statistics.median(times) * 1e9
+    np_ns = statistics.median(np_times) * 1e9
+    best_ns = statistics.median(best_times) * 1e9
     res["engine"] = {"H": lib.H, "segment_points": lib.H, "K": lib.K, "batch": batch,
                      "ns_per_eval": ns, "evals_per_s": 1e9 / ns, "numpy_ns_per_eval": np_ns,
-                     "numpy_over_numba": np_ns / ns}
+                     "numpy_over_numba": statistics.median(ratios),
+                     "argmin_ns_per_sample": best_ns, "argmin_samples_per_s": 1e9 / best_ns,
+                     "numpy_over_argmin": np_ns / best_ns}
 
+    floor_runs = _floor_runs(100_000, 3 if quick else 5)  # before and after the episodes
     run_episode(sc, 0)
     n_ep = 5 if quick else 20
     rates, valid = [], 0
@@ -119,13 +161,35 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     res["empc"] = _bench_empc(quick)
     res["agents"] = _bench_agents(quick)
     res["prior"] = _bench_prior(quick, res["empc"]["W1"]["ticks_per_s_median"])
+    floor_runs += _floor_runs(100_000, 3 if quick else 5)
+    floor = statistics.median(floor_runs)
+    res["simpy_floor"] = {"timeouts_per_s": floor, "runs": len(floor_runs),
+                          "min": min(floor_runs), "max": max(floor_runs),
+                          "method": "one process yielding 100,000 env.timeout(1) in a fresh "
+                                    "Environment; median of the runs before and after the "
+                                    "episode benchmarks"}
+    for v in res["empc"].values():
+        v["event_equivalents_per_tick"] = floor / v["ticks_per_s_median"]
+    res["mpc_episode"]["event_equivalents_per_tick"] = floor / res["mpc_episode"][
+        "ticks_per_s_median"]
+    for v in res["agents"].values():
+        v["event_equivalents_per_agent_tick"] = {
+            k: floor / r for k, r in v["agent_ticks_per_s_median"].items()}
+    res["prior"]["event_equivalents_per_tick"] = floor / res["prior"]["ticks_per_s_median"]
     e, m, f = res["engine"], res["mpc_episode"], res["fresh_process"]
     res["_table"] = "\n".join([
+        f"SimPy floor: {floor:,.0f} bare timeouts/s ({1e6 / floor:.2f} us an event; median "
+        f"of {len(floor_runs)} runs, {min(floor_runs):,.0f}-{max(floor_runs):,.0f}); "
+        f"'n ev' below: a tick costs as much time as n bare events",
         f"engine: {e['evals_per_s'] / 1e6:.2f} M evals/s ({e['ns_per_eval']:.0f} ns each; "
-        f"H={e['H']}, segment {e['segment_points']} points, batch {batch}); plain NumPy "
-        f"{e['numpy_ns_per_eval']:.0f} ns each = {e['numpy_over_numba']:.1f}x slower",
+        f"H={e['H']}, segment {e['segment_points']} points, batch {batch}, every cost); plain "
+        f"NumPy {e['numpy_ns_per_eval']:.0f} ns each = {e['numpy_over_numba']:.1f}x slower; "
+        f"the best of the batch as the simulator takes it (plan_at, bounds skip the costs "
+        f"that cannot win): {e['argmin_ns_per_sample']:.0f} ns a sample = "
+        f"{e['numpy_over_argmin']:.1f}x NumPy",
         f"standard-MPC episode (map {m['map_id']}, c={m['c']}): "
-        f"{m['ticks_per_s_median']:,.0f} ticks/s median of {n_ep} ({m['valid']} valid)",
+        f"{m['ticks_per_s_median']:,.0f} ticks/s ({m['event_equivalents_per_tick']:.1f} ev/tick) "
+        f"median of {n_ep} ({m['valid']} valid)",
         f"fresh process: import+world {f['import_and_world_s']:.2f} s, first episode "
         f"(compile or cache load) {f['first_episode_s']:.2f} s, peak RSS "
         f"{f['peak_rss_mb']:.0f} MB",
@@ -135,17 +199,21 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
         f"`emcsim run` one episode, fresh process, warm cache: "
         f"{res['cli_one_episode_s_warm_cache']:.2f} s",
         *[f"E-MPC {k} (map 160, N=20 uniform, c_i in {{5,10,20,40}}, delta1, p=1{v['load']}): "
-          f"{v['ticks_per_s_median']:,.0f} ticks/s median of {v['repeats']} (setup included; "
+          f"{v['ticks_per_s_median']:,.0f} ticks/s "
+          f"({v['event_equivalents_per_tick']:.1f} ev/tick), median of {v['repeats']} "
+          f"(setup included; "
           f"{v['setup_s']:.3f} s setup), {v['events_per_tick']:.1f} SimPy events/tick, "
           f"numba engine {v['numba_share']:.0%} of profiled time"
           for k, v in res["empc"].items()],
-        *[f"explicit agents ({v['model']}{v['label']}, 20 servers, delta1, random phases, "
-          f"stagger {v['stagger_s']} s): "
-          + ", ".join(f"K={k}: {r:,.0f}" for k, r in v["agent_ticks_per_s_median"].items())
+        *[f"explicit agents ({v['model']}{v['label']}, 20 servers, delta1, {v['phase']} "
+          f"phases, stagger {v['stagger_s']} s): "
+          + ", ".join(f"K={k}: {r:,.0f} ({floor / r:.1f} ev)"
+                      for k, r in v["agent_ticks_per_s_median"].items())
           + " agent-ticks/s (median of " + str(v["repeats"]) + ")"
           for v in res["agents"].values()],
         f"E-MPC W1 with an observation-history prior on every server (beta 0.5, Omega "
-        f"{res['prior']['omega']}): {res['prior']['ticks_per_s_median']:,.0f} ticks/s = "
+        f"{res['prior']['omega']}): {res['prior']['ticks_per_s_median']:,.0f} ticks/s "
+        f"({res['prior']['event_equivalents_per_tick']:.1f} ev/tick) = "
         f"{res['prior']['tick_cost_increase']:+.1%} tick cost vs uniform; collecting the "
         f"history from {res['prior']['runs']} traced runs took "
         f"{res['prior']['collect_s'] * 1e3:.0f} ms "
@@ -208,8 +276,8 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
         prof.disable()
         st = pstats.Stats(prof)
         tot = sum(v[2] for v in st.stats.values())  # type: ignore[attr-defined]
-        kernels = ("plan_tick", "plan_many", "execute_step", "plan_tick_regions",
-                   "uniform_into")  # jitted calls, or their entry points (built-in methods)
+        kernels = ("_first_plan", "_decide", "_serve", "plan_servers", "take_samples",
+                   "plan_tick_regions")  # jitted calls, or their entry points (built-ins)
         numba_t = sum(v[2] for k, v in st.stats.items()  # type: ignore[attr-defined]
                       if k[2] in kernels or any(k[2].endswith(f".{n}>") for n in kernels))
         out[name] = {"ticks_per_s_median": statistics.median(rates), "repeats": reps,
@@ -222,7 +290,9 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
 def _bench_agents(quick: bool) -> dict[str, Any]:
     """Multi-agent throughput: agent-ticks per second with K explicit agents sharing 20
     servers (map 160, c_i in {5, 10, 20, 40}, delta1, stagger 0.5 s, random phases), under
-    the anytime model and under mm1 (mu = 500/s); every agent's ticks count."""
+    the anytime model and under mm1 (mu = 500/s); every agent's ticks count. Also anytime
+    with locked phases at K = 64: the model of the code before request models (d241285),
+    for like-for-like comparisons with it."""
     from emcsim.config import Scenario
     from emcsim.sim.empc import run_empc
     from emcsim.sim.episode import engine_arrays, local_samples
@@ -231,14 +301,16 @@ def _bench_agents(quick: bool) -> dict[str, Any]:
     base = Scenario().with_overrides({"network.n_servers": 20,
                                       "network.capacities": [5, 10, 20, 40],
                                       "network.latency": 1, "network.agent_stagger_s": 0.5})
-    models = {"anytime": ({"network.request_model": "anytime"}, ""),
+    models = {"anytime": ({"network.request_model": "anytime"}, "", (1, 16, 64)),
               "mm1": ({"network.request_model": "mm1", "network.load_mu": 500.0},
-                      ", mu 500/s")}
+                      ", mu 500/s", (1, 16, 64)),
+              "anytime_locked": ({"network.request_model": "anytime",
+                                  "network.agent_phase": "locked"}, "", (64,))}
     reps = 1 if quick else 3
     out = {}
-    for name, (ov, label) in models.items():
+    for name, (ov, label, ks) in models.items():
         rates = {}
-        for k in (1, 16, 64):
+        for k in ks:
             sc = base.with_overrides({**ov, "network.agents": k})
             world = world_for(sc)
             a = engine_arrays(world, sc)
@@ -249,8 +321,9 @@ def _bench_agents(quick: bool) -> dict[str, Any]:
                 outs, _ = run_empc(sc, a, world, s, local)
                 got.append(sum(o.ticks for o in outs) / (time.perf_counter() - t))
             rates[k] = statistics.median(got)
-        out[name] = {"model": name, "label": label, "stagger_s": 0.5, "repeats": reps,
-                     "agent_ticks_per_s_median": rates}
+        out[name] = {"model": name.split("_")[0], "label": label, "stagger_s": 0.5,
+                     "phase": "locked" if name.endswith("_locked") else "random",
+                     "repeats": reps, "agent_ticks_per_s_median": rates}
     return out
 
 

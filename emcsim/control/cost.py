@@ -37,7 +37,7 @@ import math
 import numba as nb
 import numpy as np
 
-from emcsim.control.frechet import frechet_sq
+from emcsim.control.frechet import frechet_sq, frechet_sq_m10
 from emcsim.control.vehicle import step
 
 N_FEATURES = 6
@@ -163,6 +163,7 @@ def evaluate_primitives(x: float, y: float, theta: float, idx: np.ndarray, bx: n
     s = math.sin(theta)
     hh = bx.shape[1]
     inv_h = 1.0 / hh
+    m10 = seg.shape[0] == 10
     for k in range(idx.shape[0]):
         j = idx[k]
         clear = 0.0
@@ -182,7 +183,10 @@ def evaluate_primitives(x: float, y: float, theta: float, idx: np.ndarray, bx: n
                 clear += 1.0 - d / d_safe
             if d < r_check:
                 coll += 1
-        fr = math.sqrt(frechet_sq(traj, seg, row))
+        if m10:  # the same program with its row in registers (loop-invariant branch)
+            fr = math.sqrt(frechet_sq_m10(traj, seg, row))
+        else:
+            fr = math.sqrt(frechet_sq(traj, seg, row))
         ex = traj[hh - 1, 0] - gx
         ey = traj[hh - 1, 1] - gy
         dg = math.sqrt(ex * ex + ey * ey)
@@ -212,6 +216,7 @@ def evaluate_rollouts(x: float, y: float, theta: float, idx: np.ndarray, actions
     """
     hh = actions.shape[1]
     inv_h = 1.0 / hh
+    m10 = seg.shape[0] == 10
     for k in range(idx.shape[0]):
         j = idx[k]
         clear = 0.0
@@ -232,7 +237,10 @@ def evaluate_rollouts(x: float, y: float, theta: float, idx: np.ndarray, actions
                 clear += 1.0 - d / d_safe
             if d < r_check:
                 coll += 1
-        fr = math.sqrt(frechet_sq(traj, seg, row))
+        if m10:  # the same program with its row in registers (loop-invariant branch)
+            fr = math.sqrt(frechet_sq_m10(traj, seg, row))
+        else:
+            fr = math.sqrt(frechet_sq(traj, seg, row))
         ex = traj[hh - 1, 0] - gx
         ey = traj[hh - 1, 1] - gy
         dg = math.sqrt(ex * ex + ey * ey)
@@ -261,6 +269,16 @@ def step_features(x: float, y: float, delta: float, ref: np.ndarray, gx: float, 
     position lies in.
     """
     _, d2 = nearest_reference_index(ref, x, y)
+    step_features_at(d2, x, y, delta, gx, gy, sdf, res, d_safe, collided, blind, region_pen,
+                     out)
+
+
+@nb.njit(cache=True)
+def step_features_at(d2: float, x: float, y: float, delta: float, gx: float, gy: float,
+                     sdf: np.ndarray, res: int, d_safe: float, collided: bool, blind: bool,
+                     region_pen: float, out: np.ndarray) -> None:
+    """:func:`step_features` given ``d2``, the squared distance of ``(x, y)`` to its nearest
+    reference point (:func:`nearest_reference_index`), which the caller has at hand."""
     out[0] = math.sqrt(d2)
     out[1] = abs(delta)
     out[2] = math.sqrt((x - gx) ** 2 + (y - gy) ** 2)

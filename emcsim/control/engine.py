@@ -65,6 +65,7 @@ def engine_arrays(world: World, scenario: Scenario) -> EngineArrays:
         region_speed=speeds,
         region_penalty=penalties,
         dt=float(lib.dt),
+        reach=float(np.sqrt(lib.poses[:, :, 0] ** 2 + lib.poses[:, :, 1] ** 2).max()),
     )
 
 

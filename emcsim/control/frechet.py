@@ -7,7 +7,9 @@ distance between coupled vertices. The dynamic program is
     ca[i, j] = max(d(P_i, Q_j), min(ca[i-1, j], ca[i-1, j-1], ca[i, j-1]))
 
 computed here on *squared* distances (``max``/``min`` commute with the
-monotone ``sqrt``), with one rolling row, and a square root at the end.
+monotone ``sqrt``), with one rolling row, and a square root at the end. For the
+default horizon (a reference segment of 10 points) :func:`frechet_sq_m10` keeps the row
+in registers (the same operations in the same order).
 
 shapely 2.2's ``frechet_distance`` is not used: it returns values that are
 too large on some inputs. The tests validate this kernel against an
@@ -19,7 +21,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["frechet_distance", "frechet_sq"]
+__all__ = ["frechet_distance", "frechet_sq", "frechet_sq_m10"]
 
 
 @nb.njit(cache=True)
@@ -67,6 +69,128 @@ def frechet_sq(p: np.ndarray, q: np.ndarray, row: np.ndarray) -> float:
             diag = up
             row[j] = left
     return row[m - 1]
+
+
+@nb.njit(cache=True)
+def frechet_sq_m10(p: np.ndarray, q: np.ndarray, row: np.ndarray) -> float:
+    """:func:`frechet_sq` for ``q`` of exactly 10 points (H = 10, the default horizon),
+    with the rolling row in registers: the same operations in the same order, so the
+    same value bit for bit, without a load and a store per cell of the program (15 % of
+    an evaluation, ``emcsim bench``).
+
+    Parameters
+    ----------
+    p : ndarray, shape (n, >=2)
+    q : ndarray, shape (10, >=2)
+    row : ndarray
+        Unused (the signature of :func:`frechet_sq`, so that a kernel can take either).
+    """
+    n = p.shape[0]
+    q0x = q[0, 0]
+    q0y = q[0, 1]
+    q1x = q[1, 0]
+    q1y = q[1, 1]
+    q2x = q[2, 0]
+    q2y = q[2, 1]
+    q3x = q[3, 0]
+    q3y = q[3, 1]
+    q4x = q[4, 0]
+    q4y = q[4, 1]
+    q5x = q[5, 0]
+    q5y = q[5, 1]
+    q6x = q[6, 0]
+    q6y = q[6, 1]
+    q7x = q[7, 0]
+    q7y = q[7, 1]
+    q8x = q[8, 0]
+    q8y = q[8, 1]
+    q9x = q[9, 0]
+    q9y = q[9, 1]
+    px = p[0, 0]
+    py = p[0, 1]
+    dx = px - q0x
+    dy = py - q0y
+    r0 = max(0.0, dx * dx + dy * dy)
+    dx = px - q1x
+    dy = py - q1y
+    r1 = max(r0, dx * dx + dy * dy)
+    dx = px - q2x
+    dy = py - q2y
+    r2 = max(r1, dx * dx + dy * dy)
+    dx = px - q3x
+    dy = py - q3y
+    r3 = max(r2, dx * dx + dy * dy)
+    dx = px - q4x
+    dy = py - q4y
+    r4 = max(r3, dx * dx + dy * dy)
+    dx = px - q5x
+    dy = py - q5y
+    r5 = max(r4, dx * dx + dy * dy)
+    dx = px - q6x
+    dy = py - q6y
+    r6 = max(r5, dx * dx + dy * dy)
+    dx = px - q7x
+    dy = py - q7y
+    r7 = max(r6, dx * dx + dy * dy)
+    dx = px - q8x
+    dy = py - q8y
+    r8 = max(r7, dx * dx + dy * dy)
+    dx = px - q9x
+    dy = py - q9y
+    r9 = max(r8, dx * dx + dy * dy)
+    for i in range(1, n):
+        px = p[i, 0]
+        py = p[i, 1]
+        dx = px - q0x
+        dy = py - q0y
+        diag = r0
+        r0 = max(r0, dx * dx + dy * dy)
+        dx = px - q1x
+        dy = py - q1y
+        up = r1
+        r1 = max(min(min(up, diag), r0), dx * dx + dy * dy)
+        diag = up
+        dx = px - q2x
+        dy = py - q2y
+        up = r2
+        r2 = max(min(min(up, diag), r1), dx * dx + dy * dy)
+        diag = up
+        dx = px - q3x
+        dy = py - q3y
+        up = r3
+        r3 = max(min(min(up, diag), r2), dx * dx + dy * dy)
+        diag = up
+        dx = px - q4x
+        dy = py - q4y
+        up = r4
+        r4 = max(min(min(up, diag), r3), dx * dx + dy * dy)
+        diag = up
+        dx = px - q5x
+        dy = py - q5y
+        up = r5
+        r5 = max(min(min(up, diag), r4), dx * dx + dy * dy)
+        diag = up
+        dx = px - q6x
+        dy = py - q6y
+        up = r6
+        r6 = max(min(min(up, diag), r5), dx * dx + dy * dy)
+        diag = up
+        dx = px - q7x
+        dy = py - q7y
+        up = r7
+        r7 = max(min(min(up, diag), r6), dx * dx + dy * dy)
+        diag = up
+        dx = px - q8x
+        dy = py - q8y
+        up = r8
+        r8 = max(min(min(up, diag), r7), dx * dx + dy * dy)
+        diag = up
+        dx = px - q9x
+        dy = py - q9y
+        up = r9
+        r9 = max(min(min(up, diag), r8), dx * dx + dy * dy)
+        diag = up
+    return r9
 
 
 @nb.njit(cache=True)

@@ -8,6 +8,13 @@ the same :func:`plan_tick` and :func:`execute_step` that the standard-MPC
 episode kernel :func:`run_mpc_episode` calls, so both controllers share every
 floating-point operation.
 
+Every quantity of a tick that depends on the pose alone (the nearest reference point, the
+reference segment, the clear-sight test that picks the weights) is computed once per pose:
+:func:`plan_at` and :func:`step_and_plan` hand the segment and the weight choice to the
+edge servers' evaluation of the same broadcast pose (:func:`plan_servers`) and to the step
+that executes the tick's decision; they are the same operations that :func:`plan_tick` and
+:func:`execute_step` perform, so the results are bit for bit theirs.
+
 Blind spots (paper III-B): a tick at which every considered candidate
 collides. It is counted, the per-step cost carries the extra-penalty feature
 for it, and the car still executes the least-cost (least-bad) candidate.
@@ -21,6 +28,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
+from emcsim.control.argmin import best_primitive
 from emcsim.control.cost import (
     N_FEATURES,
     clear_sight,
@@ -29,13 +37,13 @@ from emcsim.control.cost import (
     nearest_reference_index,
     reference_segment,
     region_at,
-    step_features,
+    step_features_at,
 )
 from emcsim.control.vehicle import step
 from emcsim.world.maps import box_signed_distance
 
 __all__ = ["EngineArrays", "Scratch", "plan_tick", "plan_tick_regions", "execute_step",
-           "run_mpc_episode",
+           "plan_at", "step_and_plan", "plan_servers", "run_mpc_episode",
            "REASON_REACHED", "REASON_COLLISION", "REASON_TIMEOUT"]
 
 REASON_RUNNING = -1
@@ -52,7 +60,9 @@ class EngineArrays(NamedTuple):
     ``boxes`` (n, 4); ``regions`` (R, R) int8, the true region ids;
     ``region_speed``, ``region_penalty`` (3,) indexed by region id (0 = road).
     ``bx, by`` and ``extra`` are the agent's *belief* (its library and assumed
-    region penalty); ``regions`` is the truth, used only to execute steps.
+    region penalty); ``regions`` is the truth, used only to execute steps. ``reach`` is
+    the largest distance of a predicted position from its start pose,
+    ``max sqrt(bx**2 + by**2)`` (for :func:`~emcsim.control.argmin.best_primitive`).
     """
 
     bx: np.ndarray
@@ -81,6 +91,7 @@ class EngineArrays(NamedTuple):
     region_speed: np.ndarray
     region_penalty: np.ndarray
     dt: float
+    reach: float
 
 
 class Scratch(NamedTuple):
@@ -92,12 +103,14 @@ class Scratch(NamedTuple):
     costs: np.ndarray
     collides: np.ndarray
     feats: np.ndarray
+    bound: np.ndarray
 
 
 def make_scratch(H: int, batch: int) -> Scratch:  # noqa: N803 - the paper's symbol
     """Allocate scratch arrays for horizon ``H`` and up to ``batch`` samples."""
     return Scratch(np.empty((H, 2)), np.empty((H, 2)), np.empty(H), np.empty(max(batch, 1)),
-                   np.empty(max(batch, 1), dtype=np.bool_), np.empty(N_FEATURES))
+                   np.empty(max(batch, 1), dtype=np.bool_), np.empty(N_FEATURES),
+                   np.empty(max(batch, 1)))
 
 
 @nb.njit(cache=True)
@@ -129,21 +142,80 @@ def plan_tick(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray
         Its predicted cost.
     all_collide : bool
         Whether every sample collides (a blind spot for this sample set).
+
+    Every sample's cost and collision flag are left in ``sc.costs`` and ``sc.collides``.
+    The simulator's kernels (:func:`plan_at`, :func:`step_and_plan`, :func:`plan_servers`)
+    return the same three values without the costs that cannot win.
     """
     n0, _ = nearest_reference_index(a.ref, x, y)
     reference_segment(a.ref, a.spacing, n0, a.step_len, sc.seg)
     w = tick_weights(a, x, y)
-    b = idx.shape[0]
     evaluate_primitives(x, y, theta, idx, a.bx, a.by, a.steer, sc.seg, a.gx, a.gy, w, a.sdf,
                         a.res, a.d_safe, a.r_check, a.goal_tol, a.extra, sc.costs,
                         sc.collides, sc.traj, sc.row)
-    best_k = 0
+    return _argmin(idx, sc.costs, sc.collides, 0, idx.shape[0])
+
+
+@nb.njit(cache=True)
+def plan_at(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray,
+            seg: np.ndarray, sc: Scratch) -> tuple[int, float, bool, bool]:
+    """:func:`plan_tick` that leaves the pose's reference segment in ``seg`` (H, 2) and
+    also returns ``near``, whether the destination is in clear sight (the weight row of
+    the tick), for the servers' evaluation of the same pose (:func:`plan_servers`) and
+    the step that executes the decision (:func:`step_and_plan`)."""
+    n0, _ = nearest_reference_index(a.ref, x, y)
+    reference_segment(a.ref, a.spacing, n0, a.step_len, seg)
+    near = clear_sight(a.sdf, a.res, x, y, a.gx, a.gy, a.sight_range)
+    j, c, all_c = _best_of(a, x, y, theta, idx, seg, a.weights[1] if near else a.weights[0],
+                           sc)
+    return j, c, all_c, near
+
+
+@nb.njit(cache=True)
+def _best_of(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray,
+             seg: np.ndarray, w: np.ndarray, sc: Scratch) -> tuple[int, float, bool]:
+    """The least-cost sample of ``idx`` against ``seg`` with weights ``w`` (first on ties)
+    and whether all collide: :func:`~emcsim.control.argmin.best_primitive`, the argmin of
+    :func:`~emcsim.control.cost.evaluate_primitives` without the costs that cannot win."""
+    return best_primitive(x, y, theta, idx, 0, idx.shape[0], a.bx, a.by, a.steer, seg, a.gx,
+                          a.gy, w, a.sdf, a.res, a.d_safe, a.r_check, a.goal_tol, a.extra,
+                          a.reach, sc.traj, sc.row, sc.bound)
+
+
+@nb.njit(cache=True)
+def _argmin(idx: np.ndarray, costs: np.ndarray, collides: np.ndarray, lo: int,
+            hi: int) -> tuple[int, float, bool]:
+    """The least-cost sample of ``lo:hi`` (first on ties) and whether all of them collide."""
+    best_k = lo
     all_c = True
-    for k in range(b):
-        if sc.costs[k] < sc.costs[best_k]:
+    for k in range(lo, hi):
+        if costs[k] < costs[best_k]:
             best_k = k
-        all_c = all_c and sc.collides[k]
-    return idx[best_k], sc.costs[best_k], all_c
+        all_c = all_c and collides[k]
+    return idx[best_k], costs[best_k], all_c
+
+
+@nb.njit(cache=True)
+def plan_servers(a: EngineArrays, x: float, y: float, theta: float, near: bool,
+                 seg: np.ndarray, idx: np.ndarray, offsets: np.ndarray, out_j: np.ndarray,
+                 out_cost: np.ndarray, out_allc: np.ndarray, sc: Scratch) -> None:
+    """:func:`plan_tick` for several servers' sample sets at one broadcast pose, in one
+    evaluation.
+
+    ``idx[offsets[s]:offsets[s + 1]]`` are server ``s``'s samples (non-empty); ``seg`` and
+    ``near`` are the pose's reference segment and weight choice (:func:`plan_at`). Server
+    ``s`` gets exactly what :func:`plan_tick` on its own samples gives: ``out_j[s]``,
+    ``out_cost[s]``, ``out_allc[s]``.
+    """
+    w = a.weights[1] if near else a.weights[0]
+    for s in range(offsets.shape[0] - 1):
+        j, c, all_c = best_primitive(x, y, theta, idx, offsets[s], offsets[s + 1], a.bx, a.by,
+                                     a.steer, seg, a.gx, a.gy, w, a.sdf, a.res, a.d_safe,
+                                     a.r_check, a.goal_tol, a.extra, a.reach, sc.traj, sc.row,
+                                     sc.bound)
+        out_j[s] = j
+        out_cost[s] = c
+        out_allc[s] = all_c
 
 
 @nb.njit(cache=True)
@@ -200,7 +272,17 @@ def execute_step(a: EngineArrays, x: float, y: float, theta: float, j: int, blin
 
     The true speed is the speed of the region the car is in at the start of the step.
     """
-    w = tick_weights(a, x, y)
+    nx, ny, nth, cost, clearance, reason, region, _ = _step(a, x, y, theta, j, blind,
+                                                            tick_weights(a, x, y), sc)
+    return nx, ny, nth, cost, clearance, reason, region
+
+
+@nb.njit(cache=True)
+def _step(a: EngineArrays, x: float, y: float, theta: float, j: int, blind: bool,
+          w: np.ndarray, sc: Scratch) -> tuple[float, float, float, float, float, int, int,
+                                               int]:
+    """:func:`execute_step` with the tick's weights ``w``; also returns the nearest
+    reference index of the new position."""
     delta = a.actions[j, 0]
     speed = a.region_speed[region_at(a.regions, a.res, x, y)]
     nx, ny, nth = step(x, y, theta, delta, speed, a.wheelbase, a.period)
@@ -210,8 +292,9 @@ def execute_step(a: EngineArrays, x: float, y: float, theta: float, j: int, blin
     clearance = box_signed_distance(pt, a.boxes)[0]
     collided = clearance < a.r_car
     region = region_at(a.regions, a.res, nx, ny)
-    step_features(nx, ny, delta, a.ref, a.gx, a.gy, a.sdf, a.res, a.d_safe, collided, blind,
-                  a.region_penalty[region], sc.feats)
+    n0, d2 = nearest_reference_index(a.ref, nx, ny)
+    step_features_at(d2, nx, ny, delta, a.gx, a.gy, a.sdf, a.res, a.d_safe, collided, blind,
+                     a.region_penalty[region], sc.feats)
     cost = 0.0
     for i in range(N_FEATURES):
         cost += w[i] * sc.feats[i]
@@ -220,7 +303,35 @@ def execute_step(a: EngineArrays, x: float, y: float, theta: float, j: int, blin
         reason = REASON_COLLISION
     elif math.sqrt((nx - a.gx) ** 2 + (ny - a.gy) ** 2) <= a.goal_tol:
         reason = REASON_REACHED
-    return nx, ny, nth, cost, clearance, reason, region
+    return nx, ny, nth, cost, clearance, reason, region, n0
+
+
+@nb.njit(cache=True)
+def step_and_plan(a: EngineArrays, x: float, y: float, theta: float, j: int, blind: bool,
+                  near: bool, idx: np.ndarray, seg: np.ndarray, sc: Scratch
+                  ) -> tuple[float, float, float, float, float, int, int, int, float, bool,
+                             bool]:
+    """:func:`execute_step` of the tick at ``(x, y, theta)`` (whose weight choice is
+    ``near``), then, if the car is still running and ``idx`` is not empty, the next tick's
+    :func:`plan_at` at the new pose (its segment into ``seg``). One call per tick, and the
+    new pose's nearest reference point is searched once for both.
+
+    Returns
+    -------
+    x, y, theta, step_cost, clearance, reason, region
+        As :func:`execute_step`.
+    best, cost, all_collide, near
+        As :func:`plan_at` at the new pose (``-1, inf, True, False`` when not planned).
+    """
+    nx, ny, nth, c, clear, reason, region, n0 = _step(
+        a, x, y, theta, j, blind, a.weights[1] if near else a.weights[0], sc)
+    if reason != REASON_RUNNING or idx.shape[0] == 0:
+        return nx, ny, nth, c, clear, reason, region, -1, np.inf, True, False
+    reference_segment(a.ref, a.spacing, n0, a.step_len, seg)
+    near2 = clear_sight(a.sdf, a.res, nx, ny, a.gx, a.gy, a.sight_range)
+    j2, c2, all_c = _best_of(a, nx, ny, nth, idx, seg,
+                             a.weights[1] if near2 else a.weights[0], sc)
+    return nx, ny, nth, c, clear, reason, region, j2, c2, all_c, near2
 
 
 @nb.njit(cache=True)
@@ -258,9 +369,15 @@ def run_mpc_episode(a: EngineArrays, pose0: np.ndarray, indices: np.ndarray, sc:
     min_clear = np.inf
     reason = REASON_TIMEOUT
     t = 0
-    while t < indices.shape[0]:
-        j, _, blind = plan_tick(a, x, y, th, indices[t], sc)
-        nx, ny, nth, c, clear, r, region = execute_step(a, x, y, th, j, blind, sc)
+    t_max = indices.shape[0]
+    if t_max == 0:
+        return t, reason, cost_to_go, path, blind_ticks, min_clear
+    j, _, blind, near = plan_at(a, x, y, th, indices[0], sc.seg, sc)
+    none = indices[0, :0]
+    while t < t_max:
+        nxt = indices[t + 1] if t + 1 < t_max else none
+        nx, ny, nth, c, clear, r, region, j2, _, blind2, near2 = step_and_plan(
+            a, x, y, th, j, blind, near, nxt, sc.seg, sc)
         region_ticks[region] += 1
         path += math.sqrt((nx - x) ** 2 + (ny - y) ** 2)
         x, y, th = nx, ny, nth
@@ -277,4 +394,5 @@ def run_mpc_episode(a: EngineArrays, pose0: np.ndarray, indices: np.ndarray, sc:
         if r != REASON_RUNNING:
             reason = r
             break
+        j, blind, near = j2, blind2, near2
     return t, reason, cost_to_go, path, blind_ticks, min_clear

@@ -62,6 +62,7 @@ import numba as nb
 import numpy as np
 
 from emcsim.atomic import atomic_path
+from emcsim.control.fastcall import entry_point
 
 if TYPE_CHECKING:
     from emcsim.sim.result import EpisodeResult
@@ -371,6 +372,7 @@ class PriorSampler:
         before = cs[start] - history.counts[start]  # counts of earlier anchors
         total = cs[self.offsets[1:] - 1] - before
         self.cum = (cs - before[anchor]) / total[anchor]  # integer ratios; last is 1.0
+        self._into = None
 
     def has_data(self, x: float, y: float) -> bool:
         """Whether the anchor of ``(x, y)`` holds prior data."""
@@ -383,6 +385,18 @@ class PriorSampler:
         prior_indices(uu, float(x), float(y), self.keys, self.offsets, self.idx, self.cum,
                       self.beta, self.decimals, self.K, out)
         return out.reshape(np.shape(u))
+
+    def indices_into(self, u: np.ndarray, x: float, y: float, out: np.ndarray) -> None:
+        """:meth:`indices` of the 1-D uniforms ``u`` (float64) written into ``out`` (int64,
+        contiguous), through the kernel's compiled entry point (resolved on first use: the
+        replan loop calls it every tick with arguments of the same types)."""
+        f = self._into
+        if f is None:
+            f = self._into = entry_point(prior_indices, u, float(x), float(y), self.keys,
+                                         self.offsets, self.idx, self.cum, self.beta,
+                                         self.decimals, self.K, out)
+        f(u, x, y, self.keys, self.offsets, self.idx, self.cum, self.beta, self.decimals,
+          self.K, out)
 
     def probabilities(self, x: float, y: float) -> np.ndarray:
         """Dense ``P_optimal`` (K,) at ``(x, y)``; ``1 / K`` everywhere without data."""

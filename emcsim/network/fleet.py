@@ -10,12 +10,21 @@ the same under every request model.
 What a request asks of a server and what its reply carries is the request model
 (:mod:`emcsim.network.requests`); :meth:`Fleet.submit` carries it out with the server's
 queue.
+
+Streams are created when first drawn from (a server that no agent reaches costs nothing)
+and drawn in blocks; the values are those of drawing one at a time. The agent's hot path
+reads them through :attr:`Fleet.uplinks`, :attr:`Fleet.downlinks` (iterators of
+latencies) and :attr:`Fleet.sample_rows` (every server's sample uniforms as rows of one
+array, which a numba kernel maps to indices in one call per tick).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from itertools import chain, repeat
 
+import numba as nb
 import numpy as np
 import simpy
 
@@ -36,7 +45,7 @@ from emcsim.network.workload import FifoWorkloadServer
 from emcsim.rng import stream
 from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
 
-__all__ = ["Fleet", "build_fleet"]
+__all__ = ["Fleet", "SampleRows", "build_fleet", "take_samples"]
 
 
 class Fleet:
@@ -69,13 +78,14 @@ class Fleet:
         self.n = n
         self._everyone = list(range(n))
         self._reach: dict[int, list[int]] = {}
+        self._res = None if self.coverage is None or setting.coverage_range is None \
+            else self.coverage.resolution
         self._avail = stream(seed, "availability")
         prof = setting.profile
-        self._up = [_Block(stream(seed, "uplink", i), prof) for i in range(n)]
-        #: per server, the uplink latency blocks (``uplinks[i].next()``: :meth:`uplink`)
-        self.uplinks = self._up
-        self._down = [_Block(stream(seed, "downlink", i), prof) for i in range(n)]
-        self._samples = [_Uniforms(stream(seed, "server", i)) for i in range(n)]
+        #: per server, its uplink latencies (``next(uplinks[i])``: :meth:`uplink`)
+        self.uplinks = [_link_values(seed, "uplink", i, prof) for i in range(n)]
+        #: per server, its downlink latencies (``next(downlinks[i])``: :meth:`downlink`)
+        self.downlinks = [_link_values(seed, "downlink", i, prof) for i in range(n)]
         self._K = self.K = world.library.K
         self.loaded = net.load_lambda > 0.0
         self.model = resolve(net.request_model, net.load_lambda)
@@ -85,11 +95,12 @@ class Fleet:
         self._fifo = net.discipline == "fifo"
         if self.model != "anytime":
             mean = 1.0 / net.load_mu
-            self._service = [_Exponentials(stream(seed, "request", i), mean) for i in range(n)]
+            self._service = [_exponentials(seed, i, mean) for i in range(n)]
         # an anytime server with no background load and one agent never has competing work
         self.exclusive = self.model == "anytime" and not self.loaded and net.agents == 1
         self.servers = [_make_server(env, net.discipline, net.load_lambda, net.load_mu,
-                                     stream(seed, "load", i)) for i in range(n)]
+                                     stream(seed, "load", i) if net.load_lambda > 0.0
+                                     else None) for i in range(n)]
         self.known = _known_regions(scenario, world, positions, setting, n)
         self.prior = prior
         self._prior_missing = scenario.prior.mode == "history" and prior is None
@@ -97,6 +108,8 @@ class Fleet:
         self.plain = scenario.prior.mode == "none"
         self.laplace = ([LaplacePrior(scenario.library.K, scenario.prior.decimals)
                          for _ in range(n)] if scenario.prior.mode == "laplace" else None)
+        #: every server's sample uniforms (:class:`SampleRows`)
+        self.sample_rows = SampleRows(seed, n, self.max_samples)
 
     @property
     def max_samples(self) -> int:
@@ -106,13 +119,24 @@ class Fleet:
     def reachable(self, x: float, y: float) -> list[int]:
         """Servers whose coverage contains ``(x, y)``, ascending (one list per raster cell,
         computed on first use)."""
-        if self.coverage is None:
+        r = self._res
+        if r is None:
             return self._everyone
-        ix, iy = self.coverage.cell(x, y)
-        key = iy * self.coverage.resolution + ix
-        got = self._reach.get(key)
+        # the cell of Coverage.cell: int() truncates where floor() rounds down, the same
+        # after clipping to [0, r - 1]
+        ix = int(x * r)
+        if ix < 0:
+            ix = 0
+        elif ix >= r:
+            ix = r - 1
+        iy = int(y * r)
+        if iy < 0:
+            iy = 0
+        elif iy >= r:
+            iy = r - 1
+        got = self._reach.get(iy * r + ix)
         if got is None:
-            got = self._reach[key] = self.coverage.covering(x, y).tolist()
+            got = self._reach[iy * r + ix] = self.coverage.covering_cell(ix, iy).tolist()
         return got
 
     def available(self, reach: list[int]) -> list[int]:
@@ -124,11 +148,11 @@ class Fleet:
 
     def uplink(self, i: int) -> float:
         """One-way uplink latency to server ``i`` (inf when lost)."""
-        return self._up[i].next()
+        return next(self.uplinks[i])
 
     def downlink(self, i: int) -> float:
         """One-way downlink latency from server ``i`` (inf when lost)."""
-        return self._down[i].next()
+        return next(self.downlinks[i])
 
     def request(self, i: int, t_send: float) -> tuple[float, int] | simpy.Event:
         """Enter an agent request into server ``i`` now, under the scenario's request model.
@@ -161,7 +185,7 @@ class Fleet:
                 return self.servers[i].submit(
                     t_send, need, value=lambda tau: sample_count(cap, tau, period, budget))
             return t_end, sample_count(cap, tau, period, budget)
-        work = self._service[i].next()
+        work = next(self._service[i])
         if not self._fifo:
             return self._queued(i, t_send, work)
         srv = self.servers[i]
@@ -176,6 +200,80 @@ class Fleet:
             return r
         t_end, code = r
         return self.env.timeout(max(t_end - self.env.now, 0.0), value=code)
+
+    def requests(self, servers: list[int], t_send: float,
+                 previous: tuple[float, float, int] | None, early: float
+                 ) -> tuple[list[tuple[int, int]], list[tuple[float, int, int]],
+                            list[tuple[int, simpy.Event]]]:
+        """One agent tick's requests reach ``servers`` now (in this order): :meth:`observe`
+        of the agent's previous cost-optimal primitive ``previous`` (``(x, y, j)`` or
+        None), then :meth:`request` at each server, by one loop per request model.
+
+        Returns
+        -------
+        at_send : list of (server, code)
+            Computations that end at ``t_send`` (within ``early`` s).
+        ends : list of (t_end, server, code)
+            Computations that end earlier (their sample budget is done).
+        events : list of (server, event)
+            Requests through the event-driven processor; each event succeeds with the code.
+        """
+        if previous is not None and self.laplace is not None:
+            px, py, pj = previous
+            for i in servers:
+                self.laplace[i].observe(px, py, pj)
+        at_send: list[tuple[int, int]] = []
+        ends: list[tuple[float, int, int]] = []
+        if self.model == "anytime" and self.exclusive:
+            now = self.env.now
+            window = max(t_send - now, 0.0)
+            caps, needs, period, budget = self._caps, self._need, self.period, self.budget
+            limit = t_send - early
+            for i in servers:  # request() and sample_count() of an exclusive server
+                need = needs[i]
+                tau = window if window <= need else need  # min(window, need)
+                if tau <= 0.0:
+                    code = QUEUE_WAIT
+                else:
+                    code = int(math.floor(caps[i] * tau / period + 1e-9))
+                    if budget > 0 and code > budget:
+                        code = budget
+                t_end = now + tau if tau < window else t_send
+                if t_end < limit:
+                    ends.append((t_end, i, code))
+                else:
+                    at_send.append((i, code))
+            return at_send, ends, []
+        if not self._fifo:
+            return at_send, ends, [(i, self.request(i, t_send)) for i in servers]
+        limit = t_send - early
+        caps, period, budget, srvs = self._caps, self.period, self.budget, self.servers
+        if self.model == "anytime":
+            needs = self._need
+            for i in servers:  # request() under FIFO
+                tau, t_end = srvs[i].anytime(t_send, needs[i])
+                if t_end < limit:
+                    ends.append((t_end, i, sample_count(caps[i], tau, period, budget)))
+                else:
+                    at_send.append((i, sample_count(caps[i], tau, period, budget)))
+            return at_send, ends, []
+        service, customer, needs = self._service, self.model == "mm1", self._need
+        for i in servers:  # request() of an M/M/1 customer (or virtual one) under FIFO
+            work = next(service[i])
+            t_served = srvs[i].customer(work) if customer else srvs[i].virtual(work)
+            left = t_send - t_served  # served_window(), with the budget time at hand
+            if left <= 0.0:
+                at_send.append((i, QUEUE_WAIT))
+            elif needs[i] < left:
+                t_end = t_served + needs[i]
+                if t_end < limit:
+                    ends.append((t_end, i, budget))
+                else:
+                    at_send.append((i, budget))
+            else:  # sample_count(caps[i], left, period, budget), left > 0
+                code = int(math.floor(caps[i] * left / period + 1e-9))
+                at_send.append((i, budget if 0 < budget < code else code))
+        return at_send, ends, []
 
     def _queued(self, i: int, t_send: float, work: float) -> simpy.Event:
         """An M/M/1 request through the event-driven processor (processor sharing,
@@ -217,9 +315,9 @@ class Fleet:
         if self._prior_missing:
             raise ValueError("prior: this fleet was built without the PriorSampler that "
                              "prior.mode = 'history' samples from")
-        u = self._samples[i].take(out.shape[0])
+        u = self.sample_rows.take(i, out.shape[0])
         if self.prior is not None:
-            out[:] = self.prior.indices(u, x, y)
+            self.prior.indices_into(u, x, y, out)
         elif self.laplace is not None:
             out[:] = self.laplace[i].indices(u, x, y)
         else:
@@ -228,7 +326,7 @@ class Fleet:
     def uniforms(self, i: int, n: int) -> np.ndarray:
         """The next ``n`` uniforms of server ``i``'s sample stream: with no prior, its
         samples are ``floor(u K)`` of them (what :meth:`server_samples` maps)."""
-        return self._samples[i].take(n)
+        return self.sample_rows.take(i, n)
 
     def observe(self, i: int, x: float, y: float, j: int) -> None:
         """Server ``i`` learns that ``j`` was cost-optimal at ``(x, y)`` (Laplace rule).
@@ -270,65 +368,114 @@ def _known_regions(scenario: Scenario, world, positions: np.ndarray, setting: La
     return out
 
 
-class _Uniforms:
-    """A stream's uniforms drawn in blocks; ``take(n)`` gives the next ``n``, the same
-    values as ``rng.random(n)`` call by call."""
-
-    __slots__ = ("rng", "buf", "pos")
-    SIZE = 4096
-
-    def __init__(self, rng: np.random.Generator) -> None:
-        self.rng = rng
-        self.buf = np.empty(0)
-        self.pos = 0
-
-    def take(self, n: int) -> np.ndarray:
-        if self.pos + n > len(self.buf):
-            rest = self.buf[self.pos:]
-            self.buf = np.concatenate([rest, self.rng.random(max(self.SIZE, n))])
-            self.pos = 0
-        self.pos += n
-        return self.buf[self.pos - n:self.pos]
+#: Link latencies and service times are drawn in blocks of this many values.
+_BLOCK = 256
 
 
-class _Exponentials:
-    """Exponential draws of one stream with the given mean, in blocks."""
+def _link_values(seed: int, name: str, i: int, profile) -> Iterator[float]:
+    """Latencies of link stream ``(name, i)``, one per ``next()`` (the same values as
+    ``profile.sample`` one at a time); the ideal channel (``profile`` None) gives zeros
+    and draws nothing."""
+    if profile is None:
+        return repeat(0.0)
+    return chain.from_iterable(_link_blocks(seed, name, i, profile))
 
-    __slots__ = ("rng", "mean", "buf", "pos")
+
+def _link_blocks(seed: int, name: str, i: int, profile) -> Iterator[list[float]]:
+    rng = stream(seed, name, i)  # created at the first draw
+    while True:
+        yield profile.sample(rng, _BLOCK).tolist()
+
+
+def _exponentials(seed: int, i: int, mean: float) -> Iterator[float]:
+    """Exponential service works of server ``i``'s ``request`` stream with the given mean,
+    one per ``next()``."""
+    return chain.from_iterable(_exponential_blocks(seed, i, mean))
+
+
+def _exponential_blocks(seed: int, i: int, mean: float) -> Iterator[list[float]]:
+    rng = stream(seed, "request", i)  # created at the first draw
+    while True:
+        yield rng.exponential(mean, _BLOCK).tolist()
+
+
+class SampleRows:
+    """Every server's sample uniforms (stream ``("server", i)``), drawn in blocks.
+
+    Row ``i`` of :attr:`buf` holds server ``i``'s next values ``buf[i, pos[i]:end[i]]``:
+    :meth:`take` gives the next ``n`` of them, the same values as ``rng.random(n)`` call
+    by call; a numba kernel may read and advance ``pos`` itself (:func:`take_samples`)
+    after :meth:`refill` made room. The arrays are allocated once (a kernel may hold
+    them); a row has room for ``max_take`` more values after a refill.
+    """
+
     SIZE = 512
 
-    def __init__(self, rng: np.random.Generator, mean: float) -> None:
-        self.rng, self.mean = rng, mean
-        self.buf = np.empty(0)
-        self.pos = 0
+    def __init__(self, seed: int, n: int, max_take: int) -> None:
+        self.seed = seed
+        self.max_take = max(max_take, 1)
+        self.buf = np.empty((n, self.SIZE + 2 * self.max_take))  # rows touched on use
+        self.pos = np.zeros(n, dtype=np.int64)
+        self.end = np.zeros(n, dtype=np.int64)
+        self._rngs: list[np.random.Generator | None] = [None] * n
 
-    def next(self) -> float:
-        if self.pos == len(self.buf):
-            self.buf = self.rng.exponential(self.mean, self.SIZE)
-            self.pos = 0
-        self.pos += 1
-        return float(self.buf[self.pos - 1])
+    def _rng(self, i: int) -> np.random.Generator:
+        rng = self._rngs[i]
+        if rng is None:
+            rng = self._rngs[i] = stream(self.seed, "server", i)  # created at first use
+        return rng
+
+    def refill(self, i: int, n: int) -> None:
+        """Make room for ``n <= max_take`` more values in row ``i`` (keeping the unread
+        ones)."""
+        p, e = int(self.pos[i]), int(self.end[i])
+        rest = e - p
+        new = self._rng(i).random(max(self.SIZE, n))
+        row = self.buf[i]
+        row[:rest] = row[p:e]
+        row[rest:rest + new.shape[0]] = new
+        self.pos[i] = 0
+        self.end[i] = rest + new.shape[0]
+
+    def take(self, i: int, n: int) -> np.ndarray:
+        """The next ``n`` uniforms of server ``i`` (a view, valid until the next take)."""
+        p, e = int(self.pos[i]), int(self.end[i])
+        if p + n > e:
+            if n > self.max_take:  # larger than a row holds: the rest, then fresh draws
+                self.pos[i] = e
+                return np.concatenate([self.buf[i, p:e], self._rng(i).random(n - (e - p))])
+            self.refill(i, n)
+            p = 0
+        self.pos[i] = p + n
+        return self.buf[i, p:p + n]
 
 
-class _Block:
-    """Latencies of one link stream, drawn in blocks (the same values as one by one)."""
+@nb.njit(cache=True)
+def take_samples(buf: np.ndarray, pos: np.ndarray, end: np.ndarray, servers: np.ndarray,
+                 counts: np.ndarray, k: int, K: int, idx: np.ndarray,  # noqa: N803
+                 offsets: np.ndarray) -> int:
+    """Uniform samples of ``k`` servers from their :class:`SampleRows`: server
+    ``servers[s]``'s next ``counts[s]`` uniforms mapped to ``floor(u K)`` into
+    ``idx[offsets[s]:offsets[s + 1]]`` (``offsets[0] = 0``).
 
-    __slots__ = ("rng", "profile", "buf", "pos")
-    SIZE = 512
-
-    def __init__(self, rng: np.random.Generator, profile) -> None:
-        self.rng, self.profile = rng, profile
-        self.buf = np.empty(0)
-        self.pos = 0
-
-    def next(self) -> float:
-        if self.profile is None:
-            return 0.0
-        if self.pos == len(self.buf):
-            self.buf = self.profile.sample(self.rng, self.SIZE)
-            self.pos = 0
-        self.pos += 1
-        return float(self.buf[self.pos - 1])
+    Returns -1, or (having taken nothing) the first ``s`` whose row holds too few values:
+    the caller refills it (:meth:`SampleRows.refill`) and calls again.
+    """
+    for s in range(k):
+        i = servers[s]
+        if pos[i] + counts[s] > end[i]:
+            return s
+    o = 0
+    offsets[0] = 0
+    for s in range(k):
+        i = servers[s]
+        n = counts[s]
+        p = pos[i]
+        uniform_into(buf[i, p:p + n], K, idx[o:o + n])
+        pos[i] = p + n
+        o += n
+        offsets[s + 1] = o
+    return -1
 
 
 def build_fleet(env: simpy.Environment, scenario: Scenario, world, seed: int,

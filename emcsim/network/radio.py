@@ -231,6 +231,18 @@ def _segment_hits_box(x0: float, y0: float, x1: float, y1: float, b: np.ndarray)
 
 
 @nb.njit(cache=True)
+def _covers(sx: float, sy: float, cx: float, cy: float, r2: float, boxes: np.ndarray) -> bool:
+    """Whether the server at ``(sx, sy)`` covers the point ``(cx, cy)``: within the squared
+    range ``r2`` and no box meets the segment between them."""
+    if (cx - sx) ** 2 + (cy - sy) ** 2 > r2:
+        return False
+    for k in range(boxes.shape[0]):
+        if _segment_hits_box(sx, sy, cx, cy, boxes[k]):
+            return False
+    return True
+
+
+@nb.njit(cache=True)
 def _coverage_raster(servers: np.ndarray, boxes: np.ndarray, coverage_range: float,
                      r: int) -> np.ndarray:
     """Exact coverage of every cell centre: in range and no box meets the segment."""
@@ -242,15 +254,51 @@ def _coverage_raster(servers: np.ndarray, boxes: np.ndarray, coverage_range: flo
             cy = (iy + 0.5) / r
             for ix in range(r):
                 cx = (ix + 0.5) / r
-                if (cx - sx) ** 2 + (cy - sy) ** 2 > r2:
-                    continue
-                clear = True
-                for k in range(boxes.shape[0]):
-                    if _segment_hits_box(sx, sy, cx, cy, boxes[k]):
-                        clear = False
-                        break
-                out[i, iy, ix] = clear
+                out[i, iy, ix] = _covers(sx, sy, cx, cy, r2, boxes)
     return out
+
+
+@nb.njit(cache=True)
+def _coverage_cell(servers: np.ndarray, boxes: np.ndarray, near: np.ndarray,
+                   near_start: np.ndarray, coverage_range: float, r: int, ix: int,
+                   iy: int) -> np.ndarray:
+    """The servers that cover the centre of cell ``(ix, iy)``, ascending: one cell of
+    :func:`_coverage_raster`, by the same arithmetic, testing for server ``i`` only the
+    boxes ``boxes[near[near_start[i]:near_start[i + 1]]]`` (:func:`_near_boxes`)."""
+    r2 = coverage_range * coverage_range
+    cy = (iy + 0.5) / r
+    cx = (ix + 0.5) / r
+    hit = np.empty(servers.shape[0], dtype=np.int64)
+    n = 0
+    for i in range(servers.shape[0]):
+        sx, sy = servers[i, 0], servers[i, 1]
+        if (cx - sx) ** 2 + (cy - sy) ** 2 > r2:  # _covers, over the near boxes
+            continue
+        clear = True
+        for q in range(near_start[i], near_start[i + 1]):
+            if _segment_hits_box(sx, sy, cx, cy, boxes[near[q]]):
+                clear = False
+                break
+        if clear:
+            hit[n] = i
+            n += 1
+    return hit[:n]
+
+
+def _near_boxes(servers: np.ndarray, boxes: np.ndarray, coverage_range: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Per server, the boxes within ``coverage_range`` (+ 1e-9) of it, ascending, as
+    ``(near, near_start)``: a segment from a server to a point within its range lies in
+    the disc of that radius, so a farther box cannot block it (the margin is far above
+    the rounding of the clip)."""
+    sx, sy = servers[:, :1], servers[:, 1:2]  # (N, 1) against the (M,) boxes
+    dx = np.maximum(np.maximum(boxes[:, 0] - sx, sx - boxes[:, 2]), 0.0)
+    dy = np.maximum(np.maximum(boxes[:, 1] - sy, sy - boxes[:, 3]), 0.0)
+    hit = np.sqrt(dx * dx + dy * dy) <= coverage_range + 1e-9
+    rows, cols = np.nonzero(hit)  # row-major: per server, its boxes ascending
+    start = np.zeros(len(servers) + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=len(servers)), out=start[1:])
+    return cols.astype(np.int64), start
 
 
 class Coverage:
@@ -263,12 +311,14 @@ class Coverage:
 
     Built once per (map, servers, setting). The exact test (a numba
     Liang-Barsky clip of the segment against every obstacle box, equivalent to
-    shapely's ``intersects`` with their union) is precomputed at
+    shapely's ``intersects`` with their union) is evaluated at
     the centres ``((ix + 0.5) / R, (iy + 0.5) / R)`` of an ``R x R`` raster
-    (cell size ``1 / R``) into ``raster[i, iy, ix]``; :meth:`covering` looks
-    up the cell that contains the query point. The answer is therefore exact
-    at cell centres and can differ from :meth:`exact_covers` only for points
-    within about one cell of a range circle or of an obstacle's shadow edge.
+    (cell size ``1 / R``); :meth:`covering` answers for the cell that contains
+    the query point. The answer is therefore exact at cell centres and can
+    differ from :meth:`exact_covers` only for points within about one cell of
+    a range circle or of an obstacle's shadow edge. :meth:`covering` tests only
+    the query's cell (an episode visits a few hundred of the ``R x R`` cells);
+    :attr:`raster` computes every cell on first use, by the same arithmetic.
 
     Parameters
     ----------
@@ -287,7 +337,8 @@ class Coverage:
     coverage_range : float or None
     resolution : int
     raster : ndarray of bool, shape (N, R, R)
-        ``raster[i, iy, ix]``: server ``i`` covers the centre of cell ``(ix, iy)``.
+        ``raster[i, iy, ix]``: server ``i`` covers the centre of cell ``(ix, iy)``
+        (computed on first access).
     """
 
     def __init__(self, m: Map, servers: np.ndarray, coverage_range: float | None,
@@ -307,13 +358,23 @@ class Coverage:
         self._all = np.arange(len(servers), dtype=np.int64)
         self._geometry = m.geometry
         shapely.prepare(self._geometry)
-        r = self.resolution
-        n = len(servers)
-        if coverage_range is None:
-            self.raster = np.ones((n, r, r), dtype=bool)
-            return
-        self.raster = _coverage_raster(servers, np.ascontiguousarray(m.obstacles),
-                                       float(coverage_range), r)
+        self._boxes = np.ascontiguousarray(m.obstacles, dtype=np.float64).reshape(-1, 4)
+        self._raster: np.ndarray | None = None
+        if coverage_range is not None:
+            self._near, self._near_start = _near_boxes(servers, self._boxes,
+                                                       float(coverage_range))
+
+    @property
+    def raster(self) -> np.ndarray:
+        """Coverage of every cell centre, shape (N, R, R) (computed on first access)."""
+        if self._raster is None:
+            r, n = self.resolution, len(self.servers)
+            if self.coverage_range is None:
+                self._raster = np.ones((n, r, r), dtype=bool)
+            else:
+                self._raster = _coverage_raster(self.servers, self._boxes,
+                                                float(self.coverage_range), r)
+        return self._raster
 
     def cell(self, x: float, y: float) -> tuple[int, int]:
         """Raster cell ``(ix, iy)`` that contains ``(x, y)``, clipped to the map."""
@@ -333,7 +394,15 @@ class Coverage:
         if self.coverage_range is None:
             return self._all.copy()
         ix, iy = self.cell(x, y)
-        return np.flatnonzero(self.raster[:, iy, ix]).astype(np.int64, copy=False)
+        return self.covering_cell(ix, iy)
+
+    def covering_cell(self, ix: int, iy: int) -> np.ndarray:
+        """Indices of the servers that cover the centre of cell ``(ix, iy)``, ascending
+        (finite range)."""
+        if self._raster is not None:
+            return np.flatnonzero(self._raster[:, iy, ix]).astype(np.int64, copy=False)
+        return _coverage_cell(self.servers, self._boxes, self._near, self._near_start,
+                              float(self.coverage_range), self.resolution, ix, iy)
 
     def exact_covers(self, i: int, x: float, y: float) -> bool:
         """Exact (shapely) test that server ``i`` covers ``(x, y)``."""

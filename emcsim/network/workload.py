@@ -29,11 +29,18 @@ check that both give the same processor and departure times on the same streams.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from itertools import chain
 
 import numpy as np
 import simpy
 
 __all__ = ["FifoWorkloadServer"]
+
+
+def _standard_exponentials(rng: np.random.Generator) -> Iterator[list[float]]:
+    while True:
+        yield rng.standard_exponential(512).tolist()
 
 
 class FifoWorkloadServer:
@@ -69,6 +76,7 @@ class FifoWorkloadServer:
         self.t = 0.0
         self.next_arrival = math.inf
         self._started = False
+        self._exp: Iterator[float] | None = None  # standard exponentials after the start
         self.agent_served = 0
         self.agent_zero = 0
         self.agent_sojourns: list[float] = []
@@ -87,22 +95,34 @@ class FifoWorkloadServer:
             n = int(rng.geometric(1.0 - self.lam / self.mu)) - 1
             self.v = float(np.sum(rng.exponential(1.0 / self.mu, size=n))) if n else 0.0
         self.next_arrival = self.t + float(rng.exponential(1.0 / self.lam))
+        self._exp = chain.from_iterable(_standard_exponentials(rng))
 
     def _advance(self, now: float) -> None:
-        """Bring the workload to ``now``, absorbing the background arrivals before it."""
-        rng = self.rng
-        while self.next_arrival <= now:
-            a = self.next_arrival
-            self.v = max(0.0, self.v - (a - self.t)) + float(rng.exponential(1.0 / self.mu))
-            self.t = a
-            self.next_arrival = a + float(rng.exponential(1.0 / self.lam))
+        """Bring the workload to ``now``, absorbing the background arrivals before it.
+
+        Works and gaps alternate on the load stream, exp(mu) and exp(lam): numpy's
+        ``exponential(scale)`` is ``scale`` times a standard exponential, so they are taken
+        from blocks of standard exponentials (the same values as one call each)."""
+        if self.next_arrival <= now:
+            e = self._exp
+            mean_work, mean_gap = 1.0 / self.mu, 1.0 / self.lam
+            while self.next_arrival <= now:
+                a = self.next_arrival
+                self.v = max(0.0, self.v - (a - self.t)) + mean_work * next(e)
+                self.t = a
+                self.next_arrival = a + mean_gap * next(e)
         self.v = max(0.0, self.v - (now - self.t))
         self.t = now
 
     def _now(self) -> float:
         now = self.env.now
-        self.start_background()
-        self._advance(now)
+        if not self._started:
+            self.start_background()
+        if self.next_arrival <= now:
+            self._advance(now)
+        else:  # what _advance does without arrivals
+            self.v = max(0.0, self.v - (now - self.t))
+            self.t = now
         self.agent_served += 1
         return now
 
@@ -143,7 +163,15 @@ class FifoWorkloadServer:
     def customer(self, work: float) -> float:
         """Enter an M/M/1 customer with ``work`` s of service now; return its departure
         time. It waits for the work ahead of it, and later arrivals wait behind it."""
-        now = self._now()
+        now = self.env.now  # _now(), inlined (the agent's hot path)
+        if not self._started:
+            self.start_background()
+        if self.next_arrival <= now:
+            self._advance(now)
+        else:
+            self.v = max(0.0, self.v - (now - self.t))
+            self.t = now
+        self.agent_served += 1
         self.v += work
         self.agent_sojourns.append(self.v)
         return now + self.v

@@ -21,10 +21,14 @@ A reply that arrives after the deadline is discarded and counted. Deadline misse
 outcome of event timing, never a number drawn in advance. The decision event has a priority
 below SimPy's normal one, so a reply arriving exactly at the deadline is in time.
 
-Speed: link deliveries are plain timeouts with callbacks (no generator per request), the
-servers' computations of a tick run as one batched numba call at ``t_send`` (all replies of a
-tick share the agent's broadcast state and the send time), and random draws come from
-per-stream blocks.
+Speed (docs/design.md, "Speed"): events of one agent that fall on the same instant are one
+event, their order kept (the HARQ ladder makes most uplinks of a tick arrive together); link
+deliveries are plain timeouts with callbacks (no generator per request); the servers'
+computations of a tick that end at its send time are evaluated in one numba call, which
+also maps their uniforms to samples, against the reference segment and weights that the
+agent computed for the same broadcast pose; the agent's decision step and its next local
+plan are one numba call; the kernels are called through their compiled entry points;
+random draws come from per-stream blocks.
 """
 
 from __future__ import annotations
@@ -32,11 +36,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 
 import numba as nb
 import numpy as np
 import simpy
-from simpy.events import Event
+from numba.core import types
+from numba.experimental import structref
+from simpy.events import NORMAL, Event
 
 from emcsim.config import Scenario
 from emcsim.control.fastcall import entry_point
@@ -45,17 +52,18 @@ from emcsim.control.mpc import (
     REASON_TIMEOUT,
     EngineArrays,
     Scratch,
-    execute_step,
     make_scratch,
-    plan_tick,
+    plan_at,
+    plan_servers,
     plan_tick_regions,
+    step_and_plan,
 )
-from emcsim.control.sampling import uniform_into
-from emcsim.network.fleet import Fleet, build_fleet
+from emcsim.network.fleet import Fleet, build_fleet, take_samples
 from emcsim.rng import stream
 from emcsim.sim.result import EpisodeTrace, NetworkCounters
 
-__all__ = ["EmpcOutcome", "agent_phases", "agent_starts", "plan_many", "run_empc"]
+__all__ = ["AgentArrays", "EmpcOutcome", "agent_phases", "agent_starts", "plan_servers_uniform",
+           "run_empc"]
 
 #: SimPy processes events of equal time by priority; NORMAL is 1. The agent decides last.
 DECISION_PRIORITY = 2
@@ -64,30 +72,122 @@ DECISION_PRIORITY = 2
 #: of a tick are sent together at the send time (rounding of event times stays below it).
 _EARLY = 1e-9
 
+_INF = math.inf
+
 
 class _Decision(Event):
     """A timeout processed after all normal events of the same instant."""
 
     def __init__(self, env: simpy.Environment, delay: float) -> None:
-        super().__init__(env)
-        self._ok = True  # the same two fields that simpy.Timeout sets
+        self.env = env  # Event.__init__ inlined, and the two fields that Timeout sets
+        self.callbacks = []
+        self._ok = True
         self._value = None
         env.schedule(self, DECISION_PRIORITY, delay)
 
 
-@nb.njit(cache=True)
-def plan_many(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray,
-              offsets: np.ndarray, out_j: np.ndarray, out_cost: np.ndarray,
-              out_allc: np.ndarray, sc: Scratch) -> None:
-    """:func:`plan_tick` for several servers' sample sets at one broadcast state.
+class _Call(Event):
+    """``env.timeout(delay)`` with ``fn`` as its one callback (Timeout's fields, without
+    its checks: the delays here are never negative)."""
 
-    ``idx[offsets[s]:offsets[s + 1]]`` are server ``s``'s samples (non-empty).
+    def __init__(self, env: simpy.Environment, delay: float, fn: Callable) -> None:
+        self.env = env
+        self.callbacks = [fn]
+        self._ok = True
+        self._value = None
+        env.schedule(self, NORMAL, delay)
+
+
+@nb.njit(cache=True)
+def plan_servers_uniform(a: EngineArrays, x: float, y: float, theta: float, near: bool,
+                         seg: np.ndarray, buf: np.ndarray, pos: np.ndarray, end: np.ndarray,
+                         servers: np.ndarray, counts: np.ndarray, k: int, K: int,  # noqa: N803
+                         idx: np.ndarray, offsets: np.ndarray, out_j: np.ndarray,
+                         out_cost: np.ndarray, out_allc: np.ndarray, sc: Scratch) -> int:
+    """:func:`~emcsim.network.fleet.take_samples` (uniform samples of ``k`` servers from
+    their sample rows) and :func:`~emcsim.control.mpc.plan_servers` on them, in one call.
+
+    Returns -1, or (having done nothing) the first server position whose row must be
+    refilled first.
     """
-    for s in range(offsets.shape[0] - 1):
-        j, c, allc = plan_tick(a, x, y, theta, idx[offsets[s]:offsets[s + 1]], sc)
-        out_j[s] = j
-        out_cost[s] = c
-        out_allc[s] = allc
+    s = take_samples(buf, pos, end, servers, counts, k, K, idx, offsets)
+    if s >= 0:
+        return s
+    plan_servers(a, x, y, theta, near, seg, idx, offsets[:k + 1], out_j, out_cost, out_allc,
+                 sc)
+    return -1
+
+
+@structref.register
+class AgentArraysType(types.StructRef):
+    """numba type of :class:`AgentArrays`."""
+
+    def preprocess_fields(self, fields):  # noqa: D102 - numba's hook
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class AgentArrays(structref.StructRefProxy):
+    """Everything the agent's kernels read or write, behind one reference.
+
+    numba unboxes a call's arguments one by one: the 26 fields of
+    :class:`~emcsim.control.mpc.EngineArrays` and the scratch arrays cost about a
+    microsecond a call, a structure reference about a tenth of it. Fields: the engine
+    arrays ``a``, the agent's local samples ``local`` (T_max, c), the reference segments of
+    two consecutive ticks ``segs`` (2, H, 2), the agent's and the servers' scratch ``sc``
+    and ``ssc``, the fleet's sample rows ``buf``, ``pos``, ``end``
+    (:class:`~emcsim.network.fleet.SampleRows`), a tick's servers ``srv`` and their
+    sample counts ``cnt``, the samples ``idx`` with ``offs``, the replies ``out_j``,
+    ``out_cost``, ``out_allc``, and the library size ``K``. Built by :func:`agent_arrays`.
+    """
+
+
+structref.define_proxy(AgentArrays, AgentArraysType,
+                       ["a", "local", "segs", "sc", "ssc", "buf", "pos", "end", "srv", "cnt",
+                        "idx", "offs", "out_j", "out_cost", "out_allc", "K"])
+
+
+@nb.njit(cache=True)
+def agent_arrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, out_j,
+                 out_cost, out_allc, K):  # noqa: N803
+    """An :class:`AgentArrays` of these arrays (constructed in compiled, cached code)."""
+    return AgentArrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, out_j,
+                       out_cost, out_allc, K)
+
+
+@nb.njit(cache=True)
+def _first_plan(ctx, x: float, y: float, theta: float) -> tuple[int, float, bool, bool]:
+    """:func:`~emcsim.control.mpc.plan_at` of tick 0 (its segment into ``segs[0]``)."""
+    return plan_at(ctx.a, x, y, theta, ctx.local[0], ctx.segs[0], ctx.sc)
+
+
+@nb.njit(cache=True)
+def _decide(ctx, x: float, y: float, theta: float, j: int, blind: bool, near: bool,
+            t_next: int):
+    """:func:`~emcsim.control.mpc.step_and_plan` of the tick before ``t_next``: its step,
+    then tick ``t_next``'s local plan (none past the last tick), its segment into
+    ``segs[t_next % 2]``."""
+    local = ctx.local
+    idx = local[t_next] if t_next < local.shape[0] else local[0, :0]
+    return step_and_plan(ctx.a, x, y, theta, j, blind, near, idx, ctx.segs[t_next & 1],
+                         ctx.sc)
+
+
+@nb.njit(cache=True)
+def _serve_samples(ctx, x: float, y: float, theta: float, near: bool, slot: int,
+                   k: int) -> None:
+    """:func:`~emcsim.control.mpc.plan_servers` on the samples already in ``ctx.idx``,
+    ``ctx.offs`` (a prior's), at the pose of the tick whose segment is ``segs[slot]``."""
+    plan_servers(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.idx, ctx.offs[:k + 1],
+                 ctx.out_j, ctx.out_cost, ctx.out_allc, ctx.ssc)
+
+
+@nb.njit(cache=True)
+def _serve(ctx, x: float, y: float, theta: float, near: bool, slot: int, k: int) -> int:
+    """:func:`plan_servers_uniform` for the ``k`` servers of ``ctx.srv``, ``ctx.cnt`` at
+    the pose of the tick whose segment is ``segs[slot]``."""
+    return plan_servers_uniform(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.buf, ctx.pos,
+                                ctx.end, ctx.srv, ctx.cnt, k, ctx.K, ctx.idx, ctx.offs,
+                                ctx.out_j, ctx.out_cost, ctx.out_allc, ctx.ssc)
 
 
 @dataclass
@@ -112,43 +212,81 @@ class EmpcOutcome:
 
 
 class _Tick:
-    """The requests of one agent tick."""
+    """The requests of one agent tick.
 
-    __slots__ = ("pose", "t0", "deadline", "t_send", "pending", "computed", "inbox", "decided",
-                 "previous")
+    ``segs[slot]`` of the agent and ``near`` are the reference segment and the weight
+    choice of the broadcast pose (the agent's own plan computed them); ``inbox`` holds the
+    replies that arrived in time as ``(rtt, replies)`` groups in arrival order, ``n_in``
+    counts them; a reply is ``(j, cost, all_collide, (server, samples))``.
+    """
+
+    __slots__ = ("pose", "t0", "deadline", "t_send", "pending", "computed", "inbox", "n_in",
+                 "decided", "previous", "slot", "near")
 
     def __init__(self, pose: tuple[float, float, float], t0: float, deadline: float,
-                 t_send: float, previous: tuple[float, float, int] | None) -> None:
+                 t_send: float, previous: tuple[float, float, int] | None, slot: int,
+                 near: bool) -> None:
         self.pose = pose
         self.previous = previous  # (x, y, j) of the previous cost-optimal primitive
         self.t0 = t0
         self.deadline = deadline
         self.t_send = t_send
+        self.slot = slot
+        self.near = near
         self.pending = 0
         self.computed: list[tuple[int, int]] = []
-        self.inbox: list[tuple[int, int, float, bool, int, float]] = []
+        self.inbox: list[tuple[float, list[tuple[int, float, bool, tuple[int, int]]]]] = []
+        self.n_in = 0
         self.decided = False
 
 
 class _Kernels:
-    """The engine kernels of one episode, resolved to their compiled entry points once
+    """The kernels of an episode, resolved to their compiled entry points
     (:func:`emcsim.control.fastcall.entry_point`): the agent loop calls them with arguments
-    of fixed types, and numba's per-call typing of the EngineArrays tuple would cost more
-    than a 10-sample tick's evaluation."""
+    of fixed types, and numba's per-call typing of the arguments would cost more than a
+    10-sample tick's evaluation. Resolving takes a few hundred microseconds, so the
+    resolved kernels are kept per argument types (:func:`_kernels_for`)."""
 
     def __init__(self, a: EngineArrays, agent: _Agent, fleet: Fleet) -> None:
         x, y, th = (float(v) for v in agent.pose0)
-        row = agent.local[0]
-        self.plan_tick = entry_point(plan_tick, a, x, y, th, row, agent.sc_agent)
-        self.execute_step = entry_point(execute_step, a, x, y, th, 0, False, agent.sc_agent)
-        idx, offs = agent._idx, agent._offsets
-        self.plan_many = entry_point(plan_many, a, x, y, th, idx, offs[:1], agent._j,
-                                     agent._cost, agent._allc, agent.sc_server)
-        self.uniform_into = entry_point(uniform_into, agent._u[:1], fleet.K, idx[:1])
+        ctx = agent.ctx
+        self.first_plan = entry_point(_first_plan, ctx, x, y, th)
+        self.decide = entry_point(_decide, ctx, x, y, th, 0, False, False, 1)
+        # the servers' kernels of this fleet's sampling and sensing only (each resolved
+        # kernel is a compiled library in memory)
+        self.serve = self.serve_samples = self.take_samples = None
         self.plan_tick_regions = plan_tick_regions
-        if fleet.known is not None and fleet.n:
-            self.plan_tick_regions = entry_point(plan_tick_regions, a, fleet.known[0], x, y,
-                                                 th, idx[:1], agent.sc_server)
+        if not fleet.n:
+            return
+        if fleet.known is None:
+            if fleet.plain:
+                self.serve = entry_point(_serve, ctx, x, y, th, False, 0, 0)
+            else:
+                self.serve_samples = entry_point(_serve_samples, ctx, x, y, th, False, 0, 0)
+            return
+        idx, offs, rows = agent._idx, agent._offsets, fleet.sample_rows
+        if fleet.plain:
+            self.take_samples = entry_point(take_samples, rows.buf, rows.pos, rows.end,
+                                            agent._srv, agent._cnt, 0, fleet.K, idx, offs)
+        self.plan_tick_regions = entry_point(plan_tick_regions, a, fleet.known[0], x, y, th,
+                                             idx[:1], agent.sc_server)
+
+
+#: Resolved kernels by the numba type of the agent's arrays (which holds every argument
+#: type but the region maps'), the type of the servers' region maps (if any), and the
+#: fleet's sampling (uniform or a prior) and size (none or some).
+_KERNELS: dict[tuple, _Kernels] = {}
+
+
+def _kernels_for(a: EngineArrays, agent: _Agent, fleet: Fleet) -> _Kernels:
+    """The :class:`_Kernels` of an agent's argument types (resolved on first use)."""
+    regions = fleet.known is not None and fleet.n > 0
+    key = (nb.typeof(agent.ctx), nb.typeof(fleet.known[0]) if regions else None, fleet.plain,
+           fleet.n > 0)
+    got = _KERNELS.get(key)
+    if got is None:
+        got = _KERNELS[key] = _Kernels(a, agent, fleet)
+    return got
 
 
 class _Agent:
@@ -156,53 +294,50 @@ class _Agent:
 
     def __init__(self, env: simpy.Environment, a: EngineArrays, fleet: Fleet,
                  pose0: np.ndarray, local: np.ndarray, period: float, trace: bool,
-                 sc_agent: Scratch, sc_server: Scratch, kernels: _Kernels) -> None:
+                 sc_agent: Scratch, sc_server: Scratch, kernels: _Kernels | None) -> None:
         self.env, self.a, self.fleet, self.kernels = env, a, fleet, kernels
         self.pose0, self.local, self.period, self.trace = pose0, local, period, trace
         self.sc_agent, self.sc_server = sc_agent, sc_server
         self.out = EmpcOutcome()
         n = max(fleet.n, 1)
         cap = fleet.max_samples * n
+        h = a.bx.shape[1]
+        self.segs = np.empty((2, h, 2))  # the reference segments of two consecutive ticks
         self._idx = np.empty(max(cap, 1), dtype=np.int64)
-        self._u = np.empty(max(cap, 1))
         self._offsets = np.zeros(n + 1, dtype=np.int64)
+        self._srv = np.zeros(n, dtype=np.int64)
+        self._cnt = np.zeros(n, dtype=np.int64)
         self._j = np.empty(n, dtype=np.int64)
         self._cost = np.empty(n)
         self._allc = np.empty(n, dtype=np.bool_)
+        rows = fleet.sample_rows
+        self.ctx = agent_arrays(a, np.ascontiguousarray(local), self.segs, sc_agent, sc_server,
+                                rows.buf, rows.pos, rows.end, self._srv, self._cnt, self._idx,
+                                self._offsets, self._j, self._cost, self._allc, fleet.K)
 
     # -- request path (callbacks, no generators) ---------------------------
-    def _arrive_all(self, tick: _Tick, servers: list[int]) -> None:
+    def _arrive_all(self, tick: _Tick, servers: list[int], _: Event | None = None) -> None:
         """Requests of ``tick`` reach ``servers`` now (in this order).
 
         The computations that end at the send time are one event (they were entered
         together, so it takes their place among the events of that instant); a reply whose
         budget is done earlier gets its own event; the event-driven processor gives one
         event per request."""
-        fleet, env = self.fleet, self.env
+        env = self.env
         now = env.now
-        t_send = tick.t_send
-        batch = []
-        for i in servers:
-            if tick.previous is not None:  # alpha*_{t-1} joins the server's history
-                fleet.observe(i, *tick.previous)
-            r = fleet.request(i, t_send)
-            if r.__class__ is tuple:
-                t_end, code = r
-                if t_end < t_send - _EARLY:
-                    env.timeout(t_end - now).callbacks.append(
-                        lambda e, i=i, c=code: self._computed(tick, i, c))
-                else:
-                    batch.append((i, code))
-            else:
-                r.callbacks.append(lambda e, i=i: self._computed(tick, i, e.value))
-        if batch:
-            env.timeout(max(t_send - now, 0.0)).callbacks.append(
-                lambda e: self._computed_all(tick, batch))
+        at_send, ends, events = self.fleet.requests(servers, tick.t_send, tick.previous,
+                                                    _EARLY)
+        for t_end, i, code in ends:
+            _Call(env, t_end - now, partial(self._computed, tick, i, code))
+        for i, ev in events:
+            ev.callbacks.append(lambda e, i=i: self._computed(tick, i, e.value))
+        if at_send:
+            _Call(env, max(tick.t_send - now, 0.0), partial(self._computed_all, tick, at_send))
 
-    def _computed_all(self, tick: _Tick, batch: list[tuple[int, int]]) -> None:
+    def _computed_all(self, tick: _Tick, batch: list[tuple[int, int]],
+                      _: Event | None = None) -> None:
         """:meth:`_computed` for computations that all end now, at the send time (the
         tick's replies cannot be complete before the last of them)."""
-        net = self.out.net
         computed = tick.computed
         for i, code in batch:
             if code > 0:
@@ -210,15 +345,15 @@ class _Agent:
             else:
                 tick.pending -= 1
                 if code < 0:
-                    net.queue_wait += 1
+                    self.out.net.queue_wait += 1
                 else:
-                    net.no_window += 1
+                    self.out.net.no_window += 1
         if computed and len(computed) == tick.pending:
             self._send(tick, computed)
             tick.computed = []
             tick.pending = 0
 
-    def _computed(self, tick: _Tick, i: int, code: int) -> None:
+    def _computed(self, tick: _Tick, i: int, code: int, _: Event | None = None) -> None:
         """Server ``i``'s computation for ``tick`` ended now with sample code ``code``.
 
         Replies that end at the send time are sent together when the last of the tick's
@@ -241,144 +376,205 @@ class _Agent:
             tick.pending = 0
 
     def _send(self, tick: _Tick, computed: list[tuple[int, int]]) -> None:
-        fleet, net = self.fleet, self.out.net
-        servers, counts = [], []
-        pos = 0
-        offs = self._offsets
+        """The servers of ``computed`` evaluate their samples at the broadcast pose and send
+        their best; a downlink delivery per instant (replies arriving together are one
+        event)."""
+        fleet, kern = self.fleet, self.kernels
         x, y, th = tick.pose
-        idx = self._idx
-        if fleet.plain:  # uniform sampling: one mapping of every server's uniforms
-            ubuf = self._u
-            for i, n in computed:
-                ubuf[pos:pos + n] = fleet.uniforms(i, n)
-                servers.append(i)
-                counts.append(n)
-                pos += n
-                offs[len(servers)] = pos
-            self.kernels.uniform_into(ubuf[:pos], fleet.K, idx[:pos])
+        k = len(computed)
+        srv, cnt, idx, offs = self._srv, self._cnt, self._idx, self._offsets
+        out_j, out_cost, out_allc, sc = self._j, self._cost, self._allc, self.sc_server
+        for s, (i, n) in enumerate(computed):
+            srv[s] = i
+            cnt[s] = n
+        if fleet.plain and fleet.known is None:  # uniform samples, one call for all
+            while True:
+                s = kern.serve(self.ctx, x, y, th, tick.near, tick.slot, k)
+                if s < 0:
+                    break
+                fleet.sample_rows.refill(computed[s][0], computed[s][1])
         else:
-            for i, n in computed:
-                fleet.server_samples(i, x, y, idx[pos:pos + n])
-                servers.append(i)
-                counts.append(n)
-                pos += n
-                offs[len(servers)] = pos
-        if fleet.known is None:
-            self.kernels.plan_many(self.a, x, y, th, self._idx, offs[: len(servers) + 1],
-                                   self._j, self._cost, self._allc, self.sc_server)
-        else:  # localized sensing: each server predicts with the regions it knows
-            for s, i in enumerate(servers):
-                self._j[s], self._cost[s], self._allc[s] = self.kernels.plan_tick_regions(
-                    self.a, fleet.known[i], x, y, th, self._idx[offs[s]:offs[s + 1]],
-                    self.sc_server)
-        downs: dict[float, list[tuple[int, int, float, bool, int]]] = {}
-        for s, i in enumerate(servers):
-            reply = (i, int(self._j[s]), float(self._cost[s]), bool(self._allc[s]), counts[s])
-            down = fleet.downlink(i)
-            if not math.isfinite(down):
-                net.downlink_lost += 1
-            elif down == 0.0:
-                self._deliver(tick, reply)
-            elif down in downs:
-                downs[down].append(reply)
+            if fleet.plain:
+                rows = fleet.sample_rows
+                while True:
+                    s = kern.take_samples(rows.buf, rows.pos, rows.end, srv, cnt, k, fleet.K,
+                                          idx, offs)
+                    if s < 0:
+                        break
+                    rows.refill(computed[s][0], computed[s][1])
             else:
-                downs[down] = [reply]
+                pos = 0
+                for s, (i, n) in enumerate(computed):
+                    fleet.server_samples(i, x, y, idx[pos:pos + n])
+                    pos += n
+                    offs[s + 1] = pos
+            if fleet.known is None:
+                kern.serve_samples(self.ctx, x, y, th, tick.near, tick.slot, k)
+            else:  # localized sensing: each server predicts with the regions it knows
+                for s, (i, _) in enumerate(computed):
+                    out_j[s], out_cost[s], out_allc[s] = kern.plan_tick_regions(
+                        self.a, fleet.known[i], x, y, th, idx[offs[s]:offs[s + 1]], sc)
+        js, costs, allcs = out_j[:k].tolist(), out_cost[:k].tolist(), out_allc[:k].tolist()
+        downlinks = fleet.downlinks
+        lat = [next(downlinks[i]) for i, _ in computed]
+        down = lat[0]
+        if 0.0 < down < _INF and lat.count(down) == k:  # the usual case: one delivery
+            _Call(self.env, down, partial(self._deliver_all, tick,
+                                          list(zip(js, costs, allcs, computed, strict=True))))
+            return
+        downs: dict[float, list[tuple[int, float, bool, tuple[int, int]]]] = {}
+        for s, down in enumerate(lat):
+            if down == _INF:
+                self.out.net.downlink_lost += 1
+            elif down == 0.0:
+                self._deliver(tick, (js[s], costs[s], allcs[s], computed[s]))
+            elif down in downs:
+                downs[down].append((js[s], costs[s], allcs[s], computed[s]))
+            else:
+                downs[down] = [(js[s], costs[s], allcs[s], computed[s])]
         for down, replies in downs.items():  # replies arriving together: one event
-            self.env.timeout(down).callbacks.append(
-                lambda e, rs=replies: self._deliver_all(tick, rs))
+            _Call(self.env, down, partial(self._deliver_all, tick, replies))
 
-    def _deliver_all(self, tick: _Tick, replies: list) -> None:
+    def _deliver_all(self, tick: _Tick, replies: list, _: Event | None = None) -> None:
         now = self.env.now
         if tick.decided or now > tick.deadline:
             self.out.net.downlink_late += len(replies)  # discarded: too late to matter
             return
-        rtt = now - tick.t0
-        tick.inbox.extend((*r, rtt) for r in replies)
+        tick.inbox.append((now - tick.t0, replies))
+        tick.n_in += len(replies)
 
-    def _deliver(self, tick: _Tick, reply: tuple[int, int, float, bool, int]) -> None:
+    def _deliver(self, tick: _Tick, reply: tuple[int, float, bool, tuple[int, int]]) -> None:
         if tick.decided or self.env.now > tick.deadline:
             self.out.net.downlink_late += 1  # discarded: it cannot change the action
             return
-        tick.inbox.append((*reply, self.env.now - tick.t0))
+        tick.inbox.append((self.env.now - tick.t0, [reply]))
+        tick.n_in += 1
+
+    def _uplinks(self, tick: _Tick, avail: list[int], lat: list[float]) -> None:
+        """Requests of ``tick`` to ``avail`` with uplink latencies ``lat``: lost, late (at or
+        after the send time) or delivered; deliveries at the same instant are one event
+        (the HARQ ladder makes most of a tick's uplinks arrive together), the servers in
+        their order."""
+        net, t0, t_send = self.out.net, tick.t0, tick.t_send
+        ups: dict[float, list[int]] = {}
+        pending = 0
+        for i, up in zip(avail, lat, strict=True):
+            if up == _INF:
+                net.uplink_lost += 1
+            elif t0 + up >= t_send:
+                net.uplink_late += 1
+            else:
+                pending += 1
+                if up in ups:
+                    ups[up].append(i)
+                else:
+                    ups[up] = [i]
+        tick.pending = pending
+        now_servers = ups.pop(0.0, None)
+        if now_servers is not None:
+            self._arrive_all(tick, now_servers)
+        for up, servers in ups.items():
+            _Call(self.env, up, partial(self._arrive_all, tick, servers))
 
     # -- the replan loop -----------------------------------------------------
     def run(self, start_delay: float) -> simpy.events.Generator:
-        env, a, fleet, out = self.env, self.a, self.fleet, self.out
+        env, fleet, out = self.env, self.fleet, self.out
         net = out.net
         if start_delay > 0:
             yield env.timeout(start_delay)
         x, y, th = (float(v) for v in self.pose0)
-        if self.trace:
+        trace = self.trace
+        if trace:
             out.poses.append((x, y, th))
-        c_local = self.local.shape[1]
+        local = self.local
+        n_ticks = local.shape[0]
+        c_local = local.shape[1]
+        period, guard = self.period, fleet.guard
         previous = None
         uplinks = fleet.uplinks
-        k_plan, k_step = self.kernels.plan_tick, self.kernels.execute_step
+        reachable, available, everyone = fleet.reachable, fleet.available, fleet.p >= 1.0
+        arrive = self._arrive_all
+        decide, ctx = self.kernels.decide, self.ctx
+        rtts = net.rtts
         requests = [0] * fleet.n  # per server, for the trace
         replies = [0] * fleet.n
-        for t in range(self.local.shape[0]):
+        # counters kept in locals in the loop, written to ``net`` / ``out`` at the end
+        n_req = n_unavail = n_with_reply = n_replies = 0
+        samples = edge_samples = blind_ticks = 0
+        cost_to_go = path_length = 0.0
+        min_clear = math.inf
+        region_ticks = [0, 0, 0]
+        t = 0
+        if n_ticks:
+            j, cost, blind, near = self.kernels.first_plan(ctx, x, y, th)
+        for t in range(n_ticks):
             t0 = env.now
-            deadline = t0 + self.period
-            tick = _Tick((x, y, th), t0, deadline, deadline - fleet.guard, previous)
-            reach = fleet.reachable(x, y)
-            avail = fleet.available(reach)
-            net.unavailable += len(reach) - len(avail)
-            net.requests += len(avail)
-            ups: dict[float, list[int]] = {}
-            for i in avail:
-                requests[i] += 1
-                up = uplinks[i].next()
-                if not math.isfinite(up):
-                    net.uplink_lost += 1
-                elif t0 + up >= tick.t_send:
-                    net.uplink_late += 1
-                else:
-                    tick.pending += 1
-                    if up in ups:
-                        ups[up].append(i)
+            deadline = t0 + period
+            t_send = deadline - guard
+            tick = _Tick((x, y, th), t0, deadline, t_send, previous, t & 1, near)
+            reach = reachable(x, y)
+            avail = reach if everyone else available(reach)
+            n_unavail += len(reach) - len(avail)
+            n_req += len(avail)
+            if avail:
+                for i in avail:
+                    requests[i] += 1
+                lat = [next(uplinks[i]) for i in avail]
+                up = lat[0]
+                if t0 + up < t_send and lat.count(up) == len(lat):  # the usual case
+                    tick.pending = len(avail)
+                    if up == 0.0:
+                        self._arrive_all(tick, avail)
                     else:
-                        ups[up] = [i]
-            # uplinks that arrive at the same instant are one event (the HARQ ladder makes
-            # most of a tick's uplinks arrive together); the servers keep their order
-            now_servers = ups.pop(0.0, None)
-            if now_servers is not None:
-                self._arrive_all(tick, now_servers)
-            for up, servers in ups.items():
-                env.timeout(up).callbacks.append(
-                    lambda e, sv=servers, tk=tick: self._arrive_all(tk, sv))
-            j, cost, blind = k_plan(a, x, y, th, self.local[t], self.sc_agent)
-            out.samples += c_local
-            yield _Decision(env, self.period)
+                        _Call(env, up, partial(arrive, tick, avail))
+                else:
+                    self._uplinks(tick, avail, lat)
+            samples += c_local
+            yield _Decision(env, period)
             tick.decided = True
             if tick.inbox:
-                net.ticks_with_reply += 1
-            for ri, rj, rcost, rallc, n, rtt in tick.inbox:  # arrival order; ties keep earlier
-                net.replies += 1
-                replies[ri] += 1
-                out.samples += n
-                net.edge_samples += n
-                net.rtts.append(rtt)
-                blind = blind and rallc
-                if rcost < cost:
-                    j, cost = rj, rcost
-            previous = (x, y, int(j))  # broadcast with the next state (paper II-B3)
-            nx, ny, nth, c, clear, reason, region = k_step(a, x, y, th, j, blind,
-                                                           self.sc_agent)
-            out.region_ticks[region] += 1
-            out.path_length += math.hypot(nx - x, ny - y)
+                n_with_reply += 1
+                for rtt, group in tick.inbox:  # arrival order; ties keep the earlier
+                    for rj, rcost, rallc, (ri, n) in group:
+                        replies[ri] += 1
+                        edge_samples += n
+                        rtts.append(rtt)
+                        blind = blind and rallc
+                        if rcost < cost:
+                            j, cost = rj, rcost
+                n_replies += tick.n_in
+            previous = (x, y, j)  # broadcast with the next state (paper II-B3)
+            # the decision's step, and the next tick's local plan at the new pose
+            nx, ny, nth, c, clear, reason, region, j2, cost, blind2, near = decide(
+                ctx, x, y, th, j, blind, tick.near, t + 1)
+            region_ticks[region] += 1
+            path_length += math.hypot(nx - x, ny - y)
             x, y, th = nx, ny, nth
-            out.cost_to_go += c
-            out.blind_ticks += int(blind)
-            out.min_clearance = min(out.min_clearance, clear)
-            out.ticks = t + 1
-            if self.trace:
+            cost_to_go += c
+            blind_ticks += blind
+            if clear < min_clear:
+                min_clear = clear
+            if trace:
                 out.poses.append((x, y, th))
-                out.chosen.append(int(j))
-                out.step_cost.append(float(c))
-                out.replies_per_tick.append(len(tick.inbox))
+                out.chosen.append(j)
+                out.step_cost.append(c)
+                out.replies_per_tick.append(tick.n_in)
+            j, blind = j2, blind2
             if reason != REASON_RUNNING:
                 out.reason = reason
+                t += 1
                 break
+        else:
+            t = n_ticks
+        out.ticks = t
+        out.samples = samples + edge_samples
+        out.cost_to_go = cost_to_go
+        out.path_length = path_length
+        out.blind_ticks = blind_ticks
+        out.min_clearance = min_clear
+        out.region_ticks = region_ticks
+        net.requests, net.unavailable = n_req, n_unavail
+        net.ticks_with_reply, net.replies, net.edge_samples = n_with_reply, n_replies, edge_samples
         out.server_requests = np.array(requests, dtype=np.int64)
         out.server_replies = np.array(replies, dtype=np.int64)
         # replies still in flight when the agent stops would arrive after its last deadline
@@ -452,12 +648,12 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
     procs = []
     starts = agent_starts(scenario, seed, len(local))
     kernels = None
-    for k, samples in enumerate(local):
+    sc_server = make_scratch(h, fleet.max_samples * max(fleet.n, 1))  # shared: calls are
+    for k, samples in enumerate(local):                                # synchronous
         ag = _Agent(env, a, fleet, world.start_pose, samples, scenario.mpc.replan_period_s,
-                    trace and k == 0, make_scratch(h, scenario.mpc.c),
-                    make_scratch(h, fleet.max_samples), kernels)
+                    trace and k == 0, make_scratch(h, scenario.mpc.c), sc_server, kernels)
         if kernels is None:
-            kernels = ag.kernels = _Kernels(a, ag, fleet)
+            kernels = ag.kernels = _kernels_for(a, ag, fleet)
         agents.append(ag)
         procs.append(env.process(ag.run(float(starts[k]))))
     env.run(until=simpy.AllOf(env, procs))  # background streams never end by themselves

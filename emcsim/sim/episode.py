@@ -10,6 +10,7 @@ random numbers).
 from __future__ import annotations
 
 import dataclasses
+from functools import lru_cache
 
 import numpy as np
 
@@ -70,7 +71,8 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
         raise ValueError(f"controller: {controller!r} is not allowed; allowed: "
                          + ", ".join(repr(c) for c in CONTROLLERS))
     world = world_for(scenario)
-    arrays = engine_arrays(world, scenario)
+    arrays = _engine_arrays(world, scenario.world, scenario.reference, scenario.library,
+                            scenario.vehicle, scenario.cost, scenario.sensing, scenario.mpc)
     idx = local_samples(scenario, seed, world.library.K)
     if controller == "empc":
         return _run_empc(scenario, world, arrays, seed, idx, trace)
@@ -90,6 +92,18 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
         min_clearance=float(clear), samples_evaluated=int(ticks * scenario.mpc.c),
         generator_version=world.generator_version, ticks_icy=int(region_ticks[1]),
         ticks_mud=int(region_ticks[2]), trace=tr)
+
+
+@lru_cache(maxsize=4)
+def _engine_arrays(world: World, *sections) -> EngineArrays:
+    """:func:`engine_arrays` of the scenario whose world (the cached object of
+    :func:`~emcsim.world.world.world_for`) and sections (frozen, hashable) these are: they
+    are all it reads, and the kernels never write the arrays, so the episodes of a cell
+    share them (a sweep runs a cell's episodes one after another; a few entries, about
+    0.4 MB each, are enough)."""
+    w, ref, lib, vehicle, cost, sensing, mpc = sections
+    return engine_arrays(world, Scenario(world=w, reference=ref, library=lib, vehicle=vehicle,
+                                         cost=cost, sensing=sensing, mpc=mpc))
 
 
 def edge_prior(scenario: Scenario):

@@ -1,0 +1,238 @@
+"""The best of a batch of sampled primitives, without the costs that cannot win.
+
+The replan loop needs three things of a batch (paper II-A): the least-cost sample (the
+first on ties), its cost and whether every sample collides (a blind spot). What
+:func:`emcsim.control.cost.evaluate_primitives` and an argmin over its costs give;
+:func:`best_primitive` gives the same three values, bit for bit, and skips every
+evaluation that cannot change them. Two exact lower bounds of a sample's cost do it:
+
+``low1``
+    the cost with the Frechet distance replaced by ``sqrt(max(d_00, d_HH))``, the larger
+    squared distance of the first and of the last coupled pair. Every coupling contains
+    both pairs, and the dynamic program's result is the distance of one of its pairs,
+    at least both of them (max and min select, they never round). Known after the
+    per-pose pass; it saves the dynamic program, about 60 % of an evaluation.
+``low2``
+    ``low1`` without the clearance and collision terms (>= 0). It needs only the first
+    and the last predicted pose, so it saves the per-pose pass too. Valid where no
+    predicted pose can reach the destination (farther than ``reach + goal_tol``: a pose
+    that reaches it stops the prediction there).
+
+Rounding is monotone and a bound sums its terms in the cost's order with the same
+operations, so a bound never exceeds the cost that ``evaluate_primitives`` computes. A
+sample whose bound exceeds the best cost found so far, or equals it and comes later
+(ties keep the earlier sample), cannot be the answer. Away from the destination the
+samples are visited in order of ``low2`` (the smallest first), so the best is usually
+found first and the rest are dismissed by their bound; once one sample does not collide
+(the blind spot is decided) the visit stops at the first bound above the best cost. Near
+the destination, or with a weight or an input that is not finite (where ties and NaN
+would need the plain order), the samples are visited in order with ``low1`` only. The
+tests compare every result with ``evaluate_primitives`` and an argmin.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from emcsim.control.cost import sdf_at
+from emcsim.control.frechet import frechet_sq, frechet_sq_m10
+
+__all__ = ["best_primitive"]
+
+#: Up to this many samples the next one to visit is found by a scan, beyond by one sort.
+_SCAN = 32
+
+
+@nb.njit(cache=True)
+def best_primitive(x: float, y: float, theta: float, idx: np.ndarray, lo: int, hi: int,
+                   bx: np.ndarray, by: np.ndarray, steer: np.ndarray, seg: np.ndarray,
+                   gx: float, gy: float, w: np.ndarray, sdf: np.ndarray, res: int,
+                   d_safe: float, r_check: float, goal_tol: float, extra: float,
+                   reach: float, traj: np.ndarray, row: np.ndarray, low: np.ndarray
+                   ) -> tuple[int, float, bool]:
+    """The least-cost sample of ``idx[lo:hi]`` (first on ties), its cost, and whether all
+    of them collide: the argmin of :func:`~emcsim.control.cost.evaluate_primitives` over
+    ``lo:hi``, bit for bit.
+
+    Parameters are those of ``evaluate_primitives`` (``lo:hi`` non-empty), and
+    ``reach``, the largest distance of a library pose from its start pose; ``traj``
+    (H, 2), ``row`` (H,) and ``low`` (>= ``hi - lo``) are scratch.
+    """
+    finite = (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)
+              and math.isfinite(extra) and d_safe > 0.0 and math.isfinite(d_safe))
+    for i in range(w.shape[0]):
+        finite = finite and math.isfinite(w[i]) and w[i] >= 0.0
+    far = math.sqrt((x - gx) ** 2 + (y - gy) ** 2) > reach + goal_tol + 1e-9
+    if finite and far:
+        return _by_bound(x, y, theta, idx, lo, hi, bx, by, steer, seg, gx, gy, w, sdf, res,
+                         d_safe, r_check, goal_tol, extra, traj, row, low)
+    return _in_order(x, y, theta, idx, lo, hi, bx, by, steer, seg, gx, gy, w, sdf, res,
+                     d_safe, r_check, goal_tol, extra, traj, row)
+
+
+@nb.njit(cache=True)
+def _poses(x: float, y: float, c: float, s: float, j: int, bx: np.ndarray, by: np.ndarray,
+           gx: float, gy: float, sdf: np.ndarray, res: int, d_safe: float, r_check: float,
+           goal_tol: float, traj: np.ndarray) -> tuple[float, int]:
+    """The per-pose pass of ``evaluate_primitives`` for primitive ``j``: its predicted
+    positions into ``traj`` and the clearance sum and collision count."""
+    clear = 0.0
+    coll = 0
+    arrived = False
+    px = x
+    py = y
+    for h in range(bx.shape[1]):
+        if not arrived:
+            px = x + c * bx[j, h] - s * by[j, h]
+            py = y + s * bx[j, h] + c * by[j, h]
+            arrived = (px - gx) ** 2 + (py - gy) ** 2 <= goal_tol * goal_tol
+        traj[h, 0] = px
+        traj[h, 1] = py
+        d = sdf_at(sdf, res, px, py)
+        if d < d_safe:
+            clear += 1.0 - d / d_safe
+        if d < r_check:
+            coll += 1
+    return clear, coll
+
+
+@nb.njit(cache=True)
+def _frechet(traj: np.ndarray, seg: np.ndarray, row: np.ndarray) -> float:
+    """The squared Frechet distance (:func:`~emcsim.control.frechet.frechet_sq`; for 10
+    reference points :func:`~emcsim.control.frechet.frechet_sq_m10`)."""
+    if seg.shape[0] == 10:
+        return frechet_sq_m10(traj, seg, row)
+    return frechet_sq(traj, seg, row)
+
+
+@nb.njit(cache=True)
+def _ends(p0x: float, p0y: float, pnx: float, pny: float, seg: np.ndarray) -> float:
+    """``max(d_00, d_HH)``: the first and last coupled pairs' squared distances, by the
+    dynamic program's own arithmetic (:func:`~emcsim.control.frechet.frechet_sq`)."""
+    m = seg.shape[0]
+    dx = p0x - seg[0, 0]
+    dy = p0y - seg[0, 1]
+    d00 = dx * dx + dy * dy
+    dx = pnx - seg[m - 1, 0]
+    dy = pny - seg[m - 1, 1]
+    return max(d00, dx * dx + dy * dy)
+
+
+@nb.njit(cache=True)
+def _in_order(x: float, y: float, theta: float, idx: np.ndarray, lo: int, hi: int,
+              bx: np.ndarray, by: np.ndarray, steer: np.ndarray, seg: np.ndarray, gx: float,
+              gy: float, w: np.ndarray, sdf: np.ndarray, res: int, d_safe: float,
+              r_check: float, goal_tol: float, extra: float, traj: np.ndarray,
+              row: np.ndarray) -> tuple[int, float, bool]:
+    """The samples in order; the dynamic program is skipped where ``low1`` rules a sample
+    out (with a negative weight on the Frechet term nothing is skipped)."""
+    c = math.cos(theta)
+    s = math.sin(theta)
+    hh = bx.shape[1]
+    inv_h = 1.0 / hh
+    bound = w[0] >= 0.0
+    best_k = lo
+    best_c = 0.0
+    all_c = True
+    for k in range(lo, hi):
+        j = idx[k]
+        clear, coll = _poses(x, y, c, s, j, bx, by, gx, gy, sdf, res, d_safe, r_check,
+                             goal_tol, traj)
+        all_c = all_c and coll > 0
+        ex = traj[hh - 1, 0] - gx
+        ey = traj[hh - 1, 1] - gy
+        dg = math.sqrt(ex * ex + ey * ey)
+        if bound and k > lo:
+            lb = _ends(traj[0, 0], traj[0, 1], traj[hh - 1, 0], traj[hh - 1, 1], seg)
+            low1 = (w[0] * math.sqrt(lb) + w[1] * steer[j] + w[2] * dg
+                    + w[3] * clear * inv_h + w[4] * coll * inv_h + w[5] * extra)
+            if low1 >= best_c:  # cannot be less than the best so far
+                continue
+        fr = math.sqrt(_frechet(traj, seg, row))
+        cost = (w[0] * fr + w[1] * steer[j] + w[2] * dg + w[3] * clear * inv_h
+                + w[4] * coll * inv_h + w[5] * extra)
+        if k == lo or cost < best_c:
+            best_k = k
+            best_c = cost
+    return idx[best_k], best_c, all_c
+
+
+@nb.njit(cache=True)
+def _by_bound(x: float, y: float, theta: float, idx: np.ndarray, lo: int, hi: int,
+              bx: np.ndarray, by: np.ndarray, steer: np.ndarray, seg: np.ndarray, gx: float,
+              gy: float, w: np.ndarray, sdf: np.ndarray, res: int, d_safe: float,
+              r_check: float, goal_tol: float, extra: float, traj: np.ndarray,
+              row: np.ndarray, low: np.ndarray) -> tuple[int, float, bool]:
+    """The samples in order of ``low2`` (finite inputs, no pose can reach the destination).
+
+    The answer is the least ``(cost, k)``: the least cost, the first sample on ties."""
+    c = math.cos(theta)
+    s = math.sin(theta)
+    hh = bx.shape[1]
+    inv_h = 1.0 / hh
+    n = hi - lo
+    for kk in range(n):  # low2 of every sample, from its first and last pose
+        j = idx[lo + kk]
+        p0x = x + c * bx[j, 0] - s * by[j, 0]
+        p0y = y + s * bx[j, 0] + c * by[j, 0]
+        pnx = x + c * bx[j, hh - 1] - s * by[j, hh - 1]
+        pny = y + s * bx[j, hh - 1] + c * by[j, hh - 1]
+        ex = pnx - gx
+        ey = pny - gy
+        dg = math.sqrt(ex * ex + ey * ey)
+        low[kk] = (w[0] * math.sqrt(_ends(p0x, p0y, pnx, pny, seg)) + w[1] * steer[j]
+                   + w[2] * dg + 0.0 + 0.0 + w[5] * extra)
+    best_k = -1
+    best_c = np.inf
+    all_c = True
+    # the visiting order: least (low2, k) first; a stable sort for a large batch, a scan
+    # of the unvisited (visited ones hold inf) for a small one, where few are visited
+    order = np.argsort(low[:n], kind="mergesort") if n > _SCAN else np.empty(0, np.int64)
+    for v in range(n):
+        if n > _SCAN:
+            r = order[v]
+        else:
+            r = -1
+            for kk in range(n):
+                if low[kk] < np.inf and (r < 0 or low[kk] < low[r]):
+                    r = kk
+            if r < 0:
+                break
+        bound = low[r]
+        low[r] = np.inf
+        k = lo + r
+        j = idx[k]
+        out = best_k >= 0 and (bound > best_c or (bound == best_c and k > best_k))
+        if out and not all_c:
+            break  # every later sample has a larger bound, or this one and a larger k
+        if out:  # it cannot win, but the blind spot is open: does it collide?
+            for h in range(hh):
+                px = x + c * bx[j, h] - s * by[j, h]
+                py = y + s * bx[j, h] + c * by[j, h]
+                if sdf_at(sdf, res, px, py) < r_check:
+                    break
+            else:
+                all_c = False
+            continue
+        clear, coll = _poses(x, y, c, s, j, bx, by, gx, gy, sdf, res, d_safe, r_check,
+                             goal_tol, traj)
+        all_c = all_c and coll > 0
+        ex = traj[hh - 1, 0] - gx
+        ey = traj[hh - 1, 1] - gy
+        dg = math.sqrt(ex * ex + ey * ey)
+        if best_k >= 0:
+            lb = _ends(traj[0, 0], traj[0, 1], traj[hh - 1, 0], traj[hh - 1, 1], seg)
+            low1 = (w[0] * math.sqrt(lb) + w[1] * steer[j] + w[2] * dg
+                    + w[3] * clear * inv_h + w[4] * coll * inv_h + w[5] * extra)
+            if low1 > best_c or (low1 == best_c and k > best_k):
+                continue
+        fr = math.sqrt(_frechet(traj, seg, row))
+        cost = (w[0] * fr + w[1] * steer[j] + w[2] * dg + w[3] * clear * inv_h
+                + w[4] * coll * inv_h + w[5] * extra)
+        if best_k < 0 or cost < best_c or (cost == best_c and k < best_k):
+            best_k = k
+            best_c = cost
+    return idx[best_k], best_c, all_c

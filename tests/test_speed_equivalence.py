@@ -1,0 +1,211 @@
+"""The speed work changes no record (issue 12).
+
+``tests/data/golden_speed.json`` holds records of the code before it (commit 95fc927,
+``tests/data/make_golden_speed.py``): standard MPC, every request model under FIFO,
+processor sharing and priority, sample budgets, random phases with several agents (every
+agent's outcome), the Laplace and history priors, localized sensing with servers, the
+ideal channel, availability below 1 and no servers. Each must come out bit for bit, traces
+included. The optimised pieces are also checked against plain references here: the
+per-cell coverage against the whole raster, the lane-batched engine against the
+one-sample-at-a-time kernel.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from emcsim import Scenario
+from emcsim.world.world import world_for
+
+DATA = Path(__file__).parent / "data"
+sys.path.insert(0, str(DATA))
+
+from make_golden_speed import outcomes_digest, record  # noqa: E402
+
+
+def _cases() -> list[dict]:
+    return json.loads((DATA / "golden_speed.json").read_text())
+
+
+def _same(a: dict, b: dict) -> bool:
+    if a.keys() != b.keys():
+        return False
+    for k, v in a.items():
+        w = b[k]
+        if isinstance(v, float) and isinstance(w, float) and math.isnan(v) and math.isnan(w):
+            continue
+        if v != w:
+            return False
+    return True
+
+
+@pytest.mark.parametrize("case", _cases(), ids=lambda c: f"{c['name']}-{c['seed']}")
+def test_records_are_those_before_the_speed_work(case: dict, tmp_path: Path) -> None:
+    sc = Scenario.from_dict(case["scenario"])
+    if sc.prior.mode == "history":
+        sc = sc.with_overrides({"prior.cache_dir": str(tmp_path)})
+    if case["controller"] == "empc-agents":
+        assert outcomes_digest(sc, case["seed"]) == case["outcomes"]
+        return
+    rec, dig = record(sc, case["seed"], case["controller"])
+    assert _same(rec, case["record"])
+    assert dig == case["trace"]
+
+
+def test_coverage_by_cell_equals_the_whole_raster() -> None:
+    from emcsim.network.radio import Coverage
+
+    rng = np.random.default_rng(3)
+    for map_id, n, reach, res in ((160, 20, 0.4, 128), (878, 7, 0.2, 64), (160, 3, 0.9, 50)):
+        m = world_for(Scenario().with_overrides({"world.map_id": map_id})).map
+        servers = rng.random((n, 2))
+        whole = Coverage(m, servers, reach, res).raster.copy()
+        lazy = Coverage(m, servers, reach, res)
+        for iy in range(res):
+            for ix in range(res):
+                x, y = (ix + 0.5) / res, (iy + 0.5) / res
+                np.testing.assert_array_equal(lazy.covering(x, y),
+                                              np.flatnonzero(whole[:, iy, ix]))
+        np.testing.assert_array_equal(lazy.raster, whole)
+
+
+# -- the simulator's kernels against plan_tick / execute_step ------------------------------
+
+def _engine(sensing: str = "none"):
+    from emcsim.sim.episode import engine_arrays
+
+    sc = Scenario().with_overrides({"sensing.kind": sensing})
+    world = world_for(sc)
+    return world, engine_arrays(world, sc)
+
+
+def _test_poses(world, rng: np.random.Generator, n: int) -> list[tuple[float, float, float]]:
+    """Poses along the reference path, near the destination, near obstacles and anywhere."""
+    ref = world.reference.points
+    gx, gy = world.map.goal
+    out = []
+    for _ in range(n):
+        kind = rng.integers(4)
+        if kind == 0:
+            x, y = ref[rng.integers(len(ref))] + rng.normal(0.0, 0.01, 2)
+        elif kind == 1:
+            x, y = np.array([gx, gy]) + rng.normal(0.0, 0.12, 2)
+        elif kind == 2:
+            b = world.map.obstacles[rng.integers(len(world.map.obstacles))]
+            x, y = rng.uniform(b[0] - 0.03, b[2] + 0.03), rng.uniform(b[1] - 0.03, b[3] + 0.03)
+        else:
+            x, y = rng.uniform(-0.02, 1.02, 2)
+        out.append((float(x), float(y), float(rng.uniform(-math.pi, math.pi))))
+    return out
+
+
+def _argmin_reference(a, x, y, th, idx, w):
+    from emcsim.control.cost import evaluate_primitives
+    from emcsim.control.mpc import make_scratch
+
+    sc = make_scratch(a.bx.shape[1], idx.shape[0])
+    from emcsim.control.cost import nearest_reference_index, reference_segment
+
+    seg = np.empty((a.bx.shape[1], 2))
+    reference_segment(a.ref, a.spacing, nearest_reference_index(a.ref, x, y)[0], a.step_len,
+                      seg)
+    evaluate_primitives(x, y, th, idx, a.bx, a.by, a.steer, seg, a.gx, a.gy, w, a.sdf, a.res,
+                        a.d_safe, a.r_check, a.goal_tol, a.extra, sc.costs, sc.collides,
+                        sc.traj, sc.row)
+    costs, coll = sc.costs[: idx.shape[0]], sc.collides[: idx.shape[0]]
+    k = 0
+    for i in range(idx.shape[0]):
+        if costs[i] < costs[k]:
+            k = i
+    return int(idx[k]), float(costs[k]), bool(coll.all()), seg
+
+
+@pytest.mark.parametrize("weights", ["scenario", "zeros", "frechet only", "negative",
+                                     "infinite"])
+def test_best_primitive_is_the_argmin_of_every_cost(weights: str) -> None:
+    from emcsim.control.argmin import best_primitive
+
+    world, a = _engine()
+    rng = np.random.default_rng({"scenario": 1, "zeros": 2, "frechet only": 3,
+                                 "negative": 4, "infinite": 5}[weights])
+    h = a.bx.shape[1]
+    traj, row, low = np.empty((h, 2)), np.empty(h), np.empty(1000)
+    checked = 0
+    for x, y, th in _test_poses(world, rng, 300):
+        w = a.weights[rng.integers(2)].copy()
+        if weights == "zeros":
+            w[rng.integers(6, size=3)] = 0.0
+        elif weights == "frechet only":
+            w[1:] = 0.0
+        elif weights == "negative":
+            w[rng.integers(6)] = -1.5
+        elif weights == "infinite":
+            w[rng.integers(6)] = np.inf
+        n = int(rng.choice([1, 2, 5, 10, 40, 300]))
+        idx = rng.integers(0, a.bx.shape[0], n)
+        if rng.random() < 0.3:  # duplicates: equal costs, the first must win
+            idx[rng.integers(n, size=n // 2)] = idx[0]
+        j, c, allc, seg = _argmin_reference(a, x, y, th, idx, w)
+        got = best_primitive(x, y, th, idx, 0, n, a.bx, a.by, a.steer, seg, a.gx, a.gy, w,
+                             a.sdf, a.res, a.d_safe, a.r_check, a.goal_tol, a.extra, a.reach,
+                             traj, row, low)
+        assert got[0] == j and got[2] == allc
+        assert got[1] == c or (math.isnan(c) and math.isnan(got[1]))
+        checked += allc
+    assert weights != "scenario" or checked > 0  # some blind spots were among them
+
+
+def test_plan_servers_and_step_and_plan_equal_plan_tick_and_execute_step() -> None:
+    from emcsim.control.mpc import (
+        execute_step,
+        make_scratch,
+        plan_at,
+        plan_servers,
+        plan_tick,
+        step_and_plan,
+    )
+
+    for sensing in ("none", "icy"):
+        world, a = _engine(sensing)
+        rng = np.random.default_rng(7)
+        h = a.bx.shape[1]
+        for x, y, th in _test_poses(world, rng, 200):
+            counts = rng.integers(1, 41, rng.integers(1, 6))
+            offs = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+            idx = rng.integers(0, a.bx.shape[0], offs[-1])
+            sc = make_scratch(h, max(int(offs[-1]), 10))
+            seg = np.empty((h, 2))
+            j0, c0, b0, near = plan_at(a, x, y, th, idx[: offs[1]], seg, sc)
+            assert (j0, c0, b0) == plan_tick(a, x, y, th, idx[: offs[1]], make_scratch(h, 50))
+            k = len(counts)
+            out_j, out_c, out_b = np.empty(k, np.int64), np.empty(k), np.empty(k, np.bool_)
+            plan_servers(a, x, y, th, near, seg, idx, offs, out_j, out_c, out_b, sc)
+            for s in range(k):
+                ref = plan_tick(a, x, y, th, idx[offs[s]:offs[s + 1]], make_scratch(h, 50))
+                assert (out_j[s], out_c[s], out_b[s]) == ref
+            nxt = rng.integers(0, a.bx.shape[0], 10)
+            got = step_and_plan(a, x, y, th, j0, b0, near, nxt, seg, sc)
+            stepped = execute_step(a, x, y, th, j0, b0, make_scratch(h, 10))
+            assert got[:7] == stepped
+            if stepped[5] == -1:  # still running: the next plan at the new pose
+                assert got[7:10] == plan_tick(a, *stepped[:3], nxt, make_scratch(h, 10))
+
+
+def test_frechet_with_the_row_in_registers_is_the_rolling_row() -> None:
+    from emcsim.control.frechet import frechet_sq, frechet_sq_m10
+
+    rng = np.random.default_rng(11)
+    row = np.empty(64)
+    for _ in range(3000):
+        n = int(rng.integers(1, 14))
+        p = rng.normal(0.0, rng.choice([1e-3, 0.1, 10.0]), (n, 2))
+        q = rng.normal(0.0, 0.1, (10, 2))
+        if rng.random() < 0.2:  # ties: repeated points
+            p[rng.integers(n)] = q[rng.integers(10)]
+        assert frechet_sq_m10(p, q, row) == frechet_sq(p, q, row)
