@@ -15,7 +15,12 @@ icy roads). Fig. 8's ``--maps-random`` maps are chosen by
 completes at least one of the R replications, so every map has an MPC value; it runs those
 MPC episodes first, also under ``--plan-only``); the choice and every skipped id with its
 reason go to ``<out>/fig8_maps.json``. ``--set section.key=value`` changes every scenario
-(and so its sweep hash), e.g. ``--set mpc.max_ticks=40`` for a smoke test.
+(and so its sweep hash), e.g. ``--set mpc.max_ticks=40`` for a smoke test; on a field a
+figure's sweep varies it replaces that axis (:func:`emcsim.overrides.apply_overrides`).
+
+Progress goes to stderr (:mod:`emcsim.progress`): the figures done, and each sweep's
+episodes with rate and ETA (a tqdm bar on a terminal, a plain line every few seconds
+otherwise); ``--quiet`` turns it off. The commands and "wrote" lines go to stdout.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from emcsim.config import ConfigError, Scenario, load_scenario
+from emcsim.overrides import apply_overrides
 from emcsim.plots.paper import (
     FIGURES,
     MapSelection,
@@ -74,7 +80,7 @@ def figure_scenario(name: str, sets: dict[str, str], maps_random: int,
             raise ConfigError(f"--maps-random: {exc}") from None
         return random_maps_scenario(list(sel.ids), base), sel
     sc = load_scenario(SCENARIOS / file)
-    return (sc.with_overrides(sets) if sets else sc), None
+    return (apply_overrides(sc, sets)[0] if sets else sc), None
 
 
 def _plan_line(name: str, sc: Scenario, reps: int) -> tuple[str, int]:
@@ -121,7 +127,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--fig4-seed", type=int, default=0)
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     p.add_argument("--plan-only", action="store_true", help="print the episodes, run nothing")
-    p.add_argument("--quiet", action="store_true", help="no sweep progress line")
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress on stderr (figures done, and each sweep's episodes)")
     args = p.parse_args(argv)
     try:
         return _main(args)
@@ -131,8 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from emcsim.experiments.sweep import load_results, run_sweep
-    from emcsim.plots.mapview import save_figure
+    from emcsim.progress import progress
 
     reps = 200 if args.full else args.replications
     for key, value, lo in (("--replications", reps, 1), ("--workers", args.workers, 0),
@@ -144,52 +150,68 @@ def _main(args: argparse.Namespace) -> int:
     sets = parse_overrides(args.set)
     t_all = time.perf_counter()
     total = 0
-    for name in names:
-        t0 = time.perf_counter()
-        if name == "4":
-            for out_name, file, cell, title in FIG4:
-                sc = load_scenario(SCENARIOS / file).cell(cell)
-                sc = sc.with_overrides(sets) if sets else sc
-                if args.plan_only:
-                    print(f"fig {out_name}: map {sc.world.map_id}, 2 traced episodes "
-                          f"(MPC, E-MPC; seed {args.fig4_seed})")
-                    total += 2
-                    continue
-                print(f"$ emcsim map {sc.world.map_id} --scenario scenarios/{file} --seed "
-                      f"{args.fig4_seed}  # {out_name}")
-                path = save_figure(fig4_map_views(sc, args.fig4_seed, title),
-                                   args.out / f"fig{out_name}.png")
-                print(f"wrote {path} ({time.perf_counter() - t0:.1f} s)")
-            continue
-        sc, sel = figure_scenario(name, sets, args.maps_random, reps)
-        if sel is not None:
-            print(f"fig {name} maps: {', '.join(map(str, sel.ids))}: {sel.summary()}",
-                  flush=True)
-        line, n = _plan_line(name, sc, reps)
-        total += n
-        if args.plan_only:
-            print(line)
-            continue
-        print(f"$ {_command(name, args.set, args, reps)}  # {line}", flush=True)
-        summary = run_sweep(sc, args.store, workers=args.workers, replications=reps,
-                            progress=not args.quiet)
-        t_run = time.perf_counter() - t0
-        df = load_results(args.store, summary.scenario_hash)
-        df = df[df["replication"] < reps]
-        path = save_figure(build_figure(name, df, sel), args.out / f"fig{name}.png")
-        if sel is not None:
-            manifest = args.out / f"fig{name}_maps.json"
-            manifest.write_text(json.dumps({"figure": name, "sweep": summary.scenario_hash,
-                                            **sel.to_dict()}, indent=1) + "\n")
-            print(f"wrote {manifest}: {len(sel.ids)} maps, {len(sel.skipped)} ids skipped")
-        print(f"wrote {path}: {summary.ran} episodes run, {summary.skipped} stored before, "
-              f"sweep {summary.scenario_hash}, {t_run:.1f} s sweep, "
-              f"{time.perf_counter() - t0:.1f} s in all", flush=True)
+    with progress("reproduce_paper: figures", total=len(names), unit="fig",
+                  enabled=not (args.quiet or args.plan_only)) as figures:
+        for name in names:
+            total += _figure(name, args, sets, reps, figures)
     if args.plan_only:
         print(f"total: {total} episodes at {reps} replications")
     else:
         print(f"done: {len(names)} figure(s) in {time.perf_counter() - t_all:.1f} s")
     return 0
+
+
+def _figure(name: str, args: argparse.Namespace, sets: dict[str, str], reps: int,
+            figures) -> int:
+    """Run (or plan) one figure; return its episodes."""
+    from emcsim.experiments.sweep import load_results, run_sweep
+    from emcsim.plots.mapview import save_figure
+
+    total = 0
+    t0 = time.perf_counter()
+    if name == "4":
+        for out_name, file, cell, title in FIG4:
+            sc = load_scenario(SCENARIOS / file).cell(cell)
+            sc = sc.with_overrides(sets) if sets else sc
+            if args.plan_only:
+                print(f"fig {out_name}: map {sc.world.map_id}, 2 traced episodes "
+                      f"(MPC, E-MPC; seed {args.fig4_seed})")
+                total += 2
+                continue
+            print(f"$ emcsim map {sc.world.map_id} --scenario scenarios/{file} --seed "
+                  f"{args.fig4_seed}  # {out_name}")
+            path = save_figure(fig4_map_views(sc, args.fig4_seed, title),
+                               args.out / f"fig{out_name}.png")
+            print(f"wrote {path} ({time.perf_counter() - t0:.1f} s)")
+        figures.update(1)
+        return total
+    sc, sel = figure_scenario(name, sets, args.maps_random, reps)
+    if sel is not None:
+        print(f"fig {name} maps: {', '.join(map(str, sel.ids))}: {sel.summary()}",
+              flush=True)
+    line, n = _plan_line(name, sc, reps)
+    total += n
+    if args.plan_only:
+        print(line)
+        figures.update(1)
+        return total
+    print(f"$ {_command(name, args.set, args, reps)}  # {line}", flush=True)
+    summary = run_sweep(sc, args.store, workers=args.workers, replications=reps,
+                        progress=not args.quiet)
+    t_run = time.perf_counter() - t0
+    df = load_results(args.store, summary.scenario_hash)
+    df = df[df["replication"] < reps]
+    path = save_figure(build_figure(name, df, sel), args.out / f"fig{name}.png")
+    if sel is not None:
+        manifest = args.out / f"fig{name}_maps.json"
+        manifest.write_text(json.dumps({"figure": name, "sweep": summary.scenario_hash,
+                                        **sel.to_dict()}, indent=1) + "\n")
+        print(f"wrote {manifest}: {len(sel.ids)} maps, {len(sel.skipped)} ids skipped")
+    print(f"wrote {path}: {summary.ran} episodes run, {summary.skipped} stored before, "
+          f"sweep {summary.scenario_hash}, {t_run:.1f} s sweep, "
+          f"{time.perf_counter() - t0:.1f} s in all", flush=True)
+    figures.update(1)
+    return total
 
 
 if __name__ == "__main__":  # workers are spawned processes: keep the top level guarded

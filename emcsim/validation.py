@@ -1,4 +1,4 @@
-"""Validation machinery of the scenario sections, and the TOML writer.
+"""Validation machinery of the scenario sections, and the TOML writer (tomli-w).
 
 Every config field declares its allowed values with :func:`spec`; :class:`_Section`
 checks them on construction, so a bad value raises :class:`ConfigError` whose message
@@ -9,7 +9,6 @@ the TOML/CLI edge.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import tomllib
 import types
@@ -200,37 +199,16 @@ def parse_literal(text: str) -> Any:
         return text
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int | float):
-        return repr(v)
-    if isinstance(v, str):
-        # UTF-8 is valid TOML (no surrogate escapes); control characters, DEL included,
-        # become \uXXXX escapes, which TOML requires
-        text = json.dumps(v, ensure_ascii=False)
-        return "".join(f"\\u{ord(ch):04x}" if ch == "\x7f" else ch for ch in text)
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {v!r} as TOML")
+def dict_to_toml(d: dict[str, Any]) -> str:
+    """Write a nested dict of scalars, lists and tables as TOML, with :mod:`tomli_w`.
 
+    tomli-w escapes what TOML requires (control characters, DEL, quotes), quotes keys that
+    are not bare (``"world.map_id"``) and writes each array one element per line; what it
+    writes, :mod:`tomllib` reads back equal.
+    """
+    import tomli_w
 
-def _toml_key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
-
-
-def dict_to_toml(d: dict[str, Any], prefix: str = "") -> str:
-    """Write a nested dict of scalars, lists and tables as TOML."""
-    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in d.items()
-             if not isinstance(v, dict)]
-    for k, v in d.items():
-        if isinstance(v, dict):
-            name = f"{prefix}{k}"
-            lines.append(f"\n[{name}]")
-            body = dict_to_toml(v, prefix=name + ".")
-            if body:
-                lines.append(body)
-    return "\n".join(lines).strip() + "\n"
+    return tomli_w.dumps(d)
 
 
 def parse_overrides(pairs: list[str] | tuple[str, ...]) -> dict[str, str]:

@@ -29,9 +29,15 @@ def _check_interval(iv: dict, n: int) -> None:
 
 
 def test_run_json_two_timeouts(capsys: pytest.CaptureFixture[str]) -> None:
+    # progress goes to stderr (issue 11: a final plain line when stderr is not a terminal),
+    # so the JSON on stdout stays clean; --quiet leaves stderr empty
     rc, out, err = _run(capsys, "run", STANDARD, "--episodes", "2", "--controller", "mpc",
                         "--set", "mpc.max_ticks=50", "--json")
-    assert rc == 0 and err == ""
+    assert rc == 0
+    assert err.splitlines()[-1].startswith("run standard_mpc: 2/2 ep (100%)"), err
+    rc, quiet, err = _run(capsys, "run", STANDARD, "--episodes", "2", "--controller", "mpc",
+                          "--set", "mpc.max_ticks=50", "--json", "--quiet")
+    assert rc == 0 and err == "" and quiet == out
     doc = json.loads(out)
     assert len(doc["episodes"]) == 2
     assert [e["seed"] for e in doc["episodes"]] == [0, 1]

@@ -172,4 +172,4 @@ def test_reproduce_fig8_writes_figure_and_manifest(tmp_path: Path) -> None:
 
     df = load_results(tmp_path / "p.db", manifest["sweep"])
     mpc = df[df.controller == "mpc"]
-    assert set(df.map_id) == set(sel.ids) and mpc.valid.all()  # the screened episode
+    assert set(df["world.map_id"]) == set(sel.ids) and mpc.valid.all()  # the screened episode

@@ -337,6 +337,14 @@ def test_cli_plot(smoke: tuple[Path, Path, int], tmp_path: Path,
     assert "--figure" in capsys.readouterr().err
     assert cli_main(["plot", str(tmp_path / "missing.db"), "--figure", "5a", "-o",
                      str(out)]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    # --sweep (alias --scenario-hash) is resolved against the store first (issue 11): an
+    # unknown hash is refused naming the option and listing the stored sweeps
     assert cli_main(["plot", str(store), "--figure", "5a", "--scenario-hash", "0" * 16,
                      "-o", str(out)]) == 2
-    assert "no stored episodes" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--scenario-hash" in err and len(err.strip().splitlines()) == 1
+    assert "neither the name nor the hash of a stored sweep" in err and "compute_capacity" in err
+    assert cli_main(["plot", "--store", str(store), "--figure", "5a", "--sweep",
+                     "compute_capacity", "-o", str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["figure"] == "5a"

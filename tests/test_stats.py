@@ -132,3 +132,54 @@ def test_sequential_stops_at_r_max_and_skips_invalid() -> None:
     assert len(values) == 20 and iv.n == 10
     with pytest.raises(ValueError, match="r_min"):
         sequential(lambda r: 1.0, r_min=0)
+
+
+# -- the library behind the intervals (issue 11): scipy.stats, equal to the closed forms --
+def _closed_form_t(x: np.ndarray, confidence: float) -> tuple[float, float]:
+    """The hand-written interval these functions used before scipy.stats computed it."""
+    m, se = x.mean(), x.std(ddof=1) / math.sqrt(x.size)
+    q = stats.t.ppf(0.5 + confidence / 2, x.size - 1)
+    return m - q * se, m + q * se
+
+
+def _closed_form_wilson(k: int, n: int, confidence: float) -> tuple[float, float]:
+    z = stats.norm.ppf(0.5 + confidence / 2)
+    p, den = k / n, 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@pytest.mark.parametrize("confidence", [0.9, 0.95, 0.9999])
+def test_intervals_are_scipy_tests_and_equal_the_old_closed_forms(confidence: float) -> None:
+    rng = np.random.default_rng(11)
+    for n in (2, 3, 10, 200):
+        x = rng.normal(1000.0, 300.0, n)
+        y = x + rng.normal(-50.0, 20.0, n)
+        iv = mean_ci(x, confidence)
+        ref = stats.ttest_1samp(x, 0.0).confidence_interval(confidence)
+        old = _closed_form_t(x, confidence)
+        for got, want, before in ((iv.low, ref.low, old[0]), (iv.high, ref.high, old[1])):
+            assert got == pytest.approx(want, rel=1e-12)
+            assert got == pytest.approx(before, rel=1e-12)
+        d = paired_difference(y, x, confidence)
+        ref = stats.ttest_rel(y, x).confidence_interval(confidence)
+        assert (d.low, d.high) == pytest.approx((ref.low, ref.high), rel=1e-12)
+        assert (d.low, d.high) == pytest.approx(_closed_form_t(y - x, confidence), rel=1e-12)
+        assert d.n == n
+    for n in (1, 7, 40, 1000):
+        for k in sorted({0, 1, n // 3, n // 2, n - 1, n}):
+            iv = wilson(k, n, confidence)
+            ref = stats.binomtest(k, n).proportion_ci(confidence, method="wilson")
+            assert (iv.low, iv.high) == pytest.approx((ref.low, ref.high), abs=1e-12)
+            assert (iv.low, iv.high) == pytest.approx(_closed_form_wilson(k, n, confidence),
+                                                      abs=1e-12)
+
+
+def test_the_interval_comparison_can_fail() -> None:
+    """The closed form is a real reference: a wrong quantile is caught."""
+    x = np.random.default_rng(2).normal(0.0, 1.0, 10)
+    lo, _ = _closed_form_t(x, 0.95)
+    assert mean_ci(x, 0.9).low != pytest.approx(lo, rel=1e-12)
+    assert wilson(3, 10, 0.9).high != pytest.approx(_closed_form_wilson(3, 10, 0.95)[1],
+                                                    abs=1e-12)

@@ -248,7 +248,12 @@ def test_bad_scenario_leaves_store_untouched(tmp_path: Path, reference: tuple[Pa
     shutil.copy(reference[0], path)
     before = path.read_bytes()
     line, field = BAD[case]
-    lines = tiny().to_toml().splitlines()
+    # the TOML writer (tomli-w) puts each array element on a line of its own, so the
+    # [sweep.axes] table is written out here with one line per axis, then edited
+    head, _ = tiny().to_toml().split("[sweep.axes]\n")
+    lines = [*head.splitlines(), "[sweep.axes]", '"network.n_servers" = [0, 2]',
+             '"network.latency" = [1]']
+    assert Scenario.from_dict(tomllib.loads("\n".join(lines))) == tiny()
     key = line.split("=")[0].strip()
     same = [i for i, x in enumerate(lines) if x.split("=")[0].strip() == key]
     lines[same[0] if same else lines.index('"network.latency" = [1]')] = line

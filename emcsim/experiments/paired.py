@@ -20,7 +20,7 @@ from emcsim.experiments.stats import Interval, mean_ci, paired_difference, wilso
 from emcsim.sim.episode import mpc_equivalence_key, run_episode
 from emcsim.sim.result import EpisodeResult
 
-__all__ = ["PairedCell", "run_paired", "paired_table", "paired_json"]
+__all__ = ["PairedCell", "paired_episodes", "paired_json", "paired_table", "run_paired"]
 
 
 @dataclass(frozen=True)
@@ -51,12 +51,16 @@ class PairedCell:
         return paired_difference(xa, xb)
 
     def reduction(self) -> float:
-        """Paired cost reduction of E-MPC relative to MPC's mean over the same pairs."""
+        """Paired cost reduction of E-MPC relative to MPC's mean over the same pairs.
+
+        A difference of exactly zero is a reduction of +0.0 (never ``-0.0``, which prints
+        as ``-0.0%``).
+        """
         d = self.paired()
         pairs = [y.cost_to_go for x, y in zip(self.results.get("empc", []),
                                               self.results.get("mpc", []), strict=False)
                  if x.valid and y.valid]
-        return -d.estimate / float(np.mean(pairs)) if pairs else float("nan")
+        return (0.0 - d.estimate) / float(np.mean(pairs)) + 0.0 if pairs else float("nan")
 
 
 def _label(overrides: dict[str, Any]) -> str:
@@ -67,16 +71,41 @@ def _mpc_key(sc: Scenario, seed: int) -> tuple[str, int]:
     return mpc_equivalence_key(sc), seed
 
 
+def paired_episodes(scenario: Scenario, seeds: range,
+                    controllers: tuple[str, ...] = ("mpc", "empc")) -> int:
+    """The episodes :func:`run_paired` simulates: standard MPC once per MPC-equivalent
+    cells and seed, the other controllers once per cell and seed."""
+    cells = [sc for _, sc in scenario.cells()]
+    n = len(seeds) * len(cells) * sum(c != "mpc" for c in controllers)
+    if "mpc" in controllers:
+        n += len(seeds) * len({mpc_equivalence_key(sc) for sc in cells})
+    return n
+
+
 def run_paired(scenario: Scenario, seeds: range, controllers: tuple[str, ...] = ("mpc", "empc"),
                progress: Callable[[int, int], None] | None = None) -> list[PairedCell]:
-    """Run every cell of ``scenario`` for every controller on ``seeds``."""
+    """Run every cell of ``scenario`` for every controller on ``seeds``.
+
+    ``progress(done, total)`` is called before the first episode and after each simulated
+    one (:func:`paired_episodes` of them; shared standard-MPC episodes count once).
+    """
     from emcsim.sim.episode import prepare_histories
 
     prepare_histories(scenario)
     cells = scenario.cells()
     cache: dict[tuple[str, int], EpisodeResult] = {}
+    total, done = paired_episodes(scenario, seeds, controllers), 0
+
+    def tick() -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, total)
+
+    if progress is not None:
+        progress(0, total)
     out = []
-    for n, (ov, sc) in enumerate(cells):
+    for ov, sc in cells:
         res: dict[str, list[EpisodeResult]] = {}
         for ctrl in controllers:
             rs = []
@@ -85,37 +114,44 @@ def run_paired(scenario: Scenario, seeds: range, controllers: tuple[str, ...] = 
                     key = _mpc_key(sc, s)
                     if key not in cache:
                         cache[key] = run_episode(sc, s, controller="mpc")
+                        tick()
                     r = cache[key]
                     if r.scenario_hash != sc.content_hash:
                         r = dataclasses.replace(r, scenario_hash=sc.content_hash)
                     rs.append(r)
                 else:
                     rs.append(run_episode(sc, s, controller=ctrl))
+                    tick()
             res[ctrl] = rs
         out.append(PairedCell(_label(ov), ov, res))
-        if progress is not None:
-            progress(n + 1, len(cells))
     return out
 
 
 def paired_table(cells: list[PairedCell]) -> str:
-    """A fixed-width table: per cell MPC and E-MPC cost with CIs, PoF, paired difference."""
+    """A text table (pandas): per cell MPC and E-MPC mean cost-to-go of valid episodes with
+    95% t-intervals and the probability of failure, the paired difference E-MPC - MPC with
+    its interval and the number of pairs, and the reduction relative to MPC."""
+    import pandas as pd
+
+    def iv(i: Interval, width: int = 7) -> str:
+        return f"{i.estimate:.1f} [{i.low:{width}.1f}, {i.high:{width}.1f}]"
+
     w = max([len(c.label) for c in cells] + [4])
-    head = (f"{'cell':<{w}} | {'MPC cost [95% CI]':>24} {'PoF':>5} | "
-            f"{'E-MPC cost [95% CI]':>24} {'PoF':>5} | {'E-MPC - MPC [95% CI]':>27} "
-            f"{'reduction':>9}")
-    rows = [head, "-" * len(head)]
-
-    def iv(i: Interval) -> str:
-        return f"{i.estimate:>8.1f} [{i.low:>6.1f},{i.high:>7.1f}]"
-
+    rows = []
     for c in cells:
         d = c.paired()
-        rows.append(f"{c.label:<{w}} | {iv(c.cost('mpc'))} {c.pof('mpc').estimate:>5.2f} | "
-                    f"{iv(c.cost('empc'))} {c.pof('empc').estimate:>5.2f} | "
-                    f"{d.estimate:>8.1f} [{d.low:>7.1f},{d.high:>8.1f}] "
-                    f"{c.reduction():>9.1%}")
-    return "\n".join(rows)
+        rows.append({"cell": c.label.ljust(w),
+                     "MPC cost [95% CI]": iv(c.cost("mpc")),
+                     "MPC PoF": f"{c.pof('mpc').estimate:.2f}",
+                     "E-MPC cost [95% CI]": iv(c.cost("empc")),
+                     "E-MPC PoF": f"{c.pof('empc').estimate:.2f}",
+                     "E-MPC - MPC [95% CI]": iv(d, 8),
+                     "pairs": d.n,
+                     "reduction": f"{c.reduction():.1%}"})
+    df = pd.DataFrame(rows, columns=["cell", "MPC cost [95% CI]", "MPC PoF",
+                                     "E-MPC cost [95% CI]", "E-MPC PoF", "E-MPC - MPC [95% CI]",
+                                     "pairs", "reduction"])
+    return df.rename(columns={"cell": "cell".ljust(w)}).to_string(index=False)
 
 
 def paired_json(scenario: Scenario, cells: list[PairedCell]) -> dict[str, Any]:

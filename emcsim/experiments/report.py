@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,16 +37,20 @@ class Report:
                 "aggregate": {k: v.as_dict() for k, v in agg.items()}}
 
     def table(self) -> str:
-        """A fixed-width table, one row per episode, and the aggregate."""
-        head = (f"{'seed':>6} {'ctrl':>5} {'reason':>9} {'ticks':>6} {'cost_to_go':>11} "
-                f"{'blind':>6} {'min_clear':>9}")
-        rows = [head, "-" * len(head)]
-        for r in self.results:
-            rows.append(f"{r.seed:>6} {r.controller:>5} {r.reason:>9} {r.ticks:>6} "
-                        f"{r.cost_to_go:>11.1f} {r.blind_spot_ticks:>6} {r.min_clearance:>9.4f}")
+        """A text table (pandas), one row per episode, and the aggregate."""
+        import pandas as pd
+
+        df = pd.DataFrame([{"seed": r.seed, "ctrl": r.controller, "reason": r.reason,
+                            "ticks": r.ticks, "cost_to_go": f"{r.cost_to_go:.1f}",
+                            "blind": r.blind_spot_ticks,
+                            "min_clear": f"{r.min_clearance:.4f}"} for r in self.results],
+                          columns=["seed", "ctrl", "reason", "ticks", "cost_to_go", "blind",
+                                   "min_clear"])
+        body = df.to_string(index=False)
+        rule = "-" * max(len(line) for line in body.splitlines())
+        rows = [body, rule]
         agg = aggregate(self.results)
         c, f = agg["cost_to_go"], agg["failure_rate"]
-        rows.append("-" * len(head))
         rows.append(f"cost-to-go (valid, n={c.n}): {c.estimate:.1f}  95% CI "
                     f"[{c.low:.1f}, {c.high:.1f}]")
         rows.append(f"failure rate: {f.estimate:.3f}  95% Wilson [{f.low:.3f}, {f.high:.3f}] "
@@ -53,9 +58,17 @@ class Report:
         return "\n".join(rows)
 
 
-def run_report(scenario: Scenario, seed: int, episodes: int, controller: str = "mpc") -> Report:
-    """Run ``episodes`` episodes of one controller with seeds ``seed, seed+1, ...``."""
-    res = [run_episode(scenario, s, controller=controller) for s in range(seed, seed + episodes)]
+def run_report(scenario: Scenario, seed: int, episodes: int, controller: str = "mpc",
+               progress: Callable[[int, int], None] | None = None) -> Report:
+    """Run ``episodes`` episodes of one controller with seeds ``seed, seed+1, ...``.
+
+    ``progress(done, episodes)`` is called before the first episode and after each one.
+    """
+    res = []
+    for s in range(seed, seed + episodes):
+        if progress is not None:
+            progress(len(res), episodes)
+        res.append(run_episode(scenario, s, controller=controller))
+    if progress is not None:
+        progress(len(res), episodes)
     return Report(scenario, res)
-
-

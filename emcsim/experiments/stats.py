@@ -1,7 +1,22 @@
-"""Honest error bars: t-intervals, Wilson intervals, paired differences."""
+"""Honest error bars: t-intervals, Wilson intervals, paired differences, from scipy.stats.
+
+:func:`mean_ci` is scipy's Student-t interval (:meth:`scipy.stats.t.interval` around the
+mean with the sample's standard error: the interval of
+``scipy.stats.ttest_1samp(x).confidence_interval()``, without the test statistic and
+p-value that the planner never reads and that cost it three times as much);
+:func:`wilson` is ``scipy.stats.binomtest(k, n).proportion_ci(method="wilson")``, memoized
+(a pure function of integers; the planner asks for the same ``(k, n)`` at every look); and
+:func:`paired_difference` is ``scipy.stats.ttest_rel(a, b).confidence_interval()``. Each
+comes back as an :class:`Interval` that also carries ``n`` and the confidence. What stays
+ours is what scipy does not define: the estimate and NaN bounds of samples too small for an
+interval (n < 2; a proportion of no trials), and the clamp that keeps a proportion inside
+its own interval after rounding. The results equal the closed forms they replaced to within
+1e-15 (``tests/test_stats.py``).
+"""
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -48,7 +63,7 @@ def mean_ci(x: np.ndarray | list[float], confidence: float = 0.95) -> Interval:
     x : array_like, shape (n,)
     confidence : float
     """
-    a = np.asarray(x, dtype=float)
+    a = np.asarray(x, dtype=float).ravel()
     n = a.size
     if n == 0:
         return Interval(math.nan, math.nan, math.nan, 0, confidence)
@@ -56,8 +71,10 @@ def mean_ci(x: np.ndarray | list[float], confidence: float = 0.95) -> Interval:
     if n < 2:
         return Interval(m, math.nan, math.nan, n, confidence)
     se = float(a.std(ddof=1)) / math.sqrt(n)
-    q = float(stats.t.ppf(0.5 + confidence / 2, n - 1))
-    return Interval(m, m - q * se, m + q * se, n, confidence)
+    if se == 0.0:  # constant sample: the degenerate interval (scipy's scale must be > 0)
+        return Interval(m, m, m, n, confidence)
+    low, high = stats.t.interval(confidence, n - 1, loc=m, scale=se)
+    return Interval(m, float(low), float(high), n, confidence)
 
 
 def wilson(k: int, n: int, confidence: float = 0.95) -> Interval:
@@ -70,24 +87,34 @@ def wilson(k: int, n: int, confidence: float = 0.95) -> Interval:
     """
     if n == 0:
         return Interval(math.nan, 0.0, 1.0, 0, confidence)
-    z = float(stats.norm.ppf(0.5 + confidence / 2))
     p = k / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    low, high = _wilson_bounds(int(k), int(n), float(confidence))
     # clamp so that rounding never puts the estimate outside its own interval
-    return Interval(p, min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half)), n,
-                    confidence)
+    return Interval(p, min(p, low), max(p, high), n, confidence)
+
+
+@functools.lru_cache(maxsize=65536)
+def _wilson_bounds(k: int, n: int, confidence: float) -> tuple[float, float]:
+    ci = stats.binomtest(k, n).proportion_ci(confidence, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 def paired_difference(a: np.ndarray | list[float], b: np.ndarray | list[float],
                       confidence: float = 0.95) -> Interval:
-    """Mean of ``a - b`` over pairs with a t-interval (pairs share seeds)."""
+    """Mean of ``a - b`` over pairs with a t-interval (pairs share seeds).
+
+    :func:`scipy.stats.ttest_rel`'s interval; NaN bounds for fewer than two pairs.
+    """
     x = np.asarray(a, dtype=float)
     y = np.asarray(b, dtype=float)
-    if x.shape != y.shape:
-        raise ValueError(f"paired samples: shapes {x.shape} and {y.shape} differ")
-    return mean_ci(x - y, confidence)
+    if x.shape != y.shape or x.ndim != 1:
+        raise ValueError(f"paired samples: shapes {x.shape} and {y.shape} differ; allowed: "
+                         "two 1-d samples of one length")
+    d = x - y
+    if d.size < 2 or float(d.std(ddof=1)) == 0.0:
+        return mean_ci(d, confidence)  # too few pairs, or a constant difference
+    ci = stats.ttest_rel(x, y).confidence_interval(confidence)
+    return Interval(float(d.mean()), float(ci.low), float(ci.high), d.size, confidence)
 
 
 def sequential(draw, *, rel_half_width: float = 0.05, r_min: int = 10, r_max: int = 200,

@@ -9,6 +9,7 @@ difference E-MPC - MPC.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -28,9 +29,11 @@ def study_scenario(map_id: int, capacities: tuple[int, ...]) -> Scenario:
     return dataclasses.replace(base, sweep=SweepConfig(axes=axes))
 
 
-def run_study(map_id: int, capacities: tuple[int, ...], seeds: range) -> list[PairedCell]:
-    """Run the study: MPC once per seed, E-MPC per capacity and seed."""
-    return run_paired(study_scenario(map_id, capacities), seeds)
+def run_study(map_id: int, capacities: tuple[int, ...], seeds: range,
+              progress: Callable[[int, int], None] | None = None) -> list[PairedCell]:
+    """Run the study: MPC once per seed, E-MPC per capacity and seed (``progress`` as in
+    :func:`emcsim.experiments.paired.run_paired`)."""
+    return run_paired(study_scenario(map_id, capacities), seeds, progress=progress)
 
 
 def study_figure(cells: list[PairedCell]) -> Figure:

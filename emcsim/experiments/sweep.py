@@ -23,7 +23,6 @@ import contextlib
 import dataclasses
 import math
 import os
-import sys
 import time
 import tomllib
 from collections import Counter, deque
@@ -32,7 +31,7 @@ from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, Executor, Future
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, NamedTuple, TextIO
+from typing import Any, NamedTuple
 
 import emcsim
 from emcsim.config import MAX_SEED, ConfigError, Scenario, load_scenario
@@ -54,6 +53,7 @@ from emcsim.experiments.store import (
     export_results,
     load_results,
 )
+from emcsim.progress import progress as progress_meter
 from emcsim.sim.episode import CONTROLLERS, mpc_equivalence_key, prepare_histories, run_episode
 from emcsim.validation import show
 from emcsim.world.world import world_for
@@ -101,8 +101,9 @@ class Task(NamedTuple):
 class SweepSummary:
     """What :func:`run_sweep` did: the sweep's key (the base scenario's content hash)
     and store, the grid's ``cells`` and ``total`` episodes, the episodes ``skipped``
-    (stored before) and ``ran``, the ``restarts`` after worker crashes (pool
-    replacements and resubmissions) and the wall time ``elapsed_s``.
+    (stored before) and ``ran`` (stored now), of which ``simulated`` were computed by the
+    workers and the rest :attr:`copied` from MPC-equivalent cells, the ``restarts`` after
+    worker crashes (pool replacements and resubmissions) and the wall time ``elapsed_s``.
     """
 
     scenario_hash: str
@@ -113,11 +114,18 @@ class SweepSummary:
     ran: int
     restarts: int
     elapsed_s: float
+    simulated: int = 0
+
+    @property
+    def copied(self) -> int:
+        """Episodes stored as copies of a standard-MPC episode of an MPC-equivalent cell
+        (:func:`share_mpc_tasks`): ``ran - simulated``."""
+        return self.ran - self.simulated
 
     @property
     def episodes_per_s(self) -> float:
-        """Throughput of this run, episodes per second."""
-        return self.ran / self.elapsed_s if self.elapsed_s > 0 else float("nan")
+        """Throughput of this run: episodes *simulated* per second (copies excluded)."""
+        return self.simulated / self.elapsed_s if self.elapsed_s > 0 else float("nan")
 
 
 # -- planning -------------------------------------------------------------------
@@ -241,39 +249,6 @@ def run_batch(scenario_toml: str, scenario_hash: str,
     return emcsim.__version__, rows
 
 
-# -- progress --------------------------------------------------------------------------
-class _Progress:
-    """Cells done, episodes, rate and ETA: rewritten every 0.5 s on a terminal, else 10 s."""
-
-    def __init__(self, stream: TextIO | None, label: str, pending: Sequence[Task],
-                 cells: int, total: int) -> None:
-        self.stream, self.label, self.cells, self.total = stream, label, cells, total
-        self.left = Counter(t.cell for t in pending)
-        self.done, self.ran = total - len(pending), 0
-        self.t0 = self.last = time.monotonic()
-        self.tty = bool(stream is not None and stream.isatty())
-
-    def update(self, rows: Sequence[EpisodeRow]) -> None:
-        self.left.subtract(r.cell for r in rows)
-        self.done, self.ran = self.done + len(rows), self.ran + len(rows)
-        if time.monotonic() - self.last >= (0.5 if self.tty else 10.0):
-            self.write()
-
-    def write(self, final: bool = False) -> None:
-        if self.stream is None:
-            return
-        self.last = time.monotonic()
-        rate = self.ran / max(self.last - self.t0, 1e-9)
-        eta = time.strftime("%H:%M:%S", time.gmtime((self.total - self.done) / rate)) \
-            if rate > 0 else "?"
-        cells = self.cells - sum(1 for v in self.left.values() if v > 0)
-        line = (f"sweep {self.label}: cells {cells}/{self.cells}, episodes "
-                f"{self.done}/{self.total}, {rate:.1f} ep/s, ETA {eta}")
-        end = "\n" if final or not self.tty else ""
-        self.stream.write(("\r" if self.tty else "") + line + end)
-        self.stream.flush()
-
-
 # -- the driver --------------------------------------------------------------------------
 def _scenario_text(scenario: Scenario) -> str:
     text = scenario.to_toml()
@@ -311,7 +286,8 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
     replications : int, optional
         Replications per cell and controller instead of ``sweep.replications``.
     progress : bool
-        Write a progress line to stderr.
+        Show progress on stderr (:mod:`emcsim.progress`: a tqdm bar on a terminal, else a
+        line every few seconds): episodes simulated, rate, ETA, cells done, stored.
     batch_size : int, optional
         Tasks per batch (default: guided sizes, at most 16, shrinking towards the end).
     max_retries : int
@@ -383,8 +359,10 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
         dispatch, followers = share_mpc_tasks(sc, pending)
         pool = _Pool(workers, executor, scheduler, no_worker_timeout_s)  # before any write
         store = store or _new_store(store_path)
-        prog = _Progress(sys.stderr if progress else None, f"{sc.name} {h}", pending,
-                         len(cell_hashes), len(tasks))
+        meter = progress_meter(f"sweep {sc.name} {h}", total=len(dispatch), unit="ep",
+                               enabled=progress)
+        cells_left = Counter(t.cell for t in pending)
+        count = {"ran": 0, "simulated": 0}
         run_added = False
 
         def on_rows(version: str, rows: list[EpisodeRow]) -> None:
@@ -396,13 +374,20 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
                 if r.cell_hash != cell_hashes[r.cell]:
                     raise RuntimeError(f"cell {r.cell}: a worker built scenario "
                                        f"{r.cell_hash}, expected {cell_hashes[r.cell]}")
+            simulated = len(rows)
             rows = rows + [_follow(r, c, cells) for r in rows
                            for c in followers.get((r.cell, r.replication, r.controller), ())]
             if not run_added:  # the sweep's scenario goes in with its first episodes
                 store.add_run(h, sc.name, text, emcsim.__version__)
                 run_added = True
             store.add(rows)
-            prog.update(rows)
+            count["ran"] += len(rows)
+            count["simulated"] += simulated
+            cells_left.subtract(r.cell for r in rows)
+            done = len(cell_hashes) - sum(1 for v in cells_left.values() if v > 0)
+            meter.set_postfix(f"cells {done}/{len(cell_hashes)}, stored "
+                              f"{len(tasks) - len(pending) + count['ran']}/{len(tasks)}")
+            meter.update(simulated)
 
         cancel = True
         try:
@@ -413,7 +398,7 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
             with _sigint_ignored():
                 pool.close(cancel=True, terminate=True)
                 pool = None
-                prog.write(final=True)
+                meter.abort()  # the interrupt's one line says what is stored
                 keys = {t.key for t in tasks}
                 stored = len(store.done_keys(h) & keys)
             raise SweepInterrupted(stored, len(tasks), store.path) from None
@@ -421,9 +406,11 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
             if pool is not None:
                 pool.close(cancel=cancel)
                 pool = None
-                prog.write(final=True)
-        return SweepSummary(**summary, ran=prog.ran, restarts=restarts,
-                            elapsed_s=time.monotonic() - t0)
+            if cancel:
+                meter.abort()
+        meter.finish()
+        return SweepSummary(**summary, ran=count["ran"], restarts=restarts,
+                            elapsed_s=time.monotonic() - t0, simulated=count["simulated"])
     finally:
         if pool is not None:
             pool.close(cancel=True)

@@ -40,6 +40,7 @@ __all__ = [
     "frame_ticks",
     "primitives_in_world",
     "save_animation",
+    "scenario_title",
 ]
 
 #: Length of the heading arrow, map units.
@@ -133,6 +134,44 @@ def fleet_layout(scenario: Scenario, world: World, seed: int) -> dict[str, Any]:
         "reach_fn": fleet.reachable,
         "period_s": scenario.mpc.replan_period_s,
     }
+
+
+def scenario_title(scenario: Scenario, cell: int | None = None, cells: int | None = None,
+                   overrides: dict[str, Any] | None = None) -> str:
+    """What a map or an animation shows, for its title: the map, the latency setting, N
+    and, for a cell of a sweep, which one.
+
+    Examples
+    --------
+    >>> from emcsim.config import Scenario
+    >>> sc = Scenario().with_overrides({"network.n_servers": 20, "network.latency": 1})
+    >>> print(scenario_title(sc, 1, 8, {"world.map_id": 160, "network.latency": 1}))
+    map 160, δ1 (HARQ A, coverage 0.4), N = 20 servers
+    sweep cell 1 (of 8): map_id=160, latency=1
+    """
+    net = scenario.network
+    setting = LATENCY_SETTINGS[net.latency]
+    reach = getattr(net, "coverage_range", 0) or setting.coverage_range
+    if setting.profile is None:
+        link = "ideal link" + (", whole map covered" if reach is None else "")
+    else:
+        link = f"HARQ {setting.profile.name}"
+    cover = "" if reach is None else f", coverage {reach:g}"
+    parts = [f"map {scenario.world.map_id}", f"δ{net.latency} ({link}{cover})",
+             f"N = {net.n_servers} server{'' if net.n_servers == 1 else 's'}"]
+    if net.agents > 1:
+        parts.append(f"{net.agents} cars")
+    head = ", ".join(parts)
+    if cell is None or not cells or cells < 2:
+        return head
+    what = ", ".join(f"{k.split('.')[-1]}={_value(v)}" for k, v in (overrides or {}).items())
+    return f"{head}\nsweep cell {cell} (of {cells})" + (f": {what}" if what else "")
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    return f"{v:g}" if isinstance(v, float) else str(v)
 
 
 def _distance_reach(servers: np.ndarray, coverage_range: float | None) -> ReachFn:
@@ -299,7 +338,8 @@ def animate_episode(
 
 
 def save_animation(anim: FuncAnimation, path: str | os.PathLike[str], *,
-                   fps: float | None = None, dpi: float = 100) -> Path:
+                   fps: float | None = None, dpi: float = 100,
+                   progress: Callable[[int, int], None] | None = None) -> Path:
     """Write an animation as a GIF, atomically (temporary file in the same folder, rename).
 
     Parameters
@@ -312,6 +352,9 @@ def save_animation(anim: FuncAnimation, path: str | os.PathLike[str], *,
         Frame rate; ``anim.fps`` (set by :func:`animate_episode`) or 20 by default.
     dpi : float
         Resolution of the frames.
+    progress : callable, optional
+        ``progress(frame, frames)`` after each frame is drawn (matplotlib's
+        ``progress_callback``).
 
     Returns
     -------
@@ -333,5 +376,7 @@ def save_animation(anim: FuncAnimation, path: str | os.PathLike[str], *,
         raise FileNotFoundError(f"path: folder {str(out.parent)!r} does not exist")
     rate = float(fps if fps is not None else getattr(anim, "fps", 20.0))
     with atomic_path(out, suffix=".tmp.gif") as tmp:
-        anim.save(tmp, writer=PillowWriter(fps=rate), dpi=dpi)
+        anim.save(tmp, writer=PillowWriter(fps=rate), dpi=dpi,
+                  progress_callback=None if progress is None
+                  else lambda i, n: progress(i + 1, n))
     return out

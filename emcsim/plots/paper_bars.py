@@ -51,7 +51,10 @@ AXIS_LABELS = {
 
 
 def parse_value(value: Any) -> Any:
-    """An axis value as Python: JSON text (list values in the store) decoded."""
+    """An axis value as Python: a tuple (a list value of :func:`emcsim.load_results`) or
+    JSON text (a list value read back from CSV) as a list."""
+    if isinstance(value, tuple):
+        return [parse_value(v) for v in value]
     if isinstance(value, str):
         try:
             return json.loads(value)
@@ -162,7 +165,7 @@ def bar_table(df: pd.DataFrame, axis: str, per_seed: bool = False) -> pd.DataFra
         at_map = df[df[mcol] == m]
         values = [m] if axis == mcol else axis_values(at_map, axis)
         for v in values:
-            g = at_map if axis == mcol else at_map[at_map[axis] == v]
+            g = at_map if axis == mcol else at_map[at_map[axis].map(lambda x, v=v: x == v)]
             row: dict[str, Any] = {"map": parse_value(m), "value": v, "label": format_value(v)}
             for c in ("mpc", "empc"):
                 iv = _cost(g, c, per_seed)

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["EpisodeResult", "EpisodeTrace", "NetworkCounters", "REASONS"]
+__all__ = ["EpisodeResult", "EpisodeTrace", "NetworkCounters", "REASONS", "RECORD_FIELDS"]
 
 REASONS = ("reached", "collision", "timeout")
 
@@ -145,3 +145,48 @@ class EpisodeResult:
         """The flat record as a dict (trace excluded)."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "trace"}
         return d
+
+
+#: The record's schema: field -> (unit, meaning), in record order. The data dictionary of
+#: exported results (``docs/results-columns.md``, :mod:`emcsim.experiments.columns`) is
+#: generated from it; ``tests/test_results_columns.py`` checks that it names every field.
+#: Lengths are map units (1 map unit = 10 m; a scenario in metres is converted once on the
+#: way in), times seconds, a tick one replan period ``mpc.replan_period_s`` (10 ms by
+#: default).
+RECORD_FIELDS: dict[str, tuple[str, str]] = {
+    "scenario_hash": ("-", "content hash of the cell scenario the episode ran"),
+    "map_id": ("-", "map seed (world.map_id)"),
+    "seed": ("-", "replication seed"),
+    "controller": ("-", "'mpc' (standard MPC) or 'empc' (edge-assisted MPC)"),
+    "valid": ("bool", "destination reached without collision"),
+    "reason": ("-", "how the episode ended: 'reached', 'collision' or 'timeout'"),
+    "ticks": ("ticks", "replan periods executed (one tick = mpc.replan_period_s, 10 ms by "
+                       "default)"),
+    "cost_to_go": ("- (cost units)", "sum of the true per-step costs C(s, a) = w^T f of the "
+                                     "executed actions (dimensionless)"),
+    "path_length": ("map units", "distance driven (1 map unit = 10 m)"),
+    "blind_spot_ticks": ("ticks", "ticks at which every considered candidate collided"),
+    "min_clearance": ("map units", "smallest exact distance to an obstacle or wall"),
+    "samples_evaluated": ("samples", "primitive evaluations by the agent (and, for E-MPC, "
+                                     "the edge)"),
+    "generator_version": ("-", "version of the map generator"),
+    "ticks_icy": ("ticks", "executed ticks that ended inside an icy region"),
+    "ticks_mud": ("ticks", "executed ticks that ended inside a mud region"),
+    "replies_in_time": ("replies", "edge replies received before the deadline (E-MPC; 0 "
+                                   "for MPC)"),
+    "uplink_lost": ("requests", "requests lost on the uplink"),
+    "uplink_late": ("requests", "requests whose uplink arrived too late for the compute "
+                                "window"),
+    "queue_wait_misses": ("requests", "requests whose queue wait left no processor time"),
+    "no_window_misses": ("requests", "requests whose processor time was too short for one "
+                                     "sample"),
+    "downlink_lost": ("replies", "replies lost on the downlink"),
+    "downlink_late": ("replies", "replies that arrived after the deadline"),
+    "unavailable_server_ticks": ("server-ticks", "reachable servers that were unavailable, "
+                                                 "summed over ticks"),
+    "ticks_with_reply": ("ticks", "ticks with at least one in-time reply"),
+    "edge_samples": ("samples", "samples contributed by the edge"),
+    "rtt_mean_s": ("s", "mean round-trip time of in-time replies (NaN without replies)"),
+    "rtt_p99_s": ("s", "99th percentile of the round-trip time of in-time replies (NaN "
+                       "without replies)"),
+}

@@ -1,0 +1,610 @@
+"""The sub-commands of ``emcsim`` (the parser and the grammar are in :mod:`emcsim.cli`).
+
+Each ``cmd_*`` takes the parsed arguments, checks them (a :class:`ConfigError` naming the
+option as it was typed, before any work), prints the one note about ``--set`` replacing a
+sweep axis, does the work with progress on stderr (:mod:`emcsim.progress`; ``--quiet``
+turns it off), and prints its result on stdout: a table, or one JSON document with
+``--json`` (the "wrote" lines then go to stderr, so stdout stays parseable).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+from emcsim.config import MAX_SEED, MAX_SWEEP_REPLICATIONS, ConfigError, Scenario, load_scenario
+from emcsim.experiments.sweep import MAX_EPISODES
+from emcsim.overrides import apply_overrides, pinned_note
+from emcsim.progress import Progress, progress
+from emcsim.validation import parse_overrides, show
+
+__all__ = ["one_line"]
+
+
+# -- shared helpers ----------------------------------------------------------------------
+def one_line(text: str) -> str:
+    """A message as one printable line: control and format characters escaped."""
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                   for c in text)
+
+
+def _strict(v: Any) -> Any:
+    """NaN and infinities become null: strict JSON for jq and JavaScript."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _strict(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_strict(x) for x in v]
+    return v
+
+
+def _json(obj: Any) -> str:
+    return json.dumps(_strict(obj), indent=2, allow_nan=False)
+
+
+def flag(args: argparse.Namespace, dest: str, default: str) -> str:
+    """The option as the user typed it (``--episodes`` for ``--replications``)."""
+    return (getattr(args, "typed_flags", None) or {}).get(dest, default)
+
+
+def _int_arg(name: str, value: int, lo: int, hi: int, why: str = "") -> int:
+    """An integer argument inside [lo, hi], or a ConfigError naming it."""
+    if not lo <= value <= hi:
+        raise ConfigError(f"{name}: {show(value)} is out of range; allowed: {lo} to {hi}{why}")
+    return value
+
+
+def _seeds(name: str, seed: int, count: int) -> None:
+    """Seeds ``seed .. seed + count - 1`` must fit an SQLite INTEGER."""
+    _int_arg(name, seed, 0, MAX_SEED)
+    if seed + count - 1 > MAX_SEED:
+        raise ConfigError(f"{name}: {seed} with {count} episodes reaches seed "
+                          f"{seed + count - 1}; allowed: seed + episodes - 1 <= {MAX_SEED}")
+
+
+def _overrides(args: argparse.Namespace, *, seed: bool = False) -> dict[str, Any]:
+    """``--set`` pairs, then ``--map`` (``world.map_id``) and, for commands whose scenario
+    carries the seed (sweep, plan), ``--seed``."""
+    sets: dict[str, Any] = dict(parse_overrides(args.set))
+    if getattr(args, "map", None) is not None:
+        sets["world.map_id"] = args.map
+    if seed and getattr(args, "seed", None) is not None:
+        _int_arg("--seed", args.seed, 0, MAX_SEED)
+        sets["seed"] = args.seed
+    return sets
+
+
+def _scenario(args: argparse.Namespace, *, seed: bool = False,
+              base: Scenario | None = None) -> Scenario:
+    """The command's scenario with its overrides; an axis they set is replaced by their
+    value (:func:`emcsim.overrides.apply_overrides`), noted for :func:`_note`."""
+    sc = load_scenario(args.scenario) if base is None else base
+    sc, pinned = apply_overrides(sc, _overrides(args, seed=seed))
+    args.note = pinned_note(pinned)
+    return sc
+
+
+def _note(args: argparse.Namespace) -> None:
+    """The one note about replaced sweep axes, once the arguments are all checked."""
+    if getattr(args, "note", None):
+        print(f"emcsim: note: {one_line(args.note)}", file=sys.stderr)
+        args.note = None
+
+
+def _meter(args: argparse.Namespace, desc: str, total: int | None = None,
+           unit: str = "ep") -> Progress:
+    return progress(desc, total, unit=unit, enabled=not getattr(args, "quiet", False))
+
+
+def _out(args: argparse.Namespace):
+    """Where "wrote" lines go: stderr under ``--json`` (stdout is the document)."""
+    return sys.stderr if getattr(args, "json", False) else sys.stdout
+
+
+def _first_world(sc: Scenario) -> None:
+    """Build the first cell's world now: no reference path is bad input (exit 2) before
+    any progress or note is written."""
+    from emcsim.world.world import world_for
+
+    world_for(sc.cells()[0][1])
+
+
+def _pick_cell(args: argparse.Namespace, sc: Scenario
+               ) -> tuple[int, dict[str, Any], Scenario, int]:
+    """``--cell`` of the scenario's sweep grid (default 0): (index, overrides, scenario,
+    number of cells)."""
+    cells = sc.cells()
+    k = 0 if args.cell is None else args.cell
+    if not 0 <= k < len(cells):
+        shown = "; ".join(f"{i} = {_label(o)}" for i, (o, _) in enumerate(cells[:4]))
+        more = "; ..." if len(cells) > 4 else ""
+        allowed = f"0 to {len(cells) - 1} ({shown}{more})" if sc.sweep else "0 (no sweep)"
+        raise ConfigError(f"--cell: {k} is out of range; allowed: {allowed}")
+    return k, cells[k][0], cells[k][1], len(cells)
+
+
+def _label(overrides: dict[str, Any]) -> str:
+    return ", ".join(f"{key.split('.')[-1]}={v}" for key, v in overrides.items()) or "base"
+
+
+# -- run -----------------------------------------------------------------------------------
+def cmd_run(args: argparse.Namespace) -> int:
+    from emcsim.experiments.paired import paired_episodes, paired_json, paired_table, run_paired
+    from emcsim.experiments.report import run_report
+
+    sc = _scenario(args)
+    reps_flag = flag(args, "replications", "--replications")
+    reps = args.replications
+    if reps is None:
+        reps = sc.sweep.replications if sc.sweep is not None else 1
+    if reps < 1:
+        raise ConfigError(f"{reps_flag}: {reps} is out of range; allowed: >= 1")
+    _int_arg(reps_flag, reps, 1, MAX_EPISODES)
+    max_flag = flag(args, "max_replications", "--max-replications")
+    _int_arg(max_flag, args.max_replications, 2, MAX_EPISODES)
+    seed = sc.seed if args.seed is None else args.seed
+    if seed < 0:
+        raise ConfigError(f"--seed: {seed} is negative; allowed: >= 0")
+    _seeds("--seed", seed, max(reps, args.max_replications if args.until_ci else 1))
+    controller = args.controller or ("both" if sc.network.n_servers > 0 or sc.sweep else "mpc")
+    n = len(sc.cells()) * reps * (2 if controller == "both" else 1)
+    if n > MAX_EPISODES:
+        raise ConfigError(f"{reps_flag}: {reps} gives {n} episodes over the scenario's "
+                          f"cells and controllers; allowed: at most {MAX_EPISODES}")
+    if controller != "both" and sc.sweep is None:
+        if args.until_ci is not None:
+            _check_until_ci(args, reps)
+            _first_world(sc)
+            _note(args)
+            report = _sequential_report(args, sc, seed, controller, reps)
+        else:
+            _first_world(sc)
+            _note(args)
+            with _meter(args, f"run {sc.name}", reps) as bar:
+                report = run_report(sc, seed, reps, controller, progress=bar.update_to)
+        print(_json(report.as_json()) if args.json else report.table())
+        return 0
+    ctrls = ("mpc", "empc") if controller == "both" else (controller,)
+    seeds = range(seed, seed + reps)
+    _first_world(sc)
+    _note(args)
+    with _meter(args, f"run {sc.name}", paired_episodes(sc, seeds, ctrls)) as bar:
+        cells = run_paired(sc, seeds, ctrls, progress=bar.update_to)
+    print(_json(paired_json(sc, cells)) if args.json else paired_table(cells))
+    return 0
+
+
+def _check_until_ci(args: argparse.Namespace, r_min: int) -> None:
+    rel, r_max = args.until_ci, args.max_replications
+    if not 0 < rel < 1:
+        raise ConfigError(f"--until-ci: {rel} is out of range; allowed: a value in (0, 1)")
+    max_flag = flag(args, "max_replications", "--max-replications")
+    if r_max < max(r_min, 2):
+        raise ConfigError(f"{max_flag}: {r_max} is out of range; allowed: >= {max(r_min, 2)}")
+
+
+def _sequential_report(args: argparse.Namespace, sc: Scenario, seed: int, controller: str,
+                       r_min: int):
+    from emcsim.experiments.report import Report
+    from emcsim.experiments.stats import sequential
+    from emcsim.sim.episode import run_episode
+
+    results = []
+    with _meter(args, f"run {sc.name} until the CI is within {args.until_ci:g} of the mean") \
+            as bar:
+
+        def draw(r: int) -> float | None:
+            res = run_episode(sc, seed + r, controller=controller)
+            results.append(res)
+            bar.update()
+            return res.cost_to_go if res.valid else None
+
+        sequential(draw, rel_half_width=args.until_ci, r_min=max(r_min, 2),
+                   r_max=args.max_replications)
+    return Report(sc, results)
+
+
+# -- map and animate --------------------------------------------------------------------------
+def _map_id(args: argparse.Namespace) -> int | None:
+    """MAP_ID (positional) or ``--map``: the same map, given once."""
+    pos, opt = args.map_id, args.map
+    if pos is not None and opt is not None and pos != opt:
+        raise ConfigError(f"--map: {opt} differs from MAP_ID {pos}; allowed: one map")
+    if pos is not None and pos < 0:
+        raise ConfigError(f"MAP_ID: {pos} is negative; allowed: >= 0")
+    if opt is not None and opt < 0:
+        raise ConfigError(f"--map: {opt} is negative; allowed: >= 0")
+    args.map = opt if opt is not None else pos
+    return args.map
+
+
+def cmd_map(args: argparse.Namespace) -> int:
+    from emcsim.plots.animate import fleet_layout, scenario_title
+    from emcsim.plots.mapview import plot_map, save_figure
+    from emcsim.world.regions import scenario_regions
+    from emcsim.world.world import world_for
+
+    _map_id(args)
+    if args.scenario is None:
+        if args.cell is not None:
+            raise ConfigError("--cell: given without --scenario; allowed: a cell of a "
+                              "scenario's sweep")
+        sc = _scenario(args, base=Scenario())
+        k, ov, n_cells = None, {}, 1
+    else:
+        k, ov, sc, n_cells = _pick_cell(args, _scenario(args))
+    seed = sc.seed if args.seed is None else args.seed
+    _int_arg("--seed", seed, 0, MAX_SEED)
+    w = world_for(sc)
+    _note(args)
+    kw: dict = {}
+    trajectories, records = {}, []
+    title = f"map {sc.world.map_id}"
+    if args.scenario is not None:
+        title = scenario_title(sc, k, n_cells, ov)
+        lay = fleet_layout(sc, w, seed)
+        if len(lay["positions"]):
+            kw.update(servers=lay["positions"], capacities=lay["capacities"],
+                      coverage_range=lay["coverage_range"], regions=lay["regions"])
+        kw["regions_high_cost"] = scenario_regions(sc.sensing, w.reference) or None
+        from emcsim.sim.episode import run_episode
+
+        ctrls = ("mpc", "empc") if sc.network.n_servers else ("mpc",)
+        with _meter(args, f"map {sc.world.map_id}: episodes of seed {seed}", len(ctrls)) as bar:
+            for ctrl in ctrls:
+                r = run_episode(sc, seed, controller=ctrl, trace=True)
+                records.append(r.record())
+                if ctrl == "empc" and "servers" in kw:
+                    kw["replies"] = r.trace.server_replies
+                trajectories[f"{ctrl.upper()} ({r.reason}, cost {r.cost_to_go:.0f})"] = \
+                    r.trace.poses[:, :2]
+                bar.update()
+    fig = plot_map(w.map, w.reference, trajectories=trajectories or None, title=title, **kw)
+    save_figure(fig, args.output)
+    if args.json:
+        print(_json({"output": str(args.output), "map_id": sc.world.map_id, "cell": k,
+                     "overrides": ov, "seed": seed, "episodes": records}))
+    print(f"wrote {args.output}", file=_out(args))
+    return 0
+
+
+def cmd_animate(args: argparse.Namespace) -> int:
+    from emcsim.plots.animate import (
+        animate_episode,
+        fleet_layout,
+        save_animation,
+        scenario_title,
+    )
+    from emcsim.sim.episode import run_episode
+    from emcsim.world.world import world_for
+
+    if args.every < 1:
+        raise ConfigError(f"--every: {args.every} is out of range; allowed: >= 1")
+    k, ov, sc, n_cells = _pick_cell(args, _scenario(args))
+    seed = sc.seed if args.seed is None else args.seed
+    if seed < 0:
+        raise ConfigError(f"--seed: {seed} is negative; allowed: >= 0")
+    _int_arg("--seed", seed, 0, MAX_SEED)
+    w = world_for(sc)
+    _note(args)
+    with _meter(args, f"animate: {args.controller} episode of seed {seed}", 1) as bar:
+        r = run_episode(sc, seed, controller=args.controller, trace=True)
+        bar.update()
+    lay = fleet_layout(sc, w, seed)
+    servers = lay["positions"] if len(lay["positions"]) else None
+    anim = animate_episode(w, r.trace, servers=servers,
+                           coverage_range=lay["coverage_range"], reach_fn=lay["reach_fn"],
+                           capacities=lay["capacities"] if servers is not None else None,
+                           every=args.every, period_s=lay["period_s"],
+                           title=scenario_title(sc, k, n_cells, ov)
+                           + f", {args.controller.upper()}, seed {seed}")
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    frames = len(anim.frame_ticks)
+    with _meter(args, f"animate: frames of {args.output.name}", frames, unit="frame") as bar:
+        save_animation(anim, args.output, progress=bar.update_to)
+    if args.json:
+        print(_json({"output": str(args.output), "frames": frames, "cell": k,
+                     "overrides": ov, "episode": r.record()}))
+    print(f"wrote {args.output} ({r.controller}: {r.reason}, {r.ticks} ticks, "
+          f"cost-to-go {r.cost_to_go:.1f})", file=_out(args))
+    return 0
+
+
+def cmd_library(args: argparse.Namespace) -> int:
+    from emcsim.plots.library import plot_library
+    from emcsim.plots.mapview import save_figure
+    from emcsim.world.world import make_world
+
+    sc = Scenario()
+    lib = make_world(sc.world.map_id, sc).library
+    save_figure(plot_library(lib), args.output)
+    if args.json:
+        print(_json({"output": str(args.output), "K": lib.K, "H": lib.H,
+                     "hash": lib.content_hash}))
+    print(f"wrote {args.output} (K={lib.K}, H={lib.H}, hash {lib.content_hash})",
+          file=_out(args))
+    return 0
+
+
+# -- sweep and plan ----------------------------------------------------------------------------
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from emcsim.experiments.store import StoreError, check_store_path
+    from emcsim.experiments.sweep import ClusterError, SweepError, check_scheduler, run_sweep
+
+    if args.replications is not None:
+        _int_arg(flag(args, "replications", "--replications"), args.replications, 1,
+                 MAX_SWEEP_REPLICATIONS)
+    try:
+        check_store_path(args.store, write=True)
+        if args.scheduler is not None:
+            check_scheduler(args.scheduler)
+    except StoreError as exc:
+        raise ConfigError(f"--store: {exc}") from None
+    except ClusterError as exc:
+        raise ConfigError(f"--scheduler: {show(exc.address)} {exc.detail}") from None
+    sc = _scenario(args, seed=True)
+    _note(args)
+    try:
+        summary = run_sweep(sc, args.store, workers=args.workers, scheduler=args.scheduler,
+                            replications=args.replications, progress=not args.quiet)
+    except SweepError as exc:
+        print(f"emcsim: sweep stopped: {one_line(str(exc))}; run the same command again to "
+              "resume", file=sys.stderr)
+        return 1
+    except StoreError as exc:  # a directory, read-only, not a store, corrupted, in use
+        raise ConfigError(f"--store: {exc}") from None
+    except ClusterError as exc:  # unreachable, or a worker that cannot run this emcsim
+        raise ConfigError(f"--scheduler: {show(exc.address)} {exc.detail}") from None
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if args.json:
+        print(_json({"scenario": sc.name, "scenario_hash": summary.scenario_hash,
+                     "store": str(args.store), "cells": summary.cells, "total": summary.total,
+                     "already_stored": summary.skipped, "stored": summary.ran,
+                     "simulated": summary.simulated, "copied": summary.copied,
+                     "episodes_per_s": summary.episodes_per_s, "elapsed_s": summary.elapsed_s,
+                     "restarts": summary.restarts}))
+        return 0
+    restarts = summary.restarts
+    copied = f", {summary.copied} copied from MPC-equivalent cells" if summary.copied else ""
+    print(f"{summary.cells} cells, {summary.total} episodes: {summary.skipped} already stored, "
+          f"{summary.ran} stored now ({summary.simulated} simulated{copied}; "
+          f"{summary.episodes_per_s:.1f} simulated/s) into {args.store}; "
+          f"{restarts} worker restart{'' if restarts == 1 else 's'} (batches retried)")
+    return 0
+
+
+def _int_list(name: str, text: str | None) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        out = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(f"{name}: {text!r} is not allowed; allowed: comma-separated "
+                          "integers") from None
+    if not out:
+        raise ConfigError(f"{name}: {text!r} is empty; allowed: at least one integer")
+    return out
+
+
+class _MeteredEvaluator:
+    """The planner's evaluator with progress: episodes asked for (a cell's new
+    replications) counted as they are done. In-process episodes are counted one request
+    at a time; a store's, once its round of requests (run in parallel) is done."""
+
+    def __init__(self, inner, bar: Progress, per_request: bool) -> None:
+        self.inner, self.bar, self.per_request = inner, bar, per_request
+        self.have: dict[tuple[int, str], int] = {}
+
+    def _count(self, requests: list) -> None:
+        for rq in requests:
+            key = (rq.cell, rq.controller)
+            new = max(0, rq.replications - self.have.get(key, 0))
+            self.have[key] = max(self.have.get(key, 0), rq.replications)
+            self.bar.update(new)
+
+    def __call__(self, requests: list) -> list:
+        if not self.per_request:
+            out = self.inner(requests)
+            self._count(requests)
+            return out
+        out = []
+        for rq in requests:
+            out += self.inner([rq])
+            self._count([rq])
+        return out
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    import shlex
+
+    from emcsim.atomic import atomic_path
+    from emcsim.experiments import sla
+    from emcsim.experiments.plan_eval import StoreEvaluator
+    from emcsim.experiments.plan_report import plan_report
+    from emcsim.plots.mapview import save_figure
+    from emcsim.plots.plan import plan_heatmap
+
+    sc = _scenario(args, seed=True)
+    if args.workers < 0:
+        raise ConfigError(f"--workers: {args.workers} is negative; allowed: >= 0")
+    maps = _int_list(flag(args, "maps", "--maps"), args.maps)
+    agents, servers = _int_list("--agents", args.agents), _int_list("--servers", args.servers)
+    rounds = [0]
+    bar = _meter(args, f"plan {sc.name}")
+    inner = StoreEvaluator(args.store, args.workers) if args.store else sla.LocalEvaluator()
+    ev = _MeteredEvaluator(inner, bar, per_request=args.store is None)
+
+    def on_round(reqs: list) -> None:
+        if rounds[0] == 0:
+            _note(args)
+        rounds[0] += 1
+        cells = {(r.scenario.world.map_id, r.scenario.network.n_servers,
+                  r.scenario.network.load_lambda, r.scenario.network.load_mu,
+                  r.scenario.network.agents) for r in reqs}
+        bar.describe(f"plan {sc.name}: round {rounds[0]}",
+                     postfix=f"{len(cells)} cells, up to "
+                             f"{max(r.replications for r in reqs)} replications")
+
+    try:
+        plan = sla.plan_capacity(
+            sc, max_cost=args.max_cost, max_pof=args.max_pof,
+            relative_cost=args.relative_cost, confidence=args.confidence,
+            replications=args.replications, batch=args.batch,
+            max_replications=args.max_replications, maps=maps, agents=agents,
+            n_values=servers,
+            map_rule=args.map_rule, strategy="grid" if args.full_grid else "gallop",
+            evaluate=ev, on_round=on_round)
+    except ValueError as exc:  # bad thresholds; a file that is not a result store
+        bar.abort()
+        raise ConfigError(str(exc)) from None
+    except BaseException:
+        bar.abort()
+        raise
+    finally:
+        if isinstance(inner, StoreEvaluator):
+            inner.close()
+    bar.finish()
+    _note(args)  # when no round ran (every answer came from the reference alone)
+    if args.json:
+        print(_json(plan.as_json()))
+    else:
+        print(plan.table())
+    out = _out(args)
+    if args.output is not None:
+        save_figure(plan_heatmap(plan), args.output)
+        print(f"wrote {args.output}", file=out)
+    if args.report is not None:
+        fig = None
+        if args.output is not None:  # the figure as the report's Markdown links it
+            fig = os.path.relpath(args.output.resolve(), args.report.resolve().parent)
+        command = "emcsim " + shlex.join(sys.argv[1:] if args.argv is None else args.argv)
+        with atomic_path(args.report) as tmp:
+            tmp.write_text(plan_report(plan, figure=fig, command=command))
+        print(f"wrote {args.report}", file=out)
+    return 0
+
+
+# -- stores: export and plot -----------------------------------------------------------------------
+def _existing_store(args: argparse.Namespace) -> Path:
+    """The store of export and plot (``STORE`` or ``--store``): an existing file."""
+    path, name = args.store, flag(args, "store", "STORE")
+    if not path.exists():
+        raise ConfigError(f"{name}: {str(path)!r} does not exist")
+    if path.is_dir():
+        raise ConfigError(f"{name}: {str(path)!r} is a directory; allowed: a result store "
+                          "file")
+    return path
+
+
+def _sweep_hash(args: argparse.Namespace, store: Path) -> str | None:
+    """``--sweep NAME|HASH`` resolved in the store (None when not given)."""
+    from emcsim.experiments.store import resolve_sweep
+
+    if args.sweep is None:
+        return None
+    name = flag(args, "sweep", "--sweep")
+    try:
+        h, note = resolve_sweep(store, args.sweep)
+    except FileNotFoundError as exc:
+        raise ConfigError(f"{flag(args, 'store', 'STORE')}: {exc}") from None
+    except ValueError as exc:  # not a store; no such sweep
+        raise ConfigError(f"{name}: {exc}") from None
+    if note:
+        print(f"emcsim: note: {name}: {one_line(note)}", file=sys.stderr)
+    return h
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from emcsim.experiments.store import export_results, load_results
+
+    fmt = args.format or args.output.suffix.lstrip(".").lower()
+    if fmt not in ("csv", "parquet"):
+        raise ConfigError(f"--format: {fmt!r} is not allowed; allowed: 'csv', 'parquet'")
+    store = _existing_store(args)
+    h = _sweep_hash(args, store)
+    try:
+        export_results(store, fmt, args.output, h)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if args.json:
+        df = load_results(store, h)
+        print(_json({"output": str(args.output), "format": fmt, "sweep": h,
+                     "rows": len(df), "columns": list(df.columns)}))
+    print(f"wrote {args.output}", file=_out(args))
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from emcsim.plots.mapview import save_figure
+    from emcsim.plots.paper import figure_from_store
+
+    store = _existing_store(args)
+    h = _sweep_hash(args, store)
+    try:
+        fig, h = figure_from_store(store, args.figure, h)
+    except ValueError as exc:  # not a store, no such sweep, no episodes, missing columns
+        raise ConfigError(str(exc)) from None
+    save_figure(fig, args.output)
+    if args.json:
+        print(_json({"output": str(args.output), "figure": args.figure, "sweep": h}))
+    print(f"wrote {args.output} (figure {args.figure}, sweep {h})", file=_out(args))
+    return 0
+
+
+# -- bench and study ------------------------------------------------------------------------------
+def cmd_bench(args: argparse.Namespace) -> int:
+    from emcsim.bench import run_bench
+
+    if args.sweep:
+        from emcsim.bench_sweep import run_sweep_bench
+
+        res = run_sweep_bench(quick=args.quick)
+    else:
+        res = run_bench(quick=args.quick)
+    print(_json(res) if args.json else res["_table"])
+    return 0
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    from emcsim.experiments.paired import paired_episodes, paired_json, paired_table
+    from emcsim.experiments.study import run_study, study_figure, study_scenario
+    from emcsim.plots.mapview import save_figure
+
+    reps_flag = flag(args, "replications", "--replications")
+    if args.replications < 2:
+        raise ConfigError(f"{reps_flag}: {args.replications} is out of range; allowed: >= 2")
+    _int_arg(reps_flag, args.replications, 2, MAX_EPISODES)
+    try:
+        caps = tuple(int(c) for c in args.capacities.split(","))
+    except ValueError:
+        raise ConfigError(f"--capacities: {args.capacities!r} is not allowed; allowed: "
+                          "comma-separated non-negative integers") from None
+    if any(c < 0 for c in caps):
+        raise ConfigError(f"--capacities: {args.capacities!r} has a negative value; "
+                          "allowed: non-negative integers")
+    if args.map < 0:
+        raise ConfigError(f"--map: {args.map} is negative; allowed: >= 0")
+    _int_arg("--map", args.map, 0, 2**31 - 1)
+    sc = study_scenario(args.map, caps)
+    seed = sc.seed if args.seed is None else args.seed
+    if seed < 0:
+        raise ConfigError(f"--seed: {seed} is negative; allowed: >= 0")
+    _seeds("--seed", seed, args.replications)
+    seeds = range(seed, seed + args.replications)
+    _first_world(sc)
+    with _meter(args, f"study map {args.map}", paired_episodes(sc, seeds)) as bar:
+        cells = run_study(args.map, caps, seeds, progress=bar.update_to)
+    save_figure(study_figure(cells), args.output)
+    if args.json:
+        print(_json({**paired_json(sc, cells), "output": str(args.output)}))
+    else:
+        print(paired_table(cells))
+    print(f"wrote {args.output}", file=_out(args))
+    return 0

@@ -1,0 +1,139 @@
+"""The data dictionary of exported results (``docs/results-columns.md``), from the schemas.
+
+Every column of :func:`emcsim.load_results` (and so of ``emcsim export``) is one of: a key
+column (:data:`emcsim.experiments.store.KEY_COLUMNS`), a scenario field that a sweep varies
+(named by its dotted key; every field of every section is listed, with the meaning and
+unit its :func:`~emcsim.validation.spec` declares), or a field of the episode record
+(:data:`emcsim.sim.result.RECORD_FIELDS`). ``python -m emcsim.experiments.columns >
+docs/results-columns.md`` writes the page; ``tests/test_results_columns.py`` checks that the
+page is this module's output and that it names every column of a real export.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from typing import NamedTuple
+
+from emcsim.config import Scenario
+from emcsim.experiments.store import KEY_COLUMNS, RECORD_RENAMED
+from emcsim.sim.result import RECORD_FIELDS
+
+__all__ = ["Column", "results_columns", "results_columns_page"]
+
+
+class Column(NamedTuple):
+    """One column: its name, unit (``-`` for none) and meaning."""
+
+    name: str
+    unit: str
+    meaning: str
+
+
+_KEYS = {
+    "sweep_hash": ("-", "content hash of the sweep's base scenario (its [sweep] table "
+                        "included, the name excluded): which sweep the episode belongs to"),
+    "cell": ("-", "index of the cell in the sweep's grid (0 without a sweep)"),
+    "replication": ("-", "replication index r; the seed is the scenario's seed + r"),
+    "controller": ("-", "'mpc' (standard MPC) or 'empc' (edge-assisted MPC)"),
+    "seed": ("-", "replication seed: the same in every cell and for both controllers "
+                  "(common random numbers)"),
+    "cell_hash": ("-", "content hash of the cell scenario (the record's scenario_hash)"),
+}
+
+#: Units written at the end of a field's doc (``"T, s"``, ``"smallest side, map units"``).
+_UNIT = re.compile(r",\s*(s|rad|1/s|map units(?: per second)?|metres)\s*$")
+
+
+#: The unit of a field declared as a length or a speed (``spec(dim=...)``): the scenario's
+#: length unit, as the scenario declares it.
+_DIM_UNITS = {"length": "map units or m", "speed": "map units/s or m/s"}
+
+
+def _field_unit(doc: str, dim: str | None) -> tuple[str, str]:
+    """(unit, meaning) of a scenario field from its declared doc line and dimension."""
+    m = _UNIT.search(doc)
+    meaning = doc[: m.start()].strip() if m else doc
+    if dim in _DIM_UNITS:
+        return _DIM_UNITS[dim], meaning
+    return (m.group(1), meaning) if m else ("-", doc)
+
+
+def _scenario_columns() -> list[Column]:
+    out = [Column("world.map_id", "-", "map seed (for every episode, whether the map is "
+                                       "a sweep axis or not)")]
+    for sec in dataclasses.fields(Scenario):
+        if sec.default_factory is dataclasses.MISSING:  # name, version, seed, sweep
+            continue
+        section = sec.default_factory()
+        for f in dataclasses.fields(section):
+            name = f"{sec.name}.{f.name}"
+            if name == "world.map_id" or name == "prior.cache_dir":  # listed / not an axis
+                continue
+            unit, meaning = _field_unit(str(f.metadata.get("doc", "")), f.metadata.get("dim"))
+            if isinstance(f.default, tuple):
+                meaning += " (a list: a tuple in load_results, a JSON array in CSV)"
+            out.append(Column(name, unit, meaning))
+    return out
+
+
+def results_columns() -> dict[str, list[Column]]:
+    """Every column an export may have, by group: ``key``, ``scenario``, ``record``."""
+    keys = [Column(k, *_KEYS[k]) for k in KEY_COLUMNS]
+    record = [Column(k, *RECORD_FIELDS[k]) for k in RECORD_FIELDS if k not in RECORD_RENAMED]
+    return {"key": keys, "scenario": _scenario_columns(), "record": record}
+
+
+def _table(cols: list[Column]) -> list[str]:
+    rows = ["| column | unit | meaning |", "|---|---|---|"]
+    rows += [f"| `{c.name}` | {c.unit} | {c.meaning} |" for c in cols]
+    return rows
+
+
+def results_columns_page() -> str:
+    """The Markdown page ``docs/results-columns.md``."""
+    groups = results_columns()
+    out = [
+        "# Result columns: the data dictionary",
+        "",
+        "Generated from the schemas by `python -m emcsim.experiments.columns` (the tests "
+        "check that this page is its output and that it names every column of an export).",
+        "",
+        "`emcsim export STORE -o results.csv` (or `.parquet`) and "
+        "`emcsim.load_results(STORE)` give one row per episode and one column per quantity. "
+        "Lengths are in map units (1 map unit = 10 m; a scenario written in metres is "
+        "converted on the way in), times in seconds, a tick is one replan period "
+        "`mpc.replan_period_s` (10 ms by default), and `cost_to_go` is dimensionless. Missing "
+        "values are empty in CSV and NaN in pandas (`rtt_*_s` of an episode without replies, "
+        "a scenario field that only some of the exported sweeps vary).",
+        "",
+        "List values (`network.capacities = [5, 10]`) are tuples in `load_results` (so "
+        "`groupby` works on them), list columns in Parquet, and JSON arrays in CSV "
+        "(`[5, 10]`; read them back with `json.loads`).",
+        "",
+        "## Keys: which episode",
+        "",
+        *_table(groups["key"]),
+        "",
+        "## Scenario fields: the sweep's axes",
+        "",
+        "An export has a column for each field that its sweeps vary, named by the dotted key, "
+        "and always `world.map_id`. Any of these may appear. A column holds the value as the "
+        "scenario declares it: lengths and speeds in map units, or in metres (m/s) for a "
+        "scenario with `world.length_unit = \"m\"`.",
+        "",
+        *_table(groups["scenario"]),
+        "",
+        "## The episode record",
+        "",
+        "Every field of `emcsim.EpisodeResult.record()` except those the keys already give "
+        "(`scenario_hash` is `cell_hash`; `seed`, `controller`) and `map_id` (the column "
+        "`world.map_id`). Network counters are 0, and `rtt_*_s` NaN, for standard MPC.",
+        "",
+        *_table(groups["record"]),
+    ]
+    return "\n".join(out) + "\n"
+
+
+if __name__ == "__main__":
+    print(results_columns_page(), end="")
