@@ -209,3 +209,71 @@ def test_frechet_with_the_row_in_registers_is_the_rolling_row() -> None:
         if rng.random() < 0.2:  # ties: repeated points
             p[rng.integers(n)] = q[rng.integers(10)]
         assert frechet_sq_m10(p, q, row) == frechet_sq(p, q, row)
+
+
+def test_frechet_of_curves_side_by_side_is_the_rolling_row() -> None:
+    from emcsim.control.frechet import (
+        LANE_POINTS,
+        LANES,
+        LANES_OUT,
+        frechet_sq,
+        frechet_sq_lanes,
+        lanes_buffer,
+    )
+
+    rng = np.random.default_rng(12)
+    row = np.empty(64)
+    n = LANE_POINTS
+    for _ in range(300):
+        q = rng.normal(0.0, 0.1, (n, 2))
+        ps = rng.normal(0.0, rng.choice([1e-3, 0.1, 10.0]), (LANES, n, 2))
+        if rng.random() < 0.3:  # ties: repeated points
+            ps[rng.integers(LANES), rng.integers(n)] = q[rng.integers(n)]
+        if rng.random() < 0.1:  # a NaN in one curve stays in its own lane
+            ps[rng.integers(LANES), rng.integers(n), 0] = np.nan
+        buf = lanes_buffer()
+        buf[: n * LANES] = ps[:, :, 0].T.ravel()
+        buf[n * LANES: 2 * n * LANES] = ps[:, :, 1].T.ravel()
+        frechet_sq_lanes(buf, q)
+        for lane in range(LANES):
+            want = frechet_sq(ps[lane], q, row)
+            got = buf[LANES_OUT + lane]
+            assert got == want or (math.isnan(got) and math.isnan(want))
+
+
+@pytest.mark.parametrize("weights", ["scenario", "infinite", "nan"])
+def test_whole_sets_of_lanes_cost_what_one_sample_at_a_time_costs(weights: str) -> None:
+    """``evaluate_primitives`` on 100 samples (3 sets of 32 side by side and 4 more) gives
+    every cost and collision flag that it gives each sample alone (the scalar path)."""
+    from emcsim.control.cost import (
+        evaluate_primitives,
+        nearest_reference_index,
+        reference_segment,
+    )
+    from emcsim.control.mpc import tick_weights
+
+    world, a = _engine("icy")
+    rng = np.random.default_rng(21)
+    h = a.bx.shape[1]
+    traj, row = np.empty((h, 2)), np.empty(h)
+    for x, y, th in _test_poses(world, rng, 60):
+        w = tick_weights(a, x, y).copy()
+        if weights == "infinite":
+            w[rng.integers(6)] = np.inf
+        elif weights == "nan":
+            w[rng.integers(6)] = np.nan
+        seg = np.empty((h, 2))
+        reference_segment(a.ref, a.spacing, nearest_reference_index(a.ref, x, y)[0],
+                          a.step_len, seg)
+        idx = rng.integers(0, a.bx.shape[0], 100).astype(np.int64)
+        costs, coll = np.empty(100), np.empty(100, np.bool_)
+        evaluate_primitives(x, y, th, idx, a.bx, a.by, a.steer, seg, a.gx, a.gy, w, a.sdf,
+                            a.res, a.d_safe, a.r_check, a.goal_tol, a.extra, costs, coll,
+                            traj, row)
+        one_c, one_b = np.empty(1), np.empty(1, np.bool_)
+        for k in range(100):
+            evaluate_primitives(x, y, th, idx[k:k + 1], a.bx, a.by, a.steer, seg, a.gx, a.gy,
+                                w, a.sdf, a.res, a.d_safe, a.r_check, a.goal_tol, a.extra,
+                                one_c, one_b, traj, row)
+            assert costs[k] == one_c[0] or (math.isnan(costs[k]) and math.isnan(one_c[0]))
+            assert coll[k] == one_b[0]

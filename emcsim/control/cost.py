@@ -37,7 +37,14 @@ import math
 import numba as nb
 import numpy as np
 
-from emcsim.control.frechet import frechet_sq, frechet_sq_m10
+from emcsim.control.frechet import (
+    LANE_POINTS,
+    LANES,
+    LANES_OUT,
+    frechet_sq,
+    frechet_sq_lanes,
+    frechet_sq_m10,
+)
 from emcsim.control.vehicle import step
 
 N_FEATURES = 6
@@ -164,7 +171,48 @@ def evaluate_primitives(x: float, y: float, theta: float, idx: np.ndarray, bx: n
     hh = bx.shape[1]
     inv_h = 1.0 / hh
     m10 = seg.shape[0] == 10
-    for k in range(idx.shape[0]):
+    nb_ = idx.shape[0]
+    # whole sets of LANES samples at H = 10: the Frechet programs side by side (vectorized)
+    full = nb_ - nb_ % LANES if hh == LANE_POINTS and seg.shape[0] == LANE_POINTS else 0
+    if full:
+        buf = np.empty(LANES_OUT + 2 * LANES)
+        lane_clear = np.empty(LANES)
+        lane_coll = np.empty(LANES, dtype=np.int64)
+        for k0 in range(0, full, LANES):
+            for lane in range(LANES):
+                j = idx[k0 + lane]
+                clear = 0.0
+                coll = 0
+                arrived = False
+                px = x
+                py = y
+                for h in range(hh):
+                    if not arrived:
+                        px = x + c * bx[j, h] - s * by[j, h]
+                        py = y + s * bx[j, h] + c * by[j, h]
+                        arrived = (px - gx) ** 2 + (py - gy) ** 2 <= goal_tol * goal_tol
+                    buf[h * LANES + lane] = px
+                    buf[(LANE_POINTS + h) * LANES + lane] = py
+                    d = sdf_at(sdf, res, px, py)
+                    if d < d_safe:
+                        clear += 1.0 - d / d_safe
+                    if d < r_check:
+                        coll += 1
+                lane_clear[lane] = clear
+                lane_coll[lane] = coll
+            frechet_sq_lanes(buf, seg)
+            for lane in range(LANES):
+                k = k0 + lane
+                fr = math.sqrt(buf[LANES_OUT + lane])
+                ex = buf[(hh - 1) * LANES + lane] - gx
+                ey = buf[(2 * LANE_POINTS - 1) * LANES + lane] - gy
+                dg = math.sqrt(ex * ex + ey * ey)
+                coll = lane_coll[lane]
+                costs[k] = (w[0] * fr + w[1] * steer[idx[k]] + w[2] * dg
+                            + w[3] * lane_clear[lane] * inv_h + w[4] * coll * inv_h
+                            + w[5] * extra)
+                collides[k] = coll > 0
+    for k in range(full, nb_):
         j = idx[k]
         clear = 0.0
         coll = 0

@@ -21,7 +21,12 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["frechet_distance", "frechet_sq", "frechet_sq_m10"]
+__all__ = ["LANES", "LANES_OUT", "LANE_POINTS", "frechet_distance", "frechet_sq",
+           "frechet_sq_lanes", "frechet_sq_m10", "lanes_buffer"]
+
+#: Curves per call of :func:`frechet_sq_lanes` (a compile-time constant: the loops over the
+#: lanes are the innermost, so LLVM turns them into vector instructions).
+LANES = 32
 
 
 @nb.njit(cache=True)
@@ -191,6 +196,77 @@ def frechet_sq_m10(p: np.ndarray, q: np.ndarray, row: np.ndarray) -> float:
         r9 = max(min(min(up, diag), r8), dx * dx + dy * dy)
         diag = up
     return r9
+
+
+#: Points of both curves in :func:`frechet_sq_lanes` (the default horizon H = 10): with
+#: every offset a constant the compiler can prove the lanes' loads and stores apart.
+LANE_POINTS = 10
+_TY = LANE_POINTS * LANES
+_R = 2 * LANE_POINTS * LANES
+_DG = _R + LANE_POINTS * LANES
+#: The offset of the results in the buffer of :func:`frechet_sq_lanes`.
+LANES_OUT = _R + (LANE_POINTS - 1) * LANES
+
+
+def lanes_buffer() -> np.ndarray:
+    """A work buffer for :func:`frechet_sq_lanes`."""
+    return np.empty(_DG + LANES)
+
+
+@nb.njit(cache=True)
+def frechet_sq_lanes(buf: np.ndarray, q: np.ndarray) -> None:
+    """:func:`frechet_sq` of :data:`LANES` curves ``P_l`` against one ``q``, each of
+    :data:`LANE_POINTS` points.
+
+    The same operations in the same order for each curve as :func:`frechet_sq`, so the same
+    value bit for bit; the curves are the innermost loop, which the compiler turns into
+    vector instructions (about 40 % of the time of :data:`LANES` calls of
+    :func:`frechet_sq_m10`, ``emcsim bench``). One flat buffer holds everything at
+    constant offsets: the compiler can then tell the loads and stores apart, which
+    vectorization needs (with the sizes as arguments it cannot, and does not).
+
+    Parameters
+    ----------
+    buf : ndarray (:func:`lanes_buffer`)
+        In: ``P_l``'s x of point ``i`` at ``buf[i * LANES + l]``, its y at
+        ``buf[(LANE_POINTS + i) * LANES + l]``. Out: the squared distance of ``P_l`` at
+        ``buf[LANES_OUT + l]``. The rest is scratch.
+    q : ndarray, shape (LANE_POINTS, >=2)
+        The common curve.
+    """
+    qx = q[0, 0]
+    qy = q[0, 1]
+    for lane in range(LANES):
+        dx = buf[lane] - qx
+        dy = buf[_TY + lane] - qy
+        buf[_R + lane] = max(0.0, dx * dx + dy * dy)
+    for j in range(1, LANE_POINTS):
+        qx = q[j, 0]
+        qy = q[j, 1]
+        for lane in range(LANES):
+            dx = buf[lane] - qx
+            dy = buf[_TY + lane] - qy
+            buf[_R + j * LANES + lane] = max(buf[_R + (j - 1) * LANES + lane],
+                                             dx * dx + dy * dy)
+    for i in range(1, LANE_POINTS):
+        qx = q[0, 0]
+        qy = q[0, 1]
+        for lane in range(LANES):
+            dx = buf[i * LANES + lane] - qx
+            dy = buf[_TY + i * LANES + lane] - qy
+            buf[_DG + lane] = buf[_R + lane]
+            buf[_R + lane] = max(buf[_R + lane], dx * dx + dy * dy)
+        for j in range(1, LANE_POINTS):
+            qx = q[j, 0]
+            qy = q[j, 1]
+            for lane in range(LANES):
+                dx = buf[i * LANES + lane] - qx
+                dy = buf[_TY + i * LANES + lane] - qy
+                up = buf[_R + j * LANES + lane]
+                buf[_R + j * LANES + lane] = max(min(min(up, buf[_DG + lane]),
+                                                     buf[_R + (j - 1) * LANES + lane]),
+                                                 dx * dx + dy * dy)
+                buf[_DG + lane] = up
 
 
 @nb.njit(cache=True)
