@@ -34,6 +34,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from emcsim.commands import one_line
 from emcsim.config import ConfigError, Scenario, load_scenario
 from emcsim.overrides import apply_overrides
 from emcsim.plots.paper import (
@@ -116,16 +117,26 @@ def _command(name: str, sets: Sequence[str], args: argparse.Namespace, reps: int
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the sweeps and write the figures; return the exit status."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--store", type=Path, default=Path("results/paper.db"))
-    p.add_argument("--replications", type=int, default=10,
-                   help="replications per cell and controller (default 10)")
+    p.add_argument("--store", type=Path, default=Path("results/paper.db"), metavar="STORE",
+                   help="SQLite result store the sweeps run into (resumable; default: "
+                        "%(default)s)")
+    p.add_argument("--replications", "--episodes", dest="replications", type=int, default=10,
+                   metavar="R", help="replications per cell and controller (default: "
+                                     "%(default)s)")
     p.add_argument("--full", action="store_true", help="the paper's 200 replications")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    p.add_argument("--figures", default=",".join(ALL), help="comma list of " + ", ".join(ALL))
-    p.add_argument("--out", type=Path, default=Path("docs/figures"))
-    p.add_argument("--maps-random", type=int, default=40, help="maps of Fig. 8")
-    p.add_argument("--fig4-seed", type=int, default=0)
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
+                   help="local worker processes (0: in this process; default: one per CPU)")
+    p.add_argument("--figures", default=",".join(ALL), metavar="NAME,NAME,...",
+                   help="comma list of " + ", ".join(ALL) + " (default: all)")
+    p.add_argument("--out", type=Path, default=Path("docs/figures"), metavar="DIR",
+                   help="folder of the PNG files (default: %(default)s)")
+    p.add_argument("--maps-random", type=int, default=40, metavar="M",
+                   help="maps of Fig. 8 (default: %(default)s)")
+    p.add_argument("--fig4-seed", type=int, default=0, metavar="S",
+                   help="seed of Fig. 4's episodes (default: %(default)s)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="change every figure's scenario (repeatable); on a field a sweep "
+                        "varies, the value replaces that axis")
     p.add_argument("--plan-only", action="store_true", help="print the episodes, run nothing")
     p.add_argument("-q", "--quiet", action="store_true",
                    help="no progress on stderr (figures done, and each sweep's episodes)")
@@ -133,7 +144,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _main(args)
     except ConfigError as exc:
-        print(f"reproduce_paper: error: {exc}", file=sys.stderr)
+        print(f"reproduce_paper: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
 
 
@@ -207,7 +218,9 @@ def _figure(name: str, args: argparse.Namespace, sets: dict[str, str], reps: int
         manifest.write_text(json.dumps({"figure": name, "sweep": summary.scenario_hash,
                                         **sel.to_dict()}, indent=1) + "\n")
         print(f"wrote {manifest}: {len(sel.ids)} maps, {len(sel.skipped)} ids skipped")
-    print(f"wrote {path}: {summary.ran} episodes run, {summary.skipped} stored before, "
+    copied = f" ({summary.copied} copied from MPC-equivalent cells)" if summary.copied else ""
+    print(f"wrote {path}: {summary.simulated} episodes simulated and {summary.ran} "
+          f"stored{copied}, {summary.skipped} stored before, "
           f"sweep {summary.scenario_hash}, {t_run:.1f} s sweep, "
           f"{time.perf_counter() - t0:.1f} s in all", flush=True)
     figures.update(1)

@@ -284,7 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
                             "sweep.replications, else 10)")
     pc.add_argument("--batch", type=int, default=None, metavar="R",
                     help="replications added per further look (default 0: double them)")
-    pc.add_argument("--max-replications", type=int, default=None, metavar="R",
+    pc.add_argument("--max-replications", "--max-episodes", dest="max_replications",
+                    type=int, default=None, metavar="R", action=_Typed,
                     help="cap per cell; still undecided there, a cell is 'undecided' "
                          "(default: 32 x --replications)")
     pc.add_argument("--maps", "--map", dest="maps", default=None, metavar="ID,ID,...",

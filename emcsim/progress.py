@@ -43,10 +43,14 @@ _LINE_FORMAT_OPEN = "{desc}: {n_fmt} {unit} [{elapsed}, {rate_fmt}{postfix}]"
 class _Lines(tqdm):
     """tqdm for a log: each refresh is one plain line (no carriage return, no clearing)."""
 
+    #: The count and description of the last line written (None before the first).
+    last_line: tuple[int, str] | None = None
+
     def display(self, msg: str | None = None, pos: int | None = None) -> bool:
         if msg is None:  # tqdm asks to clear with msg="": nothing to clear in a log
             self.fp.write(self.__str__() + "\n")
             self.fp.flush()
+            self.last_line = (self.n, self.desc)
         return True
 
     def close(self) -> None:
@@ -133,9 +137,9 @@ class Progress:
         bar, self._bar = self._bar, None
         if bar is None:
             return
-        if isinstance(bar, _Lines):
+        if isinstance(bar, _Lines) and bar.last_line != (bar.n, bar.desc):
             bar._ema_dt = lambda: None  # the overall rate, as tqdm's own close shows it
-            bar.display()
+            bar.display()  # (not again when the last line already showed the end)
         bar.close()  # a terminal bar: its final state, if it was shown at all
 
     def abort(self) -> None:

@@ -1,0 +1,214 @@
+"""One CLI grammar (issue 11): ``--version``, aliases that behave identically, help text on
+every option, ``choices`` where the values are a set, ``--json`` wherever results are
+printed, one ``--seed`` meaning, and a top-level help that is prose, not a docstring."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from emcsim.cli import build_parser, main
+
+ROOT = Path(__file__).resolve().parents[1]
+STANDARD = str(ROOT / "scenarios" / "standard_mpc.toml")
+
+#: Options that take free text on purpose (no set of values to choose from), and why.
+FREE_TEXT = {
+    "set": "SECTION.KEY=VALUE pairs",
+    "capacities": "a comma list of integers",
+    "scheduler": "a Dask address",
+    "maps": "a comma list of map ids",
+    "servers": "a comma list of server counts",
+    "agents": "a comma list of car counts",
+    "sweep": "a scenario name or a sweep hash of the store",
+    "store": "a path",
+}
+
+
+def _subparsers(p: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    subs = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(subs.choices)
+
+
+def _options(sp: argparse.ArgumentParser) -> list[argparse.Action]:
+    return [a for a in sp._actions if not isinstance(a, argparse._HelpAction)]
+
+
+def test_version_prints_the_packaged_version(capsys) -> None:
+    version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"emcsim {version}"
+    proc = subprocess.run([sys.executable, "-m", "emcsim", "--version"], capture_output=True,
+                          text=True, timeout=60, check=False)
+    assert proc.returncode == 0 and proc.stdout.strip() == f"emcsim {version}"
+
+
+def test_top_level_help_is_prose_with_every_command(capsys) -> None:
+    import emcsim.cli
+
+    assert main(["--help"]) == 0
+    text = capsys.readouterr().out
+    assert "``" not in text and "The ``emcsim`` command line" not in text
+    assert emcsim.cli.__doc__.splitlines()[0] not in text
+    assert "E-MPC" in text and "--version" in text
+    for name in _subparsers(build_parser()):
+        assert f"\n    {name} " in text, name
+
+
+def test_every_command_and_option_has_help_text() -> None:
+    p = build_parser()
+    for a in _options(p):
+        if not isinstance(a, argparse._SubParsersAction):
+            assert a.help, a.option_strings
+    subs = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    assert {c.dest for c in subs._choices_actions if c.help} == set(subs.choices)
+    for name, sp in _subparsers(p).items():
+        assert sp.description, name
+        for a in _options(sp):
+            assert a.help and len(a.help) > 10, (name, a.dest)
+            assert "%s" not in a.help, (name, a.dest)
+            sp._get_formatter()._expand_help(a)  # every %(...)s expands
+
+
+def test_options_with_a_set_of_values_have_choices() -> None:
+    """An option that takes text is either a choice from a set (argparse choices, so a typo
+    is refused and --help lists them) or free text on purpose (FREE_TEXT)."""
+    seen = set()
+    for name, sp in _subparsers(build_parser()).items():
+        for a in _options(sp):
+            if a.nargs == 0 or not a.option_strings or a.type not in (None, str):
+                continue
+            if a.choices is None:
+                assert a.dest in FREE_TEXT, (name, a.option_strings)
+                seen.add(a.dest)
+    assert seen == set(FREE_TEXT), "FREE_TEXT lists an option that no longer exists"
+    subs = _subparsers(build_parser())
+    choices = {(n, a.dest): tuple(a.choices) for n, sp in subs.items() for a in _options(sp)
+               if a.choices is not None}
+    assert choices[("plot", "figure")] == ("5a", "5b", "5c", "5d", "5e", "5f", "6", "7", "8")
+    assert choices[("run", "controller")] == ("mpc", "empc", "both")
+    assert choices[("export", "format")] == ("csv", "parquet")
+
+
+def test_the_same_names_for_the_same_things() -> None:
+    """--replications (alias --episodes), --store, --seed, --set, --json and -q/--quiet
+    mean the same in every command that has them."""
+    subs = _subparsers(build_parser())
+    names = {n: {s for a in _options(sp) for s in a.option_strings} for n, sp in subs.items()}
+    for n in ("run", "study", "sweep", "plan"):
+        assert {"--replications", "--episodes"} <= names[n], n
+    for n in ("sweep", "plan", "export", "plot"):
+        assert "--store" in names[n], n
+    for n in ("run", "map", "animate", "study", "sweep", "plan"):
+        assert {"--seed", "-q", "--quiet"} <= names[n], n
+    for n in ("run", "map", "animate", "sweep", "plan"):
+        assert {"--set", "--map"} <= names[n], n
+    for n in subs:  # every command prints a result
+        assert "--json" in names[n], n
+    for n in ("run", "plan"):
+        assert {"--max-replications", "--max-episodes"} <= names[n], n
+
+
+def _parse(*argv: str) -> dict:
+    ns = vars(build_parser().parse_args(list(argv)))
+    ns.pop("typed_flags", None)
+    return ns
+
+
+@pytest.mark.parametrize("command, a, b", [
+    (["run", STANDARD], ["--replications", "3"], ["--episodes", "3"]),
+    (["run", STANDARD, "--until-ci", "0.1"], ["--max-replications", "9"],
+     ["--max-episodes", "9"]),
+    (["study"], ["--replications", "4"], ["--episodes", "4"]),
+    (["sweep", STANDARD, "--store", "s.db"], ["--replications", "2"], ["--episodes", "2"]),
+    (["plan", STANDARD, "--max-cost", "9"], ["--replications", "2"], ["--episodes", "2"]),
+    (["plan", STANDARD, "--max-cost", "9"], ["--max-replications", "8"],
+     ["--max-episodes", "8"]),
+    (["plan", STANDARD, "--max-cost", "9"], ["--maps", "1,2"], ["--map", "1,2"]),
+    (["plot", "--figure", "5a", "-o", "f.png"], ["--sweep", "x"], ["--scenario-hash", "x"]),
+], ids=["run-reps", "run-max", "study", "sweep", "plan-reps", "plan-max", "plan-maps",
+        "plot-sweep"])
+def test_aliases_parse_to_the_same_arguments(command, a, b) -> None:
+    assert _parse(*command, *a) == _parse(*command, *b)
+
+
+def test_replications_and_episodes_run_identically(capsys) -> None:
+    base = ["run", STANDARD, "--controller", "mpc", "--set", "mpc.max_ticks=30", "--json",
+            "-q"]
+    assert main([*base, "--replications", "2"]) == 0
+    one = capsys.readouterr().out
+    assert main([*base, "--episodes", "2"]) == 0
+    assert capsys.readouterr().out == one
+    assert len(json.loads(one)["episodes"]) == 2
+
+
+@pytest.mark.parametrize("typed", ["--episodes", "--replications"])
+def test_a_refusal_names_the_option_as_typed(typed: str, capsys) -> None:
+    assert main(["run", STANDARD, typed, "0"]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"emcsim: error: {typed}: 0")
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp = tmp_path_factory.mktemp("grammar")
+    toml = tmp / "tiny.toml"
+    toml.write_text('name = "tiny"\n[mpc]\nmax_ticks = 20\n[network]\nn_servers = 1\n'
+                    'latency = 0\n[sweep]\nreplications = 1\n[sweep.axes]\n'
+                    '"network.capacities" = [[10], [20]]\n')
+    assert main(["sweep", str(toml), "--store", str(tmp / "s.db"), "--workers", "0",
+                 "-q"]) == 0
+    return tmp / "s.db"
+
+
+def test_store_as_positional_or_option_is_the_same(store: Path, tmp_path: Path,
+                                                   capsys) -> None:
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    assert main(["export", str(store), "-o", str(a)]) == 0
+    assert main(["export", "--store", str(store), "-o", str(b)]) == 0
+    assert main(["export", str(store), "--store", str(store), "-o", str(b)]) == 0
+    capsys.readouterr()
+    assert a.read_bytes() == b.read_bytes() and len(a.read_text().splitlines()) == 1 + 4
+    assert main(["export", str(store), "--store", str(tmp_path / "other.db"), "-o",
+                 str(b)]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert "--store" in line and "differs from STORE" in line
+    assert main(["export", "-o", str(b)]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert "STORE: missing" in line
+
+
+def test_map_id_as_positional_or_option_is_the_same(tmp_path: Path, capsys) -> None:
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    assert main(["map", "878", "-o", str(a), "--json"]) == 0
+    first = json.loads(capsys.readouterr().out)
+    assert main(["map", "--map", "878", "-o", str(b), "--json"]) == 0
+    second = json.loads(capsys.readouterr().out)
+    assert first["map_id"] == second["map_id"] == 878
+    assert main(["map", "878", "--map", "160", "-o", str(a)]) == 2
+    assert "differs from MAP_ID" in capsys.readouterr().err
+
+
+def test_seed_means_the_first_replication_seed_everywhere(tmp_path: Path, capsys) -> None:
+    """--seed defaults to the scenario's seed in run, map and animate alike."""
+    toml = tmp_path / "seeded.toml"
+    toml.write_text('name = "seeded"\nseed = 7\n[mpc]\nmax_ticks = 10\n')
+    assert main(["run", str(toml), "--episodes", "2", "--controller", "mpc", "--json",
+                 "-q"]) == 0
+    assert [e["seed"] for e in json.loads(capsys.readouterr().out)["episodes"]] == [7, 8]
+    assert main(["map", "--scenario", str(toml), "-o", str(tmp_path / "m.png"), "--json",
+                 "-q"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["seed"] == 7 and {e["seed"] for e in doc["episodes"]} == {7}
+    assert main(["animate", str(toml), "--every", "10", "-o", str(tmp_path / "a.gif"),
+                 "--json", "-q"]) == 0
+    assert json.loads(capsys.readouterr().out)["episode"]["seed"] == 7
+    assert main(["animate", str(toml), "--seed", "3", "--every", "10", "-o",
+                 str(tmp_path / "a.gif"), "--json", "-q"]) == 0
+    assert json.loads(capsys.readouterr().out)["episode"]["seed"] == 3
