@@ -250,12 +250,38 @@ class Fleet:
         caps, period, budget, srvs = self._caps, self.period, self.budget, self.servers
         if self.model == "anytime":
             needs = self._need
-            for i in servers:  # request() under FIFO
-                tau, t_end = srvs[i].anytime(t_send, needs[i])
-                if t_end < limit:
-                    ends.append((t_end, i, sample_count(caps[i], tau, period, budget)))
+            now = self.env.now
+            for i in servers:  # request() under FIFO: Workload.anytime and sample_count
+                w = srvs[i]  # inlined, the same operations (x if x > 0.0 else 0.0 is max)
+                if not w._started:
+                    w.start_background()
+                if w.next_arrival <= now:
+                    w._advance(now)
                 else:
-                    at_send.append((i, sample_count(caps[i], tau, period, budget)))
+                    v = w.v - (now - w.t)
+                    w.v = v if v > 0.0 else 0.0
+                    w.t = now
+                w.agent_served += 1
+                start = now + w.v
+                need = needs[i]
+                tau = t_send - start
+                if need < tau:  # min(t_send - start, need)
+                    tau = need
+                if not tau > 0.0:  # max(0.0, tau)
+                    tau = 0.0
+                w.v += tau
+                if tau == 0.0:
+                    w.agent_zero += 1
+                    code = QUEUE_WAIT
+                else:
+                    code = int(math.floor(caps[i] * tau / period + 1e-9))
+                    if budget > 0 and code > budget:
+                        code = budget
+                t_end = start + tau if (tau == need and start + tau < t_send) else t_send
+                if t_end < limit:
+                    ends.append((t_end, i, code))
+                else:
+                    at_send.append((i, code))
             return at_send, ends, []
         service, customer, needs = self._service, self.model == "mm1", self._need
         for i in servers:  # request() of an M/M/1 customer (or virtual one) under FIFO
