@@ -284,9 +284,25 @@ class Fleet:
                     at_send.append((i, code))
             return at_send, ends, []
         service, customer, needs = self._service, self.model == "mm1", self._need
+        now = self.env.now
         for i in servers:  # request() of an M/M/1 customer (or virtual one) under FIFO
             work = next(service[i])
-            t_served = srvs[i].customer(work) if customer else srvs[i].virtual(work)
+            if customer:  # FifoWorkloadServer.customer, inlined (the same operations)
+                w = srvs[i]
+                if not w._started:
+                    w.start_background()
+                if w.next_arrival <= now:
+                    w._advance(now)
+                else:
+                    v = w.v - (now - w.t)
+                    w.v = v if v > 0.0 else 0.0  # max(0.0, v)
+                    w.t = now
+                w.agent_served += 1
+                w.v += work
+                w.agent_sojourns.append(w.v)
+                t_served = now + w.v
+            else:
+                t_served = srvs[i].virtual(work)
             left = t_send - t_served  # served_window(), with the budget time at hand
             if left <= 0.0:
                 at_send.append((i, QUEUE_WAIT))
