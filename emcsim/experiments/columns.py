@@ -50,13 +50,19 @@ _UNIT = re.compile(r",\s*(s|rad|1/s|map units(?: per second)?|metres)\s*$")
 _DIM_UNITS = {"length": "map units or m", "speed": "map units/s or m/s"}
 
 
-def _field_unit(doc: str, dim: str | None) -> tuple[str, str]:
-    """(unit, meaning) of a scenario field from its declared doc line and dimension."""
+def _field_unit(name: str, doc: str, dim: str | None) -> tuple[str, str]:
+    """(unit, meaning) of a scenario field from its name, declared doc line and dimension
+    (a name ending in ``_s`` is in seconds, ``_m`` in metres)."""
     m = _UNIT.search(doc)
     meaning = doc[: m.start()].strip() if m else doc
     if dim in _DIM_UNITS:
         return _DIM_UNITS[dim], meaning
-    return (m.group(1), meaning) if m else ("-", doc)
+    if m:
+        return m.group(1), meaning
+    for suffix, unit in (("_s", "s"), ("_m", "metres")):
+        if name.endswith(suffix):
+            return unit, doc
+    return "-", doc
 
 
 def _scenario_columns() -> list[Column]:
@@ -70,7 +76,8 @@ def _scenario_columns() -> list[Column]:
             name = f"{sec.name}.{f.name}"
             if name == "world.map_id" or name == "prior.cache_dir":  # listed / not an axis
                 continue
-            unit, meaning = _field_unit(str(f.metadata.get("doc", "")), f.metadata.get("dim"))
+            unit, meaning = _field_unit(f.name, str(f.metadata.get("doc", "")),
+                                        f.metadata.get("dim"))
             if isinstance(f.default, tuple):
                 meaning += " (a list: a tuple in load_results, a JSON array in CSV)"
             out.append(Column(name, unit, meaning))
