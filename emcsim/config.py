@@ -244,7 +244,12 @@ class NetworkConfig(_Section):
     capacities: tuple[int, ...] = spec((10,), lo=0, hi=100000,
                                        doc="c_i values; each server draws one uniformly")
     latency: int = spec(0, lo=0, hi=4, doc="E2E latency setting delta (0 = ideal)")
-    placement: str = spec("uniform", choices=("uniform", "voronoi"), doc="server placement")
+    placement: str = spec("uniform", choices=("uniform", "voronoi", "sites"),
+                          doc="server placement: uniform, centroidal Voronoi, or the "
+                              "district's sites (docs/howto-own-world.md)")
+    sites: tuple[str, ...] = spec((), doc="placement 'sites': the site names to equip, in "
+                                          "order (default: the district's sites ranked by "
+                                          "greedy coverage of its routes)")
     availability: float = spec(1.0, lo=0.0, hi=1.0, doc="p, Bernoulli availability per move")
     load_lambda: float = spec(0.0, lo=0.0, hi=1e6, doc="background arrival rate, 1/s")
     load_mu: float = spec(1.0, lo=1e-9, hi=1e6, doc="background service rate, 1/s")
@@ -270,6 +275,14 @@ class NetworkConfig(_Section):
             raise ConfigError(f"network.request_model: 'mm1_virtual' is not defined with "
                               f"network.discipline = {self.discipline!r}; allowed: "
                               "discipline 'fifo', or request_model 'mm1' / 'anytime'")
+        if self.sites and self.placement != "sites":
+            raise ConfigError(f"network.sites: {list(self.sites)!r} is given with "
+                              f"network.placement = {self.placement!r}; allowed: placement "
+                              "'sites' (or no sites)")
+        if len(set(self.sites)) != len(self.sites):
+            dup = sorted({x for x in self.sites if self.sites.count(x) > 1})
+            raise ConfigError(f"network.sites: {dup!r} named twice; allowed: distinct site "
+                              "names")
         if len(self.capacities) == 0:
             raise ConfigError("network.capacities: [] is empty; allowed: at least one value")
         if self.load_lambda > 0 and self.load_lambda >= self.load_mu:
@@ -513,6 +526,14 @@ class Scenario:
         for key, cls in _SECTIONS.items():
             if not isinstance(getattr(self, key), cls):
                 raise ConfigError(f"{key}: expected a {cls.__name__}")
+        if self.network.placement == "sites" and self.world.kind == "random":
+            raise ConfigError("network.placement: 'sites' needs a district's sites; allowed: "
+                              "with world.kind = 'file' or 'grid' (or placement 'uniform', "
+                              "'voronoi')")
+        if self.sensing.kind != "none" and self.world.kind != "random":
+            raise ConfigError(f"sensing.kind: {self.sensing.kind!r} is not supported with "
+                              f"world.kind = {self.world.kind!r} yet; allowed: 'none' on a "
+                              "district (icy and mud regions on the seeded maps)")
         if self.library.steer_range > self.vehicle.max_steer:
             raise ConfigError(f"library.steer_range: {self.library.steer_range} exceeds "
                               f"vehicle.max_steer = {self.vehicle.max_steer}; allowed: "

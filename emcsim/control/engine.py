@@ -9,13 +9,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from emcsim.config import Scenario
+from emcsim.config import ConfigError, Scenario
 from emcsim.control.mpc import EngineArrays, make_scratch, plan_tick
 from emcsim.control.sampling import uniform_indices
 from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
 from emcsim.world.world import World
 
-__all__ = ["MpcEngine", "engine_arrays"]
+__all__ = ["LENGTH_FEATURES", "MpcEngine", "engine_arrays"]
+
+#: The cost features that are lengths (Frechet distance, distance from the destination,
+#: paper III-A3): their weights carry the engine frame's scale.
+LENGTH_FEATURES = [0, 2]
 
 
 def engine_arrays(world: World, scenario: Scenario) -> EngineArrays:
@@ -24,12 +28,24 @@ def engine_arrays(world: World, scenario: Scenario) -> EngineArrays:
     With localized sensing (``sensing.kind`` icy or mud) the agent's belief is pessimistic:
     it predicts with that kind's library (the same actions at the kind's speed) and adds the
     kind's penalty to every predicted pose; the true regions drive only the execution.
+
+    ``world`` and ``scenario`` are in map units (a metre scenario is converted here); a
+    district's arrays are in the engine frame of :mod:`emcsim.world.frame` (every length
+    times ``s``, the two length-feature weights divided by it; ``scale = s``). On the unit
+    square ``s = 1`` and every value is the map-unit one, bit for bit.
     """
-    ref = world.reference
+    scenario = scenario.in_map_units()
+    fw = world.framed
+    m = fw.map
+    s = world.frame.scale
+    ref = fw.reference
     cost = scenario.cost
     sens = scenario.sensing
+    if sens.kind != "none" and s != 1.0:
+        raise ConfigError(f"sensing.kind: {sens.kind!r} is not supported on a district "
+                          f"(world.kind = {scenario.world.kind!r}) yet; allowed: 'none'")
     v = scenario.vehicle.speed
-    speeds = np.array([v, v * sens.icy_speed_factor, v * sens.mud_speed_factor])
+    speeds = np.array([v, v * sens.icy_speed_factor, v * sens.mud_speed_factor]) * s
     penalties = np.array([0.0, sens.icy_penalty, sens.mud_penalty])
     lib = world.library
     extra = 0.0
@@ -37,35 +53,44 @@ def engine_arrays(world: World, scenario: Scenario) -> EngineArrays:
         kid = KIND_IDS[sens.kind]
         lib = lib.at_speed(float(speeds[kid]))
         extra = float(penalties[kid])
-    regions = region_raster(scenario_regions(sens, ref), world.map.resolution)
+    regions = region_raster(scenario_regions(sens, ref), m.resolution)
+    weights = np.array([cost.weights_far, cost.weights_near], dtype=np.float64)
+    weights[:, LENGTH_FEATURES] /= s  # w^T f stays the map-unit cost
+    edges, offsets = m.polygon_edges
     return EngineArrays(
-        bx=np.ascontiguousarray(lib.poses[:, :, 0]),
-        by=np.ascontiguousarray(lib.poses[:, :, 1]),
+        bx=np.ascontiguousarray(lib.poses[:, :, 0] * s),
+        by=np.ascontiguousarray(lib.poses[:, :, 1] * s),
         actions=lib.actions,
         steer=np.ascontiguousarray(lib.steering_magnitude),
         ref=np.ascontiguousarray(ref.points),
-        spacing=float(scenario.reference.spacing),
-        step_len=float(lib.speed * lib.dt),
-        gx=float(world.map.goal[0]),
-        gy=float(world.map.goal[1]),
-        weights=np.array([cost.weights_far, cost.weights_near], dtype=np.float64),
-        sight_range=cost.sight_range,
-        d_safe=cost.clearance_margin,
-        r_car=scenario.vehicle.radius,
-        r_check=scenario.vehicle.radius + 0.5 * lib.speed * lib.dt,
-        sdf=world.map.sdf,
-        res=int(world.map.resolution),
-        boxes=world.map.obstacles,
-        speed=v,
-        wheelbase=scenario.vehicle.wheelbase,
+        spacing=float(scenario.reference.spacing) * s,
+        step_len=float(lib.speed * lib.dt) * s,
+        gx=float(m.goal[0]),
+        gy=float(m.goal[1]),
+        weights=weights,
+        sight_range=cost.sight_range * s,
+        d_safe=cost.clearance_margin * s,
+        r_car=scenario.vehicle.radius * s,
+        r_check=(scenario.vehicle.radius + 0.5 * lib.speed * lib.dt) * s,
+        sdf=m.sdf,
+        res=int(m.resolution),
+        boxes=m.obstacles,
+        speed=v * s,
+        wheelbase=scenario.vehicle.wheelbase * s,
         period=scenario.mpc.replan_period_s,
-        goal_tol=scenario.mpc.goal_tolerance,
+        goal_tol=scenario.mpc.goal_tolerance * s,
         extra=extra,
         regions=regions,
         region_speed=speeds,
         region_penalty=penalties,
         dt=float(lib.dt),
-        reach=float(np.sqrt(lib.poses[:, :, 0] ** 2 + lib.poses[:, :, 1] ** 2).max()),
+        reach=float(np.sqrt(lib.poses[:, :, 0] ** 2 + lib.poses[:, :, 1] ** 2).max()) * s,
+        width=float(m.width),
+        height=float(m.height),
+        edges=edges,
+        offsets=offsets,
+        pbox=m.polygon_bounds,
+        scale=float(s),
     )
 
 
@@ -105,6 +130,7 @@ class MpcEngine:
         Parameters
         ----------
         pose : array_like, shape (3,)
+            ``(x, y, theta)``, map units.
         indices : ndarray of int, shape (B,), optional
             The sampled primitive indices.
         count : int, optional
@@ -136,7 +162,8 @@ class MpcEngine:
         sc = self._scratch if idx.size <= self.K else make_scratch(self.world.library.H,
                                                                    idx.size)
         x, y, th = (float(v) for v in pose)
-        best, cost, blind = plan_tick(self.arrays, x, y, th, idx, sc)
+        s = self.arrays.scale  # the pose in map units, the engine in its frame
+        best, cost, blind = plan_tick(self.arrays, x * s, y * s, th, idx, sc)
         if return_costs:
             return int(best), float(cost), bool(blind), sc.costs[: idx.size].copy()
         return int(best), float(cost), bool(blind)

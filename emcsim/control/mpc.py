@@ -40,7 +40,7 @@ from emcsim.control.cost import (
     step_features_at,
 )
 from emcsim.control.vehicle import step
-from emcsim.world.maps import box_signed_distance
+from emcsim.world.maps import map_clearance
 
 __all__ = ["EngineArrays", "Scratch", "plan_tick", "plan_tick_regions", "execute_step",
            "plan_at", "step_and_plan", "plan_servers", "run_mpc_episode",
@@ -63,6 +63,10 @@ class EngineArrays(NamedTuple):
     region penalty); ``regions`` is the truth, used only to execute steps. ``reach`` is
     the largest distance of a predicted position from its start pose,
     ``max sqrt(bx**2 + by**2)`` (for :func:`~emcsim.control.argmin.best_primitive`).
+    ``width, height`` are the walls' extent and ``edges`` (E, 4), ``offsets`` (P + 1,),
+    ``pbox`` (P, 4) the polygon obstacles (:mod:`emcsim.world.polygons`), for the exact
+    clearance of executed steps; ``scale`` is the engine frame's engine units per map unit
+    (:mod:`emcsim.world.frame`; 1 on the unit square), which only the callers read.
     """
 
     bx: np.ndarray
@@ -92,6 +96,12 @@ class EngineArrays(NamedTuple):
     region_penalty: np.ndarray
     dt: float
     reach: float
+    width: float = 1.0
+    height: float = 1.0
+    edges: np.ndarray = np.empty((0, 4))
+    offsets: np.ndarray = np.zeros(1, dtype=np.int64)
+    pbox: np.ndarray = np.empty((0, 4))
+    scale: float = 1.0
 
 
 class Scratch(NamedTuple):
@@ -286,10 +296,7 @@ def _step(a: EngineArrays, x: float, y: float, theta: float, j: int, blind: bool
     delta = a.actions[j, 0]
     speed = a.region_speed[region_at(a.regions, a.res, x, y)]
     nx, ny, nth = step(x, y, theta, delta, speed, a.wheelbase, a.period)
-    pt = np.empty((1, 2))
-    pt[0, 0] = nx
-    pt[0, 1] = ny
-    clearance = box_signed_distance(pt, a.boxes)[0]
+    clearance = map_clearance(nx, ny, a.boxes, a.width, a.height, a.edges, a.offsets, a.pbox)
     collided = clearance < a.r_car
     region = region_at(a.regions, a.res, nx, ny)
     n0, d2 = nearest_reference_index(a.ref, nx, ny)

@@ -3,7 +3,9 @@
 Paper V-B places the servers "following a Voronoi diagram ... equally dividing
 the 1 x 1 map into multiple edge cloud regions". :func:`place_voronoi` reads
 that as a centroidal Voronoi tessellation (Lloyd's algorithm), started from
-:func:`place_uniform`. Strategies are looked up by name in :data:`PLACEMENTS`.
+:func:`place_uniform`. Strategies are looked up by name in :data:`PLACEMENTS`. On a
+district both work over its extent ``[0, width] x [0, height]`` (map units); servers on a
+district's own sites are :mod:`emcsim.network.layout`'s (``network.placement = "sites"``).
 """
 
 from __future__ import annotations
@@ -26,11 +28,12 @@ _UNIT = shapely.box(0.0, 0.0, 1.0, 1.0)
 
 
 def place_uniform(m: Map, n: int, rng: np.random.Generator) -> np.ndarray:
-    """Uniform positions in the free space of the unit square.
+    """Uniform positions in the free space of the map's extent.
 
-    Candidates are drawn in rounds of ``max(n, 16)`` points, ``rng.random((k, 2))``;
-    those with ``m.exact_distance > 0`` (outside every obstacle, strictly
-    inside the square) are kept in draw order until ``n`` are found.
+    Candidates are drawn in rounds of ``max(n, 16)`` points, ``rng.random((k, 2))``
+    (times ``(width, height)`` on a district); those with ``m.exact_distance > 0``
+    (outside every obstacle, strictly inside the walls) are kept in draw order until ``n``
+    are found.
 
     Parameters
     ----------
@@ -51,6 +54,8 @@ def place_uniform(m: Map, n: int, rng: np.random.Generator) -> np.ndarray:
         if len(out) >= n:
             break
         cand = rng.random((k, 2))
+        if not m.unit_square:
+            cand *= (m.width, m.height)
         out = np.concatenate([out, cand[m.exact_distance(cand) > 0.0]])
     else:
         raise RuntimeError(f"place_uniform: found {len(out)} of {n} free points; "
@@ -58,8 +63,10 @@ def place_uniform(m: Map, n: int, rng: np.random.Generator) -> np.ndarray:
     return out[:n].copy()
 
 
-def voronoi_regions(points: np.ndarray) -> list[shapely.Polygon]:
-    """Voronoi cell of each point, clipped to the unit square, in point order.
+def voronoi_regions(points: np.ndarray, extent: tuple[float, float] = (1.0, 1.0)
+                    ) -> list[shapely.Polygon]:
+    """Voronoi cell of each point, clipped to ``[0, width] x [0, height]`` (``extent``, the
+    unit square by default), in point order.
 
     Cells are matched to points by containment (a site lies in the interior
     of its own cell), not by the order of shapely's output.
@@ -67,7 +74,9 @@ def voronoi_regions(points: np.ndarray) -> list[shapely.Polygon]:
     Parameters
     ----------
     points : ndarray, shape (n, 2)
-        Distinct points in ``[0, 1]^2``.
+        Distinct points in the extent.
+    extent : tuple of float
+        ``(width, height)``, map units.
 
     Returns
     -------
@@ -76,16 +85,20 @@ def voronoi_regions(points: np.ndarray) -> list[shapely.Polygon]:
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     n = len(pts)
-    if n and (pts.min() < 0.0 or pts.max() > 1.0 or not np.isfinite(pts).all()):
-        raise ValueError(f"points: {pts!r} has a point outside [0, 1]^2; allowed: the unit square")
+    w, h = extent
+    box = _UNIT if (w, h) == (1.0, 1.0) else shapely.box(0.0, 0.0, w, h)
+    if n and (pts.min() < 0.0 or pts[:, 0].max() > w or pts[:, 1].max() > h
+              or not np.isfinite(pts).all()):
+        raise ValueError(f"points: {pts!r} has a point outside [0, {w:g}] x [0, {h:g}]; "
+                         "allowed: points in the extent")
     if len(np.unique(pts, axis=0)) != n:
         raise ValueError("points: duplicate points; allowed: distinct points")
     if n == 0:
         return []
     if n == 1:
-        return [_UNIT]
-    diagram = shapely.voronoi_polygons(shapely.multipoints(pts), extend_to=_UNIT)
-    cells = shapely.intersection(np.asarray(shapely.get_parts(diagram)), _UNIT)
+        return [box]
+    diagram = shapely.voronoi_polygons(shapely.multipoints(pts), extend_to=box)
+    cells = shapely.intersection(np.asarray(shapely.get_parts(diagram)), box)
     sites = shapely.points(pts)
     tree = shapely.STRtree(cells)
     site_idx, cell_idx = tree.query(sites, predicate="within")
@@ -100,8 +113,8 @@ def voronoi_regions(points: np.ndarray) -> list[shapely.Polygon]:
 
 
 def _free_region(m: Map, margin: float) -> shapely.Geometry:
-    """Unit square minus obstacles, eroded by ``margin`` (mitred corners)."""
-    inner = shapely.box(margin, margin, 1.0 - margin, 1.0 - margin)
+    """The extent minus obstacles, eroded by ``margin`` (mitred corners)."""
+    inner = shapely.box(margin, margin, m.width - margin, m.height - margin)
     if m.geometry.is_empty:
         return inner
     return inner.difference(shapely.buffer(m.geometry, margin, join_style="mitre"))
@@ -112,7 +125,7 @@ def place_voronoi(m: Map, n: int, rng: np.random.Generator, iterations: int = 30
     """Centroidal Voronoi placement (Lloyd's algorithm).
 
     Starts from :func:`place_uniform`; each iteration computes
-    :func:`voronoi_regions` of the points (cells clipped to the unit square,
+    :func:`voronoi_regions` of the points (cells clipped to the extent,
     obstacles ignored) and moves every point to its cell's centroid. A
     centroid that is not in free space (inside an obstacle, or closer than
     :data:`FREE_MARGIN` to one or to the border) is replaced by its nearest
@@ -143,7 +156,7 @@ def place_voronoi(m: Map, n: int, rng: np.random.Generator, iterations: int = 30
     free = _free_region(m, FREE_MARGIN)
     shapely.prepare(free)
     for _it in range(iterations):
-        cells = voronoi_regions(pts)
+        cells = voronoi_regions(pts, (m.width, m.height))
         cent = shapely.get_coordinates(shapely.centroid(cells))
         bad = np.flatnonzero(~shapely.contains_xy(free, cent[:, 0], cent[:, 1]))
         for k in bad:

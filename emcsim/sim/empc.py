@@ -58,7 +58,8 @@ from emcsim.control.mpc import (
     plan_tick_regions,
     step_and_plan,
 )
-from emcsim.network.fleet import Fleet, build_fleet, take_samples
+from emcsim.network.fleet import Fleet, take_samples
+from emcsim.network.layout import fleet_for
 from emcsim.rng import stream
 from emcsim.sim.result import EpisodeTrace, NetworkCounters
 
@@ -612,6 +613,7 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
              local: list[np.ndarray], trace: bool = False,
              env: simpy.Environment | None = None, prior=None,
              on_fleet: Callable[[Fleet], None] | None = None,
+             routes: list[tuple[EngineArrays, np.ndarray]] | None = None,
              ) -> tuple[list[EmpcOutcome], EpisodeTrace | None]:
     """Run one E-MPC episode with ``len(local)`` agents sharing the servers.
 
@@ -632,6 +634,10 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
     on_fleet : callable, optional
         Called with the episode's :class:`~emcsim.network.fleet.Fleet` once it is built
         (to inspect its servers after the run, e.g. in tests).
+    routes : list of (EngineArrays, ndarray), optional
+        Per route, its engine arrays and start pose (engine frame): agent ``k`` takes entry
+        ``k mod len(routes)`` (:func:`emcsim.sim.episode.agent_setups`); by default every
+        agent drives ``a`` from the world's start.
 
     Returns
     -------
@@ -640,7 +646,7 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
     trace : EpisodeTrace or None
     """
     env = simpy.Environment() if env is None else env
-    fleet = build_fleet(env, scenario, world, seed, prior)
+    fleet = fleet_for(env, scenario, world, seed, prior)  # layout in the engine frame
     if on_fleet is not None:
         on_fleet(fleet)
     h = world.library.H
@@ -650,7 +656,9 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
     kernels = None
     sc_server = make_scratch(h, fleet.max_samples * max(fleet.n, 1))  # shared: calls are
     for k, samples in enumerate(local):                                # synchronous
-        ag = _Agent(env, a, fleet, world.start_pose, samples, scenario.mpc.replan_period_s,
+        ak, pose = (a, world.framed.start_pose) if routes is None else \
+            routes[k % len(routes)]
+        ag = _Agent(env, ak, fleet, pose, samples, scenario.mpc.replan_period_s,
                     trace and k == 0, make_scratch(h, scenario.mpc.c), sc_server, kernels)
         if kernels is None:
             kernels = ag.kernels = _kernels_for(a, ag, fleet)

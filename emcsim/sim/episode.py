@@ -23,7 +23,7 @@ from emcsim.sim import history as _history
 from emcsim.sim.result import REASONS, EpisodeResult, EpisodeTrace
 from emcsim.world.world import World, world_for
 
-__all__ = ["CONTROLLERS", "build_histories", "engine_arrays", "local_samples",
+__all__ = ["CONTROLLERS", "agent_setups", "build_histories", "engine_arrays", "local_samples",
            "mpc_equivalence_key", "prepare_histories", "run_episode"]
 
 #: The controllers: standard MPC (agent alone) and E-MPC (agent + edge servers).
@@ -70,21 +70,27 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
     if controller not in CONTROLLERS:
         raise ValueError(f"controller: {controller!r} is not allowed; allowed: "
                          + ", ".join(repr(c) for c in CONTROLLERS))
+    declared = scenario
+    scenario = scenario.in_map_units()  # the boundary: map units from here on
     world = world_for(scenario)
-    arrays = _engine_arrays(world, scenario.world, scenario.reference, scenario.library,
-                            scenario.vehicle, scenario.cost, scenario.sensing, scenario.mpc)
+    arrays = _arrays_of(world, scenario)
     idx = local_samples(scenario, seed, world.library.K)
     if controller == "empc":
-        return _run_empc(scenario, world, arrays, seed, idx, trace)
+        return _run_empc(scenario, world, arrays, seed, idx, trace, declared.content_hash)
     t_max = scenario.mpc.max_ticks
     n = t_max if trace else 0
     tp, tj, tc = np.empty((n + 1 if trace else 0, 3)), np.empty(n, np.int64), np.empty(n)
     sc = make_scratch(world.library.H, scenario.mpc.c)
     region_ticks = np.zeros(3, dtype=np.int64)
-    ticks, reason, ctg, path, blind, clear = run_mpc_episode(arrays, world.start_pose, idx, sc,
-                                                             tp, tj, tc, region_ticks)
+    ticks, reason, ctg, path, blind, clear = run_mpc_episode(
+        arrays, world.framed.start_pose, idx, sc, tp, tj, tc, region_ticks)
+    s = arrays.scale
+    if s != 1.0:  # the engine frame's lengths back to map units (emcsim.world.frame)
+        path, clear = path / s, clear / s
+        tp[:, :2] /= s
     tr = EpisodeTrace(tp[: ticks + 1].copy(), tj[:ticks].copy(), tc[:ticks].copy()) if trace \
         else None
+    scenario = declared
     return EpisodeResult(
         scenario_hash=scenario.content_hash, map_id=scenario.world.map_id, seed=seed,
         controller=controller, valid=reason == 0, reason=REASONS[reason], ticks=int(ticks),
@@ -92,6 +98,31 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
         min_clearance=float(clear), samples_evaluated=int(ticks * scenario.mpc.c),
         generator_version=world.generator_version, ticks_icy=int(region_ticks[1]),
         ticks_mud=int(region_ticks[2]), trace=tr)
+
+
+def _arrays_of(world: World, scenario: Scenario) -> EngineArrays:
+    """:func:`_engine_arrays` of a scenario in map units."""
+    return _engine_arrays(world, scenario.world, scenario.reference, scenario.library,
+                          scenario.vehicle, scenario.cost, scenario.sensing, scenario.mpc)
+
+
+def agent_setups(scenario: Scenario, world: World) -> list[tuple[EngineArrays, np.ndarray]] \
+        | None:
+    """Each route's engine arrays and start pose (engine frame) for the agents of a
+    district with several routes, in the order agents take them: agent ``k`` drives route
+    ``(r0 + k) mod R``, ``r0`` the scenario's route (``world.route``, default the first),
+    so agent 0 keeps the scenario's own route. None for one route (every agent on it)."""
+    d = world.district
+    if d is None or len(d.routes) < 2 or scenario.network.agents < 2:
+        return None
+    names = [r.name for r in d.routes]
+    r0 = names.index(scenario.world.route) if scenario.world.route else 0
+    out = []
+    for k in range(len(names)):
+        name = names[(r0 + k) % len(names)]
+        w = world if k == 0 else world_for(scenario.with_overrides({"world.route": name}))
+        out.append((_arrays_of(w, scenario), w.framed.start_pose))
+    return out
 
 
 @lru_cache(maxsize=4)
@@ -128,19 +159,25 @@ def prepare_histories(scenario: Scenario) -> int:
 
 
 def _run_empc(scenario: Scenario, world: World, arrays: EngineArrays, seed: int,
-              idx: np.ndarray, trace: bool) -> EpisodeResult:
+              idx: np.ndarray, trace: bool, scenario_hash: str) -> EpisodeResult:
     from emcsim.sim.empc import run_empc
 
     local = [idx] + [local_samples(scenario, seed, world.library.K, agent=k)
                      for k in range(1, scenario.network.agents)]
     outs, tr = run_empc(scenario, arrays, world, seed, local, trace,
-                        prior=edge_prior(scenario))
+                        prior=edge_prior(scenario), routes=agent_setups(scenario, world))
     out = outs[0]  # the tagged agent; the others load the servers
+    s = arrays.scale
+    path, clear = float(out.path_length), float(out.min_clearance)
+    if s != 1.0:  # the engine frame's lengths back to map units (emcsim.world.frame)
+        path, clear = path / s, clear / s
+        if tr is not None:
+            tr.poses[:, :2] /= s
     return EpisodeResult(
-        scenario_hash=scenario.content_hash, map_id=scenario.world.map_id, seed=seed,
+        scenario_hash=scenario_hash, map_id=scenario.world.map_id, seed=seed,
         controller="empc", valid=out.reason == 0, reason=REASONS[out.reason],
-        ticks=out.ticks, cost_to_go=float(out.cost_to_go), path_length=float(out.path_length),
-        blind_spot_ticks=out.blind_ticks, min_clearance=float(out.min_clearance),
+        ticks=out.ticks, cost_to_go=float(out.cost_to_go), path_length=path,
+        blind_spot_ticks=out.blind_ticks, min_clearance=clear,
         samples_evaluated=out.samples, generator_version=world.generator_version,
         ticks_icy=int(out.region_ticks[1]), ticks_mud=int(out.region_ticks[2]),
         trace=tr, **out.net.fields())

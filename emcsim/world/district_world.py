@@ -69,7 +69,7 @@ def district_map(d: District, cfg: WorldConfig) -> tuple[Map, Route]:
         raise ConfigError(f"world.source: the district is {longest:g} map units across; "
                           f"allowed: at most {MAX_RASTER_CELLS // 4} map units "
                           f"({MAX_RASTER_CELLS // 4 * 10} m)")
-    sdf = signed_distance_raster(boxes, res, d.width, d.height, polygons)
+    sdf = signed_distance_raster(boxes, res, d.width, d.height, polygons, square=True)
     m = Map(cfg.map_id, boxes, np.asarray(route.start, dtype=np.float64),
             np.asarray(route.goal, dtype=np.float64), sdf, res, 0, polygons, d.width,
             d.height)

@@ -31,10 +31,10 @@ from scipy import ndimage
 
 from emcsim.config import WorldConfig
 from emcsim.rng import stream
-from emcsim.world.polygons import polygon_signed_distance
+from emcsim.world.polygons import boxed_polygon_distance, polygon_signed_distance
 
 __all__ = ["GENERATOR_VERSION", "START", "GOAL", "Map", "box_signed_distance", "generate_map",
-           "raster_shape", "signed_distance", "signed_distance_raster"]
+           "map_clearance", "raster_shape", "signed_distance", "signed_distance_raster"]
 
 GENERATOR_VERSION = 1
 START = (0.05, 0.05)
@@ -53,10 +53,12 @@ class Map:
         Rectangles ``(xmin, ymin, xmax, ymax)`` in map units.
     start, goal : ndarray, shape (2,)
         Start and destination positions.
-    sdf : ndarray, shape (R, R), float64
+    sdf : ndarray, shape (R, R) on the unit square, float64
         Signed distance to the nearest obstacle or wall at cell centres
         ``((ix + 0.5) / R, (iy + 0.5) / R)``, indexed ``sdf[iy, ix]``;
-        negative inside obstacles.
+        negative inside obstacles. A district's raster is square, ``n x n`` cells for
+        its longer side, the cells beyond its extent walls
+        (:func:`signed_distance_raster` with ``square``).
     resolution : int
         ``R``, raster cells per map unit.
     obstacles_removed : int
@@ -97,6 +99,14 @@ class Map:
         from emcsim.world.polygons import polygon_arrays
 
         return polygon_arrays(self.polygons)
+
+    @cached_property
+    def polygon_bounds(self) -> np.ndarray:
+        """Bounding box of every polygon, shape (P, 4)
+        (:func:`emcsim.world.polygons.polygon_boxes`)."""
+        from emcsim.world.polygons import polygon_boxes
+
+        return polygon_boxes(*self.polygon_edges)
 
     def exact_distance(self, points: np.ndarray) -> np.ndarray:
         """Exact signed distance of ``(n, 2)`` points to obstacles and walls."""
@@ -169,6 +179,26 @@ def signed_distance(points: np.ndarray, boxes: np.ndarray, width: float, height:
     return out
 
 
+@nb.njit(cache=True)
+def map_clearance(px: float, py: float, boxes: np.ndarray, width: float, height: float,
+                  edges: np.ndarray, offsets: np.ndarray, pbox: np.ndarray) -> float:
+    """Exact signed distance of one point to the walls of ``[0, width] x [0, height]``, the
+    boxes (n, 4) and the polygons (``edges``, ``offsets`` of
+    :func:`~emcsim.world.polygons.polygon_arrays`, their bounding boxes ``pbox``);
+    negative inside an obstacle or outside the walls.
+
+    With the unit square and no polygons it is, operation for operation,
+    :func:`box_signed_distance` (the seeded maps' records); the polygons add
+    :func:`~emcsim.world.polygons.boxed_polygon_distance`.
+    """
+    d = min(min(px, width - px), min(py, height - py))
+    for j in range(boxes.shape[0]):
+        d = min(d, _box_sd(px, py, boxes[j]))
+    if offsets.shape[0] > 1:
+        d = min(d, boxed_polygon_distance(px, py, edges, offsets, pbox))
+    return d
+
+
 def _draw_obstacles(cfg: WorldConfig) -> np.ndarray:
     rng = stream(cfg.map_id, "map", GENERATOR_VERSION)
     keep = np.array([START, GOAL])
@@ -192,7 +222,8 @@ def raster_shape(resolution: int, width: float = 1.0, height: float = 1.0) -> tu
 
 def signed_distance_raster(obstacles: np.ndarray, resolution: int, width: float = 1.0,
                            height: float = 1.0,
-                           polygons: tuple[shapely.Polygon, ...] = ()) -> np.ndarray:
+                           polygons: tuple[shapely.Polygon, ...] = (),
+                           square: bool = False) -> np.ndarray:
     """Signed distance raster by the Euclidean distance transform.
 
     Occupancy is sampled at cell centres (a centre on an obstacle's boundary is occupied);
@@ -201,16 +232,24 @@ def signed_distance_raster(obstacles: np.ndarray, resolution: int, width: float 
     the distance to the boundary; the error against the exact distance is below one cell
     (tested).
 
+    With ``square``, the raster is padded to ``n x n`` cells, ``n`` the longer side's,
+    and the padding is occupied (a wall beyond the extent): the raster then covers the
+    square ``[0, n / resolution)^2`` that the engine's frame maps onto the unit square
+    (:mod:`emcsim.world.frame`).
+
     Returns
     -------
-    ndarray, shape :func:`raster_shape`
+    ndarray, shape :func:`raster_shape` (or ``(n, n)`` with ``square``)
         Indexed ``[iy, ix]``; ``resolution`` cells per map unit.
     """
     r = resolution
     ny, nx = raster_shape(r, width, height)
     x, y = np.meshgrid((np.arange(nx) + 0.5) / r, (np.arange(ny) + 0.5) / r)  # [iy, ix]
-    occ = np.zeros((ny + 2, nx + 2), dtype=bool)
+    n = max(nx, ny) if square else 0
+    occ = np.zeros((max(ny, n) + 2, max(nx, n) + 2), dtype=bool)
     occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True  # walls one cell outside
+    occ[ny + 1:, :] = True  # the padding beyond the extent (square only)
+    occ[:, nx + 1:] = True
     inner = np.zeros((ny, nx), dtype=bool)
     for b in obstacles:
         inner |= (x >= b[0]) & (x <= b[2]) & (y >= b[1]) & (y <= b[3])
@@ -219,7 +258,7 @@ def signed_distance_raster(obstacles: np.ndarray, resolution: int, width: float 
         win = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)  # test the bounding box only
         if win.any():
             inner[win] |= shapely.intersects_xy(poly, x[win], y[win])
-    occ[1:-1, 1:-1] = inner
+    occ[1:ny + 1, 1:nx + 1] = inner
     h = 1.0 / r
     outside = ndimage.distance_transform_edt(~occ) * h - 0.5 * h
     inside = ndimage.distance_transform_edt(occ) * h - 0.5 * h

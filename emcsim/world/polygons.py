@@ -20,8 +20,8 @@ import numba as nb
 import numpy as np
 import shapely
 
-__all__ = ["polygon_arrays", "polygon_signed_distance", "polygons_signed_distance",
-           "segment_hits_polygons"]
+__all__ = ["boxed_polygon_distance", "polygon_arrays", "polygon_boxes", "polygon_signed_distance",
+           "polygons_signed_distance", "segment_hits_polygons", "segment_hits_some"]
 
 
 def polygon_arrays(polygons: Sequence[shapely.Polygon]) -> tuple[np.ndarray, np.ndarray]:
@@ -36,6 +36,16 @@ def polygon_arrays(polygons: Sequence[shapely.Polygon]) -> tuple[np.ndarray, np.
                                                                        *p.interiors)))
     e = np.vstack(edges) if edges else np.empty((0, 4))
     return np.ascontiguousarray(e), np.asarray(offsets, dtype=np.int64)
+
+
+def polygon_boxes(edges: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Bounding box ``(xmin, ymin, xmax, ymax)`` of every polygon, shape (P, 4)."""
+    out = np.empty((len(offsets) - 1, 4))
+    for p in range(len(offsets) - 1):
+        e = edges[offsets[p]:offsets[p + 1]]
+        out[p] = (min(e[:, 0].min(), e[:, 2].min()), min(e[:, 1].min(), e[:, 3].min()),
+                  max(e[:, 0].max(), e[:, 2].max()), max(e[:, 1].max(), e[:, 3].max()))
+    return np.ascontiguousarray(out)
 
 
 @nb.njit(cache=True)
@@ -120,3 +130,77 @@ def segment_hits_polygons(ax: float, ay: float, bx: float, by: float, edges: np.
                           edges[k, 3]):
             return True
     return polygon_signed_distance(ax, ay, edges, offsets) < 0.0
+
+
+@nb.njit(cache=True)
+def _box_distance2(px: float, py: float, b: np.ndarray) -> float:
+    dx = max(b[0] - px, 0.0, px - b[2])
+    dy = max(b[1] - py, 0.0, py - b[3])
+    return dx * dx + dy * dy
+
+
+@nb.njit(cache=True)
+def _scan(px: float, py: float, edges: np.ndarray, lo: int, hi: int,
+          best: float) -> tuple[float, bool]:
+    """The least squared edge distance of ``edges[lo:hi]`` (at most ``best``) and whether
+    a ray from the point crosses them an odd number of times."""
+    crossing = False
+    for k in range(lo, hi):
+        x0, y0, x1, y1 = edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
+        d2 = _segment_distance2(px, py, x0, y0, x1, y1)
+        if d2 < best:
+            best = d2
+        if (y0 > py) != (y1 > py):
+            xc = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
+            if px < xc:
+                crossing = not crossing
+    return best, crossing
+
+
+@nb.njit(cache=True)
+def boxed_polygon_distance(px: float, py: float, edges: np.ndarray, offsets: np.ndarray,
+                            pbox: np.ndarray) -> float:
+    """:func:`polygon_signed_distance` that skips the polygons whose bounding box
+    ``pbox`` (:func:`polygon_boxes`) is farther than the nearest edge found so far (and
+    does not hold the point): the polygon of the nearest box is scanned first."""
+    n = offsets.shape[0] - 1
+    first = 0
+    lb = np.inf
+    for p in range(n):
+        d2 = _box_distance2(px, py, pbox[p])
+        if d2 < lb:
+            lb = d2
+            first = p
+    best, inside = _scan(px, py, edges, offsets[first], offsets[first + 1], np.inf)
+    for p in range(n):
+        if p == first:
+            continue
+        d2 = _box_distance2(px, py, pbox[p])
+        if d2 > 0.0 and d2 > best:
+            continue  # no nearer edge, and the point is outside it
+        best, crossing = _scan(px, py, edges, offsets[p], offsets[p + 1], best)
+        inside = inside or crossing
+    d = np.sqrt(best)
+    return -d if inside else d
+
+
+@nb.njit(cache=True)
+def segment_hits_some(ax: float, ay: float, bx: float, by: float, edges: np.ndarray,
+                      offsets: np.ndarray, pbox: np.ndarray, which: np.ndarray) -> bool:
+    """:func:`segment_hits_polygons` against the polygons ``which`` only (indices), each
+    first rejected by its bounding box."""
+    x0, x1 = min(ax, bx), max(ax, bx)
+    y0, y1 = min(ay, by), max(ay, by)
+    for q in range(which.shape[0]):
+        p = which[q]
+        b = pbox[p]
+        if b[0] > x1 or b[2] < x0 or b[1] > y1 or b[3] < y0:
+            continue
+        for k in range(offsets[p], offsets[p + 1]):
+            if _segments_meet(ax, ay, bx, by, edges[k, 0], edges[k, 1], edges[k, 2],
+                              edges[k, 3]):
+                return True
+        _, crossing = _scan(ax, ay, edges, offsets[p], offsets[p + 1], np.inf)
+        if crossing:
+            return True  # wholly inside it
+    return False

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -24,6 +24,7 @@ from emcsim.config import (
 from emcsim.control.primitives import PrimitiveLibrary, build_library
 from emcsim.world.district import District
 from emcsim.world.district_world import district_for, district_map
+from emcsim.world.frame import Frame, frame_of, framed_map, framed_reference
 from emcsim.world.maps import GENERATOR_VERSION, Map, generate_map
 from emcsim.world.reference import ReferencePath, plan_reference, reference_from_line
 
@@ -69,6 +70,23 @@ class World:
         d = ref.points[i] - ref.points[0]
         return np.array([ref.points[0, 0], ref.points[0, 1], math.atan2(d[1], d[0])])
 
+    @property
+    def frame(self) -> Frame:
+        """The engine frame of this world's map (:mod:`emcsim.world.frame`)."""
+        return frame_of(self.map)
+
+    @cached_property
+    def framed(self) -> World:
+        """This world in the engine frame (itself for the unit square): map and reference
+        scaled, the start heading kept; the library stays in map units (the engine scales
+        its poses)."""
+        f = self.frame
+        if f.identity:
+            return self
+        return World(framed_map(self.map, f), framed_reference(self.reference, f),
+                     self.library, self.generator_version, self.district,
+                     float(self.start_pose[2]))
+
 
 @lru_cache(maxsize=64)
 def _library(cfg: LibraryConfig, vehicle: VehicleConfig) -> PrimitiveLibrary:
@@ -105,9 +123,10 @@ def world_for(scenario: Scenario) -> World:
         hint = "Scenario.from_dict(d)" if isinstance(scenario, dict) else "load_scenario(path)"
         raise TypeError(f"scenario: a {type(scenario).__name__} is not a Scenario; allowed: "
                         f"a Scenario (build one with {hint})")
-    w = scenario.world
+    sc = scenario.in_map_units()  # a metre scenario's lengths, converted once
+    w = sc.world
     digest = source_digest(w.source) if w.kind == "file" else ""  # an edited file rebuilds
-    return _world(w, scenario.reference, scenario.library, scenario.vehicle, digest)
+    return _world(w, sc.reference, sc.library, sc.vehicle, digest)
 
 
 def make_world(map_id: int, scenario: Scenario | None = None) -> World:
