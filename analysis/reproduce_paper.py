@@ -31,6 +31,7 @@ import os
 import shlex
 import sys
 import time
+import typing
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -114,9 +115,16 @@ def _command(name: str, sets: Sequence[str], args: argparse.Namespace, reps: int
     return " ".join(shlex.quote(p) if not p.startswith("<") else p for p in parts)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the sweeps and write the figures; return the exit status."""
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors on one line (exit 2; the usage is one ``--help`` away)."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The script's argument parser."""
+    p = _Parser(prog="reproduce_paper.py", description=__doc__.splitlines()[0])
     p.add_argument("--store", type=Path, default=Path("results/paper.db"), metavar="STORE",
                    help="SQLite result store the sweeps run into (resumable; default: "
                         "%(default)s)")
@@ -140,7 +148,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--plan-only", action="store_true", help="print the episodes, run nothing")
     p.add_argument("-q", "--quiet", action="store_true",
                    help="no progress on stderr (figures done, and each sweep's episodes)")
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the sweeps and write the figures; return the exit status."""
+    args = build_parser().parse_args(argv)
     try:
         return _main(args)
     except ConfigError as exc:

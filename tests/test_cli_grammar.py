@@ -212,3 +212,20 @@ def test_seed_means_the_first_replication_seed_everywhere(tmp_path: Path, capsys
     assert main(["animate", str(toml), "--seed", "3", "--every", "10", "-o",
                  str(tmp_path / "a.gif"), "--json", "-q"]) == 0
     assert json.loads(capsys.readouterr().out)["episode"]["seed"] == 3
+
+
+def test_reproduce_paper_has_help_on_every_option_and_one_line_errors(capsys) -> None:
+    from analysis import reproduce_paper
+
+    p = reproduce_paper.build_parser()
+    for a in _options(p):
+        assert a.help and len(a.help) > 10, a.option_strings
+        p._get_formatter()._expand_help(a)
+    assert {"--replications", "--episodes", "--store", "--set", "-q", "--quiet"} <= {
+        s for a in _options(p) for s in a.option_strings}
+    with pytest.raises(SystemExit) as info:
+        reproduce_paper.main(["--replications", "abc"])
+    assert info.value.code == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("reproduce_paper.py: error: argument --replications") and "'abc'" \
+        in line
