@@ -330,3 +330,15 @@ def test_the_shipped_scenario_loads_and_names_its_sites() -> None:
     lay = server_layout(quick, world_for(quick), 0)
     assert len(lay.names) == sc.network.n_servers
     assert dataclasses.asdict(sc.network)["placement"] == "sites"
+
+
+def test_map_view_draws_the_buildings_over_the_extent(tmp_path: Path) -> None:
+    from emcsim.plots.mapview import plot_map
+
+    w = world_for(_small(tmp_path))
+    fig = plot_map(w.map, w.reference)
+    ax = fig.axes[0]
+    assert ax.get_xlim() == (0.0, 6.0) and ax.get_ylim() == (0.0, 6.0)
+    (buildings,) = [c for c in ax.collections if c.get_gid() == "buildings"]
+    assert len(buildings.get_paths()) == 1  # the L-shaped block; the boxes as rectangles
+    assert len(w.map.obstacles) == 3

@@ -49,6 +49,7 @@ GIDS = {
     "region": "region",
     "high_cost": "high_cost",
     "replies": "replies",
+    "buildings": "buildings",
 }
 
 
@@ -130,8 +131,10 @@ def plot_map(
     Parameters
     ----------
     m : Map
-        The map: obstacles are drawn as grey rectangles, the start as a green
-        dot, the destination as a red star inside its goal-tolerance circle.
+        The map: obstacles are drawn as grey rectangles (a district's polygon buildings
+        as grey polygons with their holes, ``gid="buildings"``), the start as a green
+        dot, the destination as a red star inside its goal-tolerance circle; the axes
+        span the map's extent.
     reference : ReferencePath, optional
         Drawn as a dotted black line through ``reference.points``.
     trajectories : dict of str to ndarray, shape (n, 2), optional
@@ -226,6 +229,10 @@ def plot_map(
         boxes = [Rectangle((b[0], b[1]), b[2] - b[0], b[3] - b[1]) for b in m.obstacles]
         ax.add_collection(PatchCollection(boxes, facecolor="0.55", edgecolor="0.35",
                                           linewidth=0.5, zorder=1))
+    if m.polygons:  # a district's buildings, holes as holes
+        ax.add_collection(PatchCollection([PathPatch(shapely_path(p)) for p in m.polygons],
+                                          facecolor="0.55", edgecolor="0.35", linewidth=0.5,
+                                          zorder=1, gid=GIDS["buildings"]))
 
     if candidates is not None:
         c = np.asarray(candidates, dtype=np.float64)
@@ -281,8 +288,8 @@ def plot_map(
                             textcoords="offset points", fontsize=6, color="indigo",
                             zorder=8, gid=GIDS["capacity"])
 
-    ax.set_xlim(0.0, 1.0)
-    ax.set_ylim(0.0, 1.0)
+    ax.set_xlim(0.0, m.width)
+    ax.set_ylim(0.0, m.height)
     ax.set_aspect("equal")
     ax.set_xlabel("x (map units)")
     ax.set_ylabel("y (map units)")
