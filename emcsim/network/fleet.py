@@ -93,6 +93,7 @@ class Fleet:
         self._caps = [float(c) for c in capacities]
         self._need = [budget_time(self.budget, c, self.period) for c in self._caps]
         self._fifo = net.discipline == "fifo"
+        self._service = None  # the agents' service draws, by server (M/M/1 models)
         if self.model != "anytime":
             mean = 1.0 / net.load_mu
             self._service = [_exponentials(seed, i, mean) for i in range(n)]
@@ -248,26 +249,30 @@ class Fleet:
             return at_send, ends, [(i, self.request(i, t_send)) for i in servers]
         limit = t_send - early
         caps, period, budget, srvs = self._caps, self.period, self.budget, self.servers
-        if self.model == "anytime":
-            needs = self._need
-            now = self.env.now
-            for i in servers:  # request() under FIFO: Workload.anytime and sample_count
-                w = srvs[i]  # inlined, the same operations (x if x > 0.0 else 0.0 is max)
-                if not w._started:
-                    w.start_background()
-                if w.next_arrival <= now:
-                    w._advance(now)
-                else:
-                    v = w.v - (now - w.t)
-                    w.v = v if v > 0.0 else 0.0
-                    w.t = now
-                w.agent_served += 1
+        needs, service, now = self._need, self._service, self.env.now
+        anytime, customer = self.model == "anytime", self.model == "mm1"
+        for i in servers:  # request() under FIFO: FifoWorkloadServer.anytime, .customer and
+            # .virtual and sample_count inlined, the same operations (x if x > 0.0 else 0.0
+            # is max(0.0, x), and b if b < a else a is min(a, b))
+            if not anytime:
+                work = next(service[i])
+            w = srvs[i]
+            if not w._started:
+                w.start_background()
+            if w.next_arrival <= now:
+                w._advance(now)
+            else:
+                v = w.v - (now - w.t)
+                w.v = v if v > 0.0 else 0.0
+                w.t = now
+            w.agent_served += 1
+            if anytime:
                 start = now + w.v
                 need = needs[i]
                 tau = t_send - start
-                if need < tau:  # min(t_send - start, need)
+                if need < tau:
                     tau = need
-                if not tau > 0.0:  # max(0.0, tau)
+                if not tau > 0.0:
                     tau = 0.0
                 w.v += tau
                 if tau == 0.0:
@@ -282,27 +287,14 @@ class Fleet:
                     ends.append((t_end, i, code))
                 else:
                     at_send.append((i, code))
-            return at_send, ends, []
-        service, customer, needs = self._service, self.model == "mm1", self._need
-        now = self.env.now
-        for i in servers:  # request() of an M/M/1 customer (or virtual one) under FIFO
-            work = next(service[i])
-            if customer:  # FifoWorkloadServer.customer, inlined (the same operations)
-                w = srvs[i]
-                if not w._started:
-                    w.start_background()
-                if w.next_arrival <= now:
-                    w._advance(now)
-                else:
-                    v = w.v - (now - w.t)
-                    w.v = v if v > 0.0 else 0.0  # max(0.0, v)
-                    w.t = now
-                w.agent_served += 1
+                continue
+            if customer:  # it joins the queue
                 w.v += work
-                w.agent_sojourns.append(w.v)
-                t_served = now + w.v
-            else:
-                t_served = srvs[i].virtual(work)
+                sojourn = w.v
+            else:  # mm1_virtual: the sojourn it would have
+                sojourn = w.v + work
+            w.agent_sojourns.append(sojourn)
+            t_served = now + sojourn
             left = t_send - t_served  # served_window(), with the budget time at hand
             if left <= 0.0:
                 at_send.append((i, QUEUE_WAIT))
