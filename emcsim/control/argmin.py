@@ -37,7 +37,7 @@ import math
 import numba as nb
 import numpy as np
 
-from emcsim.control.cost import sdf_at
+from emcsim.control.cost import primitive_poses, sdf_at
 from emcsim.control.frechet import frechet_sq, frechet_sq_m10
 
 __all__ = ["best_primitive"]
@@ -71,32 +71,6 @@ def best_primitive(x: float, y: float, theta: float, idx: np.ndarray, lo: int, h
                          d_safe, r_check, goal_tol, extra, traj, row, low)
     return _in_order(x, y, theta, idx, lo, hi, bx, by, steer, seg, gx, gy, w, sdf, res,
                      d_safe, r_check, goal_tol, extra, traj, row)
-
-
-@nb.njit(cache=True)
-def _poses(x: float, y: float, c: float, s: float, j: int, bx: np.ndarray, by: np.ndarray,
-           gx: float, gy: float, sdf: np.ndarray, res: int, d_safe: float, r_check: float,
-           goal_tol: float, traj: np.ndarray) -> tuple[float, int]:
-    """The per-pose pass of ``evaluate_primitives`` for primitive ``j``: its predicted
-    positions into ``traj`` and the clearance sum and collision count."""
-    clear = 0.0
-    coll = 0
-    arrived = False
-    px = x
-    py = y
-    for h in range(bx.shape[1]):
-        if not arrived:
-            px = x + c * bx[j, h] - s * by[j, h]
-            py = y + s * bx[j, h] + c * by[j, h]
-            arrived = (px - gx) ** 2 + (py - gy) ** 2 <= goal_tol * goal_tol
-        traj[h, 0] = px
-        traj[h, 1] = py
-        d = sdf_at(sdf, res, px, py)
-        if d < d_safe:
-            clear += 1.0 - d / d_safe
-        if d < r_check:
-            coll += 1
-    return clear, coll
 
 
 @nb.njit(cache=True)
@@ -139,8 +113,8 @@ def _in_order(x: float, y: float, theta: float, idx: np.ndarray, lo: int, hi: in
     all_c = True
     for k in range(lo, hi):
         j = idx[k]
-        clear, coll = _poses(x, y, c, s, j, bx, by, gx, gy, sdf, res, d_safe, r_check,
-                             goal_tol, traj)
+        clear, coll = primitive_poses(x, y, c, s, j, bx, by, gx, gy, sdf, res, d_safe, r_check,
+                                      goal_tol, traj)
         all_c = all_c and coll > 0
         ex = traj[hh - 1, 0] - gx
         ey = traj[hh - 1, 1] - gy
@@ -217,8 +191,8 @@ def _by_bound(x: float, y: float, theta: float, idx: np.ndarray, lo: int, hi: in
             else:
                 all_c = False
             continue
-        clear, coll = _poses(x, y, c, s, j, bx, by, gx, gy, sdf, res, d_safe, r_check,
-                             goal_tol, traj)
+        clear, coll = primitive_poses(x, y, c, s, j, bx, by, gx, gy, sdf, res, d_safe, r_check,
+                                      goal_tol, traj)
         all_c = all_c and coll > 0
         ex = traj[hh - 1, 0] - gx
         ey = traj[hh - 1, 1] - gy

@@ -122,6 +122,34 @@ def clear_sight(sdf: np.ndarray, res: int, x: float, y: float, gx: float, gy: fl
 
 
 @nb.njit(cache=True)
+def primitive_poses(x: float, y: float, c: float, s: float, j: int, bx: np.ndarray,
+                    by: np.ndarray, gx: float, gy: float, sdf: np.ndarray, res: int,
+                    d_safe: float, r_check: float, goal_tol: float, traj: np.ndarray
+                    ) -> tuple[float, int]:
+    """The per-pose pass of :func:`evaluate_primitives` for primitive ``j`` from ``(x, y)``
+    with heading cosine ``c`` and sine ``s``: its predicted positions into ``traj`` (H, 2),
+    and the clearance sum and collision count of its poses."""
+    clear = 0.0
+    coll = 0
+    arrived = False
+    px = x
+    py = y
+    for h in range(bx.shape[1]):
+        if not arrived:
+            px = x + c * bx[j, h] - s * by[j, h]
+            py = y + s * bx[j, h] + c * by[j, h]
+            arrived = (px - gx) ** 2 + (py - gy) ** 2 <= goal_tol * goal_tol
+        traj[h, 0] = px
+        traj[h, 1] = py
+        d = sdf_at(sdf, res, px, py)
+        if d < d_safe:
+            clear += 1.0 - d / d_safe
+        if d < r_check:
+            coll += 1
+    return clear, coll
+
+
+@nb.njit(cache=True)
 def evaluate_primitives(x: float, y: float, theta: float, idx: np.ndarray, bx: np.ndarray,
                         by: np.ndarray, steer: np.ndarray, seg: np.ndarray, gx: float,
                         gy: float, w: np.ndarray, sdf: np.ndarray, res: int, d_safe: float,
@@ -180,24 +208,11 @@ def evaluate_primitives(x: float, y: float, theta: float, idx: np.ndarray, bx: n
         lane_coll = np.empty(LANES, dtype=np.int64)
         for k0 in range(0, full, LANES):
             for lane in range(LANES):
-                j = idx[k0 + lane]
-                clear = 0.0
-                coll = 0
-                arrived = False
-                px = x
-                py = y
-                for h in range(hh):
-                    if not arrived:
-                        px = x + c * bx[j, h] - s * by[j, h]
-                        py = y + s * bx[j, h] + c * by[j, h]
-                        arrived = (px - gx) ** 2 + (py - gy) ** 2 <= goal_tol * goal_tol
-                    buf[h * LANES + lane] = px
-                    buf[(LANE_POINTS + h) * LANES + lane] = py
-                    d = sdf_at(sdf, res, px, py)
-                    if d < d_safe:
-                        clear += 1.0 - d / d_safe
-                    if d < r_check:
-                        coll += 1
+                clear, coll = primitive_poses(x, y, c, s, idx[k0 + lane], bx, by, gx, gy, sdf,
+                                              res, d_safe, r_check, goal_tol, traj)
+                for h in range(LANE_POINTS):
+                    buf[h * LANES + lane] = traj[h, 0]
+                    buf[(LANE_POINTS + h) * LANES + lane] = traj[h, 1]
                 lane_clear[lane] = clear
                 lane_coll[lane] = coll
             frechet_sq_lanes(buf, seg)
@@ -214,23 +229,8 @@ def evaluate_primitives(x: float, y: float, theta: float, idx: np.ndarray, bx: n
                 collides[k] = coll > 0
     for k in range(full, nb_):
         j = idx[k]
-        clear = 0.0
-        coll = 0
-        arrived = False
-        px = x
-        py = y
-        for h in range(hh):
-            if not arrived:
-                px = x + c * bx[j, h] - s * by[j, h]
-                py = y + s * bx[j, h] + c * by[j, h]
-                arrived = (px - gx) ** 2 + (py - gy) ** 2 <= goal_tol * goal_tol
-            traj[h, 0] = px
-            traj[h, 1] = py
-            d = sdf_at(sdf, res, px, py)
-            if d < d_safe:
-                clear += 1.0 - d / d_safe
-            if d < r_check:
-                coll += 1
+        clear, coll = primitive_poses(x, y, c, s, j, bx, by, gx, gy, sdf, res, d_safe,
+                                      r_check, goal_tol, traj)
         if m10:  # the same program with its row in registers (loop-invariant branch)
             fr = math.sqrt(frechet_sq_m10(traj, seg, row))
         else:
