@@ -4,10 +4,10 @@
 bar. On a terminal the bar is redrawn in place (rate and ETA from tqdm) and appears only
 after half a second, so instant work shows none. On anything else (a file, a pipe, CI)
 carriage returns would garble the log, so the same meter is written as one plain line
-every :data:`LINE_INTERVAL_S` seconds and once more when the work ends. Nothing is written
-to stdout (``--json`` stays clean), and when the work raises, no final line is written, so a
-refused input stays one line on stderr. ``enabled=False`` (the CLI's ``--quiet``) writes
-nothing.
+every :data:`LINE_INTERVAL_S` seconds and once more when the work ends (unless the last
+line already showed the end). Nothing is written to stdout (``--json`` stays clean), and
+when the work raises, no final line is written, so a refused input stays one line on
+stderr. ``enabled=False`` (the CLI's ``--quiet``) writes nothing.
 
 Examples
 --------

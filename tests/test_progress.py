@@ -192,6 +192,7 @@ def test_long_commands_show_progress_on_stderr_and_json_on_stdout(
         assert again == doc
 
 
+@pytest.mark.filterwarnings("error::UserWarning")  # one group of empty bars: no collapse
 def test_reproduce_paper_shows_figures_and_sweep_progress(tmp_path: Path, capsys) -> None:
     argv = ["--figures", "5a", "--replications", "1", "--set", "mpc.max_ticks=20",
             "--set", "network.capacities=[10]", "--workers", "0", "--store",

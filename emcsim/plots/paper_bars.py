@@ -205,6 +205,9 @@ def _draw_groups(ax: Axes, table: pd.DataFrame, labels: list[str], annotate: boo
                         textcoords="offset points", ha="center", va="bottom", fontsize=7,
                         gid="reduction")
     ax.set_xticks(x, labels, rotation=0 if len(labels) <= 8 else 60, fontsize=8)
+    # every group's slot, also when its bars are empty (NaN means add no data limits, and
+    # the n labels beside them would then lie far outside a collapsed axis)
+    ax.set_xlim(-0.5 - width, len(x) - 0.5 + width)
     ax.margins(y=0.12)
     ax.set_ylim(bottom=0.0)
 
