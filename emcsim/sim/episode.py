@@ -21,7 +21,7 @@ from emcsim.control.sampling import uniform_indices
 from emcsim.rng import stream
 from emcsim.sim import history as _history
 from emcsim.sim.result import REASONS, EpisodeResult, EpisodeTrace
-from emcsim.world.world import World, world_for
+from emcsim.world.world import World, require_scenario, world_for
 
 __all__ = ["CONTROLLERS", "agent_setups", "build_histories", "engine_arrays", "local_samples",
            "mpc_equivalence_key", "prepare_histories", "run_episode"]
@@ -70,6 +70,7 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
     if controller not in CONTROLLERS:
         raise ValueError(f"controller: {controller!r} is not allowed; allowed: "
                          + ", ".join(repr(c) for c in CONTROLLERS))
+    require_scenario(scenario)
     declared = scenario
     scenario = scenario.in_map_units()  # the boundary: map units from here on
     world = world_for(scenario)

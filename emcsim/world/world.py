@@ -28,7 +28,7 @@ from emcsim.world.frame import Frame, frame_of, framed_map, framed_reference
 from emcsim.world.maps import GENERATOR_VERSION, Map, generate_map
 from emcsim.world.reference import ReferencePath, plan_reference, reference_from_line
 
-__all__ = ["World", "make_world", "world_for"]
+__all__ = ["World", "make_world", "require_scenario", "world_for"]
 
 #: Arc length along the reference path that sets the start heading, map units.
 HEADING_LOOKAHEAD = 0.05
@@ -111,6 +111,15 @@ def _world(world: WorldConfig, reference: ReferenceConfig, library: LibraryConfi
     return World(m, ref, _library(library, vehicle), district=d, heading=route.heading)
 
 
+def require_scenario(scenario: object) -> None:
+    """Raise a TypeError naming the argument unless ``scenario`` is a
+    :class:`~emcsim.config.Scenario` (a dict or a path is a common slip)."""
+    if not isinstance(scenario, Scenario):
+        hint = "Scenario.from_dict(d)" if isinstance(scenario, dict) else "load_scenario(path)"
+        raise TypeError(f"scenario: a {type(scenario).__name__} is not a Scenario; allowed: "
+                        f"a Scenario (build one with {hint})")
+
+
 def world_for(scenario: Scenario) -> World:
     """The (cached) world of a scenario.
 
@@ -119,10 +128,7 @@ def world_for(scenario: Scenario) -> World:
     TypeError
         ``scenario`` is not a :class:`~emcsim.config.Scenario` (a dict, a path).
     """
-    if not isinstance(scenario, Scenario):
-        hint = "Scenario.from_dict(d)" if isinstance(scenario, dict) else "load_scenario(path)"
-        raise TypeError(f"scenario: a {type(scenario).__name__} is not a Scenario; allowed: "
-                        f"a Scenario (build one with {hint})")
+    require_scenario(scenario)
     sc = scenario.in_map_units()  # a metre scenario's lengths, converted once
     w = sc.world
     digest = source_digest(w.source) if w.kind == "file" else ""  # an edited file rebuilds
