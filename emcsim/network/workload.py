@@ -29,18 +29,39 @@ check that both give the same processor and departure times on the same streams.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
-from itertools import chain
 
+import numba as nb
 import numpy as np
 import simpy
 
-__all__ = ["FifoWorkloadServer"]
+__all__ = ["FifoWorkloadServer", "absorb_arrivals"]
+
+#: Standard exponentials drawn at a time from a server's load stream (numpy's
+#: ``exponential(scale)`` is ``scale`` times a standard exponential: the same values as
+#: one draw each, in the same order).
+BLOCK = 512
 
 
-def _standard_exponentials(rng: np.random.Generator) -> Iterator[list[float]]:
-    while True:
-        yield rng.standard_exponential(512).tolist()
+@nb.njit(cache=True)
+def absorb_arrivals(v: float, t: float, next_arrival: float, now: float, block: np.ndarray,
+                    pos: int, mean_work: float, mean_gap: float
+                    ) -> tuple[float, float, float, int]:
+    """Lindley's recursion over the background arrivals up to ``now``, while ``block``
+    has a whole (work, gap) pair left: each arrival at ``a`` drains the work since ``t``
+    and adds ``mean_work * e``; the next arrival is ``mean_gap * e'`` later.
+
+    Returns the new ``(v, t, next_arrival, pos)``; the caller continues where a pair
+    straddles the end of the block. The same operations, in the same order, as the
+    interpreter's loop (``x if x > 0.0 else 0.0`` is ``max(0.0, x)``)."""
+    n = block.shape[0]
+    while next_arrival <= now and pos + 2 <= n:
+        a = next_arrival
+        d = v - (a - t)
+        v = (d if d > 0.0 else 0.0) + mean_work * block[pos]
+        t = a
+        next_arrival = a + mean_gap * block[pos + 1]
+        pos += 2
+    return v, t, next_arrival, pos
 
 
 class FifoWorkloadServer:
@@ -76,7 +97,8 @@ class FifoWorkloadServer:
         self.t = 0.0
         self.next_arrival = math.inf
         self._started = False
-        self._exp: Iterator[float] | None = None  # standard exponentials after the start
+        self._block = np.empty(0)  # standard exponentials after the start, and the next
+        self._pos = 0
         self.agent_served = 0
         self.agent_zero = 0
         self.agent_sojourns: list[float] = []
@@ -95,7 +117,19 @@ class FifoWorkloadServer:
             n = int(rng.geometric(1.0 - self.lam / self.mu)) - 1
             self.v = float(np.sum(rng.exponential(1.0 / self.mu, size=n))) if n else 0.0
         self.next_arrival = self.t + float(rng.exponential(1.0 / self.lam))
-        self._exp = chain.from_iterable(_standard_exponentials(rng))
+        self._block = rng.standard_exponential(BLOCK)
+        self._pos = 0
+
+    def _draw(self) -> float:
+        """The next standard exponential of the load stream (a new block when it is
+        used up)."""
+        if self._pos == self._block.shape[0]:
+            assert self.rng is not None
+            self._block = self.rng.standard_exponential(BLOCK)
+            self._pos = 0
+        e = float(self._block[self._pos])
+        self._pos += 1
+        return e
 
     def _advance(self, now: float) -> None:
         """Bring the workload to ``now``, absorbing the background arrivals before it.
@@ -103,14 +137,16 @@ class FifoWorkloadServer:
         Works and gaps alternate on the load stream, exp(mu) and exp(lam): numpy's
         ``exponential(scale)`` is ``scale`` times a standard exponential, so they are taken
         from blocks of standard exponentials (the same values as one call each)."""
-        if self.next_arrival <= now:
-            e = self._exp
-            mean_work, mean_gap = 1.0 / self.mu, 1.0 / self.lam
-            while self.next_arrival <= now:
+        mean_work, mean_gap = 1.0 / self.mu, 1.0 / self.lam
+        while self.next_arrival <= now:  # a kernel over whole pairs, the interpreter across
+            self.v, self.t, self.next_arrival, self._pos = absorb_arrivals(  # block ends
+                self.v, self.t, self.next_arrival, now, self._block, self._pos, mean_work,
+                mean_gap)
+            if self.next_arrival <= now:  # a pair straddles the end of the block
                 a = self.next_arrival
-                self.v = max(0.0, self.v - (a - self.t)) + mean_work * next(e)
+                self.v = max(0.0, self.v - (a - self.t)) + mean_work * self._draw()
                 self.t = a
-                self.next_arrival = a + mean_gap * next(e)
+                self.next_arrival = a + mean_gap * self._draw()
         self.v = max(0.0, self.v - (now - self.t))
         self.t = now
 
