@@ -342,3 +342,34 @@ def test_map_view_draws_the_buildings_over_the_extent(tmp_path: Path) -> None:
     (buildings,) = [c for c in ax.collections if c.get_gid() == "buildings"]
     assert len(buildings.get_paths()) == 1  # the L-shaped block; the boxes as rectangles
     assert len(w.map.obstacles) == 3
+
+
+def test_nearest_on_path_is_the_plain_scan(tmp_path: Path) -> None:
+    """The skipping search returns the linear scan's index and squared distance exactly,
+    on a long district route (in the engine frame) and on map 160."""
+    from emcsim.control.cost import nearest_reference_index
+    from emcsim.control.mpc import nearest_on_path
+
+    rng = np.random.default_rng(5)
+    for sc in (_small(tmp_path), Scenario()):
+        a = engine_arrays(world_for(sc), sc)
+        lo, hi = a.ref.min(axis=0) - 0.05, a.ref.max(axis=0) + 0.05
+        queries = np.vstack([rng.uniform(lo, hi, (3000, 2)), a.ref[::7] + 1e-4,
+                             a.ref[::11]])
+        for x, y in queries:
+            assert nearest_on_path(a.ref, a.ref_gap, x, y) == \
+                nearest_reference_index(a.ref, x, y)
+        assert a.ref_gap > 0
+
+
+def test_the_district_benchmark_runs_small(capsys: pytest.CaptureFixture[str]) -> None:
+    from analysis import bench_district as script
+    from emcsim.bench_district import district_document
+    from emcsim.world.district import parse_district
+
+    d = parse_district(district_document(4, 3, 10, seed=1))
+    assert len(d.obstacles) == 12 and all(len(p.exterior.coords) == 11 for p in d.obstacles)
+    assert script.main(["--columns", "4", "--rows", "3", "--episodes", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["buildings"] == 12 and out["vertices"] == 120
+    assert out["district_ticks_per_s"] > 0 and out["tick_cost_ratio"] > 0

@@ -91,7 +91,15 @@ def engine_arrays(world: World, scenario: Scenario) -> EngineArrays:
         offsets=offsets,
         pbox=m.polygon_bounds,
         scale=float(s),
+        ref_gap=_gap(ref.points),
     )
+
+
+def _gap(points: np.ndarray) -> float:
+    """An upper bound of the distance between consecutive points (0 for one point)."""
+    if len(points) < 2:
+        return 0.0
+    return float(np.sqrt((np.diff(points, axis=0) ** 2).sum(axis=1)).max()) * (1.0 + 1e-9)
 
 
 

@@ -34,7 +34,6 @@ from emcsim.control.cost import (
     clear_sight,
     evaluate_primitives,
     evaluate_rollouts,
-    nearest_reference_index,
     reference_segment,
     region_at,
     step_features_at,
@@ -67,6 +66,8 @@ class EngineArrays(NamedTuple):
     ``pbox`` (P, 4) the polygon obstacles (:mod:`emcsim.world.polygons`), for the exact
     clearance of executed steps; ``scale`` is the engine frame's engine units per map unit
     (:mod:`emcsim.world.frame`; 1 on the unit square), which only the callers read.
+    ``ref_gap`` bounds the distance between consecutive reference points from above
+    (:func:`nearest_on_path`; 0: scan every point).
     """
 
     bx: np.ndarray
@@ -102,6 +103,7 @@ class EngineArrays(NamedTuple):
     offsets: np.ndarray = np.zeros(1, dtype=np.int64)
     pbox: np.ndarray = np.empty((0, 4))
     scale: float = 1.0
+    ref_gap: float = 0.0
 
 
 class Scratch(NamedTuple):
@@ -121,6 +123,45 @@ def make_scratch(H: int, batch: int) -> Scratch:  # noqa: N803 - the paper's sym
     return Scratch(np.empty((H, 2)), np.empty((H, 2)), np.empty(H), np.empty(max(batch, 1)),
                    np.empty(max(batch, 1), dtype=np.bool_), np.empty(N_FEATURES),
                    np.empty(max(batch, 1)))
+
+
+@nb.njit(cache=True)
+def nearest_on_path(ref: np.ndarray, gap: float, x: float,
+                    y: float) -> tuple[int, float]:
+    """:func:`~emcsim.control.cost.nearest_reference_index`, exactly (the same index, the
+    first of equals, and the same squared distance), without visiting the points that
+    cannot be nearer. A first pass over every 16th point gives a distance that the answer
+    cannot exceed; consecutive points of the path are at most ``gap`` apart, so in the full
+    pass the point ``m`` places after one at distance ``d`` is at least ``d - m gap`` away,
+    and every point with ``d - m gap`` above the best distance so far (with a margin of
+    1e-9 of it, far above rounding) is skipped. A long district route (thousands of
+    points) then costs a tick about what map 160's few hundred do."""
+    n = ref.shape[0]
+    best = np.inf
+    bi = 0
+    if gap > 0.0:
+        for i in range(0, n, 16):
+            dx = ref[i, 0] - x
+            dy = ref[i, 1] - y
+            d = dx * dx + dy * dy
+            if d < best:
+                best = d
+                bi = i
+    i = 0
+    while i < n:
+        dx = ref[i, 0] - x
+        dy = ref[i, 1] - y
+        d = dx * dx + dy * dy
+        if d < best or (d == best and i < bi):
+            best = d
+            bi = i
+        step = 1
+        if gap > 0.0:
+            k = (math.sqrt(d) - math.sqrt(best)) / gap * (1.0 - 1e-9)
+            if k > 2.0:
+                step = int(k)
+        i += step
+    return bi, best
 
 
 @nb.njit(cache=True)
@@ -157,7 +198,7 @@ def plan_tick(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray
     The simulator's kernels (:func:`plan_at`, :func:`step_and_plan`, :func:`plan_servers`)
     return the same three values without the costs that cannot win.
     """
-    n0, _ = nearest_reference_index(a.ref, x, y)
+    n0, _ = nearest_on_path(a.ref, a.ref_gap, x, y)
     reference_segment(a.ref, a.spacing, n0, a.step_len, sc.seg)
     w = tick_weights(a, x, y)
     evaluate_primitives(x, y, theta, idx, a.bx, a.by, a.steer, sc.seg, a.gx, a.gy, w, a.sdf,
@@ -173,7 +214,7 @@ def plan_at(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray,
     also returns ``near``, whether the destination is in clear sight (the weight row of
     the tick), for the servers' evaluation of the same pose (:func:`plan_servers`) and
     the step that executes the decision (:func:`step_and_plan`)."""
-    n0, _ = nearest_reference_index(a.ref, x, y)
+    n0, _ = nearest_on_path(a.ref, a.ref_gap, x, y)
     reference_segment(a.ref, a.spacing, n0, a.step_len, seg)
     near = clear_sight(a.sdf, a.res, x, y, a.gx, a.gy, a.sight_range)
     j, c, all_c = _best_of(a, x, y, theta, idx, seg, a.weights[1] if near else a.weights[0],
@@ -236,7 +277,7 @@ def plan_tick_regions(a: EngineArrays, known: np.ndarray, x: float, y: float, th
     The server predicts with the true per-region dynamics and penalties where it knows the
     regions (its state estimate s_hat = s_hat_edge U s_hat_agent, paper IV-C).
     """
-    n0, _ = nearest_reference_index(a.ref, x, y)
+    n0, _ = nearest_on_path(a.ref, a.ref_gap, x, y)
     reference_segment(a.ref, a.spacing, n0, a.step_len, sc.seg)
     w = tick_weights(a, x, y)
     evaluate_rollouts(x, y, theta, idx, a.actions, a.steer, known, a.region_speed,
@@ -299,7 +340,7 @@ def _step(a: EngineArrays, x: float, y: float, theta: float, j: int, blind: bool
     clearance = map_clearance(nx, ny, a.boxes, a.width, a.height, a.edges, a.offsets, a.pbox)
     collided = clearance < a.r_car
     region = region_at(a.regions, a.res, nx, ny)
-    n0, d2 = nearest_reference_index(a.ref, nx, ny)
+    n0, d2 = nearest_on_path(a.ref, a.ref_gap, nx, ny)
     step_features_at(d2, nx, ny, delta, a.gx, a.gy, a.sdf, a.res, a.d_safe, collided, blind,
                      a.region_penalty[region], sc.feats)
     cost = 0.0

@@ -345,7 +345,10 @@ def plan_reference(m: Map, cfg: ReferenceConfig) -> ReferencePath:
     # Fail fast where even the exact optimum (which may touch the grown
     # boundary) finds no way through: no number of samples would help.
     try:
-        visibility_shortest_path(m, cfg.inflation)
+        if m.unit_square:
+            visibility_shortest_path(m, cfg.inflation)
+        else:  # a district: O(corners^2) visibility is too dear; the free space's pieces
+            _connected_free(m, geom, cfg.inflation)
     except ValueError:
         raise NoReferencePathError(
             f"reference.inflation: {cfg.inflation}: on map {m.map_id} (world.map_id) the "
@@ -374,6 +377,18 @@ def plan_reference(m: Map, cfg: ReferenceConfig) -> ReferencePath:
         waypoints = _tighten(geom, waypoints, cfg.step / 10, rounds=5)
     points, cumlen, length = _resample(waypoints, cfg.spacing)
     return ReferencePath(waypoints=waypoints, points=points, cumlen=cumlen, length=length)
+
+
+def _connected_free(m: Map, geom: shapely.Geometry, inflation: float) -> None:
+    """Raise ValueError unless one piece of the free space (the extent shrunk by
+    ``inflation`` less the grown obstacles ``geom``) holds both the start and the goal."""
+    room = shapely.box(inflation, inflation, m.width - inflation, m.height - inflation)
+    for piece in shapely.get_parts(shapely.difference(room, geom)):
+        if shapely.intersects_xy(piece, *m.start):
+            if shapely.intersects_xy(piece, *m.goal):
+                return
+            break
+    raise ValueError(f"map {m.map_id}: no path from start to goal with inflation {inflation}")
 
 
 def _reflex_vertices(free: shapely.Geometry) -> np.ndarray:
