@@ -373,3 +373,22 @@ def test_the_district_benchmark_runs_small(capsys: pytest.CaptureFixture[str]) -
     out = json.loads(capsys.readouterr().out)
     assert out["buildings"] == 12 and out["vertices"] == 120
     assert out["district_ticks_per_s"] > 0 and out["tick_cost_ratio"] > 0
+
+
+def test_the_plan_names_the_sites_of_each_n(tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    from emcsim.experiments.plan_report import _sites
+    from emcsim.network.layout import plan_sites
+
+    sc = _small(tmp_path)
+    got = plan_sites(sc, [0, 1, 3], [160])
+    w = world_for(sc)
+    names = [s.name for s in w.district.sites]
+    order = [names[i] for i in site_ranking(w, sc)]
+    assert got == {"sites": {"160": {"0": [], "1": order[:1], "3": order[:3]}}}
+    assert plan_sites(sc.with_overrides({"network.placement": "uniform"}), [1], [160]) == {}
+    result = SimpleNamespace(extra=got, loads=[SimpleNamespace(answer=1)])
+    text = "\n".join(_sites(result))
+    assert f"the answer N = 1 equips `{order[0]}`" in text
+    assert "ranking up to N = 3: " + ", ".join(f"`{x}`" for x in order[:3]) in text

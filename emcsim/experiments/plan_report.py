@@ -18,6 +18,27 @@ def _f(x: float, fmt: str) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
 
 
+def _sites(result: PlanResult) -> list[str]:
+    """With ``network.placement = "sites"``: the sites each answer equips, and each N's
+    (``result.extra["sites"]``, :func:`emcsim.network.layout.plan_sites`)."""
+    sites = result.extra.get("sites")
+    if not sites:
+        return []
+    out = ["", "**Sites.** N counts the district's own sites, taken in their ranking order "
+           "(greedy coverage of the routes) or in the order of `network.sites`; each N "
+           "equips the first N:", ""]
+    for m, per_n in sites.items():
+        where = f"map {m}: " if len(sites) > 1 else ""
+        answers = [ld.answer for ld in result.loads if ld.answer is not None]
+        for n in sorted({*answers}):
+            out.append(f"- {where}the answer N = {n} equips "
+                       + ", ".join(f"`{x}`" for x in per_n.get(str(n), [])))
+        top = max(per_n, key=int)
+        out.append(f"- {where}ranking up to N = {top}: "
+                   + ", ".join(f"`{x}`" for x in per_n[top]))
+    return out
+
+
 def plan_report(result: PlanResult, *, figure: str | None, command: str) -> str:
     """The Markdown text of ``result``.
 
@@ -62,6 +83,7 @@ def plan_report(result: PlanResult, *, figure: str | None, command: str) -> str:
             if ld.contradictions else "")
         lines.append(f"| {result.label(ld.load)} | {_f(ld.load.sojourn_ms, '.2f')} | {ans} "
                      f"| {st} | {len(ld.cells)}/{ld.grid_size} |")
+    lines += _sites(result)
     lines += ["", "*met*: the answer and every larger evaluated N are decided feasible and "
               "the N below it is decided infeasible; *undecided*: a cell that could change "
               "the answer is undecided at the cap (the answer, if any, is an upper bound); "

@@ -803,7 +803,10 @@ class _Planner:
             ans, status, bad = answer_of(decisions, g.ns)
             answers.append(LoadAnswer(ld, ans, status, bad, tuple(cells), k))
         episodes = sum(len(v) for v in self.runs.values())
+        from emcsim.network.layout import plan_sites  # which sites each N equips
+
         return PlanResult(tuple(answers), tuple(g.ns), tuple(g.maps), self.rule, self.sla,
                           self.sched, self.strategy, episodes, self.mpc_episodes,
                           dict(self.mpc), self.mm1_axis, self.cars_axis,
-                          self.scenario.name, self.scenario.seed)
+                          self.scenario.name, self.scenario.seed,
+                          extra=plan_sites(self.scenario, g.ns, g.maps))

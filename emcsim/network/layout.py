@@ -38,8 +38,8 @@ from emcsim.network.placement import PLACEMENTS
 from emcsim.network.radio import LATENCY_SETTINGS, Coverage, LatencySetting
 from emcsim.rng import stream
 
-__all__ = ["RANK_SPACING", "ServerLayout", "chosen_sites", "fleet_for", "server_layout",
-           "setting_for", "site_ranking"]
+__all__ = ["RANK_SPACING", "ServerLayout", "chosen_sites", "fleet_for", "plan_sites",
+           "server_layout", "setting_for", "site_ranking"]
 
 #: Spacing of the route points that rank the sites, map units (1 m).
 RANK_SPACING = 0.1
@@ -189,3 +189,22 @@ def fleet_for(env, scenario: Scenario, world, seed: int, prior=None) -> Fleet:
                                                                  coverage_resolution=cells))
     return Fleet(env, sc, world.framed, seed, np.ascontiguousarray(lay.positions * s),
                  lay.capacities, setting, prior)
+
+
+def plan_sites(scenario: Scenario, n_values, maps) -> dict:
+    """For a plan over ``N`` (``n_values``) with ``network.placement = "sites"``: which
+    sites each ``N`` equips, ``{"sites": {"<map id>": {"<N>": [names]}}}``; ``{}`` with
+    another placement. (The planner's N axis then means "how many of my sites".)"""
+    from emcsim.world.world import world_for
+
+    if scenario.network.placement != "sites":
+        return {}
+    out: dict[str, dict[str, list[str]]] = {}
+    for m in maps:
+        sc = scenario.with_overrides({"world.map_id": m}).in_map_units()
+        w = world_for(sc)
+        names = [s.name for s in w.district.sites]
+        top = max(n_values)
+        idx = chosen_sites(w, sc.with_overrides({"network.n_servers": top}))
+        out[str(m)] = {str(n): [names[i] for i in idx[:n]] for n in n_values}
+    return {"sites": out}
