@@ -42,6 +42,11 @@ __all__ = ["FifoWorkloadServer", "absorb_arrivals"]
 BLOCK = 512
 
 
+#: Expected arrivals before a request above which :func:`absorb_arrivals` takes them (a
+#: kernel call costs about as much as a few interpreted steps).
+_KERNEL_GAPS = 8.0
+
+
 @nb.njit(cache=True)
 def absorb_arrivals(v: float, t: float, next_arrival: float, now: float, block: np.ndarray,
                     pos: int, mean_work: float, mean_gap: float
@@ -98,6 +103,7 @@ class FifoWorkloadServer:
         self.next_arrival = math.inf
         self._started = False
         self._block = np.empty(0)  # standard exponentials after the start, and the next
+        self._values: list[float] = []
         self._pos = 0
         self.agent_served = 0
         self.agent_zero = 0
@@ -117,19 +123,15 @@ class FifoWorkloadServer:
             n = int(rng.geometric(1.0 - self.lam / self.mu)) - 1
             self.v = float(np.sum(rng.exponential(1.0 / self.mu, size=n))) if n else 0.0
         self.next_arrival = self.t + float(rng.exponential(1.0 / self.lam))
-        self._block = rng.standard_exponential(BLOCK)
-        self._pos = 0
+        self._new_block()
 
-    def _draw(self) -> float:
-        """The next standard exponential of the load stream (a new block when it is
-        used up)."""
-        if self._pos == self._block.shape[0]:
-            assert self.rng is not None
-            self._block = self.rng.standard_exponential(BLOCK)
-            self._pos = 0
-        e = float(self._block[self._pos])
-        self._pos += 1
-        return e
+    def _new_block(self) -> None:
+        """The next :data:`BLOCK` standard exponentials of the load stream (as an array for
+        the kernel and as floats for the interpreter)."""
+        assert self.rng is not None
+        self._block = self.rng.standard_exponential(BLOCK)
+        self._values = self._block.tolist()
+        self._pos = 0
 
     def _advance(self, now: float) -> None:
         """Bring the workload to ``now``, absorbing the background arrivals before it.
@@ -138,15 +140,22 @@ class FifoWorkloadServer:
         ``exponential(scale)`` is ``scale`` times a standard exponential, so they are taken
         from blocks of standard exponentials (the same values as one call each)."""
         mean_work, mean_gap = 1.0 / self.mu, 1.0 / self.lam
-        while self.next_arrival <= now:  # a kernel over whole pairs, the interpreter across
-            self.v, self.t, self.next_arrival, self._pos = absorb_arrivals(  # block ends
-                self.v, self.t, self.next_arrival, now, self._block, self._pos, mean_work,
-                mean_gap)
-            if self.next_arrival <= now:  # a pair straddles the end of the block
-                a = self.next_arrival
-                self.v = max(0.0, self.v - (a - self.t)) + mean_work * self._draw()
-                self.t = a
-                self.next_arrival = a + mean_gap * self._draw()
+        v, t, na, pos, values = self.v, self.t, self.next_arrival, self._pos, self._values
+        while na <= now:
+            if pos == BLOCK:  # pairs never straddle a block (BLOCK is even)
+                self._new_block()
+                pos, values = 0, self._values
+            if now - na > _KERNEL_GAPS * mean_gap:  # many arrivals: the kernel
+                v, t, na, pos = absorb_arrivals(v, t, na, now, self._block, pos, mean_work,
+                                                mean_gap)
+                continue
+            a = na  # max(0.0, x) is x if x > 0.0 else 0.0
+            d = v - (a - t)
+            v = (d if d > 0.0 else 0.0) + mean_work * values[pos]
+            t = a
+            na = a + mean_gap * values[pos + 1]
+            pos += 2
+        self.v, self.t, self.next_arrival, self._pos = v, t, na, pos
         self.v = max(0.0, self.v - (now - self.t))
         self.t = now
 
