@@ -1,0 +1,50 @@
+"""``emcsim bench --quick --json``: the figures the speed issue asks for are there and
+consistent with each other (no wall-clock value is asserted: a benchmark is not a test)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.fixture(scope="module")
+def bench() -> dict:
+    out = subprocess.run([sys.executable, "-m", "emcsim", "bench", "--quick", "--json"],
+                         capture_output=True, text=True, check=True, timeout=600)
+    return json.loads(out.stdout)
+
+
+def test_the_floor_and_every_ratio_to_it(bench: dict) -> None:
+    floor = bench["simpy_floor"]
+    assert floor["min"] <= floor["timeouts_per_s"] <= floor["max"] and floor["runs"] >= 6
+    for name in ("W1", "W2"):
+        w = bench["empc"][name]
+        assert w["ticks_per_s_median"] > 0 and w["events_per_tick"] >= 1.0
+        # the ratio is the floor's rate over the tick rate, recomputed here
+        assert math.isclose(w["event_equivalents_per_tick"],
+                            floor["timeouts_per_s"] / w["ticks_per_s_median"], rel_tol=1e-12)
+    for v in bench["agents"].values():
+        for k, rate in v["agent_ticks_per_s_median"].items():
+            assert math.isclose(v["event_equivalents_per_agent_tick"][k],
+                                floor["timeouts_per_s"] / rate, rel_tol=1e-12)
+    assert set(bench["agents"]["anytime"]["agent_ticks_per_s_median"]) == {"1", "16", "64"}
+
+
+def test_engine_figures_are_one_batch_measured_three_ways(bench: dict) -> None:
+    e = bench["engine"]
+    assert e["H"] == 10 and e["batch"] == 1000
+    assert math.isclose(e["evals_per_s"], 1e9 / e["ns_per_eval"], rel_tol=1e-12)
+    assert math.isclose(e["numpy_over_argmin"], e["numpy_ns_per_eval"] / e["argmin_ns_per_sample"],
+                        rel_tol=1e-12)
+
+
+def test_the_district_beside_map_160(bench: dict) -> None:
+    d = bench["district"]
+    assert d["buildings"] >= 50 and d["district_ticks_per_s"] > 0 and d["map160_ticks_per_s"] > 0
+    assert math.isclose(d["tick_cost_ratio"],
+                        d["map160_ticks_per_s"] / d["district_ticks_per_s"], rel_tol=1e-9)
+    assert "district" in bench["_table"] and "SimPy floor" in bench["_table"]
