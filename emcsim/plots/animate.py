@@ -25,9 +25,9 @@ from matplotlib.artist import Artist
 from matplotlib.collections import LineCollection
 
 from emcsim.atomic import atomic_path
-from emcsim.config import MpcConfig, Scenario
+from emcsim.config import METRES_PER_MAP_UNIT, MpcConfig, Scenario
 from emcsim.control.primitives import PrimitiveLibrary
-from emcsim.network.fleet import build_fleet
+from emcsim.network.layout import fleet_for, server_layout, setting_for
 from emcsim.network.placement import voronoi_regions
 from emcsim.network.radio import LATENCY_SETTINGS
 from emcsim.plots.mapview import plot_map
@@ -102,14 +102,18 @@ def primitives_in_world(library: PrimitiveLibrary, pose: np.ndarray,
 
 
 def fleet_layout(scenario: Scenario, world: World, seed: int) -> dict[str, Any]:
-    """The edge fleet of an episode, rebuilt from its scenario and seed.
+    """The edge fleet of an episode, rebuilt from its scenario and seed, in map units.
 
-    :func:`emcsim.network.fleet.build_fleet` draws placement and capacities from
-    their own named streams of ``seed``, so this is the fleet the episode used.
+    The layout is the simulation's own (:func:`emcsim.network.layout.server_layout`:
+    placement over the map's extent or the district's chosen sites, capacities from
+    their named streams of ``seed``), and the reach is the episode's fleet's
+    (:func:`emcsim.network.layout.fleet_for`, range and line of sight), so this is the
+    fleet the episode used.
 
     Parameters
     ----------
     scenario : Scenario
+        In its declared units (converted here, once).
     world : World
         ``world_for(scenario)``.
     seed : int
@@ -118,21 +122,28 @@ def fleet_layout(scenario: Scenario, world: World, seed: int) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``positions`` (N, 2); ``capacities`` (N,); ``coverage_range`` (float, or
-        ``None`` for whole-map coverage) of ``LATENCY_SETTINGS[scenario.network.latency]``;
-        ``regions``, the Voronoi cells of the positions (empty when N = 0);
-        ``reach_fn``, the fleet's ``reachable(x, y) -> indices`` (range and line of sight);
+        ``positions`` (N, 2), map units; ``capacities`` (N,); ``names``, the site names
+        (placement ``"sites"``; else empty); ``coverage_range`` (map units, or ``None``
+        for whole-map coverage) of :func:`emcsim.network.layout.setting_for`;
+        ``regions``, the Voronoi cells of the positions over the map's extent (empty
+        when N = 0); ``reach_fn``, ``reachable(x, y) -> indices`` at a map-unit point;
         ``period_s``, the replan period.
     """
-    fleet = build_fleet(simpy.Environment(), scenario, world, seed)
-    pos = np.asarray(fleet.positions, dtype=np.float64).reshape(-1, 2)
+    sc = scenario.in_map_units()
+    lay = server_layout(sc, world, seed)
+    fleet = fleet_for(simpy.Environment(), sc, world, seed)
+    s = world.frame.scale  # the fleet works in the engine frame
+    pos = np.asarray(lay.positions, dtype=np.float64).reshape(-1, 2)
+    m = world.map
     return {
         "positions": pos,
-        "capacities": np.asarray(fleet.capacities),
-        "coverage_range": LATENCY_SETTINGS[scenario.network.latency].coverage_range,
-        "regions": voronoi_regions(pos) if len(pos) else [],
-        "reach_fn": fleet.reachable,
-        "period_s": scenario.mpc.replan_period_s,
+        "capacities": np.asarray(lay.capacities),
+        "names": lay.names,
+        "coverage_range": setting_for(sc).coverage_range,
+        "regions": voronoi_regions(pos, (m.width, m.height)) if len(pos) else [],
+        "reach_fn": fleet.reachable if s == 1.0
+        else (lambda x, y: fleet.reachable(x * s, y * s)),
+        "period_s": sc.mpc.replan_period_s,
     }
 
 
@@ -151,13 +162,16 @@ def scenario_title(scenario: Scenario, cell: int | None = None, cells: int | Non
     """
     net = scenario.network
     setting = LATENCY_SETTINGS[net.latency]
-    reach = getattr(net, "coverage_range", 0) or setting.coverage_range
+    metres = scenario.world.length_unit == "m"
+    reach = getattr(net, "coverage_range", 0) or (
+        setting.coverage_range if setting.coverage_range is None or not metres
+        else setting.coverage_range * METRES_PER_MAP_UNIT)  # as the scenario states it
     if setting.profile is None:
         link = "ideal link" + (", whole map covered" if reach is None else "")
     else:
         link = f"HARQ {setting.profile.name}"
-    cover = "" if reach is None else f", coverage {reach:g}"
-    parts = [f"map {scenario.world.map_id}", f"δ{net.latency} ({link}{cover})",
+    cover = "" if reach is None else f", coverage {reach:g}{' m' if metres else ''}"
+    parts = [_place(scenario), f"δ{net.latency} ({link}{cover})",
              f"N = {net.n_servers} server{'' if net.n_servers == 1 else 's'}"]
     if net.agents > 1:
         parts.append(f"{net.agents} cars")
@@ -166,6 +180,16 @@ def scenario_title(scenario: Scenario, cell: int | None = None, cells: int | Non
         return head
     what = ", ".join(f"{k.split('.')[-1]}={_value(v)}" for k, v in (overrides or {}).items())
     return f"{head}\nsweep cell {cell} (of {cells})" + (f": {what}" if what else "")
+
+
+def _place(scenario: Scenario) -> str:
+    """The world as the scenario names it: ``map <id>``, or the district file and route."""
+    w = scenario.world
+    if w.kind == "file":
+        return f"{Path(w.source).name}" + (f", route {w.route!r}" if w.route else "")
+    if w.kind == "grid":
+        return f"city grid {w.map_id}" + (f", route {w.route!r}" if w.route else "")
+    return f"map {w.map_id}"
 
 
 def _value(v: Any) -> str:
