@@ -23,6 +23,7 @@ from emcsim.world.world import world_for
 ROOT = Path(__file__).resolve().parents[1]
 DISTRICT = ROOT / "scenarios" / "district.toml"
 FAST = ["--set", "mpc.max_ticks=30"]
+pytestmark = pytest.mark.filterwarnings("ignore:Animation was deleted")
 
 
 def _file_sites() -> dict[str, tuple[float, float]]:
@@ -53,7 +54,6 @@ def test_animate_and_map_run_on_the_site_placed_district(tmp_path: Path, cmd: st
     assert out.stat().st_size > 0
 
 
-@pytest.mark.filterwarnings("ignore:Animation was deleted")
 def test_the_drawn_servers_are_the_named_sites_in_map_units() -> None:
     # an explicit list: which sites, and where, is known from the file alone
     names = ["street-2-1", "corner-0-3", "corner-4-0"]
@@ -100,3 +100,90 @@ def test_the_title_names_the_file_route_and_range_as_written() -> None:
     head = scenario_title(load_scenario(DISTRICT))
     assert head.startswith("district_example.geojson, route 'east', ")
     assert "coverage 80 m" in head and "map " not in head
+
+
+def _closed_gap(tmp_path: Path, inflation: float) -> Path:
+    """A 40 m x 40 m district whose one building leaves a 3 m gap below the top wall."""
+    ring = [[10, 0], [20, 0], [20, 37], [10, 37], [10, 0]]
+    doc = {"type": "FeatureCollection", "emcsim": {"unit": "m", "extent": [0, 0, 40, 40]},
+           "features": [
+               {"type": "Feature", "properties": {"role": "obstacle"},
+                "geometry": {"type": "Polygon", "coordinates": [ring]}},
+               {"type": "Feature", "properties": {"role": "start", "route": "east"},
+                "geometry": {"type": "Point", "coordinates": [5, 5]}},
+               {"type": "Feature", "properties": {"role": "goal", "route": "east"},
+                "geometry": {"type": "Point", "coordinates": [35, 5]}}]}
+    (tmp_path / "gap.geojson").write_text(json.dumps(doc))
+    p = tmp_path / "s.toml"
+    p.write_text('[world]\nkind = "file"\nsource = "gap.geojson"\nlength_unit = "m"\n'
+                 f'[reference]\niterations = 500\nstep = 2.0\nrewire_radius = 6.0\n'
+                 f'inflation = {inflation}\n[mpc]\nmax_ticks = 5\n')
+    return p
+
+
+def test_a_district_planning_error_speaks_metres(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    # 2 x 1.6 m > the 3 m gap: no way through (in map units: 0.16, start (0.5, 0.5))
+    rc = main(["run", str(_closed_gap(tmp_path, 1.6)), "--episodes", "1"])
+    _, err = capsys.readouterr()
+    assert rc == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    for w in ["reference.inflation: 1.6 m leaves no collision-free path", "(5, 5) m",
+              "(35, 5) m", "route 'east' in gap.geojson", "allowed: a smaller inflation"]:
+        assert w in lines[0], (w, lines[0])
+    for engine in ("0.16", "(0.5, 0.5)", "map 0", "world.map_id", "another map"):
+        assert engine not in lines[0], (engine, lines[0])
+
+
+def test_a_start_within_the_inflation_is_named_in_metres(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]
+                                                         ) -> None:
+    p = _closed_gap(tmp_path, 1.5)
+    doc = json.loads((tmp_path / "gap.geojson").read_text())
+    doc["features"][1]["geometry"]["coordinates"] = [5, 1]  # 1 m from the bottom wall
+    (tmp_path / "gap.geojson").write_text(json.dumps(doc))
+    rc = main(["run", str(p), "--episodes", "1"])
+    _, err = capsys.readouterr()
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert "reference.inflation: 1.5 m puts the start (5, 1) m of route 'east' in " \
+        "gap.geojson within the inflation of a wall" in err, err
+
+
+def test_a_gap_wider_than_twice_the_inflation_plans(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    # the control: 2 x 1 m < 3 m, so the same file plans (the refusal above is the gap's)
+    rc = main(["run", str(_closed_gap(tmp_path, 1.0)), "--episodes", "1", "-q"])
+    _, err = capsys.readouterr()
+    assert rc == 0, err
+
+
+def test_the_planning_error_survives_a_process_pool() -> None:
+    import pickle
+
+    from emcsim.world.reference import NoReferencePathError, Wording
+
+    e = NoReferencePathError("disconnected", {"map_id": 3, "inflation": 0.16,
+                                              "start": (0.5, 0.5), "goal": (3.5, 0.5)})
+    e = e.worded(Wording(10.0, " m", "route 'east' in gap.geojson", seeded=False))
+    back = pickle.loads(pickle.dumps(e))
+    assert str(back) == str(e) and "1.6 m" in str(back)
+    assert isinstance(back, RuntimeError) and isinstance(back, ValueError)
+
+
+def test_a_district_too_large_is_refused_in_metres(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    # 6 km across, written in km: the 2048-cell raster holds at most 512 map units (5120 m)
+    doc = {"type": "FeatureCollection", "emcsim": {"unit": "km", "extent": [0, 0, 6, 1]},
+           "features": [
+               {"type": "Feature", "properties": {"role": "start"},
+                "geometry": {"type": "Point", "coordinates": [0.5, 0.5]}},
+               {"type": "Feature", "properties": {"role": "goal"},
+                "geometry": {"type": "Point", "coordinates": [5.5, 0.5]}}]}
+    (tmp_path / "big.geojson").write_text(json.dumps(doc))
+    p = tmp_path / "s.toml"
+    p.write_text('[world]\nkind = "file"\nsource = "big.geojson"\nlength_unit = "m"\n')
+    rc = main(["run", str(p), "--episodes", "1"])
+    _, err = capsys.readouterr()
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert "world.source: big.geojson is 6000 m across; allowed: at most 5120 m" in err, err

@@ -10,13 +10,14 @@ units uses ``min(world.sdf_resolution, MAX_RASTER_CELLS / L)`` cells per unit.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import shapely
 
 from emcsim.config import ConfigError, WorldConfig
 from emcsim.world.citygrid import city_grid
-from emcsim.world.district import District, Route, load_district
+from emcsim.world.district import METRES_PER_MAP_UNIT, District, Route, load_district
 from emcsim.world.maps import Map, signed_distance_raster
 
 __all__ = ["MAX_RASTER_CELLS", "district_for", "district_map", "split_rectangles"]
@@ -66,9 +67,11 @@ def district_map(d: District, cfg: WorldConfig) -> tuple[Map, Route]:
     longest = max(d.width, d.height)
     res = max(1, min(cfg.sdf_resolution, int(math.floor(MAX_RASTER_CELLS / longest))))
     if res < 4:
-        raise ConfigError(f"world.source: the district is {longest:g} map units across; "
-                          f"allowed: at most {MAX_RASTER_CELLS // 4} map units "
-                          f"({MAX_RASTER_CELLS // 4 * 10} m)")
+        k = METRES_PER_MAP_UNIT  # the file's own unit is converted: say metres
+        what = (f"world.source: {Path(cfg.source).name}" if cfg.kind == "file"
+                else "world.kind: the city grid")
+        raise ConfigError(f"{what} is {longest * k:g} m across; allowed: at most "
+                          f"{MAX_RASTER_CELLS // 4 * k:g} m")
     sdf = signed_distance_raster(boxes, res, d.width, d.height, polygons, square=True)
     m = Map(cfg.map_id, boxes, np.asarray(route.start, dtype=np.float64),
             np.asarray(route.goal, dtype=np.float64), sdf, res, 0, polygons, d.width,

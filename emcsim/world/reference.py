@@ -59,8 +59,37 @@ from emcsim.config import ConfigError, ReferenceConfig
 from emcsim.rng import stream
 from emcsim.world.maps import Map
 
-__all__ = ["NoReferencePathError", "ReferencePath", "inflated_geometry", "plan_reference",
-           "visibility_shortest_path"]
+__all__ = ["NoReferencePathError", "ReferencePath", "Wording", "inflated_geometry",
+           "plan_reference", "visibility_shortest_path"]
+
+
+@dataclass(frozen=True)
+class Wording:
+    """How a planning error names lengths and the world: in the units the scenario was
+    written in (:meth:`emcsim.config.Scenario.in_map_units` converts them for the planner).
+
+    ``per_map_unit`` declared units per map unit and ``unit`` their suffix (``" m"``);
+    ``place`` names the world (``"route 'east' in district.geojson"``; by default
+    ``"map <id> (world.map_id)"``); ``seeded`` tells whether another seeded map is a way out.
+    """
+
+    per_map_unit: float = 1.0
+    unit: str = ""
+    place: str = ""
+    seeded: bool = True
+
+    def length(self, v: float) -> str:
+        """A map-unit length as declared."""
+        return f"{v}" if self.per_map_unit == 1.0 else f"{v * self.per_map_unit:g}{self.unit}"
+
+    def point(self, p) -> str:
+        """A map-unit point as declared."""
+        return "(" + ", ".join(f"{float(v) * self.per_map_unit:g}" for v in p) + ")" \
+            + self.unit
+
+    def where(self, map_id: int) -> str:
+        """The world named."""
+        return self.place or f"map {map_id} (world.map_id)"
 
 
 class NoReferencePathError(ConfigError, RuntimeError):
@@ -68,7 +97,42 @@ class NoReferencePathError(ConfigError, RuntimeError):
 
     A :class:`~emcsim.config.ConfigError` (bad input: the message names the field to
     change), and a :class:`RuntimeError` as it was before, for callers that catch that.
+    It keeps what went wrong (``kind``, map-unit ``values``) so that :meth:`worded` can
+    say it again in the scenario's own units.
     """
+
+    def __init__(self, kind: str, values: dict, wording: Wording = Wording()) -> None:
+        self.kind, self.values, self.wording = kind, values, wording
+        super().__init__(_no_path_message(kind, values, wording))
+
+    def __reduce__(self):  # pickled by its parts (process pools send it back)
+        return (type(self), (self.kind, self.values, self.wording))
+
+    def worded(self, wording: Wording) -> NoReferencePathError:
+        """The same error, its message in ``wording``."""
+        return type(self)(self.kind, self.values, wording)
+
+
+def _no_path_message(kind: str, v: dict, w: Wording) -> str:
+    where = w.where(v["map_id"])
+    inflation = w.length(v["inflation"])
+    if kind == "endpoint":
+        more = ", a larger world.clear_radius or another map" if w.seeded else ""
+        return (f"reference.inflation: {inflation} puts the {v['name']} {w.point(v['point'])} "
+                f"of {where} within the inflation of a wall or an obstacle; allowed: a "
+                f"smaller inflation{more}")
+    if kind == "disconnected":
+        more = " or another map" if w.seeded else ""
+        return (f"reference.inflation: {inflation} leaves no collision-free path from the "
+                f"start {w.point(v['start'])} to the destination {w.point(v['goal'])} of "
+                f"{where} (not connected with obstacles inflated this much); allowed: a "
+                f"smaller inflation{more}")
+    more = " or another map" if w.seeded else ""
+    return (f"reference.iterations: {v['iterations']} is too few for {where}: RRT* found no "
+            f"path from {w.point(v['start'])} to {w.point(v['goal'])} with inflation "
+            f"{inflation} in {_MAX_RETRIES} retries (up to {v['tried']} iterations); "
+            f"allowed: more iterations (the default 4000){more}")
+
 
 _MAX_RETRIES = 3
 _EPS = 1e-12
@@ -142,14 +206,13 @@ def _check_endpoints(m: Map, geom: shapely.Geometry, inflation: float) -> None:
         inside = np.all(p >= inflation) and p[0] <= m.width - inflation and \
             p[1] <= m.height - inflation
         if not inside or shapely.intersects_xy(geom, p[0], p[1]):
-            raise NoReferencePathError(
-                f"reference.inflation: {inflation} puts the {name} {_fmt(p)} of map "
-                f"{m.map_id} (world.map_id) within the inflation of a wall or an obstacle; "
-                "allowed: a smaller inflation, a larger world.clear_radius or another map")
+            raise NoReferencePathError("endpoint", {
+                "map_id": m.map_id, "inflation": inflation, "name": name,
+                "point": tuple(float(v) for v in p)})
 
 
-def _fmt(p: np.ndarray) -> str:
-    return "(" + ", ".join(f"{float(v):g}" for v in p) + ")"
+def _xy(p: np.ndarray) -> tuple[float, ...]:
+    return tuple(float(v) for v in p)
 
 
 class _Tree:
@@ -350,11 +413,9 @@ def plan_reference(m: Map, cfg: ReferenceConfig) -> ReferencePath:
         else:  # a district: O(corners^2) visibility is too dear; the free space's pieces
             _connected_free(m, geom, cfg.inflation)
     except ValueError:
-        raise NoReferencePathError(
-            f"reference.inflation: {cfg.inflation}: on map {m.map_id} (world.map_id) the "
-            f"start {_fmt(m.start)} and the destination {_fmt(m.goal)} are not connected "
-            "with obstacles inflated this much, so no reference path exists; allowed: a "
-            "smaller inflation or another map") from None
+        raise NoReferencePathError("disconnected", {
+            "map_id": m.map_id, "inflation": cfg.inflation, "start": _xy(m.start),
+            "goal": _xy(m.goal)}) from None
     rng = stream(m.map_id, "reference")
     tree = _Tree(m, geom, cfg, rng)
     tree.grow(cfg.iterations)
@@ -367,11 +428,9 @@ def plan_reference(m: Map, cfg: ReferenceConfig) -> ReferencePath:
         iterations *= 2
         path = tree.connect_goal()
     if path is None:
-        raise NoReferencePathError(
-            f"reference.iterations: {cfg.iterations} is too few for map {m.map_id} "
-            f"(world.map_id): RRT* found no path from {_fmt(m.start)} to {_fmt(m.goal)} "
-            f"with inflation {cfg.inflation} in {_MAX_RETRIES} retries (up to {iterations} "
-            "iterations); allowed: more iterations (the default 4000) or another map")
+        raise NoReferencePathError("iterations", {
+            "map_id": m.map_id, "inflation": cfg.inflation, "iterations": cfg.iterations,
+            "tried": iterations, "start": _xy(m.start), "goal": _xy(m.goal)})
     waypoints = _shortcut(geom, path)
     if not m.unit_square:  # districts: pull the path taut around the building corners
         waypoints = _tighten(geom, waypoints, cfg.step / 10, rounds=5)

@@ -7,13 +7,16 @@ reference path and the shared library once per worker.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
+from pathlib import Path
 
 import numpy as np
 
 from emcsim.config import (
+    METRES_PER_MAP_UNIT,
     LibraryConfig,
     ReferenceConfig,
     Scenario,
@@ -26,7 +29,13 @@ from emcsim.world.district import District
 from emcsim.world.district_world import district_for, district_map
 from emcsim.world.frame import Frame, frame_of, framed_map, framed_reference
 from emcsim.world.maps import GENERATOR_VERSION, Map, generate_map
-from emcsim.world.reference import ReferencePath, plan_reference, reference_from_line
+from emcsim.world.reference import (
+    NoReferencePathError,
+    ReferencePath,
+    Wording,
+    plan_reference,
+    reference_from_line,
+)
 
 __all__ = ["World", "make_world", "require_scenario", "world_for"]
 
@@ -107,7 +116,13 @@ def _world(world: WorldConfig, reference: ReferenceConfig, library: LibraryConfi
         ref = reference_from_line(np.asarray(route.line, dtype=np.float64),
                                   reference.spacing)
     else:
-        ref = plan_reference(m, reference)
+        try:
+            ref = plan_reference(m, reference)
+        except NoReferencePathError as e:  # name the route and the file, not a map id
+            where = (f"in {Path(world.source).name}" if world.kind == "file"
+                     else f"of the city grid of world.map_id {world.map_id}")
+            raise e.worded(Wording(place=f"route {route.name!r} {where}", seeded=False)
+                           ) from None
     return World(m, ref, _library(library, vehicle), district=d, heading=route.heading)
 
 
@@ -132,7 +147,14 @@ def world_for(scenario: Scenario) -> World:
     sc = scenario.in_map_units()  # a metre scenario's lengths, converted once
     w = sc.world
     digest = source_digest(w.source) if w.kind == "file" else ""  # an edited file rebuilds
-    return _world(w, sc.reference, sc.library, sc.vehicle, digest)
+    try:
+        return _world(w, sc.reference, sc.library, sc.vehicle, digest)
+    except NoReferencePathError as e:
+        if scenario.world.length_unit != "m":
+            raise
+        # say it in the metres the scenario was written in
+        raise e.worded(dataclasses.replace(e.wording, per_map_unit=METRES_PER_MAP_UNIT,
+                                           unit=" m")) from None
 
 
 def make_world(map_id: int, scenario: Scenario | None = None) -> World:
