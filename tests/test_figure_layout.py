@@ -158,6 +158,9 @@ def builders(world):
     yield "fig8", lambda: _fig8()
     yield "study", lambda: _study()
     yield "plan", lambda: _plan_figure()
+    # one load column: the narrowest plan, under the longest title (three maps)
+    yield "plan_one_load", lambda: _plan_figure(loads=[(10, 100)], maps=[160, 7, 42],
+                                                max_replications=64)
     yield "animation", lambda: _animation_frame(world)
 
 
@@ -192,7 +195,7 @@ def _study():
     return study_figure(cells)
 
 
-def _plan_figure():
+def _plan_figure(loads=((10, 100), (50, 300)), **kw):
     from collections import namedtuple
 
     from emcsim.experiments.sla import plan_capacity
@@ -205,12 +208,13 @@ def _plan_figure():
                  for r in range(rq.replications)] for rq in requests]
 
     res = plan_capacity(Scenario(), max_cost=900, max_pof=None, n_values=[5, 10, 20, 40],
-                        loads=[(10, 100), (50, 300)], replications=4, evaluate=ev)
+                        loads=list(loads), replications=4, evaluate=ev, **kw)
     return plan_heatmap(res)
 
 
 @pytest.mark.parametrize("name", ["map", "library", "fig4", "fig5a", "fig5b", "fig6",
-                                  "fig7", "fig8", "study", "plan", "animation"])
+                                  "fig7", "fig8", "study", "plan", "plan_one_load",
+                                  "animation"])
 def test_figure_explains_itself(name, world) -> None:
     fig = dict(builders(world))[name]()
     assert check(fig) == []

@@ -15,6 +15,7 @@ cost limit per map, the confidence and the replications.
 from __future__ import annotations
 
 import math
+import textwrap
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -25,6 +26,12 @@ from emcsim.experiments.sla import FEASIBLE, INFEASIBLE, PlanResult
 __all__ = ["frontier_levels", "plan_heatmap"]
 
 MARK = {FEASIBLE: "ok", INFEASIBLE: "x", "undecided": "?"}
+
+#: The narrowest figure, inches: two panel titles and their colour bars side by side.
+MIN_WIDTH_IN = 7.0
+
+#: The title's font size, points; its lines wrap to the figure's width.
+TITLE_PT = 8
 
 
 def frontier_levels(result: PlanResult) -> list[float]:
@@ -54,7 +61,8 @@ def plan_heatmap(result: PlanResult) -> Figure:
                 text[0][i][j] = f"{mark} {v.cost.estimate:.0f}\n<= {v.cost.high:.0f}"
             vals[1, i, j] = v.pof.high
             text[1][i][j] = f"{mark} {v.pof.estimate:.2f}\n<= {v.pof.high:.2f}"
-    fig = Figure(figsize=(4.0 + 1.5 * nl, 0.55 * k + 3.4), layout="constrained")
+    width = max(MIN_WIDTH_IN, 4.0 + 1.5 * nl)  # one load column still holds both titles
+    fig = Figure(figsize=(width, 0.55 * k + 3.4), layout="constrained")
     xs = np.arange(nl)
     level = np.array(frontier_levels(result)) - 0.5
     pct = f"{result.level:.2%}"
@@ -95,13 +103,15 @@ def plan_heatmap(result: PlanResult) -> Figure:
                       fontsize=7, rotation=30)
         ax.set(yticks=range(k), yticklabels=[str(n) for n in ns], title=titles[p],
                ylim=(-0.5, k + 0.3), ylabel="servers N",
-               xlabel="load" + (" (lambda, mu), M/M/1 mean sojourn" if result.mm1_axis
+               xlabel="load" + (" (lambda, mu),\nM/M/1 mean sojourn" if result.mm1_axis
                                 else ""))
         ax.title.set_fontsize(9)
     s = result.schedule
     lim = ", ".join(f"map {m}: {v:.0f}" for m, v in result.limits().items())
-    fig.suptitle(f"{result.sla.describe()}\ncost limit {lim}; maps {list(result.maps)} "
-                 f"({result.map_rule}); replications {s.describe()}, "
-                 f"{result.episodes} E-MPC episodes\nred: the answer "
-                 "(ok feasible, x infeasible, ? undecided)", fontsize=8)
+    head = [result.sla.describe(),
+            f"cost limit {lim}; maps {list(result.maps)} ({result.map_rule}); replications "
+            f"{s.describe()}, {result.episodes} E-MPC episodes",
+            "red: the answer (ok feasible, x infeasible, ? undecided)"]
+    chars = int(width * 72 / (TITLE_PT * 0.62))  # a character of DejaVu Sans at most
+    fig.suptitle("\n".join(textwrap.fill(line, chars) for line in head), fontsize=TITLE_PT)
     return fig
