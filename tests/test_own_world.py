@@ -36,6 +36,14 @@ SLOW = os.environ.get("EMCSIM_SLOW") == "1"
 
 
 # -- map 160 as a file ---------------------------------------------------------------------
+def _write_collection(path: Path, unit: str, extent: list, feats: list) -> Path:
+    """Write a district file: the features under the emcsim member."""
+    path.write_text(json.dumps({"type": "FeatureCollection",
+                                "emcsim": {"unit": unit, "extent": extent},
+                                "features": feats}))
+    return path
+
+
 def _map160_file(tmp_path: Path, servers: np.ndarray, caps: np.ndarray | None) -> Path:
     """A GeoJSON file (map units) of map 160's rectangles, start, goal and ``servers``."""
     w = world_for(Scenario())
@@ -53,11 +61,7 @@ def _map160_file(tmp_path: Path, servers: np.ndarray, caps: np.ndarray | None) -
             props["capacity"] = int(caps[k])
         feats.append({"type": "Feature", "properties": props,
                       "geometry": {"type": "Point", "coordinates": p}})
-    path = tmp_path / "map160.geojson"
-    path.write_text(json.dumps({"type": "FeatureCollection",
-                                "emcsim": {"unit": "map", "extent": [0, 0, 1, 1]},
-                                "features": feats}))
-    return path
+    return _write_collection(tmp_path / "map160.geojson", "map", [0, 0, 1, 1], feats)
 
 
 def _record(r) -> str:
@@ -227,10 +231,7 @@ def _small(tmp_path: Path, *, sites=None, routes: int = 2) -> Scenario:
                                    ((17, 17), 20), ((58, 58), None)]):
         feats.append(pt("site", xy, name=f"site-{k}", **({} if cap is None else
                                                            {"capacity": cap})))
-    path = tmp_path / "small.geojson"
-    path.write_text(json.dumps({"type": "FeatureCollection",
-                                "emcsim": {"unit": "m", "extent": [0, 0, 60, 60]},
-                                "features": feats}))
+    path = _write_collection(tmp_path / "small.geojson", "m", [0, 0, 60, 60], feats)
     return Scenario.from_dict({
         "world": {"kind": "file", "source": str(path), "length_unit": "m",
                   "sdf_resolution": 64},

@@ -121,19 +121,24 @@ def _closed_gap(tmp_path: Path, inflation: float) -> Path:
     return p
 
 
+def _refused(scenario: Path, capsys: pytest.CaptureFixture[str]) -> str:
+    """The one line ``emcsim run`` refuses the scenario with (exit 2, no traceback)."""
+    rc = main(["run", str(scenario), "--episodes", "1"])
+    _, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
 def test_a_district_planning_error_speaks_metres(tmp_path: Path,
                                                  capsys: pytest.CaptureFixture[str]) -> None:
     # 2 x 1.6 m > the 3 m gap: no way through (in map units: 0.16, start (0.5, 0.5))
-    rc = main(["run", str(_closed_gap(tmp_path, 1.6)), "--episodes", "1"])
-    _, err = capsys.readouterr()
-    assert rc == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err, err
+    line = _refused(_closed_gap(tmp_path, 1.6), capsys)
     for w in ["reference.inflation: 1.6 m leaves no collision-free path", "(5, 5) m",
               "(35, 5) m", "route 'east' in gap.geojson", "allowed: a smaller inflation"]:
-        assert w in lines[0], (w, lines[0])
+        assert w in line, (w, line)
     for engine in ("0.16", "(0.5, 0.5)", "map 0", "world.map_id", "another map"):
-        assert engine not in lines[0], (engine, lines[0])
+        assert engine not in line, (engine, line)
 
 
 def test_a_start_within_the_inflation_is_named_in_metres(tmp_path: Path,
@@ -143,9 +148,7 @@ def test_a_start_within_the_inflation_is_named_in_metres(tmp_path: Path,
     doc = json.loads((tmp_path / "gap.geojson").read_text())
     doc["features"][1]["geometry"]["coordinates"] = [5, 1]  # 1 m from the bottom wall
     (tmp_path / "gap.geojson").write_text(json.dumps(doc))
-    rc = main(["run", str(p), "--episodes", "1"])
-    _, err = capsys.readouterr()
-    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    err = _refused(p, capsys)
     assert "reference.inflation: 1.5 m puts the start (5, 1) m of route 'east' in " \
         "gap.geojson within the inflation of a wall" in err, err
 
@@ -183,7 +186,5 @@ def test_a_district_too_large_is_refused_in_metres(tmp_path: Path,
     (tmp_path / "big.geojson").write_text(json.dumps(doc))
     p = tmp_path / "s.toml"
     p.write_text('[world]\nkind = "file"\nsource = "big.geojson"\nlength_unit = "m"\n')
-    rc = main(["run", str(p), "--episodes", "1"])
-    _, err = capsys.readouterr()
-    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    err = _refused(p, capsys)
     assert "world.source: big.geojson is 6000 m across; allowed: at most 5120 m" in err, err

@@ -74,6 +74,12 @@ class Site:
     capacity: int | None = None
 
 
+def _point_feature(role: str, xy: tuple[float, float], **props: Any) -> dict[str, Any]:
+    """A GeoJSON Point Feature of that role and properties."""
+    return {"type": "Feature", "properties": {"role": role, **props},
+            "geometry": {"type": "Point", "coordinates": list(xy)}}
+
+
 @dataclass(frozen=True, eq=False)
 class District:
     """A district in map units, its extent's lower-left corner at the origin.
@@ -147,24 +153,17 @@ class District:
             {"type": "Feature", "properties": {"role": "obstacle"},
              "geometry": shapely.geometry.mapping(p)} for p in self.obstacles]
         for r in self.routes:
-            start_props: dict[str, Any] = {"role": "start", "route": r.name}
-            if r.heading is not None:
-                start_props["heading"] = r.heading
-            feats.append({"type": "Feature", "properties": start_props,
-                          "geometry": {"type": "Point", "coordinates": list(r.start)}})
-            feats.append({"type": "Feature", "properties": {"role": "goal", "route": r.name},
-                          "geometry": {"type": "Point", "coordinates": list(r.goal)}})
+            heading = {} if r.heading is None else {"heading": r.heading}
+            feats.append(_point_feature("start", r.start, route=r.name, **heading))
+            feats.append(_point_feature("goal", r.goal, route=r.name))
             if r.line is not None:
                 feats.append({"type": "Feature", "properties": {"role": "route",
                                                                 "route": r.name},
                               "geometry": {"type": "LineString",
                                            "coordinates": [list(p) for p in r.line]}})
         for s in self.sites:
-            props: dict[str, Any] = {"role": "site", "name": s.name}
-            if s.capacity is not None:
-                props["capacity"] = s.capacity
-            feats.append({"type": "Feature", "properties": props,
-                          "geometry": {"type": "Point", "coordinates": list(s.position)}})
+            capacity = {} if s.capacity is None else {"capacity": s.capacity}
+            feats.append(_point_feature("site", s.position, name=s.name, **capacity))
         return {"type": "FeatureCollection", "emcsim": {"unit": unit,
                                                         "extent": list(self.extent)},
                 "features": feats}

@@ -60,22 +60,31 @@ def _segment_distance2(px: float, py: float, x0: float, y0: float, x1: float,
 
 
 @nb.njit(cache=True)
+def _scan(px: float, py: float, edges: np.ndarray, lo: int, hi: int,
+          best: float) -> tuple[float, bool]:
+    """The least squared edge distance of ``edges[lo:hi]`` (at most ``best``) and whether
+    a ray from the point crosses them an odd number of times."""
+    crossing = False
+    for k in range(lo, hi):
+        x0, y0, x1, y1 = edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
+        d2 = _segment_distance2(px, py, x0, y0, x1, y1)
+        if d2 < best:
+            best = d2
+        if (y0 > py) != (y1 > py):
+            xc = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
+            if px < xc:
+                crossing = not crossing
+    return best, crossing
+
+
+@nb.njit(cache=True)
 def polygon_signed_distance(px: float, py: float, edges: np.ndarray,
                             offsets: np.ndarray) -> float:
     """Signed distance of ``(px, py)`` to the polygons (inf without any); negative inside."""
     best = np.inf
     inside = False
     for p in range(offsets.shape[0] - 1):
-        crossing = False
-        for k in range(offsets[p], offsets[p + 1]):
-            x0, y0, x1, y1 = edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
-            d2 = _segment_distance2(px, py, x0, y0, x1, y1)
-            if d2 < best:
-                best = d2
-            if (y0 > py) != (y1 > py):
-                xc = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
-                if px < xc:
-                    crossing = not crossing
+        best, crossing = _scan(px, py, edges, offsets[p], offsets[p + 1], best)
         inside = inside or crossing
     d = np.sqrt(best)
     return -d if inside else d
@@ -137,24 +146,6 @@ def _box_distance2(px: float, py: float, b: np.ndarray) -> float:
     dx = max(b[0] - px, 0.0, px - b[2])
     dy = max(b[1] - py, 0.0, py - b[3])
     return dx * dx + dy * dy
-
-
-@nb.njit(cache=True)
-def _scan(px: float, py: float, edges: np.ndarray, lo: int, hi: int,
-          best: float) -> tuple[float, bool]:
-    """The least squared edge distance of ``edges[lo:hi]`` (at most ``best``) and whether
-    a ray from the point crosses them an odd number of times."""
-    crossing = False
-    for k in range(lo, hi):
-        x0, y0, x1, y1 = edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
-        d2 = _segment_distance2(px, py, x0, y0, x1, y1)
-        if d2 < best:
-            best = d2
-        if (y0 > py) != (y1 > py):
-            xc = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
-            if px < xc:
-                crossing = not crossing
-    return best, crossing
 
 
 @nb.njit(cache=True)
