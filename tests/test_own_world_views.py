@@ -15,7 +15,7 @@ import simpy
 from emcsim.cli import main
 from emcsim.config import METRES_PER_MAP_UNIT, load_scenario
 from emcsim.network.layout import fleet_for
-from emcsim.plots.animate import animate_episode, fleet_layout
+from emcsim.plots.animate import animate_episode, fleet_layout, save_animation
 from emcsim.plots.mapview import GIDS
 from emcsim.sim.episode import run_episode
 from emcsim.world.world import world_for
@@ -23,7 +23,6 @@ from emcsim.world.world import world_for
 ROOT = Path(__file__).resolve().parents[1]
 DISTRICT = ROOT / "scenarios" / "district.toml"
 FAST = ["--set", "mpc.max_ticks=30"]
-pytestmark = pytest.mark.filterwarnings("ignore:Animation was deleted")
 
 
 def _file_sites() -> dict[str, tuple[float, float]]:
@@ -54,7 +53,7 @@ def test_animate_and_map_run_on_the_site_placed_district(tmp_path: Path, cmd: st
     assert out.stat().st_size > 0
 
 
-def test_the_drawn_servers_are_the_named_sites_in_map_units() -> None:
+def test_the_drawn_servers_are_the_named_sites_in_map_units(tmp_path: Path) -> None:
     # an explicit list: which sites, and where, is known from the file alone
     names = ["street-2-1", "corner-0-3", "corner-4-0"]
     sc = load_scenario(DISTRICT).with_overrides({"network.sites": names,
@@ -69,6 +68,7 @@ def test_the_drawn_servers_are_the_named_sites_in_map_units() -> None:
                           coverage_range=lay["coverage_range"], reach_fn=lay["reach_fn"],
                           capacities=lay["capacities"], regions=lay["regions"])
     np.testing.assert_allclose(_drawn_servers(fig._fig), want, rtol=0, atol=1e-12)
+    save_animation(fig, tmp_path / "a.gif")  # it renders
     assert lay["names"] == tuple(names)
     # the Voronoi cells tile the district's extent (22 x 16.8 map units), not the unit square
     area = sum(c.area for c in lay["regions"])
