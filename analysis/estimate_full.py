@@ -12,9 +12,11 @@ process after building its world, and extrapolates:
 
 The fixed costs are measured too: a worker's start-up (a fresh interpreter importing
 emcsim and loading the numba cache) once per worker and figure, and each distinct world
-built once per worker. Fig. 8's maps are those chosen at ``--maps-replications``
-(default 10: the screening of 200 replications is itself an MPC run per map), Fig. 4 (two
-traced episodes) is left out.
+built once per worker, and each figure's first episode (numba's cache loading its kernels
+for that figure's shapes) once per worker, untimed in the sample. Fig. 8's choice of maps
+runs in the driver, at the estimated replications (standard MPC until a map's first valid
+episode: all of them on a map where it never completes): it is run and timed as it is, and
+its maps are the ones the full run would take. Fig. 4 (two traced episodes) is left out.
 
 Calibrate the estimator against a real run: ``--replications 10`` estimates the run that
 ``python analysis/reproduce_paper.py --replications 10`` measures end to end.
@@ -59,8 +61,8 @@ def _startup_s(runs: int = 3) -> float:
 
 
 def estimate(replications: int, sample: int, workers: int, seed: int = 0,
-             min_per_figure: int = 10, maps_replications: int = 10,
-             figures: Sequence[str] | None = None, log=print) -> dict:
+             min_per_figure: int = 10, figures: Sequence[str] | None = None,
+             log=print) -> dict:
     """The estimate as a dict (seconds; per figure and in total); see the module docstring.
     """
     from emcsim.experiments.sweep import plan_tasks, share_mpc_tasks
@@ -69,8 +71,13 @@ def estimate(replications: int, sample: int, workers: int, seed: int = 0,
 
     names = [n for n in (figures or ALL) if n != "4"]
     plans = {}
+    choice_s = 0.0
     for name in names:
-        sc, _ = figure_scenario(name, {}, 40, maps_replications)
+        t = time.perf_counter()
+        sc, _ = figure_scenario(name, {}, 40, replications)
+        if name == "8":
+            choice_s = time.perf_counter() - t
+            log(f"fig 8: its 40 maps chosen at {replications} replications in {choice_s:.0f} s")
         tasks, _ = share_mpc_tasks(sc, plan_tasks(sc, replications))
         plans[name] = (sc, tasks)
     total = sum(len(t) for _, t in plans.values())
@@ -78,6 +85,7 @@ def estimate(replications: int, sample: int, workers: int, seed: int = 0,
     out: dict = {"replications": replications, "workers": workers, "tasks": total,
                  "figures": {}}
     worlds_s: dict[tuple, float] = {}
+    warm_s = 0.0
     episodes_s = 0.0
     history_s = 0.0
     for name, (sc, tasks) in plans.items():
@@ -90,9 +98,12 @@ def estimate(replications: int, sample: int, workers: int, seed: int = 0,
                 t = time.perf_counter()
                 prepare_histories(fresh)
                 history_s += time.perf_counter() - t
+                warm_s += _time_tasks(fresh.cells(), [tasks[0]], worlds_s, world_for,
+                                      run_episode)[0]
                 times = _time_tasks(fresh.cells(), [tasks[i] for i in pick], worlds_s,
                                     world_for, run_episode)
         else:
+            warm_s += _time_tasks(cells, [tasks[0]], worlds_s, world_for, run_episode)[0]
             times = _time_tasks(cells, [tasks[i] for i in pick], worlds_s, world_for,
                                 run_episode)
         fig_s = sum(times) * len(tasks) / n
@@ -105,12 +116,14 @@ def estimate(replications: int, sample: int, workers: int, seed: int = 0,
         log(f"fig {name}: {len(tasks)} episodes, {n} sampled, mean "
             f"{1e3 * fig_s / len(tasks):.1f} ms -> {fig_s:.0f} s of episodes (+- {se:.0f})")
     startup = _startup_s()
-    fixed = startup * len(names) + sum(worlds_s.values())  # per worker, in parallel
+    # per worker, in parallel: start-ups, worlds, each figure's first episode
+    fixed = startup * len(names) + sum(worlds_s.values()) + warm_s
     se_all = math.sqrt(sum(f["episodes_s_se"] ** 2 for f in out["figures"].values()
                            if math.isfinite(f["episodes_s_se"])))
-    wall = episodes_s / workers + history_s + fixed
+    wall = episodes_s / workers + history_s + choice_s + fixed
     out.update({"episodes_s": episodes_s, "episodes_s_se": se_all,
-                "history_collection_s": history_s, "worker_startup_s": startup,
+                "history_collection_s": history_s, "fig8_choice_s": choice_s,
+                "first_episodes_s": warm_s, "worker_startup_s": startup,
                 "worlds": len(worlds_s), "worlds_s": sum(worlds_s.values()),
                 "fixed_s": fixed, "wall_s": wall, "wall_s_se": se_all / workers})
     return out
@@ -166,7 +179,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{res['tasks']} episodes at {res['replications']} replications, "
               f"{res['workers']} workers: {res['episodes_s']:.0f} s of episodes "
               f"(+- {res['episodes_s_se']:.0f}) / {res['workers']} + histories "
-              f"{res['history_collection_s']:.0f} s + fixed {res['fixed_s']:.0f} s "
+              f"{res['history_collection_s']:.0f} s + Fig. 8's maps "
+              f"{res['fig8_choice_s']:.0f} s + fixed {res['fixed_s']:.0f} s "
               f"({res['worlds']} worlds, start-up {res['worker_startup_s']:.1f} s a figure) "
               f"= {res['wall_s'] / 60:.1f} min (+- {res['wall_s_se'] / 60:.1f})")
     return 0

@@ -236,7 +236,7 @@ class Fleet:
                 if tau <= 0.0:
                     code = QUEUE_WAIT
                 else:
-                    code = int(math.floor(caps[i] * tau / period + 1e-9))
+                    code = int(caps[i] * tau / period + 1e-9)  # >= 0: int is floor
                     if budget > 0 and code > budget:
                         code = budget
                 t_end = now + tau if tau < window else t_send
@@ -279,7 +279,7 @@ class Fleet:
                     w.agent_zero += 1
                     code = QUEUE_WAIT
                 else:
-                    code = int(math.floor(caps[i] * tau / period + 1e-9))
+                    code = int(caps[i] * tau / period + 1e-9)  # >= 0: int is floor
                     if budget > 0 and code > budget:
                         code = budget
                 t_end = start + tau if (tau == need and start + tau < t_send) else t_send
@@ -305,7 +305,7 @@ class Fleet:
                 else:
                     at_send.append((i, budget))
             else:  # sample_count(caps[i], left, period, budget), left > 0
-                code = int(math.floor(caps[i] * left / period + 1e-9))
+                code = int(caps[i] * left / period + 1e-9)  # > 0: int is floor
                 at_send.append((i, budget if 0 < budget < code else code))
         return at_send, ends, []
 
