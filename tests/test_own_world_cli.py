@@ -88,7 +88,9 @@ CASES = [
      _add(_feature("obstacle", {"type": "Polygon", "coordinates": _box(30, 30, 50, 38)})), [],
      ["features[4]", "leaves emcsim.extent"]),
     ("start inside an obstacle", _feat(1, geometry={"type": "Point", "coordinates": [20, 20]}),
-     [], ["start", "inside an obstacle"]),
+     [], ["start (20, 20) m", "inside an obstacle"]),  # as the file wrote it
+    ("goal outside the extent", _feat(2, geometry={"type": "Point", "coordinates": [45, 35]}),
+     [], ["(45, 35) m is outside emcsim.extent"]),
     ("two starts", _add(_feature("start", {"type": "Point", "coordinates": [6, 6]})), [],
      ["a second start"]),
     ("no goal", _drop(2), [], ["has no goal"]),

@@ -205,11 +205,16 @@ def _num(v: Any) -> bool:
 class _Frame:
     """File coordinates to map units: subtract the extent's corner, then scale."""
 
-    def __init__(self, x0: float, y0: float, scale: float) -> None:
-        self.x0, self.y0, self.scale = x0, y0, scale
+    def __init__(self, x0: float, y0: float, scale: float, unit: str = "") -> None:
+        self.x0, self.y0, self.scale, self.unit = x0, y0, scale, unit
 
     def point(self, x: float, y: float) -> tuple[float, float]:
         return (x - self.x0) * self.scale, (y - self.y0) * self.scale
+
+    def show(self, p: tuple[float, float]) -> str:
+        """A map-unit point as the file wrote it: ``(20, 20) m``."""
+        x, y = p[0] / self.scale + self.x0, p[1] / self.scale + self.y0
+        return f"({x:.6g}, {y:.6g}) " + ("map units" if self.unit == "map" else self.unit)
 
     def geometry(self, g: shapely.Geometry) -> shapely.Geometry:
         if self.x0 == 0.0 and self.y0 == 0.0 and self.scale == 1.0:
@@ -266,7 +271,7 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
             and ext[0] < ext[2] and ext[1] < ext[3]):
         raise ConfigError(f"{name}: emcsim.extent {ext!r} is not allowed; allowed: "
                           "[xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax")
-    frame = _Frame(float(ext[0]), float(ext[1]), UNITS[unit] / METRES_PER_MAP_UNIT)
+    frame = _Frame(float(ext[0]), float(ext[1]), UNITS[unit] / METRES_PER_MAP_UNIT, unit)
     extent = (0.0, 0.0, *frame.point(float(ext[2]), float(ext[3])))
     box = shapely.box(*extent)
     feats = doc.get("features")
@@ -307,7 +312,8 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
         elif role in ("start", "goal"):
             p = _point(f, where, frame)
             if not box.contains(shapely.Point(p)):
-                raise ConfigError(f"{where}: {p} is outside emcsim.extent {list(ext)}")
+                raise ConfigError(f"{where}: {frame.show(p)} is outside emcsim.extent "
+                                  f"{list(ext)}")
             table: dict[str, Any] = starts if role == "start" else goals
             if route in table:
                 raise ConfigError(f"{where}: a second {role} for route {route!r}; allowed: "
@@ -341,7 +347,8 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
                 raise ConfigError(f"{where}: properties.capacity {cap!r} is not allowed; "
                                   "allowed: a positive integer (samples per period)")
             if not box.contains(shapely.Point(p)):
-                raise ConfigError(f"{where}: {p} is outside emcsim.extent {list(ext)}")
+                raise ConfigError(f"{where}: {frame.show(p)} is outside emcsim.extent "
+                                  f"{list(ext)}")
             sites.append(Site(sname, p, cap))
     union = shapely.union_all(obstacles) if obstacles else shapely.MultiPolygon()
     routes: list[Route] = []
@@ -359,8 +366,8 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
             if union.covers(shapely.Point(p)):
                 where = (s if what == "start" else g)[-1] if (s if what == "start" else g) \
                     else lines[rname][1]
-                raise ConfigError(f"{where}: the {what} {p} of route {rname!r} is inside an "
-                                  "obstacle")
+                raise ConfigError(f"{where}: the {what} {frame.show(p)} of route {rname!r} is "
+                                  "inside an obstacle")
         if line is not None and shapely.LineString(line[0]).intersects(union):
             raise ConfigError(f"{line[1]}: route {rname!r} crosses an obstacle")
         routes.append(Route(rname, start, goal, None if s is None else s[1],
