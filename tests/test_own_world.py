@@ -2,8 +2,7 @@
 engine's polygon clearance and the coverage's line of sight agree with shapely; the city
 grid's worlds are connected, seeded and well planned; sites, routes and agents.
 
-The 20-seed reference-quality check runs with ``EMCSIM_SLOW=1`` (about 20 s); the default
-run checks 4 seeds.
+The reference-quality check runs on 20 seeds of the city grid (about 20 s).
 """
 
 from __future__ import annotations
@@ -11,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -31,8 +29,6 @@ from emcsim.world.maps import map_clearance
 from emcsim.world.polygons import polygon_arrays, polygon_boxes, segment_hits_some
 from emcsim.world.reference import visibility_shortest_path
 from emcsim.world.world import world_for
-
-SLOW = os.environ.get("EMCSIM_SLOW") == "1"
 
 
 # -- map 160 as a file ---------------------------------------------------------------------
@@ -181,7 +177,7 @@ def _grid(seed: int, iterations: int = 3000) -> Scenario:
                                "vehicle": {"radius": 0.05}})
 
 
-@pytest.mark.parametrize("seed", range(20) if SLOW else range(4))
+@pytest.mark.parametrize("seed", range(20))
 def test_grid_worlds_are_connected_and_well_planned(seed: int) -> None:
     """Both routes connect (free space at the planner's inflation holds start and goal in
     one component), and RRT* with string pulling is within 5 % of the visibility-graph
