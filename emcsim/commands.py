@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from emcsim.config import MAX_SEED, MAX_SWEEP_REPLICATIONS, ConfigError, Scenario, load_scenario
+from emcsim.experiments.paired import cell_label
 from emcsim.experiments.sweep import MAX_EPISODES
 from emcsim.overrides import apply_overrides, pinned_note
 from emcsim.progress import Progress, progress
@@ -122,15 +123,11 @@ def _pick_cell(args: argparse.Namespace, sc: Scenario
     cells = sc.cells()
     k = 0 if args.cell is None else args.cell
     if not 0 <= k < len(cells):
-        shown = "; ".join(f"{i} = {_label(o)}" for i, (o, _) in enumerate(cells[:4]))
+        shown = "; ".join(f"{i}: {cell_label(o)}" for i, (o, _) in enumerate(cells[:4]))
         more = "; ..." if len(cells) > 4 else ""
         allowed = f"0 to {len(cells) - 1} ({shown}{more})" if sc.sweep else "0 (no sweep)"
         raise ConfigError(f"--cell: {k} is out of range; allowed: {allowed}")
     return k, cells[k][0], cells[k][1], len(cells)
-
-
-def _label(overrides: dict[str, Any]) -> str:
-    return ", ".join(f"{key.split('.')[-1]}={v}" for key, v in overrides.items()) or "base"
 
 
 # -- run -----------------------------------------------------------------------------------

@@ -139,7 +139,7 @@ def test_study_writes_png(capsys: pytest.CaptureFixture[str], tmp_path: Path) ->
     rc, out, _ = _run(capsys, "study", "--episodes", "2", "--capacities", "10,40", "-o",
                       str(target))
     assert rc == 0
-    assert "capacities=[10]" in out and "capacities=[40]" in out
+    assert "c = 10 " in out and "c = 40 " in out
     assert target.read_bytes()[:8] == PNG
     assert [p.name for p in tmp_path.iterdir()] == ["s.png"]
 

@@ -94,7 +94,7 @@ def test_the_issue_example_runs_only_map_42_and_capacity_100(capsys) -> None:
     # the table: one row
     assert main(argv) == 0
     rows = capsys.readouterr().out.splitlines()
-    assert len(rows) == 2 and rows[1].startswith("map_id=42, capacities=[100]")
+    assert len(rows) == 2 and rows[1].startswith("map 42, c = 100 ")
 
 
 def test_a_sweep_with_a_pinned_axis_stores_one_cell(tmp_path: Path, capsys) -> None:
@@ -149,7 +149,7 @@ def test_map_draws_the_chosen_cell_and_says_which(tmp_path: Path, capsys, drawn)
     title = drawn["figure"].axes[0].get_title()
     # delta2 is HARQ profile B with coverage 0.2 (paper, V-B2a); 20 servers
     assert title.splitlines() == ["map 160, δ2 (HARQ B, coverage 0.2), N = 20 servers",
-                                  "sweep cell 1 (of 8): map_id=160, latency=2"]
+                                  "sweep cell 1 (of 8): map 160, δ2"]
     assert "coverage" in _gids(drawn["figure"]) and "servers" in _gids(drawn["figure"])
     assert "note" not in err
     # --set on the swept latency: 2 cells left (the maps); cell 1 is map 878
@@ -158,13 +158,14 @@ def test_map_draws_the_chosen_cell_and_says_which(tmp_path: Path, capsys, drawn)
     _, err = capsys.readouterr()
     title = drawn["figure"].axes[0].get_title()
     assert title.splitlines() == ["map 878, δ3 (HARQ A, coverage 0.2), N = 4 servers",
-                                  "sweep cell 1 (of 2): map_id=878, latency=3"]
+                                  "sweep cell 1 (of 2): map 878, δ3"]
     assert [ln for ln in err.splitlines() if "note" in ln] == [
         "emcsim: note: --set: network.latency = 3 replaces the sweep axis network.latency = "
         "[1, 2, 3, 4]"]
     assert main([*argv, "--cell", "8"]) == 2
     (line,) = capsys.readouterr().err.splitlines()
-    assert line.startswith("emcsim: error: --cell: 8 is out of range; allowed: 0 to 7 (0 = ")
+    assert line.startswith("emcsim: error: --cell: 8 is out of range; allowed: 0 to 7 "
+                           "(0: map 160, δ1; 1: map 160, δ2")
 
 
 def test_map_without_a_scenario_refuses_cell(tmp_path: Path, capsys) -> None:
@@ -181,5 +182,5 @@ def test_animate_draws_the_chosen_cell_and_says_which(tmp_path: Path, capsys,
     assert (tmp_path / "a.gif").read_bytes()[:3] == b"GIF"
     lines = drawn["animation"].axes[0].get_title().splitlines()
     assert lines[0] == "map 878, δ1 (HARQ A, coverage 0.4), N = 3 servers"
-    assert lines[1] == "sweep cell 4 (of 8): map_id=878, latency=1, EMPC, seed 0"
+    assert lines[1] == "sweep cell 4 (of 8): map 878, δ1, EMPC, seed 0"
     assert lines[2].startswith("tick 10/10")

@@ -63,8 +63,30 @@ class PairedCell:
         return (0.0 - d.estimate) / float(np.mean(pairs)) + 0.0 if pairs else float("nan")
 
 
-def _label(overrides: dict[str, Any]) -> str:
-    return ", ".join(f"{k.split('.')[-1]}={v}" for k, v in overrides.items()) or "base"
+#: The paper's symbols of the swept fields (docs/glossary.md), for cell labels.
+SYMBOLS = {"network.capacities": "c", "network.n_servers": "N", "network.availability": "p",
+           "network.load_lambda": "λ", "network.load_mu": "μ", "network.agents": "K",
+           "prior.beta": "β", "prior.omega": "Ω"}
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, list | tuple):
+        return _value(v[0]) if len(v) == 1 else "[" + ", ".join(_value(x) for x in v) + "]"
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def cell_label(overrides: dict[str, Any]) -> str:
+    """A cell's label in the paper's notation: ``c = 10``, ``δ2``, ``map 878``; a field
+    without a symbol by its name (``max_ticks = 300``)."""
+    parts = []
+    for k, v in overrides.items():
+        if k == "network.latency":
+            parts.append(f"δ{_value(v)}")
+        elif k == "world.map_id":
+            parts.append(f"map {_value(v)}")
+        else:
+            parts.append(f"{SYMBOLS.get(k, k.split('.')[-1])} = {_value(v)}")
+    return ", ".join(parts) or "base"
 
 
 def _mpc_key(sc: Scenario, seed: int) -> tuple[str, int]:
@@ -123,7 +145,7 @@ def run_paired(scenario: Scenario, seeds: range, controllers: tuple[str, ...] = 
                     rs.append(run_episode(sc, s, controller=ctrl))
                     tick()
             res[ctrl] = rs
-        out.append(PairedCell(_label(ov), ov, res))
+        out.append(PairedCell(cell_label(ov), ov, res))
     return out
 
 

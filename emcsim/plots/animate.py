@@ -27,6 +27,7 @@ from matplotlib.collections import LineCollection
 from emcsim.atomic import atomic_path
 from emcsim.config import METRES_PER_MAP_UNIT, MpcConfig, Scenario
 from emcsim.control.primitives import PrimitiveLibrary
+from emcsim.experiments.paired import cell_label
 from emcsim.network.layout import fleet_for, server_layout, setting_for
 from emcsim.network.placement import voronoi_regions
 from emcsim.network.radio import LATENCY_SETTINGS
@@ -158,7 +159,7 @@ def scenario_title(scenario: Scenario, cell: int | None = None, cells: int | Non
     >>> sc = Scenario().with_overrides({"network.n_servers": 20, "network.latency": 1})
     >>> print(scenario_title(sc, 1, 8, {"world.map_id": 160, "network.latency": 1}))
     map 160, δ1 (HARQ A, coverage 0.4), N = 20 servers
-    sweep cell 1 (of 8): map_id=160, latency=1
+    sweep cell 1 (of 8): map 160, δ1
     """
     net = scenario.network
     setting = LATENCY_SETTINGS[net.latency]
@@ -178,7 +179,7 @@ def scenario_title(scenario: Scenario, cell: int | None = None, cells: int | Non
     head = ", ".join(parts)
     if cell is None or not cells or cells < 2:
         return head
-    what = ", ".join(f"{k.split('.')[-1]}={_value(v)}" for k, v in (overrides or {}).items())
+    what = cell_label(overrides) if overrides else ""
     return f"{head}\nsweep cell {cell} (of {cells})" + (f": {what}" if what else "")
 
 
