@@ -72,7 +72,9 @@ def _reap_kill(pids: list[int]) -> None:
 
 def _start_sweep(tmp_path: Path, workers: int, delay: float, **popen) -> tuple[
         subprocess.Popen, Path]:
-    sc = _scenario(tmp_path / "s.toml")
+    # 40 replications (160 rows): long enough that a loaded host cannot finish the sweep
+    # between its second stored row and the signal
+    sc = _scenario(tmp_path / "s.toml", replications=40)
     store = tmp_path / "s.db"
     env = {**os.environ, "EMCSIM_TEST_TASK_DELAY_S": str(delay)}
     proc = subprocess.Popen([PY, "-m", "emcsim", "sweep", str(sc), "--store", str(store),
@@ -129,7 +131,7 @@ def test_ctrl_c_ends_a_sweep_with_one_line_and_stops_workers(tmp_path: Path) -> 
         assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
         lines = err.strip().splitlines()
         assert len(lines) == 1, err
-        m = re.search(r"interrupted: (\d+) of 32 episodes stored in .*s\.db; run the same "
+        m = re.search(r"interrupted: (\d+) of 160 episodes stored in .*s\.db; run the same "
                       r"command to resume", lines[0])
         assert m, lines[0]
         assert int(m.group(1)) == _rows(store)
@@ -143,7 +145,7 @@ def test_ctrl_c_ends_a_sweep_with_one_line_and_stops_workers(tmp_path: Path) -> 
                             str(store), "--workers", "0", "--quiet"], cwd=tmp_path,
                            capture_output=True, text=True, timeout=300, check=False)
     assert again.returncode == 0, again.stderr
-    assert _rows(store) == 32
+    assert _rows(store) == 160
 
 
 # -- worker restarts -----------------------------------------------------------------------
