@@ -204,15 +204,10 @@ def test_tagged_agent_keeps_standard_mpc_samples_with_random_phases(model: str) 
 
 
 def _same(a: dict, b: dict) -> bool:
-    if a.keys() != b.keys():
-        return False
-    for k, v in a.items():
-        w = b[k]
-        if isinstance(v, float) and isinstance(w, float) and math.isnan(v) and math.isnan(w):
-            continue
-        if v != w:
-            return False
-    return True
+    sys.path.insert(0, str(DATA))
+    from make_golden_speed import same_record
+
+    return same_record(a, b)
 
 
 def _golden_cases() -> list[dict]:

@@ -26,23 +26,11 @@ from emcsim.world.world import world_for
 DATA = Path(__file__).parent / "data"
 sys.path.insert(0, str(DATA))
 
-from make_golden_speed import outcomes_digest, record  # noqa: E402
+from make_golden_speed import outcomes_digest, record, same_record  # noqa: E402
 
 
 def _cases() -> list[dict]:
     return json.loads((DATA / "golden_speed.json").read_text())
-
-
-def _same(a: dict, b: dict) -> bool:
-    if a.keys() != b.keys():
-        return False
-    for k, v in a.items():
-        w = b[k]
-        if isinstance(v, float) and isinstance(w, float) and math.isnan(v) and math.isnan(w):
-            continue
-        if v != w:
-            return False
-    return True
 
 
 @pytest.mark.parametrize("case", _cases(), ids=lambda c: f"{c['name']}-{c['seed']}")
@@ -54,7 +42,7 @@ def test_records_are_those_before_the_speed_work(case: dict, tmp_path: Path) -> 
         assert outcomes_digest(sc, case["seed"]) == case["outcomes"]
         return
     rec, dig = record(sc, case["seed"], case["controller"])
-    assert _same(rec, case["record"])
+    assert same_record(rec, case["record"])
     assert dig == case["trace"]
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import tempfile
 from pathlib import Path
 
@@ -165,6 +166,19 @@ def record(sc: Scenario, seed: int, controller: str) -> tuple[dict, str]:
     rec = r.record()
     rec.pop("scenario_hash")
     return json.loads(json.dumps(rec)), digest(r.trace)
+
+
+def same_record(a: dict, b: dict) -> bool:
+    """Two records field for field, NaN equal to NaN (the tests' comparison)."""
+    if a.keys() != b.keys():
+        return False
+    for k, v in a.items():
+        w = b[k]
+        if isinstance(v, float) and isinstance(w, float) and math.isnan(v) and math.isnan(w):
+            continue
+        if v != w:
+            return False
+    return True
 
 
 def main() -> None:
