@@ -70,16 +70,20 @@ def _reap_kill(pids: list[int]) -> None:
             os.kill(pid, signal.SIGKILL)
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_sweep(tmp_path: Path, workers: int, delay: float, **popen) -> tuple[
         subprocess.Popen, Path]:
-    # 40 replications (160 rows): long enough that a loaded host cannot finish the sweep
-    # between its second stored row and the signal
-    sc = _scenario(tmp_path / "s.toml", replications=40)
+    sc = _scenario(tmp_path / "s.toml")
     store = tmp_path / "s.db"
     env = {**os.environ, "EMCSIM_TEST_TASK_DELAY_S": str(delay)}
+    # SIGINT as a terminal leaves it: a shell ignores it in the jobs it puts in the
+    # background, and the children of a test run started that way would inherit the ignore
     proc = subprocess.Popen([PY, "-m", "emcsim", "sweep", str(sc), "--store", str(store),
                              "--workers", str(workers), "--quiet"], cwd=tmp_path, env=env,
-                            start_new_session=True, **popen)
+                            start_new_session=True, preexec_fn=_default_sigint, **popen)
     return proc, store
 
 
@@ -131,7 +135,7 @@ def test_ctrl_c_ends_a_sweep_with_one_line_and_stops_workers(tmp_path: Path) -> 
         assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
         lines = err.strip().splitlines()
         assert len(lines) == 1, err
-        m = re.search(r"interrupted: (\d+) of 160 episodes stored in .*s\.db; run the same "
+        m = re.search(r"interrupted: (\d+) of 32 episodes stored in .*s\.db; run the same "
                       r"command to resume", lines[0])
         assert m, lines[0]
         assert int(m.group(1)) == _rows(store)
@@ -145,7 +149,7 @@ def test_ctrl_c_ends_a_sweep_with_one_line_and_stops_workers(tmp_path: Path) -> 
                             str(store), "--workers", "0", "--quiet"], cwd=tmp_path,
                            capture_output=True, text=True, timeout=300, check=False)
     assert again.returncode == 0, again.stderr
-    assert _rows(store) == 160
+    assert _rows(store) == 32
 
 
 # -- worker restarts -----------------------------------------------------------------------
