@@ -342,10 +342,10 @@ def test_map_view_draws_the_buildings_over_the_extent(tmp_path: Path) -> None:
 
 
 def test_nearest_on_path_is_the_plain_scan(tmp_path: Path) -> None:
-    """The skipping search returns the linear scan's index and squared distance exactly,
-    on a long district route (in the engine frame) and on map 160."""
-    from emcsim.control.cost import nearest_reference_index
-    from emcsim.control.mpc import nearest_on_path
+    """The skipping search returns the linear scan's index and squared distance exactly
+    (numpy's, the first of equals), on a long district route (in the engine frame) and on
+    map 160; so does the plain scan of the cost features."""
+    from emcsim.control.cost import nearest_on_path, nearest_reference_index
 
     rng = np.random.default_rng(5)
     for sc in (_small(tmp_path), Scenario()):
@@ -354,8 +354,11 @@ def test_nearest_on_path_is_the_plain_scan(tmp_path: Path) -> None:
         queries = np.vstack([rng.uniform(lo, hi, (3000, 2)), a.ref[::7] + 1e-4,
                              a.ref[::11]])
         for x, y in queries:
-            assert nearest_on_path(a.ref, a.ref_gap, x, y) == \
-                nearest_reference_index(a.ref, x, y)
+            dx, dy = a.ref[:, 0] - x, a.ref[:, 1] - y
+            d = dx * dx + dy * dy
+            want = (int(np.argmin(d)), float(d.min()))
+            assert nearest_on_path(a.ref, a.ref_gap, x, y) == want
+            assert nearest_reference_index(a.ref, x, y) == want
         assert a.ref_gap > 0
 
 

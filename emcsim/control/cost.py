@@ -59,18 +59,49 @@ def sdf_at(sdf: np.ndarray, res: int, x: float, y: float) -> float:
 
 
 @nb.njit(cache=True)
-def nearest_reference_index(ref: np.ndarray, x: float, y: float) -> tuple[int, float]:
-    """Index of the nearest reference point and its squared distance."""
+def nearest_on_path(ref: np.ndarray, gap: float, x: float,
+                    y: float) -> tuple[int, float]:
+    """:func:`nearest_reference_index`, exactly (the same index, the
+    first of equals, and the same squared distance), without visiting the points that
+    cannot be nearer. A first pass over every 16th point gives a distance that the answer
+    cannot exceed; consecutive points of the path are at most ``gap`` apart, so in the full
+    pass the point ``m`` places after one at distance ``d`` is at least ``d - m gap`` away,
+    and every point with ``d - m gap`` above the best distance so far (with a margin of
+    1e-9 of it, far above rounding) is skipped. A long district route (thousands of
+    points) then costs a tick about what map 160's few hundred do."""
+    n = ref.shape[0]
     best = np.inf
     bi = 0
-    for i in range(ref.shape[0]):
+    if gap > 0.0:
+        for i in range(0, n, 16):
+            dx = ref[i, 0] - x
+            dy = ref[i, 1] - y
+            d = dx * dx + dy * dy
+            if d < best:
+                best = d
+                bi = i
+    i = 0
+    while i < n:
         dx = ref[i, 0] - x
         dy = ref[i, 1] - y
         d = dx * dx + dy * dy
-        if d < best:
+        if d < best or (d == best and i < bi):
             best = d
             bi = i
+        step = 1
+        if gap > 0.0:
+            k = (math.sqrt(d) - math.sqrt(best)) / gap * (1.0 - 1e-9)
+            if k > 2.0:
+                step = int(k)
+        i += step
     return bi, best
+
+
+@nb.njit(cache=True)
+def nearest_reference_index(ref: np.ndarray, x: float, y: float) -> tuple[int, float]:
+    """Index of the nearest reference point (the first of equals) and its squared distance:
+    :func:`nearest_on_path` visiting every point (``gap = 0``)."""
+    return nearest_on_path(ref, 0.0, x, y)
 
 
 @nb.njit(cache=True)

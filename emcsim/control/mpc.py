@@ -34,6 +34,7 @@ from emcsim.control.cost import (
     clear_sight,
     evaluate_primitives,
     evaluate_rollouts,
+    nearest_on_path,
     reference_segment,
     region_at,
     step_features_at,
@@ -123,45 +124,6 @@ def make_scratch(H: int, batch: int) -> Scratch:  # noqa: N803 - the paper's sym
     return Scratch(np.empty((H, 2)), np.empty((H, 2)), np.empty(H), np.empty(max(batch, 1)),
                    np.empty(max(batch, 1), dtype=np.bool_), np.empty(N_FEATURES),
                    np.empty(max(batch, 1)))
-
-
-@nb.njit(cache=True)
-def nearest_on_path(ref: np.ndarray, gap: float, x: float,
-                    y: float) -> tuple[int, float]:
-    """:func:`~emcsim.control.cost.nearest_reference_index`, exactly (the same index, the
-    first of equals, and the same squared distance), without visiting the points that
-    cannot be nearer. A first pass over every 16th point gives a distance that the answer
-    cannot exceed; consecutive points of the path are at most ``gap`` apart, so in the full
-    pass the point ``m`` places after one at distance ``d`` is at least ``d - m gap`` away,
-    and every point with ``d - m gap`` above the best distance so far (with a margin of
-    1e-9 of it, far above rounding) is skipped. A long district route (thousands of
-    points) then costs a tick about what map 160's few hundred do."""
-    n = ref.shape[0]
-    best = np.inf
-    bi = 0
-    if gap > 0.0:
-        for i in range(0, n, 16):
-            dx = ref[i, 0] - x
-            dy = ref[i, 1] - y
-            d = dx * dx + dy * dy
-            if d < best:
-                best = d
-                bi = i
-    i = 0
-    while i < n:
-        dx = ref[i, 0] - x
-        dy = ref[i, 1] - y
-        d = dx * dx + dy * dy
-        if d < best or (d == best and i < bi):
-            best = d
-            bi = i
-        step = 1
-        if gap > 0.0:
-            k = (math.sqrt(d) - math.sqrt(best)) / gap * (1.0 - 1e-9)
-            if k > 2.0:
-                step = int(k)
-        i += step
-    return bi, best
 
 
 @nb.njit(cache=True)
