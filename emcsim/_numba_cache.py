@@ -9,6 +9,7 @@ every module of the package, so any change of the source selects a fresh cache. 
 The folder holds pickled index files that numba loads, so it is created owner-only
 (``0o700``, as is the emcsim cache directory around it, :mod:`emcsim.caches`); a folder that
 belongs to another user is not used (numba then caches in a fresh private temporary folder).
+:mod:`emcsim._jit` configures it once a process, before the first kernel is defined.
 """
 
 from __future__ import annotations
@@ -18,8 +19,6 @@ import os
 import tempfile
 import warnings
 from pathlib import Path
-
-import numba
 
 from emcsim.caches import cache_root, private_dir
 
@@ -50,6 +49,8 @@ def configure_cache() -> str | None:
     ``~/.cache/emcsim``. Returns the folder, or ``None`` when ``NUMBA_CACHE_DIR`` is set by
     the user.
     """
+    import numba  # here: the driver reads source_hash() without loading numba
+
     if os.environ.get("NUMBA_CACHE_DIR"):
         return None
     root = cache_root()

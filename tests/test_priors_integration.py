@@ -64,3 +64,36 @@ def test_history_prior_changes_edge_samples_and_laplace_runs(tmp_path: Path) -> 
                       trace=True)
     assert not np.array_equal(uni.trace.chosen, pri.trace.chosen[: len(uni.trace.chosen)])
     assert lap.ticks > 0 and lap.replies_in_time == lap.ticks
+
+
+def test_a_sweep_builds_its_histories_in_a_worker_not_in_the_driver(tmp_path: Path,
+                                                                    monkeypatch) -> None:
+    """The driver loads no kernels (issue 12's memory): the first pending cell's world and
+    the histories are built by a worker (:func:`emcsim.experiments.sweep.prepare_sweep`),
+    then loaded from the cache by every worker; the records are those of an in-process
+    sweep over the same cache."""
+    import dataclasses
+
+    import emcsim.sim.history as history
+    from emcsim.config import SweepConfig
+    from emcsim.experiments.store import ResultStore
+    from emcsim.experiments.sweep import run_sweep
+
+    def not_here(*args, **kwargs):
+        raise AssertionError("the driver built a history")
+
+    base = _base(tmp_path).with_overrides({"prior.mode": "history", "prior.beta": 0.5,
+                                           "prior.omega": 4, "mpc.max_ticks": 60})
+    sc = dataclasses.replace(base, name="hist", sweep=SweepConfig(
+        axes=(("prior.beta", (0.0, 0.5)),), replications=2, controllers=("empc",)))
+    monkeypatch.setattr(history, "build_histories", not_here)  # the driver's module only
+    run_sweep(sc, tmp_path / "w2.db", workers=2, progress=False)
+    assert history_path(sc, 4).exists()
+    monkeypatch.undo()
+    run_sweep(sc, tmp_path / "w0.db", workers=0, progress=False)
+
+    def rows(p):
+        with ResultStore(p, create=False) as s:
+            return sorted((r["cell"], r["replication"], repr(r["record"])) for r in s.records())
+    assert len(rows(tmp_path / "w2.db")) == 4
+    assert rows(tmp_path / "w2.db") == rows(tmp_path / "w0.db")

@@ -196,7 +196,7 @@ def test_episode_error_is_raised_and_other_batches_kept(tmp_path: Path,
                                                         reference: tuple[Path, dict]) -> None:
     from concurrent.futures import ThreadPoolExecutor
 
-    import emcsim.experiments.sweep as sweep
+    import emcsim.sim.episode as sweep  # the workers' run_episode (looked up per batch)
 
     real = sweep.run_episode
 

@@ -34,9 +34,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
+from emcsim._jit import nb
 from emcsim.control.cost import primitive_poses, sdf_at
 from emcsim.control.frechet import frechet_sq, frechet_sq_m10
 

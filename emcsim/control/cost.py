@@ -34,9 +34,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
+from emcsim._jit import nb
 from emcsim.control.frechet import (
     LANE_POINTS,
     LANES,

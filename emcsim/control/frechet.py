@@ -18,8 +18,9 @@ independent recursive implementation and a brute force over couplings.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
+
+from emcsim._jit import nb
 
 __all__ = ["LANES", "LANES_OUT", "LANE_POINTS", "frechet_distance", "frechet_sq",
            "frechet_sq_lanes", "frechet_sq_m10", "lanes_buffer"]

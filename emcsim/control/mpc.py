@@ -25,9 +25,9 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import numba as nb
 import numpy as np
 
+from emcsim._jit import nb
 from emcsim.control.argmin import best_primitive
 from emcsim.control.cost import (
     N_FEATURES,

@@ -25,9 +25,9 @@ import itertools
 from dataclasses import dataclass
 from pathlib import Path
 
-import numba as nb
 import numpy as np
 
+from emcsim._jit import nb
 from emcsim.atomic import atomic_path
 from emcsim.config import LibraryConfig, VehicleConfig
 from emcsim.control.vehicle import rollout

@@ -58,9 +58,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numba as nb
 import numpy as np
 
+from emcsim._jit import nb
 from emcsim.atomic import atomic_path
 from emcsim.control.fastcall import entry_point
 

@@ -9,8 +9,9 @@ prior sampler (issue 4) maps the same ``u`` through its own inverse CDF.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
+
+from emcsim._jit import nb
 
 __all__ = ["uniform_indices", "uniform_into"]
 

@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
+
+from emcsim._jit import nb
 
 __all__ = ["step", "rollout", "turning_radius"]
 

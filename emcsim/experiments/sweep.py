@@ -54,9 +54,8 @@ from emcsim.experiments.store import (
     load_results,
 )
 from emcsim.progress import progress as progress_meter
-from emcsim.sim.episode import CONTROLLERS, mpc_equivalence_key, prepare_histories, run_episode
+from emcsim.sim.controllers import CONTROLLERS, mpc_equivalence_key
 from emcsim.validation import show
-from emcsim.world.world import world_for
 
 __all__ = ["MAX_EPISODES", "ClusterError", "SweepError", "SweepInterrupted", "SweepSummary",
            "Task", "check_scheduler", "export_results", "load_results", "make_batches",
@@ -234,10 +233,9 @@ def run_batch(scenario_toml: str, scenario_hash: str,
     The cell scenarios are rebuilt from the base scenario's TOML text (cached per
     process), so a batch is a few kilobytes to send.
     """
-    h, cells = _cells(scenario_toml)
-    if h != scenario_hash:
-        raise RuntimeError(f"worker rebuilt scenario {h}, expected {scenario_hash}: the "
-                           "worker's emcsim differs from the driver's")
+    from emcsim.sim.episode import run_episode  # the kernels: in the workers only
+
+    cells = _worker_cells(scenario_toml, scenario_hash)
     rows = []
     for t in tasks:
         _test_hooks()
@@ -247,6 +245,32 @@ def run_batch(scenario_toml: str, scenario_hash: str,
                                cell.content_hash, overrides, t.seed,
                                {k: _plain(v) for k, v in rec.items()}, emcsim.__version__))
     return emcsim.__version__, rows
+
+
+def _worker_cells(scenario_toml: str, scenario_hash: str
+                  ) -> list[tuple[dict[str, Any], Scenario]]:
+    h, cells = _cells(scenario_toml)
+    if h != scenario_hash:
+        raise RuntimeError(f"worker rebuilt scenario {h}, expected {scenario_hash}: the "
+                           "worker's emcsim differs from the driver's")
+    return cells
+
+
+def prepare_sweep(scenario_toml: str, scenario_hash: str, cell: int) -> int:
+    """Run in a worker before any batch: build the world of ``cell`` (a scenario without a
+    reference path fails here, with its :class:`~emcsim.config.ConfigError`) and every
+    observation history the sweep's cells need (built once, then loaded from the cache by
+    every worker). Returns the number of histories.
+
+    The driver itself never loads the kernels: its memory is the store's and the
+    scheduling's, not numba's (issue 12's memory figure).
+    """
+    from emcsim.sim.episode import prepare_histories
+    from emcsim.world.world import world_for
+
+    cells = _worker_cells(scenario_toml, scenario_hash)
+    world_for(cells[cell][1])
+    return prepare_histories(Scenario.from_dict(tomllib.loads(scenario_toml)))
 
 
 # -- the driver --------------------------------------------------------------------------
@@ -354,10 +378,15 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
             store = store or _new_store(store_path)
             store.add_run(h, sc.name, text, emcsim.__version__)
             return SweepSummary(**summary, ran=0, restarts=0, elapsed_s=0.0)
-        world_for(cells[pending[0].cell][1])  # no reference path: a ConfigError, now
-        prepare_histories(sc)  # observation histories: built once here, loaded by workers
         dispatch, followers = share_mpc_tasks(sc, pending)
         pool = _Pool(workers, executor, scheduler, no_worker_timeout_s)  # before any write
+        try:  # no reference path: a ConfigError, now; histories: built once, in a worker
+            _prepare(pool, text, h, pending[0].cell, max_retries)
+        except KeyboardInterrupt:
+            with _sigint_ignored():
+                pool.close(cancel=True, terminate=True)
+                pool = None
+            raise
         store = store or _new_store(store_path)
         meter = progress_meter(f"sweep {sc.name} {h}", total=len(dispatch), unit="ep",
                                enabled=progress)
@@ -460,6 +489,29 @@ def _follow(row: EpisodeRow, cell: int, cells: list[tuple[dict[str, Any], Scenar
     record = {**row.record, "scenario_hash": sc.content_hash}
     return dataclasses.replace(row, cell=cell, cell_hash=sc.content_hash,
                                overrides=overrides, record=record)
+
+
+def _prepare(pool: _Pool, text: str, h: str, cell: int, max_retries: int) -> None:
+    """:func:`prepare_sweep` in the pool, resubmitted after a crash like a batch."""
+    attempts = 0
+    while True:
+        try:
+            fut = pool.submit(prepare_sweep, text, h, cell)
+            while True:
+                finished, _ = wait([fut], timeout=1.0)
+                pool.check_workers()
+                if finished:
+                    break
+            fut.result()
+            return
+        except pool.retryable as exc:
+            attempts += 1
+            if attempts > max_retries:
+                raise SweepError(f"preparing the sweep (cell {cell}'s world and the "
+                                 f"observation histories) failed {attempts} times ({exc!r}); "
+                                 "no episode was run: run again") from exc
+            if isinstance(exc, BrokenExecutor):
+                pool.replace(exc)
 
 
 def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],

@@ -24,10 +24,10 @@ import math
 from collections.abc import Iterator
 from itertools import chain, repeat
 
-import numba as nb
 import numpy as np
 import simpy
 
+from emcsim._jit import nb
 from emcsim.config import Scenario
 from emcsim.control.priors import LaplacePrior
 from emcsim.control.sampling import uniform_into

@@ -15,10 +15,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 import shapely
 
+from emcsim._jit import nb
 from emcsim.world.maps import Map, raster_shape
 from emcsim.world.polygons import segment_hits_some
 

@@ -30,9 +30,10 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 import simpy
+
+from emcsim._jit import nb
 
 __all__ = ["FifoWorkloadServer", "absorb_arrivals"]
 

@@ -38,13 +38,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 
-import numba as nb
 import numpy as np
 import simpy
 from numba.core import types
 from numba.experimental import structref
 from simpy.events import NORMAL, Event
 
+from emcsim._jit import nb
 from emcsim.config import Scenario
 from emcsim.control.fastcall import entry_point
 from emcsim.control.mpc import (

@@ -9,7 +9,6 @@ random numbers).
 
 from __future__ import annotations
 
-import dataclasses
 from functools import lru_cache
 
 import numpy as np
@@ -20,28 +19,12 @@ from emcsim.control.mpc import EngineArrays, make_scratch, run_mpc_episode
 from emcsim.control.sampling import uniform_indices
 from emcsim.rng import stream
 from emcsim.sim import history as _history
+from emcsim.sim.controllers import CONTROLLERS, mpc_equivalence_key
 from emcsim.sim.result import REASONS, EpisodeResult, EpisodeTrace
 from emcsim.world.world import World, require_scenario, world_for
 
 __all__ = ["CONTROLLERS", "agent_setups", "build_histories", "engine_arrays", "local_samples",
            "mpc_equivalence_key", "prepare_histories", "run_episode"]
-
-#: The controllers: standard MPC (agent alone) and E-MPC (agent + edge servers).
-CONTROLLERS = ("mpc", "empc")
-
-
-def mpc_equivalence_key(scenario: Scenario) -> str:
-    """A key shared by scenarios whose standard-MPC episodes are identical.
-
-    Standard MPC reads neither the network nor the prior section (the agent alone), so two
-    cells that differ only there give the same MPC record for a seed, up to
-    ``scenario_hash`` (tested). Sweeps and paired runs compute such episodes once.
-    """
-    from emcsim.config import NetworkConfig, PriorConfig
-
-    return dataclasses.replace(scenario, network=NetworkConfig(), prior=PriorConfig(),
-                               sweep=None, name="mpc").content_hash
-
 
 def local_samples(scenario: Scenario, seed: int, K: int, agent: int = 0) -> np.ndarray:  # noqa: N803
     """The agent's uniform local samples for every tick, shape (T_max, c).

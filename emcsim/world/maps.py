@@ -24,11 +24,11 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 
-import numba as nb
 import numpy as np
 import shapely
 from scipy import ndimage
 
+from emcsim._jit import nb
 from emcsim.config import WorldConfig
 from emcsim.rng import stream
 from emcsim.world.polygons import boxed_polygon_distance, polygon_signed_distance

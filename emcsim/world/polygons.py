@@ -16,9 +16,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numba as nb
 import numpy as np
 import shapely
+
+from emcsim._jit import nb
 
 __all__ = ["boxed_polygon_distance", "polygon_arrays", "polygon_boxes", "polygon_signed_distance",
            "polygons_signed_distance", "segment_hits_polygons", "segment_hits_some"]
