@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 from emcsim.config import MAX_SEED, MAX_SWEEP_REPLICATIONS, ConfigError, Scenario, load_scenario
-from emcsim.experiments.paired import cell_label
 from emcsim.experiments.sweep import MAX_EPISODES
 from emcsim.overrides import apply_overrides, pinned_note
 from emcsim.progress import Progress, progress
@@ -123,6 +122,8 @@ def _pick_cell(args: argparse.Namespace, sc: Scenario
     cells = sc.cells()
     k = 0 if args.cell is None else args.cell
     if not 0 <= k < len(cells):
+        from emcsim.experiments.paired import cell_label  # loads the kernels: not in a sweep
+
         shown = "; ".join(f"{i}: {cell_label(o)}" for i, (o, _) in enumerate(cells[:4]))
         more = "; ..." if len(cells) > 4 else ""
         allowed = f"0 to {len(cells) - 1} ({shown}{more})" if sc.sweep else "0 (no sweep)"
