@@ -31,6 +31,7 @@ from emcsim._jit import nb
 from emcsim.config import Scenario
 from emcsim.control.priors import LaplacePrior
 from emcsim.control.sampling import uniform_into
+from emcsim.network.fifo_bank import SERVICE_BLOCK, FifoBank, FifoServerView
 from emcsim.network.placement import PLACEMENTS
 from emcsim.network.radio import LATENCY_SETTINGS, Coverage, LatencySetting
 from emcsim.network.requests import (
@@ -41,7 +42,6 @@ from emcsim.network.requests import (
     served_window,
 )
 from emcsim.network.server import DISCIPLINES, EdgeServer
-from emcsim.network.workload import FifoWorkloadServer
 from emcsim.rng import stream
 from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
 
@@ -94,14 +94,25 @@ class Fleet:
         self._need = [budget_time(self.budget, c, self.period) for c in self._caps]
         self._fifo = net.discipline == "fifo"
         self._service = None  # the agents' service draws, by server (M/M/1 models)
-        if self.model != "anytime":
-            mean = 1.0 / net.load_mu
-            self._service = [_exponentials(seed, i, mean) for i in range(n)]
+        mm1 = self.model != "anytime"
         # an anytime server with no background load and one agent never has competing work
         self.exclusive = self.model == "anytime" and not self.loaded and net.agents == 1
-        self.servers = [_make_server(env, net.discipline, net.load_lambda, net.load_mu,
-                                     stream(seed, "load", i) if net.load_lambda > 0.0
-                                     else None) for i in range(n)]
+        loads = [stream(seed, "load", i) if net.load_lambda > 0.0 else None for i in range(n)]
+        #: FIFO: every server's workload in arrays, a tick's requests in one kernel call
+        self.bank: FifoBank | None = None
+        if self._fifo:
+            blocks = [_exponential_blocks(seed, i, 1.0 / net.load_mu) for i in range(n)]
+            self.bank = FifoBank(n, lam=net.load_lambda, mu=net.load_mu, load_rngs=loads,
+                                 service=(lambda i: next(blocks[i])) if mm1 else None,
+                                 model=self.model, caps=self._caps, needs=self._need,
+                                 period=self.period, budget=self.budget)
+            self.servers: list = [FifoServerView(self.bank, i) for i in range(n)]
+        else:
+            if mm1:
+                self._service = [_exponentials(seed, i, 1.0 / net.load_mu) for i in range(n)]
+            self.servers = [EdgeServer(env, discipline=DISCIPLINES[net.discipline](),
+                                       lam=net.load_lambda, mu=net.load_mu, rng=loads[i])
+                            for i in range(n)]
         self.known = _known_regions(scenario, world, positions, setting, n)
         self.prior = prior
         self._prior_missing = scenario.prior.mode == "history" and prior is None
@@ -174,24 +185,18 @@ class Fleet:
         """
         now = self.env.now
         cap, period, budget = self._caps[i], self.period, self.budget
-        if self.model == "anytime":
-            need = self._need[i]
-            if self.exclusive:
-                window = max(t_send - now, 0.0)
-                tau = min(window, need)
-                t_end = now + tau if tau < window else t_send
-            elif self._fifo:
-                tau, t_end = self.servers[i].anytime(t_send, need)
-            else:
-                return self.servers[i].submit(
-                    t_send, need, value=lambda tau: sample_count(cap, tau, period, budget))
+        if self.model == "anytime" and self.exclusive:
+            window = max(t_send - now, 0.0)
+            tau = min(window, self._need[i])
+            t_end = now + tau if tau < window else t_send
             return t_end, sample_count(cap, tau, period, budget)
-        work = next(self._service[i])
-        if not self._fifo:
-            return self._queued(i, t_send, work)
-        srv = self.servers[i]
-        t_served = srv.customer(work) if self.model == "mm1" else srv.virtual(work)
-        return served_window(t_served, t_send, cap, period, budget)
+        if self.bank is not None:
+            self.bank.enter([i], now, t_send, -math.inf)
+            return float(self.bank.tend[0]), int(self.bank.code[0])
+        if self.model == "anytime":
+            return self.servers[i].submit(
+                t_send, self._need[i], value=lambda tau: sample_count(cap, tau, period, budget))
+        return self._queued(i, t_send, next(self._service[i]))
 
     def submit(self, i: int, t_send: float) -> simpy.Event:
         """:meth:`request` as an event: it succeeds at the computation's end with the
@@ -247,66 +252,18 @@ class Fleet:
             return at_send, ends, []
         if not self._fifo:
             return at_send, ends, [(i, self.request(i, t_send)) for i in servers]
+        bank = self.bank
         limit = t_send - early
-        caps, period, budget, srvs = self._caps, self.period, self.budget, self.servers
-        needs, service, now = self._need, self._service, self.env.now
-        anytime, customer = self.model == "anytime", self.model == "mm1"
-        for i in servers:  # request() under FIFO: FifoWorkloadServer.anytime, .customer and
-            # .virtual and sample_count inlined, the same operations (x if x > 0.0 else 0.0
-            # is max(0.0, x), and b if b < a else a is min(a, b))
-            if not anytime:
-                work = next(service[i])
-            w = srvs[i]
-            if not w._started:
-                w.start_background()
-            if w.next_arrival <= now:
-                w._advance(now)
+        n_early = bank.enter(servers, self.env.now, t_send, limit)
+        codes = bank.code[:len(servers)].tolist()
+        if not n_early:
+            return list(zip(servers, codes, strict=True)), ends, []
+        for i, code, t_end in zip(servers, codes, bank.tend[:len(servers)].tolist(),
+                                  strict=True):
+            if t_end < limit:
+                ends.append((t_end, i, code))
             else:
-                v = w.v - (now - w.t)
-                w.v = v if v > 0.0 else 0.0
-                w.t = now
-            w.agent_served += 1
-            if anytime:
-                start = now + w.v
-                need = needs[i]
-                tau = t_send - start
-                if need < tau:
-                    tau = need
-                if not tau > 0.0:
-                    tau = 0.0
-                w.v += tau
-                if tau == 0.0:
-                    w.agent_zero += 1
-                    code = QUEUE_WAIT
-                else:
-                    code = int(caps[i] * tau / period + 1e-9)  # >= 0: int is floor
-                    if budget > 0 and code > budget:
-                        code = budget
-                t_end = start + tau if (tau == need and start + tau < t_send) else t_send
-                if t_end < limit:
-                    ends.append((t_end, i, code))
-                else:
-                    at_send.append((i, code))
-                continue
-            if customer:  # it joins the queue
-                w.v += work
-                sojourn = w.v
-            else:  # mm1_virtual: the sojourn it would have
-                sojourn = w.v + work
-            w.agent_sojourns.append(sojourn)
-            t_served = now + sojourn
-            left = t_send - t_served  # served_window(), with the budget time at hand
-            if left <= 0.0:
-                at_send.append((i, QUEUE_WAIT))
-            elif needs[i] < left:
-                t_end = t_served + needs[i]
-                if t_end < limit:
-                    ends.append((t_end, i, budget))
-                else:
-                    at_send.append((i, budget))
-            else:  # sample_count(caps[i], left, period, budget), left > 0
-                code = int(caps[i] * left / period + 1e-9)  # > 0: int is floor
-                at_send.append((i, budget if 0 < budget < code else code))
+                at_send.append((i, code))
         return at_send, ends, []
 
     def _queued(self, i: int, t_send: float, work: float) -> simpy.Event:
@@ -372,15 +329,6 @@ class Fleet:
             self.laplace[i].observe(x, y, j)
 
 
-def _make_server(env: simpy.Environment, discipline: str, lam: float, mu: float,
-                 rng: np.random.Generator):
-    """FIFO by the event-free workload recursion (the same processor times as the general
-    processor, tested); processor sharing and priority by the event-driven processor."""
-    if discipline == "fifo":
-        return FifoWorkloadServer(env, lam=lam, mu=mu, rng=rng)
-    return EdgeServer(env, discipline=DISCIPLINES[discipline](), lam=lam, mu=mu, rng=rng)
-
-
 def _known_regions(scenario: Scenario, world, positions: np.ndarray, setting: LatencySetting,
                    n: int) -> list[np.ndarray] | None:
     """Each server's map of the regions: the truth inside its coverage range, the agent's
@@ -424,13 +372,14 @@ def _link_blocks(seed: int, name: str, i: int, profile) -> Iterator[list[float]]
 def _exponentials(seed: int, i: int, mean: float) -> Iterator[float]:
     """Exponential service works of server ``i``'s ``request`` stream with the given mean,
     one per ``next()``."""
-    return chain.from_iterable(_exponential_blocks(seed, i, mean))
+    return chain.from_iterable(b.tolist() for b in _exponential_blocks(seed, i, mean))
 
 
-def _exponential_blocks(seed: int, i: int, mean: float) -> Iterator[list[float]]:
+def _exponential_blocks(seed: int, i: int, mean: float) -> Iterator[np.ndarray]:
+    """The same works, :data:`~emcsim.network.fifo_bank.SERVICE_BLOCK` at a time."""
     rng = stream(seed, "request", i)  # created at the first draw
     while True:
-        yield rng.exponential(mean, _BLOCK).tolist()
+        yield rng.exponential(mean, SERVICE_BLOCK)
 
 
 class SampleRows:

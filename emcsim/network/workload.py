@@ -24,6 +24,11 @@ Three kinds of request (see :mod:`emcsim.network.requests`):
 This is the same FIFO M/M/1 model as the general event-driven processor (which serves the
 processor-sharing and priority disciplines and the validation against theory); the tests
 check that both give the same processor and departure times on the same streams.
+
+This class is one server, interpreted: the reference. A fleet's servers run the same
+recursion in arrays, a tick's requests in one kernel call
+(:class:`emcsim.network.fifo_bank.FifoBank`, tested equal to this class on the same
+streams).
 """
 
 from __future__ import annotations
@@ -33,41 +38,12 @@ import math
 import numpy as np
 import simpy
 
-from emcsim._jit import nb
-
-__all__ = ["FifoWorkloadServer", "absorb_arrivals"]
+__all__ = ["FifoWorkloadServer"]
 
 #: Standard exponentials drawn at a time from a server's load stream (numpy's
 #: ``exponential(scale)`` is ``scale`` times a standard exponential: the same values as
 #: one draw each, in the same order).
 BLOCK = 512
-
-
-#: Expected arrivals before a request above which :func:`absorb_arrivals` takes them (a
-#: kernel call costs about as much as a few interpreted steps).
-_KERNEL_GAPS = 8.0
-
-
-@nb.njit(cache=True)
-def absorb_arrivals(v: float, t: float, next_arrival: float, now: float, block: np.ndarray,
-                    pos: int, mean_work: float, mean_gap: float
-                    ) -> tuple[float, float, float, int]:
-    """Lindley's recursion over the background arrivals up to ``now``, while ``block``
-    has a whole (work, gap) pair left: each arrival at ``a`` drains the work since ``t``
-    and adds ``mean_work * e``; the next arrival is ``mean_gap * e'`` later.
-
-    Returns the new ``(v, t, next_arrival, pos)``; the caller continues where a pair
-    straddles the end of the block. The same operations, in the same order, as the
-    interpreter's loop (``x if x > 0.0 else 0.0`` is ``max(0.0, x)``)."""
-    n = block.shape[0]
-    while next_arrival <= now and pos + 2 <= n:
-        a = next_arrival
-        d = v - (a - t)
-        v = (d if d > 0.0 else 0.0) + mean_work * block[pos]
-        t = a
-        next_arrival = a + mean_gap * block[pos + 1]
-        pos += 2
-    return v, t, next_arrival, pos
 
 
 class FifoWorkloadServer:
@@ -127,8 +103,7 @@ class FifoWorkloadServer:
         self._new_block()
 
     def _new_block(self) -> None:
-        """The next :data:`BLOCK` standard exponentials of the load stream (as an array for
-        the kernel and as floats for the interpreter)."""
+        """The next :data:`BLOCK` standard exponentials of the load stream."""
         assert self.rng is not None
         self._block = self.rng.standard_exponential(BLOCK)
         self._values = self._block.tolist()
@@ -146,10 +121,6 @@ class FifoWorkloadServer:
             if pos == BLOCK:  # pairs never straddle a block (BLOCK is even)
                 self._new_block()
                 pos, values = 0, self._values
-            if now - na > _KERNEL_GAPS * mean_gap:  # many arrivals: the kernel
-                v, t, na, pos = absorb_arrivals(v, t, na, now, self._block, pos, mean_work,
-                                                mean_gap)
-                continue
             a = na  # max(0.0, x) is x if x > 0.0 else 0.0
             d = v - (a - t)
             v = (d if d > 0.0 else 0.0) + mean_work * values[pos]
