@@ -15,12 +15,14 @@ difference between them is caused by the edge, not by sampling noise.
 from __future__ import annotations
 
 import hashlib
+from functools import lru_cache
 
 import numpy as np
 
 __all__ = ["purpose_key", "seed_sequence", "stream"]
 
 
+@lru_cache(maxsize=256)
 def purpose_key(name: str) -> int:
     """Return a stable 32-bit integer for a stream name.
 

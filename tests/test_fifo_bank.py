@@ -30,7 +30,7 @@ def _compare(model: str, lam: float, mu: float, budget: int, n: int, requests: i
         drawn[i] += 1
         return works[i][(drawn[i] - 1) * SERVICE_BLOCK:drawn[i] * SERVICE_BLOCK]
 
-    bank = FifoBank(n, lam=lam, mu=mu, load_rngs=load,
+    bank = FifoBank(n, lam=lam, mu=mu, load_rng=(lambda i: load[i]) if lam > 0 else None,
                     service=service if model != "anytime" else None, model=model, caps=caps,
                     needs=needs, period=period, budget=budget)
     env = simpy.Environment()
@@ -85,6 +85,6 @@ def test_a_request_at_a_server_never_reached_before_starts_its_background_then()
 
 
 def test_bad_arguments_are_refused() -> None:
-    with pytest.raises(ValueError, match="load_rngs"):
-        FifoBank(2, lam=5.0, mu=10.0, load_rngs=[None, None], service=None, model="anytime",
+    with pytest.raises(ValueError, match="load_rng"):
+        FifoBank(2, lam=5.0, mu=10.0, load_rng=None, service=None, model="anytime",
                  caps=[1.0, 1.0], needs=[math.inf, math.inf], period=0.01, budget=0)

@@ -191,8 +191,9 @@ class FifoBank:
         Servers.
     lam, mu : float
         Background arrival and service rates, 1/s (``lam = 0``: no background).
-    load_rngs : list of numpy.random.Generator or None
-        Each server's load stream (required when ``lam > 0``).
+    load_rng : callable or None
+        ``load_rng(i)``: server ``i``'s load stream, a numpy Generator, created at the
+        server's first request (required when ``lam > 0``).
     service : callable or None
         ``service(i)``: server ``i``'s next :data:`SERVICE_BLOCK` service works (the
         M/M/1 request models); None for anytime requests.
@@ -207,12 +208,14 @@ class FifoBank:
         The queue when a server's background starts (at its first request).
     """
 
-    def __init__(self, n: int, *, lam: float, mu: float, load_rngs, service, model: str,
+    def __init__(self, n: int, *, lam: float, mu: float, load_rng, service, model: str,
                  caps, needs, period: float, budget: int, start: str = "stationary") -> None:
-        if lam > 0.0 and any(r is None for r in load_rngs):
-            raise ValueError("load_rngs: a numpy Generator per server is required when lam > 0")
+        if lam > 0.0 and load_rng is None:
+            raise ValueError("load_rng: a function giving each server's numpy Generator is "
+                             "required when lam > 0")
         self.lam, self.mu, self.start = float(lam), float(mu), start
-        self.rngs, self.service = load_rngs, service
+        self.load_rng, self.service = load_rng, service
+        self.rngs: list = [None] * n  # each server's load stream, from its first request
         m = max(n, 1)
         self.v, self.t = np.zeros(m), np.zeros(m)
         self.na = np.full(m, math.inf)
@@ -254,7 +257,7 @@ class FifoBank:
         self.t[i] = now
         if self.lam == 0.0:
             return
-        rng = self.rngs[i]
+        rng = self.rngs[i] = self.load_rng(i)
         if self.start == "stationary" and self.lam < self.mu:
             n = int(rng.geometric(1.0 - self.lam / self.mu)) - 1
             self.v[i] = float(np.sum(rng.exponential(1.0 / self.mu, size=n))) if n else 0.0

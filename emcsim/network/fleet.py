@@ -80,7 +80,7 @@ class Fleet:
         self._reach: dict[int, list[int]] = {}
         self._res = None if self.coverage is None or setting.coverage_range is None \
             else self.coverage.resolution
-        self._avail = stream(seed, "availability")
+        self._avail = stream(seed, "availability") if self.p < 1.0 else None
         prof = setting.profile
         #: per server, its uplink latencies (``next(uplinks[i])``: :meth:`uplink`)
         self.uplinks = [_link_values(seed, "uplink", i, prof) for i in range(n)]
@@ -97,12 +97,13 @@ class Fleet:
         mm1 = self.model != "anytime"
         # an anytime server with no background load and one agent never has competing work
         self.exclusive = self.model == "anytime" and not self.loaded and net.agents == 1
-        loads = [stream(seed, "load", i) if net.load_lambda > 0.0 else None for i in range(n)]
         #: FIFO: every server's workload in arrays, a tick's requests in one kernel call
         self.bank: FifoBank | None = None
         if self._fifo:
             blocks = [_exponential_blocks(seed, i, 1.0 / net.load_mu) for i in range(n)]
-            self.bank = FifoBank(n, lam=net.load_lambda, mu=net.load_mu, load_rngs=loads,
+            self.bank = FifoBank(n, lam=net.load_lambda, mu=net.load_mu,
+                                 load_rng=((lambda i: stream(seed, "load", i))
+                                           if net.load_lambda > 0.0 else None),
                                  service=(lambda i: next(blocks[i])) if mm1 else None,
                                  model=self.model, caps=self._caps, needs=self._need,
                                  period=self.period, budget=self.budget)
@@ -111,7 +112,9 @@ class Fleet:
             if mm1:
                 self._service = [_exponentials(seed, i, 1.0 / net.load_mu) for i in range(n)]
             self.servers = [EdgeServer(env, discipline=DISCIPLINES[net.discipline](),
-                                       lam=net.load_lambda, mu=net.load_mu, rng=loads[i])
+                                       lam=net.load_lambda, mu=net.load_mu,
+                                       rng=(stream(seed, "load", i) if net.load_lambda > 0.0
+                                            else None))
                             for i in range(n)]
         self.known = _known_regions(scenario, world, positions, setting, n)
         self.prior = prior
