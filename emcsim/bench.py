@@ -5,8 +5,11 @@ apart from steady state. Every episode figure is also given as a ratio to the Si
 measured in the same process (:func:`simpy_floor`: bare timeouts per second), so that
 figures from machines of different speed, or from one machine under different load, can be
 compared: ``event_equivalents_per_tick = floor rate / ticks per second`` is the cost of a
-tick in bare SimPy events. Nothing here is asserted by the tests; the figures are printed
-(and returned as JSON).
+tick in bare SimPy events. For the E-MPC workloads W1 and W2 a short floor run is also
+taken right before each episode, and ``event_equivalents_per_tick_paired`` is the median of
+the pairs' ratios (the host's load drifts between the process's floor runs and the
+episodes; within a pair it hardly does). Nothing here is asserted by the tests; the
+figures are printed (and returned as JSON).
 """
 
 from __future__ import annotations
@@ -204,7 +207,9 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
         f"{res['cli_one_episode_s_warm_cache']:.2f} s",
         *[f"E-MPC {k} (map 160, N=20 uniform, c_i in {{5,10,20,40}}, delta1, p=1{v['load']}): "
           f"{v['ticks_per_s_median']:,.0f} ticks/s "
-          f"({v['event_equivalents_per_tick']:.1f} ev/tick), median of {v['repeats']} "
+          f"({v['event_equivalents_per_tick']:.1f} ev/tick; "
+          f"{v['event_equivalents_per_tick_paired']:.1f} ev/tick against a floor run beside "
+          f"each episode), median of {v['repeats']} "
           f"(setup included; "
           f"{v['setup_s']:.3f} s setup), {v['events_per_tick']:.1f} SimPy events/tick, "
           f"numba engine {v['numba_share']:.0%} of profiled time"
@@ -239,6 +244,13 @@ class _CountingEnv(simpy.Environment):
         super().schedule(event, priority, delay)
 
 
+#: Bare timeouts of the floor run measured right before each E-MPC episode (about 20 ms, as
+#: long as an episode): the host's load drifts on the scale of seconds, so a ratio of two
+#: figures taken tens of seconds apart moves with it; a ratio of a pair taken together
+#: moves much less.
+_PAIRED_FLOOR = 30_000
+
+
 def _bench_empc(quick: bool) -> dict[str, Any]:
     import cProfile
     import pstats
@@ -258,8 +270,9 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
     for name, (ov, label) in loads.items():
         sc = base.with_overrides(ov)
         run_episode(sc, 0, controller="empc")  # warm-up
-        rates = []
-        for s in range(reps):
+        rates, floors = [], []
+        for s in range(reps):  # each episode beside a short floor run: the pair sees one load
+            floors.append(_floor_runs(_PAIRED_FLOOR, 1)[0])
             t = time.perf_counter()
             r = run_episode(sc, s, controller="empc")
             rates.append(r.ticks / (time.perf_counter() - t))
@@ -286,6 +299,9 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
         numba_t = sum(v[2] for k, v in st.stats.items()  # type: ignore[attr-defined]
                       if k[2] in kernels or any(k[2].endswith(f".{n}>") for n in kernels))
         out[name] = {"ticks_per_s_median": statistics.median(rates), "repeats": reps,
+                     "ticks_per_s": rates, "paired_floor_timeouts_per_s": floors,
+                     "event_equivalents_per_tick_paired": statistics.median(
+                         f / r for f, r in zip(floors, rates, strict=True)),
                      "events_per_tick": events / max(outs[0].ticks, 1), "setup_s": setup,
                      "episode_s": total, "numba_share": numba_t / tot if tot else 0.0,
                      "load": label}

@@ -27,6 +27,14 @@ def test_the_floor_and_every_ratio_to_it(bench: dict) -> None:
         # the ratio is the floor's rate over the tick rate, recomputed here
         assert math.isclose(w["event_equivalents_per_tick"],
                             floor["timeouts_per_s"] / w["ticks_per_s_median"], rel_tol=1e-12)
+        # the paired ratio: the median of each episode's floor run over its tick rate
+        pairs = sorted(f / r for f, r in zip(w["paired_floor_timeouts_per_s"],
+                                            w["ticks_per_s"], strict=True))
+        assert len(pairs) == w["repeats"] and min(w["paired_floor_timeouts_per_s"]) > 0
+        assert math.isclose(w["event_equivalents_per_tick_paired"], pairs[len(pairs) // 2],
+                            rel_tol=1e-12)
+        assert math.isclose(w["ticks_per_s_median"], sorted(w["ticks_per_s"])[len(pairs) // 2],
+                            rel_tol=1e-12)
     for v in bench["agents"].values():
         for k, rate in v["agent_ticks_per_s_median"].items():
             assert math.isclose(v["event_equivalents_per_agent_tick"][k],
