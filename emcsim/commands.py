@@ -243,7 +243,7 @@ def cmd_map(args: argparse.Namespace) -> int:
     _note(args)
     kw: dict = {}
     trajectories, records = {}, []
-    title = f"map {sc.world.map_id}"
+    title = sc.world.place()
     if args.scenario is not None:
         title = scenario_title(sc, k, n_cells, ov)
         lay = fleet_layout(sc, w, seed)
@@ -254,7 +254,7 @@ def cmd_map(args: argparse.Namespace) -> int:
         from emcsim.sim.episode import run_episode
 
         ctrls = ("mpc", "empc") if sc.network.n_servers else ("mpc",)
-        with _meter(args, f"map {sc.world.map_id}: episodes of seed {seed}", len(ctrls)) as bar:
+        with _meter(args, f"{sc.world.place()}: episodes of seed {seed}", len(ctrls)) as bar:
             for ctrl in ctrls:
                 r = run_episode(sc, seed, controller=ctrl, trace=True)
                 records.append(r.record())

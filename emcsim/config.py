@@ -150,6 +150,17 @@ class WorldConfig(_Section):
             raise ConfigError("world.source: '' is empty with world.kind = 'file'; allowed: "
                               "the path of a GeoJSON district file")
 
+    def place(self, map_id: int | None = None) -> str:
+        """The world as a reader names it: ``map 160``, ``city grid 3``, or the district
+        file and its route; ``map_id`` in place of this world's (a plan's map axis)."""
+        m = self.map_id if map_id is None else map_id
+        route = f", route {self.route!r}" if self.route else ""
+        if self.kind == "file":
+            return Path(self.source).name + route
+        if self.kind == "grid":
+            return f"city grid {m}{route}"
+        return f"map {m}"
+
 
 @dataclass(frozen=True, kw_only=True)
 class ReferenceConfig(_Section):

@@ -442,3 +442,28 @@ def test_servers_and_agents_options_set_the_axes(tmp_path: Path, capsys) -> None
     assert doc["loads"][0]["label"] == "K=2"
     assert main([*argv[:-2], "--servers", "a"]) == 2
     assert "--servers" in capsys.readouterr().err
+
+
+def test_a_plan_on_a_district_names_the_district_not_a_map_id(tmp_path) -> None:
+    """A district (``world.kind = "file"``) has no map id: the plan's header, figure
+    title, report and JSON name its file and route (``map 160`` was the default id)."""
+    from emcsim.experiments.plan_report import plan_report
+    from emcsim.plots.plan import plan_heatmap
+
+    src = Path(__file__).resolve().parents[1] / "scenarios" / "district_example.geojson"
+    sc = Scenario().with_overrides({"world.kind": "file", "world.source": str(src),
+                                    "world.route": "east"})
+    res = plan_capacity(sc, max_cost=LIMIT, max_pof=None, n_values=NS[:3], loads=LOADS[:1],
+                        replications=10, max_replications=20, evaluate=Synthetic(0))
+    name = "district_example.geojson, route 'east'"
+    assert res.where() == name and res.place(160) == name
+    assert f"cost limit {name}: " in res.header() and "map 160" not in res.header()
+    report = plan_report(res, figure=None, command="emcsim plan ...")
+    assert f"**World** {name}." in report and "map 160" not in report
+    assert res.as_json()["places"] == {"160": name}
+    fig = plan_heatmap(res)
+    assert name in fig._suptitle.get_text() and "map 160" not in fig._suptitle.get_text()
+    seeded = plan_capacity(Scenario(), max_cost=LIMIT, max_pof=None, n_values=NS[:3],
+                           loads=LOADS[:1], replications=10, max_replications=20,
+                           evaluate=Synthetic(0))
+    assert seeded.where() == "maps [160] (worst)" and "cost limit map 160: " in seeded.header()

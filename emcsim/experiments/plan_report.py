@@ -28,7 +28,7 @@ def _sites(result: PlanResult) -> list[str]:
            "(greedy coverage of the routes) or in the order of `network.sites`; each N "
            "equips the first N:", ""]
     for m, per_n in sites.items():
-        where = f"map {m}: " if len(sites) > 1 else ""
+        where = f"{result.place(int(m))}: " if len(sites) > 1 else ""
         answers = [ld.answer for ld in result.loads if ld.answer is not None]
         for n in sorted({*answers}):
             out.append(f"- {where}the answer N = {n} equips "
@@ -53,16 +53,19 @@ def plan_report(result: PlanResult, *, figure: str | None, command: str) -> str:
     s = result.schedule
     lines = [f"# Capacity plan: {result.scenario_name or 'scenario'}", "",
              f"**SLA.** {result.sla.describe()}.", ""]
-    lim = ", ".join(f"map {m}: {v:.1f}" for m, v in result.limits().items())
+    lim = ", ".join(f"{result.place(m)}: {v:.1f}" for m, v in result.limits().items())
     lines.append(f"**Cost limit** (absolute): {lim}.")
     if result.mpc_reference:
         lines.append(" Standard MPC's mean cost over seeds "
                      f"{result.seed}..{result.seed + s.cap - 1}: " + ", ".join(
-                         f"map {m}: {iv.estimate:.1f} [{iv.low:.1f}, {iv.high:.1f}] "
+                         f"{result.place(m)}: {iv.estimate:.1f} [{iv.low:.1f}, {iv.high:.1f}] "
                          f"({iv.n} valid)" for m, iv in result.mpc_reference.items()) + ".")
-    lines += ["", f"**Maps** {list(result.maps)}, rule `{result.map_rule}` (worst: the SLA "
-              "must hold on every map; pooled: on their episodes together). **Servers** N in "
-              f"{list(result.n_values)}.", "",
+    seeded = all(result.place(m) == f"map {m}" for m in result.maps)
+    world = (f"**Maps** {list(result.maps)}" if seeded else
+             "**World** " + ", ".join(result.place(m) for m in result.maps))
+    rule = (f", rule `{result.map_rule}` (worst: the SLA must hold on every map; pooled: on "
+            "their episodes together)" if len(result.maps) > 1 or seeded else "")
+    lines += ["", f"{world}{rule}. **Servers** N in {list(result.n_values)}.", "",
               f"**Decisions.** A cell starts with {s.start} replications (seeds "
               f"{result.seed}, {result.seed + 1}, ...; the same for every cell and for MPC) "
               f"and gains more ({'doubling' if not s.batch else f'{s.batch} at a time'}) "
@@ -106,7 +109,7 @@ def plan_report(result: PlanResult, *, figure: str | None, command: str) -> str:
             if len(c.maps) > 1:
                 for m in c.maps:
                     mv = m.verdict
-                    lines.append(f"| ↳ map {m.map_id} | | {m.replications} | "
+                    lines.append(f"| ↳ {result.place(m.map_id)} | | {m.replications} | "
                                  f"{_f(mv.cost.estimate, '.1f')} [{_f(mv.cost.low, '.1f')}, "
                                  f"{_f(mv.cost.high, '.1f')}] | {_f(mv.limit, '.1f')} | "
                                  f"{_f(mv.pof.estimate, '.2f')} [{mv.pof.low:.2f}, "

@@ -345,6 +345,20 @@ class PlanResult:
     scenario_name: str = ""
     seed: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
+    #: each map's name as a reader knows it (``WorldConfig.place``: ``map 160``, a
+    #: district's file and route); ``map <id>`` when absent
+    places: dict[int, str] = field(default_factory=dict)
+
+    def place(self, m: int) -> str:
+        """Map ``m`` as a reader names it."""
+        return self.places.get(m, f"map {m}")
+
+    def where(self) -> str:
+        """The plan's maps and their rule (``maps [160, 878] (worst)``), or its district."""
+        if all(self.place(m) == f"map {m}" for m in self.maps):
+            return f"maps {list(self.maps)} ({self.map_rule})"
+        names = ", ".join(self.place(m) for m in self.maps)
+        return names + (f" ({self.map_rule})" if len(self.maps) > 1 else "")
 
     @property
     def level(self) -> float:
@@ -383,9 +397,9 @@ class PlanResult:
     def header(self) -> str:
         """What was asked and how it was decided, in two lines."""
         s = self.schedule
-        lim = ", ".join(f"map {m}: {v:.1f}" for m, v in self.limits().items())
+        lim = ", ".join(f"{self.place(m)}: {v:.1f}" for m, v in self.limits().items())
         return (f"SLA: {self.sla.describe()}; cost limit {lim}\n"
-                f"maps {list(self.maps)} ({self.map_rule}); N in {list(self.n_values)}; "
+                f"{self.where()}; N in {list(self.n_values)}; "
                 f"replications {s.describe()} ({s.looks} looks at {self.level:.4f} each); "
                 f"search {self.strategy}; "
                 f"{self.evaluations}/{self.grid_size} cells; {self.episodes} E-MPC and "
@@ -422,6 +436,7 @@ class PlanResult:
         s = self.schedule
         return {"scenario": self.scenario_name, "seed": self.seed,
                 "sla": dataclasses.asdict(self.sla), "maps": list(self.maps),
+                "places": {str(m): self.place(m) for m in self.maps},
                 "map_rule": self.map_rule, "n_values": list(self.n_values),
                 "strategy": self.strategy,
                 "replications": {"start": s.start,
@@ -756,7 +771,8 @@ class _Planner:
             verdict = next(e.verdict for e in per if e.verdict.decision == UNDECIDED)
             if len(per) > 1:
                 verdict = dataclasses.replace(
-                    verdict, why=f"map {per[open_maps[0]].map_id}: {verdict.why}")
+                    verdict, why=f"{self.scenario.world.place(per[open_maps[0]].map_id)}: "
+                                 f"{verdict.why}")
         return verdict, per, more
 
     def _next(self, r: int) -> int | None:
@@ -809,4 +825,5 @@ class _Planner:
                           self.sched, self.strategy, episodes, self.mpc_episodes,
                           dict(self.mpc), self.mm1_axis, self.cars_axis,
                           self.scenario.name, self.scenario.seed,
-                          extra=plan_sites(self.scenario, g.ns, g.maps))
+                          extra=plan_sites(self.scenario, g.ns, g.maps),
+                          places={m: self.scenario.world.place(m) for m in g.maps})

@@ -185,12 +185,7 @@ def scenario_title(scenario: Scenario, cell: int | None = None, cells: int | Non
 
 def _place(scenario: Scenario) -> str:
     """The world as the scenario names it: ``map <id>``, or the district file and route."""
-    w = scenario.world
-    if w.kind == "file":
-        return f"{Path(w.source).name}" + (f", route {w.route!r}" if w.route else "")
-    if w.kind == "grid":
-        return f"city grid {w.map_id}" + (f", route {w.route!r}" if w.route else "")
-    return f"map {w.map_id}"
+    return scenario.world.place()
 
 
 def _value(v: Any) -> str:

@@ -107,9 +107,9 @@ def plan_heatmap(result: PlanResult) -> Figure:
                                 else ""))
         ax.title.set_fontsize(9)
     s = result.schedule
-    lim = ", ".join(f"map {m}: {v:.0f}" for m, v in result.limits().items())
+    lim = ", ".join(f"{result.place(m)}: {v:.0f}" for m, v in result.limits().items())
     head = [result.sla.describe(),
-            f"cost limit {lim}; maps {list(result.maps)} ({result.map_rule}); replications "
+            f"cost limit {lim}; {result.where()}; replications "
             f"{s.describe()}, {result.episodes} E-MPC episodes",
             "red: the answer (ok feasible, x infeasible, ? undecided)"]
     chars = int(width * 72 / (TITLE_PT * 0.62))  # a character of DejaVu Sans at most
