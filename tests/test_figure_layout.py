@@ -8,6 +8,7 @@ must have labels (with a unit in parentheses, or none where the quantity has non
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -31,6 +32,11 @@ def _episodes(cells: list[dict], reps: int, cost, valid) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _all_axes(fig: Figure) -> list:
+    """The figure's axes and their inset axes (a colorbar as tall as an equal-aspect map)."""
+    return [*fig.axes, *(c for a in fig.axes for c in a.child_axes)]
+
+
 def _boxes(fig: Figure):
     """(what, bbox) of every text-like artist that must be visible."""
     canvas = FigureCanvasAgg(fig)
@@ -40,7 +46,7 @@ def _boxes(fig: Figure):
     texts = list(fig.texts)
     if fig._suptitle is not None:
         texts.append(fig._suptitle)
-    for ax in fig.axes:
+    for ax in _all_axes(fig):
         texts += [ax.title, ax._left_title, ax._right_title, ax.xaxis.label, ax.yaxis.label]
         for axis in (ax.xaxis, ax.yaxis):  # the ticks drawn: inside the view interval
             lo, hi = sorted(axis.get_view_interval())
@@ -63,7 +69,7 @@ def check(fig: Figure) -> list[str]:
         if b.x0 < canvas.x0 - 1 or b.y0 < canvas.y0 - 1 or b.x1 > canvas.x1 + 1 \
                 or b.y1 > canvas.y1 + 1:
             bad.append(f"clipped: {what}")
-    for ax in fig.axes:
+    for ax in _all_axes(fig):
         if ax.get_label() == "<colorbar>":
             if not (ax.get_ylabel() or ax.get_xlabel()):
                 bad.append("colorbar without a label")
@@ -218,3 +224,32 @@ def _plan_figure(loads=((10, 100), (50, 300)), **kw):
 def test_figure_explains_itself(name, world) -> None:
     fig = dict(builders(world))[name]()
     assert check(fig) == []
+
+
+def test_a_district_map_with_long_labels_fits_its_canvas(tmp_path, monkeypatch) -> None:
+    """``emcsim map --scenario`` on a wide district: a title of two lines, trajectory labels
+    with costs of five digits, a colorbar; everything inside the canvas (the title and the
+    legend were clipped, the legend over the x label, before)."""
+    from emcsim import cli
+    from emcsim.plots import mapview
+
+    got = {}
+    real = mapview.save_figure
+
+    def keep(fig, path, *a, **k):
+        got["fig"] = fig
+        return real(fig, path, *a, **k)
+
+    monkeypatch.setattr(mapview, "save_figure", keep)
+    root = Path(__file__).resolve().parents[1]
+    assert cli.main(["map", "--scenario", str(root / "scenarios" / "district.toml"), "--set",
+                     "mpc.max_ticks=60", "-o", str(tmp_path / "d.png"), "--quiet"]) == 0
+    fig = got["fig"]
+    assert check(fig) == []
+    assert fig.axes[0].get_title().startswith("district_example.geojson, route 'east'")
+    cbar = fig.axes[0].child_axes[0]
+    r = fig.canvas.get_renderer()
+    a, c = fig.axes[0].get_window_extent(r), cbar.get_window_extent(r)
+    assert abs(c.y0 - a.y0) < 2 and abs(c.y1 - a.y1) < 2  # as tall as the map
+    legend = fig.legends[0].get_window_extent(r)
+    assert legend.y1 < fig.axes[0].xaxis.label.get_window_extent(r).y0  # below the x label

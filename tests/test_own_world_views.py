@@ -99,7 +99,7 @@ def test_the_title_names_the_file_route_and_range_as_written() -> None:
 
     head = scenario_title(load_scenario(DISTRICT))
     assert head.startswith("district_example.geojson, route 'east', ")
-    assert "coverage 80 m" in head and "map " not in head
+    assert "coverage 80\u00a0m" in head and "map " not in head  # no line break in 80 m
 
 
 def _closed_gap(tmp_path: Path, inflation: float) -> Path:

@@ -89,7 +89,8 @@ def test_plot_map_all_options_counts_and_png(world, layout, tmp_path):
     assert len(_with_gid(ax, GIDS["region"])) == N
     assert len(_with_gid(ax, "high_cost:icy")) == 1
     assert len(_with_gid(ax, "high_cost:mud")) == 1
-    assert len(fig.axes) == 2 and fig.axes[1].get_gid() == GIDS["replies"]  # the colorbar
+    # the colorbar: an inset of the map's axes, as tall as the map
+    assert len(fig.axes) == 1 and [c.get_gid() for c in ax.child_axes] == [GIDS["replies"]]
     labels = ax.get_legend_handles_labels()[1]
     for label in ("icy road", "mud area", "Voronoi regions", "coverage r = 0.4",
                   f"edge servers ({N})"):

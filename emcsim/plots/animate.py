@@ -171,7 +171,8 @@ def scenario_title(scenario: Scenario, cell: int | None = None, cells: int | Non
         link = "ideal link" + (", whole map covered" if reach is None else "")
     else:
         link = f"HARQ {setting.profile.name}"
-    cover = "" if reach is None else f", coverage {reach:g}{' m' if metres else ''}"
+    unit = "\u00a0m" if metres else ""  # no line break between a number and its unit
+    cover = "" if reach is None else f", coverage {reach:g}{unit}"
     parts = [_place(scenario), f"δ{net.latency} ({link}{cover})",
              f"N = {net.n_servers} server{'' if net.n_servers == 1 else 's'}"]
     if net.agents > 1:
@@ -310,8 +311,10 @@ def animate_episode(
     if pos is None:
         in_reach.set_visible(False)
         in_reach.set_label("_nolegend_")
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncols=3, fontsize="x-small",
-              frameon=False)  # below the map: it covers nothing
+    for legend in list(fig.legends):  # the map's, without the animated artists
+        legend.remove()
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=3,
+               fontsize="x-small", frameon=False)  # below the map: it covers nothing
     artists: list[Artist] = [cand, links, trail, plan, car, arrow, in_reach, ax.title]
 
     def update(t: int) -> list[Artist]:

@@ -181,6 +181,7 @@ def plot_map(
         shapes above, a per-server option comes without ``servers``, the
         coverage range is not positive, or a high-cost kind is unknown.
     """
+    own = ax is None  # a figure of its own: the legend below it, in its layout
     if ax is None:
         ax = _new_axes()
     fig = ax.figure
@@ -279,7 +280,10 @@ def plot_map(
             sc = ax.scatter(pos[:, 0], pos[:, 1], marker="^", s=30.0 + 170.0 * reps / top,
                             c=reps, cmap="viridis", vmin=0.0, vmax=top, edgecolors="black",
                             linewidths=0.5, zorder=7, gid=GIDS["servers"], label=label)
-            cbar = ax.figure.colorbar(sc, ax=ax, shrink=0.8, pad=0.02)
+            # as tall as the map itself (an equal-aspect map is shorter or narrower than
+            # its layout box, which a colorbar beside the box would follow)
+            cax = ax.inset_axes([1.03, 0.0, 0.04, 1.0], label="<colorbar>")
+            cbar = ax.figure.colorbar(sc, cax=cax)
             cbar.set_label("in-time replies per server")
             cbar.ax.set_gid(GIDS["replies"])
         if caps is not None:
@@ -293,10 +297,17 @@ def plot_map(
     ax.set_aspect("equal")
     ax.set_xlabel("x (map units)")
     ax.set_ylabel("y (map units)")
-    ax.set_title(f"map {m.map_id}" if title is None else title)
-    # the legend goes below the map, where it covers no obstacle, server or path
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncols=3, fontsize="small",
-              frameon=False)
+    ax.set_title(f"map {m.map_id}" if title is None else title, wrap=True)
+    # the legend goes below the map, where it covers no obstacle, server or path; long
+    # entries (a district's trajectories and costs) take two columns
+    _, labels = ax.get_legend_handles_labels()
+    ncols = 3 if max((len(t) for t in labels), default=0) <= 22 else 2
+    if own:  # below the x label, in the figure's layout
+        fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=ncols,
+                   fontsize="small", frameon=False)
+    else:
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncols=ncols,
+                  fontsize="small", frameon=False)
     return fig
 
 
