@@ -60,7 +60,7 @@ def plan_report(result: PlanResult, *, figure: str | None, command: str) -> str:
                      f"{result.seed}..{result.seed + s.cap - 1}: " + ", ".join(
                          f"{result.place(m)}: {iv.estimate:.1f} [{iv.low:.1f}, {iv.high:.1f}] "
                          f"({iv.n} valid)" for m, iv in result.mpc_reference.items()) + ".")
-    seeded = all(result.place(m) == f"map {m}" for m in result.maps)
+    seeded = result.seeded
     world = (f"**Maps** {list(result.maps)}" if seeded else
              "**World** " + ", ".join(result.place(m) for m in result.maps))
     rule = (f", rule `{result.map_rule}` (worst: the SLA must hold on every map; pooled: on "

@@ -353,9 +353,14 @@ class PlanResult:
         """Map ``m`` as a reader names it."""
         return self.places.get(m, f"map {m}")
 
+    @property
+    def seeded(self) -> bool:
+        """Every map is a seeded one (a map id), not a district or city grid."""
+        return all(self.place(m) == f"map {m}" for m in self.maps)
+
     def where(self) -> str:
         """The plan's maps and their rule (``maps [160, 878] (worst)``), or its district."""
-        if all(self.place(m) == f"map {m}" for m in self.maps):
+        if self.seeded:
             return f"maps {list(self.maps)} ({self.map_rule})"
         names = ", ".join(self.place(m) for m in self.maps)
         return names + (f" ({self.map_rule})" if len(self.maps) > 1 else "")

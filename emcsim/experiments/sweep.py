@@ -200,8 +200,13 @@ def make_batches(tasks: Sequence[Task], size: int | None = None,
 
 # -- the worker side ---------------------------------------------------------------
 @lru_cache(maxsize=8)
+def _base(scenario_toml: str) -> Scenario:
+    return Scenario.from_dict(tomllib.loads(scenario_toml))
+
+
+@lru_cache(maxsize=8)
 def _cells(scenario_toml: str) -> tuple[str, list[tuple[dict[str, Any], Scenario]]]:
-    base = Scenario.from_dict(tomllib.loads(scenario_toml))
+    base = _base(scenario_toml)
     return base.content_hash, base.cells()
 
 
@@ -270,7 +275,7 @@ def prepare_sweep(scenario_toml: str, scenario_hash: str, cell: int) -> int:
 
     cells = _worker_cells(scenario_toml, scenario_hash)
     world_for(cells[cell][1])
-    return prepare_histories(Scenario.from_dict(tomllib.loads(scenario_toml)))
+    return prepare_histories(_base(scenario_toml))
 
 
 # -- the driver --------------------------------------------------------------------------

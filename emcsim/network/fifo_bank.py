@@ -27,7 +27,7 @@ from numba.experimental import structref
 from emcsim._jit import nb
 from emcsim.control.fastcall import entry_point
 from emcsim.network.requests import QUEUE_WAIT
-from emcsim.network.workload import BLOCK
+from emcsim.network.workload import BLOCK, stationary_work
 
 __all__ = ["MODELS", "SERVICE_BLOCK", "FifoArrays", "FifoBank", "FifoServerView",
            "fifo_tick"]
@@ -252,15 +252,13 @@ class FifoBank:
     # -- the draws a call stops for ------------------------------------------------
     def _start(self, i: int, now: float) -> None:
         """Server ``i``'s background starts now: in the stationary M/M/1 state when stable
-        (``FifoWorkloadServer.start_background``, the same draws)."""
+        (:func:`~emcsim.network.workload.stationary_work`, as the reference does)."""
         self.started[i] = 1
         self.t[i] = now
         if self.lam == 0.0:
             return
         rng = self.rngs[i] = self.load_rng(i)
-        if self.start == "stationary" and self.lam < self.mu:
-            n = int(rng.geometric(1.0 - self.lam / self.mu)) - 1
-            self.v[i] = float(np.sum(rng.exponential(1.0 / self.mu, size=n))) if n else 0.0
+        self.v[i] = stationary_work(rng, self.lam, self.mu, self.start)
         self.na[i] = self.t[i] + float(rng.exponential(1.0 / self.lam))
         self._new_block(i)
 

@@ -38,12 +38,22 @@ import math
 import numpy as np
 import simpy
 
-__all__ = ["FifoWorkloadServer"]
+__all__ = ["FifoWorkloadServer", "stationary_work"]
 
 #: Standard exponentials drawn at a time from a server's load stream (numpy's
 #: ``exponential(scale)`` is ``scale`` times a standard exponential: the same values as
 #: one draw each, in the same order).
 BLOCK = 512
+
+
+def stationary_work(rng: np.random.Generator, lam: float, mu: float, start: str) -> float:
+    """Unfinished work (s) of a FIFO M/M/1 queue whose background starts now: its
+    stationary state when ``start == "stationary"`` and ``lam < mu`` (a geometric number
+    of jobs in system, each with exp(mu) work left by memorylessness), else empty."""
+    if start != "stationary" or lam >= mu:
+        return 0.0
+    n = int(rng.geometric(1.0 - lam / mu)) - 1
+    return float(np.sum(rng.exponential(1.0 / mu, size=n))) if n else 0.0
 
 
 class FifoWorkloadServer:
@@ -79,8 +89,7 @@ class FifoWorkloadServer:
         self.t = 0.0
         self.next_arrival = math.inf
         self._started = False
-        self._block = np.empty(0)  # standard exponentials after the start, and the next
-        self._values: list[float] = []
+        self._values: list[float] = []  # standard exponentials after the start, from _pos
         self._pos = 0
         self.agent_served = 0
         self.agent_zero = 0
@@ -96,17 +105,14 @@ class FifoWorkloadServer:
             return
         rng = self.rng
         assert rng is not None
-        if self.start == "stationary" and self.lam < self.mu:
-            n = int(rng.geometric(1.0 - self.lam / self.mu)) - 1
-            self.v = float(np.sum(rng.exponential(1.0 / self.mu, size=n))) if n else 0.0
+        self.v = stationary_work(rng, self.lam, self.mu, self.start)
         self.next_arrival = self.t + float(rng.exponential(1.0 / self.lam))
         self._new_block()
 
     def _new_block(self) -> None:
         """The next :data:`BLOCK` standard exponentials of the load stream."""
         assert self.rng is not None
-        self._block = self.rng.standard_exponential(BLOCK)
-        self._values = self._block.tolist()
+        self._values = self.rng.standard_exponential(BLOCK).tolist()
         self._pos = 0
 
     def _advance(self, now: float) -> None:

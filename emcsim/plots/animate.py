@@ -173,7 +173,7 @@ def scenario_title(scenario: Scenario, cell: int | None = None, cells: int | Non
         link = f"HARQ {setting.profile.name}"
     unit = "\u00a0m" if metres else ""  # no line break between a number and its unit
     cover = "" if reach is None else f", coverage {reach:g}{unit}"
-    parts = [_place(scenario), f"δ{net.latency} ({link}{cover})",
+    parts = [scenario.world.place(), f"δ{net.latency} ({link}{cover})",
              f"N = {net.n_servers} server{'' if net.n_servers == 1 else 's'}"]
     if net.agents > 1:
         parts.append(f"{net.agents} cars")
@@ -182,17 +182,6 @@ def scenario_title(scenario: Scenario, cell: int | None = None, cells: int | Non
         return head
     what = cell_label(overrides) if overrides else ""
     return f"{head}\nsweep cell {cell} (of {cells})" + (f": {what}" if what else "")
-
-
-def _place(scenario: Scenario) -> str:
-    """The world as the scenario names it: ``map <id>``, or the district file and route."""
-    return scenario.world.place()
-
-
-def _value(v: Any) -> str:
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    return f"{v:g}" if isinstance(v, float) else str(v)
 
 
 def _distance_reach(servers: np.ndarray, coverage_range: float | None) -> ReachFn:
