@@ -294,8 +294,10 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
         prof.disable()
         st = pstats.Stats(prof)
         tot = sum(v[2] for v in st.stats.values())  # type: ignore[attr-defined]
-        kernels = ("_first_plan", "_decide", "_serve", "plan_servers", "take_samples",
-                   "plan_tick_regions")  # jitted calls, or their entry points (built-ins)
+        kernels = ("first_plan", "decide", "uplinks", "arrive_exclusive", "serve_batch",
+                   "serve", "take", "serve_samples", "downlinks", "fifo_tick", "enter_exclusive",
+                   "plan_servers", "take_samples", "plan_tick_regions")  # jitted calls, or
+        # their entry points (built-ins)
         numba_t = sum(v[2] for k, v in st.stats.items()  # type: ignore[attr-defined]
                       if k[2] in kernels or any(k[2].endswith(f".{n}>") for n in kernels))
         out[name] = {"ticks_per_s_median": statistics.median(rates), "repeats": reps,

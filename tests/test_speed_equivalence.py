@@ -265,3 +265,43 @@ def test_whole_sets_of_lanes_cost_what_one_sample_at_a_time_costs(weights: str) 
                                 one_c, one_b, traj, row)
             assert costs[k] == one_c[0] or (math.isnan(costs[k]) and math.isnan(one_c[0]))
             assert coll[k] == one_b[0]
+
+
+#: Scenarios of the array path (exclusive or FIFO servers, uniform samples) with what makes
+#: a tick leave it: early replies (budgets), mixed and lost links (delta2), unavailable
+#: servers, the ideal channel, several agents on the bank.
+_ARRAY_PATH = [
+    {"network.request_model": "anytime"},
+    {"network.request_model": "anytime", "network.request_samples": 3},
+    {"network.request_model": "anytime", "network.latency": 2, "network.availability": 0.6},
+    {"network.request_model": "anytime", "network.latency": 0, "network.n_servers": 5},
+    {"network.request_model": "mm1", "network.load_lambda": 80.0, "network.load_mu": 200.0,
+     "network.request_samples": 6},
+    {"network.request_model": "anytime", "network.load_lambda": 50.0,
+     "network.load_mu": 300.0, "network.latency": 4},
+    {"network.request_model": "mm1_virtual", "network.agents": 4,
+     "network.agent_stagger_s": 0.03, "network.agent_phase": "random",
+     "network.load_lambda": 30.0, "network.load_mu": 250.0},
+]
+
+
+@pytest.mark.parametrize("overrides", _ARRAY_PATH, ids=lambda o: "-".join(
+    f"{k.split('.')[-1]}={v}" for k, v in o.items()))
+def test_the_array_path_gives_what_the_list_path_gives(overrides: dict, monkeypatch) -> None:
+    """A tick whose requests all arrive together takes the array path
+    (``emcsim.sim.agent_kernels``); the per-request path of lists (``Fleet.requests``,
+    ``_Agent._send``) handles every tick too. Both give the same outcomes of every agent."""
+    import emcsim.sim.empc as empc
+
+    sc = Scenario().with_overrides({"network.n_servers": 12, "network.capacities": [3, 10, 40],
+                                    "network.latency": 1, "network.placement": "uniform",
+                                    "mpc.max_ticks": 150, **overrides})
+    fast = outcomes_digest(sc, 3)
+    init = empc._Agent.__init__
+
+    def listed(self, *args, **kwargs) -> None:
+        init(self, *args, **kwargs)
+        self.fast = False
+
+    monkeypatch.setattr(empc._Agent, "__init__", listed)
+    assert outcomes_digest(sc, 3) == fast

@@ -282,13 +282,12 @@ class FifoBank:
             self._build()
 
     # -- requests ---------------------------------------------------------------------
-    def enter(self, servers: list[int], now: float, t_send: float, limit: float) -> int:
+    def enter(self, servers: list[int] | np.ndarray, now: float, t_send: float,
+              limit: float) -> int:
         """Requests reach ``servers`` now (in this order); the codes and ends are in
         ``code[:k]``, ``tend[:k]``. Returns how many end before ``limit``."""
         k = len(servers)
-        srv = self.srv
-        for s, i in enumerate(servers):
-            srv[s] = i
+        self.srv[:k] = servers
         r = self._kernel(self.ctx, 0, k, now, t_send, limit)
         while r < 0:
             s, need = divmod(-1 - r, 4)

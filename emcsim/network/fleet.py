@@ -13,16 +13,17 @@ queue.
 
 Streams are created when first drawn from (a server that no agent reaches costs nothing)
 and drawn in blocks; the values are those of drawing one at a time. The agent's hot path
-reads them through :attr:`Fleet.uplinks`, :attr:`Fleet.downlinks` (iterators of
-latencies) and :attr:`Fleet.sample_rows` (every server's sample uniforms as rows of one
-array, which a numba kernel maps to indices in one call per tick).
+reads them through :attr:`Fleet.up`, :attr:`Fleet.down` (every server's link latencies as
+rows of one array, :class:`~emcsim.network.links.LinkRows`) and :attr:`Fleet.sample_rows`
+(every server's sample uniforms likewise, which a numba kernel maps to indices in one call
+per tick).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from itertools import chain, repeat
+from itertools import chain
 
 import numpy as np
 import simpy
@@ -32,6 +33,7 @@ from emcsim.config import Scenario
 from emcsim.control.priors import LaplacePrior
 from emcsim.control.sampling import uniform_into
 from emcsim.network.fifo_bank import SERVICE_BLOCK, FifoBank, FifoServerView
+from emcsim.network.links import LinkRows
 from emcsim.network.placement import PLACEMENTS
 from emcsim.network.radio import LATENCY_SETTINGS, Coverage, LatencySetting
 from emcsim.network.requests import (
@@ -45,7 +47,7 @@ from emcsim.network.server import DISCIPLINES, EdgeServer
 from emcsim.rng import stream
 from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
 
-__all__ = ["Fleet", "SampleRows", "build_fleet", "take_samples"]
+__all__ = ["Fleet", "SampleRows", "build_fleet", "enter_exclusive", "take_samples"]
 
 
 class Fleet:
@@ -76,27 +78,36 @@ class Fleet:
         self.coverage = (Coverage(world.map, positions, setting.coverage_range,
                                   net.coverage_resolution) if n else None)
         self.n = n
-        self._everyone = list(range(n))
-        self._reach: dict[int, list[int]] = {}
+        self._everyone = list(range(n)), np.arange(n, dtype=np.int64)
+        self._reach: dict[int, tuple[list[int], np.ndarray]] = {}
         self._res = None if self.coverage is None or setting.coverage_range is None \
             else self.coverage.resolution
         self._avail = stream(seed, "availability") if self.p < 1.0 else None
         prof = setting.profile
-        #: per server, its uplink latencies (``next(uplinks[i])``: :meth:`uplink`)
-        self.uplinks = [_link_values(seed, "uplink", i, prof) for i in range(n)]
-        #: per server, its downlink latencies (``next(downlinks[i])``: :meth:`downlink`)
-        self.downlinks = [_link_values(seed, "downlink", i, prof) for i in range(n)]
+        #: every server's uplink latencies (:meth:`uplink` draws one)
+        self.up = LinkRows(seed, "uplink", n, prof)
+        #: every server's downlink latencies (:meth:`downlink` draws one)
+        self.down = LinkRows(seed, "downlink", n, prof)
         self._K = self.K = world.library.K
         self.loaded = net.load_lambda > 0.0
         self.model = resolve(net.request_model, net.load_lambda)
         self.budget = net.request_samples
         self._caps = [float(c) for c in capacities]
         self._need = [budget_time(self.budget, c, self.period) for c in self._caps]
+        #: ``c_i`` and the processor time of a request's sample budget (s, inf: none), as
+        #: arrays for :func:`enter_exclusive`
+        self.caps = np.array(self._caps or [0.0])
+        self.needs = np.array(self._need or [0.0])
+        self._code = np.zeros(max(n, 1), dtype=np.int64)
+        self._tend = np.zeros(max(n, 1))
         self._fifo = net.discipline == "fifo"
         self._service = None  # the agents' service draws, by server (M/M/1 models)
         mm1 = self.model != "anytime"
         # an anytime server with no background load and one agent never has competing work
         self.exclusive = self.model == "anytime" and not self.loaded and net.agents == 1
+        #: a request's computation is known on arrival, in arrays: an exclusive server's
+        #: (:func:`enter_exclusive`) or FIFO's (:class:`FifoBank`)
+        self.arrays = self.exclusive or net.discipline == "fifo"
         #: FIFO: every server's workload in arrays, a tick's requests in one kernel call
         self.bank: FifoBank | None = None
         if self._fifo:
@@ -134,6 +145,10 @@ class Fleet:
     def reachable(self, x: float, y: float) -> list[int]:
         """Servers whose coverage contains ``(x, y)``, ascending (one list per raster cell,
         computed on first use)."""
+        return self.reach(x, y)[0]
+
+    def reach(self, x: float, y: float) -> tuple[list[int], np.ndarray]:
+        """:meth:`reachable` as a list and as an int64 array (both kept per cell)."""
         r = self._res
         if r is None:
             return self._everyone
@@ -151,7 +166,8 @@ class Fleet:
             iy = r - 1
         got = self._reach.get(iy * r + ix)
         if got is None:
-            got = self._reach[iy * r + ix] = self.coverage.covering_cell(ix, iy).tolist()
+            cell = self.coverage.covering_cell(ix, iy).astype(np.int64)
+            got = self._reach[iy * r + ix] = cell.tolist(), cell
         return got
 
     def available(self, reach: list[int]) -> list[int]:
@@ -163,11 +179,11 @@ class Fleet:
 
     def uplink(self, i: int) -> float:
         """One-way uplink latency to server ``i`` (inf when lost)."""
-        return next(self.uplinks[i])
+        return self.up.next(i)
 
     def downlink(self, i: int) -> float:
         """One-way downlink latency from server ``i`` (inf when lost)."""
-        return next(self.downlinks[i])
+        return self.down.next(i)
 
     def request(self, i: int, t_send: float) -> tuple[float, int] | simpy.Event:
         """Enter an agent request into server ``i`` now, under the scenario's request model.
@@ -233,40 +249,26 @@ class Fleet:
                 self.laplace[i].observe(px, py, pj)
         at_send: list[tuple[int, int]] = []
         ends: list[tuple[float, int, int]] = []
-        if self.model == "anytime" and self.exclusive:
-            now = self.env.now
-            window = max(t_send - now, 0.0)
-            caps, needs, period, budget = self._caps, self._need, self.period, self.budget
-            limit = t_send - early
-            for i in servers:  # request() and sample_count() of an exclusive server
-                need = needs[i]
-                tau = window if window <= need else need  # min(window, need)
-                if tau <= 0.0:
-                    code = QUEUE_WAIT
-                else:
-                    code = int(caps[i] * tau / period + 1e-9)  # >= 0: int is floor
-                    if budget > 0 and code > budget:
-                        code = budget
-                t_end = now + tau if tau < window else t_send
-                if t_end < limit:
-                    ends.append((t_end, i, code))
-                else:
-                    at_send.append((i, code))
-            return at_send, ends, []
-        if not self._fifo:
+        if not self.arrays:
             return at_send, ends, [(i, self.request(i, t_send)) for i in servers]
-        bank = self.bank
+        k = len(servers)
         limit = t_send - early
-        n_early = bank.enter(servers, self.env.now, t_send, limit)
-        codes = bank.code[:len(servers)].tolist()
+        if self.exclusive:
+            code, tend = self._code, self._tend
+            n_early = enter_exclusive(self.caps, self.needs, np.array(servers, dtype=np.int64),
+                                      self.env.now, t_send, self.period, self.budget, limit,
+                                      code, tend)
+        else:
+            n_early = self.bank.enter(servers, self.env.now, t_send, limit)
+            code, tend = self.bank.code, self.bank.tend
+        codes = code[:k].tolist()
         if not n_early:
             return list(zip(servers, codes, strict=True)), ends, []
-        for i, code, t_end in zip(servers, codes, bank.tend[:len(servers)].tolist(),
-                                  strict=True):
+        for i, c, t_end in zip(servers, codes, tend[:k].tolist(), strict=True):
             if t_end < limit:
-                ends.append((t_end, i, code))
+                ends.append((t_end, i, c))
             else:
-                at_send.append((i, code))
+                at_send.append((i, c))
         return at_send, ends, []
 
     def _queued(self, i: int, t_send: float, work: float) -> simpy.Event:
@@ -353,25 +355,6 @@ def _known_regions(scenario: Scenario, world, positions: np.ndarray, setting: La
     return out
 
 
-#: Link latencies and service times are drawn in blocks of this many values.
-_BLOCK = 256
-
-
-def _link_values(seed: int, name: str, i: int, profile) -> Iterator[float]:
-    """Latencies of link stream ``(name, i)``, one per ``next()`` (the same values as
-    ``profile.sample`` one at a time); the ideal channel (``profile`` None) gives zeros
-    and draws nothing."""
-    if profile is None:
-        return repeat(0.0)
-    return chain.from_iterable(_link_blocks(seed, name, i, profile))
-
-
-def _link_blocks(seed: int, name: str, i: int, profile) -> Iterator[list[float]]:
-    rng = stream(seed, name, i)  # created at the first draw
-    while True:
-        yield profile.sample(rng, _BLOCK).tolist()
-
-
 def _exponentials(seed: int, i: int, mean: float) -> Iterator[float]:
     """Exponential service works of server ``i``'s ``request`` stream with the given mean,
     one per ``next()``."""
@@ -434,6 +417,35 @@ class SampleRows:
             p = 0
         self.pos[i] = p + n
         return self.buf[i, p:p + n]
+
+
+@nb.njit(cache=True)
+def enter_exclusive(caps: np.ndarray, needs: np.ndarray, servers: np.ndarray, now: float,
+                    t_send: float, period: float, budget: int, limit: float,
+                    code: np.ndarray, tend: np.ndarray) -> int:
+    """Requests reach exclusive servers ``servers`` now (:meth:`Fleet.request` of a server
+    with no competing work, and :func:`~emcsim.network.requests.sample_count`): each
+    computes from now for its budget's time ``needs[i]`` or until ``t_send``. Writes the
+    codes and ends into ``code[:k]``, ``tend[:k]``; returns how many end before ``limit``.
+    """
+    window = max(t_send - now, 0.0)
+    early = 0
+    for s in range(servers.shape[0]):
+        i = servers[s]
+        need = needs[i]
+        tau = window if window <= need else need  # min(window, need)
+        if tau <= 0.0:
+            c = QUEUE_WAIT
+        else:
+            c = int(caps[i] * tau / period + 1e-9)  # >= 0: int is floor
+            if budget > 0 and c > budget:
+                c = budget
+        t_end = now + tau if tau < window else t_send
+        code[s] = c
+        tend[s] = t_end
+        if t_end < limit:
+            early += 1
+    return early
 
 
 @nb.njit(cache=True)

@@ -23,12 +23,14 @@ below SimPy's normal one, so a reply arriving exactly at the deadline is in time
 
 Speed (docs/design.md, "Speed"): events of one agent that fall on the same instant are one
 event, their order kept (the HARQ ladder makes most uplinks of a tick arrive together); link
-deliveries are plain timeouts with callbacks (no generator per request); the servers'
-computations of a tick that end at its send time are evaluated in one numba call, which
-also maps their uniforms to samples, against the reference segment and weights that the
-agent computed for the same broadcast pose; the agent's decision step and its next local
-plan are one numba call; the kernels are called through their compiled entry points;
-random draws come from per-stream blocks.
+deliveries are plain timeouts with callbacks (no generator per request); a tick's
+per-server bookkeeping lives in arrays (:mod:`emcsim.sim.agent_kernels`), so each of its
+four events costs one kernel call: the uplink draws and request counts, the computations
+on arrival (servers known on arrival), the servers' samples, their evaluation against the
+reference segment and weights that the agent computed for the same broadcast pose and the
+downlink draws, and the merge of the replies in time with the decision's step and the next
+local plan; the kernels are called through their compiled entry points; random draws come
+from per-stream blocks.
 """
 
 from __future__ import annotations
@@ -40,8 +42,6 @@ from functools import partial
 
 import numpy as np
 import simpy
-from numba.core import types
-from numba.experimental import structref
 from simpy.events import NORMAL, Event
 
 from emcsim._jit import nb
@@ -53,18 +53,15 @@ from emcsim.control.mpc import (
     EngineArrays,
     Scratch,
     make_scratch,
-    plan_at,
-    plan_servers,
     plan_tick_regions,
-    step_and_plan,
 )
-from emcsim.network.fleet import Fleet, take_samples
+from emcsim.network.fleet import Fleet
 from emcsim.network.layout import fleet_for
 from emcsim.rng import stream
+from emcsim.sim import agent_kernels as ak
 from emcsim.sim.result import EpisodeTrace, NetworkCounters
 
-__all__ = ["AgentArrays", "EmpcOutcome", "agent_phases", "agent_starts", "plan_servers_uniform",
-           "run_empc"]
+__all__ = ["EmpcOutcome", "agent_phases", "agent_starts", "run_empc"]
 
 #: SimPy processes events of equal time by priority; NORMAL is 1. The agent decides last.
 DECISION_PRIORITY = 2
@@ -99,98 +96,6 @@ class _Call(Event):
         env.schedule(self, NORMAL, delay)
 
 
-@nb.njit(cache=True)
-def plan_servers_uniform(a: EngineArrays, x: float, y: float, theta: float, near: bool,
-                         seg: np.ndarray, buf: np.ndarray, pos: np.ndarray, end: np.ndarray,
-                         servers: np.ndarray, counts: np.ndarray, k: int, K: int,  # noqa: N803
-                         idx: np.ndarray, offsets: np.ndarray, out_j: np.ndarray,
-                         out_cost: np.ndarray, out_allc: np.ndarray, sc: Scratch) -> int:
-    """:func:`~emcsim.network.fleet.take_samples` (uniform samples of ``k`` servers from
-    their sample rows) and :func:`~emcsim.control.mpc.plan_servers` on them, in one call.
-
-    Returns -1, or (having done nothing) the first server position whose row must be
-    refilled first.
-    """
-    s = take_samples(buf, pos, end, servers, counts, k, K, idx, offsets)
-    if s >= 0:
-        return s
-    plan_servers(a, x, y, theta, near, seg, idx, offsets[:k + 1], out_j, out_cost, out_allc,
-                 sc)
-    return -1
-
-
-@structref.register
-class AgentArraysType(types.StructRef):
-    """numba type of :class:`AgentArrays`."""
-
-    def preprocess_fields(self, fields):  # noqa: D102 - numba's hook
-        return tuple((name, types.unliteral(typ)) for name, typ in fields)
-
-
-class AgentArrays(structref.StructRefProxy):
-    """Everything the agent's kernels read or write, behind one reference.
-
-    numba unboxes a call's arguments one by one: the 26 fields of
-    :class:`~emcsim.control.mpc.EngineArrays` and the scratch arrays cost about a
-    microsecond a call, a structure reference about a tenth of it. Fields: the engine
-    arrays ``a``, the agent's local samples ``local`` (T_max, c), the reference segments of
-    two consecutive ticks ``segs`` (2, H, 2), the agent's and the servers' scratch ``sc``
-    and ``ssc``, the fleet's sample rows ``buf``, ``pos``, ``end``
-    (:class:`~emcsim.network.fleet.SampleRows`), a tick's servers ``srv`` and their
-    sample counts ``cnt``, the samples ``idx`` with ``offs``, the replies ``out_j``,
-    ``out_cost``, ``out_allc``, and the library size ``K``. Built by :func:`agent_arrays`.
-    """
-
-
-structref.define_proxy(AgentArrays, AgentArraysType,
-                       ["a", "local", "segs", "sc", "ssc", "buf", "pos", "end", "srv", "cnt",
-                        "idx", "offs", "out_j", "out_cost", "out_allc", "K"])
-
-
-@nb.njit(cache=True)
-def agent_arrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, out_j,
-                 out_cost, out_allc, K):  # noqa: N803
-    """An :class:`AgentArrays` of these arrays (constructed in compiled, cached code)."""
-    return AgentArrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, out_j,
-                       out_cost, out_allc, K)
-
-
-@nb.njit(cache=True)
-def _first_plan(ctx, x: float, y: float, theta: float) -> tuple[int, float, bool, bool]:
-    """:func:`~emcsim.control.mpc.plan_at` of tick 0 (its segment into ``segs[0]``)."""
-    return plan_at(ctx.a, x, y, theta, ctx.local[0], ctx.segs[0], ctx.sc)
-
-
-@nb.njit(cache=True)
-def _decide(ctx, x: float, y: float, theta: float, j: int, blind: bool, near: bool,
-            t_next: int):
-    """:func:`~emcsim.control.mpc.step_and_plan` of the tick before ``t_next``: its step,
-    then tick ``t_next``'s local plan (none past the last tick), its segment into
-    ``segs[t_next % 2]``."""
-    local = ctx.local
-    idx = local[t_next] if t_next < local.shape[0] else local[0, :0]
-    return step_and_plan(ctx.a, x, y, theta, j, blind, near, idx, ctx.segs[t_next & 1],
-                         ctx.sc)
-
-
-@nb.njit(cache=True)
-def _serve_samples(ctx, x: float, y: float, theta: float, near: bool, slot: int,
-                   k: int) -> None:
-    """:func:`~emcsim.control.mpc.plan_servers` on the samples already in ``ctx.idx``,
-    ``ctx.offs`` (a prior's), at the pose of the tick whose segment is ``segs[slot]``."""
-    plan_servers(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.idx, ctx.offs[:k + 1],
-                 ctx.out_j, ctx.out_cost, ctx.out_allc, ctx.ssc)
-
-
-@nb.njit(cache=True)
-def _serve(ctx, x: float, y: float, theta: float, near: bool, slot: int, k: int) -> int:
-    """:func:`plan_servers_uniform` for the ``k`` servers of ``ctx.srv``, ``ctx.cnt`` at
-    the pose of the tick whose segment is ``segs[slot]``."""
-    return plan_servers_uniform(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.buf, ctx.pos,
-                                ctx.end, ctx.srv, ctx.cnt, k, ctx.K, ctx.idx, ctx.offs,
-                                ctx.out_j, ctx.out_cost, ctx.out_allc, ctx.ssc)
-
-
 @dataclass
 class EmpcOutcome:
     """What one E-MPC agent process leaves behind."""
@@ -216,12 +121,14 @@ class _Tick:
     """The requests of one agent tick.
 
     ``segs[slot]`` of the agent and ``near`` are the reference segment and the weight
-    choice of the broadcast pose (the agent's own plan computed them); ``inbox`` holds the
-    replies that arrived in time as ``(rtt, replies)`` groups in arrival order, ``n_in``
-    counts them; a reply is ``(j, cost, all_collide, (server, samples))``.
+    choice of the broadcast pose (the agent's own plan computed them). The tick's replies
+    are rows ``0 .. nr - 1`` of the agent's reply table (:mod:`emcsim.sim.agent_kernels`);
+    those that arrived in time are ``order[:na]``. ``pending`` counts the requests whose
+    computation has not ended, ``computed`` those that ended at the send time and wait for
+    the others.
     """
 
-    __slots__ = ("pose", "t0", "deadline", "t_send", "pending", "computed", "inbox", "n_in",
+    __slots__ = ("pose", "t0", "deadline", "t_send", "pending", "computed", "nr", "na",
                  "decided", "previous", "slot", "near")
 
     def __init__(self, pose: tuple[float, float, float], t0: float, deadline: float,
@@ -236,8 +143,8 @@ class _Tick:
         self.near = near
         self.pending = 0
         self.computed: list[tuple[int, int]] = []
-        self.inbox: list[tuple[float, list[tuple[int, float, bool, tuple[int, int]]]]] = []
-        self.n_in = 0
+        self.nr = 0
+        self.na = 0
         self.decided = False
 
 
@@ -251,31 +158,37 @@ class _Kernels:
     def __init__(self, a: EngineArrays, agent: _Agent, fleet: Fleet) -> None:
         x, y, th = (float(v) for v in agent.pose0)
         ctx = agent.ctx
-        self.first_plan = entry_point(_first_plan, ctx, x, y, th)
-        self.decide = entry_point(_decide, ctx, x, y, th, 0, False, False, 1)
+        self.first_plan = entry_point(ak.first_plan, ctx, x, y, th)
+        self.decide = entry_point(ak.decide, ctx, x, y, th, 0, 0.0, False, False, 1, 0)
         # the servers' kernels of this fleet's sampling and sensing only (each resolved
         # kernel is a compiled library in memory)
-        self.serve = self.serve_samples = self.take_samples = None
+        self.serve = self.serve_batch = self.serve_samples = self.take = None
+        self.uplinks = self.downlinks = self.arrive_exclusive = None
         self.plan_tick_regions = plan_tick_regions
         if not fleet.n:
             return
+        srv = agent._req[:1]
+        self.uplinks = entry_point(ak.uplinks, ctx, srv, 0.0, 0.0)
+        self.downlinks = entry_point(ak.downlinks, ctx, 0, 0)
+        if fleet.exclusive:
+            self.arrive_exclusive = entry_point(ak.arrive_exclusive, ctx, srv, 0.0, 0.0, 0.0)
         if fleet.known is None:
             if fleet.plain:
-                self.serve = entry_point(_serve, ctx, x, y, th, False, 0, 0)
+                self.serve = entry_point(ak.serve, ctx, x, y, th, False, 0, 0, 0)
+                self.serve_batch = entry_point(ak.serve_batch, ctx, x, y, th, False, 0, 0)
             else:
-                self.serve_samples = entry_point(_serve_samples, ctx, x, y, th, False, 0, 0)
+                self.serve_samples = entry_point(ak.serve_samples, ctx, x, y, th, False, 0, 0,
+                                                 0)
             return
-        idx, offs, rows = agent._idx, agent._offsets, fleet.sample_rows
         if fleet.plain:
-            self.take_samples = entry_point(take_samples, rows.buf, rows.pos, rows.end,
-                                            agent._srv, agent._cnt, 0, fleet.K, idx, offs)
+            self.take = entry_point(ak.take, ctx, 0, 0)
         self.plan_tick_regions = entry_point(plan_tick_regions, a, fleet.known[0], x, y, th,
-                                             idx[:1], agent.sc_server)
+                                             agent._idx[:1], agent.sc_server)
 
 
 #: Resolved kernels by the numba type of the agent's arrays (which holds every argument
 #: type but the region maps'), the type of the servers' region maps (if any), and the
-#: fleet's sampling (uniform or a prior) and size (none or some).
+#: fleet's sampling (uniform or a prior), size (none or some) and exclusive servers.
 _KERNELS: dict[tuple, _Kernels] = {}
 
 
@@ -283,7 +196,7 @@ def _kernels_for(a: EngineArrays, agent: _Agent, fleet: Fleet) -> _Kernels:
     """The :class:`_Kernels` of an agent's argument types (resolved on first use)."""
     regions = fleet.known is not None and fleet.n > 0
     key = (nb.typeof(agent.ctx), nb.typeof(fleet.known[0]) if regions else None, fleet.plain,
-           fleet.n > 0)
+           fleet.n > 0, fleet.exclusive)
     got = _KERNELS.get(key)
     if got is None:
         got = _KERNELS[key] = _Kernels(a, agent, fleet)
@@ -300,6 +213,9 @@ class _Agent:
         self.pose0, self.local, self.period, self.trace = pose0, local, period, trace
         self.sc_agent, self.sc_server = sc_agent, sc_server
         self.out = EmpcOutcome()
+        #: a tick whose requests all arrive together at servers known on arrival
+        #: (exclusive or FIFO) with uniform samples takes the array path end to end
+        self.fast = fleet.arrays and fleet.plain and fleet.known is None
         n = max(fleet.n, 1)
         cap = fleet.max_samples * n
         h = a.bx.shape[1]
@@ -311,23 +227,104 @@ class _Agent:
         self._j = np.empty(n, dtype=np.int64)
         self._cost = np.empty(n)
         self._allc = np.empty(n, dtype=np.bool_)
-        rows = fleet.sample_rows
-        self.ctx = agent_arrays(a, np.ascontiguousarray(local), self.segs, sc_agent, sc_server,
-                                rows.buf, rows.pos, rows.end, self._srv, self._cnt, self._idx,
-                                self._offsets, self._j, self._cost, self._allc, fleet.K)
+        self._lat = np.empty(n)
+        self._dlat = np.empty(n)
+        self._order = np.zeros(n, dtype=np.int64)
+        self._req = np.zeros(n, dtype=np.int64)
+        self._rep = np.zeros(n, dtype=np.int64)
+        self._stats = np.zeros(1, dtype=np.int64)
+        self._a_srv = np.zeros(n, dtype=np.int64)
+        self._a_code = np.zeros(n, dtype=np.int64)
+        self._a_tend = np.zeros(n)
+        self._rows = np.arange(n, dtype=np.int64)
+        rows, up, down = fleet.sample_rows, fleet.up, fleet.down
+        self.ctx = ak.agent_arrays(
+            a, np.ascontiguousarray(local), self.segs, sc_agent, sc_server, rows.buf, rows.pos,
+            rows.end, self._srv, self._cnt, self._idx, self._offsets, self._j, self._cost,
+            self._allc, fleet.K, up.buf, up.pos, up.end, down.buf, down.pos, down.end,
+            self._lat, self._dlat, self._order, self._req, self._rep, self._stats,
+            self._a_srv, self._a_code, self._a_tend, fleet.caps, fleet.needs,
+            float(fleet.period), int(fleet.budget))
 
     # -- request path (callbacks, no generators) ---------------------------
+    def _arrive(self, tick: _Tick, servers: list[int], srv: np.ndarray,
+                _: Event | None = None) -> None:
+        """The requests of ``tick`` reach ``servers`` (``srv`` as an array) now, all of the
+        tick's together: on the array path their computations are entered in one call and,
+        when all end at the send time, sent in one event (:meth:`_send_batch`)."""
+        if not self.fast:
+            self._arrive_all(tick, servers)
+            return
+        now = self.env.now
+        t_send = tick.t_send
+        limit = t_send - _EARLY
+        fleet = self.fleet
+        k = len(servers)
+        if fleet.exclusive:
+            n_early = self.kernels.arrive_exclusive(self.ctx, srv, now, t_send, limit)
+            code, tend = self._a_code, self._a_tend
+        else:
+            bank = fleet.bank
+            n_early = bank.enter(srv, now, t_send, limit)
+            code, tend = bank.code, bank.tend
+            if not n_early:
+                self._a_srv[:k] = srv
+                self._a_code[:k] = code[:k]
+        if not n_early:
+            _Call(self.env, max(t_send - now, 0.0), partial(self._send_batch, tick, k))
+            return
+        at_send, ends = [], []
+        for i, c, t_end in zip(servers, code[:k].tolist(), tend[:k].tolist(), strict=True):
+            if t_end < limit:
+                ends.append((t_end, i, c))
+            else:
+                at_send.append((i, c))
+        self._schedule(tick, now, at_send, ends, [])
+
+    def _send_batch(self, tick: _Tick, k: int, _: Event | None = None) -> None:
+        """At the send time, the computations of :meth:`_arrive` (all of the tick's) end:
+        their replies are the tick's rows, evaluated and sent in one kernel call
+        (:func:`~emcsim.sim.agent_kernels.serve_batch`)."""
+        x, y, th = tick.pose
+        serve, ctx, net = self.kernels.serve_batch, self.ctx, self.out.net
+        st, m, down, qw, nw = serve(ctx, x, y, th, tick.near, tick.slot, k)
+        while st >= 0:
+            net.queue_wait += qw
+            net.no_window += nw
+            if st < m:
+                self.fleet.sample_rows.refill(int(self._a_srv[st]), int(self._a_code[st]))
+            else:
+                self.fleet.down.refill(int(self._a_srv[st - m]))
+            st, m, down, qw, nw = serve(ctx, x, y, th, tick.near, tick.slot, m)
+        net.queue_wait += qw
+        net.no_window += nw
+        tick.pending = 0
+        if not m:
+            return
+        tick.nr = m
+        if st == -1:  # the usual case: one delivery
+            _Call(self.env, down, partial(self._deliver_rows, tick, 0, m))
+        else:
+            self._downlinks(tick, 0, m)
+
     def _arrive_all(self, tick: _Tick, servers: list[int], _: Event | None = None) -> None:
-        """Requests of ``tick`` reach ``servers`` now (in this order).
+        """Requests of ``tick`` reach ``servers`` now (in this order), through
+        :meth:`~emcsim.network.fleet.Fleet.requests`."""
+        now = self.env.now
+        at_send, ends, events = self.fleet.requests(servers, tick.t_send, tick.previous,
+                                                    _EARLY)
+        self._schedule(tick, now, at_send, ends, events)
+
+    def _schedule(self, tick: _Tick, now: float, at_send: list[tuple[int, int]],
+                  ends: list[tuple[float, int, int]],
+                  events: list[tuple[int, simpy.Event]]) -> None:
+        """The ends of computations entered now.
 
         The computations that end at the send time are one event (they were entered
         together, so it takes their place among the events of that instant); a reply whose
         budget is done earlier gets its own event; the event-driven processor gives one
         event per request."""
         env = self.env
-        now = env.now
-        at_send, ends, events = self.fleet.requests(servers, tick.t_send, tick.previous,
-                                                    _EARLY)
         for t_end, i, code in ends:
             _Call(env, t_end - now, partial(self._computed, tick, i, code))
         for i, ev in events:
@@ -378,31 +375,29 @@ class _Agent:
 
     def _send(self, tick: _Tick, computed: list[tuple[int, int]]) -> None:
         """The servers of ``computed`` evaluate their samples at the broadcast pose and send
-        their best; a downlink delivery per instant (replies arriving together are one
-        event)."""
-        fleet, kern = self.fleet, self.kernels
+        their best, as the tick's next reply rows."""
+        fleet, kern, ctx = self.fleet, self.kernels, self.ctx
         x, y, th = tick.pose
         k = len(computed)
+        o = tick.nr
+        tick.nr = o + k
         srv, cnt, idx, offs = self._srv, self._cnt, self._idx, self._offsets
-        out_j, out_cost, out_allc, sc = self._j, self._cost, self._allc, self.sc_server
         for s, (i, n) in enumerate(computed):
-            srv[s] = i
-            cnt[s] = n
+            srv[o + s] = i
+            cnt[o + s] = n
         if fleet.plain and fleet.known is None:  # uniform samples, one call for all
             while True:
-                s = kern.serve(self.ctx, x, y, th, tick.near, tick.slot, k)
+                s = kern.serve(ctx, x, y, th, tick.near, tick.slot, o, k)
                 if s < 0:
                     break
                 fleet.sample_rows.refill(computed[s][0], computed[s][1])
         else:
             if fleet.plain:
-                rows = fleet.sample_rows
                 while True:
-                    s = kern.take_samples(rows.buf, rows.pos, rows.end, srv, cnt, k, fleet.K,
-                                          idx, offs)
+                    s = kern.take(ctx, o, k)
                     if s < 0:
                         break
-                    rows.refill(computed[s][0], computed[s][1])
+                    fleet.sample_rows.refill(computed[s][0], computed[s][1])
             else:
                 pos = 0
                 for s, (i, n) in enumerate(computed):
@@ -410,46 +405,64 @@ class _Agent:
                     pos += n
                     offs[s + 1] = pos
             if fleet.known is None:
-                kern.serve_samples(self.ctx, x, y, th, tick.near, tick.slot, k)
+                kern.serve_samples(ctx, x, y, th, tick.near, tick.slot, o, k)
             else:  # localized sensing: each server predicts with the regions it knows
+                out_j, out_cost, out_allc, sc = self._j, self._cost, self._allc, self.sc_server
                 for s, (i, _) in enumerate(computed):
-                    out_j[s], out_cost[s], out_allc[s] = kern.plan_tick_regions(
+                    out_j[o + s], out_cost[o + s], out_allc[o + s] = kern.plan_tick_regions(
                         self.a, fleet.known[i], x, y, th, idx[offs[s]:offs[s + 1]], sc)
-        js, costs, allcs = out_j[:k].tolist(), out_cost[:k].tolist(), out_allc[:k].tolist()
-        downlinks = fleet.downlinks
-        lat = [next(downlinks[i]) for i, _ in computed]
-        down = lat[0]
-        if 0.0 < down < _INF and lat.count(down) == k:  # the usual case: one delivery
-            _Call(self.env, down, partial(self._deliver_all, tick,
-                                          list(zip(js, costs, allcs, computed, strict=True))))
-            return
-        downs: dict[float, list[tuple[int, float, bool, tuple[int, int]]]] = {}
-        for s, down in enumerate(lat):
+        while True:
+            st, down = kern.downlinks(ctx, o, k)
+            if st < 0:
+                break
+            fleet.down.refill(computed[st][0])
+        if st == -1:  # the usual case: one delivery
+            _Call(self.env, down, partial(self._deliver_rows, tick, o, o + k))
+        else:
+            self._downlinks(tick, o, k)
+
+    def _downlinks(self, tick: _Tick, o: int, k: int) -> None:
+        """Deliveries of reply rows ``o .. o + k - 1`` whose downlink latencies
+        (``dlat``) differ, are lost or zero: one event per instant (replies arriving
+        together are one event), in row order."""
+        downs: dict[float, list[int]] = {}
+        for r, down in enumerate(self._dlat[o:o + k].tolist(), start=o):
             if down == _INF:
                 self.out.net.downlink_lost += 1
             elif down == 0.0:
-                self._deliver(tick, (js[s], costs[s], allcs[s], computed[s]))
+                self._deliver_rows(tick, r, r + 1)
             elif down in downs:
-                downs[down].append((js[s], costs[s], allcs[s], computed[s]))
+                downs[down].append(r)
             else:
-                downs[down] = [(js[s], costs[s], allcs[s], computed[s])]
-        for down, replies in downs.items():  # replies arriving together: one event
-            _Call(self.env, down, partial(self._deliver_all, tick, replies))
+                downs[down] = [r]
+        for down, rows in downs.items():
+            _Call(self.env, down, partial(self._deliver_list, tick, rows))
 
-    def _deliver_all(self, tick: _Tick, replies: list, _: Event | None = None) -> None:
+    def _deliver_rows(self, tick: _Tick, lo: int, hi: int, _: Event | None = None) -> None:
+        """Reply rows ``lo .. hi - 1`` of ``tick`` arrive now: in time, or discarded (too
+        late to matter)."""
+        now = self.env.now
+        n = hi - lo
+        if tick.decided or now > tick.deadline:
+            self.out.net.downlink_late += n
+            return
+        na = tick.na
+        if na != lo:  # the kernels set order[r] = r for the rows they wrote
+            self._order[na:na + n] = self._rows[lo:hi]
+        tick.na = na + n
+        self.out.net.rtts.extend([now - tick.t0] * n)
+
+    def _deliver_list(self, tick: _Tick, rows: list[int], _: Event | None = None) -> None:
+        """:meth:`_deliver_rows` of the reply rows ``rows``."""
         now = self.env.now
         if tick.decided or now > tick.deadline:
-            self.out.net.downlink_late += len(replies)  # discarded: too late to matter
+            self.out.net.downlink_late += len(rows)
             return
-        tick.inbox.append((now - tick.t0, replies))
-        tick.n_in += len(replies)
-
-    def _deliver(self, tick: _Tick, reply: tuple[int, float, bool, tuple[int, int]]) -> None:
-        if tick.decided or self.env.now > tick.deadline:
-            self.out.net.downlink_late += 1  # discarded: it cannot change the action
-            return
-        tick.inbox.append((self.env.now - tick.t0, [reply]))
-        tick.n_in += 1
+        na = tick.na
+        for q, r in enumerate(rows, start=na):
+            self._order[q] = r
+        tick.na = na + len(rows)
+        self.out.net.rtts.extend([now - tick.t0] * len(rows))
 
     def _uplinks(self, tick: _Tick, avail: list[int], lat: list[float]) -> None:
         """Requests of ``tick`` to ``avail`` with uplink latencies ``lat``: lost, late (at or
@@ -492,16 +505,12 @@ class _Agent:
         c_local = local.shape[1]
         period, guard = self.period, fleet.guard
         previous = None
-        uplinks = fleet.uplinks
-        reachable, available, everyone = fleet.reachable, fleet.available, fleet.p >= 1.0
-        arrive = self._arrive_all
-        decide, ctx = self.kernels.decide, self.ctx
-        rtts = net.rtts
-        requests = [0] * fleet.n  # per server, for the trace
-        replies = [0] * fleet.n
+        reach_of, available, everyone = fleet.reach, fleet.available, fleet.p >= 1.0
+        arrive, lat = self._arrive, self._lat
+        decide, uplinks, ctx = self.kernels.decide, self.kernels.uplinks, self.ctx
         # counters kept in locals in the loop, written to ``net`` / ``out`` at the end
         n_req = n_unavail = n_with_reply = n_replies = 0
-        samples = edge_samples = blind_ticks = 0
+        samples = blind_ticks = 0
         cost_to_go = path_length = 0.0
         min_clear = math.inf
         region_ticks = [0, 0, 0]
@@ -513,41 +522,41 @@ class _Agent:
             deadline = t0 + period
             t_send = deadline - guard
             tick = _Tick((x, y, th), t0, deadline, t_send, previous, t & 1, near)
-            reach = reachable(x, y)
-            avail = reach if everyone else available(reach)
-            n_unavail += len(reach) - len(avail)
-            n_req += len(avail)
-            if avail:
-                for i in avail:
-                    requests[i] += 1
-                lat = [next(uplinks[i]) for i in avail]
-                up = lat[0]
-                if t0 + up < t_send and lat.count(up) == len(lat):  # the usual case
-                    tick.pending = len(avail)
-                    if up == 0.0:
-                        self._arrive_all(tick, avail)
-                    else:
-                        _Call(env, up, partial(arrive, tick, avail))
+            if fleet.n:
+                reach, srv = reach_of(x, y)
+                if everyone:
+                    avail = reach
                 else:
-                    self._uplinks(tick, avail, lat)
+                    avail = available(reach)
+                    srv = np.array(avail, dtype=np.int64)
+                    n_unavail += len(reach) - len(avail)
+                k = len(avail)
+                if k:
+                    n_req += k
+                    code, up = uplinks(ctx, srv, t0, t_send)
+                    while code >= 0:
+                        fleet.up.refill(avail[code])
+                        code, up = uplinks(ctx, srv, t0, t_send)
+                    if code == -1:  # the usual case: one arrival for all
+                        tick.pending = k
+                        if up == 0.0:
+                            arrive(tick, avail, srv)
+                        else:
+                            _Call(env, up, partial(arrive, tick, avail, srv))
+                    else:
+                        self._uplinks(tick, avail, lat[:k].tolist())
             samples += c_local
             yield _Decision(env, period)
             tick.decided = True
-            if tick.inbox:
+            na = tick.na
+            if na:
                 n_with_reply += 1
-                for rtt, group in tick.inbox:  # arrival order; ties keep the earlier
-                    for rj, rcost, rallc, (ri, n) in group:
-                        replies[ri] += 1
-                        edge_samples += n
-                        rtts.append(rtt)
-                        blind = blind and rallc
-                        if rcost < cost:
-                            j, cost = rj, rcost
-                n_replies += tick.n_in
+                n_replies += na
+            # the replies in time, the decision's step, and the next tick's local plan at
+            # the new pose
+            j, blind, nx, ny, nth, c, clear, reason, region, j2, cost, blind2, near = decide(
+                ctx, x, y, th, j, cost, blind, tick.near, t + 1, na)
             previous = (x, y, j)  # broadcast with the next state (paper II-B3)
-            # the decision's step, and the next tick's local plan at the new pose
-            nx, ny, nth, c, clear, reason, region, j2, cost, blind2, near = decide(
-                ctx, x, y, th, j, blind, tick.near, t + 1)
             region_ticks[region] += 1
             path_length += math.hypot(nx - x, ny - y)
             x, y, th = nx, ny, nth
@@ -559,7 +568,7 @@ class _Agent:
                 out.poses.append((x, y, th))
                 out.chosen.append(j)
                 out.step_cost.append(c)
-                out.replies_per_tick.append(tick.n_in)
+                out.replies_per_tick.append(na)
             j, blind = j2, blind2
             if reason != REASON_RUNNING:
                 out.reason = reason
@@ -567,6 +576,7 @@ class _Agent:
                 break
         else:
             t = n_ticks
+        edge_samples = int(self._stats[0])
         out.ticks = t
         out.samples = samples + edge_samples
         out.cost_to_go = cost_to_go
@@ -576,8 +586,8 @@ class _Agent:
         out.region_ticks = region_ticks
         net.requests, net.unavailable = n_req, n_unavail
         net.ticks_with_reply, net.replies, net.edge_samples = n_with_reply, n_replies, edge_samples
-        out.server_requests = np.array(requests, dtype=np.int64)
-        out.server_replies = np.array(replies, dtype=np.int64)
+        out.server_requests = self._req[:fleet.n].copy()
+        out.server_replies = self._rep[:fleet.n].copy()
         # replies still in flight when the agent stops would arrive after its last deadline
         accounted = (net.replies + net.uplink_lost + net.uplink_late + net.queue_wait
                      + net.no_window + net.downlink_lost + net.downlink_late)

@@ -1,0 +1,330 @@
+"""The E-MPC agent's numba kernels, behind one structure reference (:class:`AgentArrays`).
+
+An agent tick (:mod:`emcsim.sim.empc`) keeps its per-server bookkeeping in arrays, so that
+each of its four events costs one kernel call and a few lines of Python:
+
+- :func:`uplinks`: the tick's requests, their uplink latencies drawn from every server's
+  :class:`~emcsim.network.links.LinkRows` and counted per server;
+- :func:`arrive_exclusive`: on arrival, the computations of servers with no competing
+  work (:func:`~emcsim.network.fleet.enter_exclusive`); FIFO servers use
+  :class:`~emcsim.network.fifo_bank.FifoBank`;
+- :func:`serve_batch` (uniform samples) or :func:`serve`, :func:`take`,
+  :func:`serve_samples` and :func:`downlinks`: at the send time, the servers' samples,
+  their evaluation at the broadcast pose, and the downlink latencies of the replies;
+- :func:`decide`: at the deadline, the replies that arrived in time in arrival order
+  (ties keep the earlier), the decision's step and the next tick's local plan.
+
+The tick's replies are a table of rows ``0 .. nr - 1`` (reset each tick): the server
+``srv``, its samples ``cnt``, its best primitive ``out_j``, cost ``out_cost`` and whether
+all its samples collide ``out_allc``; the rows that arrived in time are ``order[:na]``, in
+arrival order. A tick requests each server once, so ``N`` rows suffice.
+
+A kernel that needs a block of random values first returns which row to refill, having
+changed nothing but what calling it again repeats the same way; the caller refills and
+calls again (the values are those of drawing one block after the other).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba.core import types
+from numba.experimental import structref
+
+from emcsim._jit import nb
+from emcsim.control.mpc import plan_at, plan_servers, step_and_plan
+from emcsim.network.fleet import enter_exclusive, take_samples
+
+__all__ = ["AgentArrays", "agent_arrays", "arrive_exclusive", "decide", "downlinks",
+           "first_plan", "plan_servers_uniform", "serve", "serve_batch", "serve_samples",
+           "take", "uplinks"]
+
+
+@nb.njit(cache=True)
+def plan_servers_uniform(a, x: float, y: float, theta: float, near: bool,
+                         seg: np.ndarray, buf: np.ndarray, pos: np.ndarray, end: np.ndarray,
+                         servers: np.ndarray, counts: np.ndarray, k: int, K: int,  # noqa: N803
+                         idx: np.ndarray, offsets: np.ndarray, out_j: np.ndarray,
+                         out_cost: np.ndarray, out_allc: np.ndarray, sc) -> int:
+    """:func:`~emcsim.network.fleet.take_samples` (uniform samples of ``k`` servers from
+    their sample rows) and :func:`~emcsim.control.mpc.plan_servers` on them, in one call.
+
+    Returns -1, or (having done nothing) the first server position whose row must be
+    refilled first.
+    """
+    s = take_samples(buf, pos, end, servers, counts, k, K, idx, offsets)
+    if s >= 0:
+        return s
+    plan_servers(a, x, y, theta, near, seg, idx, offsets[:k + 1], out_j, out_cost, out_allc,
+                 sc)
+    return -1
+
+
+@structref.register
+class AgentArraysType(types.StructRef):
+    """numba type of :class:`AgentArrays`."""
+
+    def preprocess_fields(self, fields):  # noqa: D102 - numba's hook
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+_FIELDS = ["a", "local", "segs", "sc", "ssc", "buf", "pos", "end", "srv", "cnt", "idx", "offs",
+           "out_j", "out_cost", "out_allc", "K", "ubuf", "upos", "uend", "dbuf", "dpos",
+           "dend", "lat", "dlat", "order", "req", "rep", "stats", "a_srv", "a_code",
+           "a_tend", "caps", "needs", "period", "budget"]
+
+
+class AgentArrays(structref.StructRefProxy):
+    """Everything the agent's kernels read or write, behind one reference.
+
+    numba unboxes a call's arguments one by one: the 26 fields of
+    :class:`~emcsim.control.mpc.EngineArrays` and the scratch arrays cost about a
+    microsecond a call, a structure reference about a tenth of it. Fields:
+
+    - the engine arrays ``a``, the agent's local samples ``local`` (T_max, c), the
+      reference segments of two consecutive ticks ``segs`` (2, H, 2), the agent's and the
+      servers' scratch ``sc`` and ``ssc``;
+    - the fleet's sample rows ``buf``, ``pos``, ``end``
+      (:class:`~emcsim.network.fleet.SampleRows`), its uplink and downlink rows ``ubuf``,
+      ``upos``, ``uend``, ``dbuf``, ``dpos``, ``dend``
+      (:class:`~emcsim.network.links.LinkRows`), and the library size ``K``;
+    - the tick's reply table ``srv``, ``cnt``, ``out_j``, ``out_cost``, ``out_allc``, the
+      replies' downlink latencies ``dlat`` and the arrival order ``order``; the samples of
+      a send ``idx`` with ``offs``;
+    - the tick's requests' uplink latencies ``lat``, and the computations entered at one
+      arrival ``a_srv``, ``a_code``, ``a_tend``;
+    - per server, the agent's requests ``req`` and replies in time ``rep``; ``stats[0]``,
+      the edge samples of the replies in time;
+    - the exclusive servers' ``caps``, ``needs``, and ``period``, ``budget``.
+
+    Built by :func:`agent_arrays`.
+    """
+
+
+structref.define_proxy(AgentArrays, AgentArraysType, _FIELDS)
+
+
+@nb.njit(cache=True)
+def agent_arrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, out_j,
+                 out_cost, out_allc, K, ubuf, upos, uend, dbuf, dpos, dend, lat, dlat,  # noqa: N803
+                 order, req, rep, stats, a_srv, a_code, a_tend, caps, needs, period, budget):
+    """An :class:`AgentArrays` of these arrays (constructed in compiled, cached code)."""
+    return AgentArrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, out_j,
+                       out_cost, out_allc, K, ubuf, upos, uend, dbuf, dpos, dend, lat, dlat,
+                       order, req, rep, stats, a_srv, a_code, a_tend, caps, needs, period,
+                       budget)
+
+
+@nb.njit(cache=True)
+def first_plan(ctx, x: float, y: float, theta: float) -> tuple[int, float, bool, bool]:
+    """:func:`~emcsim.control.mpc.plan_at` of tick 0 (its segment into ``segs[0]``)."""
+    return plan_at(ctx.a, x, y, theta, ctx.local[0], ctx.segs[0], ctx.sc)
+
+
+@nb.njit(cache=True)
+def decide(ctx, x: float, y: float, theta: float, j: int, cost: float, blind: bool,
+           near: bool, t_next: int, na: int):
+    """The decision of the tick before ``t_next`` at ``(x, y, theta)``.
+
+    The agent's own best ``j`` (cost ``cost``, ``blind`` when all its samples collide)
+    against the replies ``order[:na]`` in arrival order: a reply replaces the best only
+    when cheaper; the decision is blind only when every candidate collides. Counts the
+    replies per server and their samples. Then
+    :func:`~emcsim.control.mpc.step_and_plan`: the step, and tick ``t_next``'s local plan
+    (none past the last tick), its segment into ``segs[t_next % 2]``.
+
+    Returns
+    -------
+    j, blind
+        The decision.
+    x, y, theta, step_cost, clearance, reason, region, best, cost, all_collide, near
+        As :func:`~emcsim.control.mpc.step_and_plan`.
+    """
+    order, srv, cnt, rep = ctx.order, ctx.srv, ctx.cnt, ctx.rep
+    out_j, out_cost, out_allc = ctx.out_j, ctx.out_cost, ctx.out_allc
+    edge = 0
+    for q in range(na):
+        s = order[q]
+        rep[srv[s]] += 1
+        edge += cnt[s]
+        blind = blind and out_allc[s]
+        if out_cost[s] < cost:
+            j, cost = out_j[s], out_cost[s]
+    ctx.stats[0] += edge
+    local = ctx.local
+    idx = local[t_next] if t_next < local.shape[0] else local[0, :0]
+    nx, ny, nth, c, clear, reason, region, j2, c2, b2, near2 = step_and_plan(
+        ctx.a, x, y, theta, j, blind, near, idx, ctx.segs[t_next & 1], ctx.sc)
+    return j, blind, nx, ny, nth, c, clear, reason, region, j2, c2, b2, near2
+
+
+@nb.njit(cache=True)
+def uplinks(ctx, srv: np.ndarray, t0: float, t_send: float) -> tuple[int, float]:
+    """The tick's requests to ``srv`` (non-empty) leave at ``t0``: each server's next uplink
+    latency into ``lat[:k]``, and its request counted.
+
+    Returns ``(-1, up)`` when every latency is ``up`` and ``t0 + up < t_send`` (one arrival
+    event for all), ``(-2, 0)`` otherwise, or, having drawn nothing, ``(s, 0)`` when the
+    row of ``srv[s]`` must be refilled first.
+    """
+    k = srv.shape[0]
+    buf, pos, end = ctx.ubuf, ctx.upos, ctx.uend
+    for s in range(k):
+        if pos[srv[s]] >= end[srv[s]]:
+            return s, 0.0
+    lat, req = ctx.lat, ctx.req
+    up = buf[srv[0], pos[srv[0]]]
+    same = True
+    for s in range(k):
+        i = srv[s]
+        v = buf[i, pos[i]]
+        pos[i] += 1
+        req[i] += 1
+        lat[s] = v
+        if v != up:
+            same = False
+    if same and t0 + up < t_send:
+        return -1, up
+    return -2, 0.0
+
+
+@nb.njit(cache=True)
+def arrive_exclusive(ctx, srv: np.ndarray, now: float, t_send: float, limit: float) -> int:
+    """:func:`~emcsim.network.fleet.enter_exclusive` of ``srv`` into ``a_srv``, ``a_code``,
+    ``a_tend``; returns how many end before ``limit``."""
+    k = srv.shape[0]
+    ctx.a_srv[:k] = srv
+    return enter_exclusive(ctx.caps, ctx.needs, srv, now, t_send, ctx.period, ctx.budget,
+                           limit, ctx.a_code, ctx.a_tend)
+
+
+@nb.njit(cache=True)
+def _downlinks_at(ctx, o: int, k: int) -> tuple[int, float]:
+    """:func:`downlinks` after the rows were checked."""
+    srv, dlat, order = ctx.srv, ctx.dlat, ctx.order
+    buf, pos = ctx.dbuf, ctx.dpos
+    down = buf[srv[o], pos[srv[o]]]
+    same = True
+    for s in range(o, o + k):
+        i = srv[s]
+        v = buf[i, pos[i]]
+        pos[i] += 1
+        dlat[s] = v
+        order[s] = s  # the arrival order if these rows arrive next, in row order
+        if v != down:
+            same = False
+    if same and 0.0 < down < np.inf:
+        return -1, down
+    return -2, 0.0
+
+
+@nb.njit(cache=True)
+def _downlink_row(ctx, o: int, k: int) -> int:
+    """The first ``s`` whose server ``srv[o + s]`` has no downlink value left, or -1."""
+    for s in range(k):
+        i = ctx.srv[o + s]
+        if ctx.dpos[i] >= ctx.dend[i]:
+            return s
+    return -1
+
+
+@nb.njit(cache=True)
+def downlinks(ctx, o: int, k: int) -> tuple[int, float]:
+    """The downlink latencies of reply rows ``o .. o + k - 1`` (``k >= 1``) into ``dlat``.
+
+    Returns ``(-1, down)`` when all are ``down``, finite and positive (one delivery event),
+    ``(-2, 0)`` otherwise, or, having drawn nothing, ``(s, 0)`` when the row of server
+    ``srv[o + s]`` must be refilled first. Sets ``order[r] = r`` for these rows: rows that
+    arrive next, in row order, need no other write (``order[:na]`` holds the rows that
+    arrived, and ``na`` is at most ``o``).
+    """
+    s = _downlink_row(ctx, o, k)
+    if s >= 0:
+        return s, 0.0
+    return _downlinks_at(ctx, o, k)
+
+
+@nb.njit(cache=True)
+def serve_batch(ctx, x: float, y: float, theta: float, near: bool, slot: int,
+                k: int) -> tuple[int, int, float, int, int]:
+    """At the send time, the ``k`` computations of one arrival (``a_srv``, ``a_code``)
+    reply together, as the tick's first rows, with uniform samples.
+
+    Misses (``a_code <= 0``) are dropped and counted; the ``m`` others are compacted to the
+    front of ``a_srv``, ``a_code`` (calling again with ``k = m`` repeats nothing). Then
+    their samples from the sample rows, their evaluation at the broadcast pose (segment
+    ``segs[slot]``) into rows ``0 .. m - 1``, and their downlink latencies
+    (:func:`downlinks`).
+
+    Returns
+    -------
+    status : int
+        -1 or -2 as :func:`downlinks`; or, having sampled nothing, ``s < m`` when the
+        sample row of server ``a_srv[s]`` must be refilled, ``m + s`` when its downlink
+        row must.
+    m : int
+        Replies (0: every computation missed; nothing else was done).
+    down : float
+        Their common downlink latency (status -1).
+    queue_wait, no_window : int
+        The misses dropped by this call.
+    """
+    a_srv, a_code = ctx.a_srv, ctx.a_code
+    m = 0
+    qw = 0
+    nw = 0
+    for s in range(k):
+        c = a_code[s]
+        if c > 0:
+            a_srv[m] = a_srv[s]
+            a_code[m] = c
+            m += 1
+        elif c < 0:
+            qw += 1
+        else:
+            nw += 1
+    if m == 0:
+        return -1, 0, 0.0, qw, nw
+    pos, end = ctx.pos, ctx.end
+    for s in range(m):
+        if pos[a_srv[s]] + a_code[s] > end[a_srv[s]]:
+            return s, m, 0.0, qw, nw
+    for s in range(m):
+        if ctx.dpos[a_srv[s]] >= ctx.dend[a_srv[s]]:
+            return m + s, m, 0.0, qw, nw
+    srv, cnt = ctx.srv, ctx.cnt
+    srv[:m] = a_srv[:m]
+    cnt[:m] = a_code[:m]
+    plan_servers_uniform(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.buf, pos, end, srv,
+                         cnt, m, ctx.K, ctx.idx, ctx.offs, ctx.out_j, ctx.out_cost,
+                         ctx.out_allc, ctx.ssc)
+    status, down = _downlinks_at(ctx, 0, m)
+    return status, m, down, qw, nw
+
+
+@nb.njit(cache=True)
+def serve(ctx, x: float, y: float, theta: float, near: bool, slot: int, o: int,
+          k: int) -> int:
+    """:func:`plan_servers_uniform` for reply rows ``o .. o + k - 1`` (their servers and
+    sample counts set) at the pose of the tick whose segment is ``segs[slot]``."""
+    return plan_servers_uniform(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.buf, ctx.pos,
+                                ctx.end, ctx.srv[o:], ctx.cnt[o:], k, ctx.K, ctx.idx,
+                                ctx.offs, ctx.out_j[o:], ctx.out_cost[o:], ctx.out_allc[o:],
+                                ctx.ssc)
+
+
+@nb.njit(cache=True)
+def take(ctx, o: int, k: int) -> int:
+    """:func:`~emcsim.network.fleet.take_samples` for reply rows ``o .. o + k - 1`` into
+    ``idx``, ``offs``."""
+    return take_samples(ctx.buf, ctx.pos, ctx.end, ctx.srv[o:], ctx.cnt[o:], k, ctx.K,
+                        ctx.idx, ctx.offs)
+
+
+@nb.njit(cache=True)
+def serve_samples(ctx, x: float, y: float, theta: float, near: bool, slot: int, o: int,
+                  k: int) -> None:
+    """:func:`~emcsim.control.mpc.plan_servers` of reply rows ``o .. o + k - 1`` on the
+    samples already in ``idx``, ``offs`` (a prior's), at the pose of the tick whose segment
+    is ``segs[slot]``."""
+    plan_servers(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.idx, ctx.offs[:k + 1],
+                 ctx.out_j[o:], ctx.out_cost[o:], ctx.out_allc[o:], ctx.ssc)
