@@ -97,6 +97,13 @@ class HarqProfile:
                 f"probs: sum(probs) + loss = {total!r} (probs={probs!r}, loss={self.loss!r}); "
                 "allowed: sum(probs) + loss == 1 within 1e-9"
             )
+        # the inverse CDF of sample(), built once (read-only; not fields)
+        cum = np.cumsum(probs)
+        values = np.append(np.asarray(lat), np.inf)
+        cum.setflags(write=False)
+        values.setflags(write=False)
+        object.__setattr__(self, "_cum", cum)
+        object.__setattr__(self, "_values", values)
 
     @property
     def reliability(self) -> float:
@@ -124,11 +131,9 @@ class HarqProfile:
             Latencies in seconds; ``np.inf`` for a lost message.
         """
         u = rng.random(size)
-        cum = np.cumsum(self.probs)
-        values = np.append(np.asarray(self.latencies_s), np.inf)
         # u < cum[0] -> first transmission; u >= cum[-1] (prob. = loss) -> lost.
-        idx = np.searchsorted(cum, u, side="right")
-        out = values[idx]
+        idx = np.searchsorted(self._cum, u, side="right")
+        out = self._values[idx]
         return float(out) if size is None else out
 
 
