@@ -290,18 +290,18 @@ _ARRAY_PATH = [
 def test_the_array_path_gives_what_the_list_path_gives(overrides: dict, monkeypatch) -> None:
     """A tick whose requests all arrive together takes the array path
     (``emcsim.sim.agent_kernels``); the per-request path of lists (``Fleet.requests``,
-    ``_Agent._send``) handles every tick too. Both give the same outcomes of every agent."""
-    import emcsim.sim.empc as empc
+    ``AgentProcess._send``) handles every tick too. Both give the same outcomes of every agent."""
+    from emcsim.sim.agent import AgentProcess
 
     sc = Scenario().with_overrides({"network.n_servers": 12, "network.capacities": [3, 10, 40],
                                     "network.latency": 1, "network.placement": "uniform",
                                     "mpc.max_ticks": 150, **overrides})
     fast = outcomes_digest(sc, 3)
-    init = empc._Agent.__init__
+    init = AgentProcess.__init__
 
     def listed(self, *args, **kwargs) -> None:
         init(self, *args, **kwargs)
         self.fast = False
 
-    monkeypatch.setattr(empc._Agent, "__init__", listed)
+    monkeypatch.setattr(AgentProcess, "__init__", listed)
     assert outcomes_digest(sc, 3) == fast

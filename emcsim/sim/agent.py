@@ -1,0 +1,618 @@
+"""One E-MPC agent as a SimPy process: its replan loop and its requests' events (paper
+II-B1, III-B, IV-B, IV-E).
+
+At each tick ``t0`` the agent
+
+1. draws each covering server's availability (Bernoulli ``p``, at the beginning of the move),
+2. sends its state, with its previous cost-optimal primitive and the state it was chosen at,
+   to every available server that covers it (a Laplace-prior server adds that primitive to
+   its history on delivery, paper II-B3): the uplink delivery is a timed
+   event after a HARQ latency; on delivery the request enters the server's processor, which
+   it shares with background jobs and other agents' requests (FIFO, processor sharing or
+   priority); at the send time ``t_send = deadline - guard`` the server has computed
+   ``n = floor(c_i * processor_time / T)`` samples and sends the best; the downlink delivery is
+   another timed event;
+3. runs its own ``c`` local samples, and at its deadline ``t0 + T`` takes the least-cost
+   candidate among its own and every reply that has arrived, executes its first action, and
+   re-plans.
+
+A reply that arrives after the deadline is discarded and counted. Deadline misses are the
+outcome of event timing, never a number drawn in advance. The decision event has a priority
+below SimPy's normal one, so a reply arriving exactly at the deadline is in time.
+
+Speed (docs/design.md, "Speed"): events of one agent that fall on the same instant are one
+event, their order kept (the HARQ ladder makes most uplinks of a tick arrive together); link
+deliveries are plain timeouts with callbacks (no generator per request); a tick's
+per-server bookkeeping lives in arrays (:mod:`emcsim.sim.agent_kernels`), so each of its
+four events costs one kernel call: the uplink draws and request counts, the computations
+on arrival (servers known on arrival), the servers' samples, their evaluation against the
+reference segment and weights that the agent computed for the same broadcast pose and the
+downlink draws, and the merge of the replies in time with the decision's step and the next
+local plan; the kernels are called through their compiled entry points; random draws come
+from per-stream blocks.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import partial
+
+import numpy as np
+import simpy
+from simpy.events import NORMAL, Event
+
+from emcsim._jit import nb
+from emcsim.control.fastcall import entry_point
+from emcsim.control.mpc import (
+    REASON_RUNNING,
+    REASON_TIMEOUT,
+    EngineArrays,
+    Scratch,
+    plan_tick_regions,
+)
+from emcsim.network.fleet import Fleet
+from emcsim.sim import agent_kernels as ak
+from emcsim.sim.result import NetworkCounters
+
+__all__ = ["DECISION_PRIORITY", "AgentProcess", "EmpcOutcome", "kernels_for"]
+
+#: SimPy processes events of equal time by priority; NORMAL is 1. The agent decides last.
+DECISION_PRIORITY = 2
+
+#: A computation that ends this much (s) before the send time is sent at once; the others
+#: of a tick are sent together at the send time (rounding of event times stays below it).
+_EARLY = 1e-9
+
+_INF = math.inf
+
+
+class _Decision(Event):
+    """A timeout processed after all normal events of the same instant."""
+
+    def __init__(self, env: simpy.Environment, delay: float) -> None:
+        self.env = env  # Event.__init__ inlined, and the two fields that Timeout sets
+        self.callbacks = []
+        self._ok = True
+        self._value = None
+        env.schedule(self, DECISION_PRIORITY, delay)
+
+
+class _Call(Event):
+    """``env.timeout(delay)`` with ``fn`` as its one callback (Timeout's fields, without
+    its checks: the delays here are never negative)."""
+
+    def __init__(self, env: simpy.Environment, delay: float, fn: Callable) -> None:
+        self.env = env
+        self.callbacks = [fn]
+        self._ok = True
+        self._value = None
+        env.schedule(self, NORMAL, delay)
+
+
+@dataclass
+class EmpcOutcome:
+    """What one E-MPC agent process leaves behind."""
+
+    ticks: int = 0
+    reason: int = REASON_TIMEOUT
+    cost_to_go: float = 0.0
+    path_length: float = 0.0
+    blind_ticks: int = 0
+    min_clearance: float = math.inf
+    samples: int = 0
+    net: NetworkCounters = field(default_factory=NetworkCounters)
+    region_ticks: list[int] = field(default_factory=lambda: [0, 0, 0])
+    poses: list[tuple[float, float, float]] = field(default_factory=list)
+    chosen: list[int] = field(default_factory=list)
+    step_cost: list[float] = field(default_factory=list)
+    replies_per_tick: list[int] = field(default_factory=list)
+    server_requests: np.ndarray | None = None
+    server_replies: np.ndarray | None = None
+
+
+class _Tick:
+    """The requests of one agent tick.
+
+    ``segs[slot]`` of the agent and ``near`` are the reference segment and the weight
+    choice of the broadcast pose (the agent's own plan computed them). The tick's replies
+    are rows ``0 .. nr - 1`` of the agent's reply table (:mod:`emcsim.sim.agent_kernels`);
+    those that arrived in time are ``order[:na]``. ``pending`` counts the requests whose
+    computation has not ended, ``computed`` those that ended at the send time and wait for
+    the others.
+    """
+
+    __slots__ = ("pose", "t0", "deadline", "t_send", "pending", "computed", "nr", "na",
+                 "decided", "previous", "slot", "near")
+
+    def __init__(self, pose: tuple[float, float, float], t0: float, deadline: float,
+                 t_send: float, previous: tuple[float, float, int] | None, slot: int,
+                 near: bool) -> None:
+        self.pose = pose
+        self.previous = previous  # (x, y, j) of the previous cost-optimal primitive
+        self.t0 = t0
+        self.deadline = deadline
+        self.t_send = t_send
+        self.slot = slot
+        self.near = near
+        self.pending = 0
+        self.computed: list[tuple[int, int]] = []
+        self.nr = 0
+        self.na = 0
+        self.decided = False
+
+
+class _Kernels:
+    """The kernels of an episode, resolved to their compiled entry points
+    (:func:`emcsim.control.fastcall.entry_point`): the agent loop calls them with arguments
+    of fixed types, and numba's per-call typing of the arguments would cost more than a
+    10-sample tick's evaluation. Resolving takes a few hundred microseconds, so the
+    resolved kernels are kept per argument types (:func:`kernels_for`)."""
+
+    def __init__(self, a: EngineArrays, agent: AgentProcess, fleet: Fleet) -> None:
+        x, y, th = (float(v) for v in agent.pose0)
+        ctx = agent.ctx
+        self.first_plan = entry_point(ak.first_plan, ctx, x, y, th)
+        self.decide = entry_point(ak.decide, ctx, x, y, th, 0, 0.0, False, False, 1, 0)
+        # the servers' kernels of this fleet's sampling and sensing only (each resolved
+        # kernel is a compiled library in memory)
+        self.serve = self.serve_batch = self.serve_samples = self.take = None
+        self.uplinks = self.downlinks = self.arrive_exclusive = None
+        self.plan_tick_regions = plan_tick_regions
+        if not fleet.n:
+            return
+        srv = agent._req[:1]
+        self.uplinks = entry_point(ak.uplinks, ctx, srv, 0.0, 0.0)
+        self.downlinks = entry_point(ak.downlinks, ctx, 0, 0)
+        if fleet.exclusive:
+            self.arrive_exclusive = entry_point(ak.arrive_exclusive, ctx, srv, 0.0, 0.0, 0.0)
+        if fleet.known is None:
+            if fleet.plain:
+                self.serve = entry_point(ak.serve, ctx, x, y, th, False, 0, 0, 0)
+                self.serve_batch = entry_point(ak.serve_batch, ctx, x, y, th, False, 0, 0)
+            else:
+                self.serve_samples = entry_point(ak.serve_samples, ctx, x, y, th, False, 0, 0,
+                                                 0)
+            return
+        if fleet.plain:
+            self.take = entry_point(ak.take, ctx, 0, 0)
+        self.plan_tick_regions = entry_point(plan_tick_regions, a, fleet.known[0], x, y, th,
+                                             agent._idx[:1], agent.sc_server)
+
+
+#: Resolved kernels by the numba type of the agent's arrays (which holds every argument
+#: type but the region maps'), the type of the servers' region maps (if any), and the
+#: fleet's sampling (uniform or a prior), size (none or some) and exclusive servers.
+_KERNELS: dict[tuple, _Kernels] = {}
+
+
+def kernels_for(a: EngineArrays, agent: AgentProcess, fleet: Fleet) -> _Kernels:
+    """The :class:`_Kernels` of an agent's argument types (resolved on first use)."""
+    regions = fleet.known is not None and fleet.n > 0
+    key = (nb.typeof(agent.ctx), nb.typeof(fleet.known[0]) if regions else None, fleet.plain,
+           fleet.n > 0, fleet.exclusive)
+    got = _KERNELS.get(key)
+    if got is None:
+        got = _KERNELS[key] = _Kernels(a, agent, fleet)
+    return got
+
+
+class AgentProcess:
+    """One agent's replan loop (:meth:`run`, a SimPy process) and its requests' callbacks.
+
+    Parameters
+    ----------
+    env : simpy.Environment
+    a : EngineArrays
+        The engine arrays of the agent's route.
+    fleet : Fleet
+        The servers, shared by every agent of the episode.
+    pose0 : ndarray, shape (3,)
+        Start pose (engine frame).
+    local : ndarray, shape (T_max, c)
+        The agent's local samples, tick by tick.
+    period : float
+        Replan period ``T``, s.
+    trace : bool
+        Keep the per-tick trace in :attr:`out`.
+    sc_agent, sc_server : Scratch
+        The agent's scratch, and the servers' (shared: kernel calls are synchronous).
+    kernels : _Kernels or None
+        The episode's resolved kernels (:func:`kernels_for`); None for the first agent,
+        which resolves them.
+
+    Attributes
+    ----------
+    out : EmpcOutcome
+        Filled when :meth:`run` ends.
+    """
+
+    def __init__(self, env: simpy.Environment, a: EngineArrays, fleet: Fleet,
+                 pose0: np.ndarray, local: np.ndarray, period: float, trace: bool,
+                 sc_agent: Scratch, sc_server: Scratch, kernels: _Kernels | None) -> None:
+        self.env, self.a, self.fleet, self.kernels = env, a, fleet, kernels
+        self.pose0, self.local, self.period, self.trace = pose0, local, period, trace
+        self.sc_agent, self.sc_server = sc_agent, sc_server
+        self.out = EmpcOutcome()
+        #: a tick whose requests all arrive together at servers known on arrival
+        #: (exclusive or FIFO) with uniform samples takes the array path end to end
+        self.fast = fleet.arrays and fleet.plain and fleet.known is None
+        n = max(fleet.n, 1)
+        cap = fleet.max_samples * n
+        h = a.bx.shape[1]
+        self.segs = np.empty((2, h, 2))  # the reference segments of two consecutive ticks
+        self._idx = np.empty(max(cap, 1), dtype=np.int64)
+        self._offsets = np.zeros(n + 1, dtype=np.int64)
+        self._srv = np.zeros(n, dtype=np.int64)
+        self._cnt = np.zeros(n, dtype=np.int64)
+        self._j = np.empty(n, dtype=np.int64)
+        self._cost = np.empty(n)
+        self._allc = np.empty(n, dtype=np.bool_)
+        self._lat = np.empty(n)
+        self._dlat = np.empty(n)
+        self._order = np.zeros(n, dtype=np.int64)
+        self._req = np.zeros(n, dtype=np.int64)
+        self._rep = np.zeros(n, dtype=np.int64)
+        self._stats = np.zeros(1, dtype=np.int64)
+        self._a_srv = np.zeros(n, dtype=np.int64)
+        self._a_code = np.zeros(n, dtype=np.int64)
+        self._a_tend = np.zeros(n)
+        self._rows = np.arange(n, dtype=np.int64)
+        rows, up, down = fleet.sample_rows, fleet.up, fleet.down
+        self.ctx = ak.agent_arrays(
+            a, np.ascontiguousarray(local), self.segs, sc_agent, sc_server, rows.buf, rows.pos,
+            rows.end, self._srv, self._cnt, self._idx, self._offsets, self._j, self._cost,
+            self._allc, fleet.K, up.buf, up.pos, up.end, down.buf, down.pos, down.end,
+            self._lat, self._dlat, self._order, self._req, self._rep, self._stats,
+            self._a_srv, self._a_code, self._a_tend, fleet.caps, fleet.needs,
+            float(fleet.period), int(fleet.budget))
+
+    # -- request path (callbacks, no generators) ---------------------------
+    def _arrive(self, tick: _Tick, servers: list[int], srv: np.ndarray,
+                _: Event | None = None) -> None:
+        """The requests of ``tick`` reach ``servers`` (``srv`` as an array) now, all of the
+        tick's together: on the array path their computations are entered in one call and,
+        when all end at the send time, sent in one event (:meth:`_send_batch`)."""
+        if not self.fast:
+            self._arrive_all(tick, servers)
+            return
+        now = self.env.now
+        t_send = tick.t_send
+        limit = t_send - _EARLY
+        fleet = self.fleet
+        k = len(servers)
+        if fleet.exclusive:
+            n_early = self.kernels.arrive_exclusive(self.ctx, srv, now, t_send, limit)
+            code, tend = self._a_code, self._a_tend
+        else:
+            bank = fleet.bank
+            n_early = bank.enter(srv, now, t_send, limit)
+            code, tend = bank.code, bank.tend
+            if not n_early:
+                self._a_srv[:k] = srv
+                self._a_code[:k] = code[:k]
+        if not n_early:
+            _Call(self.env, max(t_send - now, 0.0), partial(self._send_batch, tick, k))
+            return
+        at_send, ends = [], []
+        for i, c, t_end in zip(servers, code[:k].tolist(), tend[:k].tolist(), strict=True):
+            if t_end < limit:
+                ends.append((t_end, i, c))
+            else:
+                at_send.append((i, c))
+        self._schedule(tick, now, at_send, ends, [])
+
+    def _send_batch(self, tick: _Tick, k: int, _: Event | None = None) -> None:
+        """At the send time, the computations of :meth:`_arrive` (all of the tick's) end:
+        their replies are the tick's rows, evaluated and sent in one kernel call
+        (:func:`~emcsim.sim.agent_kernels.serve_batch`)."""
+        x, y, th = tick.pose
+        serve, ctx, net = self.kernels.serve_batch, self.ctx, self.out.net
+        st, m, down, qw, nw = serve(ctx, x, y, th, tick.near, tick.slot, k)
+        while st >= 0:
+            net.queue_wait += qw
+            net.no_window += nw
+            if st < m:
+                self.fleet.sample_rows.refill(int(self._a_srv[st]), int(self._a_code[st]))
+            else:
+                self.fleet.down.refill(int(self._a_srv[st - m]))
+            st, m, down, qw, nw = serve(ctx, x, y, th, tick.near, tick.slot, m)
+        net.queue_wait += qw
+        net.no_window += nw
+        tick.pending = 0
+        if not m:
+            return
+        tick.nr = m
+        if st == -1:  # the usual case: one delivery
+            _Call(self.env, down, partial(self._deliver_rows, tick, 0, m))
+        else:
+            self._downlinks(tick, 0, m)
+
+    def _arrive_all(self, tick: _Tick, servers: list[int], _: Event | None = None) -> None:
+        """Requests of ``tick`` reach ``servers`` now (in this order), through
+        :meth:`~emcsim.network.fleet.Fleet.requests`."""
+        now = self.env.now
+        at_send, ends, events = self.fleet.requests(servers, tick.t_send, tick.previous,
+                                                    _EARLY)
+        self._schedule(tick, now, at_send, ends, events)
+
+    def _schedule(self, tick: _Tick, now: float, at_send: list[tuple[int, int]],
+                  ends: list[tuple[float, int, int]],
+                  events: list[tuple[int, simpy.Event]]) -> None:
+        """The ends of computations entered now.
+
+        The computations that end at the send time are one event (they were entered
+        together, so it takes their place among the events of that instant); a reply whose
+        budget is done earlier gets its own event; the event-driven processor gives one
+        event per request."""
+        env = self.env
+        for t_end, i, code in ends:
+            _Call(env, t_end - now, partial(self._computed, tick, i, code))
+        for i, ev in events:
+            ev.callbacks.append(lambda e, i=i: self._computed(tick, i, e.value))
+        if at_send:
+            _Call(env, max(tick.t_send - now, 0.0), partial(self._computed_all, tick, at_send))
+
+    def _computed_all(self, tick: _Tick, batch: list[tuple[int, int]],
+                      _: Event | None = None) -> None:
+        """:meth:`_computed` for computations that all end now, at the send time (the
+        tick's replies cannot be complete before the last of them)."""
+        computed = tick.computed
+        for i, code in batch:
+            if code > 0:
+                computed.append((i, code))
+            else:
+                tick.pending -= 1
+                if code < 0:
+                    self.out.net.queue_wait += 1
+                else:
+                    self.out.net.no_window += 1
+        if computed and len(computed) == tick.pending:
+            self._send(tick, computed)
+            tick.computed = []
+            tick.pending = 0
+
+    def _computed(self, tick: _Tick, i: int, code: int, _: Event | None = None) -> None:
+        """Server ``i``'s computation for ``tick`` ended now with sample code ``code``.
+
+        Replies that end at the send time are sent together when the last of the tick's
+        requests has ended (one batched engine call); a reply whose sample budget was done
+        earlier is sent at once."""
+        if code <= 0:
+            if code < 0:
+                self.out.net.queue_wait += 1
+            else:
+                self.out.net.no_window += 1
+            tick.pending -= 1
+        elif self.env.now < tick.t_send - _EARLY:
+            tick.pending -= 1
+            self._send(tick, [(i, code)])
+        else:
+            tick.computed.append((i, code))
+        if tick.computed and len(tick.computed) == tick.pending:
+            self._send(tick, tick.computed)
+            tick.computed = []
+            tick.pending = 0
+
+    def _send(self, tick: _Tick, computed: list[tuple[int, int]]) -> None:
+        """The servers of ``computed`` evaluate their samples at the broadcast pose and send
+        their best, as the tick's next reply rows."""
+        fleet, kern, ctx = self.fleet, self.kernels, self.ctx
+        x, y, th = tick.pose
+        k = len(computed)
+        o = tick.nr
+        tick.nr = o + k
+        srv, cnt, idx, offs = self._srv, self._cnt, self._idx, self._offsets
+        for s, (i, n) in enumerate(computed):
+            srv[o + s] = i
+            cnt[o + s] = n
+        if fleet.plain and fleet.known is None:  # uniform samples, one call for all
+            while True:
+                s = kern.serve(ctx, x, y, th, tick.near, tick.slot, o, k)
+                if s < 0:
+                    break
+                fleet.sample_rows.refill(computed[s][0], computed[s][1])
+        else:
+            if fleet.plain:
+                while True:
+                    s = kern.take(ctx, o, k)
+                    if s < 0:
+                        break
+                    fleet.sample_rows.refill(computed[s][0], computed[s][1])
+            else:
+                pos = 0
+                for s, (i, n) in enumerate(computed):
+                    fleet.server_samples(i, x, y, idx[pos:pos + n])
+                    pos += n
+                    offs[s + 1] = pos
+            if fleet.known is None:
+                kern.serve_samples(ctx, x, y, th, tick.near, tick.slot, o, k)
+            else:  # localized sensing: each server predicts with the regions it knows
+                out_j, out_cost, out_allc, sc = self._j, self._cost, self._allc, self.sc_server
+                for s, (i, _) in enumerate(computed):
+                    out_j[o + s], out_cost[o + s], out_allc[o + s] = kern.plan_tick_regions(
+                        self.a, fleet.known[i], x, y, th, idx[offs[s]:offs[s + 1]], sc)
+        while True:
+            st, down = kern.downlinks(ctx, o, k)
+            if st < 0:
+                break
+            fleet.down.refill(computed[st][0])
+        if st == -1:  # the usual case: one delivery
+            _Call(self.env, down, partial(self._deliver_rows, tick, o, o + k))
+        else:
+            self._downlinks(tick, o, k)
+
+    def _downlinks(self, tick: _Tick, o: int, k: int) -> None:
+        """Deliveries of reply rows ``o .. o + k - 1`` whose downlink latencies
+        (``dlat``) differ, are lost or zero: one event per instant (replies arriving
+        together are one event), in row order."""
+        downs: dict[float, list[int]] = {}
+        for r, down in enumerate(self._dlat[o:o + k].tolist(), start=o):
+            if down == _INF:
+                self.out.net.downlink_lost += 1
+            elif down == 0.0:
+                self._deliver_rows(tick, r, r + 1)
+            elif down in downs:
+                downs[down].append(r)
+            else:
+                downs[down] = [r]
+        for down, rows in downs.items():
+            _Call(self.env, down, partial(self._deliver_list, tick, rows))
+
+    def _deliver_rows(self, tick: _Tick, lo: int, hi: int, _: Event | None = None) -> None:
+        """Reply rows ``lo .. hi - 1`` of ``tick`` arrive now: in time, or discarded (too
+        late to matter)."""
+        now = self.env.now
+        n = hi - lo
+        if tick.decided or now > tick.deadline:
+            self.out.net.downlink_late += n
+            return
+        na = tick.na
+        if na != lo:  # the kernels set order[r] = r for the rows they wrote
+            self._order[na:na + n] = self._rows[lo:hi]
+        tick.na = na + n
+        self.out.net.rtts.extend([now - tick.t0] * n)
+
+    def _deliver_list(self, tick: _Tick, rows: list[int], _: Event | None = None) -> None:
+        """:meth:`_deliver_rows` of the reply rows ``rows``."""
+        now = self.env.now
+        if tick.decided or now > tick.deadline:
+            self.out.net.downlink_late += len(rows)
+            return
+        na = tick.na
+        for q, r in enumerate(rows, start=na):
+            self._order[q] = r
+        tick.na = na + len(rows)
+        self.out.net.rtts.extend([now - tick.t0] * len(rows))
+
+    def _uplinks(self, tick: _Tick, avail: list[int], lat: list[float]) -> None:
+        """Requests of ``tick`` to ``avail`` with uplink latencies ``lat``: lost, late (at or
+        after the send time) or delivered; deliveries at the same instant are one event
+        (the HARQ ladder makes most of a tick's uplinks arrive together), the servers in
+        their order."""
+        net, t0, t_send = self.out.net, tick.t0, tick.t_send
+        ups: dict[float, list[int]] = {}
+        pending = 0
+        for i, up in zip(avail, lat, strict=True):
+            if up == _INF:
+                net.uplink_lost += 1
+            elif t0 + up >= t_send:
+                net.uplink_late += 1
+            else:
+                pending += 1
+                if up in ups:
+                    ups[up].append(i)
+                else:
+                    ups[up] = [i]
+        tick.pending = pending
+        now_servers = ups.pop(0.0, None)
+        if now_servers is not None:
+            self._arrive_all(tick, now_servers)
+        for up, servers in ups.items():
+            _Call(self.env, up, partial(self._arrive_all, tick, servers))
+
+    # -- the replan loop -----------------------------------------------------
+    def run(self, start_delay: float) -> simpy.events.Generator:
+        """The replan loop from ``start_delay`` s on, until the agent stops (goal,
+        collision, timeout or its last tick); then :attr:`out` holds its outcome."""
+        env, fleet, out = self.env, self.fleet, self.out
+        net = out.net
+        if start_delay > 0:
+            yield env.timeout(start_delay)
+        x, y, th = (float(v) for v in self.pose0)
+        trace = self.trace
+        if trace:
+            out.poses.append((x, y, th))
+        local = self.local
+        n_ticks = local.shape[0]
+        c_local = local.shape[1]
+        period, guard = self.period, fleet.guard
+        previous = None
+        reach_of, available, everyone = fleet.reach, fleet.available, fleet.p >= 1.0
+        arrive, lat = self._arrive, self._lat
+        decide, uplinks, ctx = self.kernels.decide, self.kernels.uplinks, self.ctx
+        # counters kept in locals in the loop, written to ``net`` / ``out`` at the end
+        n_req = n_unavail = n_with_reply = n_replies = 0
+        samples = blind_ticks = 0
+        cost_to_go = path_length = 0.0
+        min_clear = math.inf
+        region_ticks = [0, 0, 0]
+        t = 0
+        if n_ticks:
+            j, cost, blind, near = self.kernels.first_plan(ctx, x, y, th)
+        for t in range(n_ticks):
+            t0 = env.now
+            deadline = t0 + period
+            t_send = deadline - guard
+            tick = _Tick((x, y, th), t0, deadline, t_send, previous, t & 1, near)
+            if fleet.n:
+                reach, srv = reach_of(x, y)
+                if everyone:
+                    avail = reach
+                else:
+                    avail = available(reach)
+                    srv = np.array(avail, dtype=np.int64)
+                    n_unavail += len(reach) - len(avail)
+                k = len(avail)
+                if k:
+                    n_req += k
+                    code, up = uplinks(ctx, srv, t0, t_send)
+                    while code >= 0:
+                        fleet.up.refill(avail[code])
+                        code, up = uplinks(ctx, srv, t0, t_send)
+                    if code == -1:  # the usual case: one arrival for all
+                        tick.pending = k
+                        if up == 0.0:
+                            arrive(tick, avail, srv)
+                        else:
+                            _Call(env, up, partial(arrive, tick, avail, srv))
+                    else:
+                        self._uplinks(tick, avail, lat[:k].tolist())
+            samples += c_local
+            yield _Decision(env, period)
+            tick.decided = True
+            na = tick.na
+            if na:
+                n_with_reply += 1
+                n_replies += na
+            # the replies in time, the decision's step, and the next tick's local plan at
+            # the new pose
+            j, blind, nx, ny, nth, c, clear, reason, region, j2, cost, blind2, near = decide(
+                ctx, x, y, th, j, cost, blind, tick.near, t + 1, na)
+            previous = (x, y, j)  # broadcast with the next state (paper II-B3)
+            region_ticks[region] += 1
+            path_length += math.hypot(nx - x, ny - y)
+            x, y, th = nx, ny, nth
+            cost_to_go += c
+            blind_ticks += blind
+            if clear < min_clear:
+                min_clear = clear
+            if trace:
+                out.poses.append((x, y, th))
+                out.chosen.append(j)
+                out.step_cost.append(c)
+                out.replies_per_tick.append(na)
+            j, blind = j2, blind2
+            if reason != REASON_RUNNING:
+                out.reason = reason
+                t += 1
+                break
+        else:
+            t = n_ticks
+        edge_samples = int(self._stats[0])
+        out.ticks = t
+        out.samples = samples + edge_samples
+        out.cost_to_go = cost_to_go
+        out.path_length = path_length
+        out.blind_ticks = blind_ticks
+        out.min_clearance = min_clear
+        out.region_ticks = region_ticks
+        net.requests, net.unavailable = n_req, n_unavail
+        net.ticks_with_reply, net.replies, net.edge_samples = n_with_reply, n_replies, edge_samples
+        out.server_requests = self._req[:fleet.n].copy()
+        out.server_replies = self._rep[:fleet.n].copy()
+        # replies still in flight when the agent stops would arrive after its last deadline
+        accounted = (net.replies + net.uplink_lost + net.uplink_late + net.queue_wait
+                     + net.no_window + net.downlink_lost + net.downlink_late)
+        net.downlink_late += net.requests - accounted
