@@ -301,7 +301,7 @@ def test_the_array_path_gives_what_the_list_path_gives(overrides: dict, monkeypa
 
     def listed(self, *args, **kwargs) -> None:
         init(self, *args, **kwargs)
-        self.fast = False
+        self.array_path = False
 
     monkeypatch.setattr(AgentProcess, "__init__", listed)
     assert outcomes_digest(sc, 3) == fast

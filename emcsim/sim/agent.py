@@ -56,7 +56,7 @@ from emcsim.network.fleet import Fleet
 from emcsim.sim import agent_kernels as ak
 from emcsim.sim.result import NetworkCounters
 
-__all__ = ["DECISION_PRIORITY", "AgentProcess", "EmpcOutcome", "kernels_for"]
+__all__ = ["DECISION_PRIORITY", "AgentKernels", "AgentProcess", "EmpcOutcome", "kernels_for"]
 
 #: SimPy processes events of equal time by priority; NORMAL is 1. The agent decides last.
 DECISION_PRIORITY = 2
@@ -143,7 +143,7 @@ class _Tick:
         self.decided = False
 
 
-class _Kernels:
+class AgentKernels:
     """The kernels of an episode, resolved to their compiled entry points
     (:func:`emcsim.control.fastcall.entry_point`): the agent loop calls them with arguments
     of fixed types, and numba's per-call typing of the arguments would cost more than a
@@ -184,17 +184,31 @@ class _Kernels:
 #: Resolved kernels by the numba type of the agent's arrays (which holds every argument
 #: type but the region maps'), the type of the servers' region maps (if any), and the
 #: fleet's sampling (uniform or a prior), size (none or some) and exclusive servers.
-_KERNELS: dict[tuple, _Kernels] = {}
+_KERNELS: dict[tuple, AgentKernels] = {}
 
 
-def kernels_for(a: EngineArrays, agent: AgentProcess, fleet: Fleet) -> _Kernels:
-    """The :class:`_Kernels` of an agent's argument types (resolved on first use)."""
+def kernels_for(a: EngineArrays, agent: AgentProcess, fleet: Fleet) -> AgentKernels:
+    """The :class:`AgentKernels` of an agent's argument types (resolved on first use).
+
+    Parameters
+    ----------
+    a : EngineArrays
+        The engine arrays of the episode's first route.
+    agent : AgentProcess
+        An agent of the episode (its arrays give the argument types).
+    fleet : Fleet
+        The episode's fleet (its sampling, sensing and servers choose the kernels).
+
+    Returns
+    -------
+    AgentKernels
+    """
     regions = fleet.known is not None and fleet.n > 0
     key = (nb.typeof(agent.ctx), nb.typeof(fleet.known[0]) if regions else None, fleet.plain,
            fleet.n > 0, fleet.exclusive)
     got = _KERNELS.get(key)
     if got is None:
-        got = _KERNELS[key] = _Kernels(a, agent, fleet)
+        got = _KERNELS[key] = AgentKernels(a, agent, fleet)
     return got
 
 
@@ -218,7 +232,7 @@ class AgentProcess:
         Keep the per-tick trace in :attr:`out`.
     sc_agent, sc_server : Scratch
         The agent's scratch, and the servers' (shared: kernel calls are synchronous).
-    kernels : _Kernels or None
+    kernels : AgentKernels or None
         The episode's resolved kernels (:func:`kernels_for`); None for the first agent,
         which resolves them.
 
@@ -230,14 +244,14 @@ class AgentProcess:
 
     def __init__(self, env: simpy.Environment, a: EngineArrays, fleet: Fleet,
                  pose0: np.ndarray, local: np.ndarray, period: float, trace: bool,
-                 sc_agent: Scratch, sc_server: Scratch, kernels: _Kernels | None) -> None:
+                 sc_agent: Scratch, sc_server: Scratch, kernels: AgentKernels | None) -> None:
         self.env, self.a, self.fleet, self.kernels = env, a, fleet, kernels
         self.pose0, self.local, self.period, self.trace = pose0, local, period, trace
         self.sc_agent, self.sc_server = sc_agent, sc_server
         self.out = EmpcOutcome()
         #: a tick whose requests all arrive together at servers known on arrival
         #: (exclusive or FIFO) with uniform samples takes the array path end to end
-        self.fast = fleet.arrays and fleet.plain and fleet.known is None
+        self.array_path = fleet.arrays and fleet.plain and fleet.known is None
         n = max(fleet.n, 1)
         cap = fleet.max_samples * n
         h = a.bx.shape[1]
@@ -274,7 +288,7 @@ class AgentProcess:
         """The requests of ``tick`` reach ``servers`` (``srv`` as an array) now, all of the
         tick's together: on the array path their computations are entered in one call and,
         when all end at the send time, sent in one event (:meth:`_send_batch`)."""
-        if not self.fast:
+        if not self.array_path:
             self._arrive_all(tick, servers)
             return
         now = self.env.now
