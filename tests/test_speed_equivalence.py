@@ -285,23 +285,50 @@ _ARRAY_PATH = [
 ]
 
 
-@pytest.mark.parametrize("overrides", _ARRAY_PATH, ids=lambda o: "-".join(
+#: History priors: the kernels map the uniforms (``take_samples``), the reference path
+#: ``Fleet.server_samples`` and ``PriorSampler.indices_into``
+_HISTORY = [
+    {"network.request_model": "anytime", "prior.mode": "history", "prior.beta": 0.7,
+     "prior.omega": 6, "prior.source_capacities": [10, 40]},
+    {"network.request_model": "mm1", "network.load_lambda": 40.0, "network.load_mu": 300.0,
+     "network.latency": 2, "prior.mode": "history", "prior.beta": 1.0, "prior.omega": 6,
+     "prior.source_capacities": [10, 40]},
+]
+
+
+@pytest.mark.parametrize("overrides", _ARRAY_PATH + _HISTORY, ids=lambda o: "-".join(
     f"{k.split('.')[-1]}={v}" for k, v in o.items()))
-def test_the_array_path_gives_what_the_list_path_gives(overrides: dict, monkeypatch) -> None:
+def test_the_array_path_gives_what_the_list_path_gives(overrides: dict, monkeypatch,
+                                                        tmp_path: Path) -> None:
     """A tick whose requests all arrive together takes the array path
-    (``emcsim.sim.agent_kernels``); the per-request path of lists (``Fleet.requests``,
-    ``AgentProcess._send``) handles every tick too. Both give the same outcomes of every agent."""
+    (``emcsim.sim.agent_kernels``), its samples drawn in the kernels; the per-request path
+    of lists (``Fleet.requests``, ``AgentProcess._send``, ``Fleet.server_samples``)
+    handles every tick too. Both give the same outcomes of every agent, and the same
+    record and trace."""
     from emcsim.sim.agent import AgentProcess
 
+    history = overrides.get("prior.mode") == "history"
     sc = Scenario().with_overrides({"network.n_servers": 12, "network.capacities": [3, 10, 40],
                                     "network.latency": 1, "network.placement": "uniform",
-                                    "mpc.max_ticks": 150, **overrides})
-    fast = outcomes_digest(sc, 3)
+                                    "prior.cache_dir": str(tmp_path), **overrides,
+                                    # a history is collected from runs that reach the goal
+                                    **({} if history else {"mpc.max_ticks": 150})})
+
+    def outcomes() -> tuple:
+        if history:
+            return record(sc, 3, "empc")
+        return None, outcomes_digest(sc, 3)
+
+    rec, dig = outcomes()
     init = AgentProcess.__init__
 
     def listed(self, *args, **kwargs) -> None:
         init(self, *args, **kwargs)
-        self.array_path = False
+        self.array_path = self.kernel_samples = False
 
     monkeypatch.setattr(AgentProcess, "__init__", listed)
-    assert outcomes_digest(sc, 3) == fast
+    rec2, dig2 = outcomes()
+    assert dig2 == dig
+    assert rec is None or same_record(rec2, rec)
+    if history:  # the prior was drawn from: the history holds the anchors of the route
+        assert rec["edge_samples"] > 0 and rec["ticks"] > 150

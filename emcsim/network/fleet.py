@@ -47,7 +47,7 @@ from emcsim.network.server import DISCIPLINES, EdgeServer
 from emcsim.rng import stream
 from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
 
-__all__ = ["Fleet", "SampleRows", "build_fleet", "enter_exclusive", "take_samples"]
+__all__ = ["Fleet", "SampleRows", "build_fleet", "enter_exclusive"]
 
 
 class Fleet:
@@ -373,9 +373,10 @@ class SampleRows:
 
     Row ``i`` of :attr:`buf` holds server ``i``'s next values ``buf[i, pos[i]:end[i]]``:
     :meth:`take` gives the next ``n`` of them, the same values as ``rng.random(n)`` call
-    by call; a numba kernel may read and advance ``pos`` itself (:func:`take_samples`)
-    after :meth:`refill` made room. The arrays are allocated once (a kernel may hold
-    them); a row has room for ``max_take`` more values after a refill.
+    by call; a numba kernel may read and advance ``pos`` itself
+    (:func:`emcsim.sim.agent_kernels.take_samples`) after :meth:`refill` made room. The
+    arrays are allocated once (a kernel may hold them); a row has room for ``max_take``
+    more values after a refill.
     """
 
     SIZE = 512
@@ -446,34 +447,6 @@ def enter_exclusive(caps: np.ndarray, needs: np.ndarray, servers: np.ndarray, no
         if t_end < limit:
             early += 1
     return early
-
-
-@nb.njit(cache=True)
-def take_samples(buf: np.ndarray, pos: np.ndarray, end: np.ndarray, servers: np.ndarray,
-                 counts: np.ndarray, k: int, K: int, idx: np.ndarray,  # noqa: N803
-                 offsets: np.ndarray) -> int:
-    """Uniform samples of ``k`` servers from their :class:`SampleRows`: server
-    ``servers[s]``'s next ``counts[s]`` uniforms mapped to ``floor(u K)`` into
-    ``idx[offsets[s]:offsets[s + 1]]`` (``offsets[0] = 0``).
-
-    Returns -1, or (having taken nothing) the first ``s`` whose row holds too few values:
-    the caller refills it (:meth:`SampleRows.refill`) and calls again.
-    """
-    for s in range(k):
-        i = servers[s]
-        if pos[i] + counts[s] > end[i]:
-            return s
-    o = 0
-    offsets[0] = 0
-    for s in range(k):
-        i = servers[s]
-        n = counts[s]
-        p = pos[i]
-        uniform_into(buf[i, p:p + n], K, idx[o:o + n])
-        pos[i] = p + n
-        o += n
-        offsets[s + 1] = o
-    return -1
 
 
 def build_fleet(env: simpy.Environment, scenario: Scenario, world, seed: int,

@@ -157,7 +157,7 @@ class AgentKernels:
         self.decide = entry_point(ak.decide, ctx, x, y, th, 0, 0.0, False, False, 1, 0)
         # the servers' kernels of this fleet's sampling and sensing only (each resolved
         # kernel is a compiled library in memory)
-        self.serve = self.serve_batch = self.serve_samples = self.take = None
+        self.serve = self.serve_batch = self.serve_samples = self.take_samples = None
         self.uplinks = self.downlinks = self.arrive_exclusive = None
         self.plan_tick_regions = plan_tick_regions
         if not fleet.n:
@@ -168,22 +168,22 @@ class AgentKernels:
         if fleet.exclusive:
             self.arrive_exclusive = entry_point(ak.arrive_exclusive, ctx, srv, 0.0, 0.0, 0.0)
         if fleet.known is None:
-            if fleet.plain:
+            if agent.kernel_samples:
                 self.serve = entry_point(ak.serve, ctx, x, y, th, False, 0, 0, 0)
                 self.serve_batch = entry_point(ak.serve_batch, ctx, x, y, th, False, 0, 0)
             else:
                 self.serve_samples = entry_point(ak.serve_samples, ctx, x, y, th, False, 0, 0,
                                                  0)
             return
-        if fleet.plain:
-            self.take = entry_point(ak.take, ctx, 0, 0)
+        if agent.kernel_samples:
+            self.take_samples = entry_point(ak.take_samples, ctx, x, y, 0, 0)
         self.plan_tick_regions = entry_point(plan_tick_regions, a, fleet.known[0], x, y, th,
                                              agent._idx[:1], agent.sc_server)
 
 
 #: Resolved kernels by the numba type of the agent's arrays (which holds every argument
 #: type but the region maps'), the type of the servers' region maps (if any), and the
-#: fleet's sampling (uniform or a prior), size (none or some) and exclusive servers.
+#: fleet's sampling (in the kernels or not), size (none or some) and exclusive servers.
 _KERNELS: dict[tuple, AgentKernels] = {}
 
 
@@ -204,12 +204,25 @@ def kernels_for(a: EngineArrays, agent: AgentProcess, fleet: Fleet) -> AgentKern
     AgentKernels
     """
     regions = fleet.known is not None and fleet.n > 0
-    key = (nb.typeof(agent.ctx), nb.typeof(fleet.known[0]) if regions else None, fleet.plain,
-           fleet.n > 0, fleet.exclusive)
+    key = (nb.typeof(agent.ctx), nb.typeof(fleet.known[0]) if regions else None,
+           agent.kernel_samples, fleet.n > 0, fleet.exclusive)
     got = _KERNELS.get(key)
     if got is None:
         got = _KERNELS[key] = AgentKernels(a, agent, fleet)
     return got
+
+
+def _prior_arrays(fleet: Fleet) -> tuple:
+    """The history prior's fields of :class:`~emcsim.sim.agent_kernels.AgentArrays`
+    (arrays of the same types, unused, without one)."""
+    p = fleet.prior
+    if p is None or fleet.plain:
+        e = np.zeros(1, dtype=np.int64)
+        return False, e, e, e, np.zeros(1), 0.0, 0
+    i64 = np.int64
+    return (True, np.ascontiguousarray(p.keys, dtype=i64),
+            np.ascontiguousarray(p.offsets, dtype=i64), np.ascontiguousarray(p.idx, dtype=i64),
+            np.ascontiguousarray(p.cum, dtype=np.float64), float(p.beta), int(p.decimals))
 
 
 class AgentProcess:
@@ -249,9 +262,13 @@ class AgentProcess:
         self.pose0, self.local, self.period, self.trace = pose0, local, period, trace
         self.sc_agent, self.sc_server = sc_agent, sc_server
         self.out = EmpcOutcome()
+        #: the servers' samples are drawn inside the kernels: uniform, or from the
+        #: observation history (the Laplace rule's counts live in Python)
+        self.kernel_samples = fleet.laplace is None and (fleet.plain or fleet.prior is not None)
         #: a tick whose requests all arrive together at servers known on arrival
-        #: (exclusive or FIFO) with uniform samples takes the array path end to end
-        self.array_path = fleet.arrays and fleet.plain and fleet.known is None
+        #: (exclusive or FIFO), sampled in the kernels and without region maps, takes the
+        #: array path end to end
+        self.array_path = fleet.arrays and self.kernel_samples and fleet.known is None
         n = max(fleet.n, 1)
         cap = fleet.max_samples * n
         h = a.bx.shape[1]
@@ -280,7 +297,7 @@ class AgentProcess:
             self._allc, fleet.K, up.buf, up.pos, up.end, down.buf, down.pos, down.end,
             self._lat, self._dlat, self._order, self._req, self._rep, self._stats,
             self._a_srv, self._a_code, self._a_tend, fleet.caps, fleet.needs,
-            float(fleet.period), int(fleet.budget))
+            float(fleet.period), int(fleet.budget), *_prior_arrays(fleet))
 
     # -- request path (callbacks, no generators) ---------------------------
     def _arrive(self, tick: _Tick, servers: list[int], srv: np.ndarray,
@@ -421,16 +438,16 @@ class AgentProcess:
         for s, (i, n) in enumerate(computed):
             srv[o + s] = i
             cnt[o + s] = n
-        if fleet.plain and fleet.known is None:  # uniform samples, one call for all
+        if self.kernel_samples and fleet.known is None:  # sampled and evaluated in one call
             while True:
                 s = kern.serve(ctx, x, y, th, tick.near, tick.slot, o, k)
                 if s < 0:
                     break
                 fleet.sample_rows.refill(computed[s][0], computed[s][1])
         else:
-            if fleet.plain:
+            if self.kernel_samples:
                 while True:
-                    s = kern.take(ctx, o, k)
+                    s = kern.take_samples(ctx, x, y, o, k)
                     if s < 0:
                         break
                     fleet.sample_rows.refill(computed[s][0], computed[s][1])

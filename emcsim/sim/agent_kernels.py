@@ -8,9 +8,10 @@ each of its four events costs one kernel call and a few lines of Python:
 - :func:`arrive_exclusive`: on arrival, the computations of servers with no competing
   work (:func:`~emcsim.network.fleet.enter_exclusive`); FIFO servers use
   :class:`~emcsim.network.fifo_bank.FifoBank`;
-- :func:`serve_batch` (uniform samples) or :func:`serve`, :func:`take`,
-  :func:`serve_samples` and :func:`downlinks`: at the send time, the servers' samples,
-  their evaluation at the broadcast pose, and the downlink latencies of the replies;
+- :func:`serve_batch` (one arrival's computations) or :func:`serve`, :func:`take_samples`,
+  :func:`serve_samples` and :func:`downlinks`: at the send time, the servers' samples
+  (uniform, or from the observation history), their evaluation at the broadcast pose, and
+  the downlink latencies of the replies;
 - :func:`decide`: at the deadline, the replies that arrived in time in arrival order
   (ties keep the earlier), the decision's step and the next tick's local plan.
 
@@ -32,31 +33,12 @@ from numba.experimental import structref
 
 from emcsim._jit import nb
 from emcsim.control.mpc import plan_at, plan_servers, step_and_plan
-from emcsim.network.fleet import enter_exclusive, take_samples
+from emcsim.control.priors import prior_indices
+from emcsim.control.sampling import uniform_into
+from emcsim.network.fleet import enter_exclusive
 
 __all__ = ["AgentArrays", "agent_arrays", "arrive_exclusive", "decide", "downlinks",
-           "first_plan", "plan_servers_uniform", "serve", "serve_batch", "serve_samples",
-           "take", "uplinks"]
-
-
-@nb.njit(cache=True)
-def plan_servers_uniform(a, x: float, y: float, theta: float, near: bool,
-                         seg: np.ndarray, buf: np.ndarray, pos: np.ndarray, end: np.ndarray,
-                         servers: np.ndarray, counts: np.ndarray, k: int, K: int,  # noqa: N803
-                         idx: np.ndarray, offsets: np.ndarray, out_j: np.ndarray,
-                         out_cost: np.ndarray, out_allc: np.ndarray, sc) -> int:
-    """:func:`~emcsim.network.fleet.take_samples` (uniform samples of ``k`` servers from
-    their sample rows) and :func:`~emcsim.control.mpc.plan_servers` on them, in one call.
-
-    Returns -1, or (having done nothing) the first server position whose row must be
-    refilled first.
-    """
-    s = take_samples(buf, pos, end, servers, counts, k, K, idx, offsets)
-    if s >= 0:
-        return s
-    plan_servers(a, x, y, theta, near, seg, idx, offsets[:k + 1], out_j, out_cost, out_allc,
-                 sc)
-    return -1
+           "first_plan", "serve", "serve_batch", "serve_samples", "take_samples", "uplinks"]
 
 
 @structref.register
@@ -70,7 +52,8 @@ class AgentArraysType(types.StructRef):
 _FIELDS = ["a", "local", "segs", "sc", "ssc", "buf", "pos", "end", "srv", "cnt", "idx", "offs",
            "out_j", "out_cost", "out_allc", "K", "ubuf", "upos", "uend", "dbuf", "dpos",
            "dend", "lat", "dlat", "order", "req", "rep", "stats", "a_srv", "a_code",
-           "a_tend", "caps", "needs", "period", "budget"]
+           "a_tend", "caps", "needs", "period", "budget", "prior", "pkeys", "poffs", "pidx",
+           "pcum", "pbeta", "pdec"]
 
 
 class AgentArrays(structref.StructRefProxy):
@@ -94,7 +77,11 @@ class AgentArrays(structref.StructRefProxy):
       arrival ``a_srv``, ``a_code``, ``a_tend``;
     - per server, the agent's requests ``req`` and replies in time ``rep``; ``stats[0]``,
       the edge samples of the replies in time;
-    - the exclusive servers' ``caps``, ``needs``, and ``period``, ``budget``.
+    - the exclusive servers' ``caps``, ``needs``, and ``period``, ``budget``;
+    - ``prior``: the servers sample from an observation history
+      (:class:`~emcsim.control.priors.PriorSampler`'s arrays ``pkeys``, ``poffs``,
+      ``pidx``, ``pcum``, ``beta`` ``pbeta``, anchor ``decimals`` ``pdec``), else
+      uniformly.
 
     Built by :func:`agent_arrays`.
     """
@@ -106,12 +93,13 @@ structref.define_proxy(AgentArrays, AgentArraysType, _FIELDS)
 @nb.njit(cache=True)
 def agent_arrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, out_j,
                  out_cost, out_allc, K, ubuf, upos, uend, dbuf, dpos, dend, lat, dlat,  # noqa: N803
-                 order, req, rep, stats, a_srv, a_code, a_tend, caps, needs, period, budget):
+                 order, req, rep, stats, a_srv, a_code, a_tend, caps, needs, period, budget,
+                 prior, pkeys, poffs, pidx, pcum, pbeta, pdec):
     """An :class:`AgentArrays` of these arrays (constructed in compiled, cached code)."""
     return AgentArrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, out_j,
                        out_cost, out_allc, K, ubuf, upos, uend, dbuf, dpos, dend, lat, dlat,
                        order, req, rep, stats, a_srv, a_code, a_tend, caps, needs, period,
-                       budget)
+                       budget, prior, pkeys, poffs, pidx, pcum, pbeta, pdec)
 
 
 @nb.njit(cache=True)
@@ -247,7 +235,8 @@ def downlinks(ctx, o: int, k: int) -> tuple[int, float]:
 def serve_batch(ctx, x: float, y: float, theta: float, near: bool, slot: int,
                 k: int) -> tuple[int, int, float, int, int]:
     """At the send time, the ``k`` computations of one arrival (``a_srv``, ``a_code``)
-    reply together, as the tick's first rows, with uniform samples.
+    reply together, as the tick's first rows, with samples from their rows
+    (:func:`take_samples`).
 
     Misses (``a_code <= 0``) are dropped and counted; the ``m`` others are compacted to the
     front of ``a_srv``, ``a_code`` (calling again with ``k = m`` repeats nothing). Then
@@ -291,33 +280,62 @@ def serve_batch(ctx, x: float, y: float, theta: float, near: bool, slot: int,
     for s in range(m):
         if ctx.dpos[a_srv[s]] >= ctx.dend[a_srv[s]]:
             return m + s, m, 0.0, qw, nw
-    srv, cnt = ctx.srv, ctx.cnt
-    srv[:m] = a_srv[:m]
-    cnt[:m] = a_code[:m]
-    plan_servers_uniform(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.buf, pos, end, srv,
-                         cnt, m, ctx.K, ctx.idx, ctx.offs, ctx.out_j, ctx.out_cost,
-                         ctx.out_allc, ctx.ssc)
+    ctx.srv[:m] = a_srv[:m]
+    ctx.cnt[:m] = a_code[:m]
+    take_samples(ctx, x, y, 0, m)
+    plan_servers(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.idx, ctx.offs[:m + 1],
+                 ctx.out_j, ctx.out_cost, ctx.out_allc, ctx.ssc)
     status, down = _downlinks_at(ctx, 0, m)
     return status, m, down, qw, nw
 
 
 @nb.njit(cache=True)
-def serve(ctx, x: float, y: float, theta: float, near: bool, slot: int, o: int,
-          k: int) -> int:
-    """:func:`plan_servers_uniform` for reply rows ``o .. o + k - 1`` (their servers and
-    sample counts set) at the pose of the tick whose segment is ``segs[slot]``."""
-    return plan_servers_uniform(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.buf, ctx.pos,
-                                ctx.end, ctx.srv[o:], ctx.cnt[o:], k, ctx.K, ctx.idx,
-                                ctx.offs, ctx.out_j[o:], ctx.out_cost[o:], ctx.out_allc[o:],
-                                ctx.ssc)
+def take_samples(ctx, x: float, y: float, o: int, k: int) -> int:
+    """The samples of reply rows ``o .. o + k - 1`` into ``idx[offs[s]:offs[s + 1]]``
+    (``offs[0] = 0``): server ``srv[o + s]``'s next ``cnt[o + s]`` uniforms from its sample
+    row (:class:`~emcsim.network.fleet.SampleRows`), mapped to ``floor(u K)``, or under the
+    history prior to :func:`~emcsim.control.priors.prior_indices` at the anchor of the
+    broadcast position ``(x, y)`` (what :meth:`~emcsim.network.fleet.Fleet.server_samples`
+    maps).
+
+    Returns -1, or (having taken nothing) the first ``s`` whose row holds too few values:
+    the caller refills it (:meth:`~emcsim.network.fleet.SampleRows.refill`) and calls
+    again.
+    """
+    buf, pos, end, srv, cnt = ctx.buf, ctx.pos, ctx.end, ctx.srv, ctx.cnt
+    idx, offs = ctx.idx, ctx.offs
+    for s in range(k):
+        if pos[srv[o + s]] + cnt[o + s] > end[srv[o + s]]:
+            return s
+    q = 0
+    offs[0] = 0
+    for s in range(k):
+        i = srv[o + s]
+        n = cnt[o + s]
+        p = pos[i]
+        if ctx.prior:
+            prior_indices(buf[i, p:p + n], x, y, ctx.pkeys, ctx.poffs, ctx.pidx, ctx.pcum,
+                          ctx.pbeta, ctx.pdec, ctx.K, idx[q:q + n])
+        else:
+            uniform_into(buf[i, p:p + n], ctx.K, idx[q:q + n])
+        pos[i] = p + n
+        q += n
+        offs[s + 1] = q
+    return -1
 
 
 @nb.njit(cache=True)
-def take(ctx, o: int, k: int) -> int:
-    """:func:`~emcsim.network.fleet.take_samples` for reply rows ``o .. o + k - 1`` into
-    ``idx``, ``offs``."""
-    return take_samples(ctx.buf, ctx.pos, ctx.end, ctx.srv[o:], ctx.cnt[o:], k, ctx.K,
-                        ctx.idx, ctx.offs)
+def serve(ctx, x: float, y: float, theta: float, near: bool, slot: int, o: int,
+          k: int) -> int:
+    """:func:`take_samples` and :func:`~emcsim.control.mpc.plan_servers` for reply rows
+    ``o .. o + k - 1`` (their servers and sample counts set) at the pose of the tick whose
+    segment is ``segs[slot]``; returns as :func:`take_samples` (-1: done)."""
+    s = take_samples(ctx, x, y, o, k)
+    if s >= 0:
+        return s
+    plan_servers(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.idx, ctx.offs[:k + 1],
+                 ctx.out_j[o:], ctx.out_cost[o:], ctx.out_allc[o:], ctx.ssc)
+    return -1
 
 
 @nb.njit(cache=True)
