@@ -13,9 +13,10 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from emcsim.config import _SECTIONS, ConfigError, Scenario, load_scenario
+from emcsim.config import ConfigError, Scenario, load_scenario
+from emcsim.config_sections import SECTIONS
 
-FIELDS = {name: [f.name for f in dataclasses.fields(cls)] for name, cls in _SECTIONS.items()}
+FIELDS = {name: [f.name for f in dataclasses.fields(cls)] for name, cls in SECTIONS.items()}
 DOTTED = [f"{s}.{k}" for s, ks in FIELDS.items() for k in ks]
 SWEEP_KEYS = ["axes", "mode", "replications", "controllers"]
 

@@ -1,0 +1,326 @@
+"""The scenario's sections: one frozen, keyword-only, validated dataclass per TOML table.
+
+``[world]``, ``[reference]``, ``[vehicle]``, ``[library]``, ``[cost]``, ``[mpc]``,
+``[network]``, ``[sensing]`` and ``[prior]``: every field declares its allowed values with
+:func:`~emcsim.validation.spec`, and a bad value raises
+:class:`~emcsim.validation.ConfigError` naming the field. :class:`emcsim.config.Scenario`
+holds one of each; :mod:`emcsim.config` names them all.
+"""
+
+from __future__ import annotations
+
+import re
+import typing
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from emcsim.network.requests import REQUEST_MODELS
+from emcsim.validation import (
+    ConfigError,
+    UnstableQueueWarning,
+    _Section,
+    show,
+    spec,
+)
+
+__all__ = ["AGENT_PHASES", "CACHE_ALLOWED", "METRES_PER_MAP_UNIT", "SECTIONS", "CostConfig",
+           "LibraryConfig", "MpcConfig", "NetworkConfig", "PriorConfig", "ReferenceConfig",
+           "SensingConfig", "VehicleConfig", "WorldConfig", "in_metres"]
+
+
+#: Metres in one map unit (docs/model.md, "Units").
+METRES_PER_MAP_UNIT = 10.0
+
+
+def in_metres(default: Any) -> Any:
+    """A map-unit default as metres."""
+    if isinstance(default, tuple):
+        return tuple(v * METRES_PER_MAP_UNIT for v in default)
+    return default * METRES_PER_MAP_UNIT
+
+
+#: The values of ``network.agent_phase``.
+AGENT_PHASES = ("random", "locked")
+
+#: A folder name inside the emcsim cache directory (``prior.cache_dir``): parts of letters,
+#: digits, ``.``, ``_`` and ``-`` (not ``.`` or ``..``) joined by ``/``.
+_CACHE_PART = re.compile(r"[A-Za-z0-9._-]+")
+CACHE_ALLOWED = ("a folder under the emcsim cache directory: names of letters, digits, "
+                  "'.', '_' and '-' joined by '/' (no '..')")
+
+
+def _check_cache_dir(value: str) -> None:
+    """``prior.cache_dir``: a relative folder confined to the cache directory, or (from code
+    and the command line only, see :func:`load_scenario`) an absolute folder."""
+    name = "prior.cache_dir"
+    if not value.isprintable() or len(value) > 4096:
+        raise ConfigError(f"{name}: {show(value)} is not allowed; allowed: {CACHE_ALLOWED}")
+    if Path(value).is_absolute() and value.startswith("/"):
+        return
+    parts = value.split("/")
+    if any(not _CACHE_PART.fullmatch(p) or p in (".", "..") for p in parts):
+        raise ConfigError(f"{name}: {show(value)} is not allowed; allowed: {CACHE_ALLOWED}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class WorldConfig(_Section):
+    """The static world (paper III-A2). Lengths in map units (1 map unit = 10 m).
+
+    ``kind = "random"``: the paper's seeded 1 x 1 maps of rectangles (``map_id`` is the
+    seed); ``"file"``: a GeoJSON district (``source``, docs/howto-own-world.md);
+    ``"grid"``: a generated city grid (``grid_*``, seeded by ``map_id``).
+    """
+
+    _section: typing.ClassVar[str] = "world"
+    kind: str = spec("random", choices=("random", "file", "grid"),
+                     doc="seeded rectangles, a GeoJSON district file, or a city grid")
+    source: str = spec("", doc="the district file (kind 'file'), relative to the scenario "
+                               "file's folder")
+    route: str = spec("", doc="the district's route to drive (default: its first)")
+    grid_blocks_x: int = spec(4, lo=1, hi=50, doc="city grid: blocks along x")
+    grid_blocks_y: int = spec(4, lo=1, hi=50, doc="city grid: blocks along y")
+    grid_block_m: float = spec(40.0, lo=1.0, hi=1000.0, doc="city grid: block side, metres")
+    grid_street_m: float = spec(10.0, lo=1.0, hi=200.0, doc="city grid: street width, metres")
+    grid_irregularity: float = spec(0.5, lo=0.0, hi=1.0,
+                                    doc="city grid: setbacks and L-shaped buildings")
+    map_id: int = spec(160, lo=0, hi=2**31 - 1, doc="map seed (the grid's seed; a label for a "
+                                                     "district file)")
+    length_unit: str = spec("map", choices=("map", "m"),
+                            doc="unit of every length and speed of the scenario: map units "
+                                "(1 = 10 m) or metres")
+    n_obstacles: int = spec(50, lo=0, hi=400, doc="number of rectangular obstacles")
+    obstacle_min_size: float = spec(0.03, lo=0.001, hi=5.0, doc="smallest side, map units",
+                                    dim="length")
+    obstacle_max_size: float = spec(0.10, lo=0.001, hi=5.0, doc="largest side, map units",
+                                    dim="length")
+    clear_radius: float = spec(0.07, lo=0.0, hi=3.0, doc="obstacle-free disc at start/goal",
+                               dim="length")
+    sdf_resolution: int = spec(512, lo=32, hi=4096, doc="signed-distance raster cells per unit")
+
+    def _check(self) -> None:
+        if self.obstacle_min_size > self.obstacle_max_size:
+            raise ConfigError(f"world.obstacle_min_size: {self.obstacle_min_size} is above "
+                              f"world.obstacle_max_size = {self.obstacle_max_size}; allowed: "
+                              "a value <= obstacle_max_size")
+        if self.kind == "file" and not self.source:
+            raise ConfigError("world.source: '' is empty with world.kind = 'file'; allowed: "
+                              "the path of a GeoJSON district file")
+
+    def place(self, map_id: int | None = None) -> str:
+        """The world as a reader names it: ``map 160``, ``city grid 3``, or the district
+        file and its route; ``map_id`` in place of this world's (a plan's map axis)."""
+        m = self.map_id if map_id is None else map_id
+        route = f", route {self.route!r}" if self.route else ""
+        if self.kind == "file":
+            return Path(self.source).name + route
+        if self.kind == "grid":
+            return f"city grid {m}{route}"
+        return f"map {m}"
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReferenceConfig(_Section):
+    """RRT* global planner of the reference path (paper III-A2)."""
+
+    _section: typing.ClassVar[str] = "reference"
+    iterations: int = spec(4000, lo=10, hi=200000, doc="RRT* samples")
+    step: float = spec(0.05, lo=0.001, hi=500.0, doc="steer distance, map units", dim="length")
+    rewire_radius: float = spec(0.12, lo=0.001, hi=500.0, doc="RRT* neighbourhood radius",
+                                dim="length")
+    goal_bias: float = spec(0.05, lo=0.0, hi=1.0, doc="probability of sampling the goal")
+    inflation: float = spec(0.025, lo=0.0, hi=2.0, doc="obstacle inflation for planning",
+                            dim="length")
+    spacing: float = spec(0.005, lo=0.0005, hi=1.0, doc="resampling step of the path",
+                          dim="length")
+
+
+@dataclass(frozen=True, kw_only=True)
+class VehicleConfig(_Section):
+    """MuSHR kinematic car scaled to map units (1 unit = 10 m; docs/model.md)."""
+
+    _section: typing.ClassVar[str] = "vehicle"
+    wheelbase: float = spec(0.033, lo=1e-4, hi=5.0, doc="L, map units", dim="length")
+    speed: float = spec(0.2, lo=1e-3, hi=50.0, doc="v, map units per second", dim="speed")
+    max_steer: float = spec(0.34, lo=0.01, hi=1.2, doc="steering limit, rad")
+    radius: float = spec(0.01, lo=0.0, hi=2.0, doc="collision radius, map units", dim="length")
+
+
+@dataclass(frozen=True, kw_only=True)
+class LibraryConfig(_Section):
+    """The motion-primitive library D_alpha (paper III-A1, V-A)."""
+
+    _section: typing.ClassVar[str] = "library"
+    K: int = spec(1000, lo=1, hi=100000, doc="number of primitives")
+    H: int = spec(10, lo=2, hi=64, doc="actions (and predicted poses) per primitive")
+    horizon_s: float = spec(1.0, lo=0.05, hi=10.0, doc="look-ahead time, s")
+    segments: int = spec(3, lo=1, hi=8, doc="piecewise-constant steering pieces")
+    branches: int = spec(11, lo=1, hi=64, doc="steering choices per segment")
+    steer_range: float = spec(0.34, lo=0.0, hi=1.2, doc="steering range +/-, rad")
+    selection: str = spec("dispersion", choices=("dispersion", "first"),
+                          doc="rule that keeps K of branches**segments candidates")
+
+    def _check(self) -> None:
+        n = self.branches**self.segments
+        if n < self.K:
+            raise ConfigError(f"library.K: {self.K} exceeds branches**segments = {n} "
+                              f"candidates; allowed: a value <= {n}")
+        if self.segments > self.H:
+            raise ConfigError(f"library.segments: {self.segments} exceeds library.H = "
+                              f"{self.H}; allowed: a value <= H")
+
+
+@dataclass(frozen=True, kw_only=True)
+class CostConfig(_Section):
+    """C(s,a) = w^T f(s,a) with the six features of paper III-A3 (docs/model.md).
+
+    Feature order: (Frechet distance, steering magnitude, distance from destination,
+    obstacle clearance, collision probability, extra penalty).
+    """
+
+    _section: typing.ClassVar[str] = "cost"
+    weights_far: tuple[float, ...] = spec(
+        (20.0, 0.5, 1.0, 4.0, 60.0, 20.0), lo=0.0, length=6,
+        doc="w when the destination is not in clear sight")
+    weights_near: tuple[float, ...] = spec(
+        (4.0, 0.5, 8.0, 4.0, 60.0, 20.0), lo=0.0, length=6,
+        doc="w when the destination is in clear sight")
+    sight_range: float = spec(0.3, lo=0.0, hi=200.0, doc="clear-sight range, map units",
+                              dim="length")
+    clearance_margin: float = spec(0.03, lo=1e-4, hi=5.0, doc="d_safe of the clearance feature",
+                                   dim="length")
+
+
+@dataclass(frozen=True, kw_only=True)
+class MpcConfig(_Section):
+    """The agent's sampling-based MPC loop (paper II-A, III-A3, V-A)."""
+
+    _section: typing.ClassVar[str] = "mpc"
+    c: int = spec(10, lo=1, hi=100000, doc="agent samples per replan period")
+    replan_period_s: float = spec(0.01, lo=1e-4, hi=1.0, doc="T, s")
+    max_ticks: int = spec(1000, lo=1, hi=10**7, doc="episode limit in replan periods")
+    goal_tolerance: float = spec(0.03, lo=1e-4, hi=5.0, doc="arrival distance, map units",
+                                 dim="length")
+
+
+@dataclass(frozen=True, kw_only=True)
+class NetworkConfig(_Section):
+    """Edge servers, radio and load (paper II-B1, IV-B, IV-E, V-B)."""
+
+    _section: typing.ClassVar[str] = "network"
+    n_servers: int = spec(1, lo=0, hi=1000, doc="N, number of edge servers")
+    capacities: tuple[int, ...] = spec((10,), lo=0, hi=100000,
+                                       doc="c_i values; each server draws one uniformly")
+    latency: int = spec(0, lo=0, hi=4, doc="E2E latency setting delta (0 = ideal)")
+    placement: str = spec("uniform", choices=("uniform", "voronoi", "sites"),
+                          doc="server placement: uniform, centroidal Voronoi, or the "
+                              "district's sites (docs/howto-own-world.md)")
+    sites: tuple[str, ...] = spec((), doc="placement 'sites': the site names to equip, in "
+                                          "order (default: the district's sites ranked by "
+                                          "greedy coverage of its routes)")
+    availability: float = spec(1.0, lo=0.0, hi=1.0, doc="p, Bernoulli availability per move")
+    load_lambda: float = spec(0.0, lo=0.0, hi=1e6, doc="background arrival rate, 1/s")
+    load_mu: float = spec(1.0, lo=1e-9, hi=1e6, doc="background service rate, 1/s")
+    discipline: str = spec("fifo", choices=("fifo", "ps", "priority"),
+                           doc="processor discipline")
+    downlink_guard_s: float = spec(0.002, lo=0.0, hi=1.0,
+                                   doc="reply sent this long before the deadline")
+    coverage_resolution: int = spec(128, lo=8, hi=2048, doc="coverage raster cells per unit")
+    coverage_range: float = spec(0.0, lo=0.0, hi=1e4, dim="length",
+                                 doc="reach of a server (0: the latency setting's)")
+    agents: int = spec(1, lo=1, hi=1000, doc="agents on the map sharing the servers")
+    agent_stagger_s: float = spec(0.5, lo=0.0, hi=1e4, doc="start time of agent a is a times this")
+    agent_phase: str = spec("random", choices=AGENT_PHASES,
+                            doc="replan clocks: random phase in [0, T) per agent, or locked")
+    request_model: str = spec("auto", choices=REQUEST_MODELS,
+                              doc="what a request asks of a server (auto: mm1 with "
+                                  "background load, anytime without)")
+    request_samples: int = spec(0, lo=0, hi=10**6,
+                                doc="samples a request asks for at most (0 = unbounded)")
+
+    def _check(self) -> None:
+        if self.request_model == "mm1_virtual" and self.discipline != "fifo":
+            raise ConfigError(f"network.request_model: 'mm1_virtual' is not defined with "
+                              f"network.discipline = {self.discipline!r}; allowed: "
+                              "discipline 'fifo', or request_model 'mm1' / 'anytime'")
+        if self.sites and self.placement != "sites":
+            raise ConfigError(f"network.sites: {list(self.sites)!r} is given with "
+                              f"network.placement = {self.placement!r}; allowed: placement "
+                              "'sites' (or no sites)")
+        if len(set(self.sites)) != len(self.sites):
+            dup = sorted({x for x in self.sites if self.sites.count(x) > 1})
+            raise ConfigError(f"network.sites: {dup!r} named twice; allowed: distinct site "
+                              "names")
+        if len(self.capacities) == 0:
+            raise ConfigError("network.capacities: [] is empty; allowed: at least one value")
+        if self.load_lambda > 0 and self.load_lambda >= self.load_mu:
+            warnings.warn(f"network.load_lambda: {self.load_lambda} >= network.load_mu = "
+                          f"{self.load_mu}: the M/M/1 queue is unstable (it grows without "
+                          "bound over the episode)", UnstableQueueWarning, stacklevel=2)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SensingConfig(_Section):
+    """Localized sensing: icy roads and mud (paper II-B2, IV-C, V-B3).
+
+    With ``kind`` other than ``"none"`` the agent assumes the whole map is a region of that
+    kind (pessimistic); edge servers know the true regions inside their coverage.
+    """
+
+    _section: typing.ClassVar[str] = "sensing"
+    kind: str = spec("none", choices=("none", "icy", "mud"), doc="high-cost region kind")
+    icy_speed_factor: float = spec(1.2, lo=0.05, hi=10.0, doc="speed inside icy regions / v")
+    mud_speed_factor: float = spec(0.5, lo=0.05, hi=10.0, doc="speed inside mud / v")
+    icy_penalty: float = spec(0.25, lo=0.0, hi=1e6, doc="extra-penalty feature per step, icy")
+    mud_penalty: float = spec(0.25, lo=0.0, hi=1e6, doc="extra-penalty feature per step, mud")
+    region_size: float = spec(0.12, lo=0.0, hi=100.0, doc="side of the default regions",
+                              dim="length")
+    fractions: tuple[float, ...] = spec((1 / 3, 2 / 3), lo=0.0, hi=1.0,
+                                        doc="arc fractions of the default regions' centres")
+    boxes: tuple[float, ...] = spec((), lo=0.0, hi=1e4, dim="length",
+                                    doc="custom regions, flat [xmin, ymin, xmax, ymax, ...]")
+
+    def _check(self) -> None:
+        if len(self.boxes) % 4:
+            raise ConfigError(f"sensing.boxes: {list(self.boxes)!r} has {len(self.boxes)} "
+                              "values; allowed: a multiple of 4 (xmin, ymin, xmax, ymax)")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PriorConfig(_Section):
+    """Localized observation histories at the edge (paper II-B3, IV-D, V-B4)."""
+
+    _section: typing.ClassVar[str] = "prior"
+    mode: str = spec("none", choices=("none", "history", "laplace"),
+                     doc="edge sampling prior: none (uniform), history (P_optimal), laplace")
+    beta: float = spec(0.0, lo=0.0, hi=1.0, doc="weight of the empirical distribution")
+    decimals: int = spec(2, lo=0, hi=6, doc="anchor precision of f_mapping")
+    omega: int = spec(3600, lo=1, hi=10**6, doc="Omega: prior runs collected")
+    trim: float = spec(0.10, lo=0.0, hi=0.49, doc="fraction dropped at each cost end")
+    source_seed_offset: int = spec(1_000_000, lo=0, hi=2**31 - 1,
+                                   doc="seeds of the collection runs start here")
+    source_capacities: tuple[int, ...] = spec((0, 10, 20, 40, 80, 100), lo=0, hi=100000,
+                                              doc="edge capacities the collection runs cycle "
+                                                  "through (scenario 1's options)")
+    cache_dir: str = spec("histories",
+                          doc="where built histories are kept: a folder under the emcsim "
+                              "cache directory (docs/design.md, \"Hardening, concurrency and "
+                              "caches\")")
+
+    def _check(self) -> None:
+        _check_cache_dir(self.cache_dir)
+
+
+#: The sections by their TOML table name.
+SECTIONS: dict[str, type[_Section]] = {
+    "world": WorldConfig,
+    "reference": ReferenceConfig,
+    "vehicle": VehicleConfig,
+    "library": LibraryConfig,
+    "cost": CostConfig,
+    "mpc": MpcConfig,
+    "network": NetworkConfig,
+    "sensing": SensingConfig,
+    "prior": PriorConfig,
+}
