@@ -47,7 +47,7 @@ from emcsim.network.server import DISCIPLINES, EdgeServer
 from emcsim.rng import stream
 from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
 
-__all__ = ["Fleet", "SampleRows", "build_fleet", "enter_exclusive"]
+__all__ = ["Fleet", "SampleRows", "build_fleet", "enter_exclusive", "split_ends"]
 
 
 class Fleet:
@@ -204,11 +204,10 @@ class Fleet:
         """
         now = self.env.now
         cap, period, budget = self._caps[i], self.period, self.budget
-        if self.model == "anytime" and self.exclusive:
-            window = max(t_send - now, 0.0)
-            tau = min(window, self._need[i])
-            t_end = now + tau if tau < window else t_send
-            return t_end, sample_count(cap, tau, period, budget)
+        if self.exclusive:
+            enter_exclusive(self.caps, self.needs, np.array([i], dtype=np.int64), now, t_send,
+                            period, budget, -math.inf, self._code, self._tend)
+            return float(self._tend[0]), int(self._code[0])
         if self.bank is not None:
             self.bank.enter([i], now, t_send, -math.inf)
             return float(self.bank.tend[0]), int(self.bank.code[0])
@@ -247,10 +246,8 @@ class Fleet:
             px, py, pj = previous
             for i in servers:
                 self.laplace[i].observe(px, py, pj)
-        at_send: list[tuple[int, int]] = []
-        ends: list[tuple[float, int, int]] = []
         if not self.arrays:
-            return at_send, ends, [(i, self.request(i, t_send)) for i in servers]
+            return [], [], [(i, self.request(i, t_send)) for i in servers]
         k = len(servers)
         limit = t_send - early
         if self.exclusive:
@@ -261,15 +258,9 @@ class Fleet:
         else:
             n_early = self.bank.enter(servers, self.env.now, t_send, limit)
             code, tend = self.bank.code, self.bank.tend
-        codes = code[:k].tolist()
         if not n_early:
-            return list(zip(servers, codes, strict=True)), ends, []
-        for i, c, t_end in zip(servers, codes, tend[:k].tolist(), strict=True):
-            if t_end < limit:
-                ends.append((t_end, i, c))
-            else:
-                at_send.append((i, c))
-        return at_send, ends, []
+            return list(zip(servers, code[:k].tolist(), strict=True)), [], []
+        return (*split_ends(servers, code, tend, limit), [])
 
     def _queued(self, i: int, t_send: float, work: float) -> simpy.Event:
         """An M/M/1 request through the event-driven processor (processor sharing,
@@ -420,14 +411,31 @@ class SampleRows:
         return self.buf[i, p:p + n]
 
 
+def split_ends(servers: list[int], code: np.ndarray, tend: np.ndarray, limit: float
+               ) -> tuple[list[tuple[int, int]], list[tuple[float, int, int]]]:
+    """The computations entered at ``servers``, their codes and ends in ``code[:k]``,
+    ``tend[:k]``: those that end at the send time (``(server, code)``, ending at or after
+    ``limit``) and those that end earlier (``(t_end, server, code)``), in server order."""
+    at_send: list[tuple[int, int]] = []
+    ends: list[tuple[float, int, int]] = []
+    k = len(servers)
+    for i, c, t_end in zip(servers, code[:k].tolist(), tend[:k].tolist(), strict=True):
+        if t_end < limit:
+            ends.append((t_end, i, c))
+        else:
+            at_send.append((i, c))
+    return at_send, ends
+
+
 @nb.njit(cache=True)
 def enter_exclusive(caps: np.ndarray, needs: np.ndarray, servers: np.ndarray, now: float,
                     t_send: float, period: float, budget: int, limit: float,
                     code: np.ndarray, tend: np.ndarray) -> int:
-    """Requests reach exclusive servers ``servers`` now (:meth:`Fleet.request` of a server
-    with no competing work, and :func:`~emcsim.network.requests.sample_count`): each
-    computes from now for its budget's time ``needs[i]`` or until ``t_send``. Writes the
-    codes and ends into ``code[:k]``, ``tend[:k]``; returns how many end before ``limit``.
+    """Requests reach exclusive servers ``servers`` now (servers with no competing work,
+    :meth:`Fleet.request`): each computes from now for its budget's time ``needs[i]`` or
+    until ``t_send``, and its code is :func:`~emcsim.network.requests.sample_count` of
+    that time. Writes the codes and ends into ``code[:k]``, ``tend[:k]``; returns how many
+    end before ``limit``.
     """
     window = max(t_send - now, 0.0)
     early = 0

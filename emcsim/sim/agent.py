@@ -43,20 +43,18 @@ import numpy as np
 import simpy
 from simpy.events import NORMAL, Event
 
-from emcsim._jit import nb
-from emcsim.control.fastcall import entry_point
 from emcsim.control.mpc import (
     REASON_RUNNING,
     REASON_TIMEOUT,
     EngineArrays,
     Scratch,
-    plan_tick_regions,
 )
-from emcsim.network.fleet import Fleet
+from emcsim.network.fleet import Fleet, split_ends
 from emcsim.sim import agent_kernels as ak
+from emcsim.sim.agent_kernels import AgentKernels, prior_fields
 from emcsim.sim.result import NetworkCounters
 
-__all__ = ["DECISION_PRIORITY", "AgentKernels", "AgentProcess", "EmpcOutcome", "kernels_for"]
+__all__ = ["DECISION_PRIORITY", "AgentProcess", "EmpcOutcome"]
 
 #: SimPy processes events of equal time by priority; NORMAL is 1. The agent decides last.
 DECISION_PRIORITY = 2
@@ -143,88 +141,6 @@ class _Tick:
         self.decided = False
 
 
-class AgentKernels:
-    """The kernels of an episode, resolved to their compiled entry points
-    (:func:`emcsim.control.fastcall.entry_point`): the agent loop calls them with arguments
-    of fixed types, and numba's per-call typing of the arguments would cost more than a
-    10-sample tick's evaluation. Resolving takes a few hundred microseconds, so the
-    resolved kernels are kept per argument types (:func:`kernels_for`)."""
-
-    def __init__(self, a: EngineArrays, agent: AgentProcess, fleet: Fleet) -> None:
-        x, y, th = (float(v) for v in agent.pose0)
-        ctx = agent.ctx
-        self.first_plan = entry_point(ak.first_plan, ctx, x, y, th)
-        self.decide = entry_point(ak.decide, ctx, x, y, th, 0, 0.0, False, False, 1, 0)
-        # the servers' kernels of this fleet's sampling and sensing only (each resolved
-        # kernel is a compiled library in memory)
-        self.serve = self.serve_batch = self.serve_samples = self.take_samples = None
-        self.uplinks = self.downlinks = self.arrive_exclusive = None
-        self.plan_tick_regions = plan_tick_regions
-        if not fleet.n:
-            return
-        srv = agent._req[:1]
-        self.uplinks = entry_point(ak.uplinks, ctx, srv, 0.0, 0.0)
-        self.downlinks = entry_point(ak.downlinks, ctx, 0, 0)
-        if fleet.exclusive:
-            self.arrive_exclusive = entry_point(ak.arrive_exclusive, ctx, srv, 0.0, 0.0, 0.0)
-        if fleet.known is None:
-            if agent.kernel_samples:
-                self.serve = entry_point(ak.serve, ctx, x, y, th, False, 0, 0, 0)
-                self.serve_batch = entry_point(ak.serve_batch, ctx, x, y, th, False, 0, 0)
-            else:
-                self.serve_samples = entry_point(ak.serve_samples, ctx, x, y, th, False, 0, 0,
-                                                 0)
-            return
-        if agent.kernel_samples:
-            self.take_samples = entry_point(ak.take_samples, ctx, x, y, 0, 0)
-        self.plan_tick_regions = entry_point(plan_tick_regions, a, fleet.known[0], x, y, th,
-                                             agent._idx[:1], agent.sc_server)
-
-
-#: Resolved kernels by the numba type of the agent's arrays (which holds every argument
-#: type but the region maps'), the type of the servers' region maps (if any), and the
-#: fleet's sampling (in the kernels or not), size (none or some) and exclusive servers.
-_KERNELS: dict[tuple, AgentKernels] = {}
-
-
-def kernels_for(a: EngineArrays, agent: AgentProcess, fleet: Fleet) -> AgentKernels:
-    """The :class:`AgentKernels` of an agent's argument types (resolved on first use).
-
-    Parameters
-    ----------
-    a : EngineArrays
-        The engine arrays of the episode's first route.
-    agent : AgentProcess
-        An agent of the episode (its arrays give the argument types).
-    fleet : Fleet
-        The episode's fleet (its sampling, sensing and servers choose the kernels).
-
-    Returns
-    -------
-    AgentKernels
-    """
-    regions = fleet.known is not None and fleet.n > 0
-    key = (nb.typeof(agent.ctx), nb.typeof(fleet.known[0]) if regions else None,
-           agent.kernel_samples, fleet.n > 0, fleet.exclusive)
-    got = _KERNELS.get(key)
-    if got is None:
-        got = _KERNELS[key] = AgentKernels(a, agent, fleet)
-    return got
-
-
-def _prior_arrays(fleet: Fleet) -> tuple:
-    """The history prior's fields of :class:`~emcsim.sim.agent_kernels.AgentArrays`
-    (arrays of the same types, unused, without one)."""
-    p = fleet.prior
-    if p is None or fleet.plain:
-        e = np.zeros(1, dtype=np.int64)
-        return False, e, e, e, np.zeros(1), 0.0, 0
-    i64 = np.int64
-    return (True, np.ascontiguousarray(p.keys, dtype=i64),
-            np.ascontiguousarray(p.offsets, dtype=i64), np.ascontiguousarray(p.idx, dtype=i64),
-            np.ascontiguousarray(p.cum, dtype=np.float64), float(p.beta), int(p.decimals))
-
-
 class AgentProcess:
     """One agent's replan loop (:meth:`run`, a SimPy process) and its requests' callbacks.
 
@@ -246,8 +162,8 @@ class AgentProcess:
     sc_agent, sc_server : Scratch
         The agent's scratch, and the servers' (shared: kernel calls are synchronous).
     kernels : AgentKernels or None
-        The episode's resolved kernels (:func:`kernels_for`); None for the first agent,
-        which resolves them.
+        The episode's resolved kernels (:func:`~emcsim.sim.agent_kernels.kernels_for`);
+        None for the first agent, which resolves them.
 
     Attributes
     ----------
@@ -297,7 +213,7 @@ class AgentProcess:
             self._allc, fleet.K, up.buf, up.pos, up.end, down.buf, down.pos, down.end,
             self._lat, self._dlat, self._order, self._req, self._rep, self._stats,
             self._a_srv, self._a_code, self._a_tend, fleet.caps, fleet.needs,
-            float(fleet.period), int(fleet.budget), *_prior_arrays(fleet))
+            float(fleet.period), int(fleet.budget), *prior_fields(fleet))
 
     # -- request path (callbacks, no generators) ---------------------------
     def _arrive(self, tick: _Tick, servers: list[int], srv: np.ndarray,
@@ -326,13 +242,7 @@ class AgentProcess:
         if not n_early:
             _Call(self.env, max(t_send - now, 0.0), partial(self._send_batch, tick, k))
             return
-        at_send, ends = [], []
-        for i, c, t_end in zip(servers, code[:k].tolist(), tend[:k].tolist(), strict=True):
-            if t_end < limit:
-                ends.append((t_end, i, c))
-            else:
-                at_send.append((i, c))
-        self._schedule(tick, now, at_send, ends, [])
+        self._schedule(tick, now, *split_ends(servers, code, tend, limit), [])
 
     def _send_batch(self, tick: _Tick, k: int, _: Event | None = None) -> None:
         """At the send time, the computations of :meth:`_arrive` (all of the tick's) end:
@@ -340,17 +250,17 @@ class AgentProcess:
         (:func:`~emcsim.sim.agent_kernels.serve_batch`)."""
         x, y, th = tick.pose
         serve, ctx, net = self.kernels.serve_batch, self.ctx, self.out.net
-        st, m, down, qw, nw = serve(ctx, x, y, th, tick.near, tick.slot, k)
-        while st >= 0:
+        while True:
+            st, m, down, qw, nw = serve(ctx, x, y, th, tick.near, tick.slot, k)
             net.queue_wait += qw
             net.no_window += nw
+            if st < 0:
+                break
+            k = m  # the misses are gone: calling again repeats nothing
             if st < m:
                 self.fleet.sample_rows.refill(int(self._a_srv[st]), int(self._a_code[st]))
             else:
                 self.fleet.down.refill(int(self._a_srv[st - m]))
-            st, m, down, qw, nw = serve(ctx, x, y, th, tick.near, tick.slot, m)
-        net.queue_wait += qw
-        net.no_window += nw
         tick.pending = 0
         if not m:
             return
@@ -494,28 +404,31 @@ class AgentProcess:
     def _deliver_rows(self, tick: _Tick, lo: int, hi: int, _: Event | None = None) -> None:
         """Reply rows ``lo .. hi - 1`` of ``tick`` arrive now: in time, or discarded (too
         late to matter)."""
-        now = self.env.now
-        n = hi - lo
-        if tick.decided or now > tick.deadline:
-            self.out.net.downlink_late += n
+        if not self._in_time(tick, hi - lo):
             return
         na = tick.na
         if na != lo:  # the kernels set order[r] = r for the rows they wrote
-            self._order[na:na + n] = self._rows[lo:hi]
-        tick.na = na + n
-        self.out.net.rtts.extend([now - tick.t0] * n)
+            self._order[na:na + hi - lo] = self._rows[lo:hi]
+        tick.na = na + hi - lo
 
     def _deliver_list(self, tick: _Tick, rows: list[int], _: Event | None = None) -> None:
         """:meth:`_deliver_rows` of the reply rows ``rows``."""
-        now = self.env.now
-        if tick.decided or now > tick.deadline:
-            self.out.net.downlink_late += len(rows)
+        if not self._in_time(tick, len(rows)):
             return
         na = tick.na
         for q, r in enumerate(rows, start=na):
             self._order[q] = r
         tick.na = na + len(rows)
-        self.out.net.rtts.extend([now - tick.t0] * len(rows))
+
+    def _in_time(self, tick: _Tick, n: int) -> bool:
+        """``n`` replies of ``tick`` arrive now: in time (their round trips are kept), or
+        too late to matter (counted and discarded)."""
+        now = self.env.now
+        if tick.decided or now > tick.deadline:
+            self.out.net.downlink_late += n
+            return False
+        self.out.net.rtts.extend([now - tick.t0] * n)
+        return True
 
     def _uplinks(self, tick: _Tick, avail: list[int], lat: list[float]) -> None:
         """Requests of ``tick`` to ``avail`` with uplink latencies ``lat``: lost, late (at or

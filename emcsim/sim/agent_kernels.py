@@ -20,6 +20,10 @@ The tick's replies are a table of rows ``0 .. nr - 1`` (reset each tick): the se
 all its samples collide ``out_allc``; the rows that arrived in time are ``order[:na]``, in
 arrival order. A tick requests each server once, so ``N`` rows suffice.
 
+:func:`kernels_for` resolves them once per argument types to their compiled entry points
+(:class:`AgentKernels`), and :func:`agent_arrays` with :func:`prior_fields` builds an
+agent's :class:`AgentArrays`.
+
 A kernel that needs a block of random values first returns which row to refill, having
 changed nothing but what calling it again repeats the same way; the caller refills and
 calls again (the values are those of drawing one block after the other).
@@ -32,13 +36,22 @@ from numba.core import types
 from numba.experimental import structref
 
 from emcsim._jit import nb
-from emcsim.control.mpc import plan_at, plan_servers, step_and_plan
+from emcsim.control.fastcall import entry_point
+from emcsim.control.mpc import (
+    EngineArrays,
+    Scratch,
+    plan_at,
+    plan_servers,
+    plan_tick_regions,
+    step_and_plan,
+)
 from emcsim.control.priors import prior_indices
 from emcsim.control.sampling import uniform_into
-from emcsim.network.fleet import enter_exclusive
+from emcsim.network.fleet import Fleet, enter_exclusive
 
-__all__ = ["AgentArrays", "agent_arrays", "arrive_exclusive", "decide", "downlinks",
-           "first_plan", "serve", "serve_batch", "serve_samples", "take_samples", "uplinks"]
+__all__ = ["AgentArrays", "AgentKernels", "agent_arrays", "arrive_exclusive", "decide",
+           "downlinks", "first_plan", "kernels_for", "prior_fields", "serve", "serve_batch",
+           "serve_samples", "take_samples", "uplinks"]
 
 
 @structref.register
@@ -273,16 +286,14 @@ def serve_batch(ctx, x: float, y: float, theta: float, near: bool, slot: int,
             nw += 1
     if m == 0:
         return -1, 0, 0.0, qw, nw
-    pos, end = ctx.pos, ctx.end
-    for s in range(m):
-        if pos[a_srv[s]] + a_code[s] > end[a_srv[s]]:
-            return s, m, 0.0, qw, nw
-    for s in range(m):
-        if ctx.dpos[a_srv[s]] >= ctx.dend[a_srv[s]]:
-            return m + s, m, 0.0, qw, nw
     ctx.srv[:m] = a_srv[:m]
     ctx.cnt[:m] = a_code[:m]
-    take_samples(ctx, x, y, 0, m)
+    s = _downlink_row(ctx, 0, m)  # before the samples: taking them cannot be undone
+    if s >= 0:
+        return m + s, m, 0.0, qw, nw
+    s = take_samples(ctx, x, y, 0, m)
+    if s >= 0:
+        return s, m, 0.0, qw, nw
     plan_servers(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.idx, ctx.offs[:m + 1],
                  ctx.out_j, ctx.out_cost, ctx.out_allc, ctx.ssc)
     status, down = _downlinks_at(ctx, 0, m)
@@ -346,3 +357,93 @@ def serve_samples(ctx, x: float, y: float, theta: float, near: bool, slot: int, 
     is ``segs[slot]``."""
     plan_servers(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.idx, ctx.offs[:k + 1],
                  ctx.out_j[o:], ctx.out_cost[o:], ctx.out_allc[o:], ctx.ssc)
+
+
+class AgentKernels:
+    """The kernels of an episode, resolved to their compiled entry points
+    (:func:`emcsim.control.fastcall.entry_point`): the agent loop calls them with arguments
+    of fixed types, and numba's per-call typing of the arguments would cost more than a
+    10-sample tick's evaluation. Resolving takes a few hundred microseconds, so the
+    resolved kernels are kept per argument types (:func:`kernels_for`)."""
+
+    def __init__(self, a: EngineArrays, ctx: AgentArrays, pose0: np.ndarray, fleet: Fleet,
+                 kernel_samples: bool, sc_server: Scratch) -> None:
+        x, y, th = (float(v) for v in pose0)
+        self.first_plan = entry_point(first_plan, ctx, x, y, th)
+        self.decide = entry_point(decide, ctx, x, y, th, 0, 0.0, False, False, 1, 0)
+        # the servers' kernels of this fleet's sampling and sensing only (each resolved
+        # kernel is a compiled library in memory)
+        self.serve = self.serve_batch = self.serve_samples = self.take_samples = None
+        self.uplinks = self.downlinks = self.arrive_exclusive = None
+        self.plan_tick_regions = plan_tick_regions
+        if not fleet.n:
+            return
+        srv = np.zeros(1, dtype=np.int64)  # an argument of the type the loop passes
+        self.uplinks = entry_point(uplinks, ctx, srv, 0.0, 0.0)
+        self.downlinks = entry_point(downlinks, ctx, 0, 0)
+        if fleet.exclusive:
+            self.arrive_exclusive = entry_point(arrive_exclusive, ctx, srv, 0.0, 0.0, 0.0)
+        if fleet.known is None:
+            if kernel_samples:
+                self.serve = entry_point(serve, ctx, x, y, th, False, 0, 0, 0)
+                self.serve_batch = entry_point(serve_batch, ctx, x, y, th, False, 0, 0)
+            else:
+                self.serve_samples = entry_point(serve_samples, ctx, x, y, th, False, 0, 0,
+                                                 0)
+            return
+        if kernel_samples:
+            self.take_samples = entry_point(take_samples, ctx, x, y, 0, 0)
+        self.plan_tick_regions = entry_point(plan_tick_regions, a, fleet.known[0], x, y, th,
+                                             srv, sc_server)
+
+
+#: Resolved kernels by the numba type of the agent's arrays (which holds every argument
+#: type but the region maps'), the type of the servers' region maps (if any), and the
+#: fleet's sampling (in the kernels or not), size (none or some) and exclusive servers.
+_KERNELS: dict[tuple, AgentKernels] = {}
+
+
+def kernels_for(a: EngineArrays, ctx: AgentArrays, pose0: np.ndarray, fleet: Fleet,
+                kernel_samples: bool, sc_server: Scratch) -> AgentKernels:
+    """The :class:`AgentKernels` of an agent's argument types (resolved on first use).
+
+    Parameters
+    ----------
+    a : EngineArrays
+        The engine arrays of the episode's first route.
+    ctx : AgentArrays
+        An agent's arrays (their types are every kernel's argument types).
+    pose0 : ndarray, shape (3,)
+        That agent's start pose.
+    fleet : Fleet
+        The episode's fleet (its sensing and servers choose the kernels).
+    kernel_samples : bool
+        The servers' samples are drawn in the kernels (uniform, or a history prior).
+    sc_server : Scratch
+        The servers' scratch.
+
+    Returns
+    -------
+    AgentKernels
+    """
+    regions = fleet.known is not None and fleet.n > 0
+    key = (nb.typeof(ctx), nb.typeof(fleet.known[0]) if regions else None,
+           kernel_samples, fleet.n > 0, fleet.exclusive)
+    got = _KERNELS.get(key)
+    if got is None:
+        got = _KERNELS[key] = AgentKernels(a, ctx, pose0, fleet, kernel_samples, sc_server)
+    return got
+
+
+def prior_fields(fleet: Fleet) -> tuple:
+    """The history prior's fields of :class:`AgentArrays` for ``fleet``: ``prior``,
+    ``pkeys``, ``poffs``, ``pidx``, ``pcum``, ``pbeta``, ``pdec`` (arrays of the same
+    types, unused, without one)."""
+    p = fleet.prior
+    if p is None or fleet.plain:
+        e = np.zeros(1, dtype=np.int64)
+        return False, e, e, e, np.zeros(1), 0.0, 0
+    i64 = np.int64
+    return (True, np.ascontiguousarray(p.keys, dtype=i64),
+            np.ascontiguousarray(p.offsets, dtype=i64), np.ascontiguousarray(p.idx, dtype=i64),
+            np.ascontiguousarray(p.cum, dtype=np.float64), float(p.beta), int(p.decimals))

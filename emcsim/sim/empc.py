@@ -24,7 +24,8 @@ from emcsim.control.mpc import EngineArrays, make_scratch
 from emcsim.network.fleet import Fleet
 from emcsim.network.layout import fleet_for
 from emcsim.rng import stream
-from emcsim.sim.agent import AgentProcess, EmpcOutcome, kernels_for
+from emcsim.sim.agent import AgentProcess, EmpcOutcome
+from emcsim.sim.agent_kernels import kernels_for
 from emcsim.sim.result import EpisodeTrace
 
 __all__ = ["EmpcOutcome", "agent_phases", "agent_starts", "run_empc"]
@@ -107,7 +108,8 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
         ag = AgentProcess(env, arrays, fleet, pose, samples, scenario.mpc.replan_period_s,
                     trace and k == 0, make_scratch(h, scenario.mpc.c), sc_server, kernels)
         if kernels is None:
-            kernels = ag.kernels = kernels_for(a, ag, fleet)
+            kernels = ag.kernels = kernels_for(a, ag.ctx, ag.pose0, fleet, ag.kernel_samples,
+                                               sc_server)
         agents.append(ag)
         procs.append(env.process(ag.run(float(starts[k]))))
     env.run(until=simpy.AllOf(env, procs))  # background streams never end by themselves
