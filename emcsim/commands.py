@@ -391,40 +391,12 @@ def _int_list(name: str, text: str | None) -> list[int] | None:
     return out
 
 
-class _MeteredEvaluator:
-    """The planner's evaluator with progress: episodes asked for (a cell's new
-    replications) counted as they are done. In-process episodes are counted one request
-    at a time; a store's, once its round of requests (run in parallel) is done."""
-
-    def __init__(self, inner, bar: Progress, per_request: bool) -> None:
-        self.inner, self.bar, self.per_request = inner, bar, per_request
-        self.have: dict[tuple[int, str], int] = {}
-
-    def _count(self, requests: list) -> None:
-        for rq in requests:
-            key = (rq.cell, rq.controller)
-            new = max(0, rq.replications - self.have.get(key, 0))
-            self.have[key] = max(self.have.get(key, 0), rq.replications)
-            self.bar.update(new)
-
-    def __call__(self, requests: list) -> list:
-        if not self.per_request:
-            out = self.inner(requests)
-            self._count(requests)
-            return out
-        out = []
-        for rq in requests:
-            out += self.inner([rq])
-            self._count([rq])
-        return out
-
-
 def cmd_plan(args: argparse.Namespace) -> int:
     import shlex
 
     from emcsim.atomic import atomic_path
     from emcsim.experiments import sla
-    from emcsim.experiments.plan_eval import StoreEvaluator
+    from emcsim.experiments.plan_eval import MeteredEvaluator, StoreEvaluator
     from emcsim.experiments.plan_report import plan_report
     from emcsim.plots.mapview import save_figure
     from emcsim.plots.plan import plan_heatmap
@@ -437,7 +409,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     rounds = [0]
     bar = _meter(args, f"plan {sc.name}")
     inner = StoreEvaluator(args.store, args.workers) if args.store else sla.LocalEvaluator()
-    ev = _MeteredEvaluator(inner, bar, per_request=args.store is None)
+    ev = MeteredEvaluator(inner, bar, per_request=args.store is None)
 
     def on_round(reqs: list) -> None:
         if rounds[0] == 0:

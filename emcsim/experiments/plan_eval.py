@@ -1,6 +1,7 @@
 """Running a capacity plan's episodes into a result store (resumable, on worker processes).
 
-:class:`StoreEvaluator` is the planner's evaluator for ``emcsim plan --store``: every request
+:class:`StoreEvaluator` is the planner's evaluator for ``emcsim plan --store``
+(:class:`MeteredEvaluator` adds the progress meter to either evaluator): every request
 becomes tasks of the plan's sweep (:attr:`emcsim.experiments.sla.PlanGrid.sweep`: maps x
 loads x N, keyed independently of the replication cap), run by :func:`run_sweep` with only
 the cells and replications the planner asks for. Stored episodes are never run again, so a
@@ -11,6 +12,7 @@ the map, the load and N as columns).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
@@ -18,9 +20,10 @@ from typing import Any
 from emcsim.experiments.sla import Request
 from emcsim.experiments.store import ResultStore
 from emcsim.experiments.sweep import run_sweep, worker_pool
+from emcsim.progress import Progress
 from emcsim.sim.result import EpisodeResult
 
-__all__ = ["StoreEvaluator"]
+__all__ = ["MeteredEvaluator", "StoreEvaluator"]
 
 _FIELDS = [f for f in EpisodeResult.__dataclass_fields__ if f != "trace"]
 
@@ -82,3 +85,33 @@ class StoreEvaluator:
         pool, self._pool = self._pool, None
         if pool is not None:
             pool.shutdown()
+
+
+class MeteredEvaluator:
+    """The planner's evaluator ``inner`` with progress on ``bar``: episodes asked for (a
+    cell's new replications) counted as they are done. With ``per_request`` (in-process
+    episodes) they are counted one request at a time; else (a store's, run in parallel)
+    once the round of requests is done."""
+
+    def __init__(self, inner: Callable[[list[Request]], list], bar: Progress,
+                 per_request: bool) -> None:
+        self.inner, self.bar, self.per_request = inner, bar, per_request
+        self.have: dict[tuple[int, str], int] = {}
+
+    def _count(self, requests: list) -> None:
+        for rq in requests:
+            key = (rq.cell, rq.controller)
+            new = max(0, rq.replications - self.have.get(key, 0))
+            self.have[key] = max(self.have.get(key, 0), rq.replications)
+            self.bar.update(new)
+
+    def __call__(self, requests: list) -> list:
+        if not self.per_request:
+            out = self.inner(requests)
+            self._count(requests)
+            return out
+        out = []
+        for rq in requests:
+            out += self.inner([rq])
+            self._count([rq])
+        return out
