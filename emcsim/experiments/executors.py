@@ -22,7 +22,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import BrokenExecutor, Executor, Future
-from concurrent.futures.process import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool, ProcessPoolExecutor
 from typing import Any
 
 import emcsim
@@ -93,6 +93,40 @@ def worker_pool(workers: int) -> ProcessPoolExecutor:
                                initializer=worker_init,
                                initargs=(os.getpid(),
                                          threading.current_thread() is threading.main_thread()))
+
+
+# -- a broken local pool ---------------------------------------------------------------------
+# CPython's ProcessPoolExecutor (3.11 at least) spawns its workers in ``submit``, while its
+# manager thread marks the pool broken without the lock that ``submit`` holds. A worker that
+# dies while ``submit`` spawns another can thus leave a worker spawned too late to be
+# terminated, which the manager thread then joins forever (``shutdown(wait=True)`` never
+# returns); a ``submit`` that fails with ``OSError`` (the call queue is already closed)
+# instead of ``BrokenProcessPool``; or, when the manager thread dies, futures that nobody
+# will ever set (each state is forced in ``tests/test_broken_pools.py``). The sweep's own
+# pools therefore start all their workers at once (:func:`_start_all`), kill a broken
+# pool's workers before it is shut down (:func:`_kill_workers`), drop the futures a retired
+# pool left unset, and take a pool whose worker died unnoticed for broken after
+# :data:`STALL_S` seconds (:meth:`_Pool.stalled`).
+STALL_S = 5.0
+
+
+def _start_all(ex: ProcessPoolExecutor, workers: int) -> None:
+    """Spawn all ``workers`` processes now: no spawn is left for a ``submit`` that could race
+    with a crash (each ``submit`` with no idle worker spawns one)."""
+    for _ in range(workers):
+        ex.submit(int)
+
+
+def _kill_workers(ex: ProcessPoolExecutor) -> None:
+    """SIGKILL every worker process of ``ex`` (those its manager thread would join)."""
+    for p in list((getattr(ex, "_processes", None) or {}).values()):
+        with contextlib.suppress(Exception):
+            p.kill()
+
+
+def _pool_broken(ex: ProcessPoolExecutor) -> bool:
+    """Whether ``ex``'s manager thread has marked it broken."""
+    return bool(getattr(ex, "_broken", False))
 
 
 @contextlib.contextmanager
@@ -240,6 +274,7 @@ class _Pool:
         self._checked: set[str] = set()
         self._check_at = -math.inf
         self._no_workers_since: float | None = None
+        self._bad_since: float | None = None
         if executor is not None:
             self.ex = executor
         elif scheduler is not None:
@@ -265,13 +300,44 @@ class _Pool:
         if self.workers == 0:  # this process, this thread
             return _InlineExecutor()
         # spawn: no fork of a process that holds numba/LLVM state or threads
-        return worker_pool(self.workers)
+        ex = worker_pool(self.workers)
+        with _sigint_blocked():
+            _start_all(ex, self.workers)
+        return ex
 
     def submit(self, *args: Any) -> Future[Any]:
-        if isinstance(self.ex, ProcessPoolExecutor):
+        """``self.ex.submit``; a local pool that broke meanwhile raises BrokenProcessPool."""
+        if not isinstance(self.ex, ProcessPoolExecutor):
+            return self.ex.submit(*args)
+        try:
             with _sigint_blocked():  # workers may be spawned here
                 return self.ex.submit(*args)
-        return self.ex.submit(*args)
+        except (OSError, RuntimeError) as exc:
+            if _pool_broken(self.ex):  # the manager thread broke it during this submit
+                raise BrokenProcessPool(f"the process pool broke during a submit ({exc!r})") \
+                    from exc
+            raise
+
+    def stalled(self) -> BrokenProcessPool | None:
+        """Our own local pool that has been broken, or has had a dead worker, for
+        :data:`STALL_S` seconds: the exception to treat it with (its futures may never be
+        set); else None."""
+        ex = self.ex
+        if not (self.owned and isinstance(ex, ProcessPoolExecutor)):
+            return None
+        procs = list((getattr(ex, "_processes", None) or {}).values())
+        manager = getattr(ex, "_executor_manager_thread", None)
+        bad = (_pool_broken(ex) or any(p.exitcode is not None for p in procs)
+               or (manager is not None and not manager.is_alive()))
+        now = time.monotonic()
+        if not bad:
+            self._bad_since = None
+            return None
+        self._bad_since = self._bad_since or now
+        if now - self._bad_since < STALL_S:
+            return None
+        return BrokenProcessPool(f"a worker process ended {STALL_S:g} s ago and its pool "
+                                 "has not failed the batches in flight")
 
     def parallelism(self) -> int:
         """Workers (a Dask cluster's threads, looked up every 5 s)."""
@@ -323,16 +389,30 @@ class _Pool:
                                    f"{version} (source {source}): records would differ")
             self._checked.add(addr)
 
-    def replace(self, exc: BaseException) -> None:
+    def retire(self, exc: BaseException) -> None:
+        """Shut a broken executor down: its futures are final afterwards (those still
+        unset never will be). A passed executor is not ours to restart: RuntimeError."""
         if not self.owned:
             raise RuntimeError(f"the executor broke ({exc!r}); the completed episodes are "
                                "stored: run the sweep again to resume") from exc
+        if isinstance(self.ex, ProcessPoolExecutor):
+            _kill_workers(self.ex)  # a worker spawned too late to be terminated, if any
         self.ex.shutdown(wait=True, cancel_futures=True)
-        self.ex = self._new_pool()
+
+    def renew(self) -> None:
+        """A new pool in place of the retired one."""
+        self.ex, self._bad_since = self._new_pool(), None
+
+    def replace(self, exc: BaseException) -> None:
+        """:meth:`retire`, then :meth:`renew`."""
+        self.retire(exc)
+        self.renew()
 
     def close(self, *, cancel: bool, terminate: bool = False) -> None:
         """Shut the pool down; ``terminate``: stop the worker processes now."""
         if self.owned:
+            if isinstance(self.ex, ProcessPoolExecutor) and _pool_broken(self.ex):
+                _kill_workers(self.ex)  # else its manager thread may wait for one forever
             if terminate and isinstance(self.ex, ProcessPoolExecutor):
                 procs = list((getattr(self.ex, "_processes", None) or {}).values())
                 for p in procs:

@@ -27,7 +27,14 @@ import time
 import tomllib
 from collections import Counter, deque
 from collections.abc import Callable, Collection, Sequence
-from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, Executor, Future, wait
+from concurrent.futures import (
+    FIRST_COMPLETED,
+    BrokenExecutor,
+    CancelledError,
+    Executor,
+    Future,
+    wait,
+)
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -507,11 +514,16 @@ def _prepare(pool: _Pool, text: str, h: str, cell: int, max_retries: int) -> Non
                 pool.check_workers()
                 if finished:
                     break
+                stalled = pool.stalled()
+                if stalled is not None:
+                    raise stalled
             fut.result()
             return
         except pool.retryable as exc:
             attempts += 1
             if attempts > max_retries:
+                if isinstance(exc, BrokenExecutor):
+                    pool.retire(exc)
                 raise SweepError(f"preparing the sweep (cell {cell}'s world and the "
                                  f"observation histories) failed {attempts} times ({exc!r}); "
                                  "no episode was run: run again") from exc
@@ -521,13 +533,52 @@ def _prepare(pool: _Pool, text: str, h: str, cell: int, max_retries: int) -> Non
 
 def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
            on_rows: Callable[[str, list[EpisodeRow]], None], max_retries: int) -> int:
-    """Submit batches (a bounded window in flight), retry after crashes; return restarts."""
+    """Submit batches (a bounded window in flight), retry after crashes; return restarts.
+
+    A broken local pool is retired at once (:meth:`_Pool.retire`): then every future it
+    will ever set is set, and those it left unset are resubmitted like the failed ones.
+    """
     queue = deque(range(len(batches)))
     attempts = [0] * len(batches)
     inflight: dict[Future[Any], int] = {}
     error: BaseException | None = None
     broken: BaseException | None = None
     restarts = 0
+
+    def take(fut: Future[Any], i: int) -> None:
+        """Store a finished future's rows, or count its failure and queue it again."""
+        nonlocal error, broken, restarts
+        try:
+            version, rows = fut.result() if fut.done() else (None, None)
+        except CancelledError:  # by the retired pool's shutdown
+            retry(i, broken)
+            return
+        except pool.retryable as exc:
+            if isinstance(exc, BrokenExecutor):
+                broken = broken or exc
+            elif error is None:
+                restarts += 1
+            retry(i, exc)
+            return
+        except Exception as exc:  # noqa: BLE001 - re-raised once the window drains
+            error = error or exc
+            return
+        if rows is None:  # left unset by a retired pool
+            retry(i, broken)
+            return
+        on_rows(version, rows)  # a store error or a mismatched worker stops at once
+
+    def retry(i: int, exc: BaseException | None) -> None:
+        nonlocal error
+        attempts[i] += 1
+        if attempts[i] > max_retries and error is None:
+            t = batches[i][0]
+            error = SweepError(
+                f"a batch of {len(batches[i])} tasks from cell {t.cell}, "
+                f"replication {t.replication} failed {attempts[i]} times ({exc!r}); "
+                "the completed episodes are stored: run again to resume")
+        queue.appendleft(i)
+
     while True:
         while error is None and broken is None and queue and len(inflight) < pool.window:
             i = queue.popleft()
@@ -536,36 +587,24 @@ def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
             except BrokenExecutor as exc:
                 queue.appendleft(i)
                 broken = exc
+        if broken is not None:
+            pool.retire(broken)  # now every future it will set is set
+            for fut, i in list(inflight.items()):
+                del inflight[fut]
+                take(fut, i)
+            if error is None and queue:
+                pool.renew()
+                restarts += 1
+            broken = None
+            continue
         if not inflight:
-            if broken is not None and error is None and queue:
-                pool.replace(broken)  # a broken pool fails every future: now all are in
-                broken, restarts = None, restarts + 1
-                continue
             break
         finished, _ = wait(inflight, timeout=1.0, return_when=FIRST_COMPLETED)
         pool.check_workers()  # Dask (every 2 s): new workers run this emcsim; some are left
         for fut in finished:
-            i = inflight.pop(fut)
-            try:
-                version, rows = fut.result()
-            except pool.retryable as exc:
-                attempts[i] += 1
-                if isinstance(exc, BrokenExecutor):
-                    broken = exc
-                elif error is None:
-                    restarts += 1
-                if attempts[i] > max_retries and error is None:
-                    t = batches[i][0]
-                    error = SweepError(
-                        f"a batch of {len(batches[i])} tasks from cell {t.cell}, "
-                        f"replication {t.replication} failed {attempts[i]} times ({exc!r}); "
-                        "the completed episodes are stored: run again to resume")
-                queue.appendleft(i)
-                continue
-            except Exception as exc:  # noqa: BLE001 - re-raised once the window drains
-                error = error or exc
-                continue
-            on_rows(version, rows)  # a store error or a mismatched worker stops at once
+            take(fut, inflight.pop(fut))
+        if broken is None and not finished:
+            broken = pool.stalled()
     if error is not None:
         raise error
     return restarts
