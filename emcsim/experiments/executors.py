@@ -29,8 +29,8 @@ import emcsim
 from emcsim.config import ConfigError
 from emcsim.validation import show
 
-__all__ = ["ClusterError", "SweepError", "check_scheduler", "max_workers", "worker_init",
-           "worker_pool"]
+__all__ = ["ClusterError", "SweepError", "check_scheduler", "max_workers", "shutdown_pool",
+           "worker_init", "worker_pool"]
 
 
 def max_workers() -> int:
@@ -89,10 +89,21 @@ def worker_pool(workers: int) -> ProcessPoolExecutor:
     Use it from one thread (the one that submits: Python spawns the workers there). A
     pool passed to :func:`run_sweep` as ``executor`` is not shut down by it.
     """
-    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=worker_init,
-                               initargs=(os.getpid(),
-                                         threading.current_thread() is threading.main_thread()))
+    ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=worker_init,
+                             initargs=(os.getpid(),
+                                       threading.current_thread() is threading.main_thread()))
+    with _sigint_blocked():
+        _start_all(ex, workers)  # every worker now: see "a broken local pool" below
+    return ex
+
+
+def shutdown_pool(ex: ProcessPoolExecutor) -> None:
+    """Shut a :func:`worker_pool` down and wait for it; a broken pool's workers are killed
+    first (else its manager thread may wait for one of them forever)."""
+    if _pool_broken(ex):
+        _kill_workers(ex)
+    ex.shutdown(wait=True)
 
 
 # -- a broken local pool ---------------------------------------------------------------------
@@ -300,10 +311,7 @@ class _Pool:
         if self.workers == 0:  # this process, this thread
             return _InlineExecutor()
         # spawn: no fork of a process that holds numba/LLVM state or threads
-        ex = worker_pool(self.workers)
-        with _sigint_blocked():
-            _start_all(ex, self.workers)
-        return ex
+        return worker_pool(self.workers)
 
     def submit(self, *args: Any) -> Future[Any]:
         """``self.ex.submit``; a local pool that broke meanwhile raises BrokenProcessPool."""

@@ -13,10 +13,11 @@ the map, the load and N as columns).
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import Executor
+from concurrent.futures import Executor, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from emcsim.experiments.executors import shutdown_pool
 from emcsim.experiments.sla import Request
 from emcsim.experiments.store import ResultStore
 from emcsim.experiments.sweep import run_sweep, worker_pool
@@ -42,7 +43,7 @@ class StoreEvaluator:
 
     def __init__(self, store: str | Path, workers: int = 0) -> None:
         self.store, self.workers = Path(store), workers
-        self._pool: Executor | None = None
+        self._pool: ProcessPoolExecutor | None = None
         self._cache: dict[tuple[int, int, str], EpisodeResult] = {}
         self.ran = 0
 
@@ -84,7 +85,7 @@ class StoreEvaluator:
         """Shut the worker pool down (idempotent)."""
         pool, self._pool = self._pool, None
         if pool is not None:
-            pool.shutdown()
+            shutdown_pool(pool)
 
 
 class MeteredEvaluator:
