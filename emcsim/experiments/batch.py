@@ -1,0 +1,114 @@
+"""A sweep's unit of work and the worker side: :class:`Task` (one episode of a sweep),
+:func:`run_batch` (a batch of tasks run in a worker, the rows it returns) and
+:func:`prepare_sweep` (the sweep's first task: the first cell's world and the observation
+histories). Workers rebuild the cells from the base scenario's TOML text, cached per
+process, so a batch is a few kilobytes to send. The driver is :mod:`emcsim.experiments.sweep`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+import tomllib
+from functools import lru_cache
+from typing import Any, NamedTuple
+
+import emcsim
+from emcsim.config import Scenario
+from emcsim.experiments.store import EpisodeRow
+
+__all__ = ["Task", "prepare_sweep", "run_batch"]
+
+
+class Task(NamedTuple):
+    """One episode of a sweep: a cell, a replication and a controller, and its seed."""
+
+    cell: int
+    replication: int
+    controller: str
+    seed: int
+
+    @property
+    def key(self) -> tuple[int, int, str]:
+        """``(cell, replication, controller)``, the key of its store row."""
+        return self.cell, self.replication, self.controller
+
+
+@lru_cache(maxsize=8)
+def _base(scenario_toml: str) -> Scenario:
+    return Scenario.from_dict(tomllib.loads(scenario_toml))
+
+
+@lru_cache(maxsize=8)
+def _cells(scenario_toml: str) -> tuple[str, list[tuple[dict[str, Any], Scenario]]]:
+    base = _base(scenario_toml)
+    return base.content_hash, base.cells()
+
+
+def _plain(value: Any) -> Any:
+    """A record value as a plain Python scalar (NumPy scalars unwrapped)."""
+    return value if value is None or isinstance(value, bool | int | float | str) \
+        else value.item()
+
+
+def _test_hooks() -> None:
+    """Fault injection, for the tests only (inactive unless the variables are set).
+
+    ``EMCSIM_TEST_CRASH_ONCE=<path>``: the first task to run while ``<path>`` does
+    not exist creates it and kills its worker process (``os._exit(1)``).
+    ``EMCSIM_TEST_TASK_DELAY_S=<s>``: every task sleeps this long first.
+    """
+    marker = os.environ.get("EMCSIM_TEST_CRASH_ONCE")
+    if marker:
+        with contextlib.suppress(FileExistsError):
+            os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            os._exit(1)
+    time.sleep(float(os.environ.get("EMCSIM_TEST_TASK_DELAY_S", 0)))
+
+
+def run_batch(scenario_toml: str, scenario_hash: str,
+              tasks: tuple[Task, ...]) -> tuple[str, list[EpisodeRow]]:
+    """Run a batch of tasks in a worker; return (emcsim version, rows).
+
+    The cell scenarios are rebuilt from the base scenario's TOML text (cached per
+    process), so a batch is a few kilobytes to send.
+    """
+    from emcsim.sim.episode import run_episode  # the kernels: in the workers only
+
+    cells = _worker_cells(scenario_toml, scenario_hash)
+    rows = []
+    for t in tasks:
+        _test_hooks()
+        overrides, cell = cells[t.cell]
+        rec = run_episode(cell, t.seed, controller=t.controller).record()
+        rows.append(EpisodeRow(scenario_hash, t.cell, t.replication, t.controller,
+                               cell.content_hash, overrides, t.seed,
+                               {k: _plain(v) for k, v in rec.items()}, emcsim.__version__))
+    return emcsim.__version__, rows
+
+
+def _worker_cells(scenario_toml: str, scenario_hash: str
+                  ) -> list[tuple[dict[str, Any], Scenario]]:
+    h, cells = _cells(scenario_toml)
+    if h != scenario_hash:
+        raise RuntimeError(f"worker rebuilt scenario {h}, expected {scenario_hash}: the "
+                           "worker's emcsim differs from the driver's")
+    return cells
+
+
+def prepare_sweep(scenario_toml: str, scenario_hash: str, cell: int) -> int:
+    """Run in a worker before any batch: build the world of ``cell`` (a scenario without a
+    reference path fails here, with its :class:`~emcsim.config.ConfigError`) and every
+    observation history the sweep's cells need (built once, then loaded from the cache by
+    every worker). Returns the number of histories.
+
+    The driver itself never loads the kernels: its memory is the store's and the
+    scheduling's, not numba's (issue 12's memory figure).
+    """
+    from emcsim.sim.episode import prepare_histories
+    from emcsim.world.world import world_for
+
+    cells = _worker_cells(scenario_toml, scenario_hash)
+    world_for(cells[cell][1])
+    return prepare_histories(_base(scenario_toml))
