@@ -40,8 +40,8 @@ import numpy as np
 
 from emcsim.atomic import atomic_path
 from emcsim.config import ConfigError, Scenario, SweepConfig, load_scenario
+from emcsim.experiments.results import load_results
 from emcsim.experiments.stats import Interval, mean_ci, wilson
-from emcsim.experiments.store import load_results
 from emcsim.experiments.sweep import run_sweep
 from emcsim.validation import parse_overrides
 

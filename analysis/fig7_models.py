@@ -36,8 +36,8 @@ from scipy import stats
 
 from emcsim.atomic import atomic_path
 from emcsim.config import ConfigError, Scenario, load_scenario
+from emcsim.experiments.results import load_results
 from emcsim.experiments.stats import mean_ci, paired_difference, wilson
-from emcsim.experiments.store import load_results
 from emcsim.experiments.sweep import run_sweep
 from emcsim.plots.paper_heatmaps import fig7_heatmaps, sojourn_time, sort_loads
 

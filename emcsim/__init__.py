@@ -26,7 +26,7 @@ _SOURCES = {
     "PairedCell": "emcsim.experiments.paired",
     "paired_table": "emcsim.experiments.paired",
     "run_paired": "emcsim.experiments.paired",
-    "load_results": "emcsim.experiments.store",
+    "load_results": "emcsim.experiments.results",
     "run_episode": "emcsim.sim.episode",
     "EpisodeResult": "emcsim.sim.result",
     "World": "emcsim.world.world",
@@ -55,7 +55,7 @@ if TYPE_CHECKING:  # the names as a type checker and an IDE see them
     from emcsim.control.engine import MpcEngine
     from emcsim.control.frechet import frechet_distance
     from emcsim.experiments.paired import PairedCell, paired_table, run_paired
-    from emcsim.experiments.store import load_results
+    from emcsim.experiments.results import load_results
     from emcsim.sim.episode import run_episode
     from emcsim.sim.result import EpisodeResult
     from emcsim.world.world import World, make_world

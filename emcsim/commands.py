@@ -475,7 +475,7 @@ def _existing_store(args: argparse.Namespace) -> Path:
 
 def _sweep_hash(args: argparse.Namespace, store: Path) -> str | None:
     """``--sweep NAME|HASH`` resolved in the store (None when not given)."""
-    from emcsim.experiments.store import resolve_sweep
+    from emcsim.experiments.results import resolve_sweep
 
     if args.sweep is None:
         return None
@@ -492,7 +492,7 @@ def _sweep_hash(args: argparse.Namespace, store: Path) -> str | None:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from emcsim.experiments.store import export_results, load_results
+    from emcsim.experiments.results import export_results, load_results
 
     fmt = args.format or args.output.suffix.lstrip(".").lower()
     if fmt not in ("csv", "parquet"):

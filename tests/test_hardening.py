@@ -19,7 +19,8 @@ import pytest
 
 from emcsim import run_episode
 from emcsim.config import MAX_SEED, ConfigError, Scenario, SweepConfig, load_scenario
-from emcsim.experiments.store import ResultStore, export_results
+from emcsim.experiments.results import export_results
+from emcsim.experiments.store import ResultStore
 from emcsim.experiments.sweep import MAX_EPISODES, plan_tasks, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,7 +1,7 @@
 """The data dictionary of exported results (``docs/results-columns.md``), from the schemas.
 
 Every column of :func:`emcsim.load_results` (and so of ``emcsim export``) is one of: a key
-column (:data:`emcsim.experiments.store.KEY_COLUMNS`), a scenario field that a sweep varies
+column (:data:`emcsim.experiments.results.KEY_COLUMNS`), a scenario field that a sweep varies
 (named by its dotted key; every field of every section is listed, with the meaning and
 unit its :func:`~emcsim.validation.spec` declares), or a field of the episode record
 (:data:`emcsim.sim.result.RECORD_FIELDS`). ``python -m emcsim.experiments.columns >
@@ -16,7 +16,7 @@ import re
 from typing import NamedTuple
 
 from emcsim.config import Scenario
-from emcsim.experiments.store import KEY_COLUMNS, RECORD_RENAMED
+from emcsim.experiments.results import KEY_COLUMNS, RECORD_RENAMED
 from emcsim.sim.result import RECORD_FIELDS
 
 __all__ = ["Column", "results_columns", "results_columns_page"]

@@ -52,13 +52,8 @@ from emcsim.experiments.executors import (
     worker_init,
     worker_pool,
 )
-from emcsim.experiments.store import (
-    EpisodeRow,
-    ResultStore,
-    check_store_path,
-    export_results,
-    load_results,
-)
+from emcsim.experiments.results import export_results, load_results
+from emcsim.experiments.store import EpisodeRow, ResultStore, check_store_path
 from emcsim.progress import progress as progress_meter
 from emcsim.sim.controllers import CONTROLLERS, mpc_equivalence_key
 from emcsim.validation import show

@@ -161,7 +161,7 @@ def figure_from_store(store_path: str | os.PathLike[str], name: str,
     ValueError
         Unknown figure, not a store, no such sweep, or no episodes.
     """
-    from emcsim.experiments.store import load_results
+    from emcsim.experiments.results import load_results
 
     if name not in FIGURES:
         raise ValueError(f"figure: {name!r} is unknown; allowed: " + ", ".join(FIGURES))
