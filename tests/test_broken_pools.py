@@ -121,3 +121,17 @@ def test_a_pool_whose_manager_thread_died_is_replaced(tmp_path: Path,
     assert summary.restarts >= 1 and summary.ran == 12
     assert records(tmp_path / "m.db") == reference
     _no_worker_left()
+
+
+def test_a_worker_pool_starts_every_worker_at_once() -> None:
+    # The defence against the race at its root: no submit is left to spawn a worker.
+    before = set(multiprocessing.active_children())
+    ex = executors.worker_pool(3)
+    try:
+        started = set(multiprocessing.active_children()) - before
+        assert len(started) == 3
+        assert ex.submit(int, "7").result(timeout=60) == 7
+        assert set(multiprocessing.active_children()) - before == started  # none spawned
+    finally:
+        executors.shutdown_pool(ex)
+    _no_worker_left()
