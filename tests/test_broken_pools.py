@@ -135,3 +135,21 @@ def test_a_worker_pool_starts_every_worker_at_once() -> None:
     finally:
         executors.shutdown_pool(ex)
     _no_worker_left()
+
+
+@pytest.mark.timeout(240)
+def test_a_passed_pool_that_breaks_stops_the_sweep_with_one_error(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, reference: dict) -> None:
+    # A passed executor is not the sweep's to restart: the sweep waits for its futures,
+    # then stops; the caller's shutdown_pool still returns, and a rerun resumes.
+    monkeypatch.setenv("EMCSIM_TEST_CRASH_ONCE", str(tmp_path / "crashed"))
+    ex = executors.worker_pool(2)
+    try:
+        with pytest.raises(RuntimeError, match="the executor broke .* run the sweep again"):
+            run_sweep(tiny(), tmp_path / "p.db", executor=ex, workers=2, batch_size=2,
+                      progress=False)
+    finally:
+        executors.shutdown_pool(ex)
+    _no_worker_left()
+    run_sweep(tiny(), tmp_path / "p.db", workers=0, progress=False)
+    assert records(tmp_path / "p.db") == reference

@@ -128,9 +128,15 @@ def _start_all(ex: ProcessPoolExecutor, workers: int) -> None:
         ex.submit(int)
 
 
+def _workers(ex: ProcessPoolExecutor) -> list[multiprocessing.process.BaseProcess]:
+    """The worker processes of ``ex`` (those its manager thread would join; none once it
+    has been shut down)."""
+    return list((getattr(ex, "_processes", None) or {}).values())
+
+
 def _kill_workers(ex: ProcessPoolExecutor) -> None:
-    """SIGKILL every worker process of ``ex`` (those its manager thread would join)."""
-    for p in list((getattr(ex, "_processes", None) or {}).values()):
+    """SIGKILL every worker process of ``ex``."""
+    for p in _workers(ex):
         with contextlib.suppress(Exception):
             p.kill()
 
@@ -333,7 +339,7 @@ class _Pool:
         ex = self.ex
         if not (self.owned and isinstance(ex, ProcessPoolExecutor)):
             return None
-        procs = list((getattr(ex, "_processes", None) or {}).values())
+        procs = _workers(ex)
         manager = getattr(ex, "_executor_manager_thread", None)
         bad = (_pool_broken(ex) or any(p.exitcode is not None for p in procs)
                or (manager is not None and not manager.is_alive()))
@@ -397,24 +403,27 @@ class _Pool:
                                    f"{version} (source {source}): records would differ")
             self._checked.add(addr)
 
-    def retire(self, exc: BaseException) -> None:
-        """Shut a broken executor down: its futures are final afterwards (those still
-        unset never will be). A passed executor is not ours to restart: RuntimeError."""
+    def retire(self) -> None:
+        """Shut our own broken pool down: its futures are final afterwards (those still
+        unset never will be). A passed executor is left as it is."""
         if not self.owned:
-            raise RuntimeError(f"the executor broke ({exc!r}); the completed episodes are "
-                               "stored: run the sweep again to resume") from exc
+            return
         if isinstance(self.ex, ProcessPoolExecutor):
             _kill_workers(self.ex)  # a worker spawned too late to be terminated, if any
         self.ex.shutdown(wait=True, cancel_futures=True)
 
-    def renew(self) -> None:
-        """A new pool in place of the retired one."""
+    def renew(self, exc: BaseException) -> None:
+        """A new pool in place of the retired one, broken by ``exc``. A passed executor is
+        not ours to restart: RuntimeError."""
+        if not self.owned:
+            raise RuntimeError(f"the executor broke ({exc!r}); the completed episodes are "
+                               "stored: run the sweep again to resume") from exc
         self.ex, self._bad_since = self._new_pool(), None
 
     def replace(self, exc: BaseException) -> None:
         """:meth:`retire`, then :meth:`renew`."""
-        self.retire(exc)
-        self.renew()
+        self.retire()
+        self.renew(exc)
 
     def close(self, *, cancel: bool, terminate: bool = False) -> None:
         """Shut the pool down; ``terminate``: stop the worker processes now."""
@@ -422,7 +431,7 @@ class _Pool:
             if isinstance(self.ex, ProcessPoolExecutor) and _pool_broken(self.ex):
                 _kill_workers(self.ex)  # else its manager thread may wait for one forever
             if terminate and isinstance(self.ex, ProcessPoolExecutor):
-                procs = list((getattr(self.ex, "_processes", None) or {}).values())
+                procs = _workers(self.ex)
                 for p in procs:
                     with contextlib.suppress(Exception):
                         p.terminate()

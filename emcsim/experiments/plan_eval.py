@@ -17,10 +17,10 @@ from concurrent.futures import Executor, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from emcsim.experiments.executors import shutdown_pool
+from emcsim.experiments.executors import shutdown_pool, worker_pool
 from emcsim.experiments.sla import Request
 from emcsim.experiments.store import ResultStore
-from emcsim.experiments.sweep import run_sweep, worker_pool
+from emcsim.experiments.sweep import run_sweep
 from emcsim.progress import Progress
 from emcsim.sim.result import EpisodeResult
 

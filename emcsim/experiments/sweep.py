@@ -26,14 +26,7 @@ import time
 import tomllib
 from collections import Counter, deque
 from collections.abc import Callable, Collection, Sequence
-from concurrent.futures import (
-    FIRST_COMPLETED,
-    BrokenExecutor,
-    CancelledError,
-    Executor,
-    Future,
-    wait,
-)
+from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, Executor, Future, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -423,7 +416,7 @@ def _prepare(pool: _Pool, text: str, h: str, cell: int, max_retries: int) -> Non
             attempts += 1
             if attempts > max_retries:
                 if isinstance(exc, BrokenExecutor):
-                    pool.retire(exc)
+                    pool.retire()
                 raise SweepError(f"preparing the sweep (cell {cell}'s world and the "
                                  f"observation histories) failed {attempts} times ({exc!r}); "
                                  "no episode was run: run again") from exc
@@ -435,8 +428,9 @@ def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
            on_rows: Callable[[str, list[EpisodeRow]], None], max_retries: int) -> int:
     """Submit batches (a bounded window in flight), retry after crashes; return restarts.
 
-    A broken local pool is retired at once (:meth:`_Pool.retire`): then every future it
-    will ever set is set, and those it left unset are resubmitted like the failed ones.
+    Our own broken pool is retired at once (:meth:`_Pool.retire`): then every future it
+    will ever set is set, and those it left unset or cancelled are resubmitted like the
+    failed ones. A passed executor that broke is waited for until its futures are in.
     """
     queue = deque(range(len(batches)))
     attempts = [0] * len(batches)
@@ -449,10 +443,7 @@ def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
         """Store a finished future's rows, or count its failure and queue it again."""
         nonlocal error, broken, restarts
         try:
-            version, rows = fut.result() if fut.done() else (None, None)
-        except CancelledError:  # by the retired pool's shutdown
-            retry(i, broken)
-            return
+            version, rows = fut.result()
         except pool.retryable as exc:
             if isinstance(exc, BrokenExecutor):
                 broken = broken or exc
@@ -462,9 +453,6 @@ def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
             return
         except Exception as exc:  # noqa: BLE001 - re-raised once the window drains
             error = error or exc
-            return
-        if rows is None:  # left unset by a retired pool
-            retry(i, broken)
             return
         on_rows(version, rows)  # a store error or a mismatched worker stops at once
 
@@ -487,13 +475,16 @@ def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
             except BrokenExecutor as exc:
                 queue.appendleft(i)
                 broken = exc
-        if broken is not None:
-            pool.retire(broken)  # now every future it will set is set
+        if broken is not None and (pool.owned or not inflight):
+            pool.retire()  # now every future it will set is set
             for fut, i in list(inflight.items()):
                 del inflight[fut]
-                take(fut, i)
+                if fut.done() and not fut.cancelled():
+                    take(fut, i)
+                else:  # left unset, or cancelled by the shutdown
+                    retry(i, broken)
             if error is None and queue:
-                pool.renew()
+                pool.renew(broken)
                 restarts += 1
             broken = None
             continue
