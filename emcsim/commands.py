@@ -395,9 +395,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
     import shlex
 
     from emcsim.atomic import atomic_path
-    from emcsim.experiments import sla
-    from emcsim.experiments.plan_eval import MeteredEvaluator, StoreEvaluator
-    from emcsim.experiments.plan_report import plan_report
+    from emcsim.planning import search
+    from emcsim.planning.evaluators import MeteredEvaluator, StoreEvaluator
+    from emcsim.planning.report import plan_report
     from emcsim.plots.mapview import save_figure
     from emcsim.plots.plan import plan_heatmap
 
@@ -408,7 +408,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     agents, servers = _int_list("--agents", args.agents), _int_list("--servers", args.servers)
     rounds = [0]
     bar = _meter(args, f"plan {sc.name}")
-    inner = StoreEvaluator(args.store, args.workers) if args.store else sla.LocalEvaluator()
+    inner = StoreEvaluator(args.store, args.workers) if args.store else search.LocalEvaluator()
     ev = MeteredEvaluator(inner, bar, per_request=args.store is None)
 
     def on_round(reqs: list) -> None:
@@ -423,7 +423,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
                              f"{max(r.replications for r in reqs)} replications")
 
     try:
-        plan = sla.plan_capacity(
+        plan = search.plan_capacity(
             sc, max_cost=args.max_cost, max_pof=args.max_pof,
             relative_cost=args.relative_cost, confidence=args.confidence,
             replications=args.replications, batch=args.batch,

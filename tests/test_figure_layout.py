@@ -204,7 +204,7 @@ def _study():
 def _plan_figure(loads=((10, 100), (50, 300)), **kw):
     from collections import namedtuple
 
-    from emcsim.experiments.sla import plan_capacity
+    from emcsim.planning.search import plan_capacity
     from emcsim.plots.plan import plan_heatmap
 
     ep = namedtuple("Ep", "valid cost_to_go")

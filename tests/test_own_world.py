@@ -378,8 +378,8 @@ def test_the_district_benchmark_runs_small(capsys: pytest.CaptureFixture[str]) -
 def test_the_plan_names_the_sites_of_each_n(tmp_path: Path) -> None:
     from types import SimpleNamespace
 
-    from emcsim.experiments.plan_report import _sites
     from emcsim.network.layout import plan_sites
+    from emcsim.planning.report import _sites
 
     sc = _small(tmp_path)
     got = plan_sites(sc, [0, 1, 3], [160])

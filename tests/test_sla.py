@@ -22,7 +22,8 @@ from scipy import stats
 from emcsim import load_results
 from emcsim.cli import main
 from emcsim.config import ConfigError, Scenario
-from emcsim.experiments.sla import (
+from emcsim.experiments.stats import wilson
+from emcsim.planning.search import (
     FEASIBLE,
     INFEASIBLE,
     UNDECIDED,
@@ -32,7 +33,6 @@ from emcsim.experiments.sla import (
     plan_capacity,
     required_replications,
 )
-from emcsim.experiments.stats import wilson
 from emcsim.plots.plan import frontier_levels, plan_heatmap
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -447,7 +447,7 @@ def test_servers_and_agents_options_set_the_axes(tmp_path: Path, capsys) -> None
 def test_a_plan_on_a_district_names_the_district_not_a_map_id(tmp_path) -> None:
     """A district (``world.kind = "file"``) has no map id: the plan's header, figure
     title, report and JSON name its file and route (``map 160`` was the default id)."""
-    from emcsim.experiments.plan_report import plan_report
+    from emcsim.planning.report import plan_report
     from emcsim.plots.plan import plan_heatmap
 
     src = Path(__file__).resolve().parents[1] / "scenarios" / "district_example.geojson"

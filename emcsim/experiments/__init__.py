@@ -1,1 +1,2 @@
-"""Experiments: statistics, sweeps, stores and the SLA planner."""
+"""Experiments: sweeps, executors, result stores and tables, statistics (the capacity
+planner is :mod:`emcsim.planning`)."""

@@ -1,6 +1,6 @@
 """The capacity plan as a figure: the table drawn, decision by decision.
 
-:func:`plan_heatmap` draws a :class:`~emcsim.experiments.sla.PlanResult` as two heat maps
+:func:`plan_heatmap` draws a :class:`~emcsim.planning.result.PlanResult` as two heat maps
 N x load (loads in the plan's order): (a) the E-MPC cost-to-go, coloured by the upper bound
 of its interval (the bound that decides feasibility) and labelled mean / upper bound; (b) the
 probability of failure, coloured by its upper Wilson bound and labelled the same way. Every
@@ -21,7 +21,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from emcsim.experiments.sla import FEASIBLE, INFEASIBLE, PlanResult
+from emcsim.planning.result import PlanResult
+from emcsim.planning.verdict import FEASIBLE, INFEASIBLE
 
 __all__ = ["frontier_levels", "plan_heatmap"]
 
