@@ -45,8 +45,10 @@ from emcsim.commands import (
 )
 from emcsim.config import ConfigError, UnstableQueueWarning
 from emcsim.experiments.sweep import SweepInterrupted, max_workers
+from emcsim.suggest import did_you_mean
+from emcsim.validation import show
 
-__all__ = ["build_parser", "main"]
+__all__ = ["COMMON", "build_parser", "main", "refused"]
 
 #: What ``emcsim --help`` says emcsim is.
 DESCRIPTION = ("Simulate edge-assisted model predictive control (E-MPC) against standard MPC "
@@ -58,10 +60,69 @@ FIGURE_NAMES = ("5a", "5b", "5c", "5d", "5e", "5f", "6", "7", "8")
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse, with its errors on one line (the usage is one ``--help`` away)."""
+    """argparse, with its errors on one line that points to the command's own ``--help``,
+    a "did you mean" for a mistyped choice (a command, a figure, a controller) or option,
+    and the ``--set KEY=VALUE`` hint for a pair written without ``=``."""
 
     def error(self, message: str) -> typing.NoReturn:
         self.exit(2, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
+
+    def _check_value(self, action: argparse.Action, value: typing.Any) -> None:
+        if action.choices is not None and value not in action.choices:
+            shown = ", ".join(map(repr, action.choices))
+            what = "command" if isinstance(action, argparse._SubParsersAction) else "choice"
+            raise argparse.ArgumentError(
+                action, f"invalid {what}: {value!r}{did_you_mean(str(value), action.choices)}"
+                        f" (choose from {shown})")
+
+    def parse_args(self, args: Sequence[str] | None = None,  # type: ignore[override]
+                   namespace: argparse.Namespace | None = None) -> argparse.Namespace:
+        argv = list(sys.argv[1:] if args is None else args)
+        ns, extras = self.parse_known_args(argv, namespace)
+        target = _subparsers(self).get(getattr(ns, "command", None) or "", self)
+        _check_set_pairs(target, getattr(ns, "set", None) or [], argv)
+        if extras:
+            options = [s for a in target._actions for s in a.option_strings]
+            flags = [e.split("=", 1)[0] for e in extras if e.startswith("-")]
+            hint = did_you_mean(flags[0], options) if flags else ""
+            target.error("unrecognized arguments: " + " ".join(extras) + hint)
+        return ns
+
+
+def _subparsers(p: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    """The sub-command parsers of ``p`` by name (none for a sub-command's own parser)."""
+    for a in p._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            return dict(a.choices)
+    return {}
+
+
+def _check_set_pairs(parser: argparse.ArgumentParser, pairs: Sequence[str],
+                     argv: Sequence[str]) -> None:
+    """A ``--set`` value without ``=`` is refused at once, with the pair it was meant to be
+    when the next word looks like its value (``--set mpc.c 20``: ``--set mpc.c=20``)."""
+    for pair in pairs:
+        if "=" in pair:
+            continue
+        after = None
+        for i, tok in enumerate(argv[:-1]):
+            if tok == "--set" and argv[i + 1] == pair:
+                nxt = argv[i + 2] if i + 2 < len(argv) else None
+                after = nxt if nxt is not None and not nxt.startswith("-") else None
+                break
+        key = pair.strip() or "SECTION.KEY"
+        meant = f"; did you mean --set {key}={after}?" if after is not None else \
+            f"; write it as --set {key}=VALUE"
+        parser.error(f"--set: {show(pair)} has no '='{meant} (allowed: --set SECTION.KEY=VALUE)")
+
+
+def _figure_name(text: str) -> str:
+    """A figure as a reader may write it: ``5c``, ``5C``, ``fig5c``, ``Fig. 5c``."""
+    t = text.strip().lower().replace(" ", "")
+    for prefix in ("figure", "fig.", "fig"):
+        if t.startswith(prefix) and t[len(prefix):] in FIGURE_NAMES:
+            return t[len(prefix):]
+    return t if t in FIGURE_NAMES else text
 
 
 class _Typed(argparse.Action):
@@ -79,6 +140,37 @@ class _Typed(argparse.Action):
 
 
 # -- the common options ----------------------------------------------------------------------
+#: The options of the one grammar (README): every command takes each of them, or refuses it
+#: with a reason it declares (:func:`_refuse`); ``tests/test_cli_grammar.py`` walks the
+#: parser to check that none is missing without one.
+COMMON = ("--quiet", "--json", "--set", "--seed", "--workers", "--map")
+
+
+class _Refused(argparse.Action):
+    """A common option a command cannot give a meaning to: refused with one line and the
+    command's reason (listed in its ``--help``, so the grammar is the same everywhere)."""
+
+    def __init__(self, option_strings, dest, reason: str = "", **kwargs) -> None:
+        kwargs.update(nargs="?", default=argparse.SUPPRESS)
+        super().__init__(option_strings, dest, **kwargs)
+        self.reason = reason
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        parser.error(f"{option_string}: not taken by {parser.prog}: {self.reason}")
+
+
+def _refuse(p: argparse.ArgumentParser, option: str, reason: str) -> None:
+    """Declare that ``p`` refuses the common ``option``, and why."""
+    assert option in COMMON, option
+    p.add_argument(option, action=_Refused, reason=reason, dest=f"refused_{option[2:]}",
+                   help=argparse.SUPPRESS)
+
+
+def refused(p: argparse.ArgumentParser) -> dict[str, str]:
+    """The common options ``p`` refuses, with their reasons (its ``--help`` lists them)."""
+    return {a.option_strings[0]: a.reason for a in p._actions if isinstance(a, _Refused)}
+
+
 def _scenario_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", type=Path, metavar="SCENARIO",
                    help="a scenario TOML file (docs/howto-scenarios.md)")
@@ -127,10 +219,12 @@ def _output(p: argparse.ArgumentParser, default: Path | None, what: str) -> None
                         + (" (default: %(default)s)" if default is not None else ""))
 
 
-def _workers(p: argparse.ArgumentParser, what: str) -> None:
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
-                   help=f"{what}, 0 to 4 per CPU (0: in this process; default: one per "
-                        "CPU)")
+def _workers(p: argparse.ArgumentParser, what: str, default: int | None = None,
+             why: str = "") -> None:
+    p.add_argument("--workers", type=int, default=(os.cpu_count() or 1) if default is None
+                   else default, metavar="N",
+                   help=f"{what}, 0 to 4 per CPU (0: in this process; default: "
+                        + ("one per CPU" if default is None else "%(default)s") + f"{why})")
 
 
 def _store_in(p: argparse.ArgumentParser) -> None:
@@ -138,6 +232,13 @@ def _store_in(p: argparse.ArgumentParser) -> None:
                    help="the result store to read (or give it as --store)")
     p.add_argument("--store", type=Path, default=None, metavar="STORE", action=_Typed,
                    help="the result store to read (the same as the positional STORE)")
+
+
+def _stored_only(p: argparse.ArgumentParser, what: str) -> None:
+    """export and plot read stored episodes: nothing is simulated, so nothing is set."""
+    why = f"{what} stored episodes, picked with --sweep; nothing is simulated"
+    for opt in ("--set", "--seed", "--map", "--workers"):
+        _refuse(p, opt, why)
 
 
 def _sweep_pick(p: argparse.ArgumentParser, what: str, *aliases: str) -> None:
@@ -177,6 +278,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-replications", "--max-episodes", dest="max_replications", type=int,
                    default=200, metavar="R", action=_Typed,
                    help="upper limit of replications with --until-ci (default: %(default)s)")
+    _workers(r, "worker processes for the episodes", 0,
+             "; a few episodes run faster here than on processes that each load the kernels; "
+             "0 with --until-ci, which adds one episode at a time")
     _json_flag(r, "the episodes and their aggregates")
     _quiet(r)
     r.set_defaults(func=cmd_run)
@@ -193,14 +297,16 @@ def build_parser() -> argparse.ArgumentParser:
     _map(m, "the map to draw (world.map_id; replaces a world.map_id axis)")
     m.add_argument("--scenario", type=Path, default=None, metavar="SCENARIO",
                    help="draw this scenario's servers and episodes (a scenario TOML file)")
-    m.add_argument("--cell", type=int, default=None, metavar="K",
-                   help="with --scenario: which cell of its sweep grid to draw (default: 0, "
-                        "the first; --set narrows the grid first)")
+    m.add_argument("--cell", default=None, metavar="K|LABEL",
+                   help="with --scenario: which cell of its sweep grid to draw, by index or "
+                        "label ('c = 10', 'network.latency=2'; default: 0, the first; --set "
+                        "narrows the grid first)")
     _set(m)
     _seed(m, "; the episodes drawn use seed S")
     _output(m, Path("map.png"), "the figure")
     _json_flag(m, "the figure's path, cell and episode records")
     _quiet(m)
+    _refuse(m, "--workers", "the map's one or two episodes run in this process")
     m.set_defaults(func=cmd_map)
 
     an = sub.add_parser("animate", help="render an episode as a GIF",
@@ -210,9 +316,10 @@ def build_parser() -> argparse.ArgumentParser:
                                     "the map, the latency setting, N and the cell.")
     _scenario_arg(an)
     _map(an)
-    an.add_argument("--cell", type=int, default=None, metavar="K",
-                    help="which cell of the scenario's sweep grid to animate (default: 0, the "
-                         "first; --set narrows the grid first)")
+    an.add_argument("--cell", default=None, metavar="K|LABEL",
+                    help="which cell of the scenario's sweep grid to animate, by index or "
+                         "label ('c = 10', 'network.latency=2'; default: 0, the first; --set "
+                         "narrows the grid first)")
     _set(an)
     _seed(an, "; the episode uses seed S")
     an.add_argument("--controller", choices=("mpc", "empc"), default="empc",
@@ -222,12 +329,23 @@ def build_parser() -> argparse.ArgumentParser:
     _output(an, Path("episode.gif"), "the GIF")
     _json_flag(an, "the GIF's path and the episode record")
     _quiet(an)
+    _refuse(an, "--workers", "one episode runs in this process")
     an.set_defaults(func=cmd_animate)
 
     lb = sub.add_parser("library", help="draw the motion-primitive library D_alpha (Fig. 3)",
-                        description="Draw the default scenario's motion-primitive library.")
+                        description="Draw the motion-primitive library of the default "
+                                    "scenario, or of a scenario file, with --set changes "
+                                    "(library.K, library.H, ...).")
+    lb.add_argument("--scenario", type=Path, default=None, metavar="SCENARIO",
+                    help="draw this scenario's library (a scenario TOML file; default: the "
+                         "default scenario)")
+    _set(lb)
     _output(lb, Path("lib.png"), "the figure")
     _json_flag(lb, "the figure's path and the library's K, H and hash")
+    _quiet(lb)
+    _refuse(lb, "--seed", "the library is built deterministically (no random draw)")
+    _refuse(lb, "--map", "the library is the same on every map")
+    _refuse(lb, "--workers", "the library is built in this process")
     lb.set_defaults(func=cmd_library)
 
     st = sub.add_parser("study", help="a small paired MPC vs E-MPC study with a figure",
@@ -242,6 +360,9 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--capacities", default="10,40,100", metavar="C,C,...",
                     help="edge capacities c, samples per replan period, comma-separated "
                          "(default: %(default)s)")
+    _set(st)
+    _workers(st, "worker processes for the episodes", 0,
+             "; a small study runs faster here than on processes that each load the kernels")
     _output(st, Path("study.png"), "the figure")
     _json_flag(st, "the cells with their aggregates and episodes")
     _quiet(st)
@@ -327,18 +448,22 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the format (default: from the suffix of --output)")
     _sweep_pick(ex, "export")
     _json_flag(ex, "the file's path, rows and columns")
+    _quiet(ex)
+    _stored_only(ex, "export writes")
     ex.set_defaults(func=cmd_export)
 
     pl = sub.add_parser("plot", help="draw a paper figure (Fig. 5a-f, 6, 7, 8) from a store",
                         description="Draw one of the paper's figures from the episodes of its "
                                     "sweep in a result store (emcsim.plots.paper.FIGURES).")
     _store_in(pl)
-    pl.add_argument("--figure", required=True, choices=FIGURE_NAMES,
+    pl.add_argument("--figure", required=True, choices=FIGURE_NAMES, type=_figure_name,
                     help="which figure: 5a-5f (bars), 6 (histories), 7 (server load), "
                          "8 (random maps)")
     _sweep_pick(pl, "draw", "--scenario-hash")
     _output(pl, None, "the figure")
     _json_flag(pl, "the figure's path and the sweep drawn")
+    _quiet(pl)
+    _stored_only(pl, "plot draws")
     pl.set_defaults(func=cmd_plot)
 
     b = sub.add_parser("bench", help="benchmark the engine and episodes",
@@ -348,15 +473,26 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="fewer repeats")
     b.add_argument("--sweep", action="store_true",
                    help="sweep throughput with 1 and 2 workers, and sweep memory (minutes)")
+    _quiet(b)
+    for opt in ("--set", "--seed", "--map"):
+        _refuse(b, opt, "the benchmarks run fixed workloads, so that runs compare")
+    _refuse(b, "--workers", "bench --sweep measures 1 and 2 workers, the rest in this process")
     b.set_defaults(func=cmd_bench)
     _finish_help(p)
     return p
 
 
 def _finish_help(p: argparse.ArgumentParser) -> None:
-    """Fill the ``%s`` default of the sweep pickers (differs between export and plot)."""
+    """Fill the ``%s`` default of the sweep pickers (differs between export and plot), and
+    end each command's help with the common options it refuses."""
     subs = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
     for name, sp in subs.choices.items():
+        by_reason: dict[str, list[str]] = {}
+        for o, why in refused(sp).items():
+            by_reason.setdefault(why, []).append(o)
+        if by_reason:
+            sp.epilog = "Common options not taken here: " + "; ".join(
+                f"{', '.join(opts)}: {why}" for why, opts in by_reason.items()) + "."
         for a in sp._actions:
             if a.dest == "sweep" and a.help and "%s" in a.help:
                 a.help = a.help % ("every sweep in the store" if name == "export" else
@@ -405,10 +541,20 @@ def _check_arguments(args: argparse.Namespace) -> None:
                     and os.path.samefile(out, inp):
                 raise ConfigError(f"{name}: {str(out)!r} is the command's input file; "
                                   "allowed: another file")
-    if args.command in ("sweep", "plan"):
+    if isinstance(getattr(args, "workers", None), int):
         from emcsim.commands import _int_arg
 
         _int_arg("--workers", args.workers, 0, max_workers(), " (4 per CPU)")
+
+
+def _help_pointer(args: argparse.Namespace, message: str) -> str:
+    """`` (see emcsim CMD --help)`` after a refused argument (an option such as
+    ``--workers`` or a positional such as ``STORE``); a scenario field's message names the
+    field and what it allows, and ends there."""
+    head = message.split(":", 1)[0]
+    if head.startswith("-") or (head.isupper() and head.replace("_", "").isalpha()):
+        return f" (see emcsim {args.command} --help)"
+    return ""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -426,7 +572,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             _check_arguments(args)
             return int(args.func(args))
     except ConfigError as exc:
-        print(f"emcsim: error: {one_line(str(exc))}", file=sys.stderr)
+        print(f"emcsim: error: {one_line(str(exc))}{_help_pointer(args, str(exc))}",
+              file=sys.stderr)
         return 2
     except SweepInterrupted as exc:  # the workers are stopped, the episodes stored
         print(f"emcsim: {one_line(str(exc))}", file=sys.stderr)

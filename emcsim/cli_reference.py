@@ -51,7 +51,7 @@ def _usage(parser: argparse.ArgumentParser) -> str:
 
 def _options(parser: argparse.ArgumentParser, skip: tuple[type, ...]) -> list[str]:
     return [f"- {_names(a)}: {_help(parser, a)}" for a in parser._actions
-            if not isinstance(a, skip)]
+            if not isinstance(a, skip) and a.help != argparse.SUPPRESS]
 
 
 def cli_reference(parser: argparse.ArgumentParser | None = None) -> str:
@@ -79,6 +79,8 @@ def cli_reference(parser: argparse.ArgumentParser | None = None) -> str:
             out += [_sentence(sp.description), ""]
         out += ["```text", _usage(sp), "```", "",
                 *_options(sp, (argparse._HelpAction,)), ""]
+        if sp.epilog:  # the common options it refuses, and why
+            out += [_sentence(sp.epilog), ""]
     return "\n".join(out).rstrip() + "\n"
 
 

@@ -10,6 +10,7 @@ turns it off), and prints its result on stdout: a table, or one JSON document wi
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -117,18 +118,69 @@ def _first_world(sc: Scenario) -> None:
 
 def _pick_cell(args: argparse.Namespace, sc: Scenario
                ) -> tuple[int, dict[str, Any], Scenario, int]:
-    """``--cell`` of the scenario's sweep grid (default 0): (index, overrides, scenario,
-    number of cells)."""
+    """``--cell`` of the scenario's sweep grid, by index or label (default 0): (index,
+    overrides, scenario, number of cells)."""
     cells = sc.cells()
-    k = 0 if args.cell is None else args.cell
-    if not 0 <= k < len(cells):
-        from emcsim.experiments.paired import cell_label  # loads the kernels: not in a sweep
+    k = _cell_index(args.cell, sc, cells)
+    return k, cells[k][0], cells[k][1], len(cells)
 
-        shown = "; ".join(f"{i}: {cell_label(o)}" for i, (o, _) in enumerate(cells[:4]))
+
+def _cell_index(given: str | int | None, sc: Scenario,
+                cells: list[tuple[dict[str, Any], Scenario]]) -> int:
+    """The index of ``--cell``: a number, a cell label as tables print it (``c = 10``,
+    ``δ2``; spaces do not matter) or its overrides as ``key=value`` pairs
+    (``network.latency=2``); a label that names no cell gets a "did you mean"."""
+    from emcsim.suggest import closest
+
+    if given is None:
+        return 0
+    text = str(given).strip()
+    labels = [_cell_names(o) for o, _ in cells]
+    k = int(text) if text.lstrip("-").isdigit() else None
+    if k is None:
+        squeeze = "".join(text.split())
+        want = set(squeeze.split(","))
+        hits = [i for i, names in enumerate(labels)
+                if any(want <= set(n.split(",")) for n in names[1:])]
+        if len(hits) == 1:
+            return hits[0]
+        shown = [names[0] for names in labels]
+        if len(hits) > 1:
+            raise ConfigError(f"--cell: {show(text)} names {len(hits)} cells; allowed: an "
+                              "index or a label of one cell (" + _cells_shown(shown) + ")")
+        printed = {n: names[0] for names in labels for n in names[1:]}
+        for names in labels:  # one part of a label ('δ2', 'network.latency=2') alone
+            for n, part in zip(names[1].split(","), names[0].split(", "), strict=False):
+                printed.setdefault(n, part)
+            printed.update((p, p) for p in names[2].split(",") if p not in printed)
+        best = closest(squeeze, printed)
+        hint = f"; did you mean {printed[best[0]]!r}?" if best else ""
+        raise ConfigError(f"--cell: {show(text)} is not a cell of the sweep{hint or ';'} "
+                          "allowed: "
+                          + (f"0 to {len(cells) - 1} or a label ({_cells_shown(shown)})"
+                             if sc.sweep else "0 (no sweep)"))
+    if not 0 <= k < len(cells):
+        shown = "; ".join(f"{i}: {names[0]}" for i, names in enumerate(labels[:4]))
         more = "; ..." if len(cells) > 4 else ""
         allowed = f"0 to {len(cells) - 1} ({shown}{more})" if sc.sweep else "0 (no sweep)"
         raise ConfigError(f"--cell: {k} is out of range; allowed: {allowed}")
-    return k, cells[k][0], cells[k][1], len(cells)
+    return k
+
+
+def _cell_names(overrides: dict[str, Any]) -> list[str]:
+    """The names a cell answers to: its label (as printed, then without spaces) and its
+    overrides as ``key=value`` pairs (``network.latency=2,world.map_id=160``)."""
+    from emcsim.experiments.paired import cell_label
+
+    label = cell_label(overrides)
+    pairs = ",".join(f"{k}={json.dumps(list(v) if isinstance(v, tuple) else v)}"
+                     for k, v in overrides.items()).replace(" ", "")
+    return [label, "".join(label.split()), pairs]
+
+
+def _cells_shown(labels: list[str]) -> str:
+    return "; ".join(f"{i}: {x}" for i, x in enumerate(labels[:4])) + \
+        ("; ..." if len(labels) > 4 else "")
 
 
 # -- run -----------------------------------------------------------------------------------
@@ -155,6 +207,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     if n > MAX_EPISODES:
         raise ConfigError(f"{reps_flag}: {reps} gives {n} episodes over the scenario's "
                           f"cells and controllers; allowed: at most {MAX_EPISODES}")
+    if args.until_ci is not None and args.workers:
+        raise ConfigError(f"--workers: {args.workers} with --until-ci; allowed: 0 (sequential "
+                          "stopping adds one episode at a time)")
     if controller != "both" and sc.sweep is None:
         if args.until_ci is not None:
             _check_until_ci(args, reps)
@@ -165,7 +220,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             _first_world(sc)
             _note(args)
             with _meter(args, f"run {sc.name}", reps) as bar:
-                report = run_report(sc, seed, reps, controller, progress=bar.update_to)
+                report = run_report(sc, seed, reps, controller, progress=bar.update_to,
+                                    workers=args.workers)
         print(_json(report.as_json()) if args.json else report.table())
         return 0
     ctrls = ("mpc", "empc") if controller == "both" else (controller,)
@@ -173,7 +229,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     _first_world(sc)
     _note(args)
     with _meter(args, f"run {sc.name}", paired_episodes(sc, seeds, ctrls)) as bar:
-        cells = run_paired(sc, seeds, ctrls, progress=bar.update_to)
+        cells = run_paired(sc, seeds, ctrls, progress=bar.update_to, workers=args.workers)
     print(_json(paired_json(sc, cells)) if args.json else paired_table(cells))
     return 0
 
@@ -319,7 +375,8 @@ def cmd_library(args: argparse.Namespace) -> int:
     from emcsim.plots.mapview import save_figure
     from emcsim.world.world import make_world
 
-    sc = Scenario()
+    base = Scenario() if args.scenario is None else load_scenario(args.scenario)
+    sc, _ = apply_overrides(dataclasses.replace(base, sweep=None), parse_overrides(args.set))
     lib = make_world(sc.world.map_id, sc).library
     save_figure(plot_library(lib), args.output)
     if args.json:
@@ -543,8 +600,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_study(args: argparse.Namespace) -> int:
-    from emcsim.experiments.paired import paired_episodes, paired_json, paired_table
-    from emcsim.experiments.study import run_study, study_figure, study_scenario
+    from emcsim.experiments.paired import (
+        paired_episodes,
+        paired_json,
+        paired_table,
+        run_paired,
+    )
+    from emcsim.experiments.study import study_figure, study_scenario
     from emcsim.plots.mapview import save_figure
 
     reps_flag = flag(args, "replications", "--replications")
@@ -563,6 +625,9 @@ def cmd_study(args: argparse.Namespace) -> int:
         raise ConfigError(f"--map: {args.map} is negative; allowed: >= 0")
     _int_arg("--map", args.map, 0, 2**31 - 1)
     sc = study_scenario(args.map, caps)
+    if args.set:
+        sc = _scenario(args, base=sc)
+        _note(args)
     seed = sc.seed if args.seed is None else args.seed
     if seed < 0:
         raise ConfigError(f"--seed: {seed} is negative; allowed: >= 0")
@@ -570,7 +635,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     seeds = range(seed, seed + args.replications)
     _first_world(sc)
     with _meter(args, f"study map {args.map}", paired_episodes(sc, seeds)) as bar:
-        cells = run_study(args.map, caps, seeds, progress=bar.update_to)
+        cells = run_paired(sc, seeds, progress=bar.update_to, workers=args.workers)
     save_figure(study_figure(cells), args.output)
     if args.json:
         print(_json({**paired_json(sc, cells), "output": str(args.output)}))

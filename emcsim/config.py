@@ -39,6 +39,7 @@ from emcsim.config_sections import (
     WorldConfig,
     in_metres,
 )
+from emcsim.suggest import did_you_mean
 from emcsim.validation import (
     ConfigError,
     UnstableQueueWarning,
@@ -71,6 +72,7 @@ __all__ = [
     "VehicleConfig",
     "WorldConfig",
     "load_scenario",
+    "scenario_keys",
     "spec",
 ]
 
@@ -87,6 +89,14 @@ MAX_SWEEP_REPLICATIONS = 10**6
 MAX_SCENARIO_BYTES = 1 << 20
 
 
+def scenario_keys() -> list[str]:
+    """Every key a scenario file or ``--set`` may name: ``name``, ``version``, ``seed`` and
+    every ``section.key`` of :data:`~emcsim.config_sections.SECTIONS` (the names that "did
+    you mean" chooses from)."""
+    return ["name", "version", "seed",
+            *(f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in dataclasses.fields(cls))]
+
+
 #: Fields an axis may not sweep: they do not tell cells apart (``prior.cache_dir`` is outside
 #: the content hash; seeds come from the replications).
 _NOT_AXES = {"prior.cache_dir"}
@@ -99,7 +109,8 @@ def _check_axis_field(label: str, dotted: str) -> None:
     section = SECTIONS.get(parts[0]) if len(parts) == 2 else None
     names = {f.name for f in dataclasses.fields(section)} if section is not None else set()
     if section is None or parts[1] not in names:
-        raise ConfigError(f"{label}: {key_text(dotted)} is not allowed; allowed: a dotted "
+        hint = did_you_mean(dotted, scenario_keys()[3:])
+        raise ConfigError(f"{label}: {key_text(dotted)} is not allowed{hint}; allowed: a dotted "
                           "scenario field section.key (sections "
                           + ", ".join(sorted(SECTIONS)) + ")")
     if dotted in _NOT_AXES:
@@ -197,8 +208,9 @@ class SweepConfig:
         allowed = {"axes", "mode", "replications", "controllers"}
         for key in data:
             if key not in allowed:
-                raise ConfigError(f"sweep.{key_text(key)}: unknown key; allowed keys: "
-                                  + ", ".join(sorted(allowed)))
+                hint = did_you_mean(str(key), sorted(allowed))
+                raise ConfigError(f"sweep.{key_text(key)}: unknown key{hint or ';'} allowed "
+                                  "keys: " + ", ".join(sorted(allowed)))
         axes = data.get("axes", {})
         if not isinstance(axes, dict):
             raise ConfigError(f"sweep.axes: {show(axes)} is not a table")
@@ -344,7 +356,8 @@ class Scenario:
         top = {"name", "version", "seed", "sweep", *SECTIONS}
         for key in data:
             if key not in top:
-                raise ConfigError(f"{key_text(key)}: unknown key; allowed keys: "
+                hint = did_you_mean(str(key), [*sorted(top), *scenario_keys()[3:]])
+                raise ConfigError(f"{key_text(key)}: unknown key{hint or ';'} allowed keys: "
                                   + ", ".join(sorted(top)))
         kwargs: dict[str, Any] = {k: data[k] for k in ("name", "version", "seed") if k in data}
         metres = isinstance(data.get("world"), dict) and data["world"].get("length_unit") == "m"
@@ -422,8 +435,9 @@ class Scenario:
             node = d
             for p in parts[:-1]:
                 if p not in node or not isinstance(node[p], dict):
-                    raise ConfigError(f"{key_text(dotted)}: unknown key; allowed sections: "
-                                      + ", ".join(sorted(SECTIONS)))
+                    hint = did_you_mean(dotted, scenario_keys())
+                    raise ConfigError(f"{key_text(dotted)}: unknown key{hint or ';'} allowed "
+                                      "sections: " + ", ".join(sorted(SECTIONS)))
                 node = node[p]
             node[parts[-1]] = value
         return Scenario.from_dict(d)

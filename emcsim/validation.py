@@ -16,6 +16,8 @@ import typing
 from dataclasses import field
 from typing import Any
 
+from emcsim.suggest import did_you_mean
+
 __all__ = ["ConfigError", "UnstableQueueWarning", "spec", "parse_literal", "parse_overrides",
            "dict_to_toml", "show"]
 
@@ -172,8 +174,10 @@ class _Section:
         names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
         for key in data:
             if key not in names:
-                raise ConfigError(f"{cls._section}.{key_text(key)}: unknown key; allowed "
-                                  "keys: " + ", ".join(sorted(names)))
+                hint = did_you_mean(f"{cls._section}.{key}" if isinstance(key, str) else "",
+                                    [f"{cls._section}.{n}" for n in names])
+                raise ConfigError(f"{cls._section}.{key_text(key)}: unknown key{hint or ';'} "
+                                  "allowed keys: " + ", ".join(sorted(names)))
         return cls(**data)
 
     def to_dict(self) -> dict[str, Any]:
@@ -222,7 +226,8 @@ def parse_overrides(pairs: list[str] | tuple[str, ...]) -> dict[str, str]:
     out = {}
     for p in pairs:
         if "=" not in p:
-            raise ConfigError(f"--set: {show(p)} is not allowed; allowed: section.key=value")
+            raise ConfigError(f"--set: {show(p)} has no '='; allowed: --set SECTION.KEY=VALUE "
+                              f"(one word: --set {key_text(p.strip())}=VALUE)")
         k, v = p.split("=", 1)
         out[k.strip()] = v.strip()
     return out

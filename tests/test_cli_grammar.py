@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from emcsim.cli import build_parser, main
+from emcsim.cli import COMMON, _Refused, build_parser, main, refused
 
 ROOT = Path(__file__).resolve().parents[1]
 STANDARD = str(ROOT / "scenarios" / "standard_mpc.toml")
@@ -28,6 +28,7 @@ FREE_TEXT = {
     "agents": "a comma list of car counts",
     "sweep": "a scenario name or a sweep hash of the store",
     "store": "a path",
+    "cell": "a cell index or label",
 }
 
 
@@ -37,7 +38,79 @@ def _subparsers(p: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser
 
 
 def _options(sp: argparse.ArgumentParser) -> list[argparse.Action]:
-    return [a for a in sp._actions if not isinstance(a, argparse._HelpAction)]
+    """The options a command takes (not --help, not the common options it refuses)."""
+    return [a for a in sp._actions if not isinstance(a, argparse._HelpAction | _Refused)]
+
+
+def grammar_gaps(parser: argparse.ArgumentParser) -> list[str]:
+    """Every (command, common option) that the command neither takes nor refuses with a
+    reason of its own."""
+    gaps = []
+    for name, sp in _subparsers(parser).items():
+        have = {s: a for a in sp._actions for s in a.option_strings}
+        for opt in COMMON:
+            a = have.get(opt)
+            if a is None:
+                gaps.append(f"{name} {opt}: missing")
+            elif isinstance(a, _Refused) and len(a.reason.split()) < 4:
+                gaps.append(f"{name} {opt}: refused without a reason")
+    return gaps
+
+
+def test_every_command_takes_or_refuses_each_common_option() -> None:
+    """The README's one grammar, enforced: --quiet, --json, --set, --seed, --workers and
+    --map on every command, or refused with a declared reason (issue 22)."""
+    assert grammar_gaps(build_parser()) == []
+    subs = _subparsers(build_parser())
+    for name, sp in subs.items():  # --quiet and --json mean something everywhere
+        assert not {"--quiet", "--json"} & set(refused(sp)), name
+    for name in ("run", "study", "sweep", "plan"):  # the commands that run many episodes
+        assert "--workers" not in refused(subs[name]), name
+    assert {"--set", "--quiet"} <= {s for a in _options(subs["library"])
+                                    for s in a.option_strings}
+
+
+def test_the_walk_finds_a_command_without_a_common_option() -> None:
+    p = argparse.ArgumentParser()
+    sub = p.add_subparsers()
+    bare = sub.add_parser("bare")
+    bare.add_argument("--quiet", action="store_true")
+    bare.add_argument("--map", action=_Refused, reason="no")
+    gaps = grammar_gaps(p)
+    assert "bare --json: missing" in gaps and "bare --quiet: missing" not in gaps
+    assert "bare --map: refused without a reason" in gaps
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["library", "--seed", "3"], "--seed"),
+    (["library", "--map=878"], "--map"),
+    (["bench", "--workers", "2"], "--workers"),
+    (["export", "s.db", "-o", "x.csv", "--set", "mpc.c=3"], "--set"),
+    (["plot", "s.db", "--figure", "5a", "-o", "x.png", "--seed", "1"], "--seed"),
+    (["animate", STANDARD, "--workers", "2"], "--workers"),
+])
+def test_a_refused_common_option_is_one_line_with_its_reason(argv, option, capsys) -> None:
+    assert main(argv) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    cmd = argv[0]
+    reason = refused(_subparsers(build_parser())[cmd])[option]
+    assert line == (f"emcsim {cmd}: error: {option}: not taken by emcsim {cmd}: {reason} "
+                    f"(see emcsim {cmd} --help)")
+    assert main([cmd, "--help"]) == 0
+    assert reason.split()[0] in capsys.readouterr().out  # --help lists the refusal
+
+
+@pytest.mark.parametrize("argv, command", [
+    (["run"], "run"),
+    (["run", STANDARD, "--replications", "x"], "run"),
+    (["run", STANDARD, "--nosuch"], "run"),
+    (["run", STANDARD, "--workers", "999"], "run"),
+    (["sweep", STANDARD, "--store", "s.db", "extra"], "sweep"),
+])
+def test_errors_point_to_the_commands_own_help(argv, command, capsys) -> None:
+    assert main(argv) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.endswith(f"(see emcsim {command} --help)"), line
 
 
 def test_version_prints_the_packaged_version(capsys) -> None:
@@ -106,8 +179,10 @@ def test_the_same_names_for_the_same_things() -> None:
     for n in ("sweep", "plan", "export", "plot"):
         assert "--store" in names[n], n
     for n in ("run", "map", "animate", "study", "sweep", "plan"):
-        assert {"--seed", "-q", "--quiet"} <= names[n], n
-    for n in ("run", "map", "animate", "sweep", "plan"):
+        assert {"--seed"} <= names[n], n
+    for n in subs:
+        assert {"-q", "--quiet"} <= names[n], n
+    for n in ("run", "map", "animate", "study", "sweep", "plan"):
         assert {"--set", "--map"} <= names[n], n
     for n in subs:  # every command prints a result
         assert "--json" in names[n], n

@@ -6,7 +6,7 @@ import argparse
 import re
 from pathlib import Path
 
-from emcsim.cli import build_parser
+from emcsim.cli import _Refused, build_parser
 from emcsim.cli_reference import cli_reference
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,6 +38,9 @@ def test_the_page_lists_every_command_and_option_with_its_help() -> None:
         assert helps[name].split(";")[0].split("(")[0].strip()[1:] in body, name
         for a in sp._actions:
             if isinstance(a, argparse._HelpAction):
+                continue
+            if isinstance(a, _Refused):  # a common option it refuses: named with its reason
+                assert a.option_strings[0] in body and a.reason in " ".join(body.split())
                 continue
             names = a.option_strings or [a.metavar or a.dest]
             for s in names:

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from tqdm import tqdm
 
-import emcsim.experiments.paired as paired_module
+import emcsim.experiments.episodes as episodes_module
 import emcsim.sim.episode as episode_module
 from analysis import reproduce_paper
 from emcsim.cli import main
@@ -250,7 +250,7 @@ def test_a_failure_mid_work_is_one_line_without_a_final_progress_line(
     argv, _ = _commands(tmp_path)[command]
     if command == "sweep":
         argv = [*argv, "--store", str(tmp_path / "c.db")]
-    _fail_on_second(monkeypatch, paired_module if command == "run" else episode_module)
+    _fail_on_second(monkeypatch, episodes_module if command == "run" else episode_module)
     rc, out, err = _cli(capsys, argv)
     assert rc == 2 and out == ""
     assert err.splitlines() == ["emcsim: error: world.map_id: 160 failed in the test; "

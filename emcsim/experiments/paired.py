@@ -17,7 +17,7 @@ import numpy as np
 
 from emcsim.config import Scenario
 from emcsim.experiments.stats import Interval, mean_ci, paired_difference, wilson
-from emcsim.sim.episode import mpc_equivalence_key, run_episode
+from emcsim.sim.episode import mpc_equivalence_key
 from emcsim.sim.result import EpisodeResult
 
 __all__ = ["PairedCell", "paired_episodes", "paired_json", "paired_table", "run_paired"]
@@ -105,45 +105,41 @@ def paired_episodes(scenario: Scenario, seeds: range,
 
 
 def run_paired(scenario: Scenario, seeds: range, controllers: tuple[str, ...] = ("mpc", "empc"),
-               progress: Callable[[int, int], None] | None = None) -> list[PairedCell]:
+               progress: Callable[[int, int], None] | None = None, *,
+               workers: int = 0) -> list[PairedCell]:
     """Run every cell of ``scenario`` for every controller on ``seeds``.
 
     ``progress(done, total)`` is called before the first episode and after each simulated
     one (:func:`paired_episodes` of them; shared standard-MPC episodes count once).
+    ``workers`` worker processes run the episodes (``0``: this process); the cells are the
+    same on any number (:func:`emcsim.experiments.episodes.run_episodes`).
     """
+    from emcsim.experiments.episodes import run_episodes
     from emcsim.sim.episode import prepare_histories
 
     prepare_histories(scenario)
     cells = scenario.cells()
-    cache: dict[tuple[str, int], EpisodeResult] = {}
-    total, done = paired_episodes(scenario, seeds, controllers), 0
-
-    def tick() -> None:
-        nonlocal done
-        done += 1
-        if progress is not None:
-            progress(done, total)
-
-    if progress is not None:
-        progress(0, total)
+    jobs: list[tuple[Scenario, int, str]] = []
+    index: dict[tuple[Any, ...], int] = {}
+    for k, (_, sc) in enumerate(cells):
+        for ctrl in controllers:
+            for s in seeds:
+                key = ("mpc", *_mpc_key(sc, s)) if ctrl == "mpc" else (ctrl, k, s)
+                if key not in index:
+                    index[key] = len(jobs)
+                    jobs.append((sc, s, ctrl))
+    done = run_episodes(jobs, workers, progress)
     out = []
-    for ov, sc in cells:
+    for k, (ov, sc) in enumerate(cells):
         res: dict[str, list[EpisodeResult]] = {}
         for ctrl in controllers:
             rs = []
             for s in seeds:
-                if ctrl == "mpc":
-                    key = _mpc_key(sc, s)
-                    if key not in cache:
-                        cache[key] = run_episode(sc, s, controller="mpc")
-                        tick()
-                    r = cache[key]
-                    if r.scenario_hash != sc.content_hash:
-                        r = dataclasses.replace(r, scenario_hash=sc.content_hash)
-                    rs.append(r)
-                else:
-                    rs.append(run_episode(sc, s, controller=ctrl))
-                    tick()
+                key = ("mpc", *_mpc_key(sc, s)) if ctrl == "mpc" else (ctrl, k, s)
+                r = done[index[key]]
+                if r.scenario_hash != sc.content_hash:  # a shared standard-MPC episode
+                    r = dataclasses.replace(r, scenario_hash=sc.content_hash)
+                rs.append(r)
             res[ctrl] = rs
         out.append(PairedCell(cell_label(ov), ov, res))
     return out

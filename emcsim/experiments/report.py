@@ -8,7 +8,6 @@ from typing import Any
 
 from emcsim.config import Scenario
 from emcsim.experiments.stats import Interval, mean_ci, wilson
-from emcsim.sim.episode import run_episode
 from emcsim.sim.result import EpisodeResult
 
 __all__ = ["Report", "run_report", "aggregate"]
@@ -59,16 +58,15 @@ class Report:
 
 
 def run_report(scenario: Scenario, seed: int, episodes: int, controller: str = "mpc",
-               progress: Callable[[int, int], None] | None = None) -> Report:
+               progress: Callable[[int, int], None] | None = None, *,
+               workers: int = 0) -> Report:
     """Run ``episodes`` episodes of one controller with seeds ``seed, seed+1, ...``.
 
-    ``progress(done, episodes)`` is called before the first episode and after each one.
+    ``progress(done, episodes)`` is called before the first episode and after each one;
+    ``workers`` worker processes run them (``0``: this process; the same records on any
+    number).
     """
-    res = []
-    for s in range(seed, seed + episodes):
-        if progress is not None:
-            progress(len(res), episodes)
-        res.append(run_episode(scenario, s, controller=controller))
-    if progress is not None:
-        progress(len(res), episodes)
-    return Report(scenario, res)
+    from emcsim.experiments.episodes import run_episodes
+
+    jobs = [(scenario, s, controller) for s in range(seed, seed + episodes)]
+    return Report(scenario, run_episodes(jobs, workers, progress))

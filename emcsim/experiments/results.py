@@ -14,6 +14,7 @@ from typing import Any
 
 from emcsim.atomic import atomic_path, check_output_path
 from emcsim.experiments.store import ResultStore, StoreError
+from emcsim.suggest import did_you_mean
 
 __all__ = ["KEY_COLUMNS", "RECORD_RENAMED", "csv_frame", "export_results", "load_results",
            "resolve_sweep"]
@@ -110,7 +111,9 @@ def resolve_sweep(path: str | os.PathLike[str], sweep: str) -> tuple[str, str | 
         return prefix[0], None
     what = f"is the start of {len(prefix)} sweep hashes" if prefix else \
         "is neither the name nor the hash of a stored sweep"
-    raise StoreError(f"{sweep!r} {what}; allowed: one of {have}")
+    hint = "" if prefix else did_you_mean(sweep, [*(r["name"] for r in latest.values()),
+                                                  *latest])
+    raise StoreError(f"{sweep!r} {what}{hint or ';'} allowed: one of {have}")
 
 
 def export_results(path: str | os.PathLike[str], fmt: str, out: str | os.PathLike[str],

@@ -37,6 +37,7 @@ from emcsim.plots.paper_bars import (
     paired_reduction,
 )
 from emcsim.plots.paper_heatmaps import fig6_heatmap, fig7_heatmaps, sojourn_time, sort_loads
+from emcsim.suggest import did_you_mean
 
 __all__ = ["FIGURES", "RANDOM_MAPS_NAME", "RANDOM_MAP_OPTIONS", "SKIP_UNSOLVABLE", "TITLES",
            "MapSelection", "bar_table", "build_figure", "fig4_map_views", "fig5_bars",
@@ -86,7 +87,8 @@ RANDOM_MAP_OPTIONS: tuple[tuple[int, int, tuple[int, ...]], ...] = (
 def figure_scenario_name(name: str) -> str:
     """The scenario name (in the store's ``runs`` table) of a figure's sweep."""
     if name not in FIGURES:
-        raise ValueError(f"figure: {name!r} is unknown; allowed: " + ", ".join(FIGURES))
+        raise ValueError(f"figure: {name!r} is unknown{did_you_mean(str(name), FIGURES) or ';'} "
+                         "allowed: " + ", ".join(FIGURES))
     file = FIGURES[name][0]
     return RANDOM_MAPS_NAME if file is None else Path(file).stem
 
@@ -99,7 +101,8 @@ def build_figure(name: str, df: pd.DataFrame, selection: MapSelection | None = N
     the figure).
     """
     if name not in FIGURES:
-        raise ValueError(f"figure: {name!r} is unknown; allowed: " + ", ".join(FIGURES))
+        raise ValueError(f"figure: {name!r} is unknown{did_you_mean(str(name), FIGURES) or ';'} "
+                         "allowed: " + ", ".join(FIGURES))
     _, builder, axis = FIGURES[name]
     if selection is not None and builder is not fig8_random_maps:
         raise ValueError(f"figure {name}: a map selection applies to Fig. 8 only")
@@ -164,7 +167,8 @@ def figure_from_store(store_path: str | os.PathLike[str], name: str,
     from emcsim.experiments.results import load_results
 
     if name not in FIGURES:
-        raise ValueError(f"figure: {name!r} is unknown; allowed: " + ", ".join(FIGURES))
+        raise ValueError(f"figure: {name!r} is unknown{did_you_mean(str(name), FIGURES) or ';'} "
+                         "allowed: " + ", ".join(FIGURES))
     h = scenario_hash or select_sweep(store_path, name)
     try:
         df = load_results(store_path, h)
