@@ -33,12 +33,14 @@ from emcsim import __version__
 from emcsim.commands import (
     cmd_animate,
     cmd_bench,
+    cmd_config,
     cmd_export,
     cmd_library,
     cmd_map,
     cmd_plan,
     cmd_plot,
     cmd_run,
+    cmd_schema,
     cmd_study,
     cmd_sweep,
     one_line,
@@ -478,6 +480,41 @@ def build_parser() -> argparse.ArgumentParser:
         _refuse(b, opt, "the benchmarks run fixed workloads, so that runs compare")
     _refuse(b, "--workers", "bench --sweep measures 1 and 2 workers, the rest in this process")
     b.set_defaults(func=cmd_bench)
+    sc = sub.add_parser("schema", help="print the JSON Schema of a scenario file",
+                        description="Print the JSON Schema (draft 4) of a scenario file, "
+                                    "generated from the scenario's sections: every key with "
+                                    "its type, bounds, choices, unit, default and meaning. "
+                                    "Editors complete and check scenario TOML files with it "
+                                    "(taplo, Even Better TOML: docs/howto-scenarios.md).")
+    sc.add_argument("-o", "--output", type=Path, default=None, metavar="PATH",
+                    help="write the schema to this file instead of stdout (its missing "
+                         "folders are created)")
+    _quiet(sc)
+    _refuse(sc, "--json", "the schema is a JSON document already")
+    for opt in ("--set", "--seed", "--map", "--workers"):
+        _refuse(sc, opt, "the schema describes every scenario, not one")
+    sc.set_defaults(func=cmd_schema)
+
+    cf = sub.add_parser("config", help="show a scenario resolved, with its defaults",
+                        description="'config show SCENARIO' prints the scenario as emcsim "
+                                    "reads it: every section and key with its default filled "
+                                    "in, after --set, --map and --seed, as TOML (or JSON with "
+                                    "--json); world.source relative to the scenario's "
+                                    "folder, so the printed file, saved beside the scenario, "
+                                    "is the same scenario.")
+    cf.add_argument("action", choices=("show",), metavar="show",
+                    help="what to do: show (print the resolved scenario)")
+    _scenario_arg(cf)
+    _set(cf)
+    _map(cf)
+    _seed(cf, "; shown as the scenario's seed")
+    cf.add_argument("-o", "--output", type=Path, default=None, metavar="PATH",
+                    help="write the resolved scenario to this file instead of stdout (its "
+                         "missing folders are created)")
+    _json_flag(cf, "the resolved scenario")
+    _quiet(cf)
+    _refuse(cf, "--workers", "nothing runs: the scenario is only read")
+    cf.set_defaults(func=cmd_config)
     _finish_help(p)
     return p
 

@@ -643,3 +643,39 @@ def cmd_study(args: argparse.Namespace) -> int:
         print(paired_table(cells))
     print(f"wrote {args.output}", file=_out(args))
     return 0
+
+
+# -- schema and config --------------------------------------------------------------------------
+def _write_or_print(args: argparse.Namespace, text: str) -> None:
+    """``text`` to ``-o`` (atomically; a "wrote" line on stderr) or to stdout."""
+    if args.output is None:
+        print(text, end="")
+        return
+    from emcsim.atomic import atomic_path
+
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(args.output) as tmp:
+        tmp.write_text(text)
+    print(f"wrote {args.output}", file=sys.stderr)
+
+
+def cmd_schema(args: argparse.Namespace) -> int:
+    from emcsim.schema import schema_text
+
+    _write_or_print(args, schema_text())
+    return 0
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    sc = _scenario(args, seed=True)
+    _note(args)
+    d = sc.to_dict()
+    if sc.world.source:  # as a scenario file beside this one writes it
+        d["world"]["source"] = os.path.relpath(sc.world.source, args.scenario.resolve().parent)
+    if args.json:
+        _write_or_print(args, _json(d) + "\n")
+    else:
+        from emcsim.validation import dict_to_toml
+
+        _write_or_print(args, dict_to_toml(d))
+    return 0

@@ -62,8 +62,9 @@ def test_every_command_takes_or_refuses_each_common_option() -> None:
     --map on every command, or refused with a declared reason (issue 22)."""
     assert grammar_gaps(build_parser()) == []
     subs = _subparsers(build_parser())
-    for name, sp in subs.items():  # --quiet and --json mean something everywhere
-        assert not {"--quiet", "--json"} & set(refused(sp)), name
+    for name, sp in subs.items():  # --quiet everywhere; --json wherever a result prints
+        assert "--quiet" not in refused(sp), name
+        assert ("--json" in refused(sp)) == (name == "schema"), name  # JSON already
     for name in ("run", "study", "sweep", "plan"):  # the commands that run many episodes
         assert "--workers" not in refused(subs[name]), name
     assert {"--set", "--quiet"} <= {s for a in _options(subs["library"])
@@ -184,8 +185,8 @@ def test_the_same_names_for_the_same_things() -> None:
         assert {"-q", "--quiet"} <= names[n], n
     for n in ("run", "map", "animate", "study", "sweep", "plan"):
         assert {"--set", "--map"} <= names[n], n
-    for n in subs:  # every command prints a result
-        assert "--json" in names[n], n
+    for n in subs:  # every command prints a result (the schema is JSON already)
+        assert ("--json" in names[n]) == (n != "schema"), n
     for n in ("run", "plan"):
         assert {"--max-replications", "--max-episodes"} <= names[n], n
 
