@@ -394,6 +394,12 @@ class Scenario:
         d["prior"].pop("cache_dir")  # where results are cached does not change them
         if self.world.kind == "file":  # a district counts by its bytes, not by its path
             d["world"]["source"] = source_digest(self.world.source)
+        if self.network.latency_profile:  # a profile too (with its CSV files' delays)
+            from emcsim.network.profiles import profile_digest
+
+            d["network"]["latency_profile"] = profile_digest(self.network.latency_profile)
+        else:  # a scenario without one keeps the hash it had before the field existed
+            del d["network"]["latency_profile"]
         text = json.dumps(d, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -443,15 +449,45 @@ class Scenario:
         return Scenario.from_dict(d)
 
 
-def _confined_source(source: str, scenario_file: Path) -> str:
-    """A scenario file's ``world.source`` as an absolute path inside the file's folder tree
-    (a scenario file is data: it may not point outside its own folder)."""
+def _confined_source(source: str, scenario_file: Path, name: str = "world.source") -> str:
+    """A scenario file's path field ``name`` (``world.source``,
+    ``network.latency_profile``) as an absolute path inside the file's folder tree (a
+    scenario file is data: it may not point outside its own folder)."""
     root = scenario_file.resolve().parent
     target = (root / source).resolve()
     if Path(source).is_absolute() or not target.is_relative_to(root):
-        raise ConfigError(f"world.source: {show(source)} leaves the folder of the scenario "
+        raise ConfigError(f"{name}: {show(source)} leaves the folder of the scenario "
                           f"file {scenario_file}; allowed: a path inside {root}")
     return str(target)
+
+
+#: The scenario fields that name a file (resolved against the scenario file's folder).
+_PATH_FIELDS = ("world.source", "network.latency_profile")
+
+
+def _confined_axes(sc: Scenario, scenario_file: Path) -> Scenario:
+    """The sweep axes' values of :data:`_PATH_FIELDS` confined as the base's are."""
+    if sc.sweep is None:
+        return sc
+    axes = []
+    changed = False
+    for key, values in sc.sweep.axes:
+        fields = [k.strip() for k in key.split(",")]
+        if not any(f in _PATH_FIELDS for f in fields):
+            axes.append((key, values))
+            continue
+        new = []
+        for v in values:
+            row = list(v) if len(fields) > 1 else [v]
+            row = [_confined_source(x, scenario_file, f"sweep.axes.{key_text(key)}")
+                   if f in _PATH_FIELDS and isinstance(x, str) and x else x
+                   for f, x in zip(fields, row, strict=True)]
+            new.append(row if len(fields) > 1 else row[0])
+        axes.append((key, tuple(new)))
+        changed = True
+    if not changed:
+        return sc
+    return dataclasses.replace(sc, sweep=dataclasses.replace(sc.sweep, axes=tuple(axes)))
 
 
 @functools.lru_cache(maxsize=64)
@@ -508,6 +544,16 @@ def load_scenario(path: str | Path) -> Scenario:
     if sc.world.source:
         sc = dataclasses.replace(sc, world=dataclasses.replace(
             sc.world, source=_confined_source(sc.world.source, p)))
+    if sc.network.latency_profile:
+        sc = dataclasses.replace(sc, network=dataclasses.replace(
+            sc.network, latency_profile=_confined_source(sc.network.latency_profile, p,
+                                                         "network.latency_profile")))
+    sc = _confined_axes(sc, p)
+    from emcsim.network.profiles import network_setting
+
+    for _, cell in sc.cells():  # a bad profile is refused here, once
+        if cell.network.latency_profile:
+            network_setting(cell.in_map_units().network)
     if Path(sc.prior.cache_dir).is_absolute():
         raise ConfigError(f"prior.cache_dir: {show(sc.prior.cache_dir)} is an absolute path "
                           f"in the scenario file {p}; a scenario file may not choose where "

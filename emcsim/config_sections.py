@@ -213,6 +213,10 @@ class NetworkConfig(_Section):
     capacities: tuple[int, ...] = spec((10,), lo=0, hi=100000,
                                        doc="c_i values; each server draws one uniformly")
     latency: int = spec(0, lo=0, hi=4, doc="E2E latency setting delta (0 = ideal)")
+    latency_profile: str = spec("", doc="a latency profile file (TOML: each link's delays, "
+                                        "reach, guard), relative to the scenario file's "
+                                        "folder; replaces network.latency "
+                                        "(emcsim/network/profiles.py)")
     placement: str = spec("uniform", choices=("uniform", "voronoi", "sites"),
                           doc="server placement: uniform, centroidal Voronoi, or the "
                               "district's sites (docs/howto-own-world.md)")
@@ -240,6 +244,11 @@ class NetworkConfig(_Section):
                                 doc="samples a request asks for at most (0 = unbounded)")
 
     def _check(self) -> None:
+        if self.latency_profile and self.latency != 0:
+            raise ConfigError(f"network.latency: {self.latency} is given with "
+                              f"network.latency_profile = {self.latency_profile!r}; allowed: "
+                              "one of them (the profile file replaces the setting; its "
+                              "shipped copies are emcsim/network/latency_profiles/delta*.toml)")
         if self.request_model == "mm1_virtual" and self.discipline != "fifo":
             raise ConfigError(f"network.request_model: 'mm1_virtual' is not defined with "
                               f"network.discipline = {self.discipline!r}; allowed: "

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import PurePath
 from typing import Any
 
 import numpy as np
@@ -82,6 +83,8 @@ def cell_label(overrides: dict[str, Any]) -> str:
     for k, v in overrides.items():
         if k == "network.latency":
             parts.append(f"δ{_value(v)}")
+        elif k == "network.latency_profile":
+            parts.append(f"profile {PurePath(str(v)).name}" if v else "no profile")
         elif k == "world.map_id":
             parts.append(f"map {_value(v)}")
         else:

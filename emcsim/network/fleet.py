@@ -35,7 +35,8 @@ from emcsim.control.sampling import uniform_into
 from emcsim.network.fifo_bank import SERVICE_BLOCK, FifoBank, FifoServerView
 from emcsim.network.links import LinkRows
 from emcsim.network.placement import PLACEMENTS
-from emcsim.network.radio import LATENCY_SETTINGS, Coverage, LatencySetting
+from emcsim.network.profiles import LatencySetting, network_setting
+from emcsim.network.radio import Coverage
 from emcsim.network.requests import (
     QUEUE_WAIT,
     budget_time,
@@ -72,7 +73,7 @@ class Fleet:
         self.positions = positions
         self.capacities = capacities
         self.setting = setting
-        self.guard = 0.0 if setting.profile is None else net.downlink_guard_s
+        self.guard = setting.guard(net.downlink_guard_s)
         self.p = net.availability
         n = len(positions)
         self.coverage = (Coverage(world.map, positions, setting.coverage_range,
@@ -83,11 +84,10 @@ class Fleet:
         self._res = None if self.coverage is None or setting.coverage_range is None \
             else self.coverage.resolution
         self._avail = stream(seed, "availability") if self.p < 1.0 else None
-        prof = setting.profile
         #: every server's uplink latencies (:meth:`uplink` draws one)
-        self.up = LinkRows(seed, "uplink", n, prof)
+        self.up = LinkRows(seed, "uplink", n, setting.uplink, positions)
         #: every server's downlink latencies (:meth:`downlink` draws one)
-        self.down = LinkRows(seed, "downlink", n, prof)
+        self.down = LinkRows(seed, "downlink", n, setting.downlink, positions)
         self._K = self.K = world.library.K
         self.loaded = net.load_lambda > 0.0
         self.model = resolve(net.request_model, net.load_lambda)
@@ -177,13 +177,15 @@ class Fleet:
         u = self._avail.random(len(reach))
         return [i for i, ui in zip(reach, u.tolist(), strict=True) if ui < self.p]
 
-    def uplink(self, i: int) -> float:
-        """One-way uplink latency to server ``i`` (inf when lost)."""
-        return self.up.next(i)
+    def uplink(self, i: int, x: float = math.nan, y: float = math.nan) -> float:
+        """One-way uplink latency to server ``i`` (inf when lost), from a car at ``(x, y)``
+        (needed with distance bands)."""
+        return self.up.next(i, x, y)
 
-    def downlink(self, i: int) -> float:
-        """One-way downlink latency from server ``i`` (inf when lost)."""
-        return self.down.next(i)
+    def downlink(self, i: int, x: float = math.nan, y: float = math.nan) -> float:
+        """One-way downlink latency from server ``i`` (inf when lost), to a car at
+        ``(x, y)`` (needed with distance bands)."""
+        return self.down.next(i, x, y)
 
     def request(self, i: int, t_send: float) -> tuple[float, int] | simpy.Event:
         """Enter an agent request into server ``i`` now, under the scenario's request model.
@@ -466,7 +468,7 @@ def build_fleet(env: simpy.Environment, scenario: Scenario, world, seed: int,
     episode layer builds it (histories come from earlier episodes).
     """
     net = scenario.network
-    setting = LATENCY_SETTINGS[net.latency]
+    setting = network_setting(net)
     n = net.n_servers
     if n:
         positions = PLACEMENTS[net.placement](world.map, n, stream(seed, "placement"))

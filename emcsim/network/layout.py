@@ -35,7 +35,8 @@ import numpy as np
 from emcsim.config import ConfigError, NetworkConfig, Scenario
 from emcsim.network.fleet import Fleet, build_fleet
 from emcsim.network.placement import PLACEMENTS
-from emcsim.network.radio import LATENCY_SETTINGS, Coverage, LatencySetting
+from emcsim.network.profiles import network_setting
+from emcsim.network.radio import Coverage, LatencySetting
 from emcsim.rng import stream
 
 __all__ = ["RANK_SPACING", "ServerLayout", "chosen_sites", "fleet_for", "plan_sites",
@@ -58,13 +59,10 @@ class ServerLayout:
 
 
 def setting_for(scenario: Scenario) -> LatencySetting:
-    """The latency setting ``network.latency`` with ``network.coverage_range`` as its
-    reach when that is set (map units; the scenario in map units)."""
-    net = scenario.network
-    setting = LATENCY_SETTINGS[net.latency]
-    if net.coverage_range > 0.0:
-        setting = dataclasses.replace(setting, coverage_range=float(net.coverage_range))
-    return setting
+    """The latency setting of ``network.latency_profile`` or ``network.latency``, with
+    ``network.coverage_range`` as its reach when that is set (map units; the scenario in
+    map units): :func:`~emcsim.network.profiles.network_setting`."""
+    return network_setting(scenario.network)
 
 
 def _route_points(world, scenario: Scenario) -> np.ndarray:
@@ -111,7 +109,8 @@ def site_ranking(world, scenario: Scenario) -> tuple[int, ...]:
     sc = scenario.in_map_units()
     net = sc.network
     key = dataclasses.replace(sc, name="ranking", sweep=None, network=NetworkConfig(
-        latency=net.latency, coverage_range=net.coverage_range))  # all the ranking reads
+        latency=net.latency, latency_profile=net.latency_profile,
+        coverage_range=net.coverage_range))  # all the ranking reads
     return _ranking(world, key)
 
 
@@ -181,8 +180,8 @@ def fleet_for(env, scenario: Scenario, world, seed: int, prior=None) -> Fleet:
     lay = server_layout(sc, world, seed)
     s = frame.scale
     setting = setting_for(sc)
-    if setting.coverage_range is not None and not frame.identity:
-        setting = dataclasses.replace(setting, coverage_range=setting.coverage_range * s)
+    if not frame.identity:
+        setting = setting.scaled(s)
     if not frame.identity:
         cells = min(_MAX_COVERAGE_CELLS, int(math.ceil(net.coverage_resolution / s)))
         sc = dataclasses.replace(sc, network=dataclasses.replace(net,

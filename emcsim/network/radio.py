@@ -1,24 +1,26 @@
-"""Radio model: HARQ latency profiles, E2E latency settings and server coverage.
+"""Radio model: server coverage (range and line of sight), and the latency settings' names.
 
 The paper (IV-B) models the one-way air-interface delay of 5G NR mid-band
 (3.5 GHz) as a hybrid-ARQ ladder: the first transmission arrives after about
 2 ms with 99 % reliability, the first retransmission after 6 ms (99.9 %), the
-second after 9 ms (99.99 %) and the third after 11 ms (99.999 %). A
-:class:`HarqProfile` stores that ladder as the probability of delivery at each
-step and the residual loss probability. The E2E latency settings ``delta``
-(paper V-B) combine a profile with a coverage range; :class:`Coverage` decides
-which edge servers reach an agent (range and line of sight past obstacles).
+second after 9 ms (99.99 %) and the third after 11 ms (99.999 %). The delay models are in
+:mod:`emcsim.network.delays` (:class:`HarqProfile`, empirical histograms and samples,
+distance bands) and the E2E latency settings ``delta`` (paper V-B), which combine them with
+a coverage range, in :mod:`emcsim.network.profiles` (read from profile files; named here
+too). :class:`Coverage` decides which edge servers reach an agent (range and line of sight
+past obstacles).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import shapely
 
 from emcsim._jit import nb
+from emcsim.network.delays import HarqProfile
+from emcsim.network.profiles import LATENCY_SETTINGS, PROFILE_A, PROFILE_B, LatencySetting
 from emcsim.world.maps import Map, raster_shape
 from emcsim.world.polygons import segment_hits_some
 
@@ -30,190 +32,6 @@ __all__ = [
     "LATENCY_SETTINGS",
     "Coverage",
 ]
-
-
-@dataclass(frozen=True)
-class HarqProfile:
-    """A HARQ latency ladder: where a message arrives, or that it is lost.
-
-    Attributes
-    ----------
-    name : str
-        Label, e.g. ``"A"``.
-    latencies_s : tuple of float
-        One-way latency (s) of the first transmission and of each
-        retransmission; non-negative, finite and strictly increasing.
-    probs : tuple of float
-        ``probs[k]`` is the probability that the message is delivered at
-        ``latencies_s[k]`` (not cumulative); same length as ``latencies_s``.
-    loss : float
-        Probability that the message is never delivered.
-        ``sum(probs) + loss`` must be 1 within 1e-9.
-
-    Examples
-    --------
-    A user-defined mmWave ladder (lower latencies, same reliability):
-
-    >>> mm = HarqProfile("mmWave", (0.5e-3, 1.5e-3), (0.99, 0.0099), 0.0001)
-    >>> float(mm.sample(np.random.default_rng(0))) in (0.5e-3, 1.5e-3, float("inf"))
-    True
-    """
-
-    name: str
-    latencies_s: tuple[float, ...]
-    probs: tuple[float, ...]
-    loss: float
-
-    def __post_init__(self) -> None:
-        lat = tuple(float(v) for v in self.latencies_s)
-        probs = tuple(float(v) for v in self.probs)
-        object.__setattr__(self, "latencies_s", lat)
-        object.__setattr__(self, "probs", probs)
-        object.__setattr__(self, "loss", float(self.loss))
-        if len(lat) == 0:
-            raise ValueError(f"latencies_s: {lat!r} is empty; allowed: at least one latency")
-        if len(probs) != len(lat):
-            raise ValueError(
-                f"probs: {probs!r} has {len(probs)} entries; allowed: exactly "
-                f"len(latencies_s) = {len(lat)} entries"
-            )
-        if any(not math.isfinite(v) or v < 0.0 for v in lat):
-            raise ValueError(
-                f"latencies_s: {lat!r} has a negative or non-finite value; "
-                "allowed: finite values >= 0"
-            )
-        if any(b <= a for a, b in zip(lat, lat[1:], strict=False)):
-            raise ValueError(
-                f"latencies_s: {lat!r} is not strictly increasing; allowed: "
-                "first transmission first, each retransmission later than the previous"
-            )
-        if any(not math.isfinite(p) or p < 0.0 or p > 1.0 for p in probs):
-            raise ValueError(f"probs: {probs!r} has a value outside [0, 1]; allowed: [0, 1]")
-        if not math.isfinite(self.loss) or not 0.0 <= self.loss <= 1.0:
-            raise ValueError(f"loss: {self.loss!r} is outside [0, 1]; allowed: [0, 1]")
-        total = math.fsum(probs) + self.loss
-        if abs(total - 1.0) > 1e-9:
-            raise ValueError(
-                f"probs: sum(probs) + loss = {total!r} (probs={probs!r}, loss={self.loss!r}); "
-                "allowed: sum(probs) + loss == 1 within 1e-9"
-            )
-        # the inverse CDF of sample(), built once (read-only; not fields)
-        cum = np.cumsum(probs)
-        values = np.append(np.asarray(lat), np.inf)
-        cum.setflags(write=False)
-        values.setflags(write=False)
-        object.__setattr__(self, "_cum", cum)
-        object.__setattr__(self, "_values", values)
-
-    @property
-    def reliability(self) -> float:
-        """Probability that a message is delivered at all, ``1 - loss``."""
-        return 1.0 - self.loss
-
-    def sample(self, rng: np.random.Generator, size: int | tuple[int, ...] | None = None
-               ) -> float | np.ndarray:
-        """Draw one-way latencies by inverse CDF.
-
-        Exactly one uniform ``rng.random()`` is consumed per message (so
-        ``size`` messages consume ``prod(size)`` uniforms), whatever the
-        outcome; streams therefore stay aligned across profiles.
-
-        Parameters
-        ----------
-        rng : numpy.random.Generator
-            The named stream to draw from.
-        size : int or tuple of int, optional
-            Number (shape) of messages; ``None`` draws one and returns a float.
-
-        Returns
-        -------
-        float or ndarray
-            Latencies in seconds; ``np.inf`` for a lost message.
-        """
-        u = rng.random(size)
-        # u < cum[0] -> first transmission; u >= cum[-1] (prob. = loss) -> lost.
-        idx = np.searchsorted(self._cum, u, side="right")
-        out = self._values[idx]
-        return float(out) if size is None else out
-
-
-PROFILE_A = HarqProfile(
-    name="A",
-    latencies_s=(2e-3, 6e-3, 9e-3, 11e-3),
-    probs=(0.99, 0.009, 0.0009, 0.00009),
-    loss=0.00001,
-)
-"""5G NR mid-band (paper IV-B): 1 % first-attempt block error, 10x fewer per step."""
-
-PROFILE_B = HarqProfile(
-    name="B",
-    latencies_s=(2e-3, 6e-3, 9e-3, 11e-3),
-    probs=(0.9, 0.09, 0.009, 0.0009),
-    loss=0.0001,
-)
-"""Worse channel: 10 % first-attempt block error, 10x fewer per step."""
-
-
-@dataclass(frozen=True)
-class LatencySetting:
-    """An E2E latency setting ``delta``: a HARQ profile and a coverage range.
-
-    Attributes
-    ----------
-    name : str
-        Label, e.g. ``"delta1"``.
-    profile : HarqProfile or None
-        ``None`` is the ideal channel: zero latency, no loss.
-    coverage_range : float or None
-        Server reach in map units; ``None`` covers the whole map with no
-        line-of-sight test.
-    """
-
-    name: str
-    profile: HarqProfile | None
-    coverage_range: float | None
-
-    def __post_init__(self) -> None:
-        r = self.coverage_range
-        if r is not None and (not math.isfinite(r) or r <= 0.0):
-            raise ValueError(
-                f"coverage_range: {r!r} is not a positive finite number; "
-                "allowed: a value > 0, or None for whole-map coverage"
-            )
-
-    @property
-    def ideal(self) -> bool:
-        """True when the channel has zero latency and no loss."""
-        return self.profile is None
-
-    def sample(self, rng: np.random.Generator, size: int | tuple[int, ...] | None = None
-               ) -> float | np.ndarray:
-        """Draw one-way latencies (s) with :meth:`HarqProfile.sample`.
-
-        The ideal setting returns zeros and still consumes one uniform per
-        message, so that a stream advances identically under every setting.
-        """
-        if self.profile is None:
-            rng.random(size)
-            return 0.0 if size is None else np.zeros(size)
-        return self.profile.sample(rng, size)
-
-
-LATENCY_SETTINGS: dict[int, LatencySetting] = {
-    0: LatencySetting("delta0", None, None),
-    1: LatencySetting("delta1", PROFILE_A, 0.4),
-    2: LatencySetting("delta2", PROFILE_B, 0.2),
-    3: LatencySetting("delta3", PROFILE_A, 0.2),
-    4: LatencySetting("delta4", PROFILE_B, 0.4),
-}
-"""The E2E latency settings ``delta`` of paper V-B (Table I: values 0-4).
-
-``delta0`` is the perfect network of scenario 1 (ideal channel, whole map
-covered). ``delta1`` (profile A, range 0.4, the default) and ``delta2``
-(profile B, range 0.2, "higher re-transmission probability and shorter
-coverage") follow the paper's text; ``delta3`` (A, 0.2) and ``delta4``
-(B, 0.4) complete the 2x2 combination, which the paper does not spell out.
-"""
 
 
 @nb.njit(cache=True)

@@ -162,18 +162,19 @@ def scenario_title(scenario: Scenario, cell: int | None = None, cells: int | Non
     sweep cell 1 (of 8): map 160, δ1
     """
     net = scenario.network
-    setting = LATENCY_SETTINGS[net.latency]
+    setting = setting_for(scenario.in_map_units()) if net.latency_profile \
+        else LATENCY_SETTINGS[net.latency]
     metres = scenario.world.length_unit == "m"
     reach = getattr(net, "coverage_range", 0) or (
         setting.coverage_range if setting.coverage_range is None or not metres
         else setting.coverage_range * METRES_PER_MAP_UNIT)  # as the scenario states it
-    if setting.profile is None:
-        link = "ideal link" + (", whole map covered" if reach is None else "")
-    else:
-        link = f"HARQ {setting.profile.name}"
+    link = setting.describe()
+    if setting.ideal and reach is None:
+        link += ", whole map covered"
     unit = "\u00a0m" if metres else ""  # no line break between a number and its unit
     cover = "" if reach is None else f", coverage {reach:g}{unit}"
-    parts = [scenario.world.place(), f"δ{net.latency} ({link}{cover})",
+    label = f"profile {setting.name}" if net.latency_profile else f"δ{net.latency}"
+    parts = [scenario.world.place(), f"{label} ({link}{cover})",
              f"N = {net.n_servers} server{'' if net.n_servers == 1 else 's'}"]
     if net.agents > 1:
         parts.append(f"{net.agents} cars")

@@ -188,6 +188,9 @@ class AgentProcess:
         n = max(fleet.n, 1)
         cap = fleet.max_samples * n
         h = a.bx.shape[1]
+        #: a link's latency depends on the distance to the server (distance bands): its
+        #: rows are prepared at the broadcast pose before a kernel reads them
+        self.banded_up, self.banded_down = fleet.up.banded, fleet.down.banded
         self.segs = np.empty((2, h, 2))  # the reference segments of two consecutive ticks
         self._idx = np.empty(max(cap, 1), dtype=np.int64)
         self._offsets = np.zeros(n + 1, dtype=np.int64)
@@ -250,6 +253,8 @@ class AgentProcess:
         (:func:`~emcsim.sim.agent_kernels.serve_batch`)."""
         x, y, th = tick.pose
         serve, ctx, net = self.kernels.serve_batch, self.ctx, self.out.net
+        if self.banded_down:
+            self.fleet.down.prepare(self._a_srv[:k], x, y)
         while True:
             st, m, down, qw, nw = serve(ctx, x, y, th, tick.near, tick.slot, k)
             net.queue_wait += qw
@@ -374,6 +379,8 @@ class AgentProcess:
                 for s, (i, _) in enumerate(computed):
                     out_j[o + s], out_cost[o + s], out_allc[o + s] = kern.plan_tick_regions(
                         self.a, fleet.known[i], x, y, th, idx[offs[s]:offs[s + 1]], sc)
+        if self.banded_down:
+            fleet.down.prepare(srv[o:o + k], x, y)
         while True:
             st, down = kern.downlinks(ctx, o, k)
             if st < 0:
@@ -501,6 +508,8 @@ class AgentProcess:
                 k = len(avail)
                 if k:
                     n_req += k
+                    if self.banded_up:
+                        fleet.up.prepare(srv, x, y)
                     code, up = uplinks(ctx, srv, t0, t_send)
                     while code >= 0:
                         fleet.up.refill(avail[code])
