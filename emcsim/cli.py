@@ -448,6 +448,9 @@ def build_parser() -> argparse.ArgumentParser:
     _output(ex, None, "the file to write, .csv or .parquet")
     ex.add_argument("--format", choices=("csv", "parquet"), default=None,
                     help="the format (default: from the suffix of --output)")
+    ex.add_argument("--level", choices=("episode", "car"), default="episode",
+                    help="one row per episode (default; car 0's fields and the fleet's "
+                         "columns) or one row per car of every episode")
     _sweep_pick(ex, "export")
     _json_flag(ex, "the file's path, rows and columns")
     _quiet(ex)

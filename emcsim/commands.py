@@ -557,11 +557,11 @@ def cmd_export(args: argparse.Namespace) -> int:
     store = _existing_store(args)
     h = _sweep_hash(args, store)
     try:
-        export_results(store, fmt, args.output, h)
+        export_results(store, fmt, args.output, h, level=args.level)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     if args.json:
-        df = load_results(store, h)
+        df = load_results(store, h, level=args.level)
         print(_json({"output": str(args.output), "format": fmt, "sweep": h,
                      "rows": len(df), "columns": list(df.columns)}))
     print(f"wrote {args.output}", file=_out(args))

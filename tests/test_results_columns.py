@@ -22,6 +22,7 @@ from emcsim.cli import main
 from emcsim.config import load_scenario
 from emcsim.experiments.columns import results_columns_page
 from emcsim.experiments.paired import PairedCell, paired_table
+from emcsim.experiments.results import FLEET_COLUMNS
 from emcsim.experiments.store import ResultStore
 from emcsim.experiments.sweep import run_sweep
 
@@ -106,8 +107,14 @@ def test_every_record_field_and_scenario_field_is_documented(store) -> None:
     with ResultStore(path, create=False) as s:
         record = s.records()[0]["record"]
     documented = _page_columns()
-    # the record's own fields, less those the keys give (scenario_hash is cell_hash)
-    assert set(record) - {"scenario_hash", "map_id", "seed", "controller"} <= documented
+    # the record's own fields, less those the keys give (scenario_hash is cell_hash), the
+    # fleet's under their column names (fleet_cars is fleet.cars)
+    named = {FLEET_COLUMNS.get(k, k) for k in record}
+    assert "fleet.cars" in named
+    assert named - {"scenario_hash", "map_id", "seed", "controller"} <= documented
+    cars = load_results(path, level="car")
+    assert len(cars) == len(load_results(path)) and set(cars["car"]) == {0}
+    assert set(cars.columns) <= documented
     assert {"seed", "controller", "cell_hash", "world.map_id"} <= documented
     sc = load_scenario(path.parent / "cap.toml").to_dict()
     fields = {f"{sec}.{k}" for sec, body in sc.items() if isinstance(body, dict)

@@ -81,10 +81,12 @@ def run_batch(scenario_toml: str, scenario_hash: str,
     for t in tasks:
         _test_hooks()
         overrides, cell = cells[t.cell]
-        rec = run_episode(cell, t.seed, controller=t.controller).record()
+        res = run_episode(cell, t.seed, controller=t.controller)
+        cars = tuple({k: _plain(v) for k, v in c.record().items()} for c in res.cars)
         rows.append(EpisodeRow(scenario_hash, t.cell, t.replication, t.controller,
                                cell.content_hash, overrides, t.seed,
-                               {k: _plain(v) for k, v in rec.items()}, emcsim.__version__))
+                               {k: _plain(v) for k, v in res.record().items()},
+                               emcsim.__version__, cars))
     return emcsim.__version__, rows
 
 

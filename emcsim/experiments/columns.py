@@ -16,8 +16,8 @@ import re
 from typing import NamedTuple
 
 from emcsim.config import Scenario
-from emcsim.experiments.results import KEY_COLUMNS, RECORD_RENAMED
-from emcsim.sim.result import RECORD_FIELDS
+from emcsim.experiments.results import FLEET_COLUMNS, KEY_COLUMNS, RECORD_RENAMED
+from emcsim.sim.result import CAR_FIELDS, RECORD_FIELDS
 
 __all__ = ["Column", "results_columns", "results_columns_page"]
 
@@ -85,10 +85,15 @@ def _scenario_columns() -> list[Column]:
 
 
 def results_columns() -> dict[str, list[Column]]:
-    """Every column an export may have, by group: ``key``, ``scenario``, ``record``."""
+    """Every column an export may have, by group: ``key``, ``scenario``, ``record``,
+    ``fleet`` (the episode rows), and ``car`` (the rows of ``level="car"``)."""
     keys = [Column(k, *_KEYS[k]) for k in KEY_COLUMNS]
-    record = [Column(k, *RECORD_FIELDS[k]) for k in RECORD_FIELDS if k not in RECORD_RENAMED]
-    return {"key": keys, "scenario": _scenario_columns(), "record": record}
+    record = [Column(k, *RECORD_FIELDS[k]) for k in RECORD_FIELDS
+              if k not in RECORD_RENAMED and k not in FLEET_COLUMNS]
+    fleet = [Column(name, *RECORD_FIELDS[k]) for k, name in FLEET_COLUMNS.items()]
+    car = [Column(k, *CAR_FIELDS[k]) for k in CAR_FIELDS]
+    return {"key": keys, "scenario": _scenario_columns(), "record": record, "fleet": fleet,
+            "car": car}
 
 
 def _table(cols: list[Column]) -> list[str]:
@@ -138,6 +143,24 @@ def results_columns_page() -> str:
         "`world.map_id`). Network counters are 0, and `rtt_*_s` NaN, for standard MPC.",
         "",
         *_table(groups["record"]),
+        "",
+        "## The fleet",
+        "",
+        "Every car that drove in the episode (the fields above are car 0's, the tagged car). "
+        "Costs are over the cars that reached their destination: a failed car's cost-to-go "
+        "stops where it failed. A record stored before fleets existed is its one car.",
+        "",
+        *_table(groups["fleet"]),
+        "",
+        "## Cars: `level=\"car\"`",
+        "",
+        "`emcsim export STORE --level car -o cars.csv` and `emcsim.load_results(STORE, "
+        "level=\"car\")` give one row per car and episode: the key columns above and `car`, "
+        "the sweep's scenario fields and `world.map_id`, then these. An episode of a store "
+        "written before cars were stored gives one row, its car 0 (origin, destination and "
+        "entry NaN).",
+        "",
+        *_table(groups["car"]),
     ]
     return "\n".join(out) + "\n"
 

@@ -55,8 +55,11 @@ class StoreBusyError(StoreError):
 
 #: The ``meta.format`` value that marks an emcsim result store.
 STORE_FORMAT = "emcsim-result-store"
-#: Version of the table layout below.
-SCHEMA_VERSION = 1
+#: Version of the table layout below (2: the ``cars`` table). A version-1 store is read as
+#: it is (its episodes are one car each) and gains the ``cars`` table when it is opened for
+#: writing.
+SCHEMA_VERSION = 2
+_READABLE_VERSIONS = ("1", "2")
 
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 
@@ -100,6 +103,31 @@ CREATE TABLE episodes (
 ) WITHOUT ROWID;
 """
 
+#: Car fields copied into real columns of ``cars`` (name, SQL type).
+CAR_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("route", "TEXT"),
+    ("entry_s", "REAL"),
+    ("valid", "INTEGER"),
+    ("ticks", "INTEGER"),
+    ("cost_to_go", "REAL"),
+    ("edge_samples", "INTEGER"),
+)
+
+#: Every car of every episode (schema version 2): one row per car, keyed by its episode's
+#: key and the car's index.
+_CARS_TABLE = f"""
+CREATE TABLE IF NOT EXISTS cars (
+    scenario_hash TEXT NOT NULL,
+    cell INTEGER NOT NULL,
+    replication INTEGER NOT NULL,
+    controller TEXT NOT NULL,
+    car INTEGER NOT NULL,
+    {", ".join(f"{name} {kind}" for name, kind in CAR_COLUMNS)},
+    record TEXT NOT NULL,
+    PRIMARY KEY (scenario_hash, cell, replication, controller, car)
+) WITHOUT ROWID
+"""
+
 
 @dataclass(frozen=True)
 class EpisodeRow:
@@ -125,6 +153,8 @@ class EpisodeRow:
         :meth:`emcsim.sim.result.EpisodeResult.record`.
     emcsim_version : str
         Version of the emcsim that computed the record.
+    cars : tuple of dict
+        :meth:`emcsim.sim.result.CarResult.record` of every car of the episode.
     """
 
     scenario_hash: str
@@ -136,6 +166,7 @@ class EpisodeRow:
     seed: int
     record: dict[str, Any]
     emcsim_version: str
+    cars: tuple[dict[str, Any], ...] = ()
 
     @property
     def key(self) -> tuple[int, int, str]:
@@ -197,6 +228,7 @@ class ResultStore:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         #: Opened read-only: ``create=False`` on a store this user cannot write.
         self.readonly = not create and not _writable(self.path)
+        self._migrate = create  # a version-1 store gains its cars table when written to
         self._conn: sqlite3.Connection | None = None
         self._lock_fd: int | None = None
         try:
@@ -236,6 +268,7 @@ class ResultStore:
                     for stmt in _SCHEMA.strip().split(";"):
                         if stmt.strip():
                             conn.execute(stmt)
+                    conn.execute(_CARS_TABLE)
                     conn.executemany("INSERT INTO meta VALUES (?, ?)",
                                      [("format", STORE_FORMAT),
                                       ("schema_version", str(SCHEMA_VERSION))])
@@ -248,18 +281,31 @@ class ResultStore:
         if meta.get("format") != STORE_FORMAT or not {"runs", "episodes"} <= tables:
             raise StoreError(f"{self.path}: not an emcsim result store "
                              f"(an SQLite database with tables {sorted(tables)})")
-        if meta.get("schema_version") != str(SCHEMA_VERSION):
+        if meta.get("schema_version") not in _READABLE_VERSIONS:
             raise StoreError(f"{self.path}: result store schema version "
                              f"{meta.get('schema_version')!r}; this emcsim reads "
-                             f"version {SCHEMA_VERSION}")
+                             f"versions {', '.join(_READABLE_VERSIONS)}")
         if check:
             problems = [r[0] for r in conn.execute("PRAGMA quick_check")]
             if problems != ["ok"]:
                 raise StoreError(f"{self.path}: corrupted result store ("
                                  + "; ".join(problems[:3]) + ")")
+        #: the store has a ``cars`` table (schema version 2)
+        self.has_cars = "cars" in tables
         if not self.readonly:
             conn.execute("PRAGMA journal_mode = WAL")
             conn.execute("PRAGMA synchronous = NORMAL")
+            if not self.has_cars and self._migrate:  # a version-1 store: add the cars table
+                conn.execute("BEGIN IMMEDIATE")  # (its episodes stay as they are)
+                try:
+                    conn.execute(_CARS_TABLE)
+                    conn.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'",
+                                 (str(SCHEMA_VERSION),))
+                    conn.execute("COMMIT")
+                except BaseException:
+                    conn.execute("ROLLBACK")
+                    raise
+                self.has_cars = True
 
     def lock(self) -> None:
         """Take the writer lock of this store (for the sweep driver); held until
@@ -318,11 +364,20 @@ class ResultStore:
         ]
         if not values:
             return 0
+        cars = [
+            (r.scenario_hash, r.cell, r.replication, r.controller, int(c["car"]),
+             *(_real(c.get(name)) for name, _ in CAR_COLUMNS), _dump_record(c))
+            for r in rows for c in r.cars
+        ]
         marks = ", ".join("?" * len(values[0]))
         with self._transaction() as conn:
             before = conn.total_changes
             conn.executemany(f"INSERT OR IGNORE INTO episodes VALUES ({marks})", values)
-            return conn.total_changes - before
+            added = conn.total_changes - before
+            if cars:
+                conn.executemany("INSERT OR IGNORE INTO cars VALUES ("
+                                 + ", ".join("?" * len(cars[0])) + ")", cars)
+            return added
 
     def _transaction(self) -> _Transaction:
         return _Transaction(self.conn)
@@ -378,6 +433,29 @@ class ResultStore:
                         "controller": ctrl, "seed": seed, "cell_hash": ch,
                         "emcsim_version": ver, "overrides": json.loads(ov),
                         "record": _load_record(rec)})
+        return out
+
+    def car_records(self, scenario_hash: str | None = None,
+                    cells: Iterable[int] | None = None) -> dict[tuple[str, int, int, str],
+                                                                list[dict[str, Any]]]:
+        """Every stored car, by episode key ``(scenario_hash, cell, replication,
+        controller)``, each episode's cars in car order (:meth:`records`'s filters). An
+        episode stored without cars (schema version 1) has no entry."""
+        out: dict[tuple[str, int, int, str], list[dict[str, Any]]] = {}
+        if not self.has_cars:
+            return out
+        sql = "SELECT scenario_hash, cell, replication, controller, record FROM cars"
+        args: tuple[Any, ...] = ()
+        if scenario_hash is not None:
+            sql += " WHERE scenario_hash = ?"
+            args = (scenario_hash,)
+            if cells is not None:
+                want = sorted({int(c) for c in cells})
+                sql += f" AND cell IN ({', '.join('?' * len(want))})"
+                args += tuple(want)
+        sql += " ORDER BY scenario_hash, cell, replication, controller, car"
+        for h, cell, rep, ctrl, rec in self.conn.execute(sql, args):
+            out.setdefault((h, cell, rep, ctrl), []).append(_load_record(rec))
         return out
 
     def integrity_check(self) -> list[str]:

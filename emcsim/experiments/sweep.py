@@ -389,7 +389,8 @@ def share_mpc_tasks(sc: Scenario, pending: list[Task]
 
 def _follow(row: EpisodeRow, cell: int, cells: list[tuple[dict[str, Any], Scenario]]
             ) -> EpisodeRow:
-    """The row of an MPC-equivalent cell: the same record under that cell's identity."""
+    """The row of an MPC-equivalent cell: the same record (and cars) under that cell's
+    identity."""
     overrides, sc = cells[cell]
     record = {**row.record, "scenario_hash": sc.content_hash}
     return dataclasses.replace(row, cell=cell, cell_hash=sc.content_hash,

@@ -22,11 +22,11 @@ from emcsim.experiments.store import ResultStore
 from emcsim.experiments.sweep import run_sweep
 from emcsim.planning.search import Request
 from emcsim.progress import Progress
-from emcsim.sim.result import EpisodeResult
+from emcsim.sim.result import EpisodeResult, fleet_defaults
 
 __all__ = ["MeteredEvaluator", "StoreEvaluator"]
 
-_FIELDS = [f for f in EpisodeResult.__dataclass_fields__ if f != "trace"]
+_FIELDS = [f for f in EpisodeResult.__dataclass_fields__ if f not in ("trace", "cars")]
 
 
 class StoreEvaluator:
@@ -75,7 +75,7 @@ class StoreEvaluator:
             for row in rows:
                 key = (row["cell"], row["replication"], row["controller"])
                 if key in missing:
-                    rec = row["record"]
+                    rec = fleet_defaults(row["record"])
                     self._cache[key] = EpisodeResult(**{k: rec[k] for k in _FIELDS
                                                         if k in rec})
         return [[self._cache[(rq.cell, r, rq.controller)] for r in range(rq.replications)]

@@ -19,9 +19,13 @@ CONTROLLERS = ("mpc", "empc")
 def mpc_equivalence_key(scenario: Scenario) -> str:
     """A key shared by scenarios whose standard-MPC episodes are identical.
 
-    Standard MPC reads neither the network nor the prior section (the agent alone), so two
-    cells that differ only there give the same MPC record for a seed, up to
+    Standard MPC reads neither the prior section nor the network (each car alone), except
+    for which cars drive and when they enter (``network.agents`` and
+    ``network.agent_stagger_s``; the ``[traffic]`` section is its own), so two cells that
+    differ only in the rest give the same MPC record and cars for a seed, up to
     ``scenario_hash`` (tested). Sweeps and paired runs compute such episodes once.
     """
-    return dataclasses.replace(scenario, network=NetworkConfig(), prior=PriorConfig(),
+    net = scenario.network
+    fleet = NetworkConfig(agents=net.agents, agent_stagger_s=net.agent_stagger_s)
+    return dataclasses.replace(scenario, network=fleet, prior=PriorConfig(),
                                sweep=None, name="mpc").content_hash

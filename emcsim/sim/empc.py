@@ -61,6 +61,7 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
              env: simpy.Environment | None = None, prior=None,
              on_fleet: Callable[[Fleet], None] | None = None,
              routes: list[tuple[EngineArrays, np.ndarray]] | None = None,
+             starts: np.ndarray | None = None,
              ) -> tuple[list[EmpcOutcome], EpisodeTrace | None]:
     """Run one E-MPC episode with ``len(local)`` agents sharing the servers.
 
@@ -85,6 +86,8 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
         Per route, its engine arrays and start pose (engine frame): agent ``k`` takes entry
         ``k mod len(routes)`` (:func:`emcsim.sim.episode.agent_setups`); by default every
         agent drives ``a`` from the world's start.
+    starts : ndarray, shape (len(local),), optional
+        Each agent's start time, s (default :func:`agent_starts`).
 
     Returns
     -------
@@ -99,7 +102,8 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
     h = world.library.H
     agents = []
     procs = []
-    starts = agent_starts(scenario, seed, len(local))
+    if starts is None:
+        starts = agent_starts(scenario, seed, len(local))
     kernels = None
     sc_server = make_scratch(h, fleet.max_samples * max(fleet.n, 1))  # shared: calls are
     for k, samples in enumerate(local):                                # synchronous

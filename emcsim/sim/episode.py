@@ -20,7 +20,8 @@ from emcsim.control.sampling import uniform_indices
 from emcsim.rng import stream
 from emcsim.sim import history as _history
 from emcsim.sim.controllers import CONTROLLERS, mpc_equivalence_key
-from emcsim.sim.result import REASONS, EpisodeResult, EpisodeTrace
+from emcsim.sim.result import REASONS, CarResult, EpisodeResult, EpisodeTrace, fleet_summary
+from emcsim.sim.traffic import CarSetup, car_setups
 from emcsim.world.world import World, require_scenario, world_for
 
 __all__ = ["CONTROLLERS", "agent_setups", "build_histories", "engine_arrays", "local_samples",
@@ -58,9 +59,11 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
     scenario = scenario.in_map_units()  # the boundary: map units from here on
     world = world_for(scenario)
     arrays = _arrays_of(world, scenario)
+    setups = car_setups(scenario, world, seed, _arrays_of)
     idx = local_samples(scenario, seed, world.library.K)
     if controller == "empc":
-        return _run_empc(scenario, world, arrays, seed, idx, trace, declared.content_hash)
+        return _run_empc(scenario, world, arrays, seed, idx, trace, declared.content_hash,
+                         setups)
     t_max = scenario.mpc.max_ticks
     n = t_max if trace else 0
     tp, tj, tc = np.empty((n + 1 if trace else 0, 3)), np.empty(n, np.int64), np.empty(n)
@@ -74,6 +77,9 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
         tp[:, :2] /= s
     tr = EpisodeTrace(tp[: ticks + 1].copy(), tj[:ticks].copy(), tc[:ticks].copy()) if trace \
         else None
+    cars = [_car(setups[0], reason, ticks, ctg, path, blind, clear)]
+    for st in setups[1:]:  # standard MPC cars share nothing: each drives alone
+        cars.append(_mpc_car(scenario, st, seed))
     scenario = declared
     return EpisodeResult(
         scenario_hash=scenario.content_hash, map_id=scenario.world.map_id, seed=seed,
@@ -81,7 +87,29 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
         cost_to_go=float(ctg), path_length=float(path), blind_spot_ticks=int(blind),
         min_clearance=float(clear), samples_evaluated=int(ticks * scenario.mpc.c),
         generator_version=world.generator_version, ticks_icy=int(region_ticks[1]),
-        ticks_mud=int(region_ticks[2]), trace=tr)
+        ticks_mud=int(region_ticks[2]), trace=tr, **fleet_summary(cars), cars=tuple(cars))
+
+
+def _car(setup: CarSetup, reason: int, ticks: int, cost: float, path: float, blind: int,
+         clear: float, replies: int = 0, edge: int = 0) -> CarResult:
+    """A car's result; lengths in map units."""
+    (ox, oy), (dx, dy) = setup.origin, setup.destination
+    e = setup.entry
+    return CarResult(e.car, e.route, ox, oy, dx, dy, float(e.entry_s), reason == 0,
+                     REASONS[reason], int(ticks), float(cost), float(path), int(blind),
+                     float(clear), int(replies), int(edge))
+
+
+def _mpc_car(scenario: Scenario, st: CarSetup, seed: int) -> CarResult:
+    """Car ``st`` alone under standard MPC, on its own local samples."""
+    a = st.arrays
+    idx = local_samples(scenario, seed, st.world.library.K, agent=st.entry.car)
+    empty = np.empty((0, 3)), np.empty(0, np.int64), np.empty(0)
+    ticks, reason, ctg, path, blind, clear = run_mpc_episode(
+        a, st.pose, idx, make_scratch(st.world.library.H, scenario.mpc.c), *empty,
+        np.zeros(3, dtype=np.int64))
+    s = a.scale
+    return _car(st, reason, ticks, ctg, path / s, blind, clear / s)
 
 
 def _arrays_of(world: World, scenario: Scenario) -> EngineArrays:
@@ -143,14 +171,23 @@ def prepare_histories(scenario: Scenario) -> int:
 
 
 def _run_empc(scenario: Scenario, world: World, arrays: EngineArrays, seed: int,
-              idx: np.ndarray, trace: bool, scenario_hash: str) -> EpisodeResult:
-    from emcsim.sim.empc import run_empc
+              idx: np.ndarray, trace: bool, scenario_hash: str,
+              setups: list[CarSetup]) -> EpisodeResult:
+    from emcsim.sim.empc import agent_phases, run_empc
 
-    local = [idx] + [local_samples(scenario, seed, world.library.K, agent=k)
-                     for k in range(1, scenario.network.agents)]
+    local = [idx] + [local_samples(scenario, seed, st.world.library.K, agent=st.entry.car)
+                     for st in setups[1:]]
+    starts = np.array([st.entry.entry_s for st in setups]) + agent_phases(scenario, seed,
+                                                                        len(setups))
     outs, tr = run_empc(scenario, arrays, world, seed, local, trace,
-                        prior=edge_prior(scenario), routes=agent_setups(scenario, world))
-    out = outs[0]  # the tagged agent; the others load the servers
+                        prior=edge_prior(scenario),
+                        routes=[(st.arrays, st.pose) for st in setups], starts=starts)
+    cars = []
+    for st, o in zip(setups, outs, strict=True):
+        s = st.arrays.scale
+        cars.append(_car(st, o.reason, o.ticks, o.cost_to_go, o.path_length / s,
+                         o.blind_ticks, o.min_clearance / s, o.net.replies, o.net.edge_samples))
+    out = outs[0]  # the tagged agent: the episode's own fields
     s = arrays.scale
     path, clear = float(out.path_length), float(out.min_clearance)
     if s != 1.0:  # the engine frame's lengths back to map units (emcsim.world.frame)
@@ -164,4 +201,4 @@ def _run_empc(scenario: Scenario, world: World, arrays: EngineArrays, seed: int,
         blind_spot_ticks=out.blind_ticks, min_clearance=clear,
         samples_evaluated=out.samples, generator_version=world.generator_version,
         ticks_icy=int(out.region_ticks[1]), ticks_mud=int(out.region_ticks[2]),
-        trace=tr, **out.net.fields())
+        trace=tr, **out.net.fields(), **fleet_summary(cars), cars=tuple(cars))

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-__all__ = ["EpisodeResult", "EpisodeTrace", "NetworkCounters", "REASONS", "RECORD_FIELDS"]
+__all__ = ["CAR_FIELDS", "FLEET_FIELDS", "CarResult", "EpisodeResult", "EpisodeTrace",
+           "NetworkCounters", "REASONS", "RECORD_FIELDS", "fleet_defaults", "fleet_summary"]
 
 REASONS = ("reached", "collision", "timeout")
 
@@ -69,6 +71,96 @@ class NetworkCounters:
             "rtt_p99_s": float(np.quantile(r, 0.99)) if r.size else float("nan"),
         }
 
+@dataclass(frozen=True)
+class CarResult:
+    """One car of an episode (a row of the store's ``cars`` table).
+
+    Attributes
+    ----------
+    car : int
+        The car's index in the episode, in order of entry (car 0 is the tagged car, whose
+        record is the episode's own fields).
+    route : str
+        The district route it drove, ``"od"`` for its own origin-destination pair on a
+        seeded map, or ``""`` for the map's one route.
+    origin_x, origin_y, destination_x, destination_y : float
+        Its origin and destination, map units.
+    entry_s : float
+        When it entered (its first replan tick), s after the episode's start.
+    valid, reason, ticks, cost_to_go, path_length, blind_spot_ticks, min_clearance
+        As in :class:`EpisodeResult`, for this car.
+    replies_in_time, edge_samples : int
+        In-time edge replies and the samples they carried (0 for standard MPC).
+    """
+
+    car: int
+    route: str
+    origin_x: float
+    origin_y: float
+    destination_x: float
+    destination_y: float
+    entry_s: float
+    valid: bool
+    reason: str
+    ticks: int
+    cost_to_go: float
+    path_length: float
+    blind_spot_ticks: int
+    min_clearance: float
+    replies_in_time: int = 0
+    edge_samples: int = 0
+
+    @property
+    def edge_samples_per_tick(self) -> float:
+        """Edge samples per executed tick (0 for a car that executed none)."""
+        return self.edge_samples / self.ticks if self.ticks else 0.0
+
+    def record(self) -> dict[str, Any]:
+        """The car's row as a dict (``edge_samples_per_tick`` included)."""
+        d = dataclasses.asdict(self)
+        d["edge_samples_per_tick"] = self.edge_samples_per_tick
+        return d
+
+
+def fleet_summary(cars: Sequence[CarResult]) -> dict[str, Any]:
+    """The fleet fields of an episode from its cars (:data:`FLEET_FIELDS`).
+
+    Costs are over the cars that reached their destination (a failed car's cost-to-go
+    stops where it failed, so it is not comparable); NaN when none did. ``fleet_cost_p95``
+    is numpy's linear-interpolation quantile. ``fleet_pof`` is the share of cars that
+    failed; ``fleet_edge_samples_per_tick`` the mean over cars of each car's edge samples
+    per tick.
+    """
+    n = len(cars)
+    costs = np.array([c.cost_to_go for c in cars if c.valid], dtype=np.float64)
+    failed = sum(not c.valid for c in cars)
+    nan = float("nan")
+    return {
+        "fleet_cars": n,
+        "fleet_failed": failed,
+        "fleet_pof": failed / n if n else nan,
+        "fleet_cost_mean": float(costs.mean()) if costs.size else nan,
+        "fleet_cost_p95": float(np.quantile(costs, 0.95)) if costs.size else nan,
+        "fleet_cost_worst": float(costs.max()) if costs.size else nan,
+        "fleet_edge_samples_per_tick": (float(np.mean([c.edge_samples_per_tick for c in cars]))
+                                        if n else nan),
+    }
+
+
+def fleet_defaults(record: dict[str, Any]) -> dict[str, Any]:
+    """A stored record with its fleet fields: a record from before fleets (no
+    ``fleet_cars`` key) is the one car it describes."""
+    if "fleet_cars" in record:
+        return record
+    valid = bool(record.get("valid"))
+    cost = float(record.get("cost_to_go", float("nan"))) if valid else float("nan")
+    ticks = int(record.get("ticks", 0) or 0)
+    edge = int(record.get("edge_samples", 0) or 0)
+    return {**record, "fleet_cars": 1, "fleet_failed": int(not valid),
+            "fleet_pof": float(not valid), "fleet_cost_mean": cost, "fleet_cost_p95": cost,
+            "fleet_cost_worst": cost,
+            "fleet_edge_samples_per_tick": edge / ticks if ticks else 0.0}
+
 
 @dataclass(frozen=True)
 class EpisodeResult:
@@ -110,6 +202,12 @@ class EpisodeResult:
         unavailable, summed over ticks; ticks with at least one in-time reply; samples
         contributed by the edge; round-trip time of in-time replies, mean and 99th
         percentile, s.
+    fleet_cars ... fleet_edge_samples_per_tick
+        The fleet (every car that drove, :attr:`cars`; the fields above are car 0's):
+        :func:`fleet_summary`.
+    cars : tuple of CarResult
+        Every car's own record, car 0 first (not part of :meth:`record`; a store keeps them
+        in its ``cars`` table).
     """
 
     scenario_hash: str
@@ -139,12 +237,20 @@ class EpisodeResult:
     edge_samples: int = 0
     rtt_mean_s: float = float("nan")
     rtt_p99_s: float = float("nan")
+    fleet_cars: int = 1
+    fleet_failed: int = 0
+    fleet_pof: float = 0.0
+    fleet_cost_mean: float = float("nan")
+    fleet_cost_p95: float = float("nan")
+    fleet_cost_worst: float = float("nan")
+    fleet_edge_samples_per_tick: float = 0.0
     trace: EpisodeTrace | None = dataclasses.field(default=None, compare=False, repr=False)
+    cars: tuple[CarResult, ...] = dataclasses.field(default=(), compare=False, repr=False)
 
     def record(self) -> dict[str, Any]:
-        """The flat record as a dict (trace excluded)."""
-        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "trace"}
-        return d
+        """The flat record as a dict (trace and cars excluded)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if f.name not in ("trace", "cars")}
 
 
 #: The record's schema: field -> (unit, meaning), in record order. The data dictionary of
@@ -189,4 +295,42 @@ RECORD_FIELDS: dict[str, tuple[str, str]] = {
     "rtt_mean_s": ("s", "mean round-trip time of in-time replies (NaN without replies)"),
     "rtt_p99_s": ("s", "99th percentile of the round-trip time of in-time replies (NaN "
                        "without replies)"),
+    "fleet_cars": ("cars", "cars that drove in the episode (1: the paper's single car); the "
+                           "fields above are car 0's, the tagged car"),
+    "fleet_failed": ("cars", "cars that did not reach their destination (collision or "
+                             "timeout)"),
+    "fleet_pof": ("-", "share of the episode's cars that failed, fleet_failed / fleet_cars"),
+    "fleet_cost_mean": ("- (cost units)", "mean cost-to-go over the cars that reached their "
+                                          "destination (NaN if none did)"),
+    "fleet_cost_p95": ("- (cost units)", "95th percentile (linear) of the cost-to-go over the "
+                                         "cars that reached their destination"),
+    "fleet_cost_worst": ("- (cost units)", "largest cost-to-go of a car that reached its "
+                                           "destination"),
+    "fleet_edge_samples_per_tick": ("samples/tick", "mean over the cars of each car's edge "
+                                                    "samples per executed tick"),
+}
+
+#: The fleet fields of a record (:func:`fleet_summary`).
+FLEET_FIELDS = tuple(k for k in RECORD_FIELDS if k.startswith("fleet_"))
+
+#: A car's row (:meth:`CarResult.record`): field -> (unit, meaning).
+CAR_FIELDS: dict[str, tuple[str, str]] = {
+    "car": ("-", "the car's index in its episode, in order of entry (0: the tagged car)"),
+    "route": ("-", "the district route it drove; 'od' for its own origin-destination pair "
+                   "on a seeded map; '' for the map's one route"),
+    "origin_x": ("map units", "x of its origin"),
+    "origin_y": ("map units", "y of its origin"),
+    "destination_x": ("map units", "x of its destination"),
+    "destination_y": ("map units", "y of its destination"),
+    "entry_s": ("s", "when it entered (its first replan tick), after the episode's start"),
+    "valid": ("bool", "destination reached without collision"),
+    "reason": ("-", "how it ended: 'reached', 'collision' or 'timeout'"),
+    "ticks": ("ticks", "replan periods it executed"),
+    "cost_to_go": ("- (cost units)", "sum of the true per-step costs of its executed actions"),
+    "path_length": ("map units", "distance it drove"),
+    "blind_spot_ticks": ("ticks", "ticks at which every candidate it considered collided"),
+    "min_clearance": ("map units", "its smallest exact distance to an obstacle or wall"),
+    "replies_in_time": ("replies", "edge replies it received before its deadlines"),
+    "edge_samples": ("samples", "samples the edge contributed to it"),
+    "edge_samples_per_tick": ("samples/tick", "edge_samples / ticks"),
 }

@@ -6,6 +6,10 @@ file was written once by this script at commit d241285 (the last commit before
 ``tests/test_request_models.py`` checks that ``request_model = "anytime"`` with an
 unbounded budget (and ``agent_phase = "locked"`` for several agents) still gives these
 records bit for bit. Run it again only to extend the set of cases, from that commit.
+
+Issue 19 made a stagger shorter than one car length at the car's speed impossible: the one
+case that had one (0.0533 s, 0.107 m apart) was recomputed with 0.2533 s at commit 1f91bde
+(whose records equal d241285's on every other case).
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ CASES = [
     ("multi_agent.toml", [3, 40], {"network.discipline": "priority"}, [0]),
     ("multi_agent_explicit.toml", [1, 2, 3], {"mpc.max_ticks": 400}, [0]),
     ("multi_agent_explicit.toml", [2], {"mpc.max_ticks": 300, "network.discipline": "ps"}, [0]),
-    ("multi_agent_explicit.toml", [2], {"mpc.max_ticks": 300, "network.agent_stagger_s": 0.0533},
+    ("multi_agent_explicit.toml", [2], {"mpc.max_ticks": 300, "network.agent_stagger_s": 0.2533},
      [0]),
     ("sensing_icy.toml", [0], {}, [0]),
     ("sensing_mud.toml", [1], {}, [0]),

@@ -10,6 +10,11 @@ servers. Written once by this script at commit 95fc927 (before the speed work);
 ``tests/test_speed_equivalence.py`` checks the records and trace digests. Run it again only
 to extend the set of cases, from that commit (``git worktree add /tmp/base 95fc927``, then
 ``PYTHONPATH=/tmp/base python tests/data/make_golden_speed.py``).
+
+Issue 19 made a stagger shorter than one car length (0.05 map units) at the car's speed
+impossible: the ten cases of several agents that had one (0, 0.05 or 0.1 s) were recomputed
+with 0.25 s (0.3 s for the phase-locked case) at commit 1f91bde, whose records equal
+95fc927's on every other case.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from emcsim import Scenario, run_episode
 W1 = {"network.n_servers": 20, "network.capacities": [5, 10, 20, 40], "network.latency": 1,
       "network.placement": "uniform"}
 LOAD = {"network.load_lambda": 50.0, "network.load_mu": 300.0}
-MULTI = {**W1, "network.agents": 3, "network.agent_stagger_s": 0.05, "mpc.max_ticks": 300}
+MULTI = {**W1, "network.agents": 3, "network.agent_stagger_s": 0.25, "mpc.max_ticks": 300}
 
 #: (name, controller, overrides, seeds)
 CASES = [
@@ -67,8 +72,8 @@ CASES = [
     ("3 agents mm1 loaded ps", "empc", {**MULTI, **LOAD, "network.request_model": "mm1",
                                         "network.discipline": "ps",
                                         "network.agent_phase": "random"}, [0]),
-    ("3 agents anytime locked stagger 0", "empc", {**MULTI, "network.request_model": "anytime",
-                                                   "network.agent_stagger_s": 0.0,
+    ("3 agents anytime locked stagger 0.3", "empc", {**MULTI, "network.request_model": "anytime",
+                                                   "network.agent_stagger_s": 0.3,
                                                    "network.agent_phase": "locked"}, [0]),
     ("W1 laplace", "empc", {**W1, "network.request_model": "anytime",
                             "prior.mode": "laplace"}, [0]),
@@ -103,17 +108,17 @@ CASES = [
 
 #: (name, overrides, seed): every agent's outcome of a multi-agent episode (run_empc)
 AGENT_CASES = [
-    ("8 agents anytime random", {**W1, "network.agents": 8, "network.agent_stagger_s": 0.1,
+    ("8 agents anytime random", {**W1, "network.agents": 8, "network.agent_stagger_s": 0.25,
                                  "network.request_model": "anytime", "mpc.max_ticks": 200,
                                  "network.agent_phase": "random"}, 0),
-    ("8 agents mm1 random", {**W1, "network.agents": 8, "network.agent_stagger_s": 0.1,
+    ("8 agents mm1 random", {**W1, "network.agents": 8, "network.agent_stagger_s": 0.25,
                              "network.request_model": "mm1", "network.load_mu": 500.0,
                              "mpc.max_ticks": 200, "network.agent_phase": "random"}, 0),
     ("8 agents anytime locked", {**W1, "network.agents": 8, "network.agent_stagger_s": 0.5,
                                  "network.request_model": "anytime", "mpc.max_ticks": 200,
                                  "network.agent_phase": "locked"}, 1),
     ("8 agents mm1 ps loaded", {**W1, **LOAD, "network.agents": 8,
-                                "network.agent_stagger_s": 0.1, "network.discipline": "ps",
+                                "network.agent_stagger_s": 0.25, "network.discipline": "ps",
                                 "network.request_model": "mm1", "mpc.max_ticks": 150}, 0),
 ]
 
@@ -169,10 +174,15 @@ def record(sc: Scenario, seed: int, controller: str) -> tuple[dict, str]:
 
 
 def same_record(a: dict, b: dict) -> bool:
-    """Two records field for field, NaN equal to NaN (the tests' comparison)."""
-    if a.keys() != b.keys():
+    """Two records field for field, NaN equal to NaN (the tests' comparison). A record
+    written before fleets has no fleet fields (``fleet_*``, issue 19): the other record's
+    are then not compared (the fleet tests check them)."""
+    extra = a.keys() ^ b.keys()
+    if any(not k.startswith("fleet_") for k in extra):
         return False
     for k, v in a.items():
+        if k in extra:
+            continue
         w = b[k]
         if isinstance(v, float) and isinstance(w, float) and math.isnan(v) and math.isnan(w):
             continue
