@@ -25,9 +25,9 @@ from emcsim.validation import (
     spec,
 )
 
-__all__ = ["AGENT_PHASES", "CACHE_ALLOWED", "METRES_PER_MAP_UNIT", "SECTIONS", "CostConfig",
-           "LibraryConfig", "MpcConfig", "NetworkConfig", "PriorConfig", "ReferenceConfig",
-           "SensingConfig", "VehicleConfig", "WorldConfig", "in_metres"]
+__all__ = ["AGENT_PHASES", "CACHE_ALLOWED", "LATE_RULES", "METRES_PER_MAP_UNIT", "SECTIONS",
+           "CostConfig", "LibraryConfig", "MpcConfig", "NetworkConfig", "PriorConfig",
+           "ReferenceConfig", "SensingConfig", "VehicleConfig", "WorldConfig", "in_metres"]
 
 
 #: Metres in one map unit (docs/model.md, "Units").
@@ -43,6 +43,8 @@ def in_metres(default: Any) -> Any:
 
 #: The values of ``network.agent_phase``.
 AGENT_PHASES = ("random", "locked")
+#: The values of ``network.late_requests`` (docs/model.md, "Late work").
+LATE_RULES = ("keep", "drop")
 
 #: A folder name inside the emcsim cache directory (``prior.cache_dir``): parts of letters,
 #: digits, ``.``, ``_`` and ``-`` (not ``.`` or ``..``) joined by ``/``.
@@ -242,6 +244,10 @@ class NetworkConfig(_Section):
                                   "background load, anytime without)")
     request_samples: int = spec(0, lo=0, hi=10**6,
                                 doc="samples a request asks for at most (0 = unbounded)")
+    late_requests: str = spec("keep", choices=LATE_RULES,
+                              doc="an M/M/1 request still unserved at its send time stays in "
+                                  "the queue until served (keep) or leaves it then, freeing "
+                                  "the processor (drop)")
 
     def _check(self) -> None:
         if self.latency_profile and self.latency != 0:

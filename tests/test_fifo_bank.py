@@ -15,7 +15,7 @@ from emcsim.network.workload import FifoWorkloadServer
 
 
 def _compare(model: str, lam: float, mu: float, budget: int, n: int, requests: int,
-             seed: int, gap: float) -> None:
+             seed: int, gap: float, drop: bool = False) -> None:
     rng = np.random.default_rng(seed)
     period = 0.01
     caps = [float(c) for c in rng.choice([5, 10, 20, 40], n)]
@@ -32,7 +32,7 @@ def _compare(model: str, lam: float, mu: float, budget: int, n: int, requests: i
 
     bank = FifoBank(n, lam=lam, mu=mu, load_rng=(lambda i: load[i]) if lam > 0 else None,
                     service=service if model != "anytime" else None, model=model, caps=caps,
-                    needs=needs, period=period, budget=budget)
+                    needs=needs, period=period, budget=budget, drop=drop)
     env = simpy.Environment()
     ref = [FifoWorkloadServer(env, lam=lam, mu=mu, rng=load_ref[i]) for i in range(n)]
     used = [0] * n
@@ -52,7 +52,9 @@ def _compare(model: str, lam: float, mu: float, budget: int, n: int, requests: i
             else:
                 w = float(works[i][used[i]])
                 used[i] += 1
-                t_served = ref[i].customer(w) if model == "mm1" else ref[i].virtual(w)
+                patience = max(t_send - now, 0.0) if drop else math.inf
+                t_served = ref[i].customer(w, patience) if model == "mm1" else \
+                    ref[i].virtual(w)
                 t_end, code = served_window(t_served, t_send, caps[i], period, budget)
             assert (int(bank.code[s]), float(bank.tend[s])) == (code, t_end)
             want_early += t_end < limit
@@ -72,9 +74,11 @@ def _compare(model: str, lam: float, mu: float, budget: int, n: int, requests: i
     (400.0, 300.0, 0.01),   # unstable: starts empty and grows
 ])
 @pytest.mark.parametrize("budget", [0, 3])
-def test_bank_equals_the_reference_request_by_request(model, lam, mu, gap, budget) -> None:
+@pytest.mark.parametrize("drop", [False, True])
+def test_bank_equals_the_reference_request_by_request(model, lam, mu, gap, budget,
+                                                       drop) -> None:
     # 600 ticks at up to 5 servers: service blocks (256) and the sojourn log (1024) refill
-    _compare(model, lam, mu, budget, n=5, requests=600, seed=7, gap=gap)
+    _compare(model, lam, mu, budget, n=5, requests=600, seed=7, gap=gap, drop=drop)
 
 
 def test_a_request_at_a_server_never_reached_before_starts_its_background_then() -> None:

@@ -63,23 +63,25 @@ class FifoArrays(structref.StructRefProxy):
     log ``soj`` with the server of each entry ``soj_srv`` has ``nsoj[0]`` entries. A call's
     servers ``srv``, its outputs ``code`` and ``tend``; the background's mean work and gap
     ``mean_work``, ``mean_gap`` (s), the period ``period`` (s), the sample ``budget`` and
-    the request ``model`` (:data:`MODELS`).
+    the request ``model`` (:data:`MODELS`), and ``drop`` (1: a late M/M/1 request leaves the
+    queue at its send time, ``network.late_requests = "drop"``; 0: it stays, "keep").
     """
 
 
 _FIELDS = ["v", "t", "na", "started", "load", "lpos", "svc", "spos", "caps", "needs",
            "served", "zero", "soj", "soj_srv", "nsoj", "srv", "code", "tend", "mean_work",
-           "mean_gap", "period", "budget", "model"]
+           "mean_gap", "period", "budget", "model", "drop"]
 
 structref.define_proxy(FifoArrays, FifoArraysType, _FIELDS)
 
 
 @nb.njit(cache=True)
 def _fifo_arrays(v, t, na, started, load, lpos, svc, spos, caps, needs, served, zero, soj,
-                 soj_srv, nsoj, srv, code, tend, mean_work, mean_gap, period, budget, model):
+                 soj_srv, nsoj, srv, code, tend, mean_work, mean_gap, period, budget, model,
+                 drop):
     return FifoArrays(v, t, na, started, load, lpos, svc, spos, caps, needs, served, zero,
                       soj, soj_srv, nsoj, srv, code, tend, mean_work, mean_gap, period,
-                      budget, model)
+                      budget, model, drop)
 
 
 @nb.njit(cache=True)
@@ -94,7 +96,8 @@ def fifo_tick(ctx, first: int, k: int, now: float, t_send: float, limit: float) 
     works, 1 its background's start, 2 a block of load values, 3 room in the sojourn log);
     the positions before ``s`` are done, call again from ``s``.
 
-    The operations of :meth:`FifoWorkloadServer.anytime`, ``.customer`` and ``.virtual``
+    The operations of :meth:`FifoWorkloadServer.anytime`, ``.customer`` (with the patience
+    ``t_send - now`` when ``ctx.drop``) and ``.virtual``
     and :func:`~emcsim.network.requests.sample_count` (``x if x > 0.0 else 0.0`` is
     ``max(0.0, x)``; ``int`` is ``floor`` of a positive value).
     """
@@ -148,9 +151,20 @@ def fifo_tick(ctx, first: int, k: int, now: float, t_send: float, limit: float) 
         else:
             work = ctx.svc[i, ctx.spos[i]]
             ctx.spos[i] += 1
-            if model == 1:  # mm1: it joins the queue
+            if model == 1 and ctx.drop == 0:  # mm1: it joins the queue
                 v += work
                 sojourn = v
+            elif model == 1:  # mm1, dropped when late: it leaves at its send time at the
+                patience = t_send - now  # latest, with the work it received
+                if patience < 0.0:
+                    patience = 0.0
+                left = patience - v
+                if left < 0.0:
+                    left = 0.0
+                sojourn = v + work
+                v += work if work < left else left
+                if patience < sojourn:
+                    sojourn = patience
             else:  # mm1_virtual: the sojourn it would have
                 sojourn = v + work
             ctx.soj[ctx.nsoj[0]] = sojourn
@@ -206,10 +220,14 @@ class FifoBank:
         Samples per reply at most (0: no cap).
     start : {"stationary", "empty"}
         The queue when a server's background starts (at its first request).
+    drop : bool
+        A late M/M/1 request leaves the queue at its send time (``network.late_requests =
+        "drop"``) instead of staying until served (``"keep"``).
     """
 
     def __init__(self, n: int, *, lam: float, mu: float, load_rng, service, model: str,
-                 caps, needs, period: float, budget: int, start: str = "stationary") -> None:
+                 caps, needs, period: float, budget: int, start: str = "stationary",
+                 drop: bool = False) -> None:
         if lam > 0.0 and load_rng is None:
             raise ValueError("load_rng: a function giving each server's numpy Generator is "
                              "required when lam > 0")
@@ -234,6 +252,7 @@ class FifoBank:
         self.caps = np.array([float(c) for c in caps] or [0.0])
         self.needs = np.array([float(x) for x in needs] or [0.0])
         self.period, self.budget, self.model = float(period), int(budget), MODELS[model]
+        self.drop = int(bool(drop))
         self._build()
 
     def _build(self) -> None:
@@ -242,7 +261,7 @@ class FifoBank:
             self.caps, self.needs, self.served, self.zero, self.soj, self.soj_srv, self.nsoj,
             self.srv, self.code, self.tend, 1.0 / self.mu,
             1.0 / self.lam if self.lam > 0.0 else math.inf, self.period, self.budget,
-            self.model)
+            self.model, self.drop)
         key = nb.typeof(self.ctx)
         kern = _ENTRIES.get(key)
         if kern is None:

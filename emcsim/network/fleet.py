@@ -101,6 +101,9 @@ class Fleet:
         self._code = np.zeros(max(n, 1), dtype=np.int64)
         self._tend = np.zeros(max(n, 1))
         self._fifo = net.discipline == "fifo"
+        #: ``network.late_requests = "drop"``: an M/M/1 request not served by its send time
+        #: leaves the queue then (reneging at its deadline) and frees the processor
+        self.drop = net.late_requests == "drop"
         self._service = None  # the agents' service draws, by server (M/M/1 models)
         mm1 = self.model != "anytime"
         # an anytime server with no background load and one agent never has competing work
@@ -117,7 +120,7 @@ class Fleet:
                                            if net.load_lambda > 0.0 else None),
                                  service=(lambda i: next(blocks[i])) if mm1 else None,
                                  model=self.model, caps=self._caps, needs=self._need,
-                                 period=self.period, budget=self.budget)
+                                 period=self.period, budget=self.budget, drop=self.drop)
             self.servers: list = [FifoServerView(self.bank, i) for i in range(n)]
         else:
             if mm1:
@@ -267,8 +270,9 @@ class Fleet:
     def _queued(self, i: int, t_send: float, work: float) -> simpy.Event:
         """An M/M/1 request through the event-driven processor (processor sharing,
         priority): its service ends at an event; then its window is computed; a request
-        still in service at ``t_send`` gets :data:`QUEUE_WAIT` then (it stays in the
-        queue until served)."""
+        still in service at ``t_send`` gets :data:`QUEUE_WAIT` then, and stays in the queue
+        until served (``late_requests = "keep"``) or leaves it then with the work it received
+        (``"drop"``: the processor's job has ``t_send`` as its deadline)."""
         env = self.env
         out = env.event()
         decided = [False]
@@ -289,7 +293,8 @@ class Fleet:
                 decided[0] = True
                 out.succeed(QUEUE_WAIT)
 
-        self.servers[i].submit(math.inf, work).callbacks.append(served)
+        self.servers[i].submit(t_send if self.drop else math.inf, work,
+                               customer=True).callbacks.append(served)
         env.timeout(max(t_send - env.now, 0.0)).callbacks.append(late)
         return out
 

@@ -18,7 +18,9 @@ Paper IV-E and V-A scenario 5; the choices are stated in ``docs/model.md``.
     until ``t_send`` (or until the budget is done): the reply carries
     ``n = floor(c_i * (t_send - t_served) / T)``, so its samples shrink with the delay,
     and a request still queued at ``t_send`` gets no reply (IV-E: a reply whose delay plus
-    retransmission time exceeds the period is discarded).
+    retransmission time exceeds the period is discarded). Such a late request stays in the
+    queue until served (``network.late_requests = "keep"``) or leaves it at ``t_send`` and
+    frees the processor (``"drop"``, reneging at the deadline).
 ``"mm1_virtual"``
     The paper's analytical simulation read literally: the request experiences the sojourn
     of a customer arriving now (the wait ``V`` plus its own exp(``mu``) service) but adds

@@ -90,7 +90,8 @@ class Job:
     job present at the stationary start; ``remaining`` (s of processor time) is
     ``inf`` for a request, ``deadline`` (``deadline_send``) is ``inf`` for a
     background job; ``done`` (None for stream jobs) succeeds when it leaves;
-    ``received`` is the processor time received so far (s).
+    ``received`` is the processor time received so far (s); ``customer`` marks an M/M/1
+    customer whose sojourn is recorded (one with a deadline reneges at it).
     """
 
     agent: bool
@@ -100,6 +101,7 @@ class Job:
     done: simpy.Event | None
     received: float = 0.0
     value: Any = None
+    customer: bool = False
 
 
 class Discipline(Protocol):
@@ -260,7 +262,7 @@ class EdgeServer:
         self.env.process(self._background(at - now))
 
     def submit(self, deadline_send: float = math.inf, work: float = math.inf,
-               value: Any = None) -> simpy.Event:
+               value: Any = None, customer: bool = False) -> simpy.Event:
         """Enter an agent request now.
 
         An anytime request (finite ``deadline_send``) takes whatever processor time it is
@@ -276,6 +278,11 @@ class EdgeServer:
             Processor time (s) after which the request is done; ``inf`` by default.
         value : callable, optional
             Maps the processor time received to the event's value (default: itself).
+        customer : bool
+            An M/M/1 customer (its sojourn is recorded in :attr:`agent_sojourns`); with a
+            finite ``deadline_send`` it reneges then if its ``work`` is not done
+            (``network.late_requests = "drop"``). A customer with an infinite deadline is one
+            whatever this says.
 
         Returns
         -------
@@ -294,6 +301,7 @@ class EdgeServer:
         done = self.env.event()
         job = Job(True, now, float(work), float(deadline_send), done)
         job.value = value
+        job.customer = customer or deadline_send == math.inf
         self._arrive(job)
         return done
 
@@ -406,7 +414,7 @@ class EdgeServer:
             self.agent_served += 1
             self.agent_zero += t == 0.0
             self.agent_times.append(t)
-            if job.deadline == math.inf:
+            if job.customer:
                 self.agent_sojourns.append(now - job.arrival)
             if job.done is not None:
                 job.done.succeed(t if job.value is None else job.value(t))

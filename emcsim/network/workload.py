@@ -16,7 +16,9 @@ Three kinds of request (see :mod:`emcsim.network.requests`):
 * :meth:`FifoWorkloadServer.anytime` -- an anytime computation: it holds the processor
   from its start until its work budget is done or its send time, whichever comes first;
 * :meth:`FifoWorkloadServer.customer` -- an M/M/1 customer with its own service work: it
-  waits ``V`` and is served, and later arrivals wait behind its work too;
+  waits ``V`` and is served, and later arrivals wait behind its work too; with a patience
+  (a late request dropped at its send time) it reneges when its service has not ended by
+  then, and adds only the work it received;
 * :meth:`FifoWorkloadServer.virtual` -- a virtual customer: it experiences the wait ``V``
   and its own service, but adds no work (the delay of an M/M/1 queue loaded by the
   background alone).
@@ -183,9 +185,15 @@ class FifoWorkloadServer:
         tau, t_end = self.anytime(deadline_send, need)
         return self.env.timeout(max(t_end - now, 0.0), value=tau)
 
-    def customer(self, work: float) -> float:
+    def customer(self, work: float, patience: float = math.inf) -> float:
         """Enter an M/M/1 customer with ``work`` s of service now; return its departure
-        time. It waits for the work ahead of it, and later arrivals wait behind it."""
+        time. It waits for the work ahead of it, and later arrivals wait behind it.
+
+        With a finite ``patience`` (s; ``network.late_requests = "drop"``) the customer
+        reneges: one whose service has not ended ``patience`` s after its arrival leaves
+        then, and frees the processor, so it adds only the work it received,
+        ``min(work, max(patience - V, 0))``, and departs at ``now + patience`` at the latest.
+        """
         now = self.env.now  # _now(), inlined (the agent's hot path)
         if not self._started:
             self.start_background()
@@ -195,9 +203,15 @@ class FifoWorkloadServer:
             self.v = max(0.0, self.v - (now - self.t))
             self.t = now
         self.agent_served += 1
-        self.v += work
-        self.agent_sojourns.append(self.v)
-        return now + self.v
+        if patience == math.inf:
+            self.v += work
+            sojourn = self.v
+        else:
+            wait = self.v
+            self.v += min(work, max(patience - wait, 0.0))
+            sojourn = min(wait + work, patience)
+        self.agent_sojourns.append(sojourn)
+        return now + sojourn
 
     def virtual(self, work: float) -> float:
         """The departure time of a customer with ``work`` s of service arriving now, without
