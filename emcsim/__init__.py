@@ -3,6 +3,7 @@
 The public API, deliberately short::
 
     from emcsim import Scenario, load_scenario, make_world, run_episode, run_paired
+    from emcsim import load_results, run_sweep, plan_capacity
 
 The names are imported on first use (PEP 562): ``import emcsim.config`` in a sweep
 worker loads the model, not the statistics, tables and plots that only the driver reads
@@ -27,6 +28,10 @@ _SOURCES = {
     "paired_table": "emcsim.experiments.paired",
     "run_paired": "emcsim.experiments.paired",
     "load_results": "emcsim.experiments.results",
+    "SweepSummary": "emcsim.experiments.sweep",
+    "run_sweep": "emcsim.experiments.sweep",
+    "PlanResult": "emcsim.planning.result",
+    "plan_capacity": "emcsim.planning.search",
     "run_episode": "emcsim.sim.episode",
     "EpisodeResult": "emcsim.sim.result",
     "World": "emcsim.world.world",
@@ -38,7 +43,9 @@ __all__ = [
     "EpisodeResult",
     "MpcEngine",
     "PairedCell",
+    "PlanResult",
     "Scenario",
+    "SweepSummary",
     "World",
     "__version__",
     "frechet_distance",
@@ -46,8 +53,10 @@ __all__ = [
     "load_scenario",
     "make_world",
     "paired_table",
+    "plan_capacity",
     "run_episode",
     "run_paired",
+    "run_sweep",
 ]
 
 if TYPE_CHECKING:  # the names as a type checker and an IDE see them
@@ -56,6 +65,9 @@ if TYPE_CHECKING:  # the names as a type checker and an IDE see them
     from emcsim.control.frechet import frechet_distance
     from emcsim.experiments.paired import PairedCell, paired_table, run_paired
     from emcsim.experiments.results import load_results
+    from emcsim.experiments.sweep import SweepSummary, run_sweep
+    from emcsim.planning.result import PlanResult
+    from emcsim.planning.search import plan_capacity
     from emcsim.sim.episode import run_episode
     from emcsim.sim.result import EpisodeResult
     from emcsim.world.world import World, make_world

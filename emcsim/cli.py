@@ -440,13 +440,16 @@ def build_parser() -> argparse.ArgumentParser:
     _quiet(pc)
     pc.set_defaults(func=cmd_plan)
 
-    ex = sub.add_parser("export", help="export a result store as CSV or Parquet",
+    ex = sub.add_parser("export", help="export a result store as CSV, Parquet or NetCDF",
                         description="Write a store's episodes as a tidy table, one row per "
                                     "episode and one column per quantity (docs/"
-                                    "results-columns.md); list values are JSON arrays in CSV.")
+                                    "results-columns.md; list values are JSON arrays in CSV), "
+                                    "or one sweep as NetCDF (.nc, through xarray): the swept "
+                                    "axes, the replication and the controller as dimensions, "
+                                    "units as attributes.")
     _store_in(ex)
-    _output(ex, None, "the file to write, .csv or .parquet")
-    ex.add_argument("--format", choices=("csv", "parquet"), default=None,
+    _output(ex, None, "the file to write, .csv, .parquet or .nc")
+    ex.add_argument("--format", choices=("csv", "parquet", "netcdf"), default=None,
                     help="the format (default: from the suffix of --output)")
     ex.add_argument("--level", choices=("episode", "car"), default="episode",
                     help="one row per episode (default; car 0's fields and the fleet's "

@@ -549,18 +549,30 @@ def _sweep_hash(args: argparse.Namespace, store: Path) -> str | None:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from emcsim.experiments.results import export_results, load_results
+    from emcsim.experiments.results import EXPORT_FORMATS, export_results, load_results
 
-    fmt = args.format or args.output.suffix.lstrip(".").lower()
-    if fmt not in ("csv", "parquet"):
-        raise ConfigError(f"--format: {fmt!r} is not allowed; allowed: 'csv', 'parquet'")
+    suffix = args.output.suffix.lstrip(".").lower()
+    fmt = args.format or EXPORT_FORMATS.get(suffix)
+    if fmt is None:
+        raise ConfigError(f"-o/--output: {str(args.output)!r} has no known suffix; allowed: "
+                          ".csv, .parquet, .nc (or --format)")
+    if fmt == "netcdf" and args.level != "episode":
+        raise ConfigError(f"--level: {args.level!r} with NetCDF; allowed: 'episode' (a grid of "
+                          "episodes: cars vary in number from one to the next), or a .csv or "
+                          ".parquet file for the cars")
     store = _existing_store(args)
     h = _sweep_hash(args, store)
     try:
         export_results(store, fmt, args.output, h, level=args.level)
     except ValueError as exc:
-        raise ConfigError(str(exc)) from None
-    if args.json:
+        raise ConfigError(f"--sweep: {exc}" if fmt == "netcdf" and "sweeps" in str(exc)
+                          else str(exc)) from None
+    if args.json and fmt == "netcdf":
+        ds = load_results(store, h, as_="xarray")
+        print(_json({"output": str(args.output), "format": fmt, "sweep": ds.attrs["sweep_hash"],
+                     "dims": {k: int(v) for k, v in ds.sizes.items()},
+                     "variables": list(ds.data_vars)}))
+    elif args.json:
         df = load_results(store, h, level=args.level)
         print(_json({"output": str(args.output), "format": fmt, "sweep": h,
                      "rows": len(df), "columns": list(df.columns)}))

@@ -167,7 +167,7 @@ def test_options_with_a_set_of_values_have_choices() -> None:
                if a.choices is not None}
     assert choices[("plot", "figure")] == ("5a", "5b", "5c", "5d", "5e", "5f", "6", "7", "8")
     assert choices[("run", "controller")] == ("mpc", "empc", "both")
-    assert choices[("export", "format")] == ("csv", "parquet")
+    assert choices[("export", "format")] == ("csv", "parquet", "netcdf")
 
 
 def test_the_same_names_for_the_same_things() -> None:

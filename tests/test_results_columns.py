@@ -108,9 +108,11 @@ def test_every_record_field_and_scenario_field_is_documented(store) -> None:
         record = s.records()[0]["record"]
     documented = _page_columns()
     # the record's own fields, less those the keys give (scenario_hash is cell_hash), the
-    # fleet's under their column names (fleet_cars is fleet.cars)
-    named = {FLEET_COLUMNS.get(k, k) for k in record}
-    assert "fleet.cars" in named
+    # fleet's under their column names (fleet_cars is fleet.cars), lengths in metres
+    from emcsim.experiments.results import RECORD_METRES
+
+    named = {FLEET_COLUMNS.get(k, RECORD_METRES.get(k, k)) for k in record}
+    assert "fleet.cars" in named and "path_length_m" in named
     assert named - {"scenario_hash", "map_id", "seed", "controller"} <= documented
     cars = load_results(path, level="car")
     assert len(cars) == len(load_results(path)) and set(cars["car"]) == {0}
@@ -125,7 +127,8 @@ def test_every_record_field_and_scenario_field_is_documented(store) -> None:
 def test_the_record_columns_carry_units() -> None:
     rows = dict(re.findall(r"^\| `([^`]+)` \| ([^|]+) \|", PAGE.read_text(), re.M))
     assert rows["ticks"].strip() == "ticks" and rows["rtt_p99_s"].strip() == "s"
-    assert rows["path_length"].strip() == rows["min_clearance"].strip() == "map units"
+    assert rows["path_length_m"].strip() == rows["min_clearance_m"].strip() == "m"
+    assert "path_length" not in rows and "min_clearance" not in rows
     assert rows["mpc.replan_period_s"].strip() == "s"
     assert rows["network.load_lambda"].strip() == "1/s"
 

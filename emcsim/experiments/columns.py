@@ -16,7 +16,7 @@ import re
 from typing import NamedTuple
 
 from emcsim.config import Scenario
-from emcsim.experiments.results import FLEET_COLUMNS, KEY_COLUMNS, RECORD_RENAMED
+from emcsim.experiments.frame import FLEET_COLUMNS, KEY_COLUMNS, RECORD_METRES, RECORD_RENAMED
 from emcsim.sim.result import CAR_FIELDS, RECORD_FIELDS
 
 __all__ = ["Column", "results_columns", "results_columns_page"]
@@ -84,14 +84,23 @@ def _scenario_columns() -> list[Column]:
     return out
 
 
+def _metres_column(name: str, unit_meaning: tuple[str, str]) -> Column:
+    """A record field's column: a length (map units in the record) in metres, named so
+    (:data:`~emcsim.experiments.frame.RECORD_METRES`)."""
+    if name in RECORD_METRES:
+        meaning = unit_meaning[1].replace(" (1 map unit = 10 m)", "")
+        return Column(RECORD_METRES[name], "m", meaning + ", in metres")
+    return Column(name, *unit_meaning)
+
+
 def results_columns() -> dict[str, list[Column]]:
     """Every column an export may have, by group: ``key``, ``scenario``, ``record``,
     ``fleet`` (the episode rows), and ``car`` (the rows of ``level="car"``)."""
     keys = [Column(k, *_KEYS[k]) for k in KEY_COLUMNS]
-    record = [Column(k, *RECORD_FIELDS[k]) for k in RECORD_FIELDS
+    record = [_metres_column(k, RECORD_FIELDS[k]) for k in RECORD_FIELDS
               if k not in RECORD_RENAMED and k not in FLEET_COLUMNS]
     fleet = [Column(name, *RECORD_FIELDS[k]) for k, name in FLEET_COLUMNS.items()]
-    car = [Column(k, *CAR_FIELDS[k]) for k in CAR_FIELDS]
+    car = [_metres_column(k, CAR_FIELDS[k]) for k in CAR_FIELDS]
     return {"key": keys, "scenario": _scenario_columns(), "record": record, "fleet": fleet,
             "car": car}
 
@@ -113,8 +122,10 @@ def results_columns_page() -> str:
         "",
         "`emcsim export STORE -o results.csv` (or `.parquet`) and "
         "`emcsim.load_results(STORE)` give one row per episode and one column per quantity. "
-        "Lengths are in map units (1 map unit = 10 m; a scenario written in metres is "
-        "converted on the way in), times in seconds, a tick is one replan period "
+        "A scenario field's column is in the scenario's declared unit (map units, 1 map unit "
+        "= 10 m, or metres); the episode's lengths are in metres and say so in their names "
+        "(`path_length_m`, `min_clearance_m`; the record keeps them in map units), times "
+        "are in seconds, a tick is one replan period "
         "`mpc.replan_period_s` (10 ms by default), and `cost_to_go` is dimensionless. Missing "
         "values are empty in CSV and NaN in pandas (`rtt_*_s` of an episode without replies, "
         "a scenario field that only some of the exported sweeps vary).",
@@ -122,6 +133,14 @@ def results_columns_page() -> str:
         "List values (`network.capacities = [5, 10]`) are tuples in `load_results` (so "
         "`groupby` works on them), list columns in Parquet, and JSON arrays in CSV "
         "(`[5, 10]`; read them back with `json.loads`).",
+        "",
+        "`emcsim export STORE --sweep NAME -o results.nc` (and `load_results(STORE, HASH, "
+        "as_=\"xarray\")`) give one sweep as NetCDF / an `xarray.Dataset`: one dimension per "
+        "swept axis (named by its key; a zipped sweep has one dimension `cell`), then "
+        "`replication` and `controller`; every record column below is a variable over them "
+        "(NaN, or \"\" for text, where an episode is not stored), `cell`, `cell_hash` and "
+        "`seed` are coordinates, and each variable's `units` and `long_name` attributes are "
+        "this page's unit and meaning (no `units` where the unit is `-`).",
         "",
         "## Keys: which episode",
         "",
@@ -140,7 +159,9 @@ def results_columns_page() -> str:
         "",
         "Every field of `emcsim.EpisodeResult.record()` except those the keys already give "
         "(`scenario_hash` is `cell_hash`; `seed`, `controller`) and `map_id` (the column "
-        "`world.map_id`). Network counters are 0, and `rtt_*_s` NaN, for standard MPC.",
+        "`world.map_id`); `path_length` and `min_clearance` (map units in the record) are "
+        "`path_length_m` and `min_clearance_m`, in metres. Network counters are 0, and "
+        "`rtt_*_s` NaN, for standard MPC.",
         "",
         *_table(groups["record"]),
         "",

@@ -12,7 +12,7 @@ import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import PurePath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -20,6 +20,9 @@ from emcsim.config import Scenario
 from emcsim.experiments.stats import Interval, mean_ci, paired_difference, wilson
 from emcsim.sim.episode import mpc_equivalence_key
 from emcsim.sim.result import EpisodeResult
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["PairedCell", "paired_episodes", "paired_json", "paired_table", "run_paired"]
 
@@ -50,6 +53,27 @@ class PairedCell:
             return mean_ci([])
         xa, xb = np.array(pairs).T
         return paired_difference(xa, xb)
+
+    def to_frame(self) -> pd.DataFrame:
+        """The cell's episodes as a tidy table, one row per episode: ``cell`` (the label),
+        one column per override (its dotted key; a list value as a tuple), ``controller``,
+        ``seed``, ``cell_hash`` and the record's fields as :func:`emcsim.load_results`
+        names them (``path_length_m``, ...). ``pd.concat([c.to_frame() for c in cells])``
+        is a whole run."""
+        import pandas as pd
+
+        from emcsim.experiments.frame import _proper, record_columns
+
+        rows = []
+        for ctrl, results in self.results.items():
+            for r in results:
+                rec = r.record()
+                rows.append({"cell": self.label,
+                             **{k: _proper(v) for k, v in self.overrides.items()},
+                             "controller": ctrl, "seed": r.seed,
+                             "cell_hash": rec["scenario_hash"],
+                             **record_columns(rec, skip=self.overrides)})
+        return pd.DataFrame(rows)
 
     def reduction(self) -> float:
         """Paired cost reduction of E-MPC relative to MPC's mean over the same pairs.

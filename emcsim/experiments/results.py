@@ -1,6 +1,8 @@
 """A result store's episodes as a tidy table, and its sweeps by name: :func:`load_results`
-(one row per episode, one column per quantity), :func:`export_results` (CSV or Parquet,
-written atomically), :func:`csv_frame` and :func:`resolve_sweep`. The store itself is
+(one row per episode, or per car, one column per quantity; or one sweep as an
+:class:`xarray.Dataset`, :mod:`emcsim.experiments.dataset`), :func:`export_results` (CSV,
+Parquet or NetCDF, written atomically), :func:`csv_frame` and :func:`resolve_sweep`. The rows
+are read by :mod:`emcsim.experiments.frame`; the store itself is
 :mod:`emcsim.experiments.store`.
 """
 
@@ -9,42 +11,52 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import typing
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Literal
 
 from emcsim.atomic import atomic_path, check_output_path
-from emcsim.experiments.store import ResultStore, StoreError
-from emcsim.sim.result import FLEET_FIELDS, fleet_defaults
-from emcsim.suggest import did_you_mean
+from emcsim.experiments.frame import (
+    CAR_KEY_COLUMNS,
+    FLEET_COLUMNS,
+    KEY_COLUMNS,
+    LEVELS,
+    RECORD_METRES,
+    RECORD_RENAMED,
+    episodes_frame,
+    record_columns,
+    resolve_sweep,
+)
 
-__all__ = ["CAR_KEY_COLUMNS", "FLEET_COLUMNS", "KEY_COLUMNS", "LEVELS", "RECORD_RENAMED",
-           "csv_frame", "export_results", "load_results", "resolve_sweep"]
+if TYPE_CHECKING:
+    import pandas as pd
+    import xarray as xr
 
-#: The columns of :func:`load_results` that identify an episode, in order.
-KEY_COLUMNS = ("sweep_hash", "cell", "replication", "controller", "seed", "cell_hash")
-#: Record fields that :func:`load_results` does not repeat: they are key columns already
-#: (``scenario_hash`` is ``cell_hash``) or a scenario field's column (``map_id``).
-RECORD_RENAMED = {"scenario_hash": None, "controller": None, "seed": None,
-                  "map_id": "world.map_id"}
-#: The record's fleet fields as columns: ``fleet_cars`` is ``fleet.cars``, ...
-FLEET_COLUMNS = {k: "fleet." + k.removeprefix("fleet_") for k in FLEET_FIELDS}
-#: The key columns of a car row (``level="car"``): the episode's, then the car's index.
-CAR_KEY_COLUMNS = (*KEY_COLUMNS, "car")
-#: The levels of :func:`load_results`.
-LEVELS = ("episode", "car")
+__all__ = ["CAR_KEY_COLUMNS", "EXPORT_FORMATS", "FLEET_COLUMNS", "KEY_COLUMNS", "LEVELS",
+           "RECORD_METRES", "RECORD_RENAMED", "csv_frame", "export_results", "load_results",
+           "record_columns", "resolve_sweep"]
+
+#: The formats of :func:`export_results`, by file suffix.
+EXPORT_FORMATS = {"csv": "csv", "parquet": "parquet", "nc": "netcdf", "netcdf": "netcdf"}
 
 
-def _proper(value: Any) -> Any:
-    """An axis value as a value: lists as tuples (hashable, so ``groupby`` and ``unique``
-    work on them), scalars as they are."""
-    if isinstance(value, list | tuple):
-        return tuple(_proper(v) for v in value)
-    return value
+@typing.overload
+def load_results(path: str | os.PathLike[str], scenario_hash: str | None = None,
+                 level: Literal["episode", "car"] = "episode", *,
+                 as_: Literal["pandas"] = "pandas") -> pd.DataFrame: ...
+
+
+@typing.overload
+def load_results(path: str | os.PathLike[str], scenario_hash: str | None = None,
+                 level: Literal["episode"] = "episode", *,
+                 as_: Literal["xarray"]) -> xr.Dataset: ...
 
 
 def load_results(path: str | os.PathLike[str], scenario_hash: str | None = None,
-                 level: str = "episode") -> Any:
-    """The stored episodes (or cars) as a tidy :class:`pandas.DataFrame`.
+                 level: Literal["episode", "car"] = "episode", *,
+                 as_: Literal["pandas", "xarray"] = "pandas") -> pd.DataFrame | xr.Dataset:
+    """The stored episodes (or cars) as a tidy :class:`pandas.DataFrame`, or one sweep as
+    an :class:`xarray.Dataset`.
 
     ``level="episode"`` (default): one row per episode, one column per quantity
     (``docs/results-columns.md`` gives the unit and meaning of each): the key columns
@@ -52,60 +64,35 @@ def load_results(path: str | os.PathLike[str], scenario_hash: str | None = None,
     override named by its dotted key (``network.n_servers``; a list value such as
     ``network.capacities = [5, 10]`` is the tuple ``(5, 10)``), ``world.map_id`` (every
     episode's map, an axis or not), then every other record field (``valid``,
-    ``cost_to_go``, ... of car 0, the tagged car) and the fleet's columns ``fleet.cars``,
-    ``fleet.cost_mean``, ... (:data:`FLEET_COLUMNS`; a record stored before fleets is its
-    one car).
+    ``cost_to_go``, ... of car 0, the tagged car; lengths in metres under names that say so,
+    :data:`RECORD_METRES`: ``path_length_m``, ``min_clearance_m``) and the fleet's columns
+    ``fleet.cars``, ``fleet.cost_mean``, ... (:data:`FLEET_COLUMNS`; a record stored before
+    fleets is its one car).
 
     ``level="car"``: one row per car and episode: the key columns :data:`CAR_KEY_COLUMNS`,
     the overrides and ``world.map_id``, then the car's fields
-    (:data:`emcsim.sim.result.CAR_FIELDS`). An episode stored without cars (a store of
-    schema version 1) gives one row, its car 0, from the episode's record (origin,
-    destination and entry unknown: NaN).
+    (:data:`emcsim.sim.result.CAR_FIELDS`, lengths in metres as above). An episode stored
+    without cars (a store of schema version 1) gives one row, its car 0, from the episode's
+    record (origin, destination and entry unknown: NaN).
+
+    ``as_="xarray"``: one sweep's episodes on its grid, the swept axes, the replication and
+    the controller as dimensions, units as attributes
+    (:func:`emcsim.experiments.dataset.results_dataset`; ``scenario_hash`` is needed when
+    the store holds several sweeps).
     """
-    import pandas as pd
+    if as_ == "xarray":
+        if level != "episode":
+            raise ValueError(f"level: {level!r} with as_='xarray'; allowed: 'episode' (a "
+                             "grid of episodes; cars vary in number from one to the next)")
+        from emcsim.experiments.dataset import results_dataset
 
-    if level not in LEVELS:
-        raise ValueError(f"level: {level!r} is not allowed; allowed: "
-                         + ", ".join(repr(v) for v in LEVELS))
-    with ResultStore(path, create=False) as store:
-        rows = store.records(scenario_hash)
-        cars = store.car_records(scenario_hash) if level == "car" else {}
-    out = []
-    for r in rows:
-        row: dict[str, Any] = {"sweep_hash": r["scenario_hash"],
-                               **{k: r[k] for k in KEY_COLUMNS[1:]}}
-        row.update((k, _proper(v)) for k, v in r["overrides"].items())
-        rec = fleet_defaults(r["record"])
-        if level == "car":
-            if "world.map_id" not in row:
-                row["world.map_id"] = rec.get("map_id")
-            key = (r["scenario_hash"], r["cell"], r["replication"], r["controller"])
-            for car in cars.get(key) or [_car_zero(rec)]:
-                out.append({**row, **car})
-            continue
-        for k, v in rec.items():
-            name = FLEET_COLUMNS.get(k, RECORD_RENAMED.get(k, k))
-            if name is not None and name not in row:
-                row[name] = v
-        out.append(row)
-    keys = CAR_KEY_COLUMNS if level == "car" else KEY_COLUMNS
-    return pd.DataFrame(out) if out else pd.DataFrame(columns=list(keys))
+        return results_dataset(path, scenario_hash)
+    if as_ != "pandas":
+        raise ValueError(f"as_: {as_!r} is not allowed; allowed: 'pandas', 'xarray'")
+    return episodes_frame(path, scenario_hash, level)
 
 
-def _car_zero(rec: dict[str, Any]) -> dict[str, Any]:
-    """Car 0 of an episode stored without its cars, from the episode's record."""
-    nan = float("nan")
-    ticks = int(rec.get("ticks", 0) or 0)
-    edge = int(rec.get("edge_samples", 0) or 0)
-    return {"car": 0, "route": "", "origin_x": nan, "origin_y": nan, "destination_x": nan,
-            "destination_y": nan, "entry_s": nan,
-            **{k: rec.get(k) for k in ("valid", "reason", "ticks", "cost_to_go", "path_length",
-                                       "blind_spot_ticks", "min_clearance",
-                                       "replies_in_time", "edge_samples")},
-            "edge_samples_per_tick": edge / ticks if ticks else 0.0}
-
-
-def csv_frame(df: Any) -> Any:
+def csv_frame(df: pd.DataFrame) -> pd.DataFrame:
     """The frame as CSV writes it: list values (tuples) as JSON arrays (``[5, 10]``)."""
     df = df.copy()
     for col in df.columns:
@@ -115,70 +102,41 @@ def csv_frame(df: Any) -> Any:
     return df
 
 
-def resolve_sweep(path: str | os.PathLike[str], sweep: str) -> tuple[str, str | None]:
-    """The hash of the sweep named ``sweep`` in a store: a hash, a unique hash prefix (at
-    least 4 digits) or a scenario name (its most recently created sweep).
-
-    Returns
-    -------
-    scenario_hash : str
-    note : str or None
-        Set when a name matched several sweeps (which one was taken, and the others).
-
-    Raises
-    ------
-    StoreError
-        No sweep matches, or a prefix matches several; the message lists the stored sweeps.
-    """
-    with ResultStore(path, create=False) as store:
-        runs = store.runs()
-    latest: dict[str, dict[str, Any]] = {}
-    for r in runs:  # one entry per sweep (a sweep may be stored by several versions)
-        h = r["scenario_hash"]
-        if h not in latest or r["created"] > latest[h]["created"]:
-            latest[h] = r
-    have = ", ".join(f"{r['name']} ({h})" for h, r in latest.items()) or "none"
-    if sweep in latest:
-        return sweep, None
-    named = sorted((r for r in latest.values() if r["name"] == sweep),
-                   key=lambda r: r["created"])
-    if named:
-        pick = named[-1]["scenario_hash"]
-        note = None if len(named) == 1 else (
-            f"{sweep!r} names {len(named)} sweeps; the latest, {pick}, is used (others: "
-            + ", ".join(r["scenario_hash"] for r in named[:-1]) + ")")
-        return pick, note
-    prefix = [h for h in latest if len(sweep) >= 4 and h.startswith(sweep)]
-    if len(prefix) == 1:
-        return prefix[0], None
-    what = f"is the start of {len(prefix)} sweep hashes" if prefix else \
-        "is neither the name nor the hash of a stored sweep"
-    hint = "" if prefix else did_you_mean(sweep, [*(r["name"] for r in latest.values()),
-                                                  *latest])
-    raise StoreError(f"{sweep!r} {what}{hint or ';'} allowed: one of {have}")
-
-
 def export_results(path: str | os.PathLike[str], fmt: str, out: str | os.PathLike[str],
                    scenario_hash: str | None = None, level: str = "episode") -> Path:
-    """Write :func:`load_results` (of ``level``: one row per episode, or per car) as ``csv``
-    or ``parquet``, atomically; return the path.
+    """Write :func:`load_results` (of ``level``: one row per episode, or per car) as
+    ``csv``, ``parquet`` or ``netcdf``, atomically; return the path.
 
     List values (``network.capacities``) are JSON arrays in CSV (``[5, 10]``:
-    ``json.loads`` reads them back) and list columns in Parquet. Missing parent folders of
-    ``out`` are created (as for figures). ``out`` may not be a directory, a result store (or
-    any SQLite file) or sit in a read-only folder: a ValueError naming it comes before
-    anything is read or written.
+    ``json.loads`` reads them back) and list columns in Parquet. NetCDF holds one sweep's
+    grid of episodes (:func:`emcsim.experiments.dataset.results_dataset`: the swept axes,
+    the replication and the controller as dimensions, units as attributes); a store of
+    several sweeps needs ``scenario_hash``. Missing parent folders of ``out`` are created (as
+    for figures). ``out`` may not be a directory, a result store (or any SQLite file) or sit
+    in a read-only folder: a ValueError naming it comes before anything is read or written.
     """
-    if fmt not in ("csv", "parquet"):
-        raise ValueError(f"fmt: {fmt!r} is not allowed; allowed: 'csv', 'parquet'")
+    if fmt not in ("csv", "parquet", "netcdf"):
+        raise ValueError(f"fmt: {fmt!r} is not allowed; allowed: 'csv', 'parquet', 'netcdf'")
     if level not in LEVELS:
         raise ValueError(f"level: {level!r} is not allowed; allowed: "
                          + ", ".join(repr(v) for v in LEVELS))
+    if fmt == "netcdf" and level != "episode":
+        raise ValueError(f"level: {level!r} with NetCDF; allowed: 'episode' (the grid of "
+                         "episodes; cars vary in number from one episode to the next), or "
+                         "a .csv or .parquet file for the cars")
     dest = check_output_path(out)
     with contextlib.suppress(OSError):
         if dest.exists() and os.path.samefile(dest, path):
             raise ValueError(f"{dest}: is the result store itself; allowed: another file")
-    df = load_results(path, scenario_hash, level=level)
+    if fmt == "netcdf":
+        from emcsim.experiments.dataset import results_dataset, write_netcdf
+
+        ds = results_dataset(path, scenario_hash)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(dest) as tmp:
+            write_netcdf(ds, tmp)
+        return dest
+    df = load_results(path, scenario_hash, level=level)  # type: ignore[arg-type]
     dest.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(dest) as tmp:
         if fmt == "csv":

@@ -29,7 +29,7 @@ from collections.abc import Callable, Collection, Sequence
 from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, Executor, Future, wait
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import emcsim
 from emcsim.config import MAX_SEED, ConfigError, Scenario, load_scenario
@@ -50,6 +50,10 @@ from emcsim.experiments.store import EpisodeRow, ResultStore, check_store_path
 from emcsim.progress import progress as progress_meter
 from emcsim.sim.controllers import CONTROLLERS, mpc_equivalence_key
 from emcsim.validation import show
+
+if TYPE_CHECKING:
+    import pandas as pd
+    import xarray as xr
 
 __all__ = ["MAX_EPISODES", "ClusterError", "SweepError", "SweepInterrupted", "SweepSummary",
            "Task", "check_scheduler", "export_results", "load_results", "make_batches",
@@ -105,6 +109,17 @@ class SweepSummary:
     def episodes_per_s(self) -> float:
         """Throughput of this run: episodes *simulated* per second (copies excluded)."""
         return self.simulated / self.elapsed_s if self.elapsed_s > 0 else float("nan")
+
+    def to_frame(self) -> pd.DataFrame:
+        """The sweep's stored episodes, one row per episode
+        (:func:`emcsim.load_results` of this sweep)."""
+        return load_results(self.store, self.scenario_hash)
+
+    def to_dataset(self) -> xr.Dataset:
+        """The sweep's grid as an :class:`xarray.Dataset` (``load_results(...,
+        as_="xarray")``): the swept axes, the replication and the controller as
+        dimensions."""
+        return load_results(self.store, self.scenario_hash, as_="xarray")
 
 
 # -- planning -------------------------------------------------------------------

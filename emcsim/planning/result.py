@@ -8,10 +8,13 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from emcsim.experiments.stats import Interval
 from emcsim.planning.verdict import FEASIBLE, SLA, Decision, Schedule
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["CellPlan", "Load", "LoadAnswer", "MapEvidence", "PlanResult", "sojourn_ms"]
 
@@ -232,6 +235,35 @@ class PlanResult:
                            f"[{p.low:.2f}, {p.high:.2f}]  {v.decision}"
                            + ("" if v.decision == FEASIBLE else f": {v.why}"))
         return "\n".join(out)
+
+    def to_frame(self) -> pd.DataFrame:
+        """Every evaluated cell as a tidy table, one row per (load, N): the load (``label``,
+        ``lambda``, ``mu``, ``agents``, ``sojourn_ms``), ``n_servers``, its place in the
+        search (``order``), ``replications`` per map, the ``decision`` and ``why``, the
+        cost ``limit``, E-MPC's cost and PoF with their interval bounds (``cost``,
+        ``cost_low``, ``cost_high``, ``pof``, ...), and the load's ``answer`` and
+        ``status`` (``is_answer`` marks the answer's cell)."""
+        import pandas as pd
+
+        rows = []
+        for ld in self.loads:
+            for c in ld.cells:
+                v = c.verdict
+                rows.append({"label": self.label(ld.load), "lambda": ld.load.lam,
+                             "mu": ld.load.mu, "agents": ld.load.agents,
+                             "sojourn_ms": ld.load.sojourn_ms, "n_servers": c.n_servers,
+                             "order": c.order, "replications": c.replications,
+                             "decision": v.decision, "why": v.why, "limit": v.limit,
+                             "cost": v.cost.estimate, "cost_low": v.cost.low,
+                             "cost_high": v.cost.high, "pof": v.pof.estimate,
+                             "pof_low": v.pof.low, "pof_high": v.pof.high,
+                             "answer": ld.answer, "status": ld.status,
+                             "is_answer": ld.answer == c.n_servers})
+        return pd.DataFrame(rows, columns=["label", "lambda", "mu", "agents", "sojourn_ms",
+                                           "n_servers", "order", "replications", "decision",
+                                           "why", "limit", "cost", "cost_low", "cost_high",
+                                           "pof", "pof_low", "pof_high", "answer", "status",
+                                           "is_answer"])
 
     def as_json(self) -> dict[str, Any]:
         """One JSON document: the SLA, the schedule, what was spent and every load."""

@@ -211,7 +211,8 @@ def _loads(scenario: Scenario, loads: Sequence[Any] | None, agents: Sequence[int
 
 def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float | None,
                   relative_cost: float | None = None, confidence: float = 0.95,
-                  n_values: Sequence[int] | None = None, loads: Sequence[Any] | None = None,
+                  n_values: Sequence[int] | None = None,
+                  loads: Sequence[tuple[float, float]] | None = None,
                   agents: Sequence[int] | None = None, maps: Sequence[int] | None = None,
                   map_rule: str = "worst", replications: int | None = None,
                   batch: int | None = None, max_replications: int | None = None,

@@ -46,10 +46,17 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
     scenario : Scenario
     seed : int
         Replication seed (the root of every random stream of the episode).
-    controller : str
-        ``"mpc"`` (standard MPC).
+    controller : {"mpc", "empc"}
+        ``"mpc"``: standard MPC, the car alone with its ``mpc.c`` samples per period;
+        ``"empc"``: edge-assisted MPC, the car and the scenario's edge servers (their
+        samples arrive through the simulated network, on the same seed's local samples).
     trace : bool
         Keep the per-tick trace.
+
+    Returns
+    -------
+    EpisodeResult
+        The flat record (``record()``), with ``trace`` when asked for.
     """
     if controller not in CONTROLLERS:
         raise ValueError(f"controller: {controller!r} is not allowed; allowed: "
