@@ -164,10 +164,12 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     res["empc"] = _bench_empc(quick)
     res["agents"] = _bench_agents(quick)
     res["prior"] = _bench_prior(quick, res["empc"]["W1"]["ticks_per_s_median"])
-    from emcsim.bench_district import bench_district
+    from emcsim.bench_district import bench_district, bench_osm
 
     res["district"], district_line = (bench_district(columns=10, rows=8, episodes=1)
                                       if quick else bench_district())
+    res["osm_district"], osm_line = bench_osm(episodes=1 if quick else 3,
+                                              max_ticks=1000 if quick else 3000)
     floor_runs += _floor_runs(100_000, 3 if quick else 5)
     floor = statistics.median(floor_runs)
     res["simpy_floor"] = {"timeouts_per_s": floor, "runs": len(floor_runs),
@@ -228,6 +230,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
         f"{res['prior']['collect_s'] * 1e3:.0f} ms "
         f"(~{res['prior']['collect_s_per_run'] * 3600:.2f} s for 3600 runs)",
         district_line,
+        osm_line,
     ])
     return res
 

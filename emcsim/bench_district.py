@@ -26,7 +26,8 @@ import numpy as np
 from emcsim.config import Scenario
 from emcsim.rng import stream
 
-__all__ = ["DISTRICT_SCENARIO", "bench_district", "district_document"]
+__all__ = ["DISTRICT_SCENARIO", "HELSINKI_CENTRE", "bench_district", "bench_osm",
+           "district_document"]
 
 #: The district's scenario (metres), beside it the default scenario on map 160.
 DISTRICT_SCENARIO: dict[str, Any] = {
@@ -90,14 +91,16 @@ def _build(scenario: Scenario) -> tuple[Any, float, float]:
     return World(m, ref, _library(sc.library, sc.vehicle), district=d), t1 - t0, t2 - t1
 
 
-def _ticks_per_s(scenario: Scenario, episodes: int) -> tuple[float, int, str]:
+def _ticks_per_s(scenario: Scenario, episodes: int, controller: str = "mpc"
+                 ) -> tuple[float, int, str]:
     from emcsim.sim.episode import run_episode
 
-    run_episode(scenario.with_overrides({"mpc.max_ticks": 50}), 0)  # warm-up, compile
+    run_episode(scenario.with_overrides({"mpc.max_ticks": 50}), 0,
+                controller=controller)  # warm-up, compile
     ticks, t0 = 0, time.perf_counter()
     reasons = []
     for s in range(episodes):
-        r = run_episode(scenario, s)
+        r = run_episode(scenario, s, controller=controller)
         ticks += r.ticks
         reasons.append(r.reason)
     wall = time.perf_counter() - t0
@@ -146,4 +149,64 @@ def bench_district(*, columns: int = 25, rows: int = 20, vertices: int = 10, see
             f"{d_map:.2f} s + RRT* {d_ref:.2f} s, MPC {d_rate:,.0f} ticks/s; map 160: world "
             f"{m_map:.2f} s + RRT* {m_ref:.2f} s, MPC {m_rate:,.0f} ticks/s; tick cost x "
             f"{out['tick_cost_ratio']:.2f}")
+    return out, line
+
+
+#: The Helsinki extract's central square kilometre (W, S, E, N; docs/howto-real-place.md).
+HELSINKI_CENTRE = (24.9353, 60.1672, 24.9533, 60.1761)
+
+
+def bench_osm(*, episodes: int = 2, max_ticks: int = 3000) -> tuple[dict[str, Any], str]:
+    """Time ``emcsim import osm`` of the Helsinki extract's central square kilometre (the
+    extract pyrosm ships), its world, and the replan ticks of standard MPC and E-MPC on its
+    route ``r2`` beside map 160's (episodes of at most ``max_ticks``).
+
+    E-MPC on both: 6 servers, delta1's HARQ profile A, a reach of 0.4 of the map's side
+    (delta1's 0.4 on the unit square; 0.4 x the district's side on the district, its
+    rooftop sites). Returns the figures and a one-line summary; without the osm extra,
+    ``{"skipped": ...}``.
+    """
+    try:
+        import pyrosm
+    except ImportError:
+        return ({"skipped": "the osm extra is not installed"},
+                "OSM district: skipped (pip install 'emcsim[osm]')")
+    from emcsim.world.osm import OsmOptions, import_osm
+
+    t0 = time.perf_counter()
+    doc, summary = import_osm(pyrosm.get_data("helsinki_pbf"),
+                              OsmOptions(bbox=HELSINKI_CENTRE))
+    import_s = time.perf_counter() - t0
+    side = max(summary["extent_m"])
+    with tempfile.TemporaryDirectory(prefix="emcsim-bench-osm-") as tmp:
+        path = Path(tmp) / "helsinki.geojson"
+        path.write_text(json.dumps(doc))
+        cfg = json.loads(json.dumps(DISTRICT_SCENARIO))
+        cfg["world"].update(source=str(path), route="r2")
+        cfg["mpc"]["max_ticks"] = max_ticks
+        district = Scenario.from_dict(cfg)
+        world, d_map, _ = _build(district)
+        default = Scenario().with_overrides({"mpc.max_ticks": max_ticks})
+        d_rate, d_ticks, d_why = _ticks_per_s(district, episodes)
+        m_rate, m_ticks, m_why = _ticks_per_s(default, episodes)
+        net = {"network.n_servers": 6, "network.latency": 1}
+        d_empc = district.with_overrides({**net, "network.placement": "sites",
+                                          "network.coverage_range": 0.4 * side})
+        de_rate, _, _ = _ticks_per_s(d_empc, episodes, "empc")
+        me_rate, _, _ = _ticks_per_s(default.with_overrides(net), episodes, "empc")
+    out = {"import_s": import_s, "footprints": summary["footprints"],
+           "buildings": summary["buildings"], "extent_m": summary["extent_m"],
+           "vertices": int(len(world.map.polygon_edges[0])), "world_s": d_map,
+           "mpc_ticks_per_s": d_rate, "mpc_ticks": d_ticks, "mpc_reasons": d_why,
+           "map160_mpc_ticks_per_s": m_rate, "map160_mpc_ticks": m_ticks,
+           "map160_mpc_reasons": m_why, "mpc_tick_cost_ratio": m_rate / d_rate,
+           "empc_ticks_per_s": de_rate, "map160_empc_ticks_per_s": me_rate,
+           "empc_tick_cost_ratio": me_rate / de_rate}
+    line = (f"OSM district (Helsinki centre, {summary['extent_m'][0]:.0f} x "
+            f"{summary['extent_m'][1]:.0f} m, {summary['footprints']} footprints -> "
+            f"{summary['buildings']} buildings, {out['vertices']} vertices): import "
+            f"{import_s:.1f} s, world {d_map:.1f} s; MPC {d_rate:,.0f} ticks/s (map 160 "
+            f"{m_rate:,.0f}: tick cost x {out['mpc_tick_cost_ratio']:.2f}); E-MPC N=6 "
+            f"{de_rate:,.0f} ticks/s (map 160 {me_rate:,.0f}: tick cost x "
+            f"{out['empc_tick_cost_ratio']:.2f})")
     return out, line

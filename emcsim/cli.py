@@ -50,7 +50,7 @@ from emcsim.experiments.sweep import SweepInterrupted, max_workers
 from emcsim.suggest import did_you_mean
 from emcsim.validation import show
 
-__all__ = ["COMMON", "build_parser", "main", "refused"]
+__all__ = ["COMMON", "build_parser", "commands", "main", "refused"]
 
 #: What ``emcsim --help`` says emcsim is.
 DESCRIPTION = ("Simulate edge-assisted model predictive control (E-MPC) against standard MPC "
@@ -521,15 +521,86 @@ def build_parser() -> argparse.ArgumentParser:
     _quiet(cf)
     _refuse(cf, "--workers", "nothing runs: the scenario is only read")
     cf.set_defaults(func=cmd_config)
+    _import_parsers(sub)
     _finish_help(p)
     return p
+
+
+def _import_parsers(sub) -> None:
+    """``emcsim import osm`` (and the other kinds of real data)."""
+    from emcsim.import_commands import cmd_import_osm
+
+    im = sub.add_parser("import", help="make emcsim files from real data (OpenStreetMap)",
+                        description="Make emcsim's own files from real data: 'import osm' "
+                                    "cuts a district from an OpenStreetMap extract.")
+    kinds = im.add_subparsers(dest="kind", required=True, metavar="KIND", title="kinds")
+    o = kinds.add_parser("osm", help="a district from an OpenStreetMap .osm.pbf extract",
+                         description="Cut a district (docs/howto-own-world.md) from an "
+                                     "OpenStreetMap .osm.pbf extract: its buildings merged as "
+                                     "obstacles (courtyards kept), routes along its drivable "
+                                     "roads, candidate sites on rooftops or road-side; in "
+                                     "metres, UTM, with the ODbL attribution "
+                                     "(docs/howto-real-place.md). Needs the osm extra: pip "
+                                     "install 'emcsim[osm]'.")
+    o.add_argument("extract", type=Path, metavar="EXTRACT",
+                   help="an OpenStreetMap extract (.osm.pbf), read offline with pyrosm")
+    o.add_argument("--bbox", required=True, metavar="W,S,E,N",
+                   help="the box to cut: west, south, east, north in degrees (WGS 84), "
+                        "50 m to 5120 m a side")
+    _output(o, None, "the district file (GeoJSON)")
+    o.add_argument("--routes", type=int, default=4, metavar="N",
+                   help="routes to find between seeded origins and destinations (default: "
+                        "%(default)s)")
+    o.add_argument("--od", action="append", default=[], metavar="LON0,LAT0,LON1,LAT1",
+                   help="a chosen route instead, from the road node nearest to the first "
+                        "point to the one nearest to the second (repeatable)")
+    o.add_argument("--seed", type=int, default=None, metavar="S",
+                   help="seed of the origin-destination draws (default: 0)")
+    o.add_argument("--min-route", type=float, default=None, metavar="M",
+                   help="least straight-line distance of a seeded origin from its "
+                        "destination, m (default: half the box's shorter side)")
+    o.add_argument("--lane-offset", type=float, default=1.5, metavar="M",
+                   help="routes run this far right of the road's centre line, m (default: "
+                        "%(default)s)")
+    o.add_argument("--clearance", type=float, default=1.5, metavar="M",
+                   help="least distance of a route from a building and from the box's "
+                        "border, m: the car's radius and a margin (default: %(default)s)")
+    o.add_argument("--sites", choices=("rooftops", "roadside"), default="rooftops",
+                   help="candidate server sites: the rooftops of the tallest buildings, or "
+                        "road-side points at a spacing (default: %(default)s)")
+    o.add_argument("--site-count", type=int, default=20, metavar="K",
+                   help="rooftop sites: this many of the tallest buildings (default: "
+                        "%(default)s)")
+    o.add_argument("--site-spacing", type=float, default=50.0, metavar="M",
+                   help="road-side sites: one every this many metres of road (default: "
+                        "%(default)s)")
+    o.add_argument("--capacity", type=int, default=None, metavar="C",
+                   help="every site's capacity, samples per replan period (default: none; "
+                        "servers then draw network.capacities)")
+    _json_flag(o, "the summary (buildings, routes, sites, extent)")
+    _quiet(o)
+    _refuse(o, "--set", "an import reads an extract, not a scenario")
+    _refuse(o, "--map", "the extract and its box are the place")
+    _refuse(o, "--workers", "the import runs in this process")
+    o.set_defaults(func=cmd_import_osm)
+
+
+def commands(p: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    """Every command's parser by its name, nested ones too (``"import osm"``)."""
+    subs = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    out: dict[str, argparse.ArgumentParser] = {}
+    for name, sp in subs.choices.items():
+        if any(isinstance(a, argparse._SubParsersAction) for a in sp._actions):
+            out.update({f"{name} {k}": v for k, v in commands(sp).items()})
+        else:
+            out[name] = sp
+    return out
 
 
 def _finish_help(p: argparse.ArgumentParser) -> None:
     """Fill the ``%s`` default of the sweep pickers (differs between export and plot), and
     end each command's help with the common options it refuses."""
-    subs = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
-    for name, sp in subs.choices.items():
+    for name, sp in commands(p).items():
         by_reason: dict[str, list[str]] = {}
         for o, why in refused(sp).items():
             by_reason.setdefault(why, []).append(o)
@@ -570,7 +641,7 @@ def _check_arguments(args: argparse.Namespace) -> None:
     from emcsim.atomic import check_output_path
 
     _merge_store(args)
-    inputs = [getattr(args, k, None) for k in ("scenario", "store")]
+    inputs = [getattr(args, k, None) for k in ("scenario", "store", "extract")]
     for attr, name in _OUTPUTS:
         out = getattr(args, attr, None)
         if out is None:

@@ -54,14 +54,37 @@ def _options(parser: argparse.ArgumentParser, skip: tuple[type, ...]) -> list[st
             if not isinstance(a, skip) and a.help != argparse.SUPPRESS]
 
 
+def _leaves(p: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    """Every command's parser by its name, nested ones as ``"import osm"``."""
+    subs = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    out: dict[str, argparse.ArgumentParser] = {}
+    for name, sp in subs.choices.items():
+        if any(isinstance(a, argparse._SubParsersAction) for a in sp._actions):
+            out.update({f"{name} {k}": v for k, v in _leaves(sp).items()})
+        else:
+            out[name] = sp
+    return out
+
+
+def _helps(p: argparse.ArgumentParser, prefix: str = "") -> dict[str, str]:
+    """Each command's one-line help, nested ones by their full name."""
+    subs = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    out = {}
+    for c in subs._choices_actions:
+        out[prefix + c.dest] = c.help
+        sp = subs.choices[c.dest]
+        if any(isinstance(a, argparse._SubParsersAction) for a in sp._actions):
+            out.update(_helps(sp, prefix + c.dest + " "))
+    return out
+
+
 def cli_reference(parser: argparse.ArgumentParser | None = None) -> str:
     """The Markdown reference of ``emcsim``'s parser."""
     if parser is None:
         from emcsim.cli import build_parser
 
         parser = build_parser()
-    subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    helps = {c.dest: c.help for c in subs._choices_actions}
+    helps = _helps(parser)
     out = ["# emcsim command-line reference", "",
            "Generated from the parser by `python -m emcsim.cli_reference` (the tests check "
            "that this page is its output); `emcsim COMMAND --help` prints the same text.", "",
@@ -72,8 +95,9 @@ def cli_reference(parser: argparse.ArgumentParser | None = None) -> str:
         out += [_sentence(parser.epilog), ""]
     out += ["Options of `emcsim` itself:", "",
             *_options(parser, (argparse._HelpAction, argparse._SubParsersAction)), "",
-            "Commands: " + ", ".join(f"[`{n}`](#emcsim-{n})" for n in subs.choices) + ".", ""]
-    for name, sp in subs.choices.items():
+            "Commands: " + ", ".join(f"[`{n}`](#emcsim-{n.replace(' ', '-')})"
+                                     for n in _leaves(parser)) + ".", ""]
+    for name, sp in _leaves(parser).items():
         out += [f"## emcsim {name}", "", _sentence(helps.get(name) or ""), ""]
         if sp.description:
             out += [_sentence(sp.description), ""]

@@ -56,3 +56,14 @@ def test_the_district_beside_map_160(bench: dict) -> None:
     assert math.isclose(d["tick_cost_ratio"],
                         d["map160_ticks_per_s"] / d["district_ticks_per_s"], rel_tol=1e-9)
     assert "district" in bench["_table"] and "SimPy floor" in bench["_table"]
+
+
+def test_the_osm_district_beside_map_160(bench: dict) -> None:
+    """The imported Helsinki square kilometre (issue 23): its import, world and ticks."""
+    d = bench["osm_district"]
+    assert d["buildings"] >= 100 and d["footprints"] > d["buildings"]
+    assert d["import_s"] > 0 and d["world_s"] > 0
+    for k in ("mpc", "empc"):
+        assert math.isclose(d[f"{k}_tick_cost_ratio"],
+                            d[f"map160_{k}_ticks_per_s"] / d[f"{k}_ticks_per_s"], rel_tol=1e-9)
+    assert "OSM district (Helsinki centre" in bench["_table"]

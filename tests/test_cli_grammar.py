@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from emcsim.cli import COMMON, _Refused, build_parser, main, refused
+from emcsim.cli import COMMON, _Refused, build_parser, commands, main, refused
 
 ROOT = Path(__file__).resolve().parents[1]
 STANDARD = str(ROOT / "scenarios" / "standard_mpc.toml")
@@ -29,12 +29,14 @@ FREE_TEXT = {
     "sweep": "a scenario name or a sweep hash of the store",
     "store": "a path",
     "cell": "a cell index or label",
+    "bbox": "four comma-separated degrees",
+    "od": "four comma-separated degrees",
 }
 
 
 def _subparsers(p: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
-    subs = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
-    return dict(subs.choices)
+    """Every command, nested ones by their full name (``"import osm"``)."""
+    return commands(p)
 
 
 def _options(sp: argparse.ArgumentParser) -> list[argparse.Action]:
@@ -132,7 +134,7 @@ def test_top_level_help_is_prose_with_every_command(capsys) -> None:
     assert emcsim.cli.__doc__.splitlines()[0] not in text
     assert "E-MPC" in text and "--version" in text
     for name in _subparsers(build_parser()):
-        assert f"\n    {name} " in text, name
+        assert f"\n    {name.split()[0]} " in text, name
 
 
 def test_every_command_and_option_has_help_text() -> None:

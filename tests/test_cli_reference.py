@@ -6,7 +6,7 @@ import argparse
 import re
 from pathlib import Path
 
-from emcsim.cli import _Refused, build_parser
+from emcsim.cli import _Refused, build_parser, commands
 from emcsim.cli_reference import cli_reference
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -15,8 +15,17 @@ PAGE = ROOT / "docs" / "cli.md"
 
 def _sections(text: str) -> dict[str, str]:
     """``## emcsim NAME`` sections of the page, by command name."""
-    parts = re.split(r"^## emcsim (\S+)\n", text, flags=re.M)
+    parts = re.split(r"^## emcsim (\S+(?: \S+)?)\n", text, flags=re.M)
     return dict(zip(parts[1::2], parts[2::2], strict=True))
+
+
+def _choices(p: argparse.ArgumentParser, prefix: str = ""):
+    """Each level's one-line helps by full command name."""
+    subs = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    yield {prefix + c.dest: c.help for c in subs._choices_actions}
+    for name, sp in subs.choices.items():
+        if any(isinstance(a, argparse._SubParsersAction) for a in sp._actions):
+            yield from _choices(sp, prefix + name + " ")
 
 
 def test_the_page_is_the_generators_output() -> None:
@@ -28,12 +37,14 @@ def test_the_page_lists_every_command_and_option_with_its_help() -> None:
     """Walk the parser itself (not the generator) and find each name on the page."""
     text = PAGE.read_text()
     parser = build_parser()
-    subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    leaves = commands(parser)  # nested commands by their full name ("import osm")
     sections = _sections(text)
-    assert list(sections) == list(subs.choices)
+    assert list(sections) == list(leaves)
     assert "`--version`" in text.split("## emcsim")[0]
-    helps = {c.dest: c.help for c in subs._choices_actions}
-    for name, sp in subs.choices.items():
+    helps = {}
+    for top in _choices(parser):
+        helps.update(top)
+    for name, sp in leaves.items():
         body = sections[name]
         assert helps[name].split(";")[0].split("(")[0].strip()[1:] in body, name
         for a in sp._actions:
