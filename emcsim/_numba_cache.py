@@ -22,7 +22,7 @@ from pathlib import Path
 
 from emcsim.caches import cache_root, private_dir
 
-__all__ = ["configure_cache", "source_hash"]
+__all__ = ["cache_folder", "configure_cache", "kernels_cached", "source_hash"]
 
 
 #: The modules whose code decides simulation results (kernels and the models around them);
@@ -40,6 +40,22 @@ def source_hash() -> str:
         h.update(str(p.relative_to(root)).encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:16]
+
+
+def cache_folder() -> Path:
+    """Where numba keeps this emcsim's compiled kernels (``NUMBA_CACHE_DIR`` when set)."""
+    given = os.environ.get("NUMBA_CACHE_DIR")
+    return Path(given) if given else cache_root() / "numba" / source_hash()
+
+
+def kernels_cached() -> bool:
+    """Whether compiled kernels of this emcsim are on disk (numba's index files, ``*.nbi``,
+    in :func:`cache_folder`): the first episode then loads them (about a second) instead of
+    compiling them (tens of seconds)."""
+    try:
+        return any(cache_folder().rglob("*.nbi"))
+    except OSError:
+        return False
 
 
 def configure_cache() -> str | None:

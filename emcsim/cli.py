@@ -43,6 +43,7 @@ from emcsim.commands import (
     cmd_schema,
     cmd_study,
     cmd_sweep,
+    cmd_warmup,
     one_line,
 )
 from emcsim.config import ConfigError, UnstableQueueWarning
@@ -521,6 +522,19 @@ def build_parser() -> argparse.ArgumentParser:
     _quiet(cf)
     _refuse(cf, "--workers", "nothing runs: the scenario is only read")
     cf.set_defaults(func=cmd_config)
+    wu = sub.add_parser("warmup", help="compile the numba kernels ahead of the first run",
+                        description="Compile emcsim's numba kernels now (one short episode "
+                                    "of each code path: standard MPC, E-MPC with ideal and "
+                                    "HARQ links, M/M/1 load, processor sharing, two cars, "
+                                    "icy roads, a Laplace prior, a city grid), so that the "
+                                    "first real run does not wait for them; numba keeps them "
+                                    "in the cache for every later process.")
+    _json_flag(wu, "the steps with their wall times and the cache folder")
+    _quiet(wu)
+    for opt in ("--set", "--seed", "--map"):
+        _refuse(wu, opt, "the kernels are the same for every scenario, seed and map")
+    _refuse(wu, "--workers", "workers load the kernels this command compiles into the cache")
+    wu.set_defaults(func=cmd_warmup)
     _import_parsers(sub)
     _finish_help(p)
     return p

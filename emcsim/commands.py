@@ -21,7 +21,7 @@ from typing import Any
 from emcsim.config import MAX_SEED, MAX_SWEEP_REPLICATIONS, ConfigError, Scenario, load_scenario
 from emcsim.experiments.sweep import MAX_EPISODES
 from emcsim.overrides import apply_overrides, pinned_note
-from emcsim.progress import Progress, progress
+from emcsim.progress import Progress, first_run_note, progress
 from emcsim.validation import parse_overrides, show
 
 __all__ = ["one_line"]
@@ -100,7 +100,11 @@ def _note(args: argparse.Namespace) -> None:
 
 def _meter(args: argparse.Namespace, desc: str, total: int | None = None,
            unit: str = "ep") -> Progress:
-    return progress(desc, total, unit=unit, enabled=not getattr(args, "quiet", False))
+    """Progress on stderr; a meter of episodes says at once when their kernels compile
+    first (:func:`emcsim.progress.first_run_note`)."""
+    quiet = getattr(args, "quiet", False)
+    note = first_run_note() if unit == "ep" and not quiet else None
+    return progress(desc, total, unit=unit, enabled=not quiet, first_note=note)
 
 
 def _out(args: argparse.Namespace):
@@ -690,4 +694,24 @@ def cmd_config(args: argparse.Namespace) -> int:
         from emcsim.validation import dict_to_toml
 
         _write_or_print(args, dict_to_toml(d))
+    return 0
+
+
+# -- warmup ------------------------------------------------------------------------------------
+def cmd_warmup(args: argparse.Namespace) -> int:
+    from emcsim._numba_cache import cache_folder, kernels_cached
+    from emcsim.warmup import warm_kernels
+
+    was = kernels_cached()
+    with _meter(args, "warmup: one short episode per code path", None) as bar:
+        steps = warm_kernels(progress=bar.update_to)
+    total = sum(st.seconds for st in steps)
+    folder = str(cache_folder())
+    if args.json:
+        print(_json({"cache": folder, "was_cached": was, "seconds": total,
+                     "steps": [{"what": st.what, "seconds": st.seconds} for st in steps]}))
+        return 0
+    for st in steps:
+        print(f"{st.seconds:7.2f} s  {st.what}")
+    print(f"kernels {'loaded' if was else 'compiled'} in {total:.1f} s; cached in {folder}")
     return 0

@@ -27,8 +27,12 @@ from types import TracebackType
 from typing import Any, TextIO
 
 from tqdm import tqdm
+from tqdm.std import EMA
 
-__all__ = ["LINE_INTERVAL_S", "Progress", "progress"]
+__all__ = ["COMPILE_NOTE", "LINE_INTERVAL_S", "Progress", "first_run_note", "progress"]
+
+#: What the first episode says when numba's kernels are not in the cache yet.
+COMPILE_NOTE = "compiling kernels (first run only, about 20-60 s)"
 
 #: Seconds between two plain lines on a stream that is not a terminal.
 LINE_INTERVAL_S = 5.0
@@ -73,9 +77,10 @@ class Progress:
 
     def __init__(self, desc: str, total: int | None = None, *, unit: str = "ep",
                  enabled: bool = True, stream: TextIO | None = None,
-                 interval_s: float | None = None) -> None:
+                 interval_s: float | None = None, first_note: str | None = None) -> None:
         self.n, self.total = 0, total
         self._bar: tqdm | None = None
+        self._desc, self._warm = desc, False
         if not enabled:
             return
         fp = sys.stderr if stream is None else stream
@@ -91,6 +96,14 @@ class Progress:
                                bar_format=_LINE_FORMAT if total is not None
                                else _LINE_FORMAT_OPEN)
             self._bar.miniters, self._bar.dynamic_miniters = 1, False
+        if first_note:  # said at once: the first unit may take a while
+            if tty:
+                self._bar.set_description_str(f"{desc} ({first_note})", refresh=False)
+                self._bar.delay = 0.0
+                self._bar.refresh()
+            else:
+                fp.write(f"{desc}: {first_note}\n")
+                fp.flush()
 
     @property
     def shown(self) -> bool:
@@ -98,10 +111,32 @@ class Progress:
         return self._bar is not None
 
     def update(self, n: int = 1) -> None:
-        """``n`` more units done."""
+        """``n`` more units done. The rate and the ETA count from the end of the first
+        unit on: a first episode that compiles kernels or builds a world says nothing of
+        the next ones."""
         self.n += n
-        if self._bar is not None:
+        if self._bar is None:
+            return
+        if self._warm or n <= 0:
             self._bar.update(n)
+            return
+        self._warm = True
+        self._restart_clock(n)
+
+    def _restart_clock(self, n: int) -> None:
+        """The first ``n`` units done: counted, but the rate and the ETA start from now
+        (tqdm's smoothed rate restarted, and its plain rate ``(n - initial) / elapsed``
+        told to leave them out), so the ETA shows ``?`` until the next unit; the elapsed
+        time stays the whole; the description loses the first unit's note."""
+        b = self._bar
+        assert b is not None
+        b.n += n
+        b.initial = b.last_print_n = b.n
+        b.last_print_t = b._time()
+        b._ema_dn, b._ema_dt = EMA(b.smoothing), EMA(b.smoothing)
+        b.set_description_str(self._desc, refresh=False)
+        if b.last_print_t >= b.start_t + b.delay:  # a first unit longer than the delay
+            b.refresh()
 
     def update_to(self, done: int, total: int | None = None) -> None:
         """``done`` units done in all (of ``total``, when it changes)."""
@@ -176,8 +211,19 @@ def progress(desc: str, total: int | None = None, *, unit: str = "ep", enabled: 
         ``False`` writes nothing (``--quiet``).
     stream : text stream, optional
         Where to write (default: ``sys.stderr``, read when the meter opens).
+    first_note : str, optional
+        Said at once, until the first unit is done (``"compiling kernels (first run only,
+        about 20-60 s)"``: :func:`first_run_note`).
     interval_s : float, optional
         Seconds between plain lines (default :data:`LINE_INTERVAL_S`) or between bar
         redraws on a terminal.
     """
     return Progress(desc, total, unit=unit, enabled=enabled, stream=stream, **kwargs)
+
+
+def first_run_note() -> str | None:
+    """:data:`COMPILE_NOTE` when numba's kernels are not cached yet (the first episode of
+    this emcsim then compiles them; ``emcsim warmup`` does it ahead), else ``None``."""
+    from emcsim._numba_cache import kernels_cached
+
+    return None if kernels_cached() else COMPILE_NOTE

@@ -47,6 +47,7 @@ from emcsim.experiments.executors import (
 )
 from emcsim.experiments.results import export_results, load_results
 from emcsim.experiments.store import EpisodeRow, ResultStore, check_store_path
+from emcsim.progress import first_run_note
 from emcsim.progress import progress as progress_meter
 from emcsim.sim.controllers import CONTROLLERS, mpc_equivalence_key
 from emcsim.validation import show
@@ -309,7 +310,8 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
             raise
         store = store or _new_store(store_path)
         meter = progress_meter(f"sweep {sc.name} {h}", total=len(dispatch), unit="ep",
-                               enabled=progress)
+                               enabled=progress,
+                               first_note=first_run_note() if progress else None)
         cells_left = Counter(t.cell for t in pending)
         count = {"ran": 0, "simulated": 0}
         run_added = False
