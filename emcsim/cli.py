@@ -461,16 +461,52 @@ def build_parser() -> argparse.ArgumentParser:
     _stored_only(ex, "export writes")
     ex.set_defaults(func=cmd_export)
 
-    pl = sub.add_parser("plot", help="draw a paper figure (Fig. 5a-f, 6, 7, 8) from a store",
+    pl = sub.add_parser("plot", help="draw a paper figure, or any metric against any axis, "
+                                     "from a store",
                         description="Draw one of the paper's figures from the episodes of its "
-                                    "sweep in a result store (emcsim.plots.paper.FIGURES).")
+                                    "sweep in a result store (--figure; "
+                                    "emcsim.plots.paper.FIGURES), or any result column "
+                                    "against any axis of a sweep (--x and --y: means with "
+                                    "intervals per controller, or the paired E-MPC - MPC "
+                                    "difference; --heatmap with --z: a metric over two axes). "
+                                    "Columns: docs/results-columns.md; 'pof' is the "
+                                    "probability of failure.")
     _store_in(pl)
-    pl.add_argument("--figure", required=True, choices=FIGURE_NAMES, type=_figure_name,
-                    help="which figure: 5a-5f (bars), 6 (histories), 7 (server load), "
-                         "8 (random maps)")
+    pl.add_argument("--figure", default=None, choices=FIGURE_NAMES, type=_figure_name,
+                    help="which paper figure: 5a-5f (bars), 6 (histories), 7 (server load), "
+                         "8 (random maps); or give --x and --y")
+    pl.add_argument("--x", default=None, metavar="COLUMN",
+                    help="the horizontal axis: a swept field (network.n_servers; several "
+                         "joined by commas, network.load_lambda,network.load_mu) or any "
+                         "column")
+    pl.add_argument("--y", default=None, metavar="METRIC",
+                    help="the metric: a result column (cost_to_go, edge_samples, "
+                         "fleet.cost_mean, ...; its mean over valid episodes) or pof; with "
+                         "--heatmap the vertical axis")
+    pl.add_argument("--z", default=None, metavar="METRIC",
+                    help="with --heatmap: the metric coloured over --x and --y")
+    pl.add_argument("--hue", default=None, metavar="COLUMN",
+                    help="one line per value of this column (a field, or fields joined by "
+                         "commas)")
+    pl.add_argument("--controller", choices=("mpc", "empc", "both"), default=None,
+                    help="which controller to draw (default: both; a heat map: empc)")
+    pl.add_argument("--ci", type=float, default=0.95, metavar="LEVEL",
+                    help="confidence level of the intervals, 0 for none (default: "
+                         "%(default)s)")
+    pl.add_argument("--paired", action="store_true",
+                    help="draw E-MPC - MPC per seed (common random numbers) with its paired "
+                         "interval")
+    pl.add_argument("--heatmap", action="store_true",
+                    help="a heat map of --z over --x (columns) and --y (rows)")
+    pl.add_argument("--all-episodes", action="store_true",
+                    help="average over every episode, failed ones too (default: the valid "
+                         "ones, as the paper)")
+    pl.add_argument("--width", type=float, default=None, metavar="IN",
+                    help="figure width, inches: 3.5 for a paper column, 7 for the page "
+                         "(default: 3.5 for --x/--y, the figure's own for --figure)")
     _sweep_pick(pl, "draw", "--scenario-hash")
     _output(pl, None, "the figure")
-    _json_flag(pl, "the figure's path and the sweep drawn")
+    _json_flag(pl, "the figure's path and the sweep drawn (with --x/--y: the numbers drawn)")
     _quiet(pl)
     _stored_only(pl, "plot draws")
     pl.set_defaults(func=cmd_plot)

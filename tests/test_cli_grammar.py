@@ -29,6 +29,10 @@ FREE_TEXT = {
     "sweep": "a scenario name or a sweep hash of the store",
     "store": "a path",
     "cell": "a cell index or label",
+    "x": "a result column or a swept field",
+    "y": "a result column or a swept field",
+    "z": "a result column",
+    "hue": "a result column or a swept field",
     "bbox": "four comma-separated degrees",
     "od": "four comma-separated degrees",
 }

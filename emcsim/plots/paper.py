@@ -39,10 +39,11 @@ from emcsim.plots.paper_bars import (
 from emcsim.plots.paper_heatmaps import fig6_heatmap, fig7_heatmaps, sojourn_time, sort_loads
 from emcsim.suggest import did_you_mean
 
-__all__ = ["FIGURES", "RANDOM_MAPS_NAME", "RANDOM_MAP_OPTIONS", "SKIP_UNSOLVABLE", "TITLES",
+__all__ = ["FIGURES", "NEEDS", "RANDOM_MAPS_NAME", "RANDOM_MAP_OPTIONS", "SKIP_UNSOLVABLE",
+           "TITLES",
            "MapSelection", "bar_table", "build_figure", "fig4_map_views", "fig5_bars",
            "fig6_heatmap", "fig7_heatmaps", "fig8_map_ids", "fig8_random_maps",
-           "figure_from_store", "figure_scenario_name", "mpc_never_valid",
+           "figure_from_store", "figure_scenario_name", "figure_source", "mpc_never_valid",
            "paired_reduction", "random_maps_scenario", "select_sweep", "sojourn_time",
            "solvable_map_ids", "sort_loads"]
 
@@ -84,6 +85,25 @@ RANDOM_MAP_OPTIONS: tuple[tuple[int, int, tuple[int, ...]], ...] = (
 )
 
 
+#: What each figure's sweep varies (besides the map), for the message that says which
+#: scenario makes it.
+NEEDS = {"5a": "network.capacities", "5b": "network.latency", "5c": "network.n_servers",
+         "5d": "network.availability", "5e": "the map, with sensing.kind = 'icy'",
+         "5f": "the map, with sensing.kind = 'mud'", "6": "prior.beta and prior.omega",
+         "7": "network.n_servers and the load (network.load_lambda, network.load_mu)",
+         "8": "random maps and the options of scenarios 1 and 2a"}
+
+
+def figure_source(name: str) -> str:
+    """What makes figure ``name``'s sweep, as a message says it: ``figure 5c needs a sweep
+    over network.n_servers: emcsim sweep scenarios/density.toml --store STORE``."""
+    file = FIGURES[name][0]
+    how = (f"emcsim sweep scenarios/{file} --store STORE" if file is not None else
+           "python analysis/reproduce_paper.py --figures 8 --store STORE (it builds the "
+           "random-maps sweep, emcsim.plots.paper.random_maps_scenario)")
+    return f"figure {name} needs a sweep over {NEEDS[name]}: {how}"
+
+
 def figure_scenario_name(name: str) -> str:
     """The scenario name (in the store's ``runs`` table) of a figure's sweep."""
     if name not in FIGURES:
@@ -106,11 +126,19 @@ def build_figure(name: str, df: pd.DataFrame, selection: MapSelection | None = N
     _, builder, axis = FIGURES[name]
     if selection is not None and builder is not fig8_random_maps:
         raise ValueError(f"figure {name}: a map selection applies to Fig. 8 only")
-    if axis is not None:
-        return builder(df, axis, TITLES[name])
-    if selection is not None:
-        return builder(df, title=TITLES[name], selection=selection)
-    return builder(df, title=TITLES[name])
+    try:
+        if axis is not None:
+            return builder(df, axis, TITLES[name])
+        if selection is not None:
+            return builder(df, title=TITLES[name], selection=selection)
+        return builder(df, title=TITLES[name])
+    except ValueError as exc:
+        if "lacks column" not in str(exc):
+            raise
+        varies = [c for c in df.columns if "." in c and c != "world.map_id"
+                  and not c.startswith("fleet.")]
+        raise ValueError(f"{figure_source(name)} ({exc}; the sweep drawn varies "
+                         f"{', '.join(varies) or 'only the map'})") from None
 
 
 def select_sweep(store_path: str | os.PathLike[str], name: str) -> str:
@@ -138,8 +166,8 @@ def select_sweep(store_path: str | os.PathLike[str], name: str) -> str:
         matching = runs
     if not matching:
         have = ", ".join(f"{r['name']} ({r['scenario_hash']})" for r in runs) or "none"
-        raise ValueError(f"{store_path}: no sweep of scenario {want!r} for figure {name}; "
-                         f"stored sweeps: {have}; pass the hash explicitly")
+        raise ValueError(f"{store_path}: no sweep of scenario {want!r}; {figure_source(name)}"
+                         f" (stored sweeps: {have}; or pick one with --sweep)")
     return max(matching, key=lambda r: r["created"])["scenario_hash"]
 
 

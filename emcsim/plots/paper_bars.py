@@ -100,7 +100,7 @@ def map_column(df: pd.DataFrame) -> str:
 def _require(df: pd.DataFrame, columns: tuple[str, ...]) -> None:
     missing = [c for c in columns if c not in df.columns]
     if missing:
-        raise ValueError(f"the frame lacks column(s) {missing}; it has {list(df.columns)}")
+        raise ValueError(f"the frame lacks column(s) {missing}")
 
 
 def _valid(df: pd.DataFrame) -> pd.DataFrame:

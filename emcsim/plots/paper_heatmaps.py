@@ -48,7 +48,7 @@ def sort_loads(pairs: Sequence[tuple[float, float]]) -> list[tuple[float, float]
 def _require(df: pd.DataFrame, columns: tuple[str, ...]) -> None:
     missing = [c for c in columns if c not in df.columns]
     if missing:
-        raise ValueError(f"the frame lacks column(s) {missing}; it has {list(df.columns)}")
+        raise ValueError(f"the frame lacks column(s) {missing}")
 
 
 def heat_matrix(df: pd.DataFrame, rows: str | list[str], cols: str | list[str],
