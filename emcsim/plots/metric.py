@@ -190,12 +190,13 @@ def _check_columns(df: pd.DataFrame, specs: dict[str, str]) -> None:
 def _stat_label(y: str, paired: bool, confidence: float, all_episodes: bool,
                 numeric: bool) -> str:
     name = column_label(y)
-    ci = f", {confidence:.0%} CI" if confidence > 0 else ""
+    ci = f"{confidence:.0%} CI" if confidence > 0 else ""
     if paired:
-        return f"E-MPC − MPC {name}{ci}"
-    if numeric and not all_episodes:
-        return f"{name}, mean (valid){ci}"
-    return f"{name}{'' if not numeric else ', mean'}{ci}"
+        return f"E-MPC − MPC {name}" + (f"\n(paired, {ci})" if ci else "")
+    if not numeric:
+        return name + (f" ({ci})" if ci else "")
+    return f"mean {name}\n(" + ", ".join(p for p in ("all episodes" if all_episodes else
+                                                      "valid episodes", ci) if p) + ")"
 
 
 @styled
