@@ -577,12 +577,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _import_parsers(sub) -> None:
-    """``emcsim import osm`` (and the other kinds of real data)."""
-    from emcsim.import_commands import cmd_import_osm
+    """``emcsim import osm`` and ``emcsim import sumo-demand``."""
+    from emcsim.import_commands import cmd_import_osm, cmd_import_sumo_demand
 
-    im = sub.add_parser("import", help="make emcsim files from real data (OpenStreetMap)",
+    im = sub.add_parser("import", help="make emcsim files from real data (OpenStreetMap, "
+                                       "SUMO)",
                         description="Make emcsim's own files from real data: 'import osm' "
-                                    "cuts a district from an OpenStreetMap extract.")
+                                    "cuts a district from an OpenStreetMap extract; 'import "
+                                    "sumo-demand' writes a SUMO route file of a flow on a "
+                                    "district's roads.")
     kinds = im.add_subparsers(dest="kind", required=True, metavar="KIND", title="kinds")
     o = kinds.add_parser("osm", help="a district from an OpenStreetMap .osm.pbf extract",
                          description="Cut a district (docs/howto-own-world.md) from an "
@@ -633,6 +636,31 @@ def _import_parsers(sub) -> None:
     _refuse(o, "--map", "the extract and its box are the place")
     _refuse(o, "--workers", "the import runs in this process")
     o.set_defaults(func=cmd_import_osm)
+    d = kinds.add_parser("sumo-demand", help="a SUMO route file of a flow on a district",
+                         description="Write a SUMO route file (.rou.xml) of a flow of cars on "
+                                     "a district's roads (a district from 'import osm'): "
+                                     "netconvert builds the network from its roads, "
+                                     "randomTrips draws the trips and duarouter routes them; "
+                                     "the routes use the district's road ids. Needs the sumo "
+                                     "extra: pip install 'emcsim[sumo]'.")
+    d.add_argument("district", type=Path, metavar="DISTRICT",
+                   help="a district file with its road network (GeoJSON)")
+    _output(d, None, "the route file (.rou.xml)")
+    d.add_argument("--flow-per-min", type=float, required=True, metavar="F",
+                   help="cars entering per minute (one every 60 / F s)")
+    d.add_argument("--duration", type=float, required=True, metavar="S",
+                   help="seconds over which cars enter")
+    d.add_argument("--min-distance", type=float, default=100.0, metavar="M",
+                   help="least straight-line distance between a trip's first and last road, "
+                        "m (default: %(default)s)")
+    d.add_argument("--seed", type=int, default=None, metavar="S",
+                   help="seed of randomTrips and duarouter (default: 0)")
+    _json_flag(d, "the summary (trips, vehicles, dropped)")
+    _quiet(d)
+    _refuse(d, "--set", "the demand is made from a district, not a scenario")
+    _refuse(d, "--map", "the district file is the place")
+    _refuse(d, "--workers", "SUMO's tools run in this process's children, one at a time")
+    d.set_defaults(func=cmd_import_sumo_demand)
 
 
 def commands(p: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
@@ -691,7 +719,7 @@ def _check_arguments(args: argparse.Namespace) -> None:
     from emcsim.atomic import check_output_path
 
     _merge_store(args)
-    inputs = [getattr(args, k, None) for k in ("scenario", "store", "extract")]
+    inputs = [getattr(args, k, None) for k in ("scenario", "store", "extract", "district")]
     for attr, name in _OUTPUTS:
         out = getattr(args, attr, None)
         if out is None:

@@ -1,6 +1,8 @@
 """``emcsim import ...``: real places and real traffic as emcsim's own files.
 
-``import osm`` cuts a district from an OpenStreetMap extract (:mod:`emcsim.world.osm`).
+``import osm`` cuts a district from an OpenStreetMap extract (:mod:`emcsim.world.osm`);
+``import sumo-demand`` writes a SUMO route file of a flow on a district's roads
+(:mod:`emcsim.world.sumo_demand`).
 Each command checks its arguments, does its work, writes its file atomically (missing
 folders created) and prints what it wrote: a short summary, or one JSON document with
 ``--json``.
@@ -17,7 +19,7 @@ import time
 from emcsim.commands import _json
 from emcsim.config import ConfigError
 
-__all__ = ["cmd_import_osm", "parse_floats"]
+__all__ = ["cmd_import_osm", "cmd_import_sumo_demand", "parse_floats"]
 
 
 def parse_floats(name: str, text: str, n: int) -> tuple[float, ...]:
@@ -71,5 +73,26 @@ def cmd_import_osm(args: argparse.Namespace) -> int:
             print(f"route {r['name']}: {r['length_m']:.0f} m" + (f" ({via})" if via else ""))
         print(f"{summary['sites']} sites ({opts.sites}); OpenStreetMap data (c) "
               "OpenStreetMap contributors, ODbL 1.0")
+    print(f"wrote {args.output}", file=sys.stderr)
+    return 0
+
+
+def cmd_import_sumo_demand(args: argparse.Namespace) -> int:
+    """``emcsim import sumo-demand DISTRICT -o demand.rou.xml``."""
+    from emcsim.world.sumo_demand import make_demand
+
+    t0 = time.perf_counter()
+    text, summary = make_demand(args.district, flow_per_min=args.flow_per_min,
+                                duration_s=args.duration,
+                                seed=0 if args.seed is None else args.seed,
+                                min_distance_m=args.min_distance)
+    _write(args, text)
+    summary = {**summary, "output": str(args.output), "seconds": time.perf_counter() - t0}
+    if args.json:
+        print(_json(summary))
+    else:
+        print(f"{summary['vehicles']} vehicles, one every {summary['period_s']:g} s "
+              f"({summary['trips']} trips drawn by randomTrips, {summary['dropped']} dropped: "
+              f"lane line not clear), on {summary['roads']} roads")
     print(f"wrote {args.output}", file=sys.stderr)
     return 0

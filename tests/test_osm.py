@@ -219,3 +219,15 @@ def test_an_unreadable_extract_is_refused_in_one_line(tmp_path: Path,
         (line,) = err.strip().splitlines()
         assert "EXTRACT" in line and what in line, line
     assert not (tmp_path / "d.geojson").exists()
+
+
+def test_the_road_network_is_kept_for_traffic_demand(centre: tuple[Path, dict]) -> None:
+    from emcsim.world.roads import load_roads
+
+    path, doc = centre
+    net = load_roads(path)
+    assert net.lane_offset * 10 == pytest.approx(1.5)
+    assert set(net.route_edges) == {"r1", "r2", "r3", "r4"}
+    for name, edges in net.route_edges.items():  # each route is a chain of its roads
+        for a, b in zip(edges, edges[1:], strict=False):
+            assert net.roads[a].dst == net.roads[b].src, (name, a, b)

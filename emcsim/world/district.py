@@ -16,6 +16,11 @@ unit. Every feature has ``properties.role``:
 ``"site"``
     A ``Point`` where a server can go, with optional ``properties.name`` (unique) and
     ``properties.capacity`` (samples per replan period, a positive integer).
+``"road"``
+    A ``LineString``: one direction of a road's centre line (the road network that traffic
+    demand maps onto, :mod:`emcsim.world.roads`), with ``properties.id`` (unique),
+    ``properties.from`` and ``properties.to`` (its end nodes). A ``route`` line may list the
+    roads it follows in ``properties.edges``.
 
 The collection has a top-level member ``"emcsim": {"unit": "m", "extent": [xmin, ymin,
 xmax, ymax]}``; ``unit`` is one of :data:`UNITS`. Everything is converted here, once, to the
@@ -50,7 +55,7 @@ __all__ = ["METRES_PER_MAP_UNIT", "UNITS", "District", "Route", "Site", "load_di
 METRES_PER_MAP_UNIT = 10.0
 #: Length units a district may declare, in metres.
 UNITS = {"m": 1.0, "km": 1000.0, "ft": 0.3048, "map": METRES_PER_MAP_UNIT}
-ROLES = ("obstacle", "start", "goal", "route", "site")
+ROLES = ("obstacle", "start", "goal", "route", "site", "road")
 
 
 @dataclass(frozen=True)
@@ -295,6 +300,8 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
         route = props.get("route", "")
         if not isinstance(route, str):
             raise ConfigError(f"{where}: properties.route {route!r} is not a name")
+        if role == "road":  # the road network (emcsim.world.roads reads it)
+            continue
         if role == "obstacle":
             geom = _geometry(f, where, frame)
             if geom.geom_type not in ("Polygon", "MultiPolygon"):

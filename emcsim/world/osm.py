@@ -19,6 +19,10 @@ document (:mod:`emcsim.world.district`) of the box:
   destination nodes, seeded (at least ``min_route_m`` apart) or chosen (the nodes nearest
   to given points), offset to the right-hand lane by ``lane_offset_m``; a route is kept
   when its line keeps ``clearance_m`` from every building and from the extent's border.
+* **The road network** itself is kept as ``road`` features (one per direction, centre
+  lines, ids ``e<k>`` between nodes ``n<k>``; ``"emcsim": {"lane_offset"}``), and each route
+  lists the roads it follows (``edges``): traffic demand maps onto them
+  (:mod:`emcsim.world.roads`).
 * **Sites**: the rooftops of the ``site_count`` tallest buildings (OSM ``height``, else
   ``building:levels`` x 3 m; buildings without either follow by footprint area), or
   road-side points every ``site_spacing_m`` along the network; with ``capacity`` each
@@ -354,28 +358,28 @@ def _route(g, path: list, opts: OsmOptions, obstacles: shapely.STRtree,
 
 
 def _routes(g, box: _Box, opts: OsmOptions, obstacles: shapely.STRtree,
-            walls: shapely.Geometry) -> list[tuple[shapely.LineString, list[str]]]:
+            walls: shapely.Geometry) -> list[tuple[shapely.LineString, list[str], list]]:
     """The routes: chosen, or seeded origin-destination pairs (module docstring)."""
     import networkx as nx
 
     nodes = sorted(g.nodes)
     xy = np.asarray(nodes)
-    out: list[tuple[shapely.LineString, list[str]]] = []
+    out: list[tuple[shapely.LineString, list[str], list]] = []
     if opts.od:
         for k, (lo0, la0, lo1, la1) in enumerate(opts.od):
             ends = []
             for lon, lat in ((lo0, la0), (lo1, la1)):
                 px, py = box.project(lon, lat)
                 ends.append(nodes[int(np.argmin(np.hypot(xy[:, 0] - px, xy[:, 1] - py)))])
-            got = None if ends[0] == ends[1] else _route(
-                g, nx.shortest_path(g, ends[0], ends[1], weight="length"), opts, obstacles,
-                walls)
+            path = None if ends[0] == ends[1] else nx.shortest_path(g, ends[0], ends[1],
+                                                                      weight="length")
+            got = None if path is None else _route(g, path, opts, obstacles, walls)
             if got is None:
                 raise ConfigError(f"--od[{k}]: {lo0:g},{la0:g},{lo1:g},{la1:g} has no route that "
                                   f"keeps {opts.clearance_m:g} m from the buildings between "
                                   "the road nodes nearest to its points; allowed: points "
                                   "near two different roads of the box")
-            out.append(got)
+            out.append((*got, path))
         return out
     x0, y0, x1, y1 = box.extent
     least = opts.min_route_m if opts.min_route_m is not None else min(x1 - x0, y1 - y0) / 2
@@ -388,10 +392,10 @@ def _routes(g, box: _Box, opts: OsmOptions, obstacles: shapely.STRtree,
         if math.dist(nodes[i], nodes[j]) < least or (i, j) in seen:
             continue
         seen.add((i, j))
-        got = _route(g, nx.shortest_path(g, nodes[i], nodes[j], weight="length"), opts,
-                     obstacles, walls)
+        path = nx.shortest_path(g, nodes[i], nodes[j], weight="length")
+        got = _route(g, path, opts, obstacles, walls)
         if got is not None and all(not got[0].equals(r[0]) for r in out):
-            out.append(got)
+            out.append((*got, path))
     if not out:
         raise ConfigError(f"--bbox: no route of at least {least:.0f} m keeps "
                           f"{opts.clearance_m:g} m from the buildings in the box's road "
@@ -478,13 +482,22 @@ def import_osm(extract: str | Path, opts: OsmOptions) -> tuple[dict[str, Any], d
     routes = _routes(g, box, opts, tree, walls)
     sites = _sites(footprints, g, opts, tree)
     feats = [_feature("obstacle", shapely.geometry.mapping(p)) for p in buildings]
+    node_id = {v: f"n{k}" for k, v in enumerate(sorted(g.nodes))}
+    edge_id = {(u, v): f"e{k}" for k, (u, v) in enumerate(sorted(g.edges))}
     summary_routes = []
-    for k, (line, streets) in enumerate(routes):
+    for k, (line, streets, path) in enumerate(routes):
         name = f"r{k + 1}"
         feats.append(_feature("route", {"type": "LineString",
                                         "coordinates": [list(c) for c in line.coords]},
-                              route=name, length_m=round(line.length, 1), streets=streets))
+                              route=name, length_m=round(line.length, 1), streets=streets,
+                              edges=[edge_id[e] for e in zip(path, path[1:], strict=False)]))
         summary_routes.append({"name": name, "length_m": line.length, "streets": streets})
+    for (u, v), eid in edge_id.items():
+        data = g[u][v]
+        feats.append(_feature("road", {"type": "LineString", "coordinates": [
+            [float(x), float(y)] for x, y in data["xy"]]}, id=eid, **{
+            "from": node_id[u], "to": node_id[v]}, name=data["name"],
+            length_m=round(data["length"], 2)))
     for s in sites:
         props = {k: v for k, v in s.items() if k != "xy"}
         feats.append(_feature("site", {"type": "Point", "coordinates": list(s["xy"])}, **props))
@@ -494,7 +507,7 @@ def import_osm(extract: str | Path, opts: OsmOptions) -> tuple[dict[str, Any], d
     doc = {
         "type": "FeatureCollection",
         "crs": {"type": "name", "properties": {"name": f"urn:ogc:def:crs:EPSG::{box.epsg}"}},
-        "emcsim": {"unit": "m", "extent": list(box.extent)},
+        "emcsim": {"unit": "m", "extent": list(box.extent), "lane_offset": opts.lane_offset_m},
         "properties": {
             "source": {"extract": extract.name, "sha256": digest, "bbox": list(opts.bbox),
                        "reader": "pyrosm"},
@@ -507,5 +520,6 @@ def import_osm(extract: str | Path, opts: OsmOptions) -> tuple[dict[str, Any], d
     parse_district(doc, "the imported district")  # what emcsim reads back, checked here
     summary = {"footprints": len(footprints), "buildings": len(buildings),
                "holes": sum(len(p.interiors) for p in buildings), "routes": summary_routes,
+               "roads": len(edge_id),
                "sites": len(sites), "extent_m": [x1 - x0, y1 - y0], "epsg": box.epsg}
     return doc, summary
