@@ -387,6 +387,9 @@ def build_parser() -> argparse.ArgumentParser:
     _set(sw)
     _map(sw)
     _seed(sw, "; changes the sweep, like --set seed=S")
+    sw.add_argument("--dry-run", action="store_true",
+                    help="print the cells, the episodes to run and a time estimate (one "
+                         "measured episode per distinct world), store nothing, exit 0")
     _json_flag(sw, "the summary")
     _quiet(sw)
     sw.set_defaults(func=cmd_sweep)
@@ -394,24 +397,56 @@ def build_parser() -> argparse.ArgumentParser:
     pc = sub.add_parser("plan", help="fewest edge servers N meeting an SLA per load "
                                      "(adaptive replications, galloping search over N)",
                         description="For every load, the fewest edge servers N at which "
-                                    "E-MPC meets the SLA (docs/howto-plan.md).")
+                                    "E-MPC meets the SLA, with an interval that holds it "
+                                    "with the stated confidence (docs/howto-plan.md).")
     _scenario_arg(pc)
     pc.add_argument("--max-cost", type=float, default=None, metavar="COST",
                     help="limit on E-MPC's mean cost-to-go")
     pc.add_argument("--relative-cost", type=float, default=None, metavar="FRACTION",
-                    help="cost limit as a fraction of standard MPC's mean cost")
+                    help="cost limit as a fraction of standard MPC's mean cost on the same "
+                         "seeds (tested paired)")
+    pc.add_argument("--relative-gain", type=float, default=None, metavar="G",
+                    help="E-MPC closes at least the fraction G of the gap between standard "
+                         "MPC and MPC with c = --reference-c, on the same seeds (tested "
+                         "paired; independent of the route's length)")
+    pc.add_argument("--reference-c", type=int, default=1000, metavar="C",
+                    help="the rich reference's local samples per replan period for "
+                         "--relative-gain (default: %(default)s)")
     pc.add_argument("--max-pof", type=float, default=None, metavar="P",
-                    help="limit on E-MPC's probability of failure")
+                    help="limit on E-MPC's probability of failure (a cost limit is "
+                         "optional)")
+    pc.add_argument("--fleet-metric", choices=("mean", "p95", "worst", "car0"),
+                    default=None,
+                    help="what the SLA judges of an episode: the fleet's mean, 95th "
+                         "percentile or worst car cost and its share of cars failed, or "
+                         "car 0 (default: mean when a load drives more than one car, else "
+                         "car0)")
     pc.add_argument("--confidence", type=float, default=0.95, metavar="P",
-                    help="chance that a decided cell is right (default: %(default)s)")
-    _replications(pc, None, "replications of a cell's first look (default: the scenario's "
-                            "sweep.replications, else 10)")
+                    help="chance that each load's answer interval holds the fewest N "
+                         "meeting the SLA (default: %(default)s)")
+    pc.add_argument("--tolerance", default="1%", metavar="EPS",
+                    help="indifference zone of the cost limit: an absolute cost, or a "
+                         "percentage of the limit (default: %(default)s)")
+    pc.add_argument("--pof-tolerance", default="10%", metavar="EPS",
+                    help="indifference zone of the PoF limit: an absolute probability, or "
+                         "a percentage of the limit (default: %(default)s)")
+    pc.add_argument("--within-tolerance", choices=("fails", "meets"), default="fails",
+                    help="whether a cell within tolerance of the limit whose estimate meets "
+                         "it counts as meeting the SLA (default: %(default)s)")
+    _replications(pc, None, "replications of a cell's first stage (default: the scenario's "
+                            "sweep.replications, else 20)")
     pc.add_argument("--batch", type=int, default=None, metavar="R",
                     help="replications added per further look (default 0: double them)")
-    pc.add_argument("--max-replications", "--max-episodes", dest="max_replications",
-                    type=int, default=None, metavar="R", action=_Typed,
-                    help="cap per cell; still undecided there, a cell is 'undecided' "
-                         "(default: 32 x --replications)")
+    pc.add_argument("--max-replications", dest="max_replications", type=int,
+                    default=None, metavar="R", action=_Typed,
+                    help="hard cap per cell and map; a cell it stops is 'undecided' "
+                         "(default: none, each cell stops by its own bound)")
+    pc.add_argument("--max-episodes", type=int, default=None, metavar="E",
+                    help="budget: refuse a plan whose worst case exceeds E episodes (without "
+                         "--max-replications, the cap is derived from E)")
+    pc.add_argument("--dry-run", action="store_true",
+                    help="print the cells, the worst-case episodes and a time estimate "
+                         "(one measured episode per map), store nothing, exit 0")
     pc.add_argument("--maps", "--map", dest="maps", default=None, metavar="ID,ID,...",
                     action=_Typed,
                     help="comma-separated map ids (default: the scenario's world.map_id "

@@ -409,6 +409,24 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise ConfigError(f"--scheduler: {show(exc.address)} {exc.detail}") from None
     sc = _scenario(args, seed=True)
     _note(args)
+    if args.dry_run:
+        from emcsim.experiments.budget import sweep_budget
+        from emcsim.experiments.sweep import plan_tasks
+
+        plan_tasks(sc, args.replications)  # the bounds a run would check, first
+        try:
+            budget = sweep_budget(sc, args.store, args.replications, args.workers)
+        except StoreError as exc:
+            raise ConfigError(f"--store: {exc}") from None
+        if args.json:
+            print(_json({"cells": budget.cells, "total": budget.total,
+                         "already_stored": budget.stored, "simulate": budget.simulate,
+                         "estimate_s": budget.estimate_s,
+                         "worlds": [{"world": w.label, "world_s": w.world_s,
+                                     "episode_s": w.episode_s} for w in budget.worlds]}))
+        else:
+            print("\n".join(budget.lines(args.workers)))
+        return 0
     try:
         summary = run_sweep(sc, args.store, workers=args.workers, scheduler=args.scheduler,
                             replications=args.replications, progress=not args.quiet)
@@ -452,6 +470,26 @@ def _int_list(name: str, text: str | None) -> list[int] | None:
     return out
 
 
+def _plan_args(args: argparse.Namespace, sc: Scenario) -> dict[str, Any]:
+    """``plan``'s options as :func:`emcsim.planning.search.prepare_plan` arguments."""
+    from emcsim.planning.spending import Tolerance
+
+    if args.workers < 0:
+        raise ConfigError(f"--workers: {args.workers} is negative; allowed: >= 0")
+    maps = _int_list(flag(args, "maps", "--maps"), args.maps)
+    agents, servers = _int_list("--agents", args.agents), _int_list("--servers", args.servers)
+    return dict(max_cost=args.max_cost, max_pof=args.max_pof,
+                relative_cost=args.relative_cost, relative_gain=args.relative_gain,
+                reference_c=args.reference_c, confidence=args.confidence,
+                tolerance=Tolerance.parse(args.tolerance, "--tolerance"),
+                pof_tolerance=Tolerance.parse(args.pof_tolerance, "--pof-tolerance"),
+                within_tolerance=args.within_tolerance, fleet_metric=args.fleet_metric,
+                replications=args.replications, batch=args.batch,
+                max_replications=args.max_replications, max_episodes=args.max_episodes,
+                maps=maps, agents=agents, n_values=servers, map_rule=args.map_rule,
+                strategy="grid" if args.full_grid else "gallop")
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     import shlex
 
@@ -463,10 +501,20 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from emcsim.plots.plan import plan_heatmap
 
     sc = _scenario(args, seed=True)
-    if args.workers < 0:
-        raise ConfigError(f"--workers: {args.workers} is negative; allowed: >= 0")
-    maps = _int_list(flag(args, "maps", "--maps"), args.maps)
-    agents, servers = _int_list("--agents", args.agents), _int_list("--servers", args.servers)
+    try:
+        spec = search.prepare_plan(sc, **_plan_args(args, sc))
+    except ValueError as exc:  # bad thresholds
+        raise ConfigError(str(exc)) from None
+    if args.dry_run:
+        from emcsim.planning.budget import plan_budget
+
+        _note(args)
+        budget = plan_budget(spec, args.workers)
+        if args.json:
+            print(_json(budget.as_json()))
+        else:
+            print("\n".join(budget.lines(args.workers)))
+        return 0
     rounds = [0]
     bar = _meter(args, f"plan {sc.name}")
     inner = StoreEvaluator(args.store, args.workers) if args.store else search.LocalEvaluator()
@@ -478,21 +526,14 @@ def cmd_plan(args: argparse.Namespace) -> int:
         rounds[0] += 1
         cells = {(r.scenario.world.map_id, r.scenario.network.n_servers,
                   r.scenario.network.load_lambda, r.scenario.network.load_mu,
-                  r.scenario.network.agents) for r in reqs}
+                  r.scenario.network.agents) for r in reqs if r.controller == "empc"}
         bar.describe(f"plan {sc.name}: round {rounds[0]}",
                      postfix=f"{len(cells)} cells, up to "
                              f"{max(r.replications for r in reqs)} replications")
 
     try:
-        plan = search.plan_capacity(
-            sc, max_cost=args.max_cost, max_pof=args.max_pof,
-            relative_cost=args.relative_cost, confidence=args.confidence,
-            replications=args.replications, batch=args.batch,
-            max_replications=args.max_replications, maps=maps, agents=agents,
-            n_values=servers,
-            map_rule=args.map_rule, strategy="grid" if args.full_grid else "gallop",
-            evaluate=ev, on_round=on_round)
-    except ValueError as exc:  # bad thresholds; a file that is not a result store
+        plan = search.run_plan(spec, evaluate=ev, on_round=on_round)
+    except ValueError as exc:  # a file that is not a result store; an unachievable SLA
         bar.abort()
         raise ConfigError(str(exc)) from None
     except BaseException:

@@ -35,6 +35,8 @@ FREE_TEXT = {
     "hue": "a result column or a swept field",
     "bbox": "four comma-separated degrees",
     "od": "four comma-separated degrees",
+    "tolerance": "an absolute cost or a percentage of the limit",
+    "pof_tolerance": "an absolute probability or a percentage of the limit",
 }
 
 
@@ -195,6 +197,7 @@ def test_the_same_names_for_the_same_things() -> None:
         assert ("--json" in names[n]) == (n != "schema"), n
     for n in ("run", "plan"):
         assert {"--max-replications", "--max-episodes"} <= names[n], n
+    # plan's --max-episodes is the plan's budget (all its episodes), not a cell's cap
 
 
 def _parse(*argv: str) -> dict:
@@ -210,12 +213,9 @@ def _parse(*argv: str) -> dict:
     (["study"], ["--replications", "4"], ["--episodes", "4"]),
     (["sweep", STANDARD, "--store", "s.db"], ["--replications", "2"], ["--episodes", "2"]),
     (["plan", STANDARD, "--max-cost", "9"], ["--replications", "2"], ["--episodes", "2"]),
-    (["plan", STANDARD, "--max-cost", "9"], ["--max-replications", "8"],
-     ["--max-episodes", "8"]),
     (["plan", STANDARD, "--max-cost", "9"], ["--maps", "1,2"], ["--map", "1,2"]),
     (["plot", "--figure", "5a", "-o", "f.png"], ["--sweep", "x"], ["--scenario-hash", "x"]),
-], ids=["run-reps", "run-max", "study", "sweep", "plan-reps", "plan-max", "plan-maps",
-        "plot-sweep"])
+], ids=["run-reps", "run-max", "study", "sweep", "plan-reps", "plan-maps", "plot-sweep"])
 def test_aliases_parse_to_the_same_arguments(command, a, b) -> None:
     assert _parse(*command, *a) == _parse(*command, *b)
 

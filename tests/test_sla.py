@@ -1,6 +1,6 @@
-"""The capacity planner: decisions, adaptive replications, the monotone frontier, map sets,
-K cars, thresholds refused before running, stores that resume, analyse and plot, the figure
-and the report."""
+"""The capacity planner: decisions, adaptive replications, the monotone frontier and the
+answer's interval, map sets, K cars, thresholds refused before running, stores that resume,
+analyse and plot, the figure and the report."""
 
 from __future__ import annotations
 
@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy import stats
 
 from emcsim import load_results
 from emcsim.cli import main
@@ -26,6 +25,7 @@ from emcsim.experiments.stats import wilson
 from emcsim.planning.search import (
     FEASIBLE,
     INFEASIBLE,
+    TOLERANCE,
     UNDECIDED,
     Schedule,
     answer_of,
@@ -59,56 +59,67 @@ def test_judge_decides_only_when_both_intervals_are_on_one_side() -> None:
     assert judge(low, 30, 0, math.nan, None, 0.95).decision == UNDECIDED
 
 
-def test_schedule_points_looks_and_level() -> None:
+def test_schedule_points_and_indices() -> None:
     s = Schedule(10, 10, 45)
-    assert s.points == [10, 20, 30, 40, 45] and s.looks == 5
-    assert s.level(0.95) == pytest.approx(1 - 0.05 / 5)
-    assert s.after(10) == 20 and s.after(45) is None
-    d = Schedule(10, 0, 320)
-    assert d.points == [10, 20, 40, 80, 160, 320] and d.after(40) == 80
-    for bad in ((0, 1, 1), (5, -1, 10), (10, 10, 5)):
+    assert s.points(1000) == [10, 20, 30, 40, 45] and s.points(25) == [10, 20, 25]
+    assert s.index(30) == 2
+    d = Schedule(10, 0)
+    assert d.points(300) == [10, 20, 40, 80, 160, 300] and d.index(80) == 3
+    assert d.points(10) == [10]
+    for bad in ((1, 1, None), (5, -1, None), (10, 10, 5)):
         with pytest.raises(ConfigError):
             Schedule(*bad)
 
 
-def test_required_replications_is_the_smallest_sufficient_cap() -> None:
+def test_required_replications_is_the_smallest_sufficient_size() -> None:
     s = Schedule(10, 10, 30)
-    need = required_replications(0.05, s, 0.95)
-    assert need is not None and need > 30
-    for cap, ok in ((need, True), (need - 1, False)):
-        sch = Schedule(10, 10, cap)
-        assert (wilson(0, cap, sch.level(0.95)).high <= 0.05) is ok
+    need = required_replications(0.05, s, 0.99)
+    assert need is not None and need > 10
+    for n, ok in ((need, True), (need - 1, False)):
+        assert (wilson(0, n, 0.99).high <= 0.05) is ok
     assert required_replications(0.5, s, 0.95) is None
 
 
-@pytest.mark.parametrize("decisions, answer, status, bad", [
-    ({0: INFEASIBLE, 1: FEASIBLE, 2: FEASIBLE}, 20, "met", ()),
-    ({0: FEASIBLE}, 10, "met", ()),
-    ({0: UNDECIDED, 1: FEASIBLE}, 20, UNDECIDED, ()),
-    ({0: INFEASIBLE, 2: INFEASIBLE}, None, "none", ()),
-    ({0: INFEASIBLE, 2: UNDECIDED}, None, UNDECIDED, ()),
-    ({0: FEASIBLE, 1: INFEASIBLE, 2: FEASIBLE}, 30, "met", ((10, 20),)),
+@pytest.mark.parametrize("decisions, estimates, within, expect", [
+    ({0: INFEASIBLE, 1: FEASIBLE, 2: FEASIBLE}, {}, "fails", (20, 20, 20, "met", ())),
+    ({0: FEASIBLE}, {}, "fails", (10, 10, 10, "met", ())),
+    ({0: UNDECIDED, 1: FEASIBLE}, {}, "fails", (20, 10, 20, "met", ())),
+    ({0: INFEASIBLE, 2: INFEASIBLE}, {}, "fails", (None, None, None, "none", ())),
+    ({0: INFEASIBLE, 2: UNDECIDED}, {}, "fails", (None, 20, None, UNDECIDED, ())),
+    ({0: FEASIBLE, 1: INFEASIBLE, 2: FEASIBLE}, {}, "fails", (30, 30, 30, "met", ((10, 20),))),
+    # within tolerance: an interval, and N* moves down only when the user counts it
+    ({0: INFEASIBLE, 1: TOLERANCE, 2: FEASIBLE}, {1: True}, "fails", (30, 20, 30, "met", ())),
+    ({0: INFEASIBLE, 1: TOLERANCE, 2: FEASIBLE}, {1: True}, "meets", (20, 20, 30, "met", ())),
+    ({0: INFEASIBLE, 1: TOLERANCE, 2: FEASIBLE}, {1: False}, "meets", (30, 20, 30, "met", ())),
+    ({0: INFEASIBLE, 2: TOLERANCE}, {2: True}, "meets", (30, 20, None, "met", ())),
 ])
-def test_answer_status_and_contradictions(decisions, answer, status, bad) -> None:
-    assert answer_of(decisions, [10, 20, 30]) == (answer, status, bad)
+def test_answer_interval_status_and_contradictions(decisions, estimates, within,
+                                                   expect) -> None:
+    assert tuple(answer_of(decisions, [10, 20, 30], estimates, within)) == expect
 
 
 # -- a synthetic cell function with a known monotone frontier ---------------------------
 NS = [5, 10, 15, 20, 25, 30, 35, 40, 45]
-LOADS = [(10, 100), (50, 300), (80, 400), (20, 200), (80, 100)]
-TRUE = {(10, 100): 6, (50, 300): 3, (80, 400): 0, (20, 200): 8, (80, 100): None}
+LOADS = [(10, 100), (50, 300), (80, 400), (20, 200), (80, 100), (30, 300)]
+TRUE = {(10, 100): 6, (50, 300): 3, (80, 400): 0, (20, 200): 8, (80, 100): None,
+        (30, 300): 4}
+#: the load whose true mean at its answer is exactly the limit (it meets, theta = 0)
+EXACT = (30, 300)
 LIMIT, SIGMA, GAP = 1000.0, 100.0, 60.0
 
 
 def true_mean(load: tuple[float, float], n: int) -> float:
     """GAP below the limit from the true answer's index on, GAP above it before; 30 per
-    candidate further away (monotone in N)."""
+    candidate further away (monotone in N). At ``EXACT`` the answer's mean is the limit
+    itself and its neighbours are 30 away."""
     a, i = TRUE[load], NS.index(n)
     a = len(NS) if a is None else a
+    if load == EXACT:
+        return LIMIT - 30.0 * (i - a)
     return LIMIT - GAP - 30.0 * (i - a) if i >= a else LIMIT + GAP + 30.0 * (a - 1 - i)
 
 
-MAX_R = 200
+MAX_R = 4096
 
 
 class Synthetic:
@@ -119,6 +130,7 @@ class Synthetic:
         self.trial = trial
         self.shared = np.random.default_rng([trial]).standard_normal(MAX_R)
         self._own: dict[int, np.ndarray] = {}
+        self._eps: dict[tuple[int, int], list] = {}
 
     def costs(self, load: tuple[float, float], n: int, reps: int) -> np.ndarray:
         cid = NS.index(n) * 16 + LOADS.index(load)
@@ -131,67 +143,86 @@ class Synthetic:
         out = []
         for rq in requests:
             net = rq.scenario.network
-            c = self.costs((net.load_lambda, net.load_mu), net.n_servers, rq.replications)
-            out.append([Ep(True, float(v)) for v in c])
+            load = (net.load_lambda, net.load_mu)
+            key = (NS.index(net.n_servers), LOADS.index(load))
+            have = self._eps.setdefault(key, [])
+            if len(have) < rq.replications:
+                c = self.costs(load, net.n_servers, rq.replications)
+                have.extend(Ep(True, float(v)) for v in c[len(have):])
+            out.append(have[:rq.replications])
         return out
 
 
 def _plan(trial: int, **kw):
     ev = Synthetic(trial)
+    args = dict(replications=20, evaluate=ev) | kw
     res = plan_capacity(Scenario(), max_cost=LIMIT, max_pof=None, n_values=NS, loads=LOADS,
-                        replications=10, batch=10, max_replications=80, evaluate=ev, **kw)
+                        **args)
     return res, res.episodes
 
 
 def _truth() -> dict:
-    return {ld: (None if a is None else NS[a]) for ld, a in TRUE.items()}
+    return {(float(a), float(b)): (None if i is None else NS[i]) for (a, b), i in TRUE.items()}
 
 
-def test_adaptive_planner_finds_the_true_frontier_and_spends_less_than_a_fixed_grid() -> None:
-    """200 seeded trials at confidence 0.95: the whole frontier (5 loads) is right in at
-    least 95 % of them (the decided-cell error is bounded by 5 %; the frontier needs a few
-    decisions per load). Then the full grid at a fixed R, decided by an independent
-    t-interval, needs more episodes for the same accuracy."""
-    hits, spent, decided = 0, [], 0
+def _covers(ld, truth: int | None) -> bool:
+    """The load's interval holds the fewest N meeting the SLA (``None``: none does)."""
+    if truth is None:
+        return ld.status == "none" or ld.answer_high is None
+    if ld.status == "none" or ld.answer_low is None:
+        return False
+    return ld.answer_low <= truth and (ld.answer_high is None or truth <= ld.answer_high)
+
+
+def test_the_answer_interval_holds_the_true_frontier_with_the_stated_confidence() -> None:
+    """200 seeded trials, confidence 0.95, tolerance 1 % of the limit (10, a tenth of the
+    episode spread), one load whose true mean at its answer is exactly the limit: each
+    load's interval holds the true fewest N in at least 95 % of the trials (the union
+    bound over its candidates and looks makes it more), every cell ends decided, and no
+    cell runs past the bound its first stage fixed. Against the fixed design that decides
+    the same cells (every cell of the grid at the most replications a cell used), the
+    plan spends a small part."""
     truth = _truth()
+    hits = {ld: 0 for ld in truth}
+    spent, fixed = [], []
     for trial in range(200):
         res, episodes = _plan(trial)
-        got = {(ld.load.lam, ld.load.mu): ld.answer for ld in res.loads}
-        hits += got == {(float(a), float(b)): v for (a, b), v in truth.items()}
+        for ld in res.loads:
+            key = (ld.load.lam, ld.load.mu)
+            hits[key] += _covers(ld, truth[key])
+            for c in ld.cells:
+                assert c.decision != UNDECIDED, (trial, key, c.n_servers)
+                assert c.verdict.bound is not None and c.replications <= c.verdict.bound
         spent.append(episodes)
-        decided += sum(ld.status in ("met", "none") for ld in res.loads)
-    accuracy = hits / 200
-    assert accuracy >= 0.95
-    assert decided / (200 * len(LOADS)) >= 0.95  # few loads end undecided at the cap
-    # the fixed-R full grid, decided independently (95 % t upper bound <= limit)
-    fixed = None
-    for reps in range(10, MAX_R + 1, 10):
-        ok = 0
-        q = stats.t.ppf(0.975, reps - 1)
-        for trial in range(200):
-            ev = Synthetic(trial)
-            right = True
-            for load in LOADS:
-                up = []
-                for n in NS:
-                    c = ev.costs((float(load[0]), float(load[1])), n, reps)
-                    up.append(c.mean() + q * c.std(ddof=1) / reps**0.5)
-                feasible = [u <= LIMIT for u in up]
-                ans = next((NS[i] for i in range(len(NS)) if all(feasible[i:])), None)
-                right &= ans == truth[load]
-            ok += right
-        if ok / 200 >= accuracy:
-            fixed = reps * len(NS) * len(LOADS)
-            break
-    assert fixed is not None
-    assert np.mean(spent) < fixed, (np.mean(spent), fixed)
+        fixed.append(res.grid_size * max(c.replications for ld in res.loads
+                                         for c in ld.cells))
+    for key, h in hits.items():
+        assert h / 200 >= 0.95, (key, h)
+    assert np.mean(spent) < 0.5 * np.mean(fixed), (np.mean(spent), np.mean(fixed))
+
+
+def test_the_exact_limit_ends_within_tolerance_and_widens_the_interval() -> None:
+    res, _ = _plan(7)
+    ld = next(x for x in res.loads if (x.load.lam, x.load.mu) == (30.0, 300.0))
+    at = next(c for c in ld.cells if c.n_servers == NS[TRUE[EXACT]])
+    assert at.decision == TOLERANCE and at.replications == at.verdict.bound
+    assert at.verdict.margin.low <= 0 <= at.verdict.margin.high
+    assert at.verdict.margin.half_width <= at.verdict.tolerance + 1e-9
+    assert ld.answer_low <= NS[TRUE[EXACT]] <= ld.answer_high
+    # counted as meeting (its estimate permitting), N* may move down, never below low
+    met = plan_capacity(Scenario(), max_cost=LIMIT, max_pof=None, n_values=NS,
+                        loads=[EXACT], replications=20, within_tolerance="meets",
+                        evaluate=Synthetic(7))
+    (m,) = met.loads
+    assert m.answer_low <= m.answer <= ld.answer
 
 
 def test_full_grid_strategy_evaluates_everything_and_agrees() -> None:
     res, _ = _plan(3, strategy="grid")
     assert res.evaluations == res.grid_size and res.monotone
-    assert {(ld.load.lam, ld.load.mu): ld.answer for ld in res.loads} == \
-        {(float(a), float(b)): v for (a, b), v in _truth().items()}
+    truth = _truth()
+    for ld in res.loads:
+        assert _covers(ld, truth[(ld.load.lam, ld.load.mu)])
 
 
 def test_undecided_cells_at_the_cap_are_reported_with_their_intervals() -> None:
@@ -303,10 +334,18 @@ def test_cli_plan_json_figure_report_store_and_plot(tmp_path: Path, capsys) -> N
         for c in ld["cells"]:
             assert set(c) >= {"n_servers", "replications", "decision", "cost", "pof"}
             assert set(c["cost"]) >= {"estimate", "low", "high"}
-            assert c["decision"] in (FEASIBLE, INFEASIBLE, UNDECIDED)
+            assert c["decision"] in (FEASIBLE, INFEASIBLE, TOLERANCE, UNDECIDED)
             assert 4 <= c["replications"] <= 12
-    assert doc["replications"] == {"start": 4, "batch": "doubling", "max": 12, "looks": 3,
-                                   "per_look_confidence": pytest.approx(1 - 0.05 / 3)}
+            assert c["bound"] >= 4 and set(c["margin"]) >= {"estimate", "low", "high"}
+        assert {"answer", "answer_low", "answer_high", "confidence"} <= set(ld)
+        assert ld["confidence"] == 0.95
+    # 3 candidates x 2 constraints share 5 %; half of a test's share at its bound
+    alpha = 0.05 / (3 * 2)
+    assert doc["replications"] == {
+        "start": 4, "batch": "doubling", "max": 12,
+        "final_look_confidence": pytest.approx(1 - alpha / 2),
+        "first_look_confidence": pytest.approx(1 - alpha / 4),
+        "alpha_per_test": pytest.approx(alpha)}
     # the store analyses like a sweep: one row per episode, N, the load and the map
     df = load_results(db)
     e = df[df["controller"] == "empc"]
@@ -431,7 +470,7 @@ def test_the_howto_shows_the_refusal_the_cli_prints(capsys) -> None:
 
 
 def test_servers_and_agents_options_set_the_axes(tmp_path: Path, capsys) -> None:
-    argv = ["plan", str(ROOT / "scenarios" / "fleet_plan.toml"), "--relative-cost", "0.8",
+    argv = ["plan", str(ROOT / "scenarios" / "fleet_plan.toml"), "--max-cost", "900",
             "--max-replications", "4", "--replications", "2", "--servers", "2,6",
             "--agents", "2", "--set", "mpc.max_ticks=40", "--quiet", "--json",
             "-o", str(tmp_path / "f.png")]
@@ -453,7 +492,7 @@ def test_a_plan_on_a_district_names_the_district_not_a_map_id(tmp_path) -> None:
     src = Path(__file__).resolve().parents[1] / "scenarios" / "district_example.geojson"
     sc = Scenario().with_overrides({"world.kind": "file", "world.source": str(src),
                                     "world.route": "east"})
-    res = plan_capacity(sc, max_cost=LIMIT, max_pof=None, n_values=NS[:3], loads=LOADS[:1],
+    res = plan_capacity(sc, max_cost=LIMIT, max_pof=None, n_values=NS[3:6], loads=LOADS[1:2],
                         replications=10, max_replications=20, evaluate=Synthetic(0))
     name = "district_example.geojson, route 'east'"
     assert res.where() == name and res.place(160) == name
@@ -463,7 +502,7 @@ def test_a_plan_on_a_district_names_the_district_not_a_map_id(tmp_path) -> None:
     assert res.as_json()["places"] == {"160": name}
     fig = plan_heatmap(res)
     assert name in fig._suptitle.get_text() and "map 160" not in fig._suptitle.get_text()
-    seeded = plan_capacity(Scenario(), max_cost=LIMIT, max_pof=None, n_values=NS[:3],
-                           loads=LOADS[:1], replications=10, max_replications=20,
+    seeded = plan_capacity(Scenario(), max_cost=LIMIT, max_pof=None, n_values=NS[3:6],
+                           loads=LOADS[1:2], replications=10, max_replications=20,
                            evaluate=Synthetic(0))
     assert seeded.where() == "maps [160] (worst)" and "cost limit map 160: " in seeded.header()

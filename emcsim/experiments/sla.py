@@ -3,4 +3,5 @@
 from emcsim.experiments._moved import moved
 
 __getattr__ = moved(__name__, ("emcsim.planning.search", "emcsim.planning.verdict",
-                                "emcsim.planning.result"))
+                                "emcsim.planning.result", "emcsim.planning.grid",
+                                "emcsim.planning.frontier"))

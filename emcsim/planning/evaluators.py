@@ -20,7 +20,7 @@ from typing import Any
 from emcsim.experiments.executors import shutdown_pool, worker_pool
 from emcsim.experiments.store import ResultStore
 from emcsim.experiments.sweep import run_sweep
-from emcsim.planning.search import Request
+from emcsim.planning.grid import Request
 from emcsim.progress import Progress
 from emcsim.sim.result import EpisodeResult, fleet_defaults
 
@@ -44,7 +44,9 @@ class StoreEvaluator:
     def __init__(self, store: str | Path, workers: int = 0) -> None:
         self.store, self.workers = Path(store), workers
         self._pool: ProcessPoolExecutor | None = None
-        self._cache: dict[tuple[int, int, str], EpisodeResult] = {}
+        #: (sweep hash, cell, replication, controller) -> record: a plan's grid and its
+        #: rich reference are two sweeps
+        self._cache: dict[tuple[str, int, int, str], EpisodeResult] = {}
         self.ran = 0
 
     def _executor(self) -> Executor | None:
@@ -59,11 +61,12 @@ class StoreEvaluator:
             return []
         sweep = requests[0].sweep
         if any(rq.sweep is not sweep and rq.sweep.content_hash != sweep.content_hash
-               for rq in requests):
+               for rq in requests):  # one sweep a call: the grid's, or the reference's
             raise ValueError("requests: all must belong to one plan sweep")
+        h = sweep.content_hash
         want = {(rq.cell, r, rq.controller) for rq in requests
                 for r in range(rq.replications)}
-        missing = {k for k in want if k not in self._cache}
+        missing = {k for k in want if (h, *k) not in self._cache}
         if missing:
             summary = run_sweep(sweep, self.store, workers=self.workers,
                                 executor=self._executor(),
@@ -71,14 +74,14 @@ class StoreEvaluator:
                                 progress=False, only=missing)
             self.ran += summary.ran
             with ResultStore(self.store, create=False, check=False) as st:
-                rows = st.records(sweep.content_hash, cells={k[0] for k in missing})
+                rows = st.records(h, cells={k[0] for k in missing})
             for row in rows:
                 key = (row["cell"], row["replication"], row["controller"])
                 if key in missing:
-                    rec = fleet_defaults(row["record"])
-                    self._cache[key] = EpisodeResult(**{k: rec[k] for k in _FIELDS
-                                                        if k in rec})
-        return [[self._cache[(rq.cell, r, rq.controller)] for r in range(rq.replications)]
+                    rec = fleet_defaults(row["record"])  # a record from before: one car
+                    self._cache[(h, *key)] = EpisodeResult(**{k: rec[k] for k in _FIELDS
+                                                              if k in rec})
+        return [[self._cache[(h, rq.cell, r, rq.controller)] for r in range(rq.replications)]
                 for rq in requests]
 
     def close(self) -> None:
@@ -97,11 +100,11 @@ class MeteredEvaluator:
     def __init__(self, inner: Callable[[list[Request]], list], bar: Progress,
                  per_request: bool) -> None:
         self.inner, self.bar, self.per_request = inner, bar, per_request
-        self.have: dict[tuple[int, str], int] = {}
+        self.have: dict[tuple[str, int, str], int] = {}
 
     def _count(self, requests: list) -> None:
         for rq in requests:
-            key = (rq.cell, rq.controller)
+            key = (rq.sweep.content_hash, rq.cell, rq.controller)
             new = max(0, rq.replications - self.have.get(key, 0))
             self.have[key] = max(self.have.get(key, 0), rq.replications)
             self.bar.update(new)

@@ -52,67 +52,96 @@ def plan_report(result: PlanResult, *, figure: str | None, command: str) -> str:
         The command line that reproduces the plan.
     """
     s = result.schedule
+    conf = f"{result.confidence:.0%}"
     lines = [f"# Capacity plan: {result.scenario_name or 'scenario'}", "",
              f"**SLA.** {result.sla.describe()}.", ""]
-    lim = ", ".join(f"{result.place(m)}: {v:.1f}" for m, v in result.limits().items())
-    lines.append(f"**Cost limit** (absolute): {lim}.")
-    if result.mpc_reference:
-        lines.append(" Standard MPC's mean cost over seeds "
-                     f"{result.seed}..{result.seed + s.cap - 1}: " + ", ".join(
-                         f"{result.place(m)}: {iv.estimate:.1f} [{iv.low:.1f}, {iv.high:.1f}] "
-                         f"({iv.n} valid)" for m, iv in result.mpc_reference.items()) + ".")
+    lim = ", ".join(f"{result.place(m)}: {_f(v, '.1f')}" for m, v in result.limits().items())
+    lines.append(f"**Cost limit** (on the references' longest runs): {lim}.")
+    for name, refs in (("Standard MPC", result.mpc_reference),
+                       (f"MPC with c = {result.sla.reference_c}", result.rich_reference)):
+        if refs:
+            lines.append(f" {name}'s mean cost: " + ", ".join(
+                f"{result.place(m)}: {iv.estimate:.1f} [{iv.low:.1f}, {iv.high:.1f}] "
+                f"({iv.n} valid)" for m, iv in refs.items()) + ".")
+    if result.tolerances:
+        lines.append(" **Tolerance** (cost units): " + "; ".join(
+            f"{result.place(m)}: " + ", ".join(f"{k} {v:.1f}" for k, v in t.items())
+            for m, t in result.tolerances.items() if t) + ".")
     seeded = result.seeded
     world = (f"**Maps** {list(result.maps)}" if seeded else
              "**World** " + ", ".join(result.place(m) for m in result.maps))
     rule = (f", rule `{result.map_rule}` (worst: the SLA must hold on every map; pooled: on "
             "their episodes together)" if len(result.maps) > 1 or seeded else "")
+    cap = "" if s.cap is None else f" (at most {s.cap}: a cell it stops is undecided)"
+    paired = (f" Relative limits are tested paired: standard MPC runs on {result.mpc_ratio} "
+              "times each cell's seeds, and every test's interval is of E-MPC's mean minus "
+              "the limit on the same seeds, so the limit's uncertainty is inside it."
+              if result.mpc_ratio else "")
+    step = "doubling" if not s.batch else f"{s.batch} at a time"
     lines += ["", f"{world}{rule}. **Servers** N in {list(result.n_values)}.", "",
               f"**Decisions.** A cell starts with {s.start} replications (seeds "
-              f"{result.seed}, {result.seed + 1}, ...; the same for every cell and for MPC) "
-              f"and gains more ({'doubling' if not s.batch else f'{s.batch} at a time'}) "
-              f"until its cost and PoF intervals each lie on one side of their limits, or "
-              f"{s.cap} replications (then it is undecided). "
-              f"Every look uses {result.level:.2%} intervals ({s.looks} looks, Bonferroni), "
-              f"so a decided cell is wrong with probability at most "
-              f"{1 - result.sla.confidence:.0%}. Search: {result.strategy}.", "",
-              f"**Spent**: {result.episodes} E-MPC episodes in {result.evaluations} of the "
-              f"{result.grid_size} cells, and {result.mpc_episodes} standard-MPC episodes.", "",
+              f"{result.seed}, {result.seed + 1}, ...; the same for every cell and for the "
+              f"references) and gains more ({step}) "
+              "until each constraint's interval lies on one side of its limit (feasible, "
+              "infeasible) or holds it within the tolerance (within tolerance), by its bound "
+              f"at the latest (Stein's size from its first stage){cap}.{paired} "
+              f"**Confidence.** {conf} on each load's answer: "
+              f"{result.spending.describe() if result.spending else ''}. "
+              f"Within tolerance counts as "
+              f"{'meeting' if result.sla.within_tolerance == 'meets' else 'failing'}. "
+              f"Search: {result.strategy}.", "",
+              f"**Spent**: {result.spent()} in {result.evaluations} of the "
+              f"{result.grid_size} cells.", "",
               "## Answers", "",
-              "| load | mean sojourn (ms) | answer: fewest N | status | cells evaluated |",
-              "|---|---|---|---|---|"]
+              f"| load | mean sojourn (ms) | N* | fewest N meeting the SLA ({conf}) | status "
+              "| cells evaluated |",
+              "|---|---|---|---|---|---|"]
     for ld in result.loads:
         ans = "-" if ld.answer is None else str(ld.answer)
         st = ld.status + ("; contradicts monotonicity: " + ", ".join(
             f"feasible at N = {a}, infeasible at N = {b}" for a, b in ld.contradictions)
             if ld.contradictions else "")
         lines.append(f"| {result.label(ld.load)} | {_f(ld.load.sojourn_ms, '.2f')} | {ans} "
-                     f"| {st} | {len(ld.cells)}/{ld.grid_size} |")
+                     f"| {ld.interval(result.n_values)} | {st} | "
+                     f"{len(ld.cells)}/{ld.grid_size} |")
     lines += _sites(result)
-    lines += ["", "*met*: the answer and every larger evaluated N are decided feasible and "
-              "the N below it is decided infeasible; *undecided*: a cell that could change "
-              "the answer is undecided at the cap (the answer, if any, is an upper bound); "
-              "*none*: even the largest N is decided infeasible.", ""]
+    lines += ["", "*N\\**: the fewest evaluated N from which every larger evaluated N meets "
+              "the SLA; the interval holds the fewest N that meets it, with the stated "
+              "confidence (`> N` above the grid); *met*: there is an N\\*; *none*: even the "
+              "largest N is decided infeasible; *undecided*: neither.", ""]
     if figure:
         lines += [f"![plan]({figure})", ""]
-    lines += ["## Evidence", ""]
+    lines += ["## Answers in words", ""] + [
+        f"- {result.label(ld.load)}: {ld.sentence(result.n_values, result.confidence)}."
+        for ld in result.loads] + ["", "## Evidence", ""]
     for ld in result.loads:
         lines += [f"### {result.label(ld.load)}", "",
-                  "| N | search order | replications | E-MPC cost mean [CI] | limit | "
-                  "PoF [CI] | decision |", "|---|---|---|---|---|---|---|"]
+                  "| N | search order | replications (bound) | E-MPC cost mean [CI] | limit "
+                  "| margin [CI] | correlation with MPC | PoF [CI] | decision |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for c in ld.cells:
             v = c.verdict
             why = v.decision if v.decision == FEASIBLE else f"{v.decision}: {v.why}"
-            lines.append(f"| {c.n_servers} | {c.order} | {c.replications} | "
+            mg = "-" if v.margin is None else (f"{v.margin.estimate:+.1f} ["
+                                               f"{v.margin.low:+.1f}, {v.margin.high:+.1f}]")
+            lines.append(f"| {c.n_servers} | {c.order} | {c.replications} "
+                         f"({_f(v.bound, 'd')}) | "
                          f"{_f(v.cost.estimate, '.1f')} [{_f(v.cost.low, '.1f')}, "
-                         f"{_f(v.cost.high, '.1f')}] | {_f(v.limit, '.1f')} | "
+                         f"{_f(v.cost.high, '.1f')}] | {_f(v.limit, '.1f')} | {mg} | "
+                         f"{_f(v.correlation, '.2f')} | "
                          f"{_f(v.pof.estimate, '.2f')} [{v.pof.low:.2f}, {v.pof.high:.2f}] "
                          f"| {why} |")
             if len(c.maps) > 1:
                 for m in c.maps:
                     mv = m.verdict
-                    lines.append(f"| ↳ {result.place(m.map_id)} | | {m.replications} | "
+                    mm = "-" if mv.margin is None else (
+                        f"{mv.margin.estimate:+.1f} [{mv.margin.low:+.1f}, "
+                        f"{mv.margin.high:+.1f}]")
+                    lines.append(f"| ↳ {result.place(m.map_id)} | | {m.replications} "
+                                 f"({_f(mv.bound, 'd')}) | "
                                  f"{_f(mv.cost.estimate, '.1f')} [{_f(mv.cost.low, '.1f')}, "
-                                 f"{_f(mv.cost.high, '.1f')}] | {_f(mv.limit, '.1f')} | "
+                                 f"{_f(mv.cost.high, '.1f')}] | {_f(mv.limit, '.1f')} | {mm} | "
+                                 f"{_f(mv.correlation, '.2f')} | "
                                  f"{_f(mv.pof.estimate, '.2f')} [{mv.pof.low:.2f}, "
                                  f"{mv.pof.high:.2f}] | {mv.decision} |")
         lines.append("")

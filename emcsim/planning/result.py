@@ -1,6 +1,7 @@
 """What a capacity plan answers (:func:`emcsim.planning.search.plan_capacity`): per load,
-the fewest servers that meet the SLA, its status and the evidence of every evaluated cell,
-as text (:meth:`PlanResult.table`) and JSON (:meth:`PlanResult.as_json`).
+N* and the interval that holds the fewest servers meeting the SLA with the plan's
+confidence, its status and the evidence of every evaluated cell, as text
+(:meth:`PlanResult.table`) and JSON (:meth:`PlanResult.as_json`).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from emcsim.experiments.stats import Interval
+from emcsim.planning.spending import Spending
 from emcsim.planning.verdict import FEASIBLE, SLA, Decision, Schedule
 
 if TYPE_CHECKING:
@@ -84,18 +86,25 @@ class CellPlan:
 
     @property
     def decision(self) -> str:
-        """``"feasible"``, ``"infeasible"`` or ``"undecided"``."""
+        """``"feasible"``, ``"infeasible"``, ``"within tolerance"`` or ``"undecided"``."""
         return self.verdict.decision
 
     def as_json(self) -> dict[str, Any]:
         """The cell as in ``emcsim plan --json``."""
         v = self.verdict
         return {"n_servers": self.n_servers, "replications": self.replications,
-                "decision": v.decision, "why": v.why, "limit": v.limit,
-                "cost": _iv(v.cost), "pof": _iv(v.pof), "order": self.order,
+                "bound": v.bound, "decision": v.decision, "why": v.why, "limit": v.limit,
+                "tolerance": v.tolerance, "meets_estimate": v.meets_estimate,
+                "cost": _iv(v.cost), "pof": _iv(v.pof),
+                "margin": None if v.margin is None else _iv(v.margin),
+                "correlation": v.correlation, "variance_saved": v.variance_saved,
+                "design_effect": v.design_effect, "order": self.order,
                 "maps": [{"map_id": m.map_id, "replications": m.replications,
-                          "decision": m.verdict.decision, "limit": m.verdict.limit,
-                          "cost": _iv(m.verdict.cost), "pof": _iv(m.verdict.pof)}
+                          "bound": m.verdict.bound, "decision": m.verdict.decision,
+                          "limit": m.verdict.limit, "cost": _iv(m.verdict.cost),
+                          "pof": _iv(m.verdict.pof),
+                          "margin": None if m.verdict.margin is None else
+                          _iv(m.verdict.margin)}
                          for m in self.maps]}
 
 
@@ -103,11 +112,16 @@ def _iv(iv: Interval) -> dict[str, Any]:
     return {"estimate": iv.estimate, "low": iv.low, "high": iv.high, "n": iv.n}
 
 
+def _f(x: float | None, fmt: str) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
+
+
 @dataclass(frozen=True)
 class LoadAnswer:
-    """One load: its answer and status, the contradictions of monotonicity among its
-    decided cells (``(feasible N, larger infeasible N)``), and its evaluated cells in
-    order of N."""
+    """One load: N* (``answer``) and its status, the interval ``[answer_low,
+    answer_high]`` that holds the fewest N meeting the SLA (None: above the grid), the
+    contradictions of monotonicity among its decided cells (``(feasible N, larger
+    infeasible N)``), and its evaluated cells in order of N."""
 
     load: Load
     answer: int | None
@@ -115,11 +129,31 @@ class LoadAnswer:
     contradictions: tuple[tuple[int, int], ...]
     cells: tuple[CellPlan, ...]
     grid_size: int
+    answer_low: int | None = None
+    answer_high: int | None = None
 
-    def as_json(self, mm1: bool, cars: bool) -> dict[str, Any]:
+    def interval(self, ns: tuple[int, ...]) -> str:
+        """``[20, 30]``, ``[40, > 45]`` or ``> 45``."""
+        if self.status == "none":
+            return f"> {ns[-1]}"
+        hi = "> " + str(ns[-1]) if self.answer_high is None else str(self.answer_high)
+        return f"[{_f(self.answer_low, 'd')}, {hi}]"
+
+    def sentence(self, ns: tuple[int, ...], confidence: float) -> str:
+        """``N* = 30; the fewest N meeting the SLA lies in [20, 30] with 95 %``."""
+        if self.status == "none":
+            return (f"no N <= {ns[-1]} meets the SLA (N = {ns[-1]} is decided infeasible; "
+                    f"{confidence:.0%})")
+        head = f"N* = {self.answer}" if self.answer is not None else "no N* in the grid"
+        return (f"{head}; the fewest N meeting the SLA lies in {self.interval(ns)} with "
+                f"{confidence:.0%}")
+
+    def as_json(self, mm1: bool, cars: bool, confidence: float = math.nan) -> dict[str, Any]:
         """The load as in ``emcsim plan --json``."""
         return {"load": self.load.as_dict(), "label": self.load.label(mm1, cars),
-                "answer": self.answer, "status": self.status,
+                "answer": self.answer, "answer_low": self.answer_low,
+                "answer_high": self.answer_high, "confidence": confidence,
+                "status": self.status,
                 "contradictions": [list(c) for c in self.contradictions],
                 "evaluated": len(self.cells), "grid_size": self.grid_size,
                 "cells": [c.as_json() for c in self.cells]}
@@ -148,6 +182,15 @@ class PlanResult:
     #: each map's name as a reader knows it (``WorldConfig.place``: ``map 160``, a
     #: district's file and route); ``map <id>`` when absent
     places: dict[int, str] = field(default_factory=dict)
+    #: how the confidence was spent (None: one test a candidate, one constraint)
+    spending: Spending | None = None
+    #: each map's cost tolerances in cost units, by cost form
+    tolerances: dict[int, dict[str, float]] = field(default_factory=dict)
+    #: the rich reference's mean cost per map (``relative_gain``)
+    rich_reference: dict[int, Interval] = field(default_factory=dict)
+    rich_episodes: int = 0
+    #: standard MPC's seeds per cell seed (0: no relative form)
+    mpc_ratio: int = 0
 
     def place(self, m: int) -> str:
         """Map ``m`` as a reader names it."""
@@ -166,9 +209,16 @@ class PlanResult:
         return names + (f" ({self.map_rule})" if len(self.maps) > 1 else "")
 
     @property
+    def confidence(self) -> float:
+        """The confidence on each load's answer."""
+        return self.sla.confidence
+
+    @property
     def level(self) -> float:
-        """The per-look confidence of every interval."""
-        return self.schedule.level(self.sla.confidence)
+        """The confidence of a test's final look (every interval shown is at most this
+        wide)."""
+        sp = self.spending or Spending(self.sla.confidence, len(self.n_values))
+        return sp.final
 
     @property
     def evaluations(self) -> int:
@@ -190,30 +240,48 @@ class PlanResult:
         return load.label(self.mm1_axis, self.cars_axis)
 
     def limits(self) -> dict[int, float]:
-        """The absolute cost limit per map."""
+        """The cost limit per map, from the references' longest runs (NaN: no cost form)."""
         out = {}
         for m in self.maps:
-            vals = [self.sla.max_cost] if self.sla.max_cost is not None else []
-            if self.sla.relative_cost is not None:
-                vals.append(self.sla.relative_cost * self.mpc_reference[m].estimate)
-            out[m] = min(vals)
+            vals = []
+            for kind, v in self.sla.cost_forms:
+                mpc = self.mpc_reference.get(m)
+                rich = self.rich_reference.get(m)
+                if kind == "cost":
+                    vals.append(v)
+                elif kind == "relative":
+                    vals.append(v * mpc.estimate if mpc else math.nan)
+                else:
+                    vals.append((1 - v) * mpc.estimate + v * rich.estimate if mpc and rich
+                                else math.nan)
+            out[m] = min(vals) if vals else math.nan
         return out
 
+    def spent(self) -> str:
+        """``1234 E-MPC, 4000 MPC and 300 MPC(c = 1000) episodes``."""
+        rich = (f" and {self.rich_episodes} MPC(c = {self.sla.reference_c})"
+                if self.rich_episodes else "")
+        return f"{self.episodes} E-MPC, {self.mpc_episodes} MPC{rich} episodes"
+
     def header(self) -> str:
-        """What was asked and how it was decided, in two lines."""
+        """What was asked and how it was decided, in three lines."""
         s = self.schedule
-        lim = ", ".join(f"{self.place(m)}: {v:.1f}" for m, v in self.limits().items())
-        return (f"SLA: {self.sla.describe()}; cost limit {lim}\n"
-                f"{self.where()}; N in {list(self.n_values)}; "
-                f"replications {s.describe()} ({s.looks} looks at {self.level:.4f} each); "
-                f"search {self.strategy}; "
-                f"{self.evaluations}/{self.grid_size} cells; {self.episodes} E-MPC and "
-                f"{self.mpc_episodes} MPC episodes")
+        lim = ", ".join(f"{self.place(m)}: {_f(v, '.1f')}" for m, v in self.limits().items())
+        tol = "; ".join(f"{self.place(m)}: " + ", ".join(f"{k} +-{v:.1f}" for k, v in t.items())
+                        for m, t in self.tolerances.items() if t)
+        sp = f"; {self.spending.describe()}" if self.spending else ""
+        return (f"SLA: {self.sla.describe()}\n"
+                f"cost limit {lim}" + (f"; tolerance {tol}" if tol else "") + "\n"
+                f"{self.where()}; N in {list(self.n_values)}; replications {s.describe()}"
+                f"{sp}; search {self.strategy}; {self.evaluations}/{self.grid_size} cells; "
+                f"{self.spent()}")
 
     def table(self) -> str:
         """The answers and their evidence as fixed-width text."""
+        conf = f"{self.confidence:.0%}"
         out = [self.header(), "",
-               f"{'load':<22} {'sojourn ms':>10} {'cells':>6}  {'answer':>6}  status"]
+               f"{'load':<22} {'sojourn ms':>10} {'cells':>6}  {'N*':>4}  "
+               f"{'interval (' + conf + ')':>16}  status"]
         for ld in self.loads:
             ans = "-" if ld.answer is None else str(ld.answer)
             note = ""
@@ -222,16 +290,22 @@ class PlanResult:
                     f"feasible at N={a} but infeasible at N={b}" for a, b in ld.contradictions)
             w = ld.load.sojourn_ms
             out.append(f"{self.label(ld.load):<22} {w:>10.2f} "
-                       f"{f'{len(ld.cells)}/{ld.grid_size}':>6}  {ans:>6}  {ld.status}{note}")
-        out += ["", f"{'load':<22} {'N':>4} {'#':>2} {'reps':>5} {'E-MPC cost [CI]':>26} "
-                f"{'limit':>8} {'PoF [CI]':>18}  decision"]
+                       f"{f'{len(ld.cells)}/{ld.grid_size}':>6}  {ans:>4}  "
+                       f"{ld.interval(self.n_values):>16}  {ld.status}{note}")
+        out += ["", f"{'load':<22} {'N':>4} {'#':>2} {'reps':>5} {'bound':>6} "
+                f"{'E-MPC cost [CI]':>26} {'limit':>8} {'margin [CI]':>24} {'rho':>5} "
+                f"{'PoF [CI]':>18}  decision"]
         for ld in self.loads:
             for c in ld.cells:
                 v = c.verdict
-                co, p = v.cost, v.pof
+                co, p, mg = v.cost, v.pof, v.margin
+                marg = "-" if mg is None else \
+                    f"{mg.estimate:+7.1f} [{mg.low:+7.1f},{mg.high:+7.1f}]"
                 out.append(f"{self.label(ld.load):<22} {c.n_servers:>4} {c.order:>2} "
-                           f"{c.replications:>5} {co.estimate:>8.1f} [{co.low:>7.1f},"
-                           f"{co.high:>7.1f}] {v.limit:>8.1f} {p.estimate:>5.2f} "
+                           f"{c.replications:>5} {_f(v.bound, 'd'):>6} "
+                           f"{_f(co.estimate, '8.1f'):>8} [{_f(co.low, '7.1f'):>7},"
+                           f"{_f(co.high, '7.1f'):>7}] {_f(v.limit, '8.1f'):>8} {marg:>24} "
+                           f"{_f(v.correlation, '5.2f'):>5} {_f(p.estimate, '5.2f'):>5} "
                            f"[{p.low:.2f}, {p.high:.2f}]  {v.decision}"
                            + ("" if v.decision == FEASIBLE else f": {v.why}"))
         return "\n".join(out)
@@ -241,8 +315,10 @@ class PlanResult:
         ``lambda``, ``mu``, ``agents``, ``sojourn_ms``), ``n_servers``, its place in the
         search (``order``), ``replications`` per map, the ``decision`` and ``why``, the
         cost ``limit``, E-MPC's cost and PoF with their interval bounds (``cost``,
-        ``cost_low``, ``cost_high``, ``pof``, ...), and the load's ``answer`` and
-        ``status`` (``is_answer`` marks the answer's cell)."""
+        ``cost_low``, ``cost_high``, ``pof``, ...), the cost constraint's ``margin``
+        (``margin_low``, ``margin_high``), the cell's ``bound``, the ``correlation`` of
+        E-MPC and MPC on common seeds, and the load's ``answer`` (N*), ``answer_low``,
+        ``answer_high`` and ``status`` (``is_answer`` marks N*'s cell)."""
         import pandas as pd
 
         rows = []
@@ -257,28 +333,45 @@ class PlanResult:
                              "cost": v.cost.estimate, "cost_low": v.cost.low,
                              "cost_high": v.cost.high, "pof": v.pof.estimate,
                              "pof_low": v.pof.low, "pof_high": v.pof.high,
-                             "answer": ld.answer, "status": ld.status,
+                             "margin": math.nan if v.margin is None else v.margin.estimate,
+                             "margin_low": math.nan if v.margin is None else v.margin.low,
+                             "margin_high": math.nan if v.margin is None else v.margin.high,
+                             "bound": v.bound, "correlation": v.correlation,
+                             "answer": ld.answer, "answer_low": ld.answer_low,
+                             "answer_high": ld.answer_high, "status": ld.status,
                              "is_answer": ld.answer == c.n_servers})
         return pd.DataFrame(rows, columns=["label", "lambda", "mu", "agents", "sojourn_ms",
                                            "n_servers", "order", "replications", "decision",
                                            "why", "limit", "cost", "cost_low", "cost_high",
-                                           "pof", "pof_low", "pof_high", "answer", "status",
-                                           "is_answer"])
+                                           "pof", "pof_low", "pof_high", "margin",
+                                           "margin_low", "margin_high", "bound",
+                                           "correlation", "answer", "answer_low",
+                                           "answer_high", "status", "is_answer"])
 
     def as_json(self) -> dict[str, Any]:
         """One JSON document: the SLA, the schedule, what was spent and every load."""
         s = self.schedule
-        return {"scenario": self.scenario_name, "seed": self.seed,
-                "sla": dataclasses.asdict(self.sla), "maps": list(self.maps),
+        sla = dataclasses.asdict(self.sla)
+        sla["tolerance"] = self.sla.tolerance.describe()
+        sla["pof_tolerance"] = self.sla.pof_tolerance.describe()
+        sp = self.spending
+        return {"scenario": self.scenario_name, "seed": self.seed, "sla": sla,
+                "confidence": self.confidence, "maps": list(self.maps),
                 "places": {str(m): self.place(m) for m in self.maps},
                 "map_rule": self.map_rule, "n_values": list(self.n_values),
                 "strategy": self.strategy,
                 "replications": {"start": s.start,
                                  "batch": s.batch if s.batch else "doubling",
-                                 "max": s.cap, "looks": s.looks,
-                                 "per_look_confidence": self.level},
+                                 "max": s.cap, "final_look_confidence": self.level,
+                                 "first_look_confidence": sp.early(0) if sp else None,
+                                 "alpha_per_test": sp.alpha_test if sp else None},
                 "cost_limits": {str(m): v for m, v in self.limits().items()},
+                "tolerances": {str(m): t for m, t in self.tolerances.items()},
                 "mpc_reference": {str(m): _iv(v) for m, v in self.mpc_reference.items()},
-                "episodes": {"empc": self.episodes, "mpc": self.mpc_episodes},
+                "rich_reference": {str(m): _iv(v) for m, v in self.rich_reference.items()},
+                "mpc_ratio": self.mpc_ratio,
+                "episodes": {"empc": self.episodes, "mpc": self.mpc_episodes,
+                             "rich": self.rich_episodes},
                 "monotone": self.monotone, **self.extra,
-                "loads": [ld.as_json(self.mm1_axis, self.cars_axis) for ld in self.loads]}
+                "loads": [ld.as_json(self.mm1_axis, self.cars_axis, self.confidence)
+                          for ld in self.loads]}

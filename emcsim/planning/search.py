@@ -1,224 +1,193 @@
-"""SLA capacity planning: the fewest edge servers N that meet a service level, per load.
+"""SLA capacity planning: the fewest edge servers N that meet a service level, per load,
+with the confidence stated on the answer.
 
 The question of paper IV-E / V-B5 (Fig. 7): how many servers must be deployed so that
 E-MPC meets a service-level agreement on cost-to-go and probability of failure (PoF) under
-a given load? The planner answers it per load, with the evidence behind every answer.
+a given load? :func:`plan_capacity` answers it per load as N* with an interval for the
+fewest N meeting the SLA ("N* = 30; it lies in [20, 30] with 95 %"):
 
-**Cells and their decisions.** A cell is a load (an M/M/1 background pair ``(lambda,
-mu)``, a number of explicit cars ``K``, or both) and a server count ``N``, on a set of
-maps. It runs E-MPC episodes on seeds ``seed + r`` (the same seeds for every N, load and
-map, and for standard MPC: common random numbers) and is **decided** once the intervals
-of its E-MPC mean cost (valid episodes, Student t) and of its PoF (Wilson) each lie wholly
-on one side of their limits:
+- **cells** (a load and an N, on a set of maps) run E-MPC on seeds ``seed + r``, the same
+  for every cell and for the references (common random numbers), and are decided by
+  sequential tests with an indifference zone (:mod:`emcsim.planning.cell`): feasible,
+  infeasible, or within tolerance of the limit, each within a replication bound fixed by
+  the cell's first stage;
+- **relative limits** are tested paired: standard MPC (on ``mpc_ratio`` times the cell's
+  seeds: it is about ten times cheaper than E-MPC and does not depend on the network) and
+  the rich reference are part of each cell's contrast, so the limit's own uncertainty is
+  inside the test (:mod:`emcsim.experiments.contrast`);
+- **the confidence** is spent over every candidate, map, constraint and look of a load
+  (:mod:`emcsim.planning.spending`), so it covers the load's answer;
+- **the search** runs the largest candidate first; when it is infeasible at every load the
+  plan is refused with the best value reached (:class:`Unachievable`); then it gallops
+  and bisects (:mod:`emcsim.planning.frontier`).
 
-- *feasible*: cost upper bound <= the cost limit and PoF upper bound <= the PoF limit;
-- *infeasible*: cost lower bound > the cost limit, or PoF lower bound > the PoF limit;
-- otherwise it gains replications in batches (:class:`Schedule`) up to a cap, and a cell
-  still open at the cap is *undecided*.
-
-The cost limit is absolute (``max_cost``) or relative (``relative_cost`` times standard
-MPC's mean cost over the cap's seeds on the same map, a fixed reference computed first).
-Because a cell is looked at after every batch, each look uses intervals at the per-look
-confidence ``1 - (1 - confidence) / looks`` (Bonferroni over the looks), so the chance that
-a decided cell is wrong is at most ``1 - confidence`` however many looks it took.
-
-**Maps.** With several maps, ``map_rule="worst"`` (default) decides a cell on every map
-(feasible when feasible on all; infeasible when infeasible on one) and ``"pooled"`` decides
-it on the episodes of all maps together (equal replications per map, the relative limit
-from MPC's pooled mean). The evidence is kept per map.
-
-**Search.** Per load, over the sorted candidates: galloping (probe index 0, 1, 3, 7, ...,
-the last) until a probe is decided feasible, then bisection between it and the last probe
-that was not; an undecided probe counts as not feasible (so the answer errs towards more
-servers). Bisection ends with the neighbour below the answer evaluated, which confirms it.
-The search assumes feasibility monotone in N; ``strategy="grid"`` (or ``full_grid``)
-evaluates every candidate instead, and every result names the decided cells that
-contradict monotonicity.
-
-**The answer** for a load is the smallest evaluated N from which every larger evaluated N
-is decided feasible. Its status is ``"met"`` when the neighbour below it is decided
-infeasible (or it is the smallest candidate), ``"undecided"`` when a cell that could change
-it is undecided (the answer is then an upper bound), and ``"none"`` when the largest
-candidate is decided infeasible.
+With several maps, ``map_rule="worst"`` (default) decides a cell on every map (feasible
+when feasible on all; infeasible when infeasible on one) and ``"pooled"`` on the episodes
+of all maps together. The evidence is kept per map.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Generator, Sequence
-from dataclasses import dataclass
-from typing import Any, Protocol
+from collections.abc import Callable, Sequence
+from typing import Any
 
-from emcsim.config import ConfigError, Scenario, SweepConfig
-from emcsim.experiments.stats import Interval, mean_ci, wilson
-from emcsim.planning.result import (
-    CellPlan,
-    Load,
-    LoadAnswer,
-    MapEvidence,
-    PlanResult,
-    sojourn_ms,
+import numpy as np
+
+from emcsim.config import ConfigError, Scenario
+from emcsim.experiments.stats import mean_ci
+from emcsim.planning.cell import CellData, CellTest
+from emcsim.planning.frontier import answer_of, next_probes
+from emcsim.planning.grid import (
+    AGENTS_KEY,
+    LOAD_KEY,
+    MAP_KEY,
+    N_KEY,
+    PLAN_AXES,
+    Evaluator,
+    LocalEvaluator,
+    PlanGrid,
+    Request,
+    axis,
+    parse_loads,
 )
+from emcsim.planning.metrics import default_metric, episode_cost, episode_failures
+from emcsim.planning.result import CellPlan, Load, LoadAnswer, MapEvidence, PlanResult
+from emcsim.planning.spending import Spending, Tolerance
 from emcsim.planning.verdict import (
     FEASIBLE,
     INFEASIBLE,
+    OPEN,
     SLA,
+    TOLERANCE,
     UNDECIDED,
     Decision,
     Schedule,
+    combine,
     judge,
     required_replications,
 )
 
-#: the verdicts (:mod:`emcsim.planning.verdict`) and the plan's result
-#: (:mod:`emcsim.planning.result`) are named here too, where the planner's users
-#: import them
 __all__ = ["AGENTS_KEY", "FEASIBLE", "INFEASIBLE", "LOAD_KEY", "MAP_KEY", "N_KEY",
-           "UNDECIDED", "CellPlan", "Decision", "Load", "LoadAnswer", "MapEvidence",
-           "PlanGrid", "PlanResult", "Request", "SLA", "Schedule", "judge", "plan_capacity",
-           "required_replications", "sojourn_ms"]
+           "TOLERANCE", "UNDECIDED", "CellPlan", "Decision", "Load", "LoadAnswer",
+           "LocalEvaluator", "MapEvidence", "PlanGrid", "PlanResult", "Request", "SLA",
+           "PlanSpec", "Schedule", "Unachievable", "answer_of", "judge", "plan_capacity",
+           "prepare_plan", "run_plan",
+           "required_replications", "worst_case"]
 
-N_KEY = "network.n_servers"
-LOAD_KEY = "network.load_lambda,network.load_mu"
-AGENTS_KEY = "network.agents"
-MAP_KEY = "world.map_id"
-PLAN_AXES = (MAP_KEY, LOAD_KEY, AGENTS_KEY, N_KEY)
-# -- the grid ---------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Request:
-    """Episodes wanted: replications ``0 .. replications - 1`` of ``controller`` in
-    ``scenario``, which is cell ``cell`` of the plan's sweep ``sweep``
-    (:attr:`PlanGrid.sweep`)."""
+#: standard MPC runs on this many times a cell's seeds (it is about ten times cheaper than
+#: E-MPC, so its mean's share of a paired test's variance shrinks at a small cost)
+MPC_RATIO = 4
 
-    cell: int
+
+class Unachievable(ConfigError):
+    """Even the largest candidate N is decided infeasible at every load: the message gives
+    the best value reached."""
+
+
+def worst_case(loads: int, candidates: int, maps: int, cap: int | None, sla: SLA,
+               mpc_ratio: int = MPC_RATIO) -> int | None:
+    """The most episodes a plan can run (None without a cap): every candidate of every
+    load on every map to the cap, and the references."""
+    if cap is None:
+        return None
+    per = loads * candidates * maps + maps * (mpc_ratio * sla.needs_mpc
+                                              + (sla.relative_gain is not None))
+    return per * cap
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanSpec:
+    """A validated plan before it runs: its grid, SLA, schedule and spending
+    (:func:`prepare_plan`; :func:`plan_capacity` runs it, :mod:`emcsim.planning.budget`
+    prices it)."""
+
+    grid: PlanGrid
+    sla: SLA
+    schedule: Schedule
+    spending: Spending
+    map_rule: str
+    strategy: str
+    mm1_axis: bool
+    cars_axis: bool
     scenario: Scenario
-    controller: str
-    replications: int
-    sweep: Scenario
+    mpc_ratio: int
 
-
-class Evaluator(Protocol):
-    """Runs requests; returns each one's records for replications ``0 .. R - 1`` in order
-    (objects with ``valid`` and ``cost_to_go``)."""
-
-    def __call__(self, requests: list[Request]) -> list[list[Any]]: ...
-
-
-class PlanGrid:
-    """The plan's grid as one sweep: maps x loads x N (a result store keys every episode
-    under this sweep and its cell, so a plan resumes and its store analyses like a sweep).
-
-    Parameters
-    ----------
-    base : Scenario
-        Without a sweep.
-    maps, loads, n_values
-        The axes; each load sets ``network.load_lambda``, ``network.load_mu`` and
-        ``network.agents``.
-    """
-
-    def __init__(self, base: Scenario, maps: Sequence[int], loads: Sequence[Load],
-                 n_values: Sequence[int]) -> None:
-        self.base, self.maps, self.loads, self.ns = base, list(maps), list(loads), list(n_values)
-        axes = ((MAP_KEY, tuple(self.maps)),
-                ("network.load_lambda,network.load_mu,network.agents",
-                 tuple((ld.lam, ld.mu, ld.agents) for ld in self.loads)),
-                (N_KEY, tuple(self.ns)))
-        # sweep.replications does not enter the episodes (the planner asks for the
-        # replications it needs), so it is fixed: the key does not depend on the cap
-        self.sweep = dataclasses.replace(base, sweep=SweepConfig(
-            axes=axes, replications=1, controllers=("empc", "mpc")))
-
-    def index(self, m: int, j: int, i: int) -> int:
-        """The sweep cell of map index ``m``, load ``j``, candidate ``i``."""
-        return (m * len(self.loads) + j) * len(self.ns) + i
-
-    def scenario(self, m: int, j: int, i: int) -> Scenario:
-        """That cell's scenario."""
-        return self.base.with_overrides({MAP_KEY: self.maps[m], **self.loads[j].overrides(),
-                                         N_KEY: self.ns[i]})
-
-
-# -- the search -------------------------------------------------------------------------
-def _gallop(k: int) -> Generator[list[int], list[bool], None]:
-    """Probe 0, 1, 3, 7, ... (then the last) until one is feasible, then bisect between it
-    and the last probe that was not."""
-    lo, i, step = -1, 0, 1
-    while not (yield [i])[0]:
-        if i == k - 1:
-            return
-        lo, i, step = i, min(i + step, k - 1), 2 * step
-    hi = i
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        lo, hi = (lo, mid) if (yield [mid])[0] else (mid, hi)
-
-
-def _grid(k: int) -> Generator[list[int], list[bool], None]:
-    """Every index at once."""
-    yield list(range(k))
-
-
-def answer_of(decisions: dict[int, str], ns: Sequence[int]
-              ) -> tuple[int | None, str, tuple[tuple[int, int], ...]]:
-    """The answer, status and contradictions of one load's evaluated cells (index ->
-    decision); see the module docstring."""
-    idx = sorted(decisions)
-    answer = None
-    for i in idx:
-        if all(decisions[j] == FEASIBLE for j in idx if j >= i):
-            answer = i
-            break
-    if answer is not None:
-        below = [j for j in idx if j < answer]
-        status = "met" if answer == 0 or (below and decisions[below[-1]] == INFEASIBLE) \
-            else UNDECIDED
-    else:
-        status = "none" if decisions[idx[-1]] == INFEASIBLE else UNDECIDED
-    bad = tuple((ns[a], ns[b]) for a in idx for b in idx
-                if a < b and decisions[a] == FEASIBLE and decisions[b] == INFEASIBLE)
-    return (None if answer is None else ns[answer]), status, bad
-
-
-# -- the planner ------------------------------------------------------------------------
-def _axis(sc: Scenario, key: str) -> list[Any] | None:
-    return next((list(v) for k, v in (sc.sweep.axes if sc.sweep else ()) if k == key), None)
-
-
-def _loads(scenario: Scenario, loads: Sequence[Any] | None, agents: Sequence[int] | None
-           ) -> tuple[list[Load], bool, bool]:
-    net = scenario.network
-    pairs = loads if loads is not None else _axis(scenario, LOAD_KEY)
-    cars = agents if agents is not None else _axis(scenario, AGENTS_KEY)
-    mm1 = pairs is not None or cars is None
-    pairs = pairs if pairs is not None else [(net.load_lambda, net.load_mu)]
-    cars = list(cars) if cars is not None else [net.agents]
-    for p in pairs:
-        if not (isinstance(p, list | tuple) and len(p) == 2 and all(
-                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-                and v >= 0 for v in p) and p[1] > 0):
-            raise ConfigError(f"loads: {p!r} is not allowed; allowed: [lambda, mu] with "
-                              "lambda >= 0 and mu > 0")
-    for k in cars:
-        if type(k) is not int or not 1 <= k <= 1000:
-            raise ConfigError(f"agents: {k!r} is not allowed; allowed: an integer in "
-                              "[1, 1000]")
-    out = sorted({Load(float(a), float(b), int(k)) for a, b in pairs for k in cars},
-                 key=Load.sort_key)
-    return out, mm1, agents is not None or _axis(scenario, AGENTS_KEY) is not None
+    @property
+    def worst_case(self) -> int | None:
+        """The most episodes the plan can run (None without a cap)."""
+        g = self.grid
+        return worst_case(len(g.loads), len(g.ns), len(g.maps), self.schedule.cap, self.sla,
+                          self.mpc_ratio)
 
 
 def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float | None,
                   relative_cost: float | None = None, confidence: float = 0.95,
+                  relative_gain: float | None = None, reference_c: int = 1000,
+                  tolerance: Tolerance | float | str = "1%",
+                  pof_tolerance: Tolerance | float | str = "10%",
+                  within_tolerance: str = "fails", fleet_metric: str | None = None,
                   n_values: Sequence[int] | None = None,
                   loads: Sequence[tuple[float, float]] | None = None,
                   agents: Sequence[int] | None = None, maps: Sequence[int] | None = None,
                   map_rule: str = "worst", replications: int | None = None,
                   batch: int | None = None, max_replications: int | None = None,
-                  strategy: str = "gallop", evaluate: Evaluator | None = None,
+                  max_episodes: int | None = None, strategy: str = "gallop",
+                  mpc_ratio: int = MPC_RATIO, evaluate: Evaluator | None = None,
                   on_round: Callable[[list[Request]], None] | None = None) -> PlanResult:
-    """The fewest servers N meeting the SLA for each load, with adaptive replications.
+    """The fewest servers N meeting the SLA for each load, with its confidence interval.
+
+    Takes the arguments of :func:`prepare_plan` (the SLA, the axes, the schedule and the
+    budget), and:
+
+    Parameters
+    ----------
+    evaluate : Evaluator, optional
+        Runs the episodes (default: in this process, memoized;
+        :class:`emcsim.planning.evaluators.StoreEvaluator` for a store and workers).
+    on_round : callable, optional
+        Called with each round's requests before they run (progress).
+
+    Raises
+    ------
+    ConfigError
+        As :func:`prepare_plan`.
+    Unachievable
+        The largest candidate is decided infeasible at every load.
+    """
+    spec = prepare_plan(
+        scenario, max_cost=max_cost, max_pof=max_pof, relative_cost=relative_cost,
+        confidence=confidence, relative_gain=relative_gain, reference_c=reference_c,
+        tolerance=tolerance, pof_tolerance=pof_tolerance, within_tolerance=within_tolerance,
+        fleet_metric=fleet_metric, n_values=n_values, loads=loads, agents=agents, maps=maps,
+        map_rule=map_rule, replications=replications, batch=batch,
+        max_replications=max_replications, max_episodes=max_episodes, strategy=strategy,
+        mpc_ratio=mpc_ratio)
+    return run_plan(spec, evaluate=evaluate, on_round=on_round)
+
+
+def run_plan(spec: PlanSpec, *, evaluate: Evaluator | None = None,
+             on_round: Callable[[list[Request]], None] | None = None) -> PlanResult:
+    """Run a prepared plan (:func:`plan_capacity`'s second half)."""
+    return _Planner(spec, evaluate if evaluate is not None else LocalEvaluator(),
+                    on_round).run()
+
+
+def prepare_plan(scenario: Scenario, *, max_cost: float | None, max_pof: float | None,
+                  relative_cost: float | None = None, confidence: float = 0.95,
+                  relative_gain: float | None = None, reference_c: int = 1000,
+                  tolerance: Tolerance | float | str = "1%",
+                  pof_tolerance: Tolerance | float | str = "10%",
+                  within_tolerance: str = "fails", fleet_metric: str | None = None,
+                  n_values: Sequence[int] | None = None,
+                  loads: Sequence[tuple[float, float]] | None = None,
+                  agents: Sequence[int] | None = None, maps: Sequence[int] | None = None,
+                  map_rule: str = "worst", replications: int | None = None,
+                  batch: int | None = None, max_replications: int | None = None,
+                  max_episodes: int | None = None, strategy: str = "gallop",
+                  mpc_ratio: int = MPC_RATIO) -> PlanSpec:
+    """A plan, validated before anything runs.
 
     Parameters
     ----------
@@ -226,239 +195,409 @@ def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float 
         Its sweep may have the axes ``network.n_servers`` (default ``n_values``),
         ``network.load_lambda,network.load_mu`` (default ``loads``), ``network.agents``
         (default ``agents``) and ``world.map_id`` (default ``maps``); others are refused.
-    max_cost, max_pof, relative_cost, confidence
-        The thresholds (:class:`SLA`).
+    max_cost, max_pof, relative_cost, relative_gain, reference_c, confidence
+        The SLA (:class:`~emcsim.planning.verdict.SLA`); ``confidence`` is on each load's
+        answer.
+    tolerance, pof_tolerance : Tolerance, float or str
+        Indifference zones: ``"1%"`` of the limit, or an absolute number.
+    within_tolerance : {"fails", "meets"}
+        Whether a cell within tolerance whose estimate meets counts as meeting.
+    fleet_metric : {"mean", "p95", "worst", "car0"}, optional
+        Default ``"mean"`` when a load has more than one car, else ``"car0"``.
     n_values, loads, agents, maps
         Candidate server counts, M/M/1 pairs ``(lambda, mu)``, numbers of explicit cars and
         map ids; loads are the product of pairs and car counts.
     map_rule : {"worst", "pooled"}
-        The SLA holds on every map, or on the maps' episodes together.
-    replications, batch, max_replications : int
-        The :class:`Schedule`: replications of a cell's first look (default
-        ``sweep.replications``, else 10), added per further look (default 0: doubling at
-        every look), and the cap (default 32 times the first).
+    replications, batch : int
+        The first stage (default ``sweep.replications``, else 20) and the replications
+        added per further look (default 0: doubling).
+    max_replications : int, optional
+        A hard cap per cell and map (default none: each test stops by its own bound); a
+        test it stops is undecided.
+    max_episodes : int, optional
+        A budget: a plan whose worst case exceeds it is refused before it starts; without
+        ``max_replications`` the cap is derived from it.
     strategy : {"gallop", "grid"}
-        The search (module docstring); ``"grid"`` evaluates every candidate.
-    evaluate : Evaluator, optional
-        Runs the episodes (default: in this process, memoized; see
-        :mod:`emcsim.planning.evaluators` for a result store and workers).
-    on_round : callable, optional
-        Called with each round's requests before they run (progress).
+    mpc_ratio : int
+        Standard MPC's seeds per cell seed.
 
     Raises
     ------
     ConfigError
-        Bad thresholds, axes or counts, or a PoF limit that zero failures cannot reach
-        within the cap (the message names the replications needed).
+        Bad thresholds, axes or counts, a worst case above ``max_episodes``, or a PoF
+        limit that zero failures cannot reach within the cap.
     """
-    sla = SLA(max_cost, max_pof, relative_cost, confidence)
     if strategy not in ("gallop", "grid"):
         raise ConfigError(f"strategy: {strategy!r} is not allowed; allowed: 'gallop', 'grid'")
     if map_rule not in ("worst", "pooled"):
         raise ConfigError(f"map_rule: {map_rule!r} is not allowed; allowed: 'worst', "
                           "'pooled'")
+    if type(mpc_ratio) is not int or not 1 <= mpc_ratio <= 64:
+        raise ConfigError(f"mpc_ratio: {mpc_ratio!r} is not allowed; allowed: an integer in "
+                          "[1, 64]")
     if extra := [k for k, _ in (scenario.sweep.axes if scenario.sweep else ())
                  if k not in PLAN_AXES]:
         raise ConfigError(f"sweep.axes: {extra} cannot be planned over; allowed: "
                           + ", ".join(repr(a) for a in PLAN_AXES) + " (fix the others with "
                           "--set)")
-    ns = n_values if n_values is not None else _axis(scenario, N_KEY)
+    ns = n_values if n_values is not None else axis(scenario, N_KEY)
     if not ns or any(type(n) is not int or n < 0 for n in ns):
         raise ConfigError(f"n_values: {ns!r} is not allowed; allowed: a non-empty list of "
                           f"non-negative integers (or a {N_KEY!r} sweep axis)")
     ns = sorted(set(ns))
-    map_ids = maps if maps is not None else _axis(scenario, MAP_KEY) or \
+    map_ids = maps if maps is not None else axis(scenario, MAP_KEY) or \
         [scenario.world.map_id]
     if not map_ids or any(type(m) is not int or not 0 <= m < 2**31 for m in map_ids):
         raise ConfigError(f"maps: {list(map_ids)!r} is not allowed; allowed: a non-empty list "
                           "of map ids in [0, 2**31 - 1]")
     map_ids = sorted(set(map_ids))
-    load_list, mm1_axis, cars_axis = _loads(scenario, loads, agents)
+    load_list, mm1_axis, cars_axis = parse_loads(scenario, loads, agents)
+    tol = tolerance if isinstance(tolerance, Tolerance) else Tolerance.parse(
+        str(tolerance), "tolerance")
+    ptol = pof_tolerance if isinstance(pof_tolerance, Tolerance) else Tolerance.parse(
+        str(pof_tolerance), "pof_tolerance")
+    metric = fleet_metric or default_metric(max(ld.agents for ld in load_list))
+    sla = SLA(max_cost, max_pof, relative_cost, confidence, relative_gain, reference_c, tol,
+              ptol, within_tolerance, metric)
     start = replications if replications is not None else \
-        scenario.sweep.replications if scenario.sweep else 10
-    sched = Schedule(start, batch if batch is not None else 0,
-                     max_replications if max_replications is not None else 32 * start)
-    level = sched.level(confidence)
-    if max_pof is not None:
-        need = required_replications(max_pof, sched, confidence,
-                                     len(map_ids) if map_rule == "pooled" else 1)
+        scenario.sweep.replications if scenario.sweep else 20
+    tests = len(map_ids) if map_rule == "worst" else 1
+    cap = max_replications
+    if max_episodes is not None:
+        if type(max_episodes) is not int or max_episodes < 1:
+            raise ConfigError(f"max_episodes: {max_episodes!r} is not allowed; allowed: an "
+                              "integer >= 1")
+        if cap is None:  # the cap the budget allows
+            per = worst_case(len(load_list), len(ns), len(map_ids), 1, sla, mpc_ratio)
+            cap = max_episodes // per
+            if cap < (start if type(start) is int else 2):
+                raise ConfigError(
+                    f"max_episodes: {max_episodes} is below the plan's first stages: "
+                    f"{per} episodes a replication ({len(load_list)} loads x {len(ns)} N x "
+                    f"{len(map_ids)} maps and the references) x {start} replications; "
+                    f"allowed: at least {per * start}")
+    sched = Schedule(start, batch if batch is not None else 0, cap)
+    spending = Spending(confidence, len(ns), tests, sla.constraints)
+    worst = worst_case(len(load_list), len(ns), len(map_ids), sched.cap, sla, mpc_ratio)
+    if max_episodes is not None and worst is not None and worst > max_episodes:
+        raise ConfigError(f"max_episodes: {max_episodes} is below the plan's worst case, "
+                          f"{worst} episodes ({len(load_list)} loads x {len(ns)} N x "
+                          f"{len(map_ids)} maps x {sched.cap} replications and the "
+                          f"references); allowed: max_episodes >= {worst}, or a lower "
+                          "--max-replications")
+    if max_pof is not None and sched.cap is not None:
+        pooled = len(map_ids) if map_rule == "pooled" else 1
+        need = required_replications(max_pof, Schedule(sched.cap, 0), spending.final, pooled)
         if need is not None:
-            hi = wilson(0, sched.cap * (len(map_ids) if map_rule == "pooled" else 1),
-                        level).high
             raise ConfigError(
                 f"max_pof: {max_pof:g} cannot be met within max_replications = {sched.cap}: "
-                f"zero failures give a Wilson upper bound of {hi:.3f} at the per-look "
-                f"confidence {level:.4f} ({sched.looks} looks); allowed: max_replications "
-                f">= {need}, or a larger max_pof")
+                f"zero failures give a Wilson upper bound of "
+                f"{_zero_upper(sched.cap * pooled, spending.final):.3f} at the final "
+                f"look's confidence {spending.final:.5f}; allowed: max_replications >= "
+                f"{need}, or a larger max_pof")
     base = dataclasses.replace(scenario, sweep=None)
-    grid = PlanGrid(base, map_ids, load_list, ns)
-    ev = evaluate if evaluate is not None else LocalEvaluator()
-    return _Planner(grid, sla, sched, map_rule, strategy, ev, on_round, mm1_axis,
-                    cars_axis, scenario).run()
+    return PlanSpec(PlanGrid(base, map_ids, load_list, ns), sla, sched, spending, map_rule,
+                    strategy, mm1_axis, cars_axis, scenario, mpc_ratio)
 
 
-class LocalEvaluator:
-    """Episodes in this process, memoized by (scenario, controller, seed)."""
+def _zero_upper(n: int, level: float) -> float:
+    from emcsim.experiments.stats import wilson
 
-    def __init__(self) -> None:
-        self._memo: dict[tuple[str, str, int], Any] = {}
+    return wilson(0, n, level).high
 
-    def __call__(self, requests: list[Request]) -> list[list[Any]]:
-        from emcsim.sim.episode import run_episode
 
-        out = []
-        for rq in requests:
-            sc = rq.scenario
-            got = []
-            for s in range(sc.seed, sc.seed + rq.replications):
-                key = (sc.content_hash, rq.controller, s)
-                if key not in self._memo:
-                    self._memo[key] = run_episode(sc, s, controller=rq.controller)
-                got.append(self._memo[key])
-            out.append(got)
-        return out
+def _pad(x: np.ndarray, n: int) -> np.ndarray:
+    return np.concatenate([x[:n], np.full(max(0, n - x.size), np.nan)])
 
 
 class _Planner:
     """The adaptive search over one grid (see :func:`plan_capacity`)."""
 
-    def __init__(self, grid: PlanGrid, sla: SLA, sched: Schedule, map_rule: str,
-                 strategy: str, ev: Evaluator, on_round, mm1_axis: bool, cars_axis: bool,
-                 scenario: Scenario) -> None:
-        self.grid, self.sla, self.sched, self.rule = grid, sla, sched, map_rule
-        self.strategy, self.ev, self.on_round = strategy, ev, on_round
-        self.mm1_axis, self.cars_axis, self.scenario = mm1_axis, cars_axis, scenario
-        self.level = sched.level(sla.confidence)
-        self.runs: dict[tuple[int, int, int], list[Any]] = {}  # (map, load, N index)
-        self.mpc: dict[int, Interval] = {}
-        self.mpc_episodes = 0
+    def __init__(self, spec: PlanSpec, ev: Evaluator, on_round) -> None:
+        self.grid, self.sla, self.sched, self.spend = spec.grid, spec.sla, spec.schedule, \
+            spec.spending
+        self.rule, self.strategy, self.ev, self.on_round = spec.map_rule, spec.strategy, ev, \
+            on_round
+        self.mm1_axis, self.cars_axis, self.scenario = spec.mm1_axis, spec.cars_axis, \
+            spec.scenario
+        self.ratio = spec.mpc_ratio if spec.sla.needs_mpc else 0
+        grid = spec.grid
+        self.emp: dict[tuple[int, int, int], list[Any]] = {}  # (map, load, N index)
+        self.mpc: dict[int, list[Any]] = {}  # map index -> standard MPC, seeds 0 ..
+        self.rich: dict[int, list[Any]] = {}
+        self.tests: dict[tuple[int, int], list[CellTest]] = {}
+        self.order: dict[int, dict[int, int]] = {j: {} for j in range(len(grid.loads))}
+        self.eps: dict[int, dict[str, float]] = {}  # test index -> cost tolerances
+        self._memo: dict[int, tuple] = {}
+        self._grown: dict[int, tuple] = {}
 
     # -- episodes ------------------------------------------------------------------
-    def _run(self, wanted: dict[tuple[int, int, int], int]) -> None:
-        """Bring every (map, load, N) cell to the replications wanted."""
-        g = self.grid
+    def _run(self, emp: dict[tuple[int, int, int], int], mpc: dict[int, int],
+             rich: dict[int, int]) -> None:
+        g, c = self.grid, self.sla.reference_c
         reqs = [Request(g.index(*k), g.scenario(*k), "empc", r, g.sweep)
-                for k, r in wanted.items()]
-        if not reqs:
+                for k, r in emp.items() if r > len(self.emp.get(k, ()))]
+        keys = [k for k, r in emp.items() if r > len(self.emp.get(k, ()))]
+        mk = [m for m, r in mpc.items() if r > len(self.mpc.get(m, ()))]
+        reqs += [Request(g.index(m, 0, 0), g.scenario(m, 0, 0), "mpc", mpc[m], g.sweep)
+                 for m in mk]
+        rk = [m for m, r in rich.items() if r > len(self.rich.get(m, ()))]
+        rreqs = [Request(m, g.rich_scenario(m, c), "mpc", rich[m], g.rich_sweep(c))
+                 for m in rk]
+        if not reqs and not rreqs:
             return
         if self.on_round is not None:
-            self.on_round(reqs)
-        for k, got in zip(wanted, self.ev(reqs), strict=True):
-            self.runs[k] = list(got)
+            self.on_round(reqs + rreqs)
+        got = self.ev(reqs) if reqs else []
+        for k, runs in zip(keys + mk, got, strict=True):
+            self._store(self.emp if isinstance(k, tuple) else self.mpc, k, list(runs))
+        for m, runs in zip(rk, self.ev(rreqs) if rreqs else [], strict=True):
+            self._store(self.rich, m, list(runs))
 
-    def _reference(self) -> None:
-        """Standard MPC's mean cost per map over the cap's seeds (relative limits)."""
-        if self.sla.relative_cost is None:
-            return
-        g = self.grid
-        reqs = [Request(g.index(m, 0, 0), g.scenario(m, 0, 0), "mpc", self.sched.cap,
-                        g.sweep) for m in range(len(g.maps))]
-        for m, got in enumerate(self.ev(reqs)):
-            self.mpc_episodes += len(got)
-            self.mpc[g.maps[m]] = mean_ci([r.cost_to_go for r in got if r.valid],
-                                          self.sla.confidence)
+    def _series(self, runs: Sequence[Any]) -> tuple:
+        """The metric's costs, failed and driven cars of ``runs`` (memoized by the list
+        they grew from: a round extends a key's records, so only the new ones are read)."""
+        got = self._memo.get(id(runs))
+        if got is not None and got[0] is runs:
+            return got
+        prev = self._grown.get(id(runs))
+        arr, f, c = [], [], []
+        for x in runs[len(prev[1]) if prev else 0:]:
+            arr.append(episode_cost(x, self.sla.fleet_metric))
+            a, b = episode_failures(x, self.sla.fleet_metric)
+            f.append(a)
+            c.append(b)
+        if prev:
+            arr, f, c = [*prev[1], *arr], [*prev[2], *f], [*prev[3], *c]
+        got = (runs, np.array(arr, float), np.array(f, int), np.array(c, int))
+        self._memo[id(runs)] = got
+        return got
 
-    def _limit(self, maps: Sequence[int]) -> float:
-        vals = [self.sla.max_cost] if self.sla.max_cost is not None else []
-        if self.sla.relative_cost is not None:
-            vals.append(self.sla.relative_cost * float(
-                sum(self.mpc[m].estimate * self.mpc[m].n for m in maps)
-                / max(sum(self.mpc[m].n for m in maps), 1))
-                if all(self.mpc[m].n for m in maps) else math.nan)
-        return min(vals) if not any(math.isnan(v) for v in vals) else math.nan
+    def _store(self, table: dict, key: Any, runs: list[Any]) -> None:
+        """Keep ``runs`` under ``key``, with the series of the records it extends."""
+        old = table.get(key)
+        if old is not None and id(old) in self._memo and len(runs) >= len(old) and (
+                not old or runs[len(old) - 1] is old[-1]):
+            s = self._memo[id(old)]
+            n = len(old)
+            self._grown[id(runs)] = (runs, list(s[1][:n]), list(s[2][:n]), list(s[3][:n]))
+        table[key] = runs
 
-    # -- verdicts ------------------------------------------------------------------
-    def _verdict(self, runs: list[Any], maps: Sequence[int]) -> Decision:
-        costs = [r.cost_to_go for r in runs if r.valid]
-        return judge(costs, len(runs), sum(not r.valid for r in runs), self._limit(maps),
-                     self.sla.max_pof, self.level)
+    def _costs(self, runs: Sequence[Any], n: int) -> np.ndarray:
+        return self._series(runs)[1][:n]
 
-    def _cell(self, j: int, i: int) -> tuple[Decision, list[MapEvidence], dict]:
-        """The cell's combined verdict, its per-map evidence, and the replications each of
-        its maps still needs (empty when the cell is resolved)."""
-        g = self.grid
-        per = []
-        for m, mid in enumerate(g.maps):
-            runs = self.runs.get((m, j, i), [])
-            per.append(MapEvidence(mid, len(runs), self._verdict(runs, [mid]) if runs
-                                   else judge([], 0, 0, math.nan, None, self.level)))
-        more: dict[tuple[int, int, int], int] = {}
-        if self.rule == "pooled":
-            runs = [r for m in range(len(g.maps)) for r in self.runs.get((m, j, i), [])]
-            verdict = self._verdict(runs, g.maps) if runs else per[0].verdict
-            r = min(e.replications for e in per)
-            if verdict.decision == UNDECIDED and (nxt := self._next(r)) is not None:
-                more = {(m, j, i): nxt for m in range(len(g.maps))}
-            return verdict, per, more
-        decisions = [e.verdict.decision for e in per]
-        if INFEASIBLE in decisions:
-            verdict = next(e.verdict for e in per if e.verdict.decision == INFEASIBLE)
-            return verdict, per, {}
-        open_maps = [m for m, e in enumerate(per) if e.verdict.decision == UNDECIDED]
-        for m in open_maps:
-            nxt = self._next(per[m].replications)
-            if nxt is not None:
-                more[(m, j, i)] = nxt
-        if not open_maps:
-            # feasible on every map: report the map with the highest cost bound
-            verdict = max((e.verdict for e in per), key=lambda v: v.cost.high)
-        else:
-            verdict = next(e.verdict for e in per if e.verdict.decision == UNDECIDED)
-            if len(per) > 1:
-                verdict = dataclasses.replace(
-                    verdict, why=f"{self.scenario.world.place(per[open_maps[0]].map_id)}: "
-                                 f"{verdict.why}")
-        return verdict, per, more
+    def _failures(self, runs: Sequence[Any], n: int) -> tuple[np.ndarray, np.ndarray]:
+        s = self._series(runs)
+        return s[2][:n], s[3][:n]
 
-    def _next(self, r: int) -> int | None:
-        return self.sched.start if r == 0 else self.sched.after(r)
+    def _maps_of(self, t: int) -> list[int]:
+        return [t] if self.rule == "worst" else list(range(len(self.grid.maps)))
 
-    def _resolve(self, cells: list[tuple[int, int]]) -> None:
-        """Run the cells' batches until each is decided or at its cap."""
-        while True:
-            wanted: dict[tuple[int, int, int], int] = {}
-            for j, i in cells:
-                wanted.update(self._cell(j, i)[2])
-            if not wanted:
-                return
-            self._run(wanted)
+    def _data(self, t: int, j: int, i: int, r: int) -> CellData:
+        """Test ``t``'s episodes at ``r`` replications (padded to MPC's seeds per map and
+        concatenated over pooled maps)."""
+        width = max(r, self.ratio * r)
+        e, m_, q, f, c = [], [], [], [], []
+        for m in self._maps_of(t):
+            runs = self.emp.setdefault((m, j, i), [])
+            e.append(_pad(self._costs(runs, r), width))
+            m_.append(_pad(self._costs(self.mpc.setdefault(m, []), self.ratio * r), width))
+            q.append(_pad(self._costs(self.rich.setdefault(m, []), r), width))
+            fa, ca = self._failures(runs, r)
+            f.append(fa)
+            c.append(ca)
+        return CellData(np.concatenate(e), np.concatenate(f), np.concatenate(c),
+                        np.concatenate(m_) if self.ratio else np.array([]),
+                        np.concatenate(q) if self.sla.relative_gain is not None
+                        else np.array([]))
+
+    # -- tolerances ------------------------------------------------------------------
+    def _pilot(self) -> None:
+        """The references' first stage on every map, and each test's cost tolerances
+        (a fraction of the limit estimated from it)."""
+        s, nm = self.sched.start, len(self.grid.maps)
+        self._run({}, dict.fromkeys(range(nm), self.ratio * s) if self.ratio else {},
+                  dict.fromkeys(range(nm), s) if self.sla.relative_gain is not None else {})
+        for t in range(nm if self.rule == "worst" else 1):
+            mpc = np.concatenate([self._costs(self.mpc.get(m, []), self.ratio * s)
+                                  for m in self._maps_of(t)]) if self.ratio else np.array([])
+            rich = np.concatenate([self._costs(self.rich.get(m, []), s)
+                                   for m in self._maps_of(t)]) \
+                if self.sla.relative_gain is not None else np.array([])
+            eps = {}
+            for name, v in self.sla.cost_forms:
+                limit = v if name == "cost" else v * _mean(mpc) if name == "relative" else \
+                    (1 - v) * _mean(mpc) + v * _mean(rich)
+                if math.isnan(limit):
+                    raise ConfigError(f"{name}: no valid reference episode among the first "
+                                      f"{s} seeds; allowed: more --replications, or an "
+                                      "absolute --max-cost")
+                eps[name] = self.sla.tolerance.absolute(limit)
+            self.eps[t] = eps
+
+    # -- cells -----------------------------------------------------------------------
+    def _cell_tests(self, j: int, i: int) -> list[CellTest]:
+        if (j, i) not in self.tests:
+            self.tests[(j, i)] = [CellTest(self.sla, self.sched, self.spend, self.eps[t])
+                                  for t in range(len(self.grid.maps) if self.rule == "worst"
+                                                 else 1)]
+        return self.tests[(j, i)]
+
+    def _outcome(self, j: int, i: int) -> str:
+        return combine([t.outcome for t in self._cell_tests(j, i)])
+
+    def _resolved(self, j: int, i: int) -> bool:
+        return self._outcome(j, i) != OPEN
+
+    def _estimate_meets(self, j: int, i: int) -> bool:
+        return all(t.verdict().meets_estimate for t in self._cell_tests(j, i))
+
+    def _decisions(self, j: int) -> tuple[dict[int, str], dict[int, bool]]:
+        done = [i for i in self.order[j] if self._resolved(j, i)]
+        return ({i: self._outcome(j, i) for i in done},
+                {i: self._estimate_meets(j, i) for i in done})
+
+    def _round(self, active: list[tuple[int, int]]) -> bool:
+        """One batch of looks for the active cells; False when none wants more."""
+        emp: dict[tuple[int, int, int], int] = {}
+        mpc: dict[int, int] = {}
+        rich: dict[int, int] = {}
+        looks = []
+        for j, i in active:
+            if self._outcome(j, i) == INFEASIBLE:
+                continue
+            for t, test in enumerate(self._cell_tests(j, i)):
+                r = test.wanted()
+                if r is None:
+                    continue
+                looks.append((t, j, i, r))
+                for m in self._maps_of(t):
+                    emp[(m, j, i)] = max(emp.get((m, j, i), 0), r)
+                    if self.ratio:
+                        mpc[m] = max(mpc.get(m, 0), self.ratio * r)
+                    if self.sla.relative_gain is not None:
+                        rich[m] = max(rich.get(m, 0), r)
+        if not looks:
+            return False
+        self._run(emp, mpc, rich)
+        for t, j, i, r in looks:
+            self._cell_tests(j, i)[t].observe(r, self._data(t, j, i, r))
+        return True
 
     # -- the search ----------------------------------------------------------------
+    def _probes(self) -> list[tuple[int, int]]:
+        out = []
+        k = len(self.grid.ns)
+        for j in range(len(self.grid.loads)):
+            if any(not self._resolved(j, i) for i in self.order[j]):
+                continue
+            dec, est = self._decisions(j)
+            for i in next_probes(k, dec, est, self.sla.within_tolerance, self.strategy):
+                self.order[j].setdefault(i, len(self.order[j]))
+                out.append((j, i))
+        return out
+
     def run(self) -> PlanResult:
+        self._pilot()
+        k = len(self.grid.ns)
+        active = self._probes()  # the largest candidate of every load first
+        checked = False
+        while active:
+            while self._round(active):
+                pass
+            if not checked:
+                checked = True
+                self._achievable(k - 1)
+            active = [c for c in active if not self._resolved(*c)] + self._probes()
+        return self._result()
+
+    def _achievable(self, top: int) -> None:
+        """Refuse when the largest candidate is infeasible at every load."""
         g = self.grid
-        self._reference()
-        k = len(g.ns)
-        search = _gallop if self.strategy == "gallop" else _grid
-        gens = {j: search(k) for j in range(len(g.loads))}
-        asked = {j: next(gen) for j, gen in gens.items()}
-        order: dict[int, dict[int, int]] = {j: {} for j in gens}
-        while asked:  # one round: every load's next probes, resolved together
-            probes = [(j, i) for j, idx in asked.items() for i in idx]
-            for j, i in probes:
-                order[j].setdefault(i, len(order[j]))
-            self._resolve(probes)
-            for j, idx in list(asked.items()):
-                ok = [self._cell(j, i)[0].decision == FEASIBLE for i in idx]
-                try:
-                    asked[j] = gens[j].send(ok)
-                except StopIteration:
-                    del asked[j]
+        if self.strategy == "grid" or any(self._outcome(j, top) != INFEASIBLE
+                                          for j in range(len(g.loads))):
+            return
+        raise Unachievable(f"the SLA ({self.sla.describe()}) cannot be met at any load with "
+                           f"N <= {g.ns[top]}: best achievable: {self._best(top)}; allowed: "
+                           "a looser limit, or larger server counts")
+
+    def _best(self, top: int) -> str:
+        """The best value the largest candidate reached, over the loads."""
+        g, metric = self.grid, self.sla.fleet_metric
+        tests = [(j, self._cell_tests(j, top)[0]) for j in range(len(g.loads))]
+        failing = {n for _, t in tests for n, s in t.state.items() if s == INFEASIBLE}
+        where = f"N = {g.ns[top]}"
+        if failing <= {"pof"}:
+            j, t = min(tests, key=lambda x: x[1].verdict().pof.estimate)
+            p = t.verdict().pof
+            return (f"PoF {p.estimate:.3f} [{p.low:.3f}, {p.high:.3f}] at {where} "
+                    f"({g.loads[j].label(self.mm1_axis, self.cars_axis)})")
+        vals = []
+        for j, t in tests:
+            d = t.last
+            e, m, q = (_mean(x) for x in (d.empc, d.mpc, d.rich))
+            if "gain" in failing:
+                vals.append((-(m - e) / (m - q) if m != q else math.inf, j,
+                             f"a gain of {(m - e) / (m - q):.3f} of the gap MPC -> "
+                             f"MPC(c = {self.sla.reference_c})"))
+            elif "relative" in failing:
+                vals.append((e / m, j, f"{e / m:.3f} x MPC"))
+            else:
+                vals.append((e, j, f"cost {e:.1f}"))
+        _, j, text = min(vals)
+        return (f"{text} at {where} ({g.loads[j].label(self.mm1_axis, self.cars_axis)}; "
+                f"{metric if metric != 'car0' else 'car 0'})")
+
+    # -- the result ------------------------------------------------------------------
+    def _verdict(self, j: int, i: int) -> tuple[Decision, list[MapEvidence], int]:
+        g = self.grid
+        tests = self._cell_tests(j, i)
+        verdicts = [t.verdict() for t in tests]
+        outcome = self._outcome(j, i)
+        if self.rule == "pooled":
+            reps = tests[0].r
+            per = [MapEvidence(mid, reps, verdicts[0]) for mid in g.maps]
+            return dataclasses.replace(verdicts[0], decision=outcome), per, reps
+        per = [MapEvidence(mid, t.r, v) for mid, t, v in zip(g.maps, tests, verdicts,
+                                                             strict=True)]
+        bad = [v for v in verdicts if v.decision == INFEASIBLE]
+        v = bad[0] if bad else max(verdicts, key=lambda v: v.margin.high
+                                   if v.margin is not None else v.pof.high)
+        return dataclasses.replace(v, decision=outcome), per, max(t.r for t in tests)
+
+    def _result(self) -> PlanResult:
+        g = self.grid
         answers = []
         for j, ld in enumerate(g.loads):
             cells = []
-            for i in sorted(order[j]):
-                verdict, per, _ = self._cell(j, i)
-                reps = max(e.replications for e in per)
-                cells.append(CellPlan(g.ns[i], reps, verdict, order[j][i], tuple(per)))
-            decisions = {i: self._cell(j, i)[0].decision for i in order[j]}
-            ans, status, bad = answer_of(decisions, g.ns)
-            answers.append(LoadAnswer(ld, ans, status, bad, tuple(cells), k))
-        episodes = sum(len(v) for v in self.runs.values())
+            for i in sorted(self.order[j]):
+                verdict, per, reps = self._verdict(j, i)
+                cells.append(CellPlan(g.ns[i], reps, verdict, self.order[j][i], tuple(per)))
+            dec, est = self._decisions(j)
+            fr = answer_of(dec, g.ns, est, self.sla.within_tolerance)
+            answers.append(LoadAnswer(ld, fr.answer, fr.status, fr.contradictions,
+                                      tuple(cells), len(g.ns), fr.low, fr.high))
+        episodes = sum(len(v) for v in self.emp.values())
         from emcsim.network.layout import plan_sites  # which sites each N equips
 
+        refs = {g.maps[m]: mean_ci(self._costs(v, len(v))[~np.isnan(self._costs(v, len(v)))],
+                                   self.sla.confidence) for m, v in self.mpc.items()}
+        rich = {g.maps[m]: mean_ci(self._costs(v, len(v))[~np.isnan(self._costs(v, len(v)))],
+                                   self.sla.confidence) for m, v in self.rich.items()}
+        eps = {g.maps[m]: self.eps[m if self.rule == "worst" else 0]
+               for m in range(len(g.maps))}
         return PlanResult(tuple(answers), tuple(g.ns), tuple(g.maps), self.rule, self.sla,
-                          self.sched, self.strategy, episodes, self.mpc_episodes,
-                          dict(self.mpc), self.mm1_axis, self.cars_axis,
-                          self.scenario.name, self.scenario.seed,
+                          self.sched, self.strategy, episodes,
+                          sum(len(v) for v in self.mpc.values()), refs, self.mm1_axis,
+                          self.cars_axis, self.scenario.name, self.scenario.seed,
                           extra=plan_sites(self.scenario, g.ns, g.maps),
-                          places={m: self.scenario.world.place(m) for m in g.maps})
+                          places={m: self.scenario.world.place(m) for m in g.maps},
+                          spending=self.spend, tolerances=eps, rich_reference=rich,
+                          rich_episodes=sum(len(v) for v in self.rich.values()),
+                          mpc_ratio=self.ratio)
+
+
+def _mean(x: np.ndarray) -> float:
+    x = np.asarray(x, float)
+    x = x[~np.isnan(x)]
+    return float(x.mean()) if x.size else math.nan

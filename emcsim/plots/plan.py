@@ -22,11 +22,11 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from emcsim.planning.result import PlanResult
-from emcsim.planning.verdict import FEASIBLE, INFEASIBLE
+from emcsim.planning.verdict import FEASIBLE, INFEASIBLE, TOLERANCE
 
-__all__ = ["frontier_levels", "plan_heatmap"]
+__all__ = ["answer_spans", "frontier_levels", "plan_heatmap"]
 
-MARK = {FEASIBLE: "ok", INFEASIBLE: "x", "undecided": "?"}
+MARK = {FEASIBLE: "ok", INFEASIBLE: "x", TOLERANCE: "~", "undecided": "?"}
 
 #: The narrowest figure, inches: two panel titles and their colour bars side by side.
 MIN_WIDTH_IN = 7.0
@@ -40,6 +40,20 @@ def frontier_levels(result: PlanResult) -> list[float]:
     ns = list(result.n_values)
     return [float(len(ns) if ld.answer is None else ns.index(ld.answer))
             for ld in result.loads]
+
+
+def answer_spans(result: PlanResult) -> list[tuple[float, float] | None]:
+    """Each load's interval for the fewest N meeting the SLA as row indices ``(low,
+    high)`` (``high = len(N)``: above the grid; None: status "none")."""
+    ns = list(result.n_values)
+    out = []
+    for ld in result.loads:
+        if ld.status == "none" or ld.answer_low is None:
+            out.append(None)
+            continue
+        hi = len(ns) if ld.answer_high is None else ns.index(ld.answer_high)
+        out.append((float(ns.index(ld.answer_low)), float(hi)))
+    return out
 
 
 def plan_heatmap(result: PlanResult) -> Figure:
@@ -67,8 +81,8 @@ def plan_heatmap(result: PlanResult) -> Figure:
     xs = np.arange(nl)
     level = np.array(frontier_levels(result)) - 0.5
     pct = f"{result.level:.2%}"
-    labels = (f"E-MPC mean cost-to-go, upper {pct} t-bound",
-              f"E-MPC PoF, upper {pct} Wilson bound")
+    labels = (f"E-MPC mean cost-to-go, upper t-bound (at most {pct})",
+              f"E-MPC PoF, upper Wilson bound (at most {pct})")
     titles = ("(a) cost-to-go: mean <= upper bound", "(b) probability of failure")
     for p, ax in enumerate(fig.subplots(1, 2)):
         im = ax.imshow(np.ma.masked_invalid(vals[p]), origin="lower", aspect="auto",
@@ -89,6 +103,11 @@ def plan_heatmap(result: PlanResult) -> Figure:
                     color="w" if dark else "k", gid="cell")
         ax.step(np.r_[xs - 0.5, xs[-1] + 0.5], np.r_[level, level[-1]], where="post",
                 color="red", lw=2, gid="frontier")
+        for j, span in enumerate(answer_spans(result)):  # the answer's interval
+            if span is not None:
+                ax.plot([j + 0.42, j + 0.42], [span[0] - 0.4, min(span[1], k - 0.6) + 0.4],
+                        color="red", lw=3, alpha=0.6, solid_capstyle="butt",
+                        gid="answer_interval")
         for j, ld in enumerate(loads):
             if ld.answer is None:
                 ax.text(j, k - 0.45, "none" if ld.status == "none" else "undecided",
@@ -112,7 +131,9 @@ def plan_heatmap(result: PlanResult) -> Figure:
     head = [result.sla.describe(),
             f"cost limit {lim}; {result.where()}; replications "
             f"{s.describe()}, {result.episodes} E-MPC episodes",
-            "red: the answer (ok feasible, x infeasible, ? undecided)"]
+            f"red: N* (box, step line) and the interval holding the fewest N meeting the "
+            f"SLA with {result.confidence:.0%} (bar); ok feasible, x infeasible, "
+            "~ within tolerance, ? undecided"]
     chars = int(width * 72 / (TITLE_PT * 0.62))  # a character of DejaVu Sans at most
     fig.suptitle("\n".join(textwrap.fill(line, chars) for line in head), fontsize=TITLE_PT)
     return fig
