@@ -266,3 +266,17 @@ def test_the_dry_run_estimates_a_small_plan_within_a_factor_of_2(tmp_path: Path,
     doc = json.loads(capsys.readouterr().out)
     assert doc["episodes"]["empc"] == 6 * 12
     assert 0.5 <= est / wall <= 2.0, (est, wall)
+
+
+def test_no_valid_reference_is_refused_without_a_cap_and_undecided_with_one() -> None:
+    def ev(requests):  # standard MPC never reaches; E-MPC does
+        return [[Ep(rq.controller != "mpc", 900.0 + r) for r in range(rq.replications)]
+                for rq in requests]
+
+    kw = dict(max_cost=None, max_pof=None, relative_cost=0.75, n_values=[5, 10],
+              loads=[(10, 100)], replications=4, evaluate=ev)
+    with pytest.raises(ConfigError, match="no valid reference episode among the first 16"):
+        plan_capacity(Scenario(), **kw)
+    res = plan_capacity(Scenario(), max_replications=8, **kw)
+    assert {c.decision for c in res.loads[0].cells} == {"undecided"}
+    assert res.loads[0].status == "undecided"

@@ -132,7 +132,9 @@ class CellTest:
 
     def _cost(self, name: str, r: int, d: CellData) -> None:
         terms, const = self._terms(name, d)
-        if self.bound[name] is None:  # the first look with a spread fixes the bound
+        if self.bound[name] is None and math.isfinite(self.eps[name]):
+            # the first look with a spread fixes the bound (no tolerance: no bound, the
+            # hard cap stops the test)
             c = contrast(terms, const, 0.5)
             if not math.isfinite(c.se) or c.df < 1:
                 if self.sched.cap is not None and r >= self.sched.cap:

@@ -428,11 +428,13 @@ class _Planner:
             for name, v in self.sla.cost_forms:
                 limit = v if name == "cost" else v * _mean(mpc) if name == "relative" else \
                     (1 - v) * _mean(mpc) + v * _mean(rich)
-                if math.isnan(limit):
+                if math.isnan(limit) and self.sla.tolerance.relative and self.sched.cap is None:
                     raise ConfigError(f"{name}: no valid reference episode among the first "
-                                      f"{s} seeds; allowed: more --replications, or an "
-                                      "absolute --max-cost")
-                eps[name] = self.sla.tolerance.absolute(limit)
+                                      f"{self.ratio * s} seeds, so its tolerance has no "
+                                      "limit to be a share of; allowed: more "
+                                      "--replications, an absolute --tolerance, an absolute "
+                                      "--max-cost, or a --max-replications cap")
+                eps[name] = self.sla.tolerance.absolute(limit)  # NaN: never within
             self.eps[t] = eps
 
     # -- cells -----------------------------------------------------------------------
