@@ -46,10 +46,18 @@ MODELS = ("mm1", "mm1_virtual", "anytime")
 N, LAM, MU = "network.n_servers", "network.load_lambda", "network.load_mu"
 
 
-def model_scenario(base: Scenario, model: str) -> Scenario:
-    """Scenario 5 under ``model`` (its own name, hence its own sweep in the store)."""
-    sc = base.with_overrides({"network.request_model": model})
-    return dataclasses.replace(sc, name=f"{base.name}-{model}")
+#: The values of ``--late`` (``network.late_requests``).
+LATE = ("keep", "drop")
+
+
+def model_scenario(base: Scenario, model: str, late: str | None = None) -> Scenario:
+    """Scenario 5 under ``model`` (its own name, hence its own sweep in the store), and
+    with late work ``late`` (``network.late_requests``; default the scenario's)."""
+    over: dict[str, Any] = {"network.request_model": model}
+    if late is not None:
+        over["network.late_requests"] = late
+    sc = base.with_overrides(over)
+    return dataclasses.replace(sc, name=f"{base.name}-{model}" + (f"-{late}" if late else ""))
 
 
 def cells(df) -> dict[tuple[int, float, float], dict[str, Any]]:
@@ -121,9 +129,11 @@ def analyse(df, *, relative_cost: float, max_pof: float, confidence: float = 0.9
             "relative_cost": relative_cost, "max_pof": max_pof, "confidence": confidence}
 
 
-def table(model: str, res: dict[str, Any], replications: int) -> str:
-    """One model's figures as text."""
-    lines = [f"## request_model = {model!r}: {replications} replications per cell "
+def table(model: str, res: dict[str, Any], replications: int, late: str | None = None
+          ) -> str:
+    """One model's figures as text (under late-work rule ``late``, when given)."""
+    rule = "" if late is None else f", late_requests = {late!r}"
+    lines = [f"## request_model = {model!r}{rule}: {replications} replications per cell "
              f"(seeds 0..{replications - 1})", "",
              "Cost ordering at fixed N (stable loads, Spearman rank correlation of mean "
              "sojourn and E-MPC mean cost; heaviest - lightest stable load, paired, 95 %):",
@@ -163,6 +173,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("scenario", nargs="?", type=Path,
                    default=ROOT / "scenarios" / "multi_agent.toml")
     p.add_argument("--models", default=",".join(MODELS))
+    p.add_argument("--late", default=None,
+                   help="network.late_requests rules to run each model under, comma "
+                        "separated (keep, drop; default: the scenario's own)")
     p.add_argument("--replications", type=int, default=30)
     p.add_argument("--store", type=Path, required=True)
     p.add_argument("--workers", type=int, default=1)
@@ -179,6 +192,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             if m not in MODELS:
                 raise ConfigError(f"--models: {m!r} is not allowed; allowed: "
                                   + ", ".join(MODELS))
+        lates: list[str | None] = [None] if args.late is None else \
+            [x.strip() for x in args.late.split(",")]
+        for x in lates:
+            if x is not None and x not in LATE:
+                raise ConfigError(f"--late: {x!r} is not allowed; allowed: "
+                                  + ", ".join(LATE))
         if args.replications < 2:
             raise ConfigError(f"--replications: {args.replications} is not allowed; "
                               "allowed: >= 2")
@@ -186,20 +205,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"fig7_models: {exc}", file=sys.stderr)
         return 2
     texts, report = [], {}
-    for m in models:
-        sc = model_scenario(base, m)
+    for m, late in [(m, late) for m in models for late in lates]:
+        sc = model_scenario(base, m, late)
+        key = m if late is None else f"{m}_{late}"
         run_sweep(sc, args.store, workers=args.workers, replications=args.replications)
         df = load_results(args.store, sc.content_hash)
         res = analyse(df, relative_cost=args.relative_cost, max_pof=args.max_pof)
-        report[m] = res
-        texts.append(table(m, res, args.replications))
+        report[key] = res
+        rule = sc.network.late_requests
+        texts.append(table(m, res, args.replications, rule))
         if args.out:
             from matplotlib.backends.backend_agg import FigureCanvasAgg
 
             fig = fig7_heatmaps(df, title=f"Fig. 7, map {base.world.map_id}: request model "
-                                          f"{m}, {args.replications} replications")
+                                          f"{m}, late work {rule}, {args.replications} "
+                                          "replications")
             FigureCanvasAgg(fig)
-            with atomic_path(Path(args.out) / f"fig7_{m}.png") as tmp:
+            with atomic_path(Path(args.out) / f"fig7_{key}.png") as tmp:
                 fig.savefig(tmp, format="png", dpi=120)
     text = "\n\n".join(texts)
     print(text)

@@ -172,6 +172,9 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
                                               max_ticks=1000 if quick else 3000)
     floor_runs += _floor_runs(100_000, 3 if quick else 5)
     floor = statistics.median(floor_runs)
+    from emcsim.bench_traffic import bench_traffic
+
+    res["traffic"] = bench_traffic(quick, floor)
     res["simpy_floor"] = {"timeouts_per_s": floor, "runs": len(floor_runs),
                           "min": min(floor_runs), "max": max(floor_runs),
                           "method": "one process yielding 100,000 env.timeout(1) in a fresh "
@@ -231,6 +234,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
         f"(~{res['prior']['collect_s_per_run'] * 3600:.2f} s for 3600 runs)",
         district_line,
         osm_line,
+        res["traffic"].pop("_line"),
     ])
     return res
 

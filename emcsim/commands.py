@@ -114,10 +114,14 @@ def _out(args: argparse.Namespace):
 
 def _first_world(sc: Scenario) -> None:
     """Build the first cell's world now: no reference path is bad input (exit 2) before
-    any progress or note is written."""
+    any progress or note is written; so is a fleet that a cell's roads cannot carry."""
+    from emcsim.sim.traffic import check_traffic
     from emcsim.world.world import world_for
 
-    world_for(sc.cells()[0][1])
+    cells = sc.cells()
+    world_for(cells[0][1])
+    for _, cell in cells:
+        check_traffic(cell)
 
 
 def _pick_cell(args: argparse.Namespace, sc: Scenario

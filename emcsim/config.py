@@ -35,6 +35,7 @@ from emcsim.config_sections import (
     PriorConfig,
     ReferenceConfig,
     SensingConfig,
+    TrafficConfig,
     VehicleConfig,
     WorldConfig,
     in_metres,
@@ -67,6 +68,7 @@ __all__ = [
     "ReferenceConfig",
     "SensingConfig",
     "SweepConfig",
+    "TrafficConfig",
     "UnstableQueueWarning",
     "Scenario",
     "VehicleConfig",
@@ -255,6 +257,7 @@ class Scenario:
     network: NetworkConfig = field(default_factory=NetworkConfig)
     sensing: SensingConfig = field(default_factory=SensingConfig)
     prior: PriorConfig = field(default_factory=PriorConfig)
+    traffic: TrafficConfig = field(default_factory=TrafficConfig)
     sweep: SweepConfig | None = None
 
     def __post_init__(self) -> None:
@@ -281,10 +284,36 @@ class Scenario:
             raise ConfigError(f"library.steer_range: {self.library.steer_range} exceeds "
                               f"vehicle.max_steer = {self.vehicle.max_steer}; allowed: "
                               "a value <= max_steer")
+        self._check_fleet()
         if self.sweep is not None and not isinstance(self.sweep, SweepConfig):
             raise ConfigError(f"sweep: {show(self.sweep)} is not a SweepConfig")
         if self.sweep is not None:
             self._check_axes()
+
+    def _check_fleet(self) -> None:
+        """The cars a scenario describes can exist: one way to give them, and (where the
+        road is known without the world: a seeded map's one route) no two cars of one
+        route closer than one car length (:mod:`emcsim.sim.traffic` checks districts)."""
+        tr, net = self.traffic, self.network
+        if tr.active and net.agents > 1:
+            raise ConfigError(f"network.agents: {net.agents} is given with the [traffic] "
+                              "section; allowed: one of them (traffic.cars or "
+                              "traffic.flow_per_min for a flow, or network.agents with "
+                              "network.agent_stagger_s)")
+        from emcsim.headways import check_gap, check_stagger
+
+        check_gap(self)
+        if net.agents > 1 and self.world.kind == "random":
+            check_stagger(self, routes=1)
+        if tr.active and self.world.kind == "random":
+            if tr.od == "routes":
+                raise ConfigError("traffic.od: 'routes' needs a district's routes; allowed: "
+                                  "'shared' or 'random' on a seeded map (world.kind = "
+                                  "'random')")
+            if tr.od == "shared":
+                from emcsim.headways import check_flow
+
+                check_flow(self, shares=[1.0], periodic_headways=[1])
 
     def _check_axes(self) -> None:
         """Every axis value gives a valid cell, and no two cells are the same cell."""
@@ -400,6 +429,13 @@ class Scenario:
             d["network"]["latency_profile"] = profile_digest(self.network.latency_profile)
         else:  # a scenario without one keeps the hash it had before the field existed
             del d["network"]["latency_profile"]
+        for key, sec in SECTIONS.items():  # so does one that leaves a newer field at its
+            for fl in dataclasses.fields(sec):  # default (spec(added=True))
+                if fl.metadata.get("added") and getattr(getattr(self, key), fl.name) == \
+                        fl.default:
+                    d[key].pop(fl.name, None)
+            if not d[key] and getattr(sec, "_added", False):  # a newer section unused
+                del d[key]
         text = json.dumps(d, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 

@@ -1,8 +1,8 @@
 """The scenario's sections: one frozen, keyword-only, validated dataclass per TOML table.
 
 ``[world]``, ``[reference]``, ``[vehicle]``, ``[library]``, ``[cost]``, ``[mpc]``,
-``[network]``, ``[sensing]`` and ``[prior]``: every field declares its allowed values with
-:func:`~emcsim.validation.spec`, and a bad value raises
+``[network]``, ``[sensing]``, ``[prior]`` and ``[traffic]``: every field declares its allowed
+values with :func:`~emcsim.validation.spec`, and a bad value raises
 :class:`~emcsim.validation.ConfigError` naming the field. :class:`emcsim.config.Scenario`
 holds one of each; :mod:`emcsim.config` names them all.
 """
@@ -25,9 +25,10 @@ from emcsim.validation import (
     spec,
 )
 
-__all__ = ["AGENT_PHASES", "CACHE_ALLOWED", "LATE_RULES", "METRES_PER_MAP_UNIT", "SECTIONS",
-           "CostConfig", "LibraryConfig", "MpcConfig", "NetworkConfig", "PriorConfig",
-           "ReferenceConfig", "SensingConfig", "VehicleConfig", "WorldConfig", "in_metres"]
+__all__ = ["AGENT_PHASES", "CACHE_ALLOWED", "LATE_RULES", "LENGTH_PER_WHEELBASE", "MAX_CARS",
+           "METRES_PER_MAP_UNIT", "OD_RULES", "SECTIONS", "CostConfig", "LibraryConfig",
+           "MpcConfig", "NetworkConfig", "PriorConfig", "ReferenceConfig", "SensingConfig",
+           "TrafficConfig", "VehicleConfig", "WorldConfig", "in_metres"]
 
 
 #: Metres in one map unit (docs/model.md, "Units").
@@ -45,6 +46,13 @@ def in_metres(default: Any) -> Any:
 AGENT_PHASES = ("random", "locked")
 #: The values of ``network.late_requests`` (docs/model.md, "Late work").
 LATE_RULES = ("keep", "drop")
+#: The values of ``traffic.od`` (docs/model.md, "Traffic").
+OD_RULES = ("shared", "random", "routes")
+#: The most cars of one episode (``traffic.cars``, a flow's expected count).
+MAX_CARS = 5000
+#: A car's overall length per wheelbase when ``vehicle.length = 0``: the MuSHR car is about
+#: 0.5 m long on its 0.33 m wheelbase (a sedan's 4.5 m on 2.7 m is 1.67).
+LENGTH_PER_WHEELBASE = 1.5
 
 #: A folder name inside the emcsim cache directory (``prior.cache_dir``): parts of letters,
 #: digits, ``.``, ``_`` and ``-`` (not ``.`` or ``..``) joined by ``/``.
@@ -147,6 +155,21 @@ class VehicleConfig(_Section):
     speed: float = spec(0.2, lo=1e-3, hi=50.0, doc="v, map units per second", dim="speed")
     max_steer: float = spec(0.34, lo=0.01, hi=1.2, doc="steering limit, rad")
     radius: float = spec(0.01, lo=0.0, hi=2.0, doc="collision radius, map units", dim="length")
+    length: float = spec(0.0, lo=0.0, hi=5.0, dim="length", added=True,
+                         doc="overall length of the car, bumper to bumper, map units: the "
+                             "least distance between two cars on one route (0: "
+                             "LENGTH_PER_WHEELBASE x the wheelbase, 0.5 m for the MuSHR car)")
+
+    @property
+    def car_length(self) -> float:
+        """The car's length (``length``, or the wheelbase's multiple when 0), map units."""
+        return self.length if self.length > 0.0 else LENGTH_PER_WHEELBASE * self.wheelbase
+
+    def _check(self) -> None:
+        if 0.0 < self.length < self.wheelbase:
+            raise ConfigError(f"vehicle.length: {self.length} is shorter than "
+                              f"vehicle.wheelbase = {self.wheelbase}; allowed: 0 (derived "
+                              "from the wheelbase) or a value >= the wheelbase")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -244,7 +267,7 @@ class NetworkConfig(_Section):
                                   "background load, anytime without)")
     request_samples: int = spec(0, lo=0, hi=10**6,
                                 doc="samples a request asks for at most (0 = unbounded)")
-    late_requests: str = spec("keep", choices=LATE_RULES,
+    late_requests: str = spec("keep", choices=LATE_RULES, added=True,
                               doc="an M/M/1 request still unserved at its send time stays in "
                                   "the queue until served (keep) or leaves it then, freeing "
                                   "the processor (drop)")
@@ -273,6 +296,73 @@ class NetworkConfig(_Section):
             warnings.warn(f"network.load_lambda: {self.load_lambda} >= network.load_mu = "
                           f"{self.load_mu}: the M/M/1 queue is unstable (it grows without "
                           "bound over the episode)", UnstableQueueWarning, stacklevel=2)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrafficConfig(_Section):
+    """Cars that enter over time (issue 19; docs/model.md, "Traffic").
+
+    Inactive by default (``cars = 0`` and ``flow_per_min = 0``): the episode's cars are then
+    ``network.agents`` cars ``network.agent_stagger_s`` apart, one car by default (the
+    paper's). Active, it gives ``cars`` cars, or a flow of ``flow_per_min`` cars a minute
+    entering during ``duration_s`` s (or ``cars`` of them at that flow), each on its own
+    origin-destination pair or route (``od``); car 0 enters at 0 s. Two cars whose entry
+    points are closer than ``min_gap_m`` never enter less than ``min_gap_m / v`` s apart:
+    a car that would waits at its entry; a periodic flow that cannot keep the gap, or any
+    flow above what its entry carries, is refused with the largest flow that can.
+    """
+
+    _section: typing.ClassVar[str] = "traffic"
+    #: added after scenarios were first stored: left out of the content hash when unused
+    _added: typing.ClassVar[bool] = True
+    cars: int = spec(0, lo=0, hi=MAX_CARS, added=True,
+                     doc="cars that drive (0: by flow_per_min, or network.agents)")
+    flow_per_min: float = spec(0.0, lo=0.0, hi=1e5, added=True,
+                               doc="cars entering per minute (0: cars enter as fast as the "
+                                   "gap allows)")
+    duration_s: float = spec(0.0, lo=0.0, hi=1e5, added=True,
+                             doc="the flow enters during [0, duration_s) s (with "
+                                 "flow_per_min, instead of cars)")
+    arrival: str = spec("periodic", choices=("periodic", "poisson"), added=True,
+                        doc="entries flow_per_min apart (periodic) or a Poisson stream")
+    min_gap_m: float = spec(0.0, lo=0.0, hi=1e4, added=True,
+                            doc="least distance between two cars entering at one point, "
+                                "metres (0: one car length, vehicle.length)")
+    od: str = spec("shared", choices=OD_RULES, added=True,
+                   doc="every car on the scenario's route (shared); each its own random "
+                       "origin and destination, or on a district a route drawn by the "
+                       "routes' weights (random); the district's routes round robin "
+                       "(routes)")
+    od_min_distance: float = spec(0.5, lo=0.0, hi=1e4, dim="length", added=True,
+                                  doc="od = random on a seeded map: least distance between "
+                                      "a car's origin and destination, map units")
+
+    @property
+    def active(self) -> bool:
+        """Whether the section defines the fleet (else ``network.agents`` does)."""
+        return self.cars > 0 or self.flow_per_min > 0.0
+
+    def _check(self) -> None:
+        if self.duration_s > 0.0 and self.flow_per_min == 0.0:
+            raise ConfigError(f"traffic.duration_s: {self.duration_s} is given without "
+                              "traffic.flow_per_min; allowed: a flow to enter during it "
+                              "(or duration_s = 0)")
+        if self.duration_s > 0.0 and self.cars > 0:
+            raise ConfigError(f"traffic.duration_s: {self.duration_s} is given with "
+                              f"traffic.cars = {self.cars}; allowed: one of them (cars at the "
+                              "flow, or the flow during duration_s)")
+        if self.flow_per_min > 0.0 and self.cars == 0 and self.duration_s == 0.0:
+            raise ConfigError(f"traffic.flow_per_min: {self.flow_per_min} is given without "
+                              "traffic.cars or traffic.duration_s; allowed: how many cars "
+                              "enter (cars) or for how long (duration_s)")
+        if self.arrival == "poisson" and self.flow_per_min == 0.0 and self.cars > 0:
+            raise ConfigError("traffic.arrival: 'poisson' needs traffic.flow_per_min, its "
+                              "rate; allowed: a flow, or arrival 'periodic'")
+        expected = self.flow_per_min * self.duration_s / 60.0
+        if expected > MAX_CARS:
+            raise ConfigError(f"traffic.duration_s: {self.flow_per_min:g} cars/min during "
+                              f"{self.duration_s:g} s is {expected:.0f} cars; allowed: at "
+                              f"most {MAX_CARS} cars an episode")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -338,4 +428,5 @@ SECTIONS: dict[str, type[_Section]] = {
     "network": NetworkConfig,
     "sensing": SensingConfig,
     "prior": PriorConfig,
+    "traffic": TrafficConfig,
 }

@@ -39,6 +39,7 @@ def spec(
     length: int | None = None,
     doc: str = "",
     dim: str | None = None,
+    added: bool = False,
 ) -> Any:
     """Declare a config field with its default and its allowed values.
 
@@ -58,8 +59,14 @@ def spec(
         A length (map units) or a speed (map units per second): a scenario that declares
         ``world.length_unit = "m"`` gives it in metres (or metres per second), converted
         once (:meth:`emcsim.config.Scenario.in_map_units`).
+    added : bool
+        A field added after scenarios were first stored, whose default keeps the behaviour
+        from before it existed: at its default it is left out of
+        :attr:`emcsim.config.Scenario.content_hash`, so a scenario that does not use it keeps
+        the identity (and its stored results) it had.
     """
-    meta = {"lo": lo, "hi": hi, "choices": choices, "length": length, "doc": doc, "dim": dim}
+    meta = {"lo": lo, "hi": hi, "choices": choices, "length": length, "doc": doc, "dim": dim,
+            "added": added}
     return field(default=default, metadata=meta)
 
 

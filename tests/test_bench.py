@@ -67,3 +67,17 @@ def test_the_osm_district_beside_map_160(bench: dict) -> None:
         assert math.isclose(d[f"{k}_tick_cost_ratio"],
                             d[f"map160_{k}_ticks_per_s"] / d[f"{k}_ticks_per_s"], rel_tol=1e-9)
     assert "OSM district (Helsinki centre" in bench["_table"]
+
+
+def test_traffic_flows_count_every_car_s_ticks(bench: dict) -> None:
+    t = bench["traffic"]
+    floor = bench["simpy_floor"]["timeouts_per_s"]
+    assert set(t["flows"]) == {"1", "16"}  # --quick: 1 and 16 cars (full: 1, 16, 64, 200)
+    for n, v in t["flows"].items():
+        assert v["cars"] == int(n) and v["agent_ticks"] >= int(n)
+        assert math.isclose(v["agent_ticks_per_s"], v["agent_ticks"] / v["wall_s"],
+                            rel_tol=1e-12)
+        assert math.isclose(v["event_equivalents_per_agent_tick"],
+                            floor / v["agent_ticks_per_s"], rel_tol=1e-12)
+    assert math.isclose(t["cost_16_over_16"], 1.0)
+    assert "traffic flows" in bench["_table"]

@@ -51,3 +51,33 @@ def test_unknown_model_exits_2(tmp_path: Path, capsys) -> None:
     assert fig7_models.main(["--models", "mm3", "--store", str(tmp_path / "x.db")]) == 2
     assert "--models" in capsys.readouterr().err
     assert not (tmp_path / "x.db").exists()
+
+
+def test_both_late_work_rules_side_by_side(tmp_path: Path, capsys) -> None:
+    """``--late keep,drop`` runs each model under both rules, as sweeps of their own; at
+    (10, 100) dropping late work gives more in-time replies than keeping it."""
+    sc = tmp_path / "small.toml"
+    sc.write_text(SMALL.replace("max_ticks = 60", "max_ticks = 120"))
+    store = tmp_path / "f.db"
+    rc = fig7_models.main([str(sc), "--models", "mm1", "--late", "keep,drop",
+                           "--replications", "2", "--store", str(store), "--out", str(tmp_path),
+                           "--json", str(tmp_path / "r.json")])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "late_requests = 'keep'" in out and "late_requests = 'drop'" in out
+    res = json.loads((tmp_path / "r.json").read_text())
+    assert set(res) == {"mm1_keep", "mm1_drop"}
+    for k in res:
+        assert (tmp_path / f"fig7_{k}.png").exists()
+    from emcsim import load_results, load_scenario
+
+    replies = {}
+    for rule in ("keep", "drop"):
+        h = fig7_models.model_scenario(load_scenario(sc), "mm1", rule).content_hash
+        df = load_results(store, h)
+        heavy = df[(df["network.load_mu"] == 100) & (df["controller"] == "empc")]
+        assert len(heavy) == 2 * 2  # N x replications
+        replies[rule] = heavy["replies_in_time"].sum()
+    assert replies["drop"] > 2 * replies["keep"]
+    assert fig7_models.main([str(sc), "--late", "maybe", "--store", str(tmp_path / "y.db")]) \
+        == 2

@@ -225,7 +225,9 @@ def test_bands_of_one_model_are_that_model_bit_for_bit(tmp_path: Path) -> None:
                       controller="empc")
     a, b = one.record(), two.record()
     a.pop("scenario_hash"), b.pop("scenario_hash")
-    assert a == b and a["replies_in_time"] > 0
+    # NaN fields (the fleet's costs when no car reached) compare equal as JSON text
+    assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+    assert a["replies_in_time"] > 0
 
 
 def test_a_far_band_that_loses_everything_loses_exactly_the_far_requests(

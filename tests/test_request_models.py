@@ -148,10 +148,15 @@ def test_sample_codes() -> None:
     assert resolve("mm1_virtual", 0.0) == "mm1_virtual"
 
 
+#: Car 1 enters 30 periods after car 0 (one car length behind it at 2 m/s is 0.25 s): car 0
+#: drives alone for its first 30 ticks, then both share the server.
+STAGGER = 0.3
+
+
 def _one_server_two_agents(budget: int, phase: str = "random") -> list:
     sc = Scenario().with_overrides({
         "network.latency": 0, "network.n_servers": 1, "network.capacities": [40],
-        "network.agents": 2, "network.agent_stagger_s": 0.0, "network.agent_phase": phase,
+        "network.agents": 2, "network.agent_stagger_s": STAGGER, "network.agent_phase": phase,
         "network.request_model": "anytime", "network.request_samples": budget,
         "mpc.max_ticks": 200})
     world = world_for(sc)
@@ -174,11 +179,15 @@ def test_budgets_that_fit_give_both_agents_full_replies(phase: str) -> None:
 
 
 def test_unbounded_budget_lets_the_first_request_hold_the_processor() -> None:
-    """Phase-locked anytime requests without a budget: the first takes the whole period and
-    the second agent gets nothing (the artefact that budgets and phases remove)."""
-    first, second = _one_server_two_agents(0, "locked")
-    assert first.net.edge_samples == 40 * first.ticks
-    assert second.net.replies == 0 and second.net.queue_wait == second.ticks
+    """Phase-locked anytime requests without a budget: the first request of an instant takes
+    the whole period and the other agent gets nothing (the artefact that budgets and phases
+    remove). Car 1's requests come first at every instant they share (its tick events were
+    scheduled first), so car 0 gets replies only while it drives alone."""
+    car0, car1 = _one_server_two_agents(0, "locked")
+    alone = round(STAGGER / 0.01)
+    assert car1.net.edge_samples == 40 * car1.ticks == 40 * car1.net.replies
+    assert car0.net.replies == alone and car0.net.edge_samples == 40 * alone
+    assert car0.net.queue_wait + car0.net.no_window == car0.ticks - alone
 
 
 def test_phases_are_distinct_and_in_one_period() -> None:
@@ -195,7 +204,7 @@ def test_phases_are_distinct_and_in_one_period() -> None:
 def test_tagged_agent_keeps_standard_mpc_samples_with_random_phases(model: str) -> None:
     """Four agents with random phases but no edge help: agent 0's record is MPC's."""
     sc = Scenario().with_overrides({"network.n_servers": 0, "network.agents": 4,
-                                    "network.agent_stagger_s": 0.013,
+                                    "network.agent_stagger_s": 0.263,
                                     "network.request_model": model, "mpc.max_ticks": 300})
     mpc = run_episode(sc, 3, controller="mpc", trace=True)
     emp = run_episode(sc, 3, controller="empc", trace=True)

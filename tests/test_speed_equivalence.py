@@ -280,7 +280,7 @@ _ARRAY_PATH = [
     {"network.request_model": "anytime", "network.load_lambda": 50.0,
      "network.load_mu": 300.0, "network.latency": 4},
     {"network.request_model": "mm1_virtual", "network.agents": 4,
-     "network.agent_stagger_s": 0.03, "network.agent_phase": "random",
+     "network.agent_stagger_s": 0.253, "network.agent_phase": "random",
      "network.load_lambda": 30.0, "network.load_mu": 250.0},
 ]
 

@@ -101,7 +101,8 @@ def _worker_cells(scenario_toml: str, scenario_hash: str
 
 def prepare_sweep(scenario_toml: str, scenario_hash: str, cell: int) -> int:
     """Run in a worker before any batch: build the world of ``cell`` (a scenario without a
-    reference path fails here, with its :class:`~emcsim.config.ConfigError`) and every
+    reference path fails here, with its :class:`~emcsim.config.ConfigError`), check every
+    cell's fleet against its roads (:func:`~emcsim.sim.traffic.check_traffic`) and build every
     observation history the sweep's cells need (built once, then loaded from the cache by
     every worker). Returns the number of histories.
 
@@ -109,8 +110,11 @@ def prepare_sweep(scenario_toml: str, scenario_hash: str, cell: int) -> int:
     scheduling's, not numba's (issue 12's memory figure).
     """
     from emcsim.sim.episode import prepare_histories
+    from emcsim.sim.traffic import check_traffic
     from emcsim.world.world import world_for
 
     cells = _worker_cells(scenario_toml, scenario_hash)
     world_for(cells[cell][1])
+    for _, sc in cells:  # a flow a district's routes cannot carry: refused before any episode
+        check_traffic(sc)
     return prepare_histories(_base(scenario_toml))

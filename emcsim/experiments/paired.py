@@ -44,6 +44,22 @@ class PairedCell:
         rs = self.results.get(controller, [])
         return wilson(sum(not r.valid for r in rs), len(rs))
 
+    def cars(self) -> int:
+        """The most cars an episode of this cell drove (1: the paper's single car)."""
+        return max((r.fleet_cars for rs in self.results.values() for r in rs), default=1)
+
+    def fleet_cost(self, controller: str) -> Interval:
+        """Mean over episodes of the mean car's cost-to-go (``fleet_cost_mean``, over the
+        cars that reached), with a 95% t-interval."""
+        return mean_ci([r.fleet_cost_mean for r in self.results.get(controller, [])
+                        if not np.isnan(r.fleet_cost_mean)])
+
+    def fleet_pof(self, controller: str) -> Interval:
+        """The share of car-trips that failed, with a 95% Wilson interval over car-trips
+        (cars of one episode are correlated: docs/model.md, "Traffic")."""
+        rs = self.results.get(controller, [])
+        return wilson(sum(r.fleet_failed for r in rs), sum(r.fleet_cars for r in rs))
+
     def paired(self, a: str = "empc", b: str = "mpc") -> Interval:
         """Mean of ``a - b`` cost-to-go over seeds where both are valid (95% t-interval)."""
         pairs = [(x.cost_to_go, y.cost_to_go)
@@ -193,10 +209,30 @@ def paired_table(cells: list[PairedCell]) -> str:
                      "E-MPC - MPC [95% CI]": iv(d, 8),
                      "pairs": d.n,
                      "reduction": f"{c.reduction():.1%}"})
-    df = pd.DataFrame(rows, columns=["cell", "MPC cost [95% CI]", "MPC PoF",
-                                     "E-MPC cost [95% CI]", "E-MPC PoF", "E-MPC - MPC [95% CI]",
-                                     "pairs", "reduction"])
-    return df.rename(columns={"cell": "cell".ljust(w)}).to_string(index=False)
+    columns = ["cell", "MPC cost [95% CI]", "MPC PoF", "E-MPC cost [95% CI]", "E-MPC PoF",
+               "E-MPC - MPC [95% CI]", "pairs", "reduction"]
+    df = pd.DataFrame(rows, columns=columns)
+    text = df.rename(columns={"cell": "cell".ljust(w)}).to_string(index=False)
+    if max(c.cars() for c in cells) <= 1:
+        return text
+    fleet = [{"cell": c.label.ljust(w), "cars": c.cars(),
+              "MPC mean car [95% CI]": iv(c.fleet_cost("mpc")),
+              "MPC car PoF": f"{c.fleet_pof('mpc').estimate:.2f}",
+              "E-MPC mean car [95% CI]": iv(c.fleet_cost("empc")),
+              "E-MPC car PoF": f"{c.fleet_pof('empc').estimate:.2f}",
+              "edge samples/tick car 0 / mean car": _edge(c)} for c in cells]
+    ft = pd.DataFrame(fleet).rename(columns={"cell": "cell".ljust(w)}).to_string(index=False)
+    return (text + "\n\nThe fleet (every car; the table above is car 0, the tagged car):\n"
+            + ft)
+
+
+def _edge(c: PairedCell) -> str:
+    rs = c.results.get("empc", [])
+    if not rs:
+        return "-"
+    car0 = np.mean([r.edge_samples / r.ticks if r.ticks else 0.0 for r in rs])
+    mean = np.mean([r.fleet_edge_samples_per_tick for r in rs])
+    return f"{car0:.1f} / {mean:.1f}"
 
 
 def paired_json(scenario: Scenario, cells: list[PairedCell]) -> dict[str, Any]:
@@ -206,7 +242,9 @@ def paired_json(scenario: Scenario, cells: list[PairedCell]) -> dict[str, Any]:
         agg: dict[str, Any] = {}
         for ctrl in c.results:
             agg[ctrl] = {"cost_to_go": c.cost(ctrl).as_dict(),
-                         "failure_rate": c.pof(ctrl).as_dict()}
+                         "failure_rate": c.pof(ctrl).as_dict(),
+                         "fleet_cost_mean": c.fleet_cost(ctrl).as_dict(),
+                         "fleet_failure_rate": c.fleet_pof(ctrl).as_dict()}
         if "mpc" in c.results and "empc" in c.results:
             agg["paired_empc_minus_mpc"] = c.paired().as_dict()
             agg["reduction"] = c.reduction()

@@ -8,7 +8,10 @@ unit. Every feature has ``properties.role``:
     not enter.
 ``"start"``, ``"goal"``
     ``Point`` features that pair by ``properties.route`` (a name; default ``""``, the only
-    pair). A start may carry ``properties.heading`` (radians, counter-clockwise from +x).
+    pair). A start may carry ``properties.heading`` (radians, counter-clockwise from +x)
+    and ``properties.weight`` (a positive number, default 1: the route's share of a flow
+    with ``traffic.od = "random"``, relative to the others'; a route line may carry it
+    instead).
 ``"route"``
     A ``LineString`` to follow as the reference path instead of RRT*; ``properties.route``
     names the route (its first and last points are its start and goal unless a start or a
@@ -60,14 +63,16 @@ ROLES = ("obstacle", "start", "goal", "route", "site", "road")
 
 @dataclass(frozen=True)
 class Route:
-    """One route, map units: start and goal, an optional start heading and an optional line
-    to follow."""
+    """One route, map units: start and goal, an optional start heading, an optional line
+    to follow, and its weight (the share of a flow that takes it with ``traffic.od =
+    "random"``, relative to the other routes' weights)."""
 
     name: str
     start: tuple[float, float]
     goal: tuple[float, float]
     heading: float | None = None
     line: tuple[tuple[float, float], ...] | None = None
+    weight: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -159,6 +164,8 @@ class District:
              "geometry": shapely.geometry.mapping(p)} for p in self.obstacles]
         for r in self.routes:
             heading = {} if r.heading is None else {"heading": r.heading}
+            if r.weight != 1.0:
+                heading["weight"] = r.weight
             feats.append(_point_feature("start", r.start, route=r.name, **heading))
             feats.append(_point_feature("goal", r.goal, route=r.name))
             if r.line is not None:
@@ -251,6 +258,20 @@ def _geometry(f: dict, where: str, frame: _Frame) -> shapely.Geometry:
     return frame.geometry(geom)
 
 
+def _weight(props: dict, where: str, route: str, weights: dict[str, float]) -> None:
+    """A route's ``properties.weight``, on its start or its line (once)."""
+    w = props.get("weight")
+    if w is None:
+        return
+    if not _num(w) or not 0.0 < float(w) <= 1e9:
+        raise ConfigError(f"{where}: properties.weight {w!r} is not allowed; allowed: a "
+                          "positive number (the route's share of a flow, relative)")
+    if route in weights:
+        raise ConfigError(f"{where}: a second weight for route {route!r}; allowed: one, on "
+                          "its start or its line")
+    weights[route] = float(w)
+
+
 def parse_district(doc: Any, name: str = "district", digest: str = "") -> District:
     """Validate a parsed GeoJSON document and convert it to metres.
 
@@ -288,6 +309,7 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
     goals: dict[str, tuple[tuple[float, float], str]] = {}
     lines: dict[str, tuple[tuple[tuple[float, float], ...], str]] = {}
     sites: list[Site] = []
+    weights: dict[str, float] = {}
     for k, f in enumerate(feats):
         if not isinstance(f, dict) or f.get("type") != "Feature":
             raise ConfigError(f"{name}: features[{k}] is not a GeoJSON Feature")
@@ -331,6 +353,7 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
                     raise ConfigError(f"{where}: properties.heading {h!r} is not allowed; "
                                       "allowed: radians, a finite number")
                 starts[route] = (p, None if h is None else float(h), where)
+                _weight(props, where, route, weights)
             else:
                 goals[route] = (p, where)
         elif role == "route":
@@ -343,6 +366,7 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
             if not box.contains(geom):
                 raise ConfigError(f"{where}: the line leaves emcsim.extent {list(ext)}")
             lines[route] = (tuple((float(x), float(y)) for x, y, *_ in geom.coords), where)
+            _weight(props, where, route, weights)
         else:
             p = _point(f, where, frame)
             sname = props.get("name", f"site{len(sites)}")
@@ -378,7 +402,7 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
         if line is not None and shapely.LineString(line[0]).intersects(union):
             raise ConfigError(f"{line[1]}: route {rname!r} crosses an obstacle")
         routes.append(Route(rname, start, goal, None if s is None else s[1],
-                            None if line is None else line[0]))
+                            None if line is None else line[0], weights.get(rname, 1.0)))
     if not routes:
         raise ConfigError(f"{name}: no route; allowed: at least one start and goal (or a "
                           "route line)")

@@ -37,7 +37,7 @@ from emcsim.world.reference import (
     reference_from_line,
 )
 
-__all__ = ["World", "make_world", "require_scenario", "world_for"]
+__all__ = ["World", "make_world", "od_world", "require_scenario", "world_for"]
 
 #: Arc length along the reference path that sets the start heading, map units.
 HEADING_LOOKAHEAD = 0.05
@@ -155,6 +155,37 @@ def world_for(scenario: Scenario) -> World:
         # say it in the metres the scenario was written in
         raise e.worded(dataclasses.replace(e.wording, per_map_unit=METRES_PER_MAP_UNIT,
                                            unit=" m")) from None
+
+
+@lru_cache(maxsize=1024)
+def _od_world(world: WorldConfig, reference: ReferenceConfig, library: LibraryConfig,
+              vehicle: VehicleConfig, origin: tuple[float, float],
+              destination: tuple[float, float]) -> World:
+    base = _world(world, reference, library, vehicle, "")  # world_for's cache entry
+    m = dataclasses.replace(base.map, start=np.array(origin, dtype=np.float64),
+                            goal=np.array(destination, dtype=np.float64))
+    return World(m, plan_reference(m, reference), base.library, base.generator_version)
+
+
+def od_world(scenario: Scenario, origin: tuple[float, float],
+             destination: tuple[float, float]) -> World:
+    """The (cached) world of a seeded map driven from ``origin`` to ``destination`` (map
+    units): the map of :func:`world_for` with its own RRT* reference path (issue 19, a car
+    of ``traffic.od = "random"``).
+
+    Raises
+    ------
+    NoReferencePathError
+        An endpoint within the inflation of an obstacle, or no path between them.
+    """
+    require_scenario(scenario)
+    sc = scenario.in_map_units()
+    if sc.world.kind != "random":
+        raise ValueError("od_world: a seeded map's own origin and destination "
+                         "(world.kind = 'random'); a district's cars drive its routes")
+    return _od_world(sc.world, sc.reference, sc.library, sc.vehicle,
+                     (float(origin[0]), float(origin[1])),
+                     (float(destination[0]), float(destination[1])))
 
 
 def make_world(map_id: int, scenario: Scenario | None = None) -> World:
