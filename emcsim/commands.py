@@ -603,8 +603,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     suffix = args.output.suffix.lstrip(".").lower()
     fmt = args.format or EXPORT_FORMATS.get(suffix)
     if fmt is None:
-        raise ConfigError(f"-o/--output: {str(args.output)!r} has no known suffix; allowed: "
-                          ".csv, .parquet, .nc (or --format)")
+        raise ConfigError(f"-o/--output: {str(args.output)!r} has the suffix {suffix!r}, which "
+                          "names no format; allowed: .csv, .parquet, .nc (or --format)")
     if fmt == "netcdf" and args.level != "episode":
         raise ConfigError(f"--level: {args.level!r} with NetCDF; allowed: 'episode' (a grid of "
                           "episodes: cars vary in number from one to the next), or a .csv or "

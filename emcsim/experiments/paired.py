@@ -46,7 +46,8 @@ class PairedCell:
 
     def cars(self) -> int:
         """The most cars an episode of this cell drove (1: the paper's single car)."""
-        return max((r.fleet_cars for rs in self.results.values() for r in rs), default=1)
+        return max((getattr(r, "fleet_cars", 1) for rs in self.results.values() for r in rs),
+                   default=1)
 
     def fleet_cost(self, controller: str) -> Interval:
         """Mean over episodes of the mean car's cost-to-go (``fleet_cost_mean``, over the
