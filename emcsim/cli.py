@@ -222,6 +222,12 @@ def _output(p: argparse.ArgumentParser, default: Path | None, what: str) -> None
                         + (" (default: %(default)s)" if default is not None else ""))
 
 
+def _width(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument("--width", type=float, default=None, metavar="IN",
+                   help=f"figure width, inches: 3.5 for a paper's column, 7 for its page "
+                        f"(default: {default}); text stays 8 pt or larger")
+
+
 def _workers(p: argparse.ArgumentParser, what: str, default: int | None = None,
              why: str = "") -> None:
     p.add_argument("--workers", type=int, default=(os.cpu_count() or 1) if default is None
@@ -306,6 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "narrows the grid first)")
     _set(m)
     _seed(m, "; the episodes drawn use seed S")
+    _width(m, "3.5")
     _output(m, Path("map.png"), "the figure")
     _json_flag(m, "the figure's path, cell and episode records")
     _quiet(m)
@@ -329,6 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="which controller drives (default: %(default)s)")
     an.add_argument("--every", type=int, default=5, metavar="TICKS",
                     help="ticks per frame (default: %(default)s)")
+    _width(an, "5")
     _output(an, Path("episode.gif"), "the GIF")
     _json_flag(an, "the GIF's path and the episode record")
     _quiet(an)
@@ -343,6 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="draw this scenario's library (a scenario TOML file; default: the "
                          "default scenario)")
     _set(lb)
+    _width(lb, "3.5")
     _output(lb, Path("lib.png"), "the figure")
     _json_flag(lb, "the figure's path and the library's K, H and hash")
     _quiet(lb)
@@ -366,6 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
     _set(st)
     _workers(st, "worker processes for the episodes", 0,
              "; a small study runs faster here than on processes that each load the kernels")
+    _width(st, "3.5")
     _output(st, Path("study.png"), "the figure")
     _json_flag(st, "the cells with their aggregates and episodes")
     _quiet(st)
@@ -467,6 +477,7 @@ def build_parser() -> argparse.ArgumentParser:
     pc.add_argument("--full-grid", action="store_true",
                     help="evaluate every N of every load (and name any contradiction of "
                          "monotonicity)")
+    _width(pc, "7")
     _output(pc, Path("frontier.png"), "the figure")
     pc.add_argument("--report", type=Path, default=None, metavar="PATH",
                     help="write a Markdown report")
@@ -768,6 +779,10 @@ def _check_arguments(args: argparse.Namespace) -> None:
                     and os.path.samefile(out, inp):
                 raise ConfigError(f"{name}: {str(out)!r} is the command's input file; "
                                   "allowed: another file")
+    width = getattr(args, "width", None)
+    if width is not None and not 1.0 <= width <= 20.0:
+        raise ConfigError(f"--width: {width:g} is out of range; allowed: 1 to 20 (inches; "
+                          "3.5 a column, 7 a page)")
     if isinstance(getattr(args, "workers", None), int):
         from emcsim.commands import _int_arg
 

@@ -324,10 +324,12 @@ def cmd_map(args: argparse.Namespace) -> int:
                 records.append(r.record())
                 if ctrl == "empc" and "servers" in kw:
                     kw["replies"] = r.trace.server_replies
-                trajectories[f"{ctrl.upper()} ({r.reason}, cost {r.cost_to_go:.0f})"] = \
+                name = "E-MPC" if ctrl == "empc" else "MPC"
+                trajectories[f"{name} ({r.reason}, cost {r.cost_to_go:.0f})"] = \
                     r.trace.poses[:, :2]
                 bar.update()
-    fig = plot_map(w.map, w.reference, trajectories=trajectories or None, title=title, **kw)
+    fig = plot_map(w.map, w.reference, trajectories=trajectories or None, title=title,
+                   width_in=args.width or 3.5, length_unit=sc.world.length_unit, **kw)
     save_figure(fig, args.output)
     if args.json:
         print(_json({"output": str(args.output), "map_id": sc.world.map_id, "cell": k,
@@ -365,7 +367,9 @@ def cmd_animate(args: argparse.Namespace) -> int:
                            capacities=lay["capacities"] if servers is not None else None,
                            every=args.every, period_s=lay["period_s"],
                            title=scenario_title(sc, k, n_cells, ov)
-                           + f", {args.controller.upper()}, seed {seed}")
+                           + f", {'E-MPC' if args.controller == 'empc' else 'MPC'}, "
+                             f"seed {seed}",
+                           width_in=args.width or 5.0, length_unit=sc.world.length_unit)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     frames = len(anim.frame_ticks)
     with _meter(args, f"animate: frames of {args.output.name}", frames, unit="frame") as bar:
@@ -386,7 +390,7 @@ def cmd_library(args: argparse.Namespace) -> int:
     base = Scenario() if args.scenario is None else load_scenario(args.scenario)
     sc, _ = apply_overrides(dataclasses.replace(base, sweep=None), parse_overrides(args.set))
     lib = make_world(sc.world.map_id, sc).library
-    save_figure(plot_library(lib), args.output)
+    save_figure(plot_library(lib, width_in=args.width or 3.5), args.output)
     if args.json:
         print(_json({"output": str(args.output), "K": lib.K, "H": lib.H,
                      "hash": lib.content_hash}))
@@ -554,7 +558,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         print(plan.table())
     out = _out(args)
     if args.output is not None:
-        save_figure(plan_heatmap(plan), args.output)
+        save_figure(plan_heatmap(plan, width_in=args.width), args.output)
         print(f"wrote {args.output}", file=out)
     if args.report is not None:
         fig = None
@@ -643,15 +647,12 @@ def cmd_plot(args: argparse.Namespace) -> int:
         raise ConfigError(f"--width: {args.width:g} is out of range; allowed: 1 to 20 (inches)")
     if args.figure is None:
         return _plot_metric(args)
-    if args.width is not None:
-        raise ConfigError("--width: given with --figure; allowed: --x/--y plots (a paper "
-                          "figure has its own size)")
     from emcsim.plots.paper import figure_from_store
 
     store = _existing_store(args)
     h = _sweep_hash(args, store)
     try:
-        fig, h = figure_from_store(store, args.figure, h)
+        fig, h = figure_from_store(store, args.figure, h, width_in=args.width)
     except ValueError as exc:  # not a store, no such sweep, no episodes, missing columns
         raise ConfigError(str(exc)) from None
     save_figure(fig, args.output)
@@ -778,7 +779,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     _first_world(sc)
     with _meter(args, f"study map {args.map}", paired_episodes(sc, seeds)) as bar:
         cells = run_paired(sc, seeds, progress=bar.update_to, workers=args.workers)
-    save_figure(study_figure(cells), args.output)
+    save_figure(study_figure(cells, width_in=args.width or 3.5), args.output)
     if args.json:
         print(_json({**paired_json(sc, cells), "output": str(args.output)}))
     else:

@@ -120,7 +120,7 @@ def test_fig8_states_the_selection() -> None:
                                                (5, SKIP_UNSOLVABLE), (6, SKIP_UNSOLVABLE)),
                        replications=10, seed=0)
     df = _frame([7, 2, 3])
-    title = fig8_random_maps(df, selection=sel).axes[0].get_title()
+    title = " ".join(fig8_random_maps(df, selection=sel).axes[0].get_title().split())
     assert "first 3 solvable map ids from 0 on which standard MPC completes >= 1 of 10 " \
            "episodes (seeds 0..9); 4 ids skipped (2 unsolvable, 2 MPC never valid)" in title
     plain = fig8_random_maps(df).axes[0].get_title()

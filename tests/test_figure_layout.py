@@ -61,6 +61,67 @@ def _boxes(fig: Figure):
     return out, fig.bbox
 
 
+#: The smallest text of any figure, points (emcsim.plots.style.MIN_PT, stated again here).
+MIN_PT = 8.0
+
+
+def _texts(fig: Figure) -> list:
+    """Every visible, non-empty text artist drawn on the figure (ticks: those shown)."""
+    from matplotlib.text import Text
+
+    out = []
+    shown_ticks = set()
+    for ax in _all_axes(fig):
+        for axis in (ax.xaxis, ax.yaxis):
+            lo, hi = sorted(axis.get_view_interval())
+            shown_ticks |= {id(t.label1) for t in axis.get_major_ticks()
+                            if lo - 1e-9 <= t.get_loc() <= hi + 1e-9}
+            shown_ticks |= {id(t.label2) for t in axis.get_major_ticks()
+                            if lo - 1e-9 <= t.get_loc() <= hi + 1e-9 and t.label2.get_visible()}
+    tick_ids = {id(t.label1) for ax in _all_axes(fig) for axis in (ax.xaxis, ax.yaxis)
+                for t in axis.get_major_ticks() + axis.get_minor_ticks()} | \
+        {id(t.label2) for ax in _all_axes(fig) for axis in (ax.xaxis, ax.yaxis)
+         for t in axis.get_major_ticks() + axis.get_minor_ticks()}
+    for t in fig.findobj(Text):
+        if not t.get_visible() or not t.get_text().strip():
+            continue
+        if id(t) in tick_ids and id(t) not in shown_ticks:
+            continue
+        out.append(t)
+    return out
+
+
+def small_text(fig: Figure) -> list[str]:
+    """Texts smaller than :data:`MIN_PT`."""
+    FigureCanvasAgg(fig).draw()
+    return [f"{t.get_text()[:30]!r} at {t.get_fontsize():.1f} pt" for t in _texts(fig)
+            if t.get_fontsize() < MIN_PT - 1e-6]
+
+
+def overlaps(fig: Figure) -> list[str]:
+    """Pairs of text boxes (titles, labels, tick labels, annotations, legends as a whole)
+    that overlap by more than a pixel."""
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    r = canvas.get_renderer()
+    legends = [*fig.legends, *(a.get_legend() for a in _all_axes(fig) if a.get_legend())]
+    in_legend = {id(t) for lg in legends for t in [*lg.get_texts(), lg.get_title()]}
+    boxes = [(f"legend {i}", lg.get_window_extent(r)) for i, lg in enumerate(legends)]
+    for t in _texts(fig):
+        if id(t) in in_legend:
+            continue
+        boxes.append((repr(t.get_text())[:40], t.get_window_extent(r)))
+    bad = []
+    for i in range(len(boxes)):
+        for j in range(i + 1, len(boxes)):
+            (a, p), (b, q) = boxes[i], boxes[j]
+            w = min(p.x1, q.x1) - max(p.x0, q.x0)
+            h = min(p.y1, q.y1) - max(p.y0, q.y0)
+            if w > 1.0 and h > 1.0:
+                bad.append(f"{a} overlaps {b}")
+    return bad
+
+
 def check(fig: Figure) -> list[str]:
     """The problems of a figure (empty when it explains itself)."""
     bad = []
@@ -139,7 +200,8 @@ def _fig8_frame() -> pd.DataFrame:
                      lambda *a: True)
 
 
-def builders(world):
+def builders(world, width: float | None = None):
+    """Every figure builder, drawn at ``width`` inches (None: the builder's own)."""
     from emcsim.plots.library import plot_library
     from emcsim.plots.mapview import plot_map
     from emcsim.plots.paper import (
@@ -149,28 +211,42 @@ def builders(world):
         fig7_heatmaps,
     )
 
+    kw = {} if width is None else {"width_in": width}
     yield "map", lambda: plot_map(world.map, reference=world.reference,
                                   servers=np.array([[0.3, 0.3], [0.7, 0.6]]),
                                   coverage_range=0.4, capacities=np.array([10, 40]),
-                                  replies=np.array([3, 0])).figure
-    yield "library", lambda: plot_library(world.library)
+                                  replies=np.array([3, 0]), **kw).figure
+    yield "library", lambda: plot_library(world.library, **kw)
     yield "fig4", lambda: fig4_map_views(Scenario().with_overrides(
-        {"mpc.max_ticks": 60, "network.n_servers": 4, "network.latency": 1}), 0)
-    yield "fig5a", lambda: fig5_bars(_capacity_frame(), "network.capacities", "Fig. 5a")
+        {"mpc.max_ticks": 60, "network.n_servers": 4, "network.latency": 1}), 0, **kw)
+    yield "fig5a", lambda: fig5_bars(_capacity_frame(), "network.capacities", "Fig. 5a", **kw)
     yield "fig5b", lambda: fig5_bars(_latency_frame(), "network.latency",
-                                     "Fig. 5b: latency settings, 20 servers")
-    yield "fig6", lambda: fig6_heatmap(_fig6_frame())
-    yield "fig7", lambda: fig7_heatmaps(_fig7_frame())
-    yield "fig8", lambda: _fig8()
-    yield "study", lambda: _study()
-    yield "plan", lambda: _plan_figure()
+                                     "Fig. 5b: latency settings, 20 servers", **kw)
+    yield "fig6", lambda: fig6_heatmap(_fig6_frame(), **kw)
+    yield "fig7", lambda: fig7_heatmaps(_fig7_frame(), n_values=[5, 10, 20, 45], **kw)
+    yield "fig8", lambda: _fig8(**kw)
+    yield "study", lambda: _study(**kw)
+    yield "plan", lambda: _plan_figure(**kw)
     # one load column: the narrowest plan, under the longest title (three maps)
     yield "plan_one_load", lambda: _plan_figure(loads=[(10, 100)], maps=[160, 7, 42],
-                                                max_replications=64)
-    yield "animation", lambda: _animation_frame(world)
+                                                max_replications=64, **kw)
+    yield "animation", lambda: _animation_frame(world, **kw)
+    yield "metric", lambda: _metric(**kw)
+    yield "metric_heatmap", lambda: _metric(heatmap=True, **kw)
 
 
-def _animation_frame(world):
+def _metric(heatmap: bool = False, **kw):
+    from emcsim.plots.metric import metric_heatmap, metric_plot
+
+    df = _fig7_frame()
+    if heatmap:
+        return metric_heatmap(df, "network.load_lambda,network.load_mu", "network.n_servers",
+                              "cost_to_go", paired=True, **kw)
+    return metric_plot(df, "network.n_servers", "cost_to_go",
+                       hue="network.load_lambda,network.load_mu", **kw)
+
+
+def _animation_frame(world, **kw):
     from emcsim.plots.animate import animate_episode, fleet_layout
     from emcsim.sim.episode import run_episode
 
@@ -181,27 +257,27 @@ def _animation_frame(world):
     anim = animate_episode(world, r.trace, servers=lay["positions"],
                            coverage_range=lay["coverage_range"], reach_fn=lay["reach_fn"],
                            capacities=lay["capacities"],
-                           title="map 160, delta1, N = 6: a long prefix for the title")
+                           title="map 160, delta1, N = 6: a long prefix for the title", **kw)
     anim._func(anim.frame_ticks[-1])  # draw the last frame (the longest title)
     anim._fig._emcsim_anim = anim  # keep the animation alive with its figure
     return anim._fig
 
 
-def _fig8():
+def _fig8(**kw):
     from emcsim.plots.paper import fig8_random_maps
 
-    return fig8_random_maps(_fig8_frame())
+    return fig8_random_maps(_fig8_frame(), **kw)
 
 
-def _study():
+def _study(**kw):
     from emcsim.experiments.study import run_study, study_figure
 
     sc = Scenario().with_overrides({"mpc.max_ticks": 700})
     cells = run_study(sc.world.map_id, (10, 100), range(3))
-    return study_figure(cells)
+    return study_figure(cells, **kw)
 
 
-def _plan_figure(loads=((10, 100), (50, 300)), **kw):
+def _plan_figure(loads=((10, 100), (50, 300)), width_in=None, **kw):
     from collections import namedtuple
 
     from emcsim.planning.search import plan_capacity
@@ -215,15 +291,35 @@ def _plan_figure(loads=((10, 100), (50, 300)), **kw):
 
     res = plan_capacity(Scenario(), max_cost=900, max_pof=None, n_values=[5, 10, 20, 40],
                         loads=list(loads), replications=4, evaluate=ev, **kw)
-    return plan_heatmap(res)
+    return plan_heatmap(res, width_in=width_in)
 
 
-@pytest.mark.parametrize("name", ["map", "library", "fig4", "fig5a", "fig5b", "fig6",
-                                  "fig7", "fig8", "study", "plan", "plan_one_load",
-                                  "animation"])
-def test_figure_explains_itself(name, world) -> None:
-    fig = dict(builders(world))[name]()
+NAMES = ["map", "library", "fig4", "fig5a", "fig5b", "fig6", "fig7", "fig8", "study", "plan",
+         "plan_one_load", "animation", "metric", "metric_heatmap"]
+
+
+@pytest.mark.parametrize("width", [3.5, 7.0], ids=["column", "page"])
+@pytest.mark.parametrize("name", NAMES)
+def test_figure_explains_itself_at_column_and_page_width(name, width, world) -> None:
+    """Every figure at a paper's column (3.5 in) and page (7 in): nothing clipped, every
+    axis labelled, no text under 8 pt, no two text boxes over each other."""
+    fig = dict(builders(world, width))[name]()
+    assert fig.get_figwidth() == pytest.approx(width, abs=0.05) or name.startswith("plan")
     assert check(fig) == []
+    assert small_text(fig) == []
+    assert overlaps(fig) == []
+
+
+def test_the_layout_checks_can_fail() -> None:
+    """Small text and two labels on one spot are found."""
+    fig = Figure(figsize=(3.5, 2.5))
+    ax = fig.add_subplot()
+    ax.plot([0, 1], [0, 1])
+    ax.set(xlabel="x (s)", ylabel="y (s)")
+    ax.text(0.5, 0.5, "here", fontsize=6)
+    assert small_text(fig) == ["'here' at 6.0 pt"]
+    ax.text(0.5, 0.5, "again", fontsize=9)
+    assert any("'here'" in o and "'again'" in o for o in overlaps(fig))
 
 
 def test_a_district_map_with_long_labels_fits_its_canvas(tmp_path, monkeypatch) -> None:
@@ -246,7 +342,10 @@ def test_a_district_map_with_long_labels_fits_its_canvas(tmp_path, monkeypatch) 
                      "mpc.max_ticks=60", "-o", str(tmp_path / "d.png"), "--quiet"]) == 0
     fig = got["fig"]
     assert check(fig) == []
-    assert fig.axes[0].get_title().startswith("district_example.geojson, route 'east'")
+    assert " ".join(fig.axes[0].get_title().split()).startswith(
+        "district_example.geojson, route 'east'")
+    assert fig.axes[0].get_xlabel() == "x (m)"  # the district's declared unit
+    assert "coverage r = 80 m" in [t.get_text() for t in fig.legends[0].get_texts()]
     cbar = fig.axes[0].child_axes[0]
     r = fig.canvas.get_renderer()
     a, c = fig.axes[0].get_window_extent(r), cbar.get_window_extent(r)

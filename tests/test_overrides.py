@@ -148,8 +148,9 @@ def test_map_draws_the_chosen_cell_and_says_which(tmp_path: Path, capsys, drawn)
     assert json.loads(out)["overrides"] == {"world.map_id": 160, "network.latency": 2}
     title = drawn["figure"].axes[0].get_title()
     # delta2 is HARQ profile B with coverage 0.2 (paper, V-B2a); 20 servers
-    assert title.splitlines() == ["map 160, δ2 (HARQ B, coverage 0.2), N = 20 servers",
-                                  "sweep cell 1 (of 8): map 160, δ2"]
+    # the cell's values are in the first line already: the second does not repeat them
+    assert " ".join(title.split()) == ("map 160, δ2 (HARQ B, coverage 0.2), N = 20 servers "
+                                       "sweep cell 1 of 8")
     assert "coverage" in _gids(drawn["figure"]) and "servers" in _gids(drawn["figure"])
     assert "note" not in err
     # --set on the swept latency: 2 cells left (the maps); cell 1 is map 878
@@ -157,8 +158,8 @@ def test_map_draws_the_chosen_cell_and_says_which(tmp_path: Path, capsys, drawn)
                  "network.n_servers=4"]) == 0
     _, err = capsys.readouterr()
     title = drawn["figure"].axes[0].get_title()
-    assert title.splitlines() == ["map 878, δ3 (HARQ A, coverage 0.2), N = 4 servers",
-                                  "sweep cell 1 (of 2): map 878, δ3"]
+    assert " ".join(title.split()) == ("map 878, δ3 (HARQ A, coverage 0.2), N = 4 servers "
+                                       "sweep cell 1 of 2")
     assert [ln for ln in err.splitlines() if "note" in ln] == [
         "emcsim: note: --set: network.latency = 3 replaces the sweep axis network.latency = "
         "[1, 2, 3, 4]"]
@@ -180,7 +181,6 @@ def test_animate_draws_the_chosen_cell_and_says_which(tmp_path: Path, capsys,
                  "--set", "network.n_servers=3", "--every", "10", "-o",
                  str(tmp_path / "a.gif"), "-q"]) == 0
     assert (tmp_path / "a.gif").read_bytes()[:3] == b"GIF"
-    lines = drawn["animation"].axes[0].get_title().splitlines()
-    assert lines[0] == "map 878, δ1 (HARQ A, coverage 0.4), N = 3 servers"
-    assert lines[1] == "sweep cell 4 (of 8): map 878, δ1, EMPC, seed 0"
-    assert lines[2].startswith("tick 10/10")
+    text = " ".join(drawn["animation"].axes[0].get_title().split())
+    assert text.startswith("map 878, δ1 (HARQ A, coverage 0.4), N = 3 servers sweep cell 4 "
+                           "of 8, E-MPC, seed 0 tick 10/10"), text

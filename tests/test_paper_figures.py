@@ -100,8 +100,10 @@ def test_fig5_bar_heights_errors_labels(capacity_frame: pd.DataFrame) -> None:
     assert len(fig.axes) == 2
     order = ["[0]", "[10]", "[100]"]
     for ax, m in zip(fig.axes, (160, 878), strict=True):
-        assert ax.get_title() == f"map {m}"
-        assert [t.get_text() for t in ax.get_xticklabels()] == ["0", "10", "100"]
+        assert ax.get_title("left") == f"map {m}"
+        # the value, then the valid episodes behind the bars (MPC|E-MPC)
+        assert [t.get_text().split("\n")[0] for t in ax.get_xticklabels()] == ["0", "10",
+                                                                              "100"]
         for ctrl in ("mpc", "empc"):
             want = [(_expected(df, m, c, ctrl).mean() if len(_expected(df, m, c, ctrl))
                      else np.nan) for c in order]
@@ -134,7 +136,7 @@ def test_fig5_sensing_one_panel_per_map_groups() -> None:
                    lambda ax, c, r: True)
     fig = fig5_bars(df, "world.map_id", "Fig. 5e")
     [ax] = fig.axes
-    assert [t.get_text() for t in ax.get_xticklabels()] == ["map 160", "map 878"]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["map 160\n6|6", "map 878\n6|6"]
     for ctrl in ("mpc", "empc"):
         want = [df[(df.map_id == m) & (df.controller == ctrl)].cost_to_go.mean()
                 for m in (160, 878)]
@@ -239,7 +241,7 @@ def test_fig8_random_maps_pooled_over_options() -> None:
                    lambda ax, c, r: (r + ax["map_id"] + ax["network.latency"]) % 5 != 0)
     fig = fig8_random_maps(df)
     ax = fig.axes[0]
-    assert [t.get_text() for t in ax.get_xticklabels()] == ["3", "7", "12"]
+    assert [t.get_text().split("\n")[0] for t in ax.get_xticklabels()] == ["3", "7", "12"]
     for ctrl in ("mpc", "empc"):
         want, half = [], []
         for m in (3, 7, 12):
@@ -283,12 +285,16 @@ def test_fig4_two_panels_with_trajectories() -> None:
                                     "network.n_servers": 1, "network.latency": 0,
                                     "sensing.kind": "icy"})
     fig = fig4_map_views(sc, 0)
-    assert len([a for a in fig.axes if a.get_title().startswith("map 160")]) == 2
+    assert fig.get_suptitle().startswith("Fig. 4: map 160")
+    assert len([a for a in fig.axes if "blind-spot ticks" in " ".join(a.get_title().split())
+                ]) == 2
     mpc_ax, empc_ax = fig.axes[:2]
     assert "standard MPC" in mpc_ax.get_title() and "E-MPC" in empc_ax.get_title()
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]  # one for both panels
+    assert any(t.startswith("standard MPC (") for t in legend)
+    assert any(t.startswith("E-MPC (") for t in legend)
     for ax in (mpc_ax, empc_ax):
-        assert any(t.get_text().startswith(("standard MPC (", "E-MPC ("))
-                   for t in ax.get_legend().get_texts())
+        assert ax.get_legend() is None
         assert _gid(ax, "high_cost:icy")
     assert _gid(empc_ax, "servers") and not _gid(mpc_ax, "servers")
 

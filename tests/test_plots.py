@@ -70,7 +70,8 @@ def test_plot_map_without_options_adds_no_fleet_artists(world):
 
 
 def test_plot_map_all_options_counts_and_png(world, layout, tmp_path):
-    pos, caps = layout["positions"], layout["capacities"]
+    pos = layout["positions"]
+    caps = np.array([5, 10, 20, 40, 10])  # several capacities: each triangle says its own
     replies = np.array([0, 3, 10, 40, 2])
     fig = plot_map(world.map, world.reference, servers=pos, capacities=caps,
                    coverage_range=layout["coverage_range"], regions=layout["regions"],
@@ -81,8 +82,13 @@ def test_plot_map_all_options_counts_and_png(world, layout, tmp_path):
     np.testing.assert_allclose(markers.get_array(), replies)
     sizes = markers.get_sizes()
     assert np.argmax(sizes) == 3 and np.argmin(sizes) == 0  # scaled by replies
-    assert len(_with_gid(ax, GIDS["capacity"])) == N
+    # five servers of several capacities: each triangle says its c (on white, at 8 pt),
+    # and the legend says the set
     assert [t.get_text() for t in _with_gid(ax, GIDS["capacity"])] == [f"c = {c:g}" for c in caps]
+    labels = fig.legends[0].get_texts() if fig.legends else ax.get_legend().get_texts()
+    assert any("c = {" in t.get_text() for t in labels)
+    many = plot_map(world.map, servers=np.tile(pos, (2, 1)), capacities=np.tile(caps, 2))
+    assert _with_gid(many.axes[0], GIDS["capacity"]) == []  # ten: the legend alone
     circles = _with_gid(ax, GIDS["coverage"])
     assert len(circles) == N
     assert all(math.isclose(c.get_radius(), 0.4) for c in circles)
@@ -92,8 +98,8 @@ def test_plot_map_all_options_counts_and_png(world, layout, tmp_path):
     # the colorbar: an inset of the map's axes, as tall as the map
     assert len(fig.axes) == 1 and [c.get_gid() for c in ax.child_axes] == [GIDS["replies"]]
     labels = ax.get_legend_handles_labels()[1]
-    for label in ("icy road", "mud area", "Voronoi regions", "coverage r = 0.4",
-                  f"edge servers ({N})"):
+    for label in ("icy road", "mud area", "Voronoi regions", "coverage r = 0.4 map units",
+                  f"edge servers ({N}), c = {{5, 10, 20, 40}}"):
         assert labels.count(label) == 1
 
     out = save_figure(fig, tmp_path / "fleet.png")

@@ -375,7 +375,7 @@ def test_cli_plan_json_figure_report_store_and_plot(tmp_path: Path, capsys) -> N
 def test_figure_frontier_is_the_printed_answer() -> None:
     res, _ = _plan(5)
     fig = plan_heatmap(res)
-    axes = [ax for ax in fig.axes if ax.images]
+    axes = [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
     assert len(axes) == 2
     for ax in axes:
         (line,) = [ln for ln in ax.lines if ln.get_gid() == "frontier"]
@@ -383,10 +383,17 @@ def test_figure_frontier_is_the_printed_answer() -> None:
         assert y == frontier_levels(res)
         assert y == [len(NS) if ld.answer is None else NS.index(ld.answer)
                      for ld in res.loads]
-        labels = [t.get_text() for t in ax.texts if t.get_gid() == "cell"]
-        assert len(labels) == res.evaluations  # one label per evaluated cell
-        assert "not run" in [t.get_text() for t in ax.texts]
-    assert "cost limit map 160: 1000" in fig._suptitle.get_text()
+        faces = [p for p in ax.patches if p.get_gid() == "cell-face"]
+        assert len(faces) == res.evaluations  # one coloured cell per evaluated cell
+        not_run = [p for p in ax.patches if p.get_gid() == "not-run"]
+        assert len(not_run) == res.grid_size - res.evaluations > 0  # told apart
+        answers = [p for p in ax.patches if p.get_gid() == "answer"]
+        assert len(answers) == sum(ld.answer is not None for ld in res.loads)
+        ticks = [t.get_text() for t in ax.get_xticklabels()]
+        assert all(t.endswith(f"N* = {ld.answer}") if ld.answer is not None else
+                   t.endswith(("none", "undecided")) for t, ld in zip(ticks, res.loads,
+                                                                      strict=True))
+    assert "cost limit map 160: 1000" in " ".join(fig._suptitle.get_text().split())
 
 
 def test_killed_plan_resumes_with_identical_answers(tmp_path: Path) -> None:

@@ -16,6 +16,7 @@ from matplotlib.figure import Figure
 
 from emcsim.config import Scenario, SweepConfig
 from emcsim.experiments.paired import PairedCell, run_paired
+from emcsim.plots.style import COLUMN_IN, new_figure, styled
 
 __all__ = ["study_scenario", "run_study", "study_figure"]
 
@@ -36,22 +37,23 @@ def run_study(map_id: int, capacities: tuple[int, ...], seeds: range,
     return run_paired(study_scenario(map_id, capacities), seeds, progress=progress)
 
 
-def study_figure(cells: list[PairedCell]) -> Figure:
-    """Bar chart of mean cost-to-go with 95% CIs (MPC first, then E-MPC per cell)."""
-    fig = Figure(figsize=(7, 4), layout="constrained")
+@styled
+def study_figure(cells: list[PairedCell], width_in: float = COLUMN_IN) -> Figure:
+    """Bar chart of mean cost-to-go with 95% CIs (MPC first, then E-MPC per cell), the
+    valid episodes behind each bar under its label; ``width_in`` wide (a column)."""
+    fig = new_figure(width_in, 0.7 * width_in + 0.4)
     ax = fig.add_subplot()
-    labels = ["MPC"] + [f"E-MPC\nc = {_capacity(c)}" for c in cells]
     ivs = [cells[0].cost("mpc")] + [c.cost("empc") for c in cells]
+    labels = [f"MPC\nn={ivs[0].n}"] + [f"E-MPC\nc = {_capacity(c)}\nn={iv.n}"
+                                        for c, iv in zip(cells, ivs[1:], strict=True)]
     est = np.array([i.estimate for i in ivs])
     err = np.array([[i.estimate - i.low, i.high - i.estimate] for i in ivs]).T
-    ax.bar(range(len(ivs)), est, yerr=np.nan_to_num(err), capsize=4,
+    ax.bar(range(len(ivs)), est, yerr=np.nan_to_num(err), capsize=3,
            color=["tab:gray"] + ["tab:blue"] * len(cells))
-    for k, iv in enumerate(ivs):  # the n behind each interval
-        ax.text(k, 0.0, f"n={iv.n}", ha="center", va="bottom", fontsize=7, color="white")
     ax.set_xticks(range(len(ivs)), labels)
-    ax.set_xlabel("controller; edge capacity c (samples per 10 ms period)")
-    ax.set_ylabel("mean cost-to-go of valid episodes (95% CI)")
-    ax.set_title(f"Increased computational capacity (scenario 1, map "
+    ax.set_xlabel("controller; edge capacity c (samples / 10 ms)")
+    ax.set_ylabel("mean cost-to-go\n(valid episodes, 95% CI)")
+    ax.set_title(f"Computational capacity (scenario 1, map "
                  f"{cells[0].results['mpc'][0].map_id})")
     return fig
 

@@ -32,6 +32,7 @@ from emcsim.network.layout import fleet_for, server_layout, setting_for
 from emcsim.network.placement import voronoi_regions
 from emcsim.network.radio import LATENCY_SETTINGS
 from emcsim.plots.mapview import plot_map
+from emcsim.plots.style import TEXT_PT, fill, styled
 from emcsim.sim.result import EpisodeTrace
 from emcsim.world.world import World
 
@@ -159,7 +160,10 @@ def scenario_title(scenario: Scenario, cell: int | None = None, cells: int | Non
     >>> sc = Scenario().with_overrides({"network.n_servers": 20, "network.latency": 1})
     >>> print(scenario_title(sc, 1, 8, {"world.map_id": 160, "network.latency": 1}))
     map 160, δ1 (HARQ A, coverage 0.4), N = 20 servers
-    sweep cell 1 (of 8): map 160, δ1
+    sweep cell 1 of 8
+    >>> print(scenario_title(sc, 2, 8, {"network.latency": 1, "network.capacities": [10]}))
+    map 160, δ1 (HARQ A, coverage 0.4), N = 20 servers
+    sweep cell 2 of 8: c = 10
     """
     net = scenario.network
     setting = setting_for(scenario.in_map_units()) if net.latency_profile \
@@ -181,8 +185,11 @@ def scenario_title(scenario: Scenario, cell: int | None = None, cells: int | Non
     head = ", ".join(parts)
     if cell is None or not cells or cells < 2:
         return head
-    what = cell_label(overrides) if overrides else ""
-    return f"{head}\nsweep cell {cell} (of {cells})" + (f": {what}" if what else "")
+    shown = {"world.map_id", "network.latency", "network.n_servers", "network.agents",
+             "network.latency_profile"}  # already in the first line
+    rest = {k: v for k, v in (overrides or {}).items() if k not in shown}
+    what = cell_label(rest) if rest else ""
+    return f"{head}\nsweep cell {cell} of {cells}" + (f": {what}" if what else "")
 
 
 def _distance_reach(servers: np.ndarray, coverage_range: float | None) -> ReachFn:
@@ -197,6 +204,7 @@ def _distance_reach(servers: np.ndarray, coverage_range: float | None) -> ReachF
     return reach
 
 
+@styled
 def animate_episode(
     world: World,
     trace: EpisodeTrace,
@@ -212,6 +220,8 @@ def animate_episode(
     regions_high_cost: list[tuple[str, Any]] | None = None,
     period_s: float = MpcConfig().replan_period_s,
     title: str | None = None,
+    width_in: float = 5.0,
+    length_unit: str = "map",
 ) -> FuncAnimation:
     """Animate an episode trace over its map.
 
@@ -251,6 +261,10 @@ def animate_episode(
         Replan period, s; the title shows ``t * period_s``.
     title : str, optional
         Prefix of every frame's title; ``"map <id>"`` by default.
+    width_in : float
+        Frame width, inches (text of 8 pt or more at that size).
+    length_unit : {"map", "m"}
+        The unit the axes read (:func:`emcsim.plots.mapview.plot_map`).
 
     Returns
     -------
@@ -281,7 +295,8 @@ def animate_episode(
     fig = plot_map(world.map, world.reference, servers=pos, capacities=capacities,
                    coverage_range=coverage_range if pos is not None else None,
                    regions=None if regions is None else list(regions),
-                   regions_high_cost=regions_high_cost, title=head)
+                   regions_high_cost=regions_high_cost, title=head, width_in=width_in,
+                   length_unit=length_unit)
     ax = fig.axes[0]
     cand = LineCollection([], colors="tab:blue", linewidths=0.5, alpha=0.3, zorder=2)
     ax.add_collection(cand)
@@ -303,8 +318,12 @@ def animate_episode(
         in_reach.set_label("_nolegend_")
     for legend in list(fig.legends):  # the map's, without the animated artists
         legend.remove()
-    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=3,
-               fontsize="x-small", frameon=False)  # below the map: it covers nothing
+    ncols = 3 if width_in >= 6.0 else 2 if width_in >= 4.5 else 1
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=ncols,
+               fontsize=TEXT_PT, frameon=False)  # below the map: it covers nothing
+    rows = -(-len(ax.get_legend_handles_labels()[1]) // ncols)
+    aspect = world.map.height / world.map.width if world.map.width else 1.0
+    fig.set_figheight(width_in * min(aspect, 1.6) + 0.17 * rows + 1.3)  # title: 4 lines
     artists: list[Artist] = [cand, links, trail, plan, car, arrow, in_reach, ax.title]
 
     def update(t: int) -> list[Artist]:
@@ -340,7 +359,8 @@ def animate_episode(
         rp = getattr(trace, "replies_per_tick", None)
         if rp is not None and t < len(rp):
             nr += f", {int(rp[t])} replies in time"
-        ax.set_title(f"{head}\ntick {t}/{n}, t = {t * period_s:.2f} s{nr}", fontsize=9)
+        ax.set_title(fill(f"{head}\ntick {t}/{n}, t = {t * period_s:.2f} s{nr}",
+                          0.95 * width_in * 72), fontsize=TEXT_PT)
         return artists
 
     anim = FuncAnimation(fig, update, frames=ticks, interval=1000.0 / fps, blit=False,

@@ -12,18 +12,21 @@ the module can be used from worker processes and tests alike.
 from __future__ import annotations
 
 import os
+import textwrap
 from pathlib import Path
 
 import numpy as np
 import shapely
 from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PatchCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, PathPatch, Rectangle
 from matplotlib.path import Path as MplPath
+from matplotlib.ticker import FuncFormatter
 
 from emcsim.atomic import atomic_path
+from emcsim.config_sections import METRES_PER_MAP_UNIT
+from emcsim.plots.style import COLUMN_IN, TEXT_PT, new_figure, styled
 from emcsim.world.maps import Map
 from emcsim.world.reference import ReferencePath
 
@@ -104,12 +107,17 @@ def _per_server(name: str, values: np.ndarray | None, n: int | None) -> np.ndarr
     return v
 
 
-def _new_axes(figsize: tuple[float, float] = (6.0, 6.0)) -> Axes:
-    fig = Figure(figsize=figsize, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig.add_subplot()
+def _new_axes(width_in: float, aspect: float) -> Axes:
+    """A figure of its own for one map, ``width_in`` wide, room below for the legend."""
+    return new_figure(width_in, width_in * min(aspect, 1.6) + 1.0).add_subplot()
 
 
+#: The line styles of the trajectories, in order: the first solid, the next dashed on top
+#: of it, so a path that follows another stays visible.
+TRAJECTORY_STYLES = ("-", (0, (4.0, 2.0)), (0, (1.0, 1.5)), "-.")
+
+
+@styled
 def plot_map(
     m: Map,
     reference: ReferencePath | None = None,
@@ -125,6 +133,8 @@ def plot_map(
     regions: list[shapely.Polygon] | None = None,
     replies: np.ndarray | None = None,
     regions_high_cost: list[tuple[str, shapely.Polygon]] | None = None,
+    width_in: float = COLUMN_IN,
+    length_unit: str = "map",
 ) -> Figure:
     """Draw a map with its reference path and trajectories.
 
@@ -150,8 +160,9 @@ def plot_map(
     servers : ndarray, shape (N, 2), optional
         Edge-server positions, drawn as triangles (one scatter, ``gid="servers"``).
     capacities : ndarray, shape (N,), optional
-        Capacity ``c_i`` of each server, written next to its triangle as
-        ``c=<value>`` (``gid="capacity"``). Needs ``servers``.
+        Capacity ``c_i`` of each server: in the legend (``c = 10``, or the set of values),
+        and, for up to six servers of different capacities, next to each triangle on a
+        white ground (``gid="capacity"``). Needs ``servers``.
     coverage_range : float, optional
         Server reach (map units), one dashed circle per server
         (``gid="coverage"``); ``None`` (whole-map coverage) draws none. Needs
@@ -163,6 +174,11 @@ def plot_map(
     replies : ndarray, shape (N,), optional
         In-time replies of each server; the server triangles are then sized
         and coloured by it (viridis, from 0) with a colorbar. Needs ``servers``.
+    width_in : float
+        Width of a figure of its own, inches (a paper's column by default).
+    length_unit : {"map", "m"}
+        The unit the axes, the coverage and the legend read: map units, or metres (the
+        data stay in map units; a district declared in metres reads in metres).
     regions_high_cost : list of (str, shapely.Polygon), optional
         High-cost regions as ``(kind, polygon)``, ``kind`` in
         :data:`HIGH_COST_STYLES` (``"icy"`` light blue, ``"mud"`` brown),
@@ -183,7 +199,8 @@ def plot_map(
     """
     own = ax is None  # a figure of its own: the legend below it, in its layout
     if ax is None:
-        ax = _new_axes()
+        ax = _new_axes(width_in, m.height / m.width if m.width else 1.0)
+    scale, unit = (METRES_PER_MAP_UNIT, "m") if length_unit == "m" else (1.0, "map units")
     fig = ax.figure
     while not isinstance(fig, Figure):  # a SubFigure: its root figure
         fig = fig.figure
@@ -249,17 +266,18 @@ def plot_map(
         ax.plot(reference.points[:, 0], reference.points[:, 1], linestyle=":", color="black",
                 linewidth=1.2, label="reference", zorder=3)
 
-    for name, traj in (trajectories or {}).items():
+    for k, (name, traj) in enumerate((trajectories or {}).items()):
         t = np.asarray(traj, dtype=np.float64)
         if t.ndim != 2 or t.shape[1] < 2:
             raise ValueError(f"trajectories[{name!r}]: shape {t.shape} is not (n, 2)")
-        ax.plot(t[:, 0], t[:, 1], linewidth=1.5, label=name, zorder=4)
+        ax.plot(t[:, 0], t[:, 1], linewidth=1.8 - 0.4 * min(k, 1), label=name,
+                linestyle=TRAJECTORY_STYLES[k % len(TRAJECTORY_STYLES)], zorder=4 + 0.1 * k)
 
     ax.add_patch(Circle(tuple(m.goal), goal_tolerance, fill=False, edgecolor="red",
                         linestyle="--", linewidth=1.0, zorder=5))
-    ax.plot(*m.start, marker="o", color="green", markersize=8, linestyle="none",
+    ax.plot(*m.start, marker="o", color="green", markersize=6, linestyle="none",
             label="start", zorder=6)
-    ax.plot(*m.goal, marker="*", color="red", markersize=13, linestyle="none",
+    ax.plot(*m.goal, marker="*", color="red", markersize=10, linestyle="none",
             label="destination", zorder=6)
 
     if pos is not None:
@@ -268,9 +286,14 @@ def plot_map(
                 ax.add_patch(Circle(tuple(p), coverage_range, fill=False,
                                     edgecolor="tab:purple", linestyle="--", linewidth=0.6,
                                     alpha=0.6, zorder=2.5, gid=GIDS["coverage"],
-                                    label=f"coverage r = {coverage_range:g}" if k == 0
-                                    else None))
+                                    label=f"coverage r = {coverage_range * scale:g} "
+                                          f"{'m' if unit == 'm' else 'map units'}"
+                                    if k == 0 else None))
         label = f"edge servers ({len(pos)})"
+        if caps is not None and len(caps):
+            values = sorted({float(c) for c in caps})
+            label += ", c = " + (f"{values[0]:g}" if len(values) == 1 else
+                                 "{" + ", ".join(f"{v:g}" for v in values) + "}")
         if reps is None:
             ax.scatter(pos[:, 0], pos[:, 1], marker="^", s=60, c="tab:purple",
                        edgecolors="black", linewidths=0.5, zorder=7, gid=GIDS["servers"],
@@ -286,28 +309,38 @@ def plot_map(
             cbar = ax.figure.colorbar(sc, cax=cax)
             cbar.set_label("in-time replies per server")
             cbar.ax.set_gid(GIDS["replies"])
-        if caps is not None:
-            for p, c in zip(pos, caps, strict=True):
-                ax.annotate(f"c = {c:g}", xy=(p[0], p[1]), xytext=(4, -9),
-                            textcoords="offset points", fontsize=6, color="indigo",
-                            zorder=8, gid=GIDS["capacity"])
+        if caps is not None and len(set(caps.tolist())) > 1 and len(pos) <= 6:
+            for p, c in zip(pos, caps, strict=True):  # above the triangle, on white
+                ax.annotate(f"c = {c:g}", xy=(p[0], p[1]), xytext=(0, 7),
+                            textcoords="offset points", fontsize=TEXT_PT, color="indigo",
+                            ha="center", va="bottom", zorder=8, gid=GIDS["capacity"],
+                            bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none",
+                                  "alpha": 0.85})
 
     ax.set_xlim(0.0, m.width)
     ax.set_ylim(0.0, m.height)
     ax.set_aspect("equal")
-    ax.set_xlabel("x (map units)")
-    ax.set_ylabel("y (map units)")
-    ax.set_title(f"map {m.map_id}" if title is None else title, wrap=True)
+    if scale != 1.0:  # the data in map units, the axes read in the declared unit
+        fmt = FuncFormatter(lambda v, _: f"{v * scale:g}")
+        ax.xaxis.set_major_formatter(fmt)
+        ax.yaxis.set_major_formatter(fmt)
+    ax.set_xlabel(f"x ({unit})")
+    ax.set_ylabel(f"y ({unit})")
+    width = fig.get_figwidth()
+    text = f"map {m.map_id}" if title is None else title
+    chars = int(width * 72 / (TEXT_PT * 1.1 * 0.56))
+    ax.set_title("\n".join(textwrap.fill(line, chars) for line in text.split("\n")))
     # the legend goes below the map, where it covers no obstacle, server or path; long
-    # entries (a district's trajectories and costs) take two columns
+    # entries (a district's trajectories and costs) take fewer columns
     _, labels = ax.get_legend_handles_labels()
-    ncols = 3 if max((len(t) for t in labels), default=0) <= 22 else 2
+    longest = max((len(t) for t in labels), default=0)
+    ncols = max(1, min(3, int(width * 72 / ((longest + 4) * 0.56 * TEXT_PT))))
     if own:  # below the x label, in the figure's layout
         fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=ncols,
-                   fontsize="small", frameon=False)
+                   frameon=False)
     else:
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncols=ncols,
-                  fontsize="small", frameon=False)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncols=ncols,
+                  frameon=False)
     return fig
 
 

@@ -215,9 +215,11 @@ def metric_plot(df: pd.DataFrame, x: str, y: str, *, hue: str | None = None,
     numeric = all(isinstance(v, int | float | np.integer | np.floating)
                   and not isinstance(v, bool) for v in xs)
     pos = {v: (float(v) if numeric else i) for i, v in enumerate(xs)}
-    fig = new_figure(width_in)
-    ax = fig.add_subplot()
     hues = list(dict.fromkeys(t["hue"]))
+    n_series = len(dict.fromkeys(zip(t["hue"], t["controller"], strict=True)))
+    legend_rows = 0 if n_series < 2 else (n_series + 1) // 2 + 1
+    fig = new_figure(width_in, 0.62 * width_in + 0.9 + 0.17 * legend_rows)
+    ax = fig.add_subplot()
     colours = [f"C{i % 10}" for i in range(len(hues))]
     series = list(dict.fromkeys(zip(t["hue"], t["controller"], strict=True)))
     span = (max(pos.values()) - min(pos.values())) if numeric and len(xs) > 1 else \
@@ -238,10 +240,8 @@ def metric_plot(df: pd.DataFrame, x: str, y: str, *, hue: str | None = None,
         ax.axhline(0.0, color="0.5", lw=0.6, zorder=0)
     if not numeric:
         ax.set_xticks(range(len(xs)), [_value_label(x, v) for v in xs])
-        if sum(len(_value_label(x, v)) for v in xs) * 5.5 > width_in * 72 * 0.8:
-            ax.tick_params(axis="x", labelrotation=30)
-            for lab in ax.get_xticklabels():
-                lab.set_horizontalalignment("right")
+        if sum(len(_value_label(x, v)) + 2 for v in xs) * 0.6 * 8 > width_in * 72 * 0.8:
+            ax.tick_params(axis="x", labelrotation=90)
     ylab_numeric = not (y in DERIVED or df[DERIVED.get(y, (y,))[0]].dtype == bool)
     ax.set_xlabel(column_label(x))
     ax.set_ylabel(_stat_label(y, paired, confidence, all_episodes, ylab_numeric))
@@ -296,10 +296,8 @@ def metric_heatmap(df: pd.DataFrame, x: str, y: str, z: str, *, controller: str 
             ax.text(j, i, "–", ha="center", va="center", fontsize=8, color="0.4", gid="value")
     ax.set_xticks(range(len(cols)), [_value_label(x, c) for c in cols])
     ax.set_yticks(range(len(rows)), [_value_label(y, r) for r in rows])
-    if sum(len(_value_label(x, c)) for c in cols) * 5.5 > w * 72 * 0.6:
-        ax.tick_params(axis="x", labelrotation=30)
-        for lab in ax.get_xticklabels():
-            lab.set_horizontalalignment("right")
+    if sum(len(_value_label(x, c)) + 2 for c in cols) * 0.6 * 8 > w * 72 * 0.6:
+        ax.tick_params(axis="x", labelrotation=90)
     ax.set_xlabel(column_label(x))
     ax.set_ylabel(column_label(y))
     numeric = not (z in DERIVED or df[DERIVED.get(z, (z,))[0]].dtype == bool)

@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from emcsim.config import Scenario, WorldConfig
@@ -37,6 +36,7 @@ from emcsim.plots.paper_bars import (
     paired_reduction,
 )
 from emcsim.plots.paper_heatmaps import fig6_heatmap, fig7_heatmaps, sojourn_time, sort_loads
+from emcsim.plots.style import PAGE_IN, new_figure, styled
 from emcsim.suggest import did_you_mean
 
 __all__ = ["FIGURES", "NEEDS", "RANDOM_MAPS_NAME", "RANDOM_MAP_OPTIONS", "SKIP_UNSOLVABLE",
@@ -113,12 +113,15 @@ def figure_scenario_name(name: str) -> str:
     return RANDOM_MAPS_NAME if file is None else Path(file).stem
 
 
-def build_figure(name: str, df: pd.DataFrame, selection: MapSelection | None = None
+def build_figure(name: str, df: pd.DataFrame, selection: MapSelection | None = None, *,
+                 width_in: float | None = None, n_values: list[int] | None = None
                  ) -> Figure:
     """Draw figure ``name`` of :data:`FIGURES` from the episodes of its sweep.
 
     ``selection``: Fig. 8 only, the :func:`fig8_map_ids` choice of its maps (stated on
-    the figure).
+    the figure). ``width_in``: the figure's width (default: each figure's own, a column or
+    a page). ``n_values``: Fig. 7 only, the sweep's N axis (a row never run is drawn as
+    such).
     """
     if name not in FIGURES:
         raise ValueError(f"figure: {name!r} is unknown{did_you_mean(str(name), FIGURES) or ';'} "
@@ -126,12 +129,15 @@ def build_figure(name: str, df: pd.DataFrame, selection: MapSelection | None = N
     _, builder, axis = FIGURES[name]
     if selection is not None and builder is not fig8_random_maps:
         raise ValueError(f"figure {name}: a map selection applies to Fig. 8 only")
+    kw: dict[str, Any] = {} if width_in is None else {"width_in": width_in}
+    if n_values is not None and builder is fig7_heatmaps:
+        kw["n_values"] = n_values
     try:
         if axis is not None:
-            return builder(df, axis, TITLES[name])
+            return builder(df, axis, TITLES[name], **kw)
         if selection is not None:
-            return builder(df, title=TITLES[name], selection=selection)
-        return builder(df, title=TITLES[name])
+            return builder(df, title=TITLES[name], selection=selection, **kw)
+        return builder(df, title=TITLES[name], **kw)
     except ValueError as exc:
         if "lacks column" not in str(exc):
             raise
@@ -173,7 +179,8 @@ def select_sweep(store_path: str | os.PathLike[str], name: str) -> str:
 
 def figure_from_store(store_path: str | os.PathLike[str], name: str,
                       scenario_hash: str | None = None,
-                      replications: int | None = None) -> tuple[Figure, str]:
+                      replications: int | None = None,
+                      width_in: float | None = None) -> tuple[Figure, str]:
     """Draw figure ``name`` from a store; return the figure and the sweep hash used.
 
     Parameters
@@ -206,7 +213,27 @@ def figure_from_store(store_path: str | os.PathLike[str], name: str,
         df = df[df["replication"] < replications]
     if df.empty:
         raise ValueError(f"{store_path}: sweep {h} has no stored episodes")
-    return build_figure(name, df), h
+    return build_figure(name, df, width_in=width_in, n_values=_axis_values(
+        store_path, h, "network.n_servers") if name == "7" else None), h
+
+
+def _axis_values(store_path: str | os.PathLike[str], h: str, key: str) -> list[int] | None:
+    """The values of a sweep's axis ``key``, from its stored scenario (None without)."""
+    import tomllib
+
+    from emcsim.experiments.store import ResultStore
+
+    with ResultStore(store_path, create=False) as store:
+        texts = [r["scenario_toml"] for r in store.runs() if r["scenario_hash"] == h]
+    if not texts:
+        return None
+    sweep = tomllib.loads(texts[-1]).get("sweep", {})
+    for k, values in sweep.get("axes", {}).items():
+        fields = [f.strip() for f in k.split(",")]
+        if key in fields:
+            i = fields.index(key)
+            return [int(v[i] if len(fields) > 1 else v) for v in values]
+    return None
 
 
 def _clearance(scenario: Scenario) -> float:
@@ -343,7 +370,9 @@ def random_maps_scenario(map_ids: list[int], base: Scenario | None = None,
     return Scenario.from_dict(b)
 
 
-def fig4_map_views(scenario: Scenario, seed: int, title: str | None = None) -> Figure:
+@styled
+def fig4_map_views(scenario: Scenario, seed: int, title: str | None = None,
+                   width_in: float = PAGE_IN) -> Figure:
     """Fig. 4: standard MPC and E-MPC on the same map and seed, side by side.
 
     Runs both episodes with traces (the one figure that does not read records) and draws
@@ -359,6 +388,9 @@ def fig4_map_views(scenario: Scenario, seed: int, title: str | None = None) -> F
         The replication seed of both episodes.
     title : str, optional
         Figure title (default: the map id and seed).
+    width_in : float
+        Figure width, inches (a page by default; under 5 in the panels stand one above
+        the other).
     """
     from emcsim.plots.animate import fleet_layout
     from emcsim.plots.mapview import plot_map
@@ -369,9 +401,10 @@ def fig4_map_views(scenario: Scenario, seed: int, title: str | None = None) -> F
     sc = dataclasses.replace(scenario, sweep=None) if scenario.sweep is not None else scenario
     world = world_for(sc)
     high_cost = scenario_regions(sc.sensing, world.reference) or None
-    fig = Figure(figsize=(11.0, 7.0), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 2)
+    stacked = width_in < 5.0
+    panel = width_in if stacked else width_in / 2
+    fig = new_figure(width_in, (2 * panel + 1.6) if stacked else panel + 1.4)
+    axes = fig.subplots(2, 1) if stacked else fig.subplots(1, 2)
     for ax, ctrl in zip(axes, ("mpc", "empc"), strict=True):
         r = run_episode(sc, seed, controller=ctrl, trace=True)
         kw: dict[str, Any] = {}
@@ -383,7 +416,14 @@ def fig4_map_views(scenario: Scenario, seed: int, title: str | None = None) -> F
         label = f"{name} ({r.reason}, cost {r.cost_to_go:.0f})"
         plot_map(world.map, world.reference, trajectories={label: r.trace.poses[:, :2]},
                  regions_high_cost=high_cost, ax=ax,
-                 title=f"map {sc.world.map_id}: {name}, {r.blind_spot_ticks} blind-spot "
-                       f"ticks", **kw)
-    fig.suptitle(title or f"Fig. 4: map {sc.world.map_id}, seed {seed}", fontsize=11)
+                 title=f"{name}: {r.blind_spot_ticks} blind-spot ticks", **kw)
+    handles: dict[str, Any] = {}
+    for ax in axes:  # one legend for both panels, below them
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, h)
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+    fig.legend(handles.values(), handles.keys(), loc="outside lower center",
+               ncols=1 if stacked else 2, frameon=False)
+    fig.suptitle(title or f"Fig. 4: map {sc.world.map_id}, seed {seed}")
     return fig

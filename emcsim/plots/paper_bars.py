@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from emcsim.experiments.stats import Interval, mean_ci, paired_difference
+from emcsim.plots.style import PAGE_IN, TEXT_PT, new_figure, styled
 
 __all__ = ["AXIS_LABELS", "COLOURS", "SKIP_UNSOLVABLE", "MapSelection", "axis_values",
            "bar_table", "fig5_bars", "fig8_random_maps", "format_value", "map_column",
@@ -185,40 +185,41 @@ def _errors(mean: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
 
 
 def _draw_groups(ax: Axes, table: pd.DataFrame, labels: list[str], annotate: bool) -> None:
+    """Two bars a group with their intervals; the valid episodes behind them (MPC, E-MPC)
+    on the tick label's second line; the paired change above the group, turned upright
+    when the groups are too narrow for it."""
     x = np.arange(len(table), dtype=float)
     width = 0.38
     for k, c in enumerate(("mpc", "empc")):
         mean = table[f"{c}_mean"].to_numpy(dtype=float)
         err = _errors(mean, table[f"{c}_low"].to_numpy(dtype=float),
                       table[f"{c}_high"].to_numpy(dtype=float))
-        ax.bar(x + (k - 0.5) * width, mean, width, yerr=err, capsize=3, color=COLOURS[c],
+        ax.bar(x + (k - 0.5) * width, mean, width, yerr=err, capsize=2, color=COLOURS[c],
                label=_NAMES[c], gid=c, error_kw={"linewidth": 0.8})
-        for xi, n in zip(x, table[f"{c}_n"], strict=True):  # the n behind each interval
-            ax.text(xi + (k - 0.5) * width, 0.0, f"n={int(n)}", rotation=90, ha="center",
-                    va="bottom", fontsize=6, color="white", gid="n")
+    fig_w = ax.figure.get_figwidth() * ax.get_position().width * 72
+    pitch = fig_w / max(len(x), 1)  # points per group
     if annotate:
         tops = np.fmax(table["mpc_high"].fillna(table["mpc_mean"]).to_numpy(dtype=float),
                        table["empc_high"].fillna(table["empc_mean"]).to_numpy(dtype=float))
+        upright = pitch < 4.2 * TEXT_PT
         for xi, top, pct in zip(x, tops, table["reduction_pct"], strict=True):
             text = "n/a" if not math.isfinite(pct) else f"{pct:+.0f}%"
-            ax.annotate(text, xy=(xi, top if math.isfinite(top) else 0.0), xytext=(0, 3),
-                        textcoords="offset points", ha="center", va="bottom", fontsize=7,
-                        gid="reduction")
-    ax.set_xticks(x, labels, rotation=0 if len(labels) <= 8 else 60, fontsize=8)
-    # every group's slot, also when its bars are empty (NaN means add no data limits, and
-    # the n labels beside them would then lie far outside a collapsed axis)
+            ax.annotate(text, xy=(xi, top if math.isfinite(top) else 0.0), xytext=(0, 2),
+                        textcoords="offset points", ha="center", va="bottom",
+                        fontsize=TEXT_PT, rotation=90 if upright else 0, gid="reduction")
+    ns = [f"{int(a)}|{int(b)}" for a, b in zip(table["mpc_n"], table["empc_n"], strict=True)]
+    ticks = [f"{lab}\n{n}" for lab, n in zip(labels, ns, strict=True)]
+    longest = max((len(t) for t in labels + ns), default=1)
+    rotate = longest * 0.6 * TEXT_PT > pitch
+    ax.set_xticks(x, ticks, rotation=90 if rotate else 0)
+    # every group's slot, also when its bars are empty (NaN means add no data limits)
     ax.set_xlim(-0.5 - width, len(x) - 0.5 + width)
-    ax.margins(y=0.12)
+    ax.margins(y=0.16)
     ax.set_ylim(bottom=0.0)
 
 
-def _new_figure(width: float, height: float) -> Figure:
-    fig = Figure(figsize=(width, height), layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def fig5_bars(df: pd.DataFrame, axis: str, title: str) -> Figure:
+@styled
+def fig5_bars(df: pd.DataFrame, axis: str, title: str, width_in: float = PAGE_IN) -> Figure:
     """Fig. 5: mean cost-to-go of MPC and E-MPC per value of a sweep axis, per map.
 
     Parameters
@@ -231,6 +232,9 @@ def fig5_bars(df: pd.DataFrame, axis: str, title: str) -> Figure:
         (``"world.map_id"``) for the sensing scenarios: then one panel, one group per map.
     title : str
         Figure title.
+    width_in : float
+        Figure width, inches (a page, 7 in, by default; under 5 in the maps' panels stand
+        one above the other).
 
     Returns
     -------
@@ -251,23 +255,30 @@ def fig5_bars(df: pd.DataFrame, axis: str, title: str) -> Figure:
     mcol = map_column(df)
     single = axis == mcol
     maps = [None] if single else list(dict.fromkeys(table["map"]))
-    fig = _new_figure(max(4.5, 0.6 * len(table) + 2.0) if single else
-                      4.2 * len(maps) + 0.5, 3.8)
-    axes = fig.subplots(1, len(maps), squeeze=False)[0]
+    stacked = width_in < 5.0 and len(maps) > 1
+    rows, cols = (len(maps), 1) if stacked else (1, len(maps))
+    fig = new_figure(width_in, 2.3 * rows + 0.9)
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
     for ax, m in zip(axes, maps, strict=True):
         t = table if single else table[table["map"] == m].reset_index(drop=True)
         labels = [f"map {v}" for v in t["map"]] if single else list(t["label"])
         _draw_groups(ax, t, labels, annotate=True)
         ax.set_xlabel("" if single else AXIS_LABELS.get(axis, axis))
         if not single:
-            ax.set_title(f"map {m}", fontsize=10)
+            ax.set_title(f"map {m}", loc="left")
     for ax in axes:  # every panel has its own scale
-        ax.set_ylabel("mean cost-to-go of valid episodes (95% CI)")
-    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=2,
-               fontsize="small")
-    fig.suptitle(f"{title}\n(labels: paired E-MPC - MPC change over the seeds where both "
-                 "are valid)", fontsize=10)
+        ax.set_ylabel("mean cost-to-go\n(valid, 95% CI)")
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=2)
+    fig.suptitle(_wrap(f"{title}\nabove the bars: paired E-MPC − MPC change; under the "
+                       "values: valid episodes, MPC|E-MPC", width_in))
     return fig
+
+
+def _wrap(text: str, width_in: float) -> str:
+    import textwrap
+
+    chars = int(width_in * 72 / (TEXT_PT * 1.1 * 0.56))
+    return "\n".join(textwrap.fill(line, chars) for line in text.split("\n"))
 
 
 #: Skip reason of :func:`emcsim.plots.paper.fig8_map_ids`: the generator removed obstacles
@@ -334,8 +345,10 @@ class MapSelection:
                 "skipped": [{"map_id": m, "reason": r} for m, r in self.skipped]}
 
 
+@styled
 def fig8_random_maps(df: pd.DataFrame, title: str = "Random maps",
-                     selection: MapSelection | None = None) -> Figure:
+                     selection: MapSelection | None = None,
+                     width_in: float = PAGE_IN) -> Figure:
     """Fig. 8: per map, the cost-to-go of MPC and E-MPC over all scenario options.
 
     Parameters
@@ -374,16 +387,15 @@ def fig8_random_maps(df: pd.DataFrame, title: str = "Random maps",
             raise ValueError(f"fig8_random_maps: the frame's maps {sorted(have)} are not the "
                              f"selection's ids {list(selection.ids)}")
     table = bar_table(df, mcol, per_seed=True)
-    fig = _new_figure(max(6.0, 0.32 * len(table) + 1.5), 4.0)
+    fig = new_figure(width_in, 3.3)
     ax = fig.add_subplot()
     _draw_groups(ax, table, [str(v) for v in table["map"]], annotate=len(table) <= 20)
-    ax.set_xlabel("map id")
-    ax.set_ylabel("mean cost-to-go over all options (95% CI)")
-    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2,
-               fontsize="small")
+    ax.set_xlabel("map id; valid replications, MPC|E-MPC")
+    ax.set_ylabel("mean cost-to-go,\nall options (95% CI)")
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2)
     pct = table["reduction_pct"].to_numpy(dtype=float)
     pct = pct[np.isfinite(pct)]
     note = f" (mean paired change {pct.mean():+.1f}% over {len(pct)} maps)" if len(pct) else ""
     rule = "" if selection is None else "\nmaps: " + selection.summary()
-    ax.set_title(title + note + rule, fontsize=10)
+    ax.set_title(_wrap(title + note + rule, width_in))
     return fig

@@ -16,11 +16,11 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from emcsim.experiments.stats import wilson
+from emcsim.plots.style import COLUMN_IN, PAGE_IN, TEXT_PT, new_figure, styled
 
 __all__ = ["fig6_heatmap", "fig7_heatmaps", "heat_matrix", "sojourn_time", "sort_loads"]
 
@@ -81,25 +81,31 @@ def _pof(g: pd.DataFrame) -> float:
 
 
 def _draw(ax: Axes, mat: np.ndarray, origin: str, cmap: str, fmt: str, label: str,
-          vmin: float | None = None, vmax: float | None = None) -> None:
-    im = ax.imshow(mat, origin=origin, cmap=cmap, aspect="auto", vmin=vmin, vmax=vmax)
+          vmin: float | None = None, vmax: float | None = None,
+          not_run: Sequence[int] = ()) -> None:
+    """``mat`` as a heat map, every cell labelled; the rows in ``not_run`` (never run)
+    hatched grey and marked so (told apart from a cell whose episodes were all failures,
+    "–")."""
+    im = ax.imshow(np.ma.masked_invalid(mat), origin=origin, cmap=cmap, aspect="auto",
+                   vmin=vmin, vmax=vmax)
     lo, hi = im.norm.vmin, im.norm.vmax  # the colour scale, fixed or from the data
     mid = 0.5 * (lo + hi) if lo is not None and hi is not None else 0.0
     for i in range(mat.shape[0]):
+        if i in not_run:
+            ax.add_patch(Rectangle((-0.5, i - 0.5), mat.shape[1], 1.0, facecolor="0.92",
+                                   edgecolor="0.55", hatch="////", lw=0.0, gid="not-run"))
+            ax.text((mat.shape[1] - 1) / 2, i, "not run", ha="center", va="center",
+                    fontsize=TEXT_PT, color="0.3", gid="not-run-label",
+                    bbox={"boxstyle": "round,pad=0.15", "fc": "0.92", "ec": "none"})
+            continue
         for j in range(mat.shape[1]):
             v = mat[i, j]
             text = "–" if not np.isfinite(v) else format(v, fmt)
             dark = np.isfinite(v) and v > mid
-            ax.text(j, i, text, ha="center", va="center", fontsize=7, gid="value",
+            ax.text(j, i, text, ha="center", va="center", fontsize=TEXT_PT, gid="value",
                     color="white" if dark else "black")
     cbar = ax.figure.colorbar(im, ax=ax, shrink=0.9, pad=0.02)
-    cbar.set_label(label, fontsize=8)
-
-
-def _new_figure(width: float, height: float) -> Figure:
-    fig = Figure(figsize=(width, height), layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
+    cbar.set_label(label)
 
 
 def _mpc_note(df: pd.DataFrame) -> str:
@@ -109,7 +115,9 @@ def _mpc_note(df: pd.DataFrame) -> str:
     return f"MPC: cost {_mean_valid_cost(mpc):.0f}, PoF {_pof(mpc):.2f}"
 
 
-def fig6_heatmap(df: pd.DataFrame, title: str = "Localized observation histories") -> Figure:
+@styled
+def fig6_heatmap(df: pd.DataFrame, title: str = "Localized observation histories",
+                 width_in: float = PAGE_IN) -> Figure:
     """Fig. 6: mean E-MPC cost-to-go over beta (rows) x Omega (columns).
 
     Parameters
@@ -133,13 +141,15 @@ def fig6_heatmap(df: pd.DataFrame, title: str = "Localized observation histories
     omegas = sorted({int(o) for o in empc[OMEGA]})
     e = empc.assign(**{BETA: empc[BETA].astype(float), OMEGA: empc[OMEGA].astype(int)})
     mat = heat_matrix(e, BETA, OMEGA, betas, omegas, _mean_valid_cost)
-    fig = _new_figure(7.5, 6.0)
+    fig = new_figure(width_in, 0.3 * len(betas) + 1.9 + 0.2 * (width_in < 5))
     ax = fig.add_subplot()
-    _draw(ax, mat, "upper", "YlOrRd", ".0f", "mean cost-to-go of valid E-MPC episodes")
-    ax.set_xticks(range(len(omegas)), [str(o) for o in omegas], fontsize=8)
-    ax.set_yticks(range(len(betas)), [f"{b:g}" for b in betas], fontsize=8)
+    _draw(ax, mat, "upper", "YlOrRd", ".0f", "mean cost-to-go,\nvalid E-MPC episodes")
+    ax.set_xticks(range(len(omegas)), [str(o) for o in omegas])
+    ax.set_yticks(range(len(betas)), [f"{b:g}" for b in betas])
+    if len(omegas) * 4.5 * TEXT_PT > width_in * 72 * 0.75:
+        ax.tick_params(axis="x", labelrotation=90)
     ax.set_xlabel("Ω, prior runs collected")
-    ax.set_ylabel("β, weight of the empirical distribution")
+    ax.set_ylabel("β, empirical weight")
     if np.isfinite(mat).any():
         i, j = np.unravel_index(int(np.nanargmin(mat)), mat.shape)
         ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1.0, 1.0, fill=False, edgecolor="blue",
@@ -149,11 +159,21 @@ def fig6_heatmap(df: pd.DataFrame, title: str = "Localized observation histories
     else:
         best = "no valid episode"
     note = _mpc_note(df)
-    ax.set_title(f"{title}\n{best}" + (f"; {note}" if note else ""), fontsize=10)
+    ax.set_title(_wrap(f"{title}\n{best}" + (f"; {note}" if note else ""), width_in))
     return fig
 
 
-def fig7_heatmaps(df: pd.DataFrame, title: str = "Multi-agent scenario") -> Figure:
+def _wrap(text: str, width_in: float) -> str:
+    import textwrap
+
+    chars = int(width_in * 72 / (TEXT_PT * 1.05 * 0.56))
+    return "\n".join(textwrap.fill(line, chars) for line in text.split("\n"))
+
+
+@styled
+def fig7_heatmaps(df: pd.DataFrame, title: str = "Multi-agent scenario",
+                  width_in: float = COLUMN_IN,
+                  n_values: Sequence[int] | None = None) -> Figure:
     """Fig. 7: E-MPC cost-to-go and probability of failure over N x (lambda, mu).
 
     Parameters
@@ -170,7 +190,8 @@ def fig7_heatmaps(df: pd.DataFrame, title: str = "Multi-agent scenario") -> Figu
         PoF (failed share of the E-MPC episodes, the Wilson estimate); rows N ascending
         (``origin="lower"``: row 0 at the bottom), columns the ``(lambda, mu)`` pairs by
         ascending mean sojourn time ``1 / (mu - lambda)`` (:func:`sort_loads`), unstable
-        queues last.
+        queues last. ``n_values``: the sweep's N axis; a row without episodes is drawn
+        "not run" (grey, hatched) and the title names it, so no row is dropped unseen.
     """
     _require(df, (SERVERS, LAMBDA, MU, "controller", "valid", "cost_to_go"))
     empc = df[df["controller"] == "empc"]
@@ -178,26 +199,34 @@ def fig7_heatmaps(df: pd.DataFrame, title: str = "Multi-agent scenario") -> Figu
         raise ValueError("fig7_heatmaps: the frame has no E-MPC episodes")
     e = empc.assign(**{SERVERS: empc[SERVERS].astype(int), LAMBDA: empc[LAMBDA].astype(float),
                        MU: empc[MU].astype(float)})
-    ns = sorted(set(e[SERVERS].tolist()))
+    ran = set(e[SERVERS].tolist())
+    ns = sorted(ran | {int(n) for n in (n_values or ())})
+    not_run = [i for i, n in enumerate(ns) if n not in ran]
     loads = sort_loads(set(zip(e[LAMBDA], e[MU], strict=True)))
     labels = []
     for lam, mu in loads:
         w = sojourn_time(lam, mu)
         labels.append(f"({lam:g}, {mu:g})\n" + ("unstable" if math.isinf(w)
                                                  else f"{1000 * w:.1f} ms"))
-    fig = _new_figure(9.0, 9.0)
-    axes = fig.subplots(2, 1)
-    panels = ((_mean_valid_cost, "YlOrRd", ".0f", "mean cost-to-go of valid E-MPC episodes",
+    stacked = width_in < 5.0 or len(loads) > 5
+    panel_h = 0.3 * len(ns) + 1.5
+    fig = new_figure(width_in, (2 * panel_h if stacked else panel_h) + 0.5)
+    axes = fig.subplots(2, 1) if stacked else fig.subplots(1, 2)
+    panels = ((_mean_valid_cost, "YlOrRd", ".0f", "mean cost-to-go,\nvalid E-MPC episodes",
                "(a) cost-to-go", None, None),
               (_pof, "Purples", ".2f", "PoF (E-MPC)", "(b) probability of failure", 0.0, 1.0))
+    per_col = (width_in - 1.4) * 72 / max(len(loads), 1) / (1 if stacked else 2)
     for ax, (stat, cmap, fmt, label, name, lo, hi) in zip(axes, panels, strict=True):
         mat = heat_matrix(e, SERVERS, [LAMBDA, MU], ns, loads, stat)
-        _draw(ax, mat, "lower", cmap, fmt, label, lo, hi)
-        ax.set_xticks(range(len(loads)), labels, fontsize=7)
-        ax.set_yticks(range(len(ns)), [str(n) for n in ns], fontsize=8)
-        ax.set_xlabel("(λ, μ) of the M/M/1 background load (1/s), by mean sojourn time")
+        _draw(ax, mat, "lower", cmap, fmt, label, lo, hi, not_run)
+        ax.set_xticks(range(len(loads)), labels)
+        if per_col < 5.5 * TEXT_PT:  # "(100, 500)" does not fit its column: upright
+            ax.tick_params(axis="x", labelrotation=90)
+        ax.set_yticks(range(len(ns)), [str(n) for n in ns])
+        ax.set_xlabel("(λ, μ) background load (1/s),\nby mean sojourn time")
         ax.set_ylabel("N, edge servers")
-        ax.set_title(name, fontsize=10)
+        ax.set_title(name, loc="left")
     note = _mpc_note(df)
-    fig.suptitle(title + (f" ({note})" if note else ""), fontsize=11)
+    gone = "" if not not_run else "; not run: N = " + ", ".join(str(ns[i]) for i in not_run)
+    fig.suptitle(_wrap(title + (f" ({note})" if note else "") + gone, width_in))
     return fig

@@ -11,6 +11,7 @@ figure on the Agg canvas (no pyplot) with the rc values below applied to it.
 from __future__ import annotations
 
 import functools
+import textwrap
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import ParamSpec, TypeVar
@@ -19,8 +20,8 @@ import matplotlib as mpl
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-__all__ = ["COLUMN_IN", "MIN_PT", "PAGE_IN", "RC", "TEXT_PT", "TITLE_PT", "new_figure",
-           "rc", "styled"]
+__all__ = ["COLUMN_IN", "MIN_PT", "PAGE_IN", "RC", "TEXT_PT", "TITLE_PT", "fill",
+           "new_figure", "rc", "styled", "wrap_labels"]
 
 _P = ParamSpec("_P")
 _R = TypeVar("_R")
@@ -52,12 +53,16 @@ def rc() -> Iterator[None]:
 
 def styled(builder: Callable[_P, _R]) -> Callable[_P, _R]:
     """A figure builder that draws everything with :data:`RC` (matplotlib reads text sizes
-    when each artist is made, so the whole build runs inside :func:`rc`)."""
+    when each artist is made, so the whole build runs inside :func:`rc`), its labels then
+    wrapped to their axes (:func:`wrap_labels`)."""
 
     @functools.wraps(builder)
     def build(*args: _P.args, **kwargs: _P.kwargs) -> _R:
         with rc():
-            return builder(*args, **kwargs)
+            out = builder(*args, **kwargs)
+            if isinstance(out, Figure):
+                wrap_labels(out)
+            return out
 
     return build
 
@@ -71,4 +76,40 @@ def new_figure(width_in: float = COLUMN_IN, height_in: float | None = None,
                      **kwargs)
         fig.get_layout_engine().set(h_pad=0.03, w_pad=0.03)
     FigureCanvasAgg(fig)
+    return fig
+
+
+#: The width of an average character of DejaVu Sans, in ems (a generous estimate).
+CHAR_EM = 0.6
+
+
+def fill(text: str, width_pt: float, size_pt: float = TEXT_PT) -> str:
+    """``text`` wrapped to lines of at most ``width_pt`` points at ``size_pt``; its own line
+    breaks kept."""
+    chars = max(12, int(width_pt / (size_pt * CHAR_EM)))
+    return "\n".join(textwrap.fill(line, chars) if line else line for line in text.split("\n"))
+
+
+def wrap_labels(fig: Figure) -> Figure:
+    """Wrap every axes' title and x label to the axes' width, its y label to its height,
+    and the figure's title to the figure's width, so that no label runs off the canvas at
+    a column's width. Returns ``fig``."""
+    w, h = fig.get_figwidth() * 72, fig.get_figheight() * 72
+    for ax in fig.axes:
+        if ax.get_label() == "<colorbar>":
+            lab = ax.get_ylabel()
+            if lab:
+                ax.set_ylabel(fill(lab, 0.8 * h * ax.get_position().height,
+                                   ax.yaxis.label.get_fontsize()))
+            continue
+        pos = ax.get_position()
+        for text in (ax.title, ax._left_title, ax.xaxis.label):
+            if text.get_text():
+                text.set_text(fill(text.get_text(), 0.95 * w * pos.width, text.get_fontsize()))
+        if ax.get_ylabel():
+            ax.set_ylabel(fill(ax.get_ylabel(), 0.9 * h * pos.height,
+                               ax.yaxis.label.get_fontsize()))
+    if fig._suptitle is not None:
+        fig._suptitle.set_text(fill(fig._suptitle.get_text(), 0.95 * w,
+                                    fig._suptitle.get_fontsize()))
     return fig
