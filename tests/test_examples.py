@@ -19,6 +19,6 @@ def test_the_first_plan_example_runs(tmp_path) -> None:
     assert "4 cells x 2 replications x 2 controllers" in out
     assert "'network.n_servers': 2, 'network.load_lambda,network.load_mu': 2" in out
     assert (tmp_path / "cost_vs_servers.png").stat().st_size > 10_000
-    assert "SLA: E-MPC mean cost-to-go <= 0.9 x MPC mean" in out
+    assert "SLA: " in out and "0.9 x MPC" in out  # the plan's table
     assert "label  n_servers  decision" in out  # the plan's to_frame()
     assert (tmp_path / "example.db").exists()

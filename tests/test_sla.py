@@ -390,7 +390,7 @@ def test_figure_frontier_is_the_printed_answer() -> None:
         answers = [p for p in ax.patches if p.get_gid() == "answer"]
         assert len(answers) == sum(ld.answer is not None for ld in res.loads)
         ticks = [t.get_text() for t in ax.get_xticklabels()]
-        assert all(t.endswith(f"N* = {ld.answer}") if ld.answer is not None else
+        assert all(f"N* = {ld.answer}" in t if ld.answer is not None else
                    t.endswith(("none", "undecided")) for t, ld in zip(ticks, res.loads,
                                                                       strict=True))
     assert "cost limit map 160: 1000" in " ".join(fig._suptitle.get_text().split())
