@@ -213,7 +213,7 @@ def _views(result: PlanResult) -> tuple[dict, dict]:
             mark = cell_mark(v.cost, v.limit, getattr(v, "tolerance", 0.0), margin)
             cost[i, j] = CellView(v.cost, v.limit, mark, True,
                                   math.nan if margin is None else margin.high)
-            p = cell_mark(v.pof, max_pof)
+            p = "" if max_pof is None else cell_mark(v.pof, max_pof)  # no limit: no mark
             pof[i, j] = CellView(v.pof, math.nan if max_pof is None else max_pof,
                                  "undecided" if p == TOLERANCE else p, False)
     return cost, pof
@@ -243,7 +243,8 @@ def _cost_text(view: CellView) -> str:
 
 def _pof_text(view: CellView) -> str:
     iv = view.interval
-    return f"{MARK[view.mark]} {iv.estimate:.2f}\n≤{iv.high:.2f}"
+    mark = f"{MARK[view.mark]} " if view.mark else ""
+    return f"{mark}{iv.estimate:.2f}\n≤{iv.high:.2f}"
 
 
 @styled
