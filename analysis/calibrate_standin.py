@@ -1,20 +1,27 @@
-"""How good is the M/M/1 stand-in for other cars? Calibrate it against explicit agents.
+"""How good is the M/M/1 stand-in for other cars? Calibrate it against real traffic.
 
 The paper (IV-E, V-B5) loads every edge server with M/M/1 background jobs (lambda, mu) as a
-stand-in for the other agents. This script measures, on the scenario's map and servers,
+stand-in for the other cars. This script measures, on the scenario's map and servers,
 
-1. **explicit cars**: K agents driving at once (the scenario's ``network.agents`` axis,
-   default ``scenarios/multi_agent_explicit.toml``: K = 1 ... 64 on 20 servers under delta1,
-   requests that are M/M/1 customers at mu = 500/s), recording for the tagged car 0 the
-   in-time replies and edge samples per tick and its cost-to-go, with 95 % intervals;
-2. **the stand-in**: car 0 alone with background load lambda at the same mu, over a grid of
-   lambda;
-3. for each K, the **equivalent lambda**: where the stand-in's edge samples per tick equal
-   the K cars' (linear interpolation on the stand-in's means, made non-increasing), with an
-   interval: every lambda at which the stand-in's 95 % band meets the K cars' 95 % interval.
+1. **the fleet**: the scenario's own sweep over ``traffic.flow_per_min`` (cars entering a
+   minute during ``traffic.duration_s``, default ``scenarios/multi_agent_explicit.toml``:
+   random origin-destination pairs on map 160, 20 servers under delta1, requests that are
+   M/M/1 customers at mu = 500/s) or over ``network.agents`` (K cars on one route),
+   recording **every car**: the mean car's edge samples per tick
+   (``fleet.edge_samples_per_tick``) and cost-to-go (``fleet.cost_mean``), the share of
+   car-trips that failed, car 0's edge samples beside them, and how many cars were on the
+   road at once (car-seconds driven over the time from the first entry to the last exit);
+2. **the stand-in**: one car of the same kind (its own random pair, or the route) alone with
+   background load lambda at the same mu, over a grid of lambda;
+3. for each flow, the **equivalent lambda**: where the stand-in's edge samples per tick equal
+   the mean car's (linear interpolation on the stand-in's means, made non-increasing), with
+   an interval (every lambda at which the stand-in's 95 % band meets the flow's interval),
+   and paired seed by seed; and whether the stand-in **represents** the flow there: its
+   cost-to-go at that lambda (interpolated) lies within the flow's mean car's 95 % interval
+   widened by the stand-in's, and the equivalent lambda is below mu (not saturated).
 
-Both sweeps run on the same seeds (common random numbers: car 0's local samples, the
-placement and capacities are the same in every cell) and go to one result store, so a
+Both sweeps run on the same seeds (common random numbers: car 0's local samples and pair,
+the placement and capacities are the same in every cell) and go to one result store, so a
 killed run resumes.
 
 Usage::
@@ -49,19 +56,37 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SCENARIO = ROOT / "scenarios" / "multi_agent_explicit.toml"
 #: background arrival rates of the stand-in, as fractions of mu
 DEFAULT_FRACTIONS = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95)
+#: The replan period of the calibrated scenarios, s (entries and ticks to seconds).
+PERIOD_S = 0.01
+
+
+#: The fleet axes the script calibrates against, first found first used.
+FLEET_AXES = ("traffic.flow_per_min", "network.agents")
+
+
+def fleet_axis(base: Scenario) -> str:
+    """The scenario's fleet axis (:data:`FLEET_AXES`)."""
+    axes = dict(base.sweep.axes) if base.sweep is not None else {}
+    for k in FLEET_AXES:
+        if k in axes:
+            return k
+    raise ConfigError("sweep.axes: the scenario needs a 'traffic.flow_per_min' or a "
+                      "'network.agents' axis")
 
 
 def sweeps(base: Scenario, lambdas: Sequence[float], replications: int
            ) -> tuple[Scenario, Scenario]:
-    """The explicit-agent sweep (the scenario's own ``network.agents`` axis) and the
-    stand-in sweep (one agent, ``network.load_lambda`` over ``lambdas``), E-MPC only."""
-    if base.sweep is None or not any(k == "network.agents" for k, _ in base.sweep.axes):
-        raise ConfigError("sweep.axes: the scenario needs a 'network.agents' axis")
-    agents = dict(base.sweep.axes)["network.agents"]
+    """The fleet sweep (the scenario's own fleet axis) and the stand-in sweep (one car of
+    the same kind, ``network.load_lambda`` over ``lambdas``), E-MPC only."""
+    axis = fleet_axis(base)
+    values = dict(base.sweep.axes)[axis]
     explicit = dataclasses.replace(base, name=f"{base.name}-explicit", sweep=SweepConfig(
-        axes=(("network.agents", tuple(agents)),), replications=replications,
-        controllers=("empc",)))
-    one = dataclasses.replace(base, sweep=None).with_overrides({"network.agents": 1})
+        axes=((axis, tuple(values)),), replications=replications, controllers=("empc",)))
+    if axis == "network.agents":
+        one = dataclasses.replace(base, sweep=None).with_overrides({"network.agents": 1})
+    else:  # one car of the flow's kind: its first pair, alone
+        one = dataclasses.replace(base, sweep=None).with_overrides({
+            "traffic.flow_per_min": 0.0, "traffic.duration_s": 0.0, "traffic.cars": 1})
     standin = dataclasses.replace(one, name=f"{base.name}-standin", sweep=SweepConfig(
         axes=(("network.load_lambda", tuple(float(x) for x in lambdas)),),
         replications=replications, controllers=("empc",)))
@@ -73,14 +98,29 @@ def per_tick(df, column: str) -> np.ndarray:
     return (df[column] / df["ticks"]).to_numpy(dtype=float)
 
 
-def summarise(df) -> dict[str, Interval]:
-    """Car 0's edge samples and in-time replies per tick (every episode), cost-to-go
-    (valid episodes) and probability of failure."""
-    valid = df[df["valid"].astype(bool)]
-    return {"samples_per_tick": mean_ci(per_tick(df, "edge_samples")),
-            "replies_per_tick": mean_ci(per_tick(df, "replies_in_time")),
-            "cost_to_go": mean_ci(valid["cost_to_go"].to_numpy(dtype=float)),
-            "pof": wilson(int((~df["valid"].astype(bool)).sum()), len(df))}
+def summarise(df, cars=None) -> dict[str, Interval]:
+    """Over every car of every episode: the mean car's edge samples and in-time replies per
+    tick (``fleet.edge_samples_per_tick``, per episode), its cost-to-go
+    (``fleet.cost_mean``, episodes with a car that reached) and the share of car-trips that
+    failed (Wilson over car-trips); car 0's edge samples per tick beside them; with the
+    episodes' car rows ``cars``, the cars on the road at once (per episode: car-seconds
+    driven over the time from the first entry to the last exit)."""
+    fleet = df["fleet.cost_mean"].to_numpy(dtype=float)
+    out = {"samples_per_tick": mean_ci(df["fleet.edge_samples_per_tick"].to_numpy(float)),
+           "car0_samples_per_tick": mean_ci(per_tick(df, "edge_samples")),
+           "cost_to_go": mean_ci(fleet[~np.isnan(fleet)]),
+           "pof": wilson(int(df["fleet.failed"].sum()), int(df["fleet.cars"].sum())),
+           "cars": mean_ci(df["fleet.cars"].to_numpy(dtype=float))}
+    if cars is not None and len(cars):
+        c = cars.assign(exit=cars["entry_s"] + cars["ticks"] * PERIOD_S,
+                        driven=cars["ticks"] * PERIOD_S)
+        g = c.groupby(["cell", "replication"])
+        on_road = (g["driven"].sum() / (g["exit"].max() - g["entry_s"].min())).to_numpy()
+        out["on_road"] = mean_ci(on_road)
+        rep = cars.groupby(["cell", "replication"])["replies_in_time"].sum() / \
+            cars.groupby(["cell", "replication"])["ticks"].sum()
+        out["replies_per_tick"] = mean_ci(rep.to_numpy(dtype=float))
+    return out
 
 
 def equivalent_lambda(lam: np.ndarray, mean: np.ndarray, low: np.ndarray, high: np.ndarray,
@@ -174,75 +214,119 @@ def calibrate(base: Scenario, store: Path, *, replications: int, lambdas: Sequen
               workers: int, progress: bool = True) -> dict[str, Any]:
     """Run (or resume) both sweeps into ``store`` and compute the calibration."""
     explicit, standin = sweeps(base, lambdas, replications)
+    axis = fleet_axis(base)
     run_sweep(explicit, store, workers=workers, progress=progress)
     run_sweep(standin, store, workers=workers, progress=progress)
     ex = load_results(store, explicit.content_hash)
+    ex_cars = load_results(store, explicit.content_hash, level="car")
     st = load_results(store, standin.content_hash)
     lam = np.array(sorted(float(x) for x in lambdas))
     curve = [summarise(st[st["network.load_lambda"].astype(float) == x]) for x in lam]
     s_mean = np.array([c["samples_per_tick"].estimate for c in curve])
     s_low = np.array([c["samples_per_tick"].low for c in curve])
     s_high = np.array([c["samples_per_tick"].high for c in curve])
+    c_mean = np.array([c["cost_to_go"].estimate for c in curve])
+    c_half = np.array([(c["cost_to_go"].high - c["cost_to_go"].low) / 2 for c in curve])
     seeds = sorted(int(v) for v in st["seed"].unique())
 
     def by_seed(df) -> np.ndarray:
-        d = df.assign(spt=per_tick(df, "edge_samples")).set_index("seed")["spt"]
+        d = df.set_index("seed")["fleet.edge_samples_per_tick"]
         return np.array([float(d.loc[s]) for s in seeds])
 
     curves = np.stack([by_seed(st[st["network.load_lambda"].astype(float) == x])
                        for x in lam], axis=1)
     rows = []
-    for k in sorted(int(v) for v in ex["network.agents"].unique()):
-        g = ex[ex["network.agents"].astype(int) == k]
-        s = summarise(g)
-        rows.append({"agents": k, **{n: v.as_dict() for n, v in s.items()},
-                     "lambda_equivalent": equivalent_lambda(lam, s_mean, s_low, s_high,
-                                                            s["samples_per_tick"]),
-                     "lambda_paired": paired_lambda(lam, curves, by_seed(g))})
+    mu = base.network.load_mu
+    for v in sorted(float(x) for x in ex[axis].unique()):
+        g = ex[ex[axis].astype(float) == v]
+        cg = ex_cars[ex_cars[axis].astype(float) == v]
+        s = summarise(g, cg)
+        eq = equivalent_lambda(lam, s_mean, s_low, s_high, s["samples_per_tick"])
+        rows.append({"value": v, **{n: x.as_dict() for n, x in s.items()},
+                     "lambda_equivalent": eq,
+                     "lambda_paired": paired_lambda(lam, curves, by_seed(g)),
+                     "represents": _represents(eq, lam, c_mean, c_half, s["cost_to_go"], mu)})
     net = base.network
-    return {"scenario": base.name, "map_id": base.world.map_id, "n_servers": net.n_servers,
-            "latency": net.latency, "request_model": net.request_model, "mu": net.load_mu,
-            "agent_stagger_s": net.agent_stagger_s, "agent_phase": net.agent_phase,
+    return {"scenario": base.name, "place": base.world.place(), "axis": axis,
+            "n_servers": net.n_servers, "latency": net.latency,
+            "request_model": net.request_model, "late_requests": net.late_requests,
+            "mu": mu, "agent_stagger_s": net.agent_stagger_s, "agent_phase": net.agent_phase,
+            "od": base.traffic.od, "duration_s": base.traffic.duration_s,
             "replications": replications, "seeds": [base.seed, base.seed + replications - 1],
             "standin": [{"lambda": float(x), **{n: v.as_dict() for n, v in c.items()}}
                         for x, c in zip(lam, curve, strict=True)],
             "explicit": rows}
 
 
+def _represents(eq: dict[str, Any], lam: np.ndarray, c_mean: np.ndarray, c_half: np.ndarray,
+                cost: Interval, mu: float) -> dict[str, Any]:
+    """Whether the stand-in at the equivalent rate represents the flow: not saturated
+    (the rate is finite and below mu) and its cost-to-go there (interpolated, with its
+    95 % half-width) overlaps the flow's mean car's 95 % interval."""
+    x = eq["estimate"]
+    if eq["censored"] == "above" or not math.isfinite(x) or x >= mu:
+        return {"ok": False, "why": "saturated: no background rate below mu starves the "
+                                    "stand-in as much", "standin_cost": math.nan}
+    ok_c = ~np.isnan(c_mean)
+    if ok_c.sum() < 2 or math.isnan(cost.estimate):
+        return {"ok": False, "why": "no cost to compare", "standin_cost": math.nan}
+    at = float(np.interp(x, lam[ok_c], c_mean[ok_c]))
+    half = float(np.interp(x, lam[ok_c], c_half[ok_c]))
+    ok = at - half <= cost.high and at + half >= cost.low
+    why = "" if ok else (f"the stand-in's cost there, {at:.0f} +/- {half:.0f}, is outside the "
+                         f"mean car's [{cost.low:.0f}, {cost.high:.0f}]")
+    return {"ok": bool(ok), "why": why, "standin_cost": at}
+
+
 def _fmt(x: float) -> str:
     return "inf" if math.isinf(x) else f"{x:.0f}"
 
 
+def _label(res: dict[str, Any], v: float) -> str:
+    return f"{v:g}/min" if res["axis"] == "traffic.flow_per_min" else f"K={v:g}"
+
+
 def table(res: dict[str, Any]) -> str:
     """The calibration as a fixed-width text table."""
-    head = (f"K cars on {res['n_servers']} servers (map {res['map_id']}, delta{res['latency']},"
-            f" request model {res['request_model']}, mu = {res['mu']:.0f}/s, cars "
-            f"{res['agent_stagger_s']} s apart, {res['agent_phase']} phases), "
-            f"{res['replications']} replications, seeds {res['seeds'][0]}-{res['seeds'][1]};"
-            " 95 % intervals")
+    flows = res["axis"] == "traffic.flow_per_min"
+    what = (f"flows of cars (od = {res['od']}, entering during {res['duration_s']:g} s)"
+            if flows else f"K cars {res['agent_stagger_s']} s apart")
+    head = (f"{what} on {res['n_servers']} servers ({res['place']}, delta{res['latency']}, "
+            f"request model {res['request_model']}, late work {res['late_requests']}, "
+            f"mu = {res['mu']:.0f}/s, {res['agent_phase']} phases), {res['replications']} "
+            f"replications, seeds {res['seeds'][0]}-{res['seeds'][1]}; 95 % intervals; every "
+            "car counts")
     lines = [head, "",
-             f"{'K':>3} {'replies/tick':>20} {'edge samples/tick':>22} {'cost-to-go':>24} "
-             f"{'PoF':>6}  {'lambda, paired':>18}  {'lambda, bands':>18}"]
+             f"{'flow':>9} {'cars':>5} {'on road':>8} {'mean car samples/tick':>22} "
+             f"{'car 0':>6} {'mean car cost':>22} {'car PoF':>7}  {'lambda, paired':>18}  "
+             f"{'lambda, bands':>18}  stand-in represents it?"]
     for r in res["explicit"]:
-        rp, sp, c, eq, pr = (r["replies_per_tick"], r["samples_per_tick"], r["cost_to_go"],
-                             r["lambda_equivalent"], r["lambda_paired"])
+        sp, c, eq, pr = (r["samples_per_tick"], r["cost_to_go"], r["lambda_equivalent"],
+                         r["lambda_paired"])
         note = {"below": " (at or above lambda = 0)",
                 "above": " (beyond the grid: saturated)"}.get(eq["censored"] or "", "")
         if pr["censored_high"]:
             note += f" ({pr['censored_high']} seeds beyond the grid)"
         paired = (f"{pr['estimate']:5.0f} [{pr['low']:4.0f}, {pr['high']:4.0f}]"
                   if pr["low"] == pr["low"] else f"{pr['estimate']:5.0f} [   -,    -]")
+        road = r.get("on_road", {}).get("estimate", math.nan)
+        rep = r["represents"]
+        verdict = "yes" if rep["ok"] else f"no: {rep['why']}"
         lines.append(
-            f"{r['agents']:>3} {rp['estimate']:6.2f} [{rp['low']:5.2f}, {rp['high']:5.2f}] "
+            f"{_label(res, r['value']):>9} {r['cars']['estimate']:5.1f} {road:8.1f} "
             f"{sp['estimate']:7.1f} [{sp['low']:6.1f}, {sp['high']:6.1f}] "
+            f"{r['car0_samples_per_tick']['estimate']:6.1f} "
             f"{c['estimate']:7.0f} [{c['low']:6.0f}, {c['high']:6.0f}] "
-            f"{r['pof']['estimate']:6.2f}  {paired:>18}  {_fmt(eq['estimate']):>5} "
-            f"[{_fmt(eq['low'])}, {_fmt(eq['high'])}]{note}")
-    lines += ["", "lambda, paired: the equivalent rate seed by seed (same seeds in both "
-              "sweeps), mean and 95 % t-interval; lambda, bands: where the stand-in's mean "
-              "curve meets the cars' mean, and every rate at which its 95 % band meets the "
-              "cars' interval"]
-    lines += ["", "stand-in: car 0 alone with background (lambda, mu)",
+            f"{r['pof']['estimate']:7.2f}  {paired:>18}  {_fmt(eq['estimate']):>5} "
+            f"[{_fmt(eq['low'])}, {_fmt(eq['high'])}]{note}  {verdict}")
+    lines += ["", "cars: cars an episode; on road: cars driving at once (car-seconds over "
+              "the time from the first entry to the last exit); lambda, paired: the "
+              "equivalent rate seed by seed (same seeds in both sweeps), mean and 95 % "
+              "t-interval; lambda, bands: where the stand-in's mean curve meets the mean "
+              "car's, and every rate at which its 95 % band meets the mean car's interval; "
+              "represents: the stand-in is not saturated there and its cost-to-go there "
+              "overlaps the mean car's"]
+    lines += ["", "stand-in: one car of the same kind alone with background (lambda, mu)",
               f"{'lambda':>7} {'rho':>5} {'edge samples/tick':>22} {'cost-to-go':>24}"]
     for s in res["standin"]:
         sp, c = s["samples_per_tick"], s["cost_to_go"]
@@ -267,12 +351,13 @@ def figure(res: dict[str, Any]):
     for j, r in enumerate(res["explicit"]):
         y = r["samples_per_tick"]["estimate"]
         ax.axhline(y, color=f"C{1 + j % 9}", lw=0.9, ls="--")
-        ax.annotate(f"K={r['agents']}", (lam[-1], y), fontsize=7, ha="right", va="bottom")
+        ax.annotate(_label(res, r["value"]), (lam[-1], y), fontsize=8, ha="right",
+                    va="bottom")
     ax.set_xlabel(f"background arrival rate lambda per server (1/s), mu = {res['mu']:.0f}/s")
-    ax.set_ylabel("car 0: edge samples per tick")
-    ax.set_title("(a) stand-in against K explicit cars")
+    ax.set_ylabel("mean car: edge samples per tick")
+    ax.set_title("(a) stand-in against the fleet")
     ax.legend(fontsize=8)
-    ks = np.array([r["agents"] for r in res["explicit"]])
+    ks = np.array([r["value"] for r in res["explicit"]])
     top = res["mu"]
     for key, label, shift, fmt in (("lambda_paired", "paired by seed (95 % t)", 1.0, "o-"),
                                    ("lambda_equivalent", "from the bands (95 %)", 1.08,
@@ -286,12 +371,13 @@ def figure(res: dict[str, Any]):
         bx.errorbar(ks * shift, est, yerr=[est - lo, hi - est], fmt=fmt, capsize=3,
                     label=label, ms=4)
     bx.axhline(top, color="grey", lw=0.8, ls=":", label="mu (saturation)")
-    bx.set_xscale("log", base=2)
-    bx.set_xlabel("explicit cars K")
+    bx.set_xscale("log", base=2 if res["axis"] == "network.agents" else 10)
+    bx.set_xlabel("cars entering per minute" if res["axis"] == "traffic.flow_per_min"
+                  else "explicit cars K")
     bx.set_ylabel("equivalent lambda per server (1/s)")
-    bx.set_title(f"(b) K cars on {res['n_servers']} servers behave like lambda = ...")
+    bx.set_title(f"(b) the fleet on {res['n_servers']} servers behaves like lambda = ...")
     bx.legend(fontsize=8)
-    fig.suptitle(f"M/M/1 stand-in calibrated against explicit cars: map {res['map_id']}, "
+    fig.suptitle(f"M/M/1 stand-in calibrated against real traffic: {res['place']}, "
                  f"delta{res['latency']}, {res['replications']} replications", fontsize=10)
     return fig
 

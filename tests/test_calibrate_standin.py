@@ -42,26 +42,57 @@ def test_equivalent_lambda_is_censored_at_the_ends_and_ignores_noise_upwards() -
     assert got["estimate"] == pytest.approx(100.0)
 
 
+SMALL = """
+name = "small-flows"
+seed = 0
+[world]
+map_id = 160
+[mpc]
+max_ticks = 60
+[network]
+request_model = "mm1"
+late_requests = "drop"
+load_mu = 500.0
+n_servers = 4
+capacities = [5, 10, 20, 40]
+latency = 1
+[traffic]
+od = "shared"
+flow_per_min = 30.0
+duration_s = 2.0
+[sweep]
+replications = 2
+[sweep.axes]
+"traffic.flow_per_min" = [30, 120]
+"""
+
+
 def test_small_calibration_end_to_end(tmp_path, capsys) -> None:
+    sc = tmp_path / "small.toml"
+    sc.write_text(SMALL)
     out = tmp_path / "c.png"
-    rc = cal.main(["--replications", "2", "--set", "mpc.max_ticks=60",
-                   "--set", "network.n_servers=4", "--lambdas", "0,250",
-                   "--store", str(tmp_path / "c.db"), "-o", str(out), "--json"])
-    assert rc == 0
+    args = [str(sc), "--lambdas", "0,250", "--store", str(tmp_path / "c.db"), "--json",
+            "--workers", "0"]
+    assert cal.main([*args, "-o", str(out)]) == 0
     text = capsys.readouterr().out
     res = json.loads(text)
-    assert [r["agents"] for r in res["explicit"]] == [1, 2, 4, 8, 16, 32, 64]
-    one = res["explicit"][0]
+    assert res["axis"] == "traffic.flow_per_min"
+    assert [r["value"] for r in res["explicit"]] == [30.0, 120.0]
+    one, four = res["explicit"]
+    assert one["cars"]["estimate"] == 1.0 and four["cars"]["estimate"] == 4.0
     zero = res["standin"][0]
-    # one explicit car and the stand-in at lambda = 0 are the same episodes (same seeds)
+    # a flow of one car and the stand-in at lambda = 0 are the same episodes (same seeds)
     assert one["samples_per_tick"] == zero["samples_per_tick"]
     assert one["lambda_equivalent"]["estimate"] == 0.0
+    # four cars on the road at once at most, one at least; every car counts
+    assert 1.0 <= four["on_road"]["estimate"] <= 4.0
+    assert four["car0_samples_per_tick"]["estimate"] >= four["samples_per_tick"]["low"] - 50
+    assert set(four["represents"]) == {"ok", "why", "standin_cost"}
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # resumable: a second run reuses the store (same answer)
-    assert cal.main(["--replications", "2", "--set", "mpc.max_ticks=60",
-                     "--set", "network.n_servers=4", "--lambdas", "0,250",
-                     "--store", str(tmp_path / "c.db"), "--json"]) == 0
+    assert cal.main(args) == 0
     assert capsys.readouterr().out == text
+    assert "every car counts" in cal.table(res)
 
 
 def test_bad_arguments_exit_2(capsys) -> None:

@@ -59,7 +59,7 @@ def test_the_headway_refusal_is_one_line_and_exit_2(tmp_path: Path) -> None:
     store = tmp_path / "s.db"
     for args in (["run", "scenarios/standard_mpc.toml", "--set", "traffic.flow_per_min=300",
                   "--set", "traffic.duration_s=10"],
-                 ["sweep", "scenarios/multi_agent_explicit.toml", "--store", str(store),
+                 ["sweep", "scenarios/fleet_plan.toml", "--store", str(store),
                   "--set", "network.agent_stagger_s=0.1"]):
         p = subprocess.run([sys.executable, "-m", "emcsim", *args], cwd=ROOT,
                            capture_output=True, text=True, timeout=120)
