@@ -49,6 +49,7 @@ nav:
       - Sweeps, exports and plots: howto-sweeps.md
       - Capacity planning: howto-plan.md
       - Your own world: howto-own-world.md
+      - A real place: howto-real-place.md
   - Reference:
       - Command line: cli.md
       - Result columns: results-columns.md
@@ -61,3 +62,4 @@ nav:
       - Reproduction: reproduction.md
       - "Results: the map-160 plan": results/plan_map160.md
       - "Results: the fleet plan": results/fleet_plan.md
+      - "Results: the Helsinki plan": results/helsinki_plan.md
