@@ -813,8 +813,11 @@ def cmd_config(args: argparse.Namespace) -> int:
     sc = _scenario(args, seed=True)
     _note(args)
     d = sc.to_dict()
-    if sc.world.source:  # as a scenario file beside this one writes it
-        d["world"]["source"] = os.path.relpath(sc.world.source, args.scenario.resolve().parent)
+    here = args.scenario.resolve().parent  # paths as a scenario file beside this one has them
+    if sc.world.source:
+        d["world"]["source"] = os.path.relpath(sc.world.source, here)
+    if sc.network.latency_profile:
+        d["network"]["latency_profile"] = os.path.relpath(sc.network.latency_profile, here)
     if args.json:
         _write_or_print(args, _json(d) + "\n")
     else:

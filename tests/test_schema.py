@@ -120,10 +120,11 @@ def test_the_shipped_schema_is_current_and_taplo_finds_it(capsys) -> None:
 
 
 @pytest.mark.parametrize("path", [ROOT / "scenarios" / "latency.toml",
-                                  ROOT / "scenarios" / "district.toml"], ids=lambda p: p.name)
+                                  ROOT / "scenarios" / "district.toml",
+                                  ROOT / "scenarios" / "helsinki.toml"], ids=lambda p: p.name)
 def test_config_show_prints_the_same_scenario_with_every_default(path: Path, tmp_path,
                                                                  capsys) -> None:
-    out = path.parent / f"_config_show_{path.stem}.toml"  # beside it: world.source resolves
+    out = path.parent / f"_config_show_{path.stem}.toml"  # beside it: its paths resolve
     try:
         assert main(["config", "show", str(path), "--set", "mpc.c=20", "--seed", "4", "-o",
                      str(out)]) == 0

@@ -296,12 +296,13 @@ def _road_graph(osm, box: _Box, obstacles: shapely.STRtree, opts: OsmOptions):
     tunnel = edges["tunnel"].tolist() if "tunnel" in edges.columns else [None] * len(edges)
     covered = edges["covered"].tolist() if "covered" in edges.columns else [None] * len(edges)
     names = edges["name"].tolist() if "name" in edges.columns else [None] * len(edges)
+    ways = edges["oneway"].tolist() if "oneway" in edges.columns else [None] * len(edges)
     lines = shapely.intersection(np.asarray(edges.geometry.values), inner)
     near = set(obstacles.query(lines, predicate="dwithin",
                                distance=opts.clearance_m)[0].tolist())
     g = nx.DiGraph()
-    for k, (line, way, t, c, name) in enumerate(zip(lines, edges["oneway"].tolist(), tunnel,
-                                                    covered, names, strict=True)):
+    for k, (line, way, t, c, name) in enumerate(zip(lines, ways, tunnel, covered, names,
+                                                    strict=True)):
         if k in near or str(t).lower() in _UNDER or str(c).lower() == "yes":
             continue
         for piece in shapely.get_parts(line):
