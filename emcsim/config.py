@@ -305,6 +305,10 @@ class Scenario:
         check_gap(self)
         if net.agents > 1 and self.world.kind == "random":
             check_stagger(self, routes=1)
+        if tr.source and self.world.kind != "file":
+            raise ConfigError(f"traffic.source: {tr.source!r} is given with world.kind = "
+                              f"{self.world.kind!r}; allowed: a district file with its road "
+                              "network (world.kind = 'file', from emcsim import osm)")
         if tr.active and self.world.kind == "random":
             if tr.od == "routes":
                 raise ConfigError("traffic.od: 'routes' needs a district's routes; allowed: "
@@ -429,6 +433,8 @@ class Scenario:
             d["network"]["latency_profile"] = profile_digest(self.network.latency_profile)
         else:  # a scenario without one keeps the hash it had before the field existed
             del d["network"]["latency_profile"]
+        if self.traffic.source:  # a route file counts by its bytes
+            d["traffic"]["source"] = source_digest(self.traffic.source)
         for key, sec in SECTIONS.items():  # so does one that leaves a newer field at its
             for fl in dataclasses.fields(sec):  # default (spec(added=True))
                 if fl.metadata.get("added") and getattr(getattr(self, key), fl.name) == \
@@ -498,7 +504,7 @@ def _confined_source(source: str, scenario_file: Path, name: str = "world.source
 
 
 #: The scenario fields that name a file (resolved against the scenario file's folder).
-_PATH_FIELDS = ("world.source", "network.latency_profile")
+_PATH_FIELDS = ("world.source", "network.latency_profile", "traffic.source")
 
 
 def _confined_axes(sc: Scenario, scenario_file: Path) -> Scenario:
@@ -584,6 +590,9 @@ def load_scenario(path: str | Path) -> Scenario:
         sc = dataclasses.replace(sc, network=dataclasses.replace(
             sc.network, latency_profile=_confined_source(sc.network.latency_profile, p,
                                                          "network.latency_profile")))
+    if sc.traffic.source:
+        sc = dataclasses.replace(sc, traffic=dataclasses.replace(
+            sc.traffic, source=_confined_source(sc.traffic.source, p, "traffic.source")))
     sc = _confined_axes(sc, p)
     from emcsim.network.profiles import network_setting
 

@@ -336,13 +336,21 @@ class TrafficConfig(_Section):
     od_min_distance: float = spec(0.5, lo=0.0, hi=1e4, dim="length", added=True,
                                   doc="od = random on a seeded map: least distance between "
                                       "a car's origin and destination, map units")
+    source: str = spec("", added=True,
+                       doc="a SUMO route file (.rou.xml), relative to the scenario file's "
+                           "folder: its vehicles are the cars, entering at their depart "
+                           "times on their roads of the district (emcsim/world/roads.py)")
 
     @property
     def active(self) -> bool:
         """Whether the section defines the fleet (else ``network.agents`` does)."""
-        return self.cars > 0 or self.flow_per_min > 0.0
+        return self.cars > 0 or self.flow_per_min > 0.0 or bool(self.source)
 
     def _check(self) -> None:
+        if self.source and (self.cars or self.flow_per_min or self.duration_s):
+            raise ConfigError(f"traffic.source: {self.source!r} is given with traffic.cars, "
+                              "flow_per_min or duration_s; allowed: one of them (the route "
+                              "file's vehicles are the cars)")
         if self.duration_s > 0.0 and self.flow_per_min == 0.0:
             raise ConfigError(f"traffic.duration_s: {self.duration_s} is given without "
                               "traffic.flow_per_min; allowed: a flow to enter during it "

@@ -153,3 +153,67 @@ def test_without_sumo_the_command_says_how_to_install(
     assert rc == 2 and "Traceback" not in err
     (line,) = err.strip().splitlines()
     assert "pip install 'emcsim[sumo]'" in line and not (tmp_path / "x.rou.xml").exists()
+
+
+# -- traffic.source: the route file's vehicles are the episode's cars --------------------
+
+def _flow_scenario(tmp: Path, body: str) -> Path:
+    (tmp / "kluuvi.geojson").write_bytes(KLUUVI.read_bytes())
+    _write(tmp, body, "cars.rou.xml")
+    p = tmp / "flow.toml"
+    p.write_text('[world]\nkind = "file"\nsource = "kluuvi.geojson"\nlength_unit = "m"\n'
+                 '[reference]\ninflation = 1.0\nspacing = 0.2\n'
+                 '[vehicle]\nspeed = 8.0\nwheelbase = 2.7\nradius = 1.0\nmax_steer = 0.5\n'
+                 '[library]\nsteer_range = 0.5\n[cost]\nsight_range = 30.0\n'
+                 'clearance_margin = 2.0\n[mpc]\nmax_ticks = 120\ngoal_tolerance = 3.0\n'
+                 '[network]\nn_servers = 0\nrequest_model = "anytime"\n'
+                 '[traffic]\nsource = "cars.rou.xml"\n')
+    return p
+
+
+def test_a_route_file_of_three_vehicles_drives_three_cars(tmp_path: Path, doc: dict) -> None:
+    from emcsim import load_scenario, run_episode
+
+    r1, r2 = _route_edges(doc, "r1"), _route_edges(doc, "r2")
+    sc = load_scenario(_flow_scenario(tmp_path, (
+        f'  <vehicle id="bus" depart="10.0"><route edges="{" ".join(r1)}"/></vehicle>\n'
+        f'  <vehicle id="van" depart="13.0"><route edges="{" ".join(r1[:5])}"/></vehicle>\n'
+        f'  <vehicle id="taxi" depart="17.25"><route edges="{" ".join(r2)}"/></vehicle>')))
+    assert sc.traffic.source == str(tmp_path / "cars.rou.xml")
+    mpc = run_episode(sc, 0, controller="mpc")
+    empc = run_episode(sc, 0, controller="empc")  # no servers: every car is MPC's
+    for r in (mpc, empc):
+        assert [c.route for c in r.cars] == ["r1", "vehicle:van", "r2"]
+        assert [c.entry_s for c in r.cars] == [0.0, 3.0, 7.25]  # less the first depart
+        assert r.fleet_cars == 3
+    assert [c.cost_to_go for c in mpc.cars] == [c.cost_to_go for c in empc.cars]
+    roads = load_roads(KLUUVI)
+    van = read_demand(tmp_path / "cars.rou.xml", roads)[1]
+    assert (mpc.cars[1].origin_x, mpc.cars[1].origin_y) == pytest.approx(van.line[0])
+    assert (mpc.cars[1].destination_x, mpc.cars[1].destination_y) == pytest.approx(
+        van.line[-1])
+
+
+def test_a_bad_route_file_is_refused_by_run_in_one_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    sc = _flow_scenario(tmp_path, '<vehicle id="v7" depart="0"><route edges="e0 nosuch"/>'
+                                  '</vehicle>')
+    rc = main(["run", str(sc), "--episodes", "1", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "Traceback" not in err
+    (line,) = err.strip().splitlines()
+    assert "vehicle 'v7'" in line and "edge 'nosuch'" in line
+
+
+def test_the_tagged_car_drives_its_own_pair_under_both_controllers() -> None:
+    """traffic.od = 'random' on a seeded map: standard MPC drives car 0 on its own pair (as
+    E-MPC does), so with no server the two give car 0 the same episode."""
+    from emcsim import Scenario, run_episode
+
+    sc = Scenario().with_overrides({"traffic.cars": 2, "traffic.od": "random",
+                                    "mpc.max_ticks": 60, "network.n_servers": 0})
+    mpc = run_episode(sc, 3, controller="mpc", trace=True)
+    empc = run_episode(sc, 3, controller="empc", trace=True)
+    c = mpc.cars[0]
+    assert tuple(mpc.trace.poses[0][:2]) == pytest.approx((c.origin_x, c.origin_y))
+    assert mpc.cost_to_go == empc.cost_to_go and mpc.ticks == empc.ticks

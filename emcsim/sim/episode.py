@@ -76,9 +76,10 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
     tp, tj, tc = np.empty((n + 1 if trace else 0, 3)), np.empty(n, np.int64), np.empty(n)
     sc = make_scratch(world.library.H, scenario.mpc.c)
     region_ticks = np.zeros(3, dtype=np.int64)
-    ticks, reason, ctg, path, blind, clear = run_mpc_episode(
-        arrays, world.framed.start_pose, idx, sc, tp, tj, tc, region_ticks)
-    s = arrays.scale
+    car0 = setups[0]  # the tagged car drives its own route (a pair or a line of its own
+    ticks, reason, ctg, path, blind, clear = run_mpc_episode(  # too), as under E-MPC
+        car0.arrays, car0.pose, idx, sc, tp, tj, tc, region_ticks)
+    s = car0.arrays.scale
     if s != 1.0:  # the engine frame's lengths back to map units (emcsim.world.frame)
         path, clear = path / s, clear / s
         tp[:, :2] /= s

@@ -10,6 +10,9 @@ path) and engine arrays. Two sources:
   inactive): car ``k`` enters at ``k * agent_stagger_s``, on the map's one route, or on a
   district the file's routes round robin from ``world.route``. A stagger that puts two cars
   of one route closer than the gap is refused.
+* ``traffic.source``: a SUMO route file's vehicles (:mod:`emcsim.world.roads`), entering
+  at their depart times (less the first one's) by the entry rule below, each on its district
+  route, or on its own line along the district's roads;
 * the ``[traffic]`` section: arrivals (periodic at ``flow_per_min``, a Poisson stream of
   that rate from the stream ``("traffic",)``, or all at once when only ``cars`` is given),
   each car's route or origin-destination pair by ``traffic.od``, and the **entry rule**: a
@@ -38,7 +41,7 @@ from emcsim.control.mpc import EngineArrays
 from emcsim.headways import check_flow, check_stagger, min_gap_m, min_headway_s
 from emcsim.rng import stream
 from emcsim.world.reference import NoReferencePathError
-from emcsim.world.world import World, od_world, world_for
+from emcsim.world.world import World, line_world, od_world, world_for
 
 __all__ = ["OD_DRAWS", "CarEntry", "CarSetup", "car_entries", "car_setups", "check_traffic",
            "route_label"]
@@ -60,6 +63,9 @@ class CarEntry:
     district_route: str | None = None
     od: tuple[float, float, float, float] | None = None
     arrival_s: float = 0.0
+    #: its own line on the district's roads (map units; a route file's vehicle whose roads
+    #: are not one of the file's routes, ``traffic.source``), or None
+    line: tuple[tuple[float, float], ...] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -223,9 +229,31 @@ def _od_pair(scenario: Scenario, world: World, rng: np.random.Generator
                       "draws; allowed: a smaller traffic.od_min_distance, or od = 'shared'")
 
 
+def _demand(scenario: Scenario, world: World) -> list[CarEntry]:
+    """The cars of ``traffic.source``: a route file's vehicles in depart order, entering at
+    their depart times less the first one's (the episode starts with the first car), by the
+    entry rule; a vehicle on a district route drives it, any other on its own line."""
+    from emcsim.config_sections import MAX_CARS
+    from emcsim.world.roads import load_roads, read_demand
+
+    cars = read_demand(scenario.traffic.source, load_roads(scenario.world.source))
+    if len(cars) > MAX_CARS:
+        raise ConfigError(f"traffic.source: {len(cars)} vehicles; allowed: at most "
+                          f"{MAX_CARS} cars an episode")
+    t0 = cars[0].depart_s
+    arrivals = [c.depart_s - t0 for c in cars]
+    enter = _enter(arrivals, [c.line[0] for c in cars], _gap_units(scenario),
+                   min_headway_s(scenario))
+    return [CarEntry(k, e, c.route or f"vehicle:{c.vehicle}", c.route or None, None, a,
+                     None if c.route else c.line)
+            for k, (e, a, c) in enumerate(zip(enter, arrivals, cars, strict=True))]
+
+
 def _traffic(scenario: Scenario, world: World, seed: int) -> list[CarEntry]:
     """The ``[traffic]`` section's cars."""
     tr = scenario.traffic
+    if tr.source:
+        return _demand(scenario, world)
     arrivals = _arrivals(scenario, seed)
     n = len(arrivals)
     gap, headway = _gap_units(scenario), min_headway_s(scenario)
@@ -304,7 +332,9 @@ def check_traffic(scenario: Scenario) -> None:
     if sc.world.kind == "random":
         return  # every check of a seeded map's one route is the scenario's own
     world = world_for(sc)
-    if sc.traffic.active:
+    if sc.traffic.source:  # read and map the route file: its refusals before any episode
+        _demand(sc, world)
+    elif sc.traffic.active:
         names, starts, weights = _route_starts(world)
         _check_district_flow(sc, world, names, _clusters(starts, _gap_units(sc)), weights,
                              names.index(route_label(world, sc)))
@@ -326,6 +356,8 @@ def car_setups(scenario: Scenario, world: World, seed: int, arrays_of) -> list[C
     for e in car_entries(scenario, world, seed):
         if e.od is not None:
             w = od_world(scenario, e.od[:2], e.od[2:])
+        elif e.line is not None:
+            w = line_world(scenario, e.line)
         elif e.district_route is None or e.district_route == own:
             w = world
         else:

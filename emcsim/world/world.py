@@ -37,7 +37,7 @@ from emcsim.world.reference import (
     reference_from_line,
 )
 
-__all__ = ["World", "make_world", "od_world", "require_scenario", "world_for"]
+__all__ = ["World", "line_world", "make_world", "od_world", "require_scenario", "world_for"]
 
 #: Arc length along the reference path that sets the start heading, map units.
 HEADING_LOOKAHEAD = 0.05
@@ -186,6 +186,31 @@ def od_world(scenario: Scenario, origin: tuple[float, float],
     return _od_world(sc.world, sc.reference, sc.library, sc.vehicle,
                      (float(origin[0]), float(origin[1])),
                      (float(destination[0]), float(destination[1])))
+
+
+@lru_cache(maxsize=1024)
+def _line_world(world: WorldConfig, reference: ReferenceConfig, library: LibraryConfig,
+                vehicle: VehicleConfig, digest: str,
+                line: tuple[tuple[float, float], ...]) -> World:
+    base = _world(world, reference, library, vehicle, digest)  # world_for's cache entry
+    pts = np.asarray(line, dtype=np.float64)
+    m = dataclasses.replace(base.map, start=pts[0].copy(), goal=pts[-1].copy())
+    return World(m, reference_from_line(pts, reference.spacing), base.library,
+                 base.generator_version, district=base.district)
+
+
+def line_world(scenario: Scenario, line: tuple[tuple[float, float], ...]) -> World:
+    """The (cached) world of a district driven along ``line`` (map units): the map of
+    :func:`world_for`, the line as the reference path (a car of a route file,
+    ``traffic.source``, on roads that are not one of the file's routes)."""
+    require_scenario(scenario)
+    sc = scenario.in_map_units()
+    w = sc.world
+    if w.kind == "random":
+        raise ValueError("line_world: a district's line (world.kind = 'file' or 'grid')")
+    digest = source_digest(w.source) if w.kind == "file" else ""
+    return _line_world(w, sc.reference, sc.library, sc.vehicle, digest,
+                       tuple((float(x), float(y)) for x, y in line))
 
 
 def make_world(map_id: int, scenario: Scenario | None = None) -> World:
