@@ -18,24 +18,36 @@ __all__ = ["atomic_path", "check_output_path"]
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 
 
-def check_output_path(path: str | os.PathLike[str]) -> Path:
+def check_output_path(path: str | os.PathLike[str],
+                      suffixes: tuple[str, ...] | None = None) -> Path:
     """Check that a file can be written at ``path`` before any work is done; return it.
 
     Missing parent folders are allowed (the writers create them). An existing SQLite file
     (a result store) is never a valid destination: writing a figure or an export over it
-    would lose the stored episodes.
+    would lose the stored episodes; nor is anything but a regular file (a device such as
+    ``/dev/null``, a FIFO, a socket), which the atomic rename would replace.
+
+    Parameters
+    ----------
+    path : path-like
+    suffixes : tuple of str, optional
+        The allowed suffixes, without the dot (``("png", "pdf")``), compared in lower case.
 
     Raises
     ------
     ValueError
-        ``path`` is empty or a directory, a parent is not a directory, the folder is
-        read-only, or ``path`` is an SQLite database. The message starts with the path.
+        ``path`` is empty or a directory, not a regular file, has another suffix, a parent
+        is not a directory, the folder is read-only, or ``path`` is an SQLite database. The
+        message starts with the path.
     """
     if str(path) == "" or (isinstance(path, str) and not path.strip()):
         raise ValueError(f"{str(path)!r} is empty; allowed: a file path")
     out = Path(path)
     if out.is_dir():
         raise ValueError(f"{out}: is a directory; allowed: a file path")
+    if out.exists() and not out.is_file():
+        raise ValueError(f"{out}: is not a regular file ({_kind(out)}); allowed: a new file or "
+                         "a regular file to replace")
     folder = out.parent
     while not folder.exists() and folder != folder.parent:
         folder = folder.parent
@@ -54,7 +66,26 @@ def check_output_path(path: str | os.PathLike[str]) -> Path:
         if head == _SQLITE_MAGIC:
             raise ValueError(f"{out}: is an SQLite database (a result store?); allowed: "
                              "a new file or one that is not a store")
+    if suffixes is not None and out.suffix.lstrip(".").lower() not in suffixes:
+        shown = f"{out.suffix!r} is not a format this writes" if out.suffix else \
+            "has no suffix, which names the format"
+        raise ValueError(f"{out}: {shown}; allowed: a name ending in "
+                         + ", ".join(f".{x}" for x in suffixes))
     return out
+
+
+def _kind(path: Path) -> str:
+    import stat
+
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return "unreadable"
+    for test, name in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
 
 
 @contextmanager

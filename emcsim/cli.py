@@ -14,9 +14,9 @@ Bad input (a malformed scenario, an unknown key, an out-of-range value, a bad ar
 store path, output path or scheduler) gets one line naming the field or argument (as it
 was typed), the value and what is allowed, and exit code 2, with no traceback; it is
 refused before anything is computed or written, so no store is changed or created. Ctrl-C
-ends with one line and exit code 130 (a sweep says how many episodes are stored: run the
-same command to resume). Figures, reports and exports are written atomically; their
-missing folders are created.
+ends with one line and exit code 130, SIGTERM the same way with exit code 143 (a sweep or a
+plan with a store says how many episodes are stored: run the same command to resume).
+Figures, reports and exports are written atomically; their missing folders are created.
 """
 
 from __future__ import annotations
@@ -31,6 +31,8 @@ from pathlib import Path
 
 from emcsim import __version__
 from emcsim.commands import (
+    PENDING_NOTES,
+    _note,
     cmd_animate,
     cmd_bench,
     cmd_config,
@@ -47,9 +49,10 @@ from emcsim.commands import (
     one_line,
 )
 from emcsim.config import ConfigError, UnstableQueueWarning
+from emcsim.endings import exit_code, signal_name, sigterm_raises
 from emcsim.experiments.sweep import SweepInterrupted, max_workers
 from emcsim.suggest import did_you_mean
-from emcsim.validation import show
+from emcsim.validation import ScenarioNote, show
 
 __all__ = ["COMMON", "build_parser", "commands", "main", "refused"]
 
@@ -392,6 +395,9 @@ def build_parser() -> argparse.ArgumentParser:
     _workers(sw, "local worker processes")
     sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
                     help="run on this Dask scheduler instead, tcp://HOST:PORT")
+    sw.add_argument("--worker-wait", type=float, default=None, metavar="S",
+                    help="with --scheduler: how long to wait for the cluster's first worker "
+                         "before the sweep is refused (default: 30 s)")
     _replications(sw, None, "replications per cell and controller (default: the sweep's "
                             "replications)")
     _set(sw)
@@ -478,7 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="evaluate every N of every load (and name any contradiction of "
                          "monotonicity)")
     _width(pc, "7")
-    _output(pc, Path("frontier.png"), "the figure")
+    pc.add_argument("-o", "--output", type=Path, default=None, metavar="PATH",
+                    help="draw the frontier figure here (its missing folders are created; "
+                         "default: no figure)")
     pc.add_argument("--report", type=Path, default=None, metavar="PATH",
                     help="write a Markdown report")
     _json_flag(pc, "the plan")
@@ -738,11 +746,24 @@ def _finish_help(p: argparse.ArgumentParser) -> None:
 
 
 def _warn(message, category, filename, lineno, file=None, line=None) -> None:
+    if issubclass(category, ScenarioNote):  # said once the arguments are all checked
+        PENDING_NOTES.append(str(message))
+        return
     print(f"emcsim: warning: {one_line(str(message))}", file=sys.stderr)
 
 
 #: Output arguments, checked before a command does any work.
 _OUTPUTS = (("output", "-o/--output"), ("report", "--report"))
+#: The figure formats the commands write (matplotlib's, chosen by the suffix; a test checks
+#: that matplotlib writes each).
+FIGURE_SUFFIXES = ("png", "pdf", "svg", "svgz", "jpg", "jpeg", "tif", "tiff", "webp", "eps",
+                   "ps")
+#: The suffixes each command's outputs may have (export: its --format decides).
+_SUFFIXES: dict[tuple[str, str], tuple[str, ...]] = {
+    **{(c, "output"): FIGURE_SUFFIXES for c in ("map", "library", "study", "plot", "plan")},
+    ("animate", "output"): ("gif",),
+    ("plan", "report"): ("md", "markdown", "txt"),
+}
 
 
 def _merge_store(args: argparse.Namespace) -> None:
@@ -771,7 +792,7 @@ def _check_arguments(args: argparse.Namespace) -> None:
         if out is None:
             continue
         try:
-            check_output_path(out)
+            check_output_path(out, _SUFFIXES.get((args.command, attr)))
         except ValueError as exc:
             raise ConfigError(f"{name}: {exc}") from None
         for inp in inputs:
@@ -787,6 +808,16 @@ def _check_arguments(args: argparse.Namespace) -> None:
         from emcsim.commands import _int_arg
 
         _int_arg("--workers", args.workers, 0, max_workers(), " (4 per CPU)")
+    store = getattr(args, "store", None)
+    if store is not None and args.command in ("sweep", "plan", "export", "plot"):
+        from emcsim.experiments.store import StoreError, check_store_path
+
+        try:  # sweep and plan write it; export and plot read it
+            check_store_path(store, write=args.command in ("sweep", "plan"))
+        except StoreError as exc:
+            name = "--store" if args.command in ("sweep", "plan") else \
+                (getattr(args, "typed_flags", None) or {}).get("store", "STORE")
+            raise ConfigError(f"{name}: {exc}") from None
 
 
 def _help_pointer(args: argparse.Namespace, message: str) -> str:
@@ -802,27 +833,34 @@ def _help_pointer(args: argparse.Namespace, message: str) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``emcsim`` console script; returns the exit status (2 for bad
     arguments, as argparse's own exit)."""
+    parser = build_parser()
     try:
-        args = build_parser().parse_args(argv)
+        args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, or a one-line argument error
         return exc.code if isinstance(exc.code, int) else 2
+    subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    args.parser = subs.choices[args.command]  # its options, for messages (plan)
     args.argv = None if argv is None else list(argv)
+    PENDING_NOTES.clear()
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), sigterm_raises():
             warnings.simplefilter("once", UnstableQueueWarning)
             warnings.showwarning = _warn
             _check_arguments(args)
-            return int(args.func(args))
+            code = int(args.func(args))
+            _note(None)  # a note no command said yet
+            return code
     except ConfigError as exc:
+        PENDING_NOTES.clear()
         print(f"emcsim: error: {one_line(str(exc))}{_help_pointer(args, str(exc))}",
               file=sys.stderr)
         return 2
     except SweepInterrupted as exc:  # the workers are stopped, the episodes stored
         print(f"emcsim: {one_line(str(exc))}", file=sys.stderr)
-        return 130
-    except KeyboardInterrupt:
-        print("emcsim: interrupted", file=sys.stderr)
-        return 130
+        return exit_code(exc)
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM in a command that keeps no store
+        print(f"emcsim: {signal_name(exc)}; nothing was written", file=sys.stderr)
+        return exit_code(exc)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -19,8 +19,10 @@ from pathlib import Path
 from typing import Any
 
 from emcsim.config import MAX_SEED, MAX_SWEEP_REPLICATIONS, ConfigError, Scenario, load_scenario
+from emcsim.endings import signals_ignored, signum_of
 from emcsim.experiments.sweep import MAX_EPISODES
 from emcsim.overrides import apply_overrides, pinned_note
+from emcsim.paths import confine_overrides
 from emcsim.progress import Progress, first_run_note, progress
 from emcsim.validation import parse_overrides, show
 
@@ -73,11 +75,15 @@ def _overrides(args: argparse.Namespace, *, seed: bool = False) -> dict[str, Any
     """``--set`` pairs, then ``--map`` (``world.map_id``) and, for commands whose scenario
     carries the seed (sweep, plan), ``--seed``."""
     sets: dict[str, Any] = dict(parse_overrides(args.set))
+    args.sources = {}
     if getattr(args, "map", None) is not None:
+        _int_arg("--map", args.map, 0, 2**31 - 1, " (world.map_id)")
         sets["world.map_id"] = args.map
+        args.sources["world.map_id"] = "--map"
     if seed and getattr(args, "seed", None) is not None:
         _int_arg("--seed", args.seed, 0, MAX_SEED)
         sets["seed"] = args.seed
+        args.sources["seed"] = "--seed"
     return sets
 
 
@@ -86,13 +92,38 @@ def _scenario(args: argparse.Namespace, *, seed: bool = False,
     """The command's scenario with its overrides; an axis they set is replaced by their
     value (:func:`emcsim.overrides.apply_overrides`), noted for :func:`_note`."""
     sc = load_scenario(args.scenario) if base is None else base
-    sc, pinned = apply_overrides(sc, _overrides(args, seed=seed))
-    args.note = pinned_note(pinned)
+    if base is None:  # --set paths: confined to the scenario file's folder, like its own
+        root = Path(args.scenario).resolve().parent
+        origin = f"the folder of the scenario file {args.scenario}"
+    else:
+        root, origin = Path.cwd(), "the working directory"
+    sets = confine_overrides(_overrides(args, seed=seed), root, origin)
+    try:
+        sc, pinned = apply_overrides(sc, sets)
+    except ConfigError as exc:  # name the option that set the field, as it was typed
+        msg = str(exc)
+        for key in sets:
+            k = key.strip()
+            if msg.startswith((f"{k}:", f"{k}[")):
+                src = args.sources.get(k, "--set")
+                raise ConfigError(f"{src} {msg}" if src == "--set" else f"{src}: {msg}") \
+                    from None
+        raise
+    args.note = pinned_note(pinned, args.sources)
     return sc
 
 
-def _note(args: argparse.Namespace) -> None:
-    """The one note about replaced sweep axes, once the arguments are all checked."""
+#: Notes about the scenario (:class:`~emcsim.validation.ScenarioNote`) waiting for the
+#: arguments to be checked: bad input is one line, without them.
+PENDING_NOTES: list[str] = []
+
+
+def _note(args: argparse.Namespace | None) -> None:
+    """The notes about the scenario and the one about replaced sweep axes, once the
+    arguments are all checked."""
+    for text in PENDING_NOTES:
+        print(f"emcsim: note: {one_line(text)}", file=sys.stderr)
+    PENDING_NOTES.clear()
     if getattr(args, "note", None):
         print(f"emcsim: note: {one_line(args.note)}", file=sys.stderr)
         args.note = None
@@ -211,6 +242,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--seed: {seed} is negative; allowed: >= 0")
     _seeds("--seed", seed, max(reps, args.max_replications if args.until_ci else 1))
     controller = args.controller or ("both" if sc.network.n_servers > 0 or sc.sweep else "mpc")
+    if args.until_ci is not None and (controller == "both" or sc.sweep is not None):
+        why = "the scenario has a sweep" if sc.sweep is not None else \
+            "it runs both controllers (the scenario has servers)"
+        raise ConfigError(f"--until-ci: {args.until_ci:g} needs one controller and no sweep, "
+                          f"but {why}; allowed: --controller mpc or empc on a scenario "
+                          "without a [sweep] (or --replications instead)")
     n = len(sc.cells()) * reps * (2 if controller == "both" else 1)
     if n > MAX_EPISODES:
         raise ConfigError(f"{reps_flag}: {reps} gives {n} episodes over the scenario's "
@@ -402,11 +439,27 @@ def cmd_library(args: argparse.Namespace) -> int:
 # -- sweep and plan ----------------------------------------------------------------------------
 def cmd_sweep(args: argparse.Namespace) -> int:
     from emcsim.experiments.store import StoreError, check_store_path
-    from emcsim.experiments.sweep import ClusterError, SweepError, check_scheduler, run_sweep
+    from emcsim.experiments.sweep import (
+        FIRST_WORKER_S,
+        ClusterError,
+        SweepError,
+        SweepInterrupted,
+        check_scheduler,
+        run_sweep,
+    )
 
     if args.replications is not None:
         _int_arg(flag(args, "replications", "--replications"), args.replications, 1,
                  MAX_SWEEP_REPLICATIONS)
+    wait = FIRST_WORKER_S if args.worker_wait is None else args.worker_wait
+    if args.worker_wait is not None:
+        if args.scheduler is None:
+            raise ConfigError(f"--worker-wait: {args.worker_wait:g} is given without "
+                              "--scheduler; allowed: with --scheduler only (local workers "
+                              "start at once)")
+        if not 0 < args.worker_wait <= 86400:
+            raise ConfigError(f"--worker-wait: {args.worker_wait:g} is out of range; allowed: "
+                              "seconds in (0, 86400]")
     try:
         check_store_path(args.store, write=True)
         if args.scheduler is not None:
@@ -437,7 +490,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return 0
     try:
         summary = run_sweep(sc, args.store, workers=args.workers, scheduler=args.scheduler,
-                            replications=args.replications, progress=not args.quiet)
+                            replications=args.replications, progress=not args.quiet,
+                            first_worker_s=wait)
+    except SweepInterrupted:
+        raise
+    except KeyboardInterrupt as exc:  # before run_sweep took over: the store as it was
+        raise SweepInterrupted(*_stored(args.store, sc), signum_of(exc)) from None
     except SweepError as exc:
         print(f"emcsim: sweep stopped: {one_line(str(exc))}; run the same command again to "
               "resume", file=sys.stderr)
@@ -465,16 +523,37 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stored(store: str, sc: Scenario) -> tuple[int, None, Path | None]:
+    """(episodes of ``sc``'s sweep in the store, None, its path), or (0, None, None) when
+    there is no store."""
+    from emcsim.experiments.store import ResultStore
+
+    path = Path(store)
+    if not path.is_file() or path.stat().st_size == 0:
+        return 0, None, None
+    try:
+        with ResultStore(path, create=False, check=False) as st:
+            return st.count(sc.content_hash), None, path
+    except (OSError, ValueError):
+        return 0, None, path
+
+
 def _int_list(name: str, text: str | None) -> list[int] | None:
     if text is None:
         return None
-    try:
-        out = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise ConfigError(f"{name}: {text!r} is not allowed; allowed: comma-separated "
-                          "integers") from None
-    if not out:
+    parts = [v.strip() for v in text.split(",")]
+    if not text.strip():
         raise ConfigError(f"{name}: {text!r} is empty; allowed: at least one integer")
+    try:
+        out = [int(v) for v in parts]
+    except ValueError:
+        bad = next(v for v in parts if not v.lstrip("+-").isdigit())
+        what = "an empty entry" if bad == "" else f"{bad!r}"
+        raise ConfigError(f"{name}: {text!r} has {what}; allowed: comma-separated "
+                          "integers, such as 1,2,4") from None
+    if len(set(out)) != len(out):
+        dup = next(v for v in out if out.count(v) > 1)
+        raise ConfigError(f"{name}: {text!r} names {dup} twice; allowed: distinct integers")
     return out
 
 
@@ -496,12 +575,47 @@ def _plan_args(args: argparse.Namespace, sc: Scenario) -> dict[str, Any]:
                 max_replications=args.max_replications, max_episodes=args.max_episodes,
                 maps=maps, agents=agents, n_values=servers, map_rule=args.map_rule,
                 strategy="grid" if args.full_grid else "gallop")
+#: The planner's parameters whose ``emcsim plan`` option has another name (every other
+#: parameter is the option of the same dest: ``max_pof`` is ``--max-pof``).
+_PLAN_RENAMED = {"n_values": "servers", "strategy": "full_grid"}
+#: The plan options that are not the planner's parameters (their names are plain words).
+_NOT_PLANNER = {"help", "json", "quiet", "store", "workers", "set", "seed", "output",
+                "report", "full_grid", "dry_run"}
+
+
+def _plan_words(args: argparse.Namespace, message: str) -> str:
+    """A planner message with its parameter names as the options the user typed
+    (``max_pof`` -> ``--max-pof``, ``max_replications`` -> ``--max-episodes`` when that was
+    typed), from the parser itself, so options added later are covered. A name is replaced
+    where it names the parameter: a whole word that is not part of a dotted field
+    (``network.n_servers``), and for one-word names only before ``:``, `` =``, `` >``, ``,``
+    or the end."""
+    import re
+
+    sub = getattr(args, "parser", None)  # the plan sub-command's parser (emcsim.cli)
+    if sub is None:
+        return message
+    longs = {a.dest: next((o for o in a.option_strings if o.startswith("--")), None)
+             for a in sub._actions if a.option_strings}
+    names = {n: longs.get(_PLAN_RENAMED.get(n, n)) for n in
+             [*longs, *_PLAN_RENAMED]}
+    names = {n: o for n, o in names.items() if o and n not in _NOT_PLANNER}
+
+    def option(m: re.Match[str]) -> str:
+        dest = _PLAN_RENAMED.get(m[1], m[1])
+        return flag(args, dest, names[m[1]])
+
+    multi = sorted((n for n in names if "_" in n), key=len, reverse=True)
+    single = sorted(n for n in names if "_" not in n)
+    text = re.sub(r"(?<![\w.-])(" + "|".join(multi) + r")(?![\w.])", option, message)
+    return re.sub(r"(?<![\w.-])(" + "|".join(single) + r")(?=:| =| >|,|$)", option, text)
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
     import shlex
 
     from emcsim.atomic import atomic_path
+    from emcsim.experiments.sweep import SweepInterrupted
     from emcsim.planning import search
     from emcsim.planning.evaluators import MeteredEvaluator, StoreEvaluator
     from emcsim.planning.report import plan_report
@@ -511,8 +625,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     sc = _scenario(args, seed=True)
     try:
         spec = search.prepare_plan(sc, **_plan_args(args, sc))
-    except ValueError as exc:  # bad thresholds
-        raise ConfigError(str(exc)) from None
+    except ValueError as exc:  # bad thresholds, named as the options were typed
+        raise ConfigError(_plan_words(args, str(exc))) from None
     if args.dry_run:
         from emcsim.planning.budget import plan_budget
 
@@ -543,7 +657,16 @@ def cmd_plan(args: argparse.Namespace) -> int:
         plan = search.run_plan(spec, evaluate=ev, on_round=on_round)
     except ValueError as exc:  # a file that is not a result store; an unachievable SLA
         bar.abort()
-        raise ConfigError(str(exc)) from None
+        raise ConfigError(_plan_words(args, str(exc))) from None
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: say what the store keeps
+        bar.abort()
+        if not isinstance(inner, StoreEvaluator):
+            raise
+        with signals_ignored():
+            inner.close(terminate=True)
+            stored = inner.stored()
+        where = inner.store if inner.store.exists() else None
+        raise SweepInterrupted(stored, None, where, signum_of(exc), what="plan") from None
     except BaseException:
         bar.abort()
         raise
@@ -565,6 +688,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         if args.output is not None:  # the figure as the report's Markdown links it
             fig = os.path.relpath(args.output.resolve(), args.report.resolve().parent)
         command = "emcsim " + shlex.join(sys.argv[1:] if args.argv is None else args.argv)
+        args.report.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(args.report) as tmp:
             tmp.write_text(plan_report(plan, figure=fig, command=command))
         print(f"wrote {args.report}", file=out)
@@ -756,14 +880,11 @@ def cmd_study(args: argparse.Namespace) -> int:
     if args.replications < 2:
         raise ConfigError(f"{reps_flag}: {args.replications} is out of range; allowed: >= 2")
     _int_arg(reps_flag, args.replications, 2, MAX_EPISODES)
-    try:
-        caps = tuple(int(c) for c in args.capacities.split(","))
-    except ValueError:
-        raise ConfigError(f"--capacities: {args.capacities!r} is not allowed; allowed: "
-                          "comma-separated non-negative integers") from None
-    if any(c < 0 for c in caps):
-        raise ConfigError(f"--capacities: {args.capacities!r} has a negative value; "
-                          "allowed: non-negative integers")
+    caps = tuple(_int_list("--capacities", args.capacities) or ())
+    if any(not 0 <= c <= 100000 for c in caps):
+        raise ConfigError(f"--capacities: {args.capacities!r} has a value outside [0, 100000]; "
+                          "allowed: non-negative integers up to 100000 (as "
+                          "network.capacities)")
     if args.map < 0:
         raise ConfigError(f"--map: {args.map} is negative; allowed: >= 0")
     _int_arg("--map", args.map, 0, 2**31 - 1)

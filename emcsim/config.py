@@ -18,6 +18,8 @@ import functools
 import hashlib
 import json
 import math
+import os
+import stat
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -26,6 +28,9 @@ from typing import Any
 
 from emcsim.config_sections import (
     CACHE_ALLOWED,
+    MAX_DISTRICT_BYTES,
+    MAX_DISTRICT_VERTICES,
+    MAX_LOCAL_SAMPLES,
     METRES_PER_MAP_UNIT,
     SECTIONS,
     CostConfig,
@@ -40,9 +45,12 @@ from emcsim.config_sections import (
     WorldConfig,
     in_metres,
 )
+from emcsim.paths import MAX_INPUT_BYTES, InputTooLarge, confine_document, path_fields, read_input
+from emcsim.rng import MAX_SEED
 from emcsim.suggest import did_you_mean
 from emcsim.validation import (
     ConfigError,
+    ScenarioNote,
     UnstableQueueWarning,
     _check_scalar,
     dict_to_toml,
@@ -55,6 +63,8 @@ from emcsim.validation import (
 __all__ = [
     "METRES_PER_MAP_UNIT",
     "MAX_CELLS",
+    "MAX_DISTRICT_BYTES",
+    "MAX_DISTRICT_VERTICES",
     "MAX_NAME",
     "MAX_SCENARIO_BYTES",
     "MAX_SEED",
@@ -79,8 +89,6 @@ __all__ = [
 ]
 
 
-#: The largest seed: replication seeds are stored as SQLite INTEGERs (signed 64 bits).
-MAX_SEED = 2**63 - 1
 #: The most characters of a scenario name (printable ones only).
 MAX_NAME = 200
 #: The most cells of a sweep grid (checked before the grid is built).
@@ -280,6 +288,13 @@ class Scenario:
             raise ConfigError(f"sensing.kind: {self.sensing.kind!r} is not supported with "
                               f"world.kind = {self.world.kind!r} yet; allowed: 'none' on a "
                               "district (icy and mud regions on the seeded maps)")
+        cars, which = self._cars()
+        samples = cars * self.mpc.max_ticks * self.mpc.c
+        if samples > MAX_LOCAL_SAMPLES:
+            raise ConfigError(f"mpc.max_ticks: {self.mpc.max_ticks} ticks x mpc.c = "
+                              f"{self.mpc.c} x {which} = {cars} cars is {samples:.3g} local "
+                              "samples drawn before the episode; allowed: at most "
+                              f"{MAX_LOCAL_SAMPLES:.0e} (fewer ticks, samples or cars)")
         if self.library.steer_range > self.vehicle.max_steer:
             raise ConfigError(f"library.steer_range: {self.library.steer_range} exceeds "
                               f"vehicle.max_steer = {self.vehicle.max_steer}; allowed: "
@@ -318,6 +333,16 @@ class Scenario:
                 from emcsim.headways import check_flow
 
                 check_flow(self, shares=[1.0], periodic_headways=[1])
+
+    def _cars(self) -> tuple[int, str]:
+        """The cars an episode may drive (at most) and the field that says so."""
+        t = self.traffic
+        if t.cars > 0:
+            return t.cars, "traffic.cars"
+        if t.flow_per_min > 0.0:
+            return max(1, math.ceil(t.flow_per_min * t.duration_s / 60.0)), \
+                "traffic.flow_per_min x duration_s"
+        return self.network.agents, "network.agents"
 
     def _check_axes(self) -> None:
         """Every axis value gives a valid cell, and no two cells are the same cell."""
@@ -425,16 +450,18 @@ class Scenario:
         d = self.to_dict()
         d.pop("name")
         d["prior"].pop("cache_dir")  # where results are cached does not change them
-        if self.world.kind == "file":  # a district counts by its bytes, not by its path
-            d["world"]["source"] = source_digest(self.world.source)
-        if self.network.latency_profile:  # a profile too (with its CSV files' delays)
-            from emcsim.network.profiles import profile_digest
+        for dotted in path_fields():  # a file counts by its bytes, not by its path
+            sec, name = dotted.split(".")
+            value = d[sec].get(name)
+            if value and dotted == "network.latency_profile":  # its CSV files' delays too
+                from emcsim.network.profiles import profile_digest
 
-            d["network"]["latency_profile"] = profile_digest(self.network.latency_profile)
-        else:  # a scenario without one keeps the hash it had before the field existed
-            del d["network"]["latency_profile"]
-        if self.traffic.source:  # a route file counts by its bytes
-            d["traffic"]["source"] = source_digest(self.traffic.source)
+                d[sec][name] = profile_digest(value)
+            elif value:
+                d[sec][name] = source_digest(value, path_fields()[dotted].get("max_bytes")
+                                             or MAX_INPUT_BYTES)
+            elif dotted != "world.source":  # an empty field keeps the hashes of before it
+                del d[sec][name]
         for key, sec in SECTIONS.items():  # so does one that leaves a newer field at its
             for fl in dataclasses.fields(sec):  # default (spec(added=True))
                 if fl.metadata.get("added") and getattr(getattr(self, key), fl.name) == \
@@ -491,80 +518,71 @@ class Scenario:
         return Scenario.from_dict(d)
 
 
-def _confined_source(source: str, scenario_file: Path, name: str = "world.source") -> str:
-    """A scenario file's path field ``name`` (``world.source``,
-    ``network.latency_profile``) as an absolute path inside the file's folder tree (a
-    scenario file is data: it may not point outside its own folder)."""
-    root = scenario_file.resolve().parent
-    target = (root / source).resolve()
-    if Path(source).is_absolute() or not target.is_relative_to(root):
-        raise ConfigError(f"{name}: {show(source)} leaves the folder of the scenario "
-                          f"file {scenario_file}; allowed: a path inside {root}")
-    return str(target)
-
-
-#: The scenario fields that name a file (resolved against the scenario file's folder).
-_PATH_FIELDS = ("world.source", "network.latency_profile", "traffic.source")
-
-
-def _confined_axes(sc: Scenario, scenario_file: Path) -> Scenario:
-    """The sweep axes' values of :data:`_PATH_FIELDS` confined as the base's are."""
-    if sc.sweep is None:
-        return sc
-    axes = []
-    changed = False
-    for key, values in sc.sweep.axes:
-        fields = [k.strip() for k in key.split(",")]
-        if not any(f in _PATH_FIELDS for f in fields):
-            axes.append((key, values))
-            continue
-        new = []
-        for v in values:
-            row = list(v) if len(fields) > 1 else [v]
-            row = [_confined_source(x, scenario_file, f"sweep.axes.{key_text(key)}")
-                   if f in _PATH_FIELDS and isinstance(x, str) and x else x
-                   for f, x in zip(fields, row, strict=True)]
-            new.append(row if len(fields) > 1 else row[0])
-        axes.append((key, tuple(new)))
-        changed = True
-    if not changed:
-        return sc
-    return dataclasses.replace(sc, sweep=dataclasses.replace(sc.sweep, axes=tuple(axes)))
-
-
 @functools.lru_cache(maxsize=64)
-def _digest(path: str, mtime_ns: int, size: int) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
-def source_digest(source: str) -> str:
-    """SHA-256 of a district file's bytes (``"missing:<path>"`` when it cannot be read)."""
+def _digest(path: str, mtime_ns: int, size: int, max_bytes: int) -> str:
     try:
-        st = Path(source).stat()
-        return _digest(str(Path(source).resolve()), st.st_mtime_ns, st.st_size)
-    except OSError:
+        return hashlib.sha256(read_input("path", path, max_bytes)).hexdigest()
+    except ConfigError:  # replaced by something else since the stat
+        return f"unreadable:{path}"
+
+
+def source_digest(source: str, max_bytes: int = MAX_INPUT_BYTES) -> str:
+    """SHA-256 of a file's bytes (a district file's, any path-like field's); never blocks
+    and never reads more than ``max_bytes``: ``"missing:<path>"`` when there is no file,
+    ``"unreadable:<path>"`` when it is not a regular file of at most that size (reading it
+    is refused with a message then, :func:`emcsim.paths.read_input`)."""
+    try:
+        st = os.stat(source)
+    except (OSError, ValueError):
         return f"missing:{source}"
+    if not stat.S_ISREG(st.st_mode) or st.st_size > max_bytes:
+        return f"unreadable:{source}"
+    return _digest(str(Path(source).resolve()), st.st_mtime_ns, st.st_size, max_bytes)
+
+
+def _note_fixed_and_swept(data: dict[str, Any], p: Path) -> None:
+    """One :class:`ScenarioNote` for the fields a file fixes and also sweeps: the axis sets
+    them in every cell, so the fixed value is not used."""
+    import warnings
+
+    axes = data.get("sweep", {}).get("axes", {})
+    both = []
+    for key, values in axes.items():
+        for f in (k.strip() for k in key.split(",")):
+            sec, _, name = f.partition(".")
+            if isinstance(data.get(sec), dict) and name in data[sec]:
+                both.append(f"{f} = {show(data[sec][name], 40)} (the axis {key_text(key)} "
+                            f"sets {show(values, 60)})")
+    if both:
+        warnings.warn(ScenarioNote(f"{p}: fixed and also swept, the fixed value is not used: "
+                                   + "; ".join(both)), stacklevel=3)
 
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file.
 
     A scenario file is data: it may not choose where emcsim writes, so an absolute
-    ``prior.cache_dir`` is refused here (code and ``--set`` may give one).
+    ``prior.cache_dir`` is refused here (code and ``--set`` may give one); and every
+    path-like field, fixed or swept, is resolved against the file's folder and confined to
+    it, and must name a regular file within its size limit (:mod:`emcsim.paths`).
 
     Raises
     ------
     ConfigError
-        On a file that cannot be read, is larger than :data:`MAX_SCENARIO_BYTES` or is not
-        UTF-8; malformed TOML; unknown keys, wrong types or out-of-range values. The
-        message names the file or the field.
+        On a file that cannot be read, is larger than :data:`MAX_SCENARIO_BYTES`, is not
+        UTF-8 or starts with a byte-order mark; malformed TOML; a path that leaves the
+        file's folder or names no regular file; unknown keys, wrong types or out-of-range
+        values. The message names the file or the field.
     """
+    if isinstance(path, bool) or not isinstance(path, str | os.PathLike):
+        raise TypeError(f"path: {show(path)} is not a path; allowed: a str or a pathlib.Path "
+                        "of a scenario TOML file")
     p = Path(path)
     try:
-        with open(p, "rb") as fh:
-            raw = fh.read(MAX_SCENARIO_BYTES + 1)
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read the scenario file ({exc.strerror})") from None
+        raw = read_input("", p, MAX_SCENARIO_BYTES, "TOML scenario file")
+    except InputTooLarge:
+        raise ConfigError(f"{p}: the scenario file is larger than {MAX_SCENARIO_BYTES} "
+                          "bytes; allowed: a TOML scenario file up to 1 MiB") from None
     if len(raw) > MAX_SCENARIO_BYTES:
         raise ConfigError(f"{p}: the scenario file is larger than {MAX_SCENARIO_BYTES} bytes; "
                           "allowed: a TOML scenario file up to 1 MiB")
@@ -574,6 +592,10 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ConfigError(f"{p}: the scenario file is not UTF-8 text (byte "
                           f"0x{raw[exc.start]:02x} at offset {exc.start}); allowed: a UTF-8 "
                           "TOML file") from None
+    if text.startswith("\ufeff"):
+        raise ConfigError(f"{p}: the scenario file starts with a byte-order mark (BOM, "
+                          "U+FEFF); allowed: UTF-8 TOML without a BOM (save it as UTF-8, "
+                          "not UTF-8 with BOM)")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -582,18 +604,9 @@ def load_scenario(path: str | Path) -> Scenario:
         reason = "nested too deeply" if isinstance(exc, RecursionError) else \
             str(exc).split(";")[0].split(":")[0]
         raise ConfigError(f"{p}: malformed TOML ({reason})") from None
-    sc = Scenario.from_dict(data)
-    if sc.world.source:
-        sc = dataclasses.replace(sc, world=dataclasses.replace(
-            sc.world, source=_confined_source(sc.world.source, p)))
-    if sc.network.latency_profile:
-        sc = dataclasses.replace(sc, network=dataclasses.replace(
-            sc.network, latency_profile=_confined_source(sc.network.latency_profile, p,
-                                                         "network.latency_profile")))
-    if sc.traffic.source:
-        sc = dataclasses.replace(sc, traffic=dataclasses.replace(
-            sc.traffic, source=_confined_source(sc.traffic.source, p, "traffic.source")))
-    sc = _confined_axes(sc, p)
+    sc = Scenario.from_dict(confine_document(data, p.resolve().parent,
+                                             f"the folder of the scenario file {p}"))
+    _note_fixed_and_swept(data, p)
     from emcsim.network.profiles import network_setting
 
     for _, cell in sc.cells():  # a bad profile is refused here, once

@@ -25,10 +25,13 @@ from emcsim.validation import (
     spec,
 )
 
-__all__ = ["AGENT_PHASES", "CACHE_ALLOWED", "LATE_RULES", "LENGTH_PER_WHEELBASE", "MAX_CARS",
-           "METRES_PER_MAP_UNIT", "OD_RULES", "SECTIONS", "CostConfig", "LibraryConfig",
-           "MpcConfig", "NetworkConfig", "PriorConfig", "ReferenceConfig", "SensingConfig",
-           "TrafficConfig", "VehicleConfig", "WorldConfig", "in_metres"]
+__all__ = ["AGENT_PHASES", "CACHE_ALLOWED", "LATE_RULES", "LENGTH_PER_WHEELBASE",
+           "MAX_CANDIDATES", "MAX_CARS", "MAX_DEMAND_BYTES", "MAX_DISPERSION_WORK",
+           "MAX_DISTRICT_BYTES", "MAX_DISTRICT_VERTICES", "MAX_LOCAL_SAMPLES", "MAX_OMEGA",
+           "MAX_PROFILE_BYTES", "MAX_RRT_ITERATIONS", "METRES_PER_MAP_UNIT", "OD_RULES",
+           "SECTIONS", "CostConfig", "LibraryConfig", "MpcConfig", "NetworkConfig", "PriorConfig",
+           "ReferenceConfig", "SensingConfig", "TrafficConfig", "VehicleConfig", "WorldConfig",
+           "in_metres"]
 
 
 #: Metres in one map unit (docs/model.md, "Units").
@@ -41,6 +44,36 @@ def in_metres(default: Any) -> Any:
         return tuple(v * METRES_PER_MAP_UNIT for v in default)
     return default * METRES_PER_MAP_UNIT
 
+
+#: The largest district file (``world.source``), bytes.
+MAX_DISTRICT_BYTES = 16 << 20
+#: The largest latency profile file (``network.latency_profile``), bytes.
+MAX_PROFILE_BYTES = 1 << 20
+#: The largest SUMO route file (``traffic.source``), bytes.
+MAX_DEMAND_BYTES = 64 << 20
+#: The most polygon vertices a district file may hold (every ring of every obstacle and
+#: every route line together): above it the district's pre-work (validity, raster,
+#: polygon kernels) takes tens of seconds.
+MAX_DISTRICT_VERTICES = 50_000
+
+#: The most candidate primitives a library may be chosen from (``branches ** segments``):
+#: they are built and rolled out before the first episode.
+MAX_CANDIDATES = 100_000
+#: The most point pairs of the dispersion selection (``K x candidates x H^2``): about 2.3 ns
+#: each on one core, so this limit is about 25 s before the first episode (the default
+#: library: 1.3e8, 0.3 s).
+MAX_DISPERSION_WORK = 10**10
+#: The most local samples drawn before an episode starts (cars x ``mpc.max_ticks x
+#: mpc.c``): each car's indices are held for the episode, 8 bytes each (400 MB), and 16
+#: while they are drawn. 5000 cars (``traffic.cars``' bound) of 1000 ticks at c = 10 fit.
+MAX_LOCAL_SAMPLES = 5 * 10**7
+
+#: The most RRT* samples (``reference.iterations``): about 30 s of planning on map 160 at
+#: the limit (4000: 2 s; the time grows faster than linearly).
+MAX_RRT_ITERATIONS = 50_000
+#: The most collection runs of a history prior (``prior.omega``): at about 22 ms a run on
+#: map 160 (4 servers) about 7 minutes, shown as progress (the paper's 3600: 80 s).
+MAX_OMEGA = 20_000
 
 #: The values of ``network.agent_phase``.
 AGENT_PHASES = ("random", "locked")
@@ -86,8 +119,9 @@ class WorldConfig(_Section):
     _section: typing.ClassVar[str] = "world"
     kind: str = spec("random", choices=("random", "file", "grid"),
                      doc="seeded rectangles, a GeoJSON district file, or a city grid")
-    source: str = spec("", doc="the district file (kind 'file'), relative to the scenario "
-                               "file's folder")
+    source: str = spec("", path="file", max_bytes=MAX_DISTRICT_BYTES,
+                       doc="the district file (kind 'file'), relative to the scenario file's "
+                           "folder and inside it")
     route: str = spec("", doc="the district's route to drive (default: its first)")
     grid_blocks_x: int = spec(4, lo=1, hi=50, doc="city grid: blocks along x")
     grid_blocks_y: int = spec(4, lo=1, hi=50, doc="city grid: blocks along y")
@@ -117,6 +151,10 @@ class WorldConfig(_Section):
         if self.kind == "file" and not self.source:
             raise ConfigError("world.source: '' is empty with world.kind = 'file'; allowed: "
                               "the path of a GeoJSON district file")
+        if self.kind != "file" and self.source:
+            raise ConfigError(f"world.source: {show(self.source)} is given with world.kind = "
+                              f"{self.kind!r}, which does not read it; allowed: world.kind = "
+                              "'file' with a source (or no source)")
 
     def place(self, map_id: int | None = None) -> str:
         """The world as a reader names it: ``map 160``, ``city grid 3``, or the district
@@ -135,7 +173,8 @@ class ReferenceConfig(_Section):
     """RRT* global planner of the reference path (paper III-A2)."""
 
     _section: typing.ClassVar[str] = "reference"
-    iterations: int = spec(4000, lo=10, hi=200000, doc="RRT* samples")
+    iterations: int = spec(4000, lo=10, hi=MAX_RRT_ITERATIONS,
+                           doc="RRT* samples (pre-work: about 30 s at the limit)")
     step: float = spec(0.05, lo=0.001, hi=500.0, doc="steer distance, map units", dim="length")
     rewire_radius: float = spec(0.12, lo=0.001, hi=500.0, doc="RRT* neighbourhood radius",
                                 dim="length")
@@ -187,13 +226,25 @@ class LibraryConfig(_Section):
                           doc="rule that keeps K of branches**segments candidates")
 
     def _check(self) -> None:
+        if self.segments > self.H:
+            raise ConfigError(f"library.segments: {self.segments} exceeds library.H = "
+                              f"{self.H}; allowed: a value <= H")
         n = self.branches**self.segments
         if n < self.K:
             raise ConfigError(f"library.K: {self.K} exceeds branches**segments = {n} "
                               f"candidates; allowed: a value <= {n}")
-        if self.segments > self.H:
-            raise ConfigError(f"library.segments: {self.segments} exceeds library.H = "
-                              f"{self.H}; allowed: a value <= H")
+        if n > MAX_CANDIDATES:
+            raise ConfigError(f"library.branches: {self.branches} ** library.segments "
+                              f"{self.segments} = {n} candidates; allowed: at most "
+                              f"{MAX_CANDIDATES} candidates (branches ** segments), built "
+                              "before the first episode")
+        work = self.K * n * self.H**2
+        if self.selection == "dispersion" and work > MAX_DISPERSION_WORK:
+            raise ConfigError(f"library.K: {self.K} x {n} candidates x H^2 = {self.H}^2 is "
+                              f"{work:.3g} point pairs for the dispersion selection; allowed: "
+                              f"at most {MAX_DISPERSION_WORK:.0e} (about 25 s before the first "
+                              "episode; fewer primitives K, branches or segments, a shorter "
+                              "H, or selection = 'first')")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -238,10 +289,11 @@ class NetworkConfig(_Section):
     capacities: tuple[int, ...] = spec((10,), lo=0, hi=100000,
                                        doc="c_i values; each server draws one uniformly")
     latency: int = spec(0, lo=0, hi=4, doc="E2E latency setting delta (0 = ideal)")
-    latency_profile: str = spec("", doc="a latency profile file (TOML: each link's delays, "
-                                        "reach, guard), relative to the scenario file's "
-                                        "folder; replaces network.latency "
-                                        "(emcsim/network/profiles.py)")
+    latency_profile: str = spec("", path="file", max_bytes=MAX_PROFILE_BYTES,
+                                doc="a latency profile file (TOML: each link's delays, "
+                                    "reach, guard), relative to the scenario file's folder "
+                                    "and inside it; replaces network.latency "
+                                    "(emcsim/network/profiles.py)")
     placement: str = spec("uniform", choices=("uniform", "voronoi", "sites"),
                           doc="server placement: uniform, centroidal Voronoi, or the "
                               "district's sites (docs/howto-own-world.md)")
@@ -336,10 +388,11 @@ class TrafficConfig(_Section):
     od_min_distance: float = spec(0.5, lo=0.0, hi=1e4, dim="length", added=True,
                                   doc="od = random on a seeded map: least distance between "
                                       "a car's origin and destination, map units")
-    source: str = spec("", added=True,
+    source: str = spec("", added=True, path="file", max_bytes=MAX_DEMAND_BYTES,
                        doc="a SUMO route file (.rou.xml), relative to the scenario file's "
-                           "folder: its vehicles are the cars, entering at their depart "
-                           "times on their roads of the district (emcsim/world/roads.py)")
+                           "folder and inside it: its vehicles are the cars, entering at "
+                           "their depart times on their roads of the district "
+                           "(emcsim/world/roads.py)")
 
     @property
     def active(self) -> bool:
@@ -409,7 +462,8 @@ class PriorConfig(_Section):
                      doc="edge sampling prior: none (uniform), history (P_optimal), laplace")
     beta: float = spec(0.0, lo=0.0, hi=1.0, doc="weight of the empirical distribution")
     decimals: int = spec(2, lo=0, hi=6, doc="anchor precision of f_mapping")
-    omega: int = spec(3600, lo=1, hi=10**6, doc="Omega: prior runs collected")
+    omega: int = spec(3600, lo=1, hi=MAX_OMEGA,
+                      doc="Omega: prior runs collected before the first episode")
     trim: float = spec(0.10, lo=0.0, hi=0.49, doc="fraction dropped at each cost end")
     source_seed_offset: int = spec(1_000_000, lo=0, hi=2**31 - 1,
                                    doc="seeds of the collection runs start here")

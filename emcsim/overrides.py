@@ -126,8 +126,20 @@ def apply_overrides(scenario: Scenario, overrides: Mapping[str, Any]
     return dataclasses.replace(base, sweep=dataclasses.replace(sweep, axes=axes)), pinned
 
 
-def pinned_note(pinned: list[PinnedAxis]) -> str | None:
-    """The one line a command prints about replaced axes (``None`` when there are none)."""
+def pinned_note(pinned: list[PinnedAxis], sources: Mapping[str, str] | None = None
+                ) -> str | None:
+    """The one line a command prints about replaced axes (``None`` when there are none).
+
+    ``sources`` names the option that set a field (``{"world.map_id": "--map"}``; default
+    ``--set``), so the note names what the user typed:
+
+    >>> print(pinned_note([PinnedAxis("world.map_id", 42, "world.map_id", (160, 878))],
+    ...                   {"world.map_id": "--map"}))
+    --map: world.map_id = 42 replaces the sweep axis world.map_id = [160, 878]
+    """
     if not pinned:
         return None
-    return "--set: " + "; ".join(str(p) for p in pinned)
+    groups: dict[str, list[str]] = {}
+    for p in pinned:
+        groups.setdefault((sources or {}).get(p.field, "--set"), []).append(str(p))
+    return "; ".join(f"{src}: " + "; ".join(parts) for src, parts in groups.items())

@@ -19,7 +19,10 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["purpose_key", "seed_sequence", "stream"]
+__all__ = ["MAX_SEED", "purpose_key", "seed_sequence", "stream"]
+
+#: The largest seed: replication seeds are stored as SQLite INTEGERs (signed 64 bits).
+MAX_SEED = 2**63 - 1
 
 
 @lru_cache(maxsize=256)
@@ -45,8 +48,8 @@ def seed_sequence(seed: int, name: str, *index: int) -> np.random.SeedSequence:
     Parameters
     ----------
     seed : int
-        Root seed (the episode's replication seed), non-negative; a ``bool``, a float or a
-        string raises TypeError.
+        Root seed (the episode's replication seed), in ``[0, MAX_SEED]``; a ``bool``, a
+        float or a string raises TypeError, a value outside ValueError.
     name : str
         Purpose of the stream.
     *index : int
@@ -54,9 +57,13 @@ def seed_sequence(seed: int, name: str, *index: int) -> np.random.SeedSequence:
         server id, ...).
     """
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
-        raise TypeError(f"seed: {seed!r} is not an integer; allowed: an integer >= 0")
+        raise TypeError(f"seed: {seed!r} is not an integer; allowed: an integer in [0, "
+                        "2**63 - 1]")
     if seed < 0:
         raise ValueError(f"seed: {seed} is negative; a seed must be >= 0")
+    if seed > MAX_SEED:
+        raise ValueError(f"seed: {seed} is out of range; allowed: at most 2**63 - 1 = "
+                         f"{MAX_SEED}")
     return np.random.SeedSequence(entropy=seed, spawn_key=(purpose_key(name), *index))
 
 

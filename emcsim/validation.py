@@ -18,12 +18,22 @@ from typing import Any
 
 from emcsim.suggest import did_you_mean
 
-__all__ = ["ConfigError", "UnstableQueueWarning", "spec", "parse_literal", "parse_overrides",
-           "dict_to_toml", "show"]
+__all__ = ["PATH_KINDS", "ConfigError", "ScenarioNote", "UnstableQueueWarning", "check_bool",
+           "check_callable", "check_int", "dict_to_toml", "parse_literal", "parse_overrides",
+           "show", "spec"]
 
 
 class ConfigError(ValueError):
     """A scenario value is unknown, of the wrong type or out of range."""
+
+
+#: The kinds of path-like fields (:func:`spec`'s ``path``): ``"file"``, a file emcsim reads.
+PATH_KINDS = ("file",)
+
+
+class ScenarioNote(UserWarning):
+    """Something the scenario says that has no effect (a fixed value a sweep axis replaces):
+    allowed, and said once (the command line prints it as ``emcsim: note: ...``)."""
 
 
 class UnstableQueueWarning(UserWarning):
@@ -40,6 +50,8 @@ def spec(
     doc: str = "",
     dim: str | None = None,
     added: bool = False,
+    path: str | None = None,
+    max_bytes: int | None = None,
 ) -> Any:
     """Declare a config field with its default and its allowed values.
 
@@ -64,9 +76,23 @@ def spec(
         from before it existed: at its default it is left out of
         :attr:`emcsim.config.Scenario.content_hash`, so a scenario that does not use it keeps
         the identity (and its stored results) it had.
+    path : {"file"}, optional
+        A path-like field: ``"file"`` is a file emcsim reads. Every such field, fixed or
+        swept, in a scenario file or through ``--set``, is resolved against the scenario
+        file's folder and confined to it, and only a regular file of at most ``max_bytes``
+        bytes is read (:mod:`emcsim.paths`; docs/design.md, "Paths"). An empty value is
+        "not given".
+    max_bytes : int, optional
+        With ``path``: the largest file read, bytes (default
+        :data:`emcsim.paths.MAX_INPUT_BYTES`).
     """
+    if path is not None and path not in PATH_KINDS:
+        raise ValueError(f"path: {path!r} is not a path kind; allowed: "
+                         + ", ".join(map(repr, PATH_KINDS)))
+    if max_bytes is not None and path is None:
+        raise ValueError("max_bytes: given without path=")
     meta = {"lo": lo, "hi": hi, "choices": choices, "length": length, "doc": doc, "dim": dim,
-            "added": added}
+            "added": added, "path": path, "max_bytes": max_bytes}
     return field(default=default, metadata=meta)
 
 
@@ -141,9 +167,17 @@ def _check_scalar(name: str, value: Any, tp: Any, meta: dict[str, Any]) -> Any:
     return value
 
 
+#: The longest value of a path-like field, characters.
+MAX_PATH_CHARS = 4096
+
+
 def _check_field(name: str, value: Any, annotation: Any, meta: dict[str, Any]) -> Any:
     if value is None and "None" in str(annotation):
         return None
+    if meta.get("path") is not None and isinstance(value, str) and (
+            not value.isprintable() or len(value) > MAX_PATH_CHARS):
+        raise ConfigError(f"{name}: {show(value)} is not allowed; allowed: a file path of at "
+                          f"most {MAX_PATH_CHARS} printable characters")
     kind, elem = _base_type(annotation)
     if kind is tuple:
         if not isinstance(value, list | tuple):
@@ -228,7 +262,7 @@ def parse_overrides(pairs: list[str] | tuple[str, ...]) -> dict[str, str]:
     Raises
     ------
     ConfigError
-        A pair without ``=``.
+        A pair without ``=`` or without a key, or a key given twice.
     """
     out = {}
     for p in pairs:
@@ -236,5 +270,40 @@ def parse_overrides(pairs: list[str] | tuple[str, ...]) -> dict[str, str]:
             raise ConfigError(f"--set: {show(p)} has no '='; allowed: --set SECTION.KEY=VALUE "
                               f"(one word: --set {key_text(p.strip())}=VALUE)")
         k, v = p.split("=", 1)
+        if not k.strip():
+            raise ConfigError(f"--set: {show(p)} has no key before '='; allowed: "
+                              "section.key=value, such as mpc.c=20")
+        if k.strip() in out:
+            raise ConfigError(f"--set: {k.strip()} is given twice ({show(out[k.strip()])} and "
+                              f"{show(v.strip())}); allowed: each key once")
         out[k.strip()] = v.strip()
     return out
+
+
+# -- the arguments of the public functions -----------------------------------------------------
+def check_int(name: str, value: Any, lo: int, hi: int) -> int:
+    """An integer argument in ``[lo, hi]``: TypeError naming ``name`` for a non-integer (a
+    ``bool``, a float, a string), :class:`ConfigError` for a value outside."""
+    import numbers
+
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name}: {show(value)} is not an integer; allowed: an integer in "
+                        f"[{lo}, {hi}]")
+    if not lo <= value <= hi:
+        raise ConfigError(f"{name}: {show(value)} is out of range; allowed: an integer in "
+                          f"[{lo}, {hi}]")
+    return int(value)
+
+
+def check_bool(name: str, value: Any) -> bool:
+    """A boolean argument: TypeError naming ``name`` otherwise (``"yes"``, 1)."""
+    if not isinstance(value, bool):
+        raise TypeError(f"{name}: {show(value)} is not a bool; allowed: True or False")
+    return value
+
+
+def check_callable(name: str, value: Any) -> Any:
+    """None or a callable argument."""
+    if value is not None and not callable(value):
+        raise TypeError(f"{name}: {show(value)} is not callable; allowed: a function or None")
+    return value

@@ -152,7 +152,7 @@ def test_module_entry_point(tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip().splitlines() == [
-        "emcsim: error: mpc.c: 0 is out of range; allowed: a value in [1, 100000]"]
+        "emcsim: error: --set mpc.c: 0 is out of range; allowed: a value in [1, 100000]"]
     proc = subprocess.run([sys.executable, "-m", "emcsim", "run", STANDARD, "--controller",
                            "mpc", "--set", "mpc.max_ticks=10", "--json"], capture_output=True,
                           text=True, cwd=tmp_path, env=env, timeout=120, check=False)

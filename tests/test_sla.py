@@ -428,12 +428,12 @@ def test_killed_plan_resumes_with_identical_answers(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("extra, names", [
-    (["--max-replications", "0"], ["max_replications", "0"]),
-    (["--max-replications", "-3"], ["max_replications", "-3"]),
+    (["--max-replications", "0"], ["--max-replications", "0"]),
+    (["--max-replications", "-3"], ["--max-replications", "-3"]),
     (["--replications", "0"], ["replications", "0"]),
     (["--maps", ""], ["--maps"]),
     (["--maps", "1,x"], ["--maps", "1,x"]),
-    (["--max-pof", "0.01"], ["max_pof", "0.01", "max_replications >="]),
+    (["--max-pof", "0.01"], ["--max-pof", "0.01", "--max-replications >="]),
     (["--set", "sweep.axes.nope=1"], []),
 ])
 def test_bad_plans_exit_2_before_running(tmp_path: Path, capsys, extra, names) -> None:
@@ -467,7 +467,7 @@ def test_the_howto_shows_the_refusal_the_cli_prints(capsys) -> None:
     import re
 
     text = (ROOT / "docs" / "howto-plan.md").read_text()
-    block = re.search(r"```text\n(emcsim: error: max_pof.*?)```", text, re.S).group(1)
+    block = re.search(r"```text\n(emcsim: error: --max-pof.*?)```", text, re.S).group(1)
     shown = " ".join(block.split())
     argv = ["plan", str(ROOT / "scenarios" / "multi_agent.toml"), "--relative-cost", "0.75",
             "--max-pof", "0.05", "--replications", "10", "--max-replications", "80",

@@ -179,7 +179,8 @@ def test_retry_limit_raises_and_keeps_completed_rows(tmp_path: Path,
     path = tmp_path / "limit.db"
     with pytest.raises(SweepError, match="run again to resume"):
         run_sweep(tiny(), path, workers=1, batch_size=2, max_retries=0, progress=False)
-    assert count_rows(path) < 12
+    # a store this failed run created and left empty is removed (issue 21)
+    assert not path.exists() or 0 < count_rows(path) < 12
     monkeypatch.delenv("EMCSIM_TEST_CRASH_ONCE")
     run_sweep(tiny(), path, workers=0, progress=False)
     assert records(path) == reference[1]

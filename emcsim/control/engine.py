@@ -12,6 +12,7 @@ import numpy as np
 from emcsim.config import ConfigError, Scenario
 from emcsim.control.mpc import EngineArrays, make_scratch, plan_tick
 from emcsim.control.sampling import uniform_indices
+from emcsim.validation import check_bool, check_int
 from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
 from emcsim.world.world import World
 
@@ -124,6 +125,12 @@ class MpcEngine:
     """
 
     def __init__(self, world: World, scenario: Scenario) -> None:
+        if not isinstance(world, World):
+            raise TypeError(f"world: a {type(world).__name__} is not a World; allowed: a World "
+                            "(make_world(map_id, scenario))")
+        if not isinstance(scenario, Scenario):
+            raise TypeError(f"scenario: a {type(scenario).__name__} is not a Scenario; "
+                            "allowed: a Scenario")
         self.world = world
         self.scenario = scenario
         self.arrays = engine_arrays(world, scenario)
@@ -159,11 +166,29 @@ class MpcEngine:
         costs : ndarray, shape (B,)
             Only with ``return_costs``.
         """
+        try:
+            pose = np.asarray(pose, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise TypeError(f"pose: {pose!r} is not allowed; allowed: (x, y, theta), three "
+                            "finite numbers") from None
+        if pose.shape != (3,) or not np.isfinite(pose).all():
+            raise ValueError(f"pose: {pose!r} is not allowed; allowed: (x, y, theta), three "
+                             "finite numbers")
+        check_bool("return_costs", return_costs)
         if indices is None:
             if count is None or rng is None:
                 raise ValueError("indices: missing; allowed: an index array, or count= and rng=")
+            check_int("count", count, 1, 10**7)
+            if not isinstance(rng, np.random.Generator):
+                raise TypeError(f"rng: a {type(rng).__name__} is not a numpy Generator; "
+                                "allowed: e.g. emcsim.rng.stream(seed, 'agent', 0)")
             indices = uniform_indices(rng.random(count), self.K)
-        idx = np.ascontiguousarray(indices, dtype=np.int64)
+        try:
+            idx = np.ascontiguousarray(indices, dtype=np.int64)
+        except (TypeError, ValueError, OverflowError):
+            raise TypeError(f"indices: {type(indices).__name__} is not an array of integers; "
+                            f"allowed: a non-empty 1-D array of values in [0, {self.K})") \
+                from None
         if idx.ndim != 1 or idx.size == 0 or idx.min() < 0 or idx.max() >= self.K:
             raise ValueError(f"indices: {idx!r} is not allowed; allowed: a non-empty 1-D array "
                              f"of values in [0, {self.K})")

@@ -288,15 +288,31 @@ def frechet_distance(P: np.ndarray, Q: np.ndarray) -> float:  # noqa: N803 - cur
     -------
     float
 
+    Raises
+    ------
+    TypeError
+        ``P`` or ``Q`` is not an array of numbers.
+    ValueError
+        A shape other than (n, 2), n >= 1, or a coordinate that is not finite.
+
     Examples
     --------
     >>> import numpy as np
     >>> frechet_distance(np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([[0.0, 1.0], [1.0, 1.0]]))
     1.0
     """
-    p = np.ascontiguousarray(P, dtype=np.float64)
-    q = np.ascontiguousarray(Q, dtype=np.float64)
-    for name, a in (("P", p), ("Q", q)):
-        if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] < 1:
-            raise ValueError(f"{name}: shape {a.shape} is not allowed; allowed: (n, 2), n >= 1")
-    return float(_frechet(p, q))
+    arrays = []
+    for name, a in (("P", P), ("Q", Q)):
+        try:
+            arr = np.ascontiguousarray(a, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"{name}: {type(a).__name__} is not an array of numbers "
+                            f"({exc}); allowed: an array of shape (n, 2)") from None
+        if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 1:
+            raise ValueError(f"{name}: shape {arr.shape} is not allowed; allowed: (n, 2), "
+                             "n >= 1")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{name}: has a NaN or infinite coordinate; allowed: finite "
+                             "numbers")
+        arrays.append(arr)
+    return float(_frechet(*arrays))

@@ -27,10 +27,11 @@ from typing import Any
 
 import emcsim
 from emcsim.config import ConfigError
+from emcsim.endings import signals_ignored
 from emcsim.validation import show
 
-__all__ = ["ClusterError", "SweepError", "check_scheduler", "max_workers", "shutdown_pool",
-           "worker_init", "worker_pool"]
+__all__ = ["FIRST_WORKER_S", "ClusterError", "SweepError", "check_scheduler", "max_workers",
+           "shutdown_pool", "worker_init", "worker_pool"]
 
 
 def max_workers() -> int:
@@ -98,12 +99,13 @@ def worker_pool(workers: int) -> ProcessPoolExecutor:
     return ex
 
 
-def shutdown_pool(ex: ProcessPoolExecutor) -> None:
+def shutdown_pool(ex: ProcessPoolExecutor, terminate: bool = False) -> None:
     """Shut a :func:`worker_pool` down and wait for it; a broken pool's workers are killed
-    first (else its manager thread may wait for one of them forever)."""
-    if _pool_broken(ex):
+    first (else its manager thread may wait for one of them forever), and with
+    ``terminate`` (after Ctrl-C or SIGTERM) every worker, without waiting for its task."""
+    if terminate or _pool_broken(ex):
         _kill_workers(ex)
-    ex.shutdown(wait=True)
+    ex.shutdown(wait=True, cancel_futures=terminate)
 
 
 # -- a broken local pool ---------------------------------------------------------------------
@@ -162,17 +164,8 @@ def _sigint_blocked():
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
-@contextlib.contextmanager
-def _sigint_ignored():
-    """Ignore a second Ctrl-C while an interrupted sweep cleans up."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
+#: Ignore a second Ctrl-C (or SIGTERM) while an interrupted sweep cleans up.
+_sigint_ignored = signals_ignored
 
 
 class _InlineExecutor(Executor):
@@ -251,10 +244,18 @@ def _probe() -> Callable[[], tuple[str, str, str]]:
     return probe
 
 
-def _connect(distributed: Any, address: str) -> Any:
-    """A client of the scheduler, or ClusterError (the connect timeout is Dask's
-    ``distributed.comm.timeouts.connect``, 30 s by default)."""
+#: How long a sweep waits for a Dask cluster's first worker by default, s (``emcsim sweep
+#: --worker-wait``).
+FIRST_WORKER_S = 30.0
+
+
+def _connect(distributed: Any, address: str) -> tuple[Any, list[str]]:
+    """A client of the scheduler and the first line of each warning Dask gave while it
+    connected (its version check; said only once the workers are known to run this
+    emcsim, so a worker that cannot is one line), or ClusterError (the connect timeout is
+    Dask's ``distributed.comm.timeouts.connect``, 30 s by default)."""
     import logging
+    import warnings
 
     quiet = [logging.getLogger(n) for n in ("distributed", "distributed.client",
                                              "distributed.comm", "distributed.core")]
@@ -262,7 +263,12 @@ def _connect(distributed: Any, address: str) -> Any:
     for lg in quiet:
         lg.setLevel(logging.CRITICAL)
     try:
-        return distributed.Client(address, set_as_default=False)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            client = distributed.Client(address, set_as_default=False)
+        said = [str(w.message).strip().splitlines()[0] for w in caught
+                if str(w.message).strip()]
+        return client, list(dict.fromkeys(said))
     except (OSError, TimeoutError) as exc:
         reason = " ".join(str(exc).split())[:200] or type(exc).__name__
         raise ClusterError(address, f"cannot be reached ({reason}); allowed: the address of "
@@ -270,6 +276,18 @@ def _connect(distributed: Any, address: str) -> Any:
     finally:
         for lg, lv in zip(quiet, levels, strict=True):
             lg.setLevel(lv)
+
+
+def _first_worker(client: Any, address: str, wait_s: float) -> None:
+    """Wait up to ``wait_s`` seconds for the cluster's first worker, or ClusterError."""
+    if client.scheduler_info(n_workers=-1).get("workers"):
+        return
+    try:
+        client.wait_for_workers(1, timeout=wait_s)
+    except TimeoutError:
+        raise ClusterError(address, f"has no worker after {wait_s:g} s; allowed: a scheduler "
+                           f"with at least one worker (start one with: dask worker {address}), "
+                           "or a longer wait (--worker-wait S)") from None
 
 
 class _Pool:
@@ -281,7 +299,8 @@ class _Pool:
     """
 
     def __init__(self, workers: int, executor: Executor | None, scheduler: str | None,
-                 no_worker_timeout_s: float = 120.0) -> None:
+                 no_worker_timeout_s: float = 120.0,
+                 first_worker_s: float = FIRST_WORKER_S) -> None:
         self.workers = workers
         self.client: Any = None
         self.address = scheduler
@@ -295,13 +314,18 @@ class _Pool:
         if executor is not None:
             self.ex = executor
         elif scheduler is not None:
+            import warnings
+
             distributed = _require_dask(scheduler)
-            self.client = _connect(distributed, scheduler)
+            self.client, said = _connect(distributed, scheduler)
             try:
+                _first_worker(self.client, scheduler, first_worker_s)
                 self.check_workers(force=True)
             except BaseException:
                 self.client.close()
                 raise
+            if said:  # the workers run this emcsim: Dask's own warnings may be said now
+                warnings.warn("Dask: " + "; ".join(said), RuntimeWarning, stacklevel=2)
             self.ex = self.client.get_executor(pure=False)
             self.retryable += (distributed.KilledWorker,)
         else:

@@ -9,17 +9,21 @@ does not depend on the network section, so its episodes are computed once per
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import PurePath
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from emcsim.config import Scenario
+from emcsim.config import MAX_SEED, ConfigError, Scenario
 from emcsim.experiments.stats import Interval, mean_ci, paired_difference, wilson
+from emcsim.experiments.sweep import MAX_EPISODES
+from emcsim.sim.controllers import CONTROLLERS
 from emcsim.sim.episode import mpc_equivalence_key
 from emcsim.sim.result import EpisodeResult
+from emcsim.validation import check_callable, check_int, show
+from emcsim.world.world import require_scenario
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -137,7 +141,7 @@ def _mpc_key(sc: Scenario, seed: int) -> tuple[str, int]:
     return mpc_equivalence_key(sc), seed
 
 
-def paired_episodes(scenario: Scenario, seeds: range,
+def paired_episodes(scenario: Scenario, seeds: Sequence[int],
                     controllers: tuple[str, ...] = ("mpc", "empc")) -> int:
     """The episodes :func:`run_paired` simulates: standard MPC once per MPC-equivalent
     cells and seed, the other controllers once per cell and seed."""
@@ -148,19 +152,93 @@ def paired_episodes(scenario: Scenario, seeds: range,
     return n
 
 
-def run_paired(scenario: Scenario, seeds: range, controllers: tuple[str, ...] = ("mpc", "empc"),
+def check_seeds(seeds: Any, name: str = "seeds") -> Sequence[int]:
+    """``seeds`` as a sequence of distinct seeds in ``[0, MAX_SEED]`` (a ``range`` stays
+    one); TypeError or :class:`~emcsim.config.ConfigError` naming ``name`` otherwise."""
+    if isinstance(seeds, str | bytes) or not isinstance(seeds, range | Sequence):
+        raise TypeError(f"{name}: {show(seeds)} is not a range or a list of seeds; allowed: "
+                        "e.g. range(10) or [0, 1, 2]")
+    if len(seeds) == 0:
+        raise ConfigError(f"{name}: {show(seeds)} is empty; allowed: at least one seed")
+    if len(seeds) > MAX_EPISODES:
+        raise ConfigError(f"{name}: {len(seeds)} seeds; allowed: at most {MAX_EPISODES}")
+    if isinstance(seeds, range):
+        for v in (seeds[0], seeds[-1]):
+            check_int(f"{name} ({show(seeds)})", v, 0, MAX_SEED)
+        return seeds
+    out = [check_int(f"{name}[{i}]", v, 0, MAX_SEED) for i, v in enumerate(seeds)]
+    if len(set(out)) != len(out):
+        dup = next(v for v in out if out.count(v) > 1)
+        raise ConfigError(f"{name}: seed {dup} is given twice; allowed: distinct seeds")
+    return out
+
+
+def check_controllers(controllers: Any, name: str = "controllers") -> tuple[str, ...]:
+    """``controllers`` as a tuple of distinct names of :data:`CONTROLLERS`."""
+    allowed = ", ".join(repr(c) for c in CONTROLLERS)
+    if isinstance(controllers, str):
+        raise TypeError(f"{name}: {controllers!r} is a string, not a tuple of controllers; "
+                        f"allowed: a tuple of {allowed}, such as ({controllers!r},)")
+    if not isinstance(controllers, tuple | list):
+        raise TypeError(f"{name}: {show(controllers)} is not a tuple; allowed: a tuple of "
+                        f"{allowed}")
+    if not controllers:
+        raise ConfigError(f"{name}: {show(controllers)} is empty; allowed: one or more of "
+                          f"{allowed}")
+    for c in controllers:
+        if not isinstance(c, str) or c not in CONTROLLERS:
+            raise ConfigError(f"{name}: {show(c)} is not a controller; allowed: {allowed}")
+    if len(set(controllers)) != len(controllers):
+        raise ConfigError(f"{name}: {show(controllers)} names a controller twice; allowed: "
+                          "each at most once")
+    return tuple(controllers)
+
+
+def run_paired(scenario: Scenario, seeds: Sequence[int],
+               controllers: tuple[str, ...] = ("mpc", "empc"),
                progress: Callable[[int, int], None] | None = None, *,
                workers: int = 0) -> list[PairedCell]:
     """Run every cell of ``scenario`` for every controller on ``seeds``.
 
-    ``progress(done, total)`` is called before the first episode and after each simulated
-    one (:func:`paired_episodes` of them; shared standard-MPC episodes count once).
-    ``workers`` worker processes run the episodes (``0``: this process); the cells are the
-    same on any number (:func:`emcsim.experiments.episodes.run_episodes`).
+    Parameters
+    ----------
+    scenario : Scenario
+    seeds : range or sequence of int
+        Distinct replication seeds in ``[0, 2**63 - 1]``, at most
+        :data:`~emcsim.experiments.sweep.MAX_EPISODES`.
+    controllers : tuple of str
+        One or more of ``"mpc"``, ``"empc"``, each at most once.
+    progress : callable, optional
+        ``progress(done, total)`` is called before the first episode and after each
+        simulated one (:func:`paired_episodes` of them; shared standard-MPC episodes count
+        once).
+    workers : int
+        Worker processes that run the episodes (``0``: this process); the cells are the
+        same on any number (:func:`emcsim.experiments.episodes.run_episodes`).
+
+    Raises
+    ------
+    TypeError
+        An argument of the wrong type (a scenario that is not a Scenario, ``seeds`` that
+        are not a range or a list, ``controllers`` given as one string).
+    ConfigError
+        A value out of range (no seeds, a seed above 2**63 - 1, more than MAX_EPISODES
+        episodes, an unknown controller, too many workers); checked before any episode
+        runs.
     """
     from emcsim.experiments.episodes import run_episodes
+    from emcsim.experiments.executors import max_workers
     from emcsim.sim.episode import prepare_histories
 
+    require_scenario(scenario)
+    seeds = check_seeds(seeds)
+    controllers = check_controllers(controllers)
+    check_callable("progress", progress)
+    check_int("workers", workers, 0, max_workers())
+    n = len(scenario.cells()) * len(seeds) * len(controllers)
+    if n > MAX_EPISODES:
+        raise ConfigError(f"seeds: {len(seeds)} seeds give {n} episodes over the scenario's "
+                          f"cells and controllers; allowed: at most {MAX_EPISODES}")
     prepare_histories(scenario)
     cells = scenario.cells()
     jobs: list[tuple[Scenario, int, str]] = []
@@ -192,8 +270,23 @@ def run_paired(scenario: Scenario, seeds: range, controllers: tuple[str, ...] = 
 def paired_table(cells: list[PairedCell]) -> str:
     """A text table (pandas): per cell MPC and E-MPC mean cost-to-go of valid episodes with
     95% t-intervals and the probability of failure, the paired difference E-MPC - MPC with
-    its interval and the number of pairs, and the reduction relative to MPC."""
+    its interval and the number of pairs, and the reduction relative to MPC.
+
+    Raises
+    ------
+    TypeError
+        ``cells`` is not a list of :class:`PairedCell` (as :func:`run_paired` returns).
+    ConfigError
+        ``cells`` is empty.
+    """
     import pandas as pd
+
+    if not isinstance(cells, list | tuple) or not all(isinstance(c, PairedCell)
+                                                      for c in cells):
+        raise TypeError(f"cells: {show(cells)} is not a list of PairedCell; allowed: what "
+                        "run_paired returns")
+    if not cells:
+        raise ConfigError("cells: [] is empty; allowed: the cells run_paired returns")
 
     def iv(i: Interval, width: int = 7) -> str:
         return f"{i.estimate:.1f} [{i.low:{width}.1f}, {i.high:{width}.1f}]"

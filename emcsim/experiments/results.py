@@ -79,7 +79,26 @@ def load_results(path: str | os.PathLike[str], scenario_hash: str | None = None,
     the controller as dimensions, units as attributes
     (:func:`emcsim.experiments.dataset.results_dataset`; ``scenario_hash`` is needed when
     the store holds several sweeps).
+
+    Raises
+    ------
+    TypeError
+        ``path`` is not a path, or ``scenario_hash`` not a string (checked first).
+    FileNotFoundError
+        No store at ``path``.
+    ValueError
+        A ``level`` or ``as_`` not allowed; (:class:`~emcsim.experiments.store.StoreError`)
+        not a regular file, not an emcsim result store, or corrupted.
     """
+    if isinstance(path, bool) or not isinstance(path, str | os.PathLike):
+        raise TypeError(f"path: {path!r} is not a path; allowed: a str or a pathlib.Path of a "
+                        "result store")
+    if scenario_hash is not None and not isinstance(scenario_hash, str):
+        raise TypeError(f"scenario_hash: {scenario_hash!r} is not a string; allowed: a sweep "
+                        "hash (16 hex digits) or None for every sweep")
+    if level not in LEVELS:
+        raise ValueError(f"level: {level!r} is not allowed; allowed: "
+                         + ", ".join(map(repr, LEVELS)))
     if as_ == "xarray":
         if level != "episode":
             raise ValueError(f"level: {level!r} with as_='xarray'; allowed: 'episode' (a "

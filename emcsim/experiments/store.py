@@ -528,8 +528,9 @@ def check_store_path(path: str | os.PathLike[str], *, write: bool) -> bool:
     TypeError
         ``path`` is not a ``str`` or path-like.
     StoreError
-        An empty path, a directory, a parent that is a file, or (``write``) a store or a
-        folder this user cannot write (SQLite would leave ``-wal``/``-shm`` files behind).
+        An empty path, a directory, anything but a regular file (a device, a FIFO), a
+        parent that is a file, or (``write``) a store or a folder this user cannot write
+        (SQLite would leave ``-wal``/``-shm`` files behind).
     """
     if not isinstance(path, str | os.PathLike):
         raise TypeError(f"store path: {path!r} is not a path; allowed: a str or a pathlib.Path")
@@ -539,6 +540,15 @@ def check_store_path(path: str | os.PathLike[str], *, write: bool) -> bool:
     if p.is_dir():
         raise StoreError(f"{p}: is a directory; allowed: a result store file (created when "
                          "missing)")
+    if p.exists() and not p.is_file():  # /dev/null, a FIFO: SQLite would write beside it
+        import stat
+
+        mode = p.stat().st_mode
+        kind = ("a FIFO" if stat.S_ISFIFO(mode) else "a character device" if stat.S_ISCHR(mode)
+                else "a block device" if stat.S_ISBLK(mode) else "a socket"
+                if stat.S_ISSOCK(mode) else "not a regular file")
+        raise StoreError(f"{p}: is {kind}; allowed: a result store file, or a new file in a "
+                         "writable folder")
     exists = p.exists() and p.stat().st_size > 0
     folder = p.absolute().parent
     while not folder.exists() and folder != folder.parent:

@@ -19,9 +19,11 @@ without workers stops the sweep.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
+import signal
 import time
 import tomllib
 from collections import Counter, deque
@@ -33,8 +35,10 @@ from typing import TYPE_CHECKING, Any
 
 import emcsim
 from emcsim.config import MAX_SEED, ConfigError, Scenario, load_scenario
+from emcsim.endings import signum_of
 from emcsim.experiments.batch import Task, prepare_sweep, run_batch
 from emcsim.experiments.executors import (
+    FIRST_WORKER_S,
     ClusterError,
     SweepError,
     _Pool,
@@ -50,15 +54,15 @@ from emcsim.experiments.store import EpisodeRow, ResultStore, check_store_path
 from emcsim.progress import first_run_note
 from emcsim.progress import progress as progress_meter
 from emcsim.sim.controllers import CONTROLLERS, mpc_equivalence_key
-from emcsim.validation import show
+from emcsim.validation import check_bool, show
 
 if TYPE_CHECKING:
     import pandas as pd
     import xarray as xr
 
-__all__ = ["MAX_EPISODES", "ClusterError", "SweepError", "SweepInterrupted", "SweepSummary",
-           "Task", "check_scheduler", "export_results", "load_results", "make_batches",
-           "max_workers", "plan_tasks", "run_sweep", "worker_init", "worker_pool"]
+__all__ = ["FIRST_WORKER_S", "MAX_EPISODES", "ClusterError", "SweepError", "SweepInterrupted",
+           "SweepSummary", "Task", "check_scheduler", "export_results", "load_results",
+           "make_batches", "max_workers", "plan_tasks", "run_sweep", "worker_init", "worker_pool"]
 
 #: The most episodes one sweep may plan (cells x replications x controllers): a clear
 #: bound instead of minutes of planning and then a MemoryError.
@@ -66,16 +70,28 @@ MAX_EPISODES = 10**6
 
 
 class SweepInterrupted(KeyboardInterrupt):
-    """Ctrl-C stopped a sweep: the workers are stopped, the stored episodes kept.
+    """Ctrl-C (or SIGTERM) stopped a sweep: the workers are stopped, the stored episodes
+    kept.
 
     Attributes ``stored`` and ``total`` count the sweep's episodes in the store and in
-    its grid; ``store`` is the store's path.
+    its grid; ``store`` is the store's path (``None``: no store was created); ``signum``
+    the signal (:mod:`emcsim.endings`); ``what`` names the work (``"sweep"``, ``"plan"``).
     """
 
-    def __init__(self, stored: int, total: int, store: Path) -> None:
-        super().__init__(f"sweep interrupted: {stored} of {total} episodes stored in {store}; "
-                         "run the same command to resume")
-        self.stored, self.total, self.store = stored, total, store
+    def __init__(self, stored: int, total: int | None, store: Path | None,
+                 signum: int = signal.SIGINT, what: str = "sweep") -> None:
+        how = "terminated (SIGTERM)" if signum == signal.SIGTERM else "interrupted"
+        of = f" of {total}" if total is not None else ""
+        if store is None:
+            text = f"{what} {how} before any episode was stored; no store was created"
+        elif total is not None and stored >= total:
+            text = (f"{what} {how} after every episode was stored: {stored}{of} episodes in "
+                    f"{store}; nothing is left to run")
+        else:
+            text = (f"{what} {how}: {stored}{of} episodes stored in {store}; run the same "
+                    "command to resume")
+        super().__init__(text)
+        self.stored, self.total, self.store, self.signum = stored, total, store, signum
 
     def __str__(self) -> str:
         return str(self.args[0])
@@ -210,7 +226,8 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
               progress: bool = True, batch_size: int | None = None,
               max_retries: int = 3,
               only: Collection[tuple[int, int, str]] | None = None,
-              no_worker_timeout_s: float = 120.0) -> SweepSummary:
+              no_worker_timeout_s: float = 120.0,
+              first_worker_s: float = FIRST_WORKER_S) -> SweepSummary:
     """Run (or resume) a scenario's sweep into a result store; return a summary.
 
     Parameters
@@ -242,6 +259,9 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
         replications it needs); ``replications`` must cover them.
     no_worker_timeout_s : float
         With ``scheduler``: stop when the cluster has had no workers this long.
+    first_worker_s : float
+        With ``scheduler``: how long to wait for the cluster's first worker before the
+        sweep is refused (:class:`ClusterError`, no store created); 30 s by default.
 
     Raises
     ------
@@ -259,8 +279,9 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
         A batch kept failing, or the cluster lost every worker; the completed episodes are
         stored.
     SweepInterrupted
-        (a KeyboardInterrupt) Ctrl-C: the workers are stopped, the completed episodes
-        stored.
+        (a KeyboardInterrupt) Ctrl-C or SIGTERM (:class:`emcsim.endings.Terminated`),
+        wherever it comes: the workers are stopped, the completed episodes stored, and a
+        store this call created and left empty removed.
     """
     if not isinstance(scenario, Scenario | str | os.PathLike):
         raise TypeError(f"scenario: a {type(scenario).__name__} is not a Scenario or a path; "
@@ -272,6 +293,13 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
         if value is not None and (type(value) is not int or value < lo):
             raise ConfigError(f"{name}: {show(value)} is not allowed; allowed: an integer "
                               f">= {lo}")
+    for name, value in (("no_worker_timeout_s", no_worker_timeout_s),
+                        ("first_worker_s", first_worker_s)):
+        if isinstance(value, bool) or not isinstance(value, int | float) \
+                or not 0 < value <= 86400:
+            raise ConfigError(f"{name}: {show(value)} is not allowed; allowed: seconds in "
+                              "(0, 86400]")
+    check_bool("progress", progress)
     if executor is None and scheduler is None and workers > max_workers():
         raise ConfigError(f"workers: {workers} is out of range; allowed: 0 to {max_workers()} "
                           f"(4 per CPU)")
@@ -283,11 +311,16 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
     text, h = _scenario_text(sc), sc.content_hash
     cells = sc.cells()
     cell_hashes = [c.content_hash for _, c in cells]
+    _check_districts(cells)
     t0 = time.monotonic()
     # an existing store is opened (checked and locked) now; a new one is created only
     # once the work can start, so bad input leaves no empty store behind
     store = ResultStore(store_path) if check_store_path(store_path, write=True) else None
+    keys = {t.key for t in tasks}
     pool: _Pool | None = None
+    created = False  # this call created the store: removed again if nothing gets into it
+    count = {"ran": 0, "simulated": 0}
+    meter = None
     try:
         if store is not None:
             store.lock()
@@ -296,24 +329,25 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
         summary = dict(scenario_hash=h, store=Path(store_path), cells=len(cell_hashes),
                        total=len(tasks), skipped=len(tasks) - len(pending))
         if not pending:
-            store = store or _new_store(store_path)
+            if store is None:
+                store, created = _new_store(store_path), True
             store.add_run(h, sc.name, text, emcsim.__version__)
+            created = False
             return SweepSummary(**summary, ran=0, restarts=0, elapsed_s=0.0)
         dispatch, followers = share_mpc_tasks(sc, pending)
-        pool = _Pool(workers, executor, scheduler, no_worker_timeout_s)  # before any write
-        try:  # no reference path: a ConfigError, now; histories: built once, in a worker
-            _prepare(pool, text, h, pending[0].cell, max_retries)
-        except KeyboardInterrupt:
-            with _sigint_ignored():
-                pool.close(cancel=True, terminate=True)
-                pool = None
-            raise
-        store = store or _new_store(store_path)
         meter = progress_meter(f"sweep {sc.name} {h}", total=len(dispatch), unit="ep",
                                enabled=progress,
                                first_note=first_run_note() if progress else None)
+        meter.set_postfix("preparing: the first cell's world"
+                          + (" and the observation histories (prior.omega runs)"
+                             if any(c.prior.mode == "history" for _, c in cells) else ""))
+        pool = _Pool(workers, executor, scheduler, no_worker_timeout_s,
+                     first_worker_s)  # before any write
+        # no reference path: a ConfigError, now; histories: built once, in a worker
+        _prepare(pool, text, h, pending[0].cell, max_retries)
+        if store is None:
+            store, created = _new_store(store_path), True
         cells_left = Counter(t.cell for t in pending)
-        count = {"ran": 0, "simulated": 0}
         run_added = False
 
         def on_rows(version: str, rows: list[EpisodeRow]) -> None:
@@ -340,33 +374,62 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
                               f"{len(tasks) - len(pending) + count['ran']}/{len(tasks)}")
             meter.update(simulated)
 
-        cancel = True
-        try:
-            batches = make_batches(dispatch, batch_size, pool.parallelism())
-            restarts = _drive(pool, text, h, batches, on_rows, max_retries)
-            cancel = False
-        except KeyboardInterrupt:
-            with _sigint_ignored():
-                pool.close(cancel=True, terminate=True)
-                pool = None
-                meter.abort()  # the interrupt's one line says what is stored
-                keys = {t.key for t in tasks}
-                stored = len(store.done_keys(h) & keys)
-            raise SweepInterrupted(stored, len(tasks), store.path) from None
-        finally:
-            if pool is not None:
-                pool.close(cancel=cancel)
-                pool = None
-            if cancel:
-                meter.abort()
+        meter.set_postfix(f"cells 0/{len(cell_hashes)}, stored "
+                          f"{len(tasks) - len(pending)}/{len(tasks)}")
+        batches = make_batches(dispatch, batch_size, pool.parallelism())
+        restarts = _drive(pool, text, h, batches, on_rows, max_retries)
+        pool.close(cancel=False)
+        pool = None
         meter.finish()
         return SweepSummary(**summary, ran=count["ran"], restarts=restarts,
                             elapsed_s=time.monotonic() - t0, simulated=count["simulated"])
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM (emcsim.endings), anywhere above
+        with _sigint_ignored():
+            if pool is not None:
+                pool.close(cancel=True, terminate=True)
+                pool = None
+            if meter is not None:
+                meter.abort()  # the interrupt's one line says what is stored
+            stored = len(store.done_keys(h) & keys) if store is not None else 0
+            if created and count["ran"] == 0:
+                _remove_store(store)
+                store = None
+            path = store.path if store is not None else None
+        raise SweepInterrupted(stored, len(tasks), path, signum_of(exc)) from None
+    except BaseException:
+        with _sigint_ignored():
+            if pool is not None:
+                pool.close(cancel=True)
+                pool = None
+            if meter is not None:
+                meter.abort()
+            if created and count["ran"] == 0:  # no empty store is left behind
+                _remove_store(store)
+                store = None
+        raise
     finally:
         if pool is not None:
             pool.close(cancel=True)
         if store is not None:
             store.close()
+
+
+def _check_districts(cells: list[tuple[dict[str, Any], Scenario]]) -> None:
+    """Read every district file of the cells once, in the driver (shapely, not the
+    kernels): a bad file is refused before any worker starts or any store is created."""
+    from emcsim.world.district import load_district
+
+    for source in dict.fromkeys(c.world.source for _, c in cells if c.world.kind == "file"):
+        load_district(source)
+
+
+def _remove_store(store: ResultStore) -> None:
+    """Close a store this sweep created and that holds no episode, and delete its files."""
+    path = store.path
+    store.close()
+    for p in (path, *(path.with_name(path.name + s) for s in ("-wal", "-shm", "-journal"))):
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
 
 
 def _new_store(path: str | os.PathLike[str]) -> ResultStore:

@@ -42,6 +42,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import io
 import math
 import tomllib
 from dataclasses import dataclass
@@ -51,8 +52,9 @@ from typing import Any
 
 import numpy as np
 
-from emcsim.config_sections import METRES_PER_MAP_UNIT
+from emcsim.config_sections import MAX_PROFILE_BYTES, METRES_PER_MAP_UNIT
 from emcsim.network.delays import BandedDelay, HarqProfile, HistogramDelay, SampleDelay
+from emcsim.paths import InputTooLarge, read_input
 from emcsim.validation import ConfigError, show
 
 __all__ = ["DELAY_UNITS", "LATENCY_SETTINGS", "LENGTH_UNITS", "MAX_PROFILE_BYTES",
@@ -63,8 +65,8 @@ __all__ = ["DELAY_UNITS", "LATENCY_SETTINGS", "LENGTH_UNITS", "MAX_PROFILE_BYTES
 DELAY_UNITS = {"s": 1, "ms": 1000, "us": 1000000}
 #: Map units per length unit of a profile file (as divisors: metres / 10).
 LENGTH_UNITS = {"m": METRES_PER_MAP_UNIT, "map": 1.0}
-#: The largest profile file read.
-MAX_PROFILE_BYTES = 1 << 20
+#: The largest profile file read: :data:`emcsim.config_sections.MAX_PROFILE_BYTES` (the
+#: bound that ``network.latency_profile``'s spec states).
 #: The largest CSV of samples read.
 MAX_SAMPLES_BYTES = 64 << 20
 
@@ -204,15 +206,13 @@ def _samples_csv(where: str, key: str, csv: Any, column: Any, folder: Path) -> l
     if Path(csv).is_absolute() or not target.is_relative_to(folder.resolve()):
         raise _err(where, key + ".csv", csv, f"a path inside {folder.resolve()} (a profile "
                    "may not point outside its own folder)")
-    try:
-        size = target.stat().st_size
-    except OSError as exc:
-        raise ConfigError(f"{where}: {key}.csv: cannot read {csv!r} ({exc.strerror})") \
+    try:  # a regular file only, read non-blocking and bounded (emcsim.paths)
+        raw = read_input(f"{where}: {key}.csv", target, MAX_SAMPLES_BYTES, "CSV file")
+    except InputTooLarge:
+        raise _err(where, key + ".csv", csv, f"a CSV file up to {MAX_SAMPLES_BYTES >> 20} MiB") \
             from None
-    if size > MAX_SAMPLES_BYTES:
-        raise _err(where, key + ".csv", csv, f"a CSV file up to {MAX_SAMPLES_BYTES >> 20} MiB")
     try:
-        frame = pd.read_csv(target)
+        frame = pd.read_csv(io.BytesIO(raw))
     except (ValueError, OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{where}: {key}.csv: {csv!r} is not a CSV file "
                           f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") \
@@ -406,14 +406,11 @@ def _check_reach(where: str, key: str, d: BandedDelay, reach: float | None,
 @functools.lru_cache(maxsize=64)
 def _load(path: str, mtime_ns: int, size: int) -> tuple[LatencySetting, str]:
     p = Path(path)
-    try:
-        with open(p, "rb") as fh:
-            raw = fh.read(MAX_PROFILE_BYTES + 1)
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read the latency profile ({exc.strerror})") from None
-    if len(raw) > MAX_PROFILE_BYTES:
+    try:  # a regular file only, read non-blocking and bounded (emcsim.paths)
+        raw = read_input("", p, MAX_PROFILE_BYTES, "latency profile")
+    except InputTooLarge:
         raise ConfigError(f"{p}: the latency profile is larger than {MAX_PROFILE_BYTES} "
-                          "bytes; allowed: a TOML file up to 1 MiB")
+                          "bytes; allowed: a TOML file up to 1 MiB") from None
     try:
         doc = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError as exc:

@@ -47,6 +47,7 @@ class StoreEvaluator:
         #: (sweep hash, cell, replication, controller) -> record: a plan's grid and its
         #: rich reference are two sweeps
         self._cache: dict[tuple[str, int, int, str], EpisodeResult] = {}
+        self._hashes: set[str] = set()
         self.ran = 0
 
     def _executor(self) -> Executor | None:
@@ -68,6 +69,7 @@ class StoreEvaluator:
                 for r in range(rq.replications)}
         missing = {k for k in want if (h, *k) not in self._cache}
         if missing:
+            self._hashes.add(sweep.content_hash)
             summary = run_sweep(sweep, self.store, workers=self.workers,
                                 executor=self._executor(),
                                 replications=max(rq.replications for rq in requests),
@@ -84,11 +86,18 @@ class StoreEvaluator:
         return [[self._cache[(h, rq.cell, r, rq.controller)] for r in range(rq.replications)]
                 for rq in requests]
 
-    def close(self) -> None:
-        """Shut the worker pool down (idempotent)."""
+    def stored(self) -> int:
+        """Episodes of this plan's sweeps in the store (for the line after an interrupt)."""
+        if not self._hashes or not self.store.exists():
+            return 0
+        with ResultStore(self.store, create=False, check=False) as st:
+            return sum(st.count(h) for h in self._hashes)
+
+    def close(self, terminate: bool = False) -> None:
+        """Shut the worker pool down (idempotent); ``terminate``: stop the workers now."""
         pool, self._pool = self._pool, None
         if pool is not None:
-            shutdown_pool(pool)
+            shutdown_pool(pool, terminate)
 
 
 class MeteredEvaluator:

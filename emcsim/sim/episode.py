@@ -13,7 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from emcsim.config import Scenario
+from emcsim.config import MAX_SEED, ConfigError, Scenario
 from emcsim.control.engine import engine_arrays
 from emcsim.control.mpc import EngineArrays, make_scratch, run_mpc_episode
 from emcsim.control.sampling import uniform_indices
@@ -22,6 +22,7 @@ from emcsim.sim import history as _history
 from emcsim.sim.controllers import CONTROLLERS, mpc_equivalence_key
 from emcsim.sim.result import REASONS, CarResult, EpisodeResult, EpisodeTrace, fleet_summary
 from emcsim.sim.traffic import CarSetup, car_setups
+from emcsim.validation import check_bool, check_int, show
 from emcsim.world.world import World, require_scenario, world_for
 
 __all__ = ["CONTROLLERS", "agent_setups", "build_histories", "engine_arrays", "local_samples",
@@ -57,11 +58,22 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
     -------
     EpisodeResult
         The flat record (``record()``), with ``trace`` when asked for.
+
+    Raises
+    ------
+    TypeError
+        An argument of the wrong type (a scenario that is not a Scenario, a seed that is
+        not an integer, ``trace`` not a bool).
+    ConfigError
+        A seed outside ``[0, 2**63 - 1]`` or an unknown controller (a ValueError); checked
+        before anything is built.
     """
-    if controller not in CONTROLLERS:
-        raise ValueError(f"controller: {controller!r} is not allowed; allowed: "
-                         + ", ".join(repr(c) for c in CONTROLLERS))
     require_scenario(scenario)
+    check_int("seed", seed, 0, MAX_SEED)
+    if not isinstance(controller, str) or controller not in CONTROLLERS:
+        raise ConfigError(f"controller: {show(controller)} is not allowed; allowed: "
+                          + ", ".join(repr(c) for c in CONTROLLERS))
+    check_bool("trace", trace)
     declared = scenario
     scenario = scenario.in_map_units()  # the boundary: map units from here on
     world = world_for(scenario)

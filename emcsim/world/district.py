@@ -49,7 +49,9 @@ import shapely
 import shapely.affinity
 from shapely.geometry import shape
 
-from emcsim.config import ConfigError
+from emcsim.config import MAX_DISTRICT_BYTES, MAX_DISTRICT_VERTICES, ConfigError, NetworkConfig
+from emcsim.paths import read_input
+from emcsim.validation import show
 
 __all__ = ["METRES_PER_MAP_UNIT", "UNITS", "District", "Route", "Site", "load_district",
            "parse_district"]
@@ -59,6 +61,8 @@ METRES_PER_MAP_UNIT = 10.0
 #: Length units a district may declare, in metres.
 UNITS = {"m": 1.0, "km": 1000.0, "ft": 0.3048, "map": METRES_PER_MAP_UNIT}
 ROLES = ("obstacle", "start", "goal", "route", "site", "road")
+#: The largest ``properties.capacity`` of a site: ``network.capacities``' bound.
+MAX_CAPACITY = int(NetworkConfig.__dataclass_fields__["capacities"].metadata["hi"])
 
 
 @dataclass(frozen=True)
@@ -198,16 +202,57 @@ def load_district(path: str | Path) -> District:
         Unreadable or not UTF-8 JSON, or any problem of :func:`parse_district`.
     """
     p = Path(path)
+    raw = read_input("world.source", p, MAX_DISTRICT_BYTES, "GeoJSON district file")
     try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read the district file ({exc.strerror})") from None
-    try:
-        doc = json.loads(raw.decode("utf-8"))
+        doc = json.loads(raw.decode("utf-8"), parse_constant=_no_constant)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ConfigError(f"{p}: not a GeoJSON file ({type(exc).__name__}: "
                           f"{str(exc).splitlines()[0]})") from None
+    except _Constant as exc:
+        raise ConfigError(f"{p}: {exc.args[0]} is not a JSON number; allowed: finite "
+                          "numbers (GeoJSON has no NaN or Infinity)") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: not a GeoJSON file (nested too deeply)") from None
     return parse_district(doc, str(p), hashlib.sha256(raw).hexdigest())
+
+
+class _Constant(ValueError):
+    """``NaN``, ``Infinity`` or ``-Infinity`` in a JSON file (Python's json reads them)."""
+
+
+def _no_constant(name: str) -> Any:
+    raise _Constant(name)
+
+
+def _check_coordinates(feats: list[Any], name: str) -> None:
+    """Every coordinate of every feature's geometry is a finite number, and there are at
+    most :data:`MAX_DISTRICT_VERTICES` positions in all: checked before shapely builds
+    anything, so a huge file is refused at once."""
+    total = 0
+    for k, f in enumerate(feats):
+        g = f.get("geometry") if isinstance(f, dict) else None
+        stack = [g]
+        while stack:
+            node = stack.pop()
+            if isinstance(node, dict):
+                parts = node.get("geometries")
+                stack += [node.get("coordinates"), *(parts if isinstance(parts, list) else [])]
+            elif isinstance(node, list):
+                if node and all(isinstance(v, int | float) and not isinstance(v, bool)
+                                for v in node):  # a position
+                    bad = next((v for v in node if not math.isfinite(v)), None)
+                    if bad is not None:
+                        role = f["properties"].get("role") if isinstance(
+                            f.get("properties"), dict) else None
+                        raise ConfigError(f"{name}: features[{k}] ({role}): coordinate {bad!r} "
+                                          "is not allowed; allowed: finite numbers")
+                    total += 1
+                else:
+                    stack += node
+        if total > MAX_DISTRICT_VERTICES:
+            raise ConfigError(f"{name}: more than {MAX_DISTRICT_VERTICES} vertices (by "
+                              f"features[{k}]); allowed: at most {MAX_DISTRICT_VERTICES} "
+                              "vertices in all (simplify the buildings, or crop the district)")
 
 
 def _num(v: Any) -> bool:
@@ -304,6 +349,7 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
     if not isinstance(feats, list):
         raise ConfigError(f"{name}: features {type(feats).__name__} is not allowed; allowed: "
                           "a list of Features")
+    _check_coordinates(feats, name)
     obstacles: list[shapely.Polygon] = []
     starts: dict[str, tuple[tuple[float, float], float | None, str]] = {}
     goals: dict[str, tuple[tuple[float, float], str]] = {}
@@ -374,9 +420,10 @@ def parse_district(doc: Any, name: str = "district", digest: str = "") -> Distri
             if not isinstance(sname, str) or any(s.name == sname for s in sites):
                 raise ConfigError(f"{where}: properties.name {sname!r} is not allowed; "
                                   "allowed: a unique name")
-            if cap is not None and (type(cap) is not int or cap < 1):
-                raise ConfigError(f"{where}: properties.capacity {cap!r} is not allowed; "
-                                  "allowed: a positive integer (samples per period)")
+            if cap is not None and (type(cap) is not int or not 1 <= cap <= MAX_CAPACITY):
+                raise ConfigError(f"{where}: properties.capacity {show(cap)} is not allowed; "
+                                  f"allowed: a positive integer up to {MAX_CAPACITY} "
+                                  "(samples per period, as network.capacities)")
             if not box.contains(shapely.Point(p)):
                 raise ConfigError(f"{where}: {frame.show(p)} is outside emcsim.extent "
                                   f"{list(ext)}")

@@ -29,14 +29,13 @@ from typing import Any
 
 import shapely
 
+from emcsim.config_sections import MAX_DEMAND_BYTES
+from emcsim.paths import InputTooLarge, check_input
 from emcsim.validation import ConfigError
 from emcsim.world.district import METRES_PER_MAP_UNIT, UNITS, District, load_district
 
 __all__ = ["MAX_DEMAND_BYTES", "DemandCar", "Road", "RoadNetwork", "load_roads",
            "read_demand"]
-
-#: The largest route file read.
-MAX_DEMAND_BYTES = 64 << 20
 
 
 @dataclass(frozen=True)
@@ -227,12 +226,11 @@ def read_demand(path: str | Path, network: RoadNetwork) -> tuple[DemandCar, ...]
         raise ConfigError("reading a SUMO route file needs sumolib: pip install "
                           "'emcsim[sumo]'") from None
     p = Path(path)
-    try:
-        size = p.stat().st_size
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read the route file ({exc.strerror})") from None
-    if size > MAX_DEMAND_BYTES:
-        raise ConfigError(f"{p}: the route file is larger than {MAX_DEMAND_BYTES >> 20} MiB")
+    try:  # a regular file only (a FIFO would block the parser), within the limit
+        check_input("", p, MAX_DEMAND_BYTES, "route file")
+    except InputTooLarge:
+        raise ConfigError(f"{p}: the route file is larger than {MAX_DEMAND_BYTES >> 20} MiB") \
+            from None
     try:
         roots = list(sumolib.xml.parse(str(p), "routes"))
     except Exception as exc:  # noqa: BLE001 - the XML parser's errors, whatever their type

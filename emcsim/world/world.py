@@ -25,6 +25,7 @@ from emcsim.config import (
     source_digest,
 )
 from emcsim.control.primitives import PrimitiveLibrary, build_library
+from emcsim.validation import check_int
 from emcsim.world.district import District
 from emcsim.world.district_world import district_for, district_map
 from emcsim.world.frame import Frame, frame_of, framed_map, framed_reference
@@ -223,6 +224,16 @@ def make_world(map_id: int, scenario: Scenario | None = None) -> World:
     scenario : Scenario, optional
         Supplies every other world, reference, library and vehicle parameter;
         the defaults otherwise.
+
+    Raises
+    ------
+    TypeError
+        ``map_id`` is not an integer, or ``scenario`` is not a Scenario.
+    ConfigError
+        ``map_id`` outside ``[0, 2**31 - 1]``.
     """
-    sc = scenario or Scenario()
-    return world_for(sc.with_overrides({"world.map_id": map_id}))
+    if scenario is not None:
+        require_scenario(scenario)
+    check_int("map_id", map_id, 0, 2**31 - 1)
+    sc = scenario if scenario is not None else Scenario()
+    return world_for(sc.with_overrides({"world.map_id": int(map_id)}))
