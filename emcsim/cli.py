@@ -825,6 +825,8 @@ def _help_pointer(args: argparse.Namespace, message: str) -> str:
     ``--workers`` or a positional such as ``STORE``); a scenario field's message names the
     field and what it allows, and ends there."""
     head = message.split(":", 1)[0]
+    if head.startswith("--set "):  # a field set with --set: its message is the field's
+        return ""
     if head.startswith("-") or (head.isupper() and head.replace("_", "").isalpha()):
         return f" (see emcsim {args.command} --help)"
     return ""

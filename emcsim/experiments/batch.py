@@ -58,6 +58,8 @@ def _test_hooks() -> None:
     ``EMCSIM_TEST_CRASH_ONCE=<path>``: the first task to run while ``<path>`` does
     not exist creates it and kills its worker process (``os._exit(1)``).
     ``EMCSIM_TEST_TASK_DELAY_S=<s>``: every task sleeps this long first.
+    ``EMCSIM_TEST_PREPARE_S=<path>:<s>``: :func:`prepare_sweep` creates ``<path>`` and then
+    sleeps ``<s>`` seconds (a long preparation, to interrupt).
     """
     marker = os.environ.get("EMCSIM_TEST_CRASH_ONCE")
     if marker:
@@ -117,4 +119,9 @@ def prepare_sweep(scenario_toml: str, scenario_hash: str, cell: int) -> int:
     world_for(cells[cell][1])
     for _, sc in cells:  # a flow a district's routes cannot carry: refused before any episode
         check_traffic(sc)
+    prepare = os.environ.get("EMCSIM_TEST_PREPARE_S")  # fault injection: _test_hooks
+    if prepare:
+        mark, _, seconds = prepare.rpartition(":")
+        open(mark, "w").close()  # noqa: SIM115 - a marker file, created empty
+        time.sleep(float(seconds))
     return prepare_histories(_base(scenario_toml))

@@ -286,6 +286,16 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
     if not isinstance(scenario, Scenario | str | os.PathLike):
         raise TypeError(f"scenario: a {type(scenario).__name__} is not a Scenario or a path; "
                         "allowed: a Scenario, or a scenario TOML file")
+    if isinstance(store_path, bool) or not isinstance(store_path, str | os.PathLike):
+        raise TypeError(f"store_path: {show(store_path)} is not a path; allowed: a str or a "
+                        "pathlib.Path of a result store")
+    if executor is not None and not isinstance(executor, Executor):
+        raise TypeError(f"executor: a {type(executor).__name__} is not a "
+                        "concurrent.futures.Executor; allowed: an Executor, or None")
+    if only is not None and (isinstance(only, str | bytes) or not isinstance(only, Collection)
+                             or not all(isinstance(k, tuple) and len(k) == 3 for k in only)):
+        raise TypeError(f"only: {show(only)} is not a collection of (cell, replication, "
+                        "controller) tuples; allowed: such a set, or None")
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     tasks = plan_tasks(sc, replications, only=only)
     for name, value, lo in (("workers", workers, 0), ("batch_size", batch_size, 1),

@@ -122,6 +122,23 @@ class PlanSpec:
                           self.mpc_ratio)
 
 
+def _check_arguments(scenario: Any, **kwargs: Any) -> None:
+    """The argument types of :func:`plan_capacity`, before anything else (issue 21): a
+    Scenario, lists (not strings) for the candidates, callables for the hooks."""
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"scenario: a {type(scenario).__name__} is not a Scenario; allowed: a "
+                        "Scenario (load_scenario(path))")
+    for name in ("n_values", "loads", "agents", "maps"):
+        v = kwargs[name]
+        if v is not None and (isinstance(v, str | bytes) or not isinstance(v, Sequence)):
+            raise TypeError(f"{name}: {v!r} is not a list; allowed: a list such as [1, 2, 4] "
+                            "(or None: the scenario's axis)")
+    for name in ("evaluate", "on_round"):
+        if kwargs[name] is not None and not callable(kwargs[name]):
+            raise TypeError(f"{name}: {kwargs[name]!r} is not callable; allowed: a function "
+                            "or None")
+
+
 def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float | None,
                   relative_cost: float | None = None, confidence: float = 0.95,
                   relative_gain: float | None = None, reference_c: int = 1000,
@@ -151,11 +168,16 @@ def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float 
 
     Raises
     ------
+    TypeError
+        As :func:`prepare_plan`, or ``evaluate`` or ``on_round`` not callable (checked
+        first).
     ConfigError
         As :func:`prepare_plan`.
     Unachievable
         The largest candidate is decided infeasible at every load.
     """
+    _check_arguments(scenario, n_values=None, loads=None, agents=None, maps=None,
+                     evaluate=evaluate, on_round=on_round)
     spec = prepare_plan(
         scenario, max_cost=max_cost, max_pof=max_pof, relative_cost=relative_cost,
         confidence=confidence, relative_gain=relative_gain, reference_c=reference_c,
@@ -223,10 +245,15 @@ def prepare_plan(scenario: Scenario, *, max_cost: float | None, max_pof: float |
 
     Raises
     ------
+    TypeError
+        An argument of the wrong type (checked first: a scenario that is not a Scenario, a
+        string or a number for a list, a hook that is not callable).
     ConfigError
         Bad thresholds, axes or counts, a worst case above ``max_episodes``, or a PoF
         limit that zero failures cannot reach within the cap.
     """
+    _check_arguments(scenario, n_values=n_values, loads=loads, agents=agents, maps=maps,
+                     evaluate=None, on_round=None)
     if strategy not in ("gallop", "grid"):
         raise ConfigError(f"strategy: {strategy!r} is not allowed; allowed: 'gallop', 'grid'")
     if map_rule not in ("worst", "pooled"):
