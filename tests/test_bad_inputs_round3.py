@@ -170,13 +170,12 @@ CASES: dict[str, Case] = {
                                             + "|--worker-wait|5", "--worker-wait",
                                             "without --scheduler"),
     # 9. messages name what was typed
-    "plan without a threshold": _c(9, "plan|{F}/plan.toml", "--max-cost"),
+    "plan without a threshold": _c(9, "plan|{F}/plan.toml|--servers|0,1", "--max-cost"),
     "plan --max-pof out of reach": _c(9, "plan|{F}/plan.toml|--max-cost|10|--max-pof|0.001|"
                                          "--servers|0,1|--replications|2|--max-replications|4",
                                       "--max-pof", "--max-replications"),
-    "plan --max-episodes typed": _c(9, "plan|{F}/plan.toml|--max-cost|10|--max-pof|0.001|"
-                                       "--servers|0,1|--replications|2|--max-episodes|4",
-                                    "--max-episodes"),
+    "plan --episodes typed": _c(9, "plan|{F}/plan.toml|--max-cost|10|--servers|0,1|"
+                                   "--episodes|0", "--episodes"),
     "plan --max-replications below": _c(9, "plan|{F}/plan.toml|--max-cost|10|--servers|0,1|"
                                            "--replications|8|--max-replications|4",
                                         "--max-replications",
