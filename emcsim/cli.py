@@ -763,7 +763,11 @@ _SUFFIXES: dict[tuple[str, str], tuple[str, ...]] = {
     **{(c, "output"): FIGURE_SUFFIXES for c in ("map", "library", "study", "plot", "plan")},
     ("animate", "output"): ("gif",),
     ("plan", "report"): ("md", "markdown", "txt"),
+    ("import osm", "output"): ("geojson", "json"),
+    ("import sumo-demand", "output"): ("xml",),
 }
+#: Input files named on the command line (not in a scenario), checked as regular files.
+_INPUTS = (("extract", "EXTRACT"), ("district", "DISTRICT"))
 
 
 def _merge_store(args: argparse.Namespace) -> None:
@@ -784,15 +788,20 @@ def _check_arguments(args: argparse.Namespace) -> None:
     """Generic checks before a command runs: output paths (writable, not a directory, not
     a store or the command's own input) and the worker count."""
     from emcsim.atomic import check_output_path
+    from emcsim.paths import check_input
 
     _merge_store(args)
+    command = " ".join(x for x in (args.command, getattr(args, "kind", None)) if x)
+    for attr, name in _INPUTS:  # a FIFO or a device is never read (it would block)
+        if isinstance(getattr(args, attr, None), str | os.PathLike):
+            check_input(name, getattr(args, attr))
     inputs = [getattr(args, k, None) for k in ("scenario", "store", "extract", "district")]
     for attr, name in _OUTPUTS:
         out = getattr(args, attr, None)
         if out is None:
             continue
         try:
-            check_output_path(out, _SUFFIXES.get((args.command, attr)))
+            check_output_path(out, _SUFFIXES.get((command, attr)))
         except ValueError as exc:
             raise ConfigError(f"{name}: {exc}") from None
         for inp in inputs:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import time
 from pathlib import Path
@@ -74,6 +75,11 @@ CASES: dict[str, Case] = {
                                         "working directory"),
     "scenario file a FIFO": _c(1, "run|{F}/fifo", "cannot read", "FIFO"),
     "scenario file /dev/zero": _c(1, "run|/dev/zero", "cannot read", "character device"),
+    "import osm of /dev/zero": _c(1, "import|osm|/dev/zero|--bbox|24.94,60.16,24.95,60.17|-o|"
+                                     "{tmp}/d.geojson", "EXTRACT", "character device"),
+    "import sumo-demand of a FIFO": _c(1, "import|sumo-demand|{F}/fifo|--flow-per-min|5|"
+                                          "--duration|10|-o|{tmp}/d.rou.xml", "DISTRICT",
+                                       "FIFO"),
     "plan with a swept source outside": _c(1, "plan|{F}/axis_abs.toml|--max-cost|10",
                                            "sweep.axes.world.source[1]"),
     # 2. bounded pre-work: refused under a second, naming the limit
@@ -138,6 +144,8 @@ CASES: dict[str, Case] = {
     "export STORE a FIFO": _c(4, "export|{F}/fifo|-o|{tmp}/x.csv", "STORE", "FIFO"),
     "plot --store /dev/null": _c(4, "plot|--store|/dev/null|--figure|7|-o|{tmp}/f.png",
                                  "--store", "character device"),
+    "import osm -o d.png": _c(4, "import|osm|{F}/d.geojson|--bbox|24.94,60.16,24.95,60.17|-o|"
+                                 "{tmp}/d.png", "-o/--output", ".geojson"),
     "export -o /dev/null": _c(4, "export|{good}|-o|/dev/null|--format|csv", "-o/--output"),
     # 5. silently ignored inputs
     "source with kind random": _c(5, RUN.format("source_random.toml", F="{F}"),
@@ -406,3 +414,63 @@ def test_plan_writes_no_figure_unless_asked(tmp_path: Path, files,
     assert sorted(os.listdir(tmp_path)) == ["frontier.png"]
     assert (tmp_path / "frontier.png").read_bytes() == b"mine"
     assert "wrote" not in out + err
+
+
+def test_every_integer_field_states_its_bounds() -> None:
+    """Group 3: every integer field of the schema (scalars and lists) has a lower and an
+    upper bound in its spec, so no integer reaches the kernels unbounded (a capacity of
+    10^30 was an OverflowError after the store was created)."""
+    import dataclasses
+    import typing
+
+    from emcsim.config import SECTIONS
+
+    unbounded = []
+    for key, sec in SECTIONS.items():
+        hints = typing.get_type_hints(sec)
+        for f in dataclasses.fields(sec):
+            if "int" in str(hints[f.name]) and (f.metadata.get("lo") is None
+                                                or f.metadata.get("hi") is None):
+                unbounded.append(f"{key}.{f.name}")
+    assert unbounded == []
+
+
+def test_a_path_field_is_confined_by_its_declaration_alone(tmp_path: Path,
+                                                           monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    """Group 1: the mechanism is declarative. A section added with a field declared
+    ``spec("", path="file")`` (as ``traffic.source`` will be) is confined, fixed, swept and
+    through ``--set``, with no other line of code; the fields declared today are listed."""
+    import dataclasses
+
+    from emcsim import paths
+    from emcsim.config import SECTIONS, ConfigError
+    from emcsim.validation import _Section, spec
+
+    assert {"world.source", "network.latency_profile"} <= set(paths.path_fields())
+    assert all(m.get("max_bytes") for m in paths.path_fields().values())
+
+    @dataclasses.dataclass(frozen=True, kw_only=True)
+    class Demo(_Section):
+        _section = "demo"
+        source: str = spec("", path="file", max_bytes=10)
+
+    monkeypatch.setitem(SECTIONS, "demo", Demo)
+    paths._path_fields.cache_clear()
+    try:
+        assert "demo.source" in paths.path_fields()
+        (tmp_path / "in.csv").write_text("1,2\n")
+        (tmp_path / "big.csv").write_text("x" * 11)
+        doc = paths.confine_document({"demo": {"source": "in.csv"}}, tmp_path, "the folder")
+        assert doc["demo"]["source"] == str((tmp_path / "in.csv").resolve())
+        for bad, word in (({"demo": {"source": "../x"}}, "leaves"),
+                          ({"demo": {"source": "big.csv"}}, "at most 10 bytes"),
+                          ({"sweep": {"axes": {"demo.source": ["in.csv", "/etc/hosts"]}}},
+                           "sweep.axes.demo.source[1]")):
+            with pytest.raises(ConfigError, match=re.escape(word)):
+                paths.confine_document(bad, tmp_path, "the folder")
+        with pytest.raises(ConfigError, match="--set demo.source"):
+            paths.confine_overrides({"demo.source": "/etc/hosts"}, tmp_path, "the folder")
+    finally:
+        monkeypatch.undo()
+        paths._path_fields.cache_clear()
