@@ -541,8 +541,9 @@ def source_digest(source: str, max_bytes: int = MAX_INPUT_BYTES) -> str:
 
 
 def _note_fixed_and_swept(data: dict[str, Any], p: Path) -> None:
-    """One :class:`ScenarioNote` for the fields a file fixes and also sweeps: the axis sets
-    them in every cell, so the fixed value is not used."""
+    """One :class:`ScenarioNote` for the fields a file fixes (to another value than the
+    default) and also sweeps: the axis sets them in every cell, so the fixed value is not
+    used."""
     import warnings
 
     axes = data.get("sweep", {}).get("axes", {})
@@ -550,7 +551,11 @@ def _note_fixed_and_swept(data: dict[str, Any], p: Path) -> None:
     for key, values in axes.items():
         for f in (k.strip() for k in key.split(",")):
             sec, _, name = f.partition(".")
-            if isinstance(data.get(sec), dict) and name in data[sec]:
+            default = getattr(SECTIONS[sec](), name) if sec in SECTIONS else None
+            fixed = data.get(sec, {}).get(name) if isinstance(data.get(sec), dict) else None
+            if isinstance(fixed, list):
+                fixed = tuple(fixed)
+            if fixed is not None and fixed != default:  # a default written out says nothing
                 both.append(f"{f} = {show(data[sec][name], 40)} (the axis {key_text(key)} "
                             f"sets {show(values, 60)})")
     if both:

@@ -426,6 +426,6 @@ def test_a_second_writer_lock_is_refused(tmp_path: Path) -> None:
 def test_run_sweep_checks_its_argument_types(tmp_path: Path) -> None:
     with pytest.raises(TypeError, match="scenario"):
         run_sweep({"mpc": {"c": 5}}, tmp_path / "s.db")  # type: ignore[arg-type]
-    with pytest.raises(TypeError, match="store path"):
+    with pytest.raises(TypeError, match="store_path"):
         run_sweep(Scenario(), None)  # type: ignore[arg-type]
     assert list(tmp_path.iterdir()) == []

@@ -210,9 +210,9 @@ def test_cli_refusals_exit_2_with_one_line(tmp_path: Path, capsys) -> None:
     base = ["plan", str(toml), "--store", str(db), "--quiet", "--replications", "4"]
     for extra, needle in (
             (["--relative-cost", "0.9", "--max-replications", "12", "--max-episodes", "10"],
-             "max_episodes: 10 is below the plan's worst case"),
+             "--max-episodes: 10 is below the plan's worst case"),
             (["--relative-cost", "0.9", "--tolerance", "x"], "--tolerance: 'x'"),
-            (["--relative-gain", "1.5"], "relative_gain: 1.5"),
+            (["--relative-gain", "1.5"], "--relative-gain: 1.5"),
             (["--max-pof", "0.4", "--fleet-metric", "best"], "--fleet-metric")):
         assert main(base + extra) == 2
         err = capsys.readouterr().err
