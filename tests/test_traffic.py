@@ -105,7 +105,8 @@ def test_random_pairs_are_seeded_distinct_and_in_free_space() -> None:
     assert len(set(pairs)) == 4 and all(e.route == "od" for e in a)
     world = world_for(sc)
     pts = np.array([p[:2] for p in pairs] + [p[2:] for p in pairs])
-    assert (world.map.exact_distance(pts) >= 0.05 - 1e-12).all()
+    # clearance: the planner's inflation plus the car's radius
+    assert (world.map.exact_distance(pts) >= 0.025 + 0.01 - 1e-12).all()
     assert all(math.dist(p[:2], p[2:]) >= sc.traffic.od_min_distance for p in pairs)
     # every car drives its own pair: its record says where from and where to
     r = run_episode(sc, 3, controller="mpc")

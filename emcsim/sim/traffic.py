@@ -208,22 +208,36 @@ def _agents(scenario: Scenario, world: World) -> list[CarEntry]:
 
 def _od_pair(scenario: Scenario, world: World, rng: np.random.Generator
              ) -> tuple[float, float, float, float]:
-    """A random origin-destination pair of a seeded map: both in free space with room for
-    the car (clearance twice the larger of the car's radius and the planner's inflation),
-    at least ``traffic.od_min_distance`` apart, with a reference path."""
+    """A random origin-destination pair of a seeded map: an origin uniform over the free
+    space with room for the car (exact clearance at least ``reference.inflation +
+    vehicle.radius``: the car's body outside the planner's grown obstacles), then a
+    destination likewise at least ``traffic.od_min_distance`` from it, each by rejection;
+    a pair without a reference path is drawn again, both points."""
     m = world.map
-    clear = 2.0 * max(scenario.vehicle.radius, scenario.reference.inflation)
+    clear = scenario.reference.inflation + scenario.vehicle.radius
     dmin = scenario.traffic.od_min_distance
+    size = np.array([m.width, m.height])
+
+    def point(away: np.ndarray | None) -> np.ndarray | None:
+        for _ in range(OD_DRAWS):
+            p = rng.random(2) * size
+            if away is not None and math.dist(p, away) < dmin:
+                continue
+            if m.exact_distance(p[None])[0] >= clear:
+                return p
+        return None
+
     for _ in range(OD_DRAWS):
-        pts = rng.random((2, 2)) * np.array([m.width, m.height])
-        if math.dist(pts[0], pts[1]) < dmin or (m.exact_distance(pts) < clear).any():
-            continue
-        o, d = (float(pts[0, 0]), float(pts[0, 1])), (float(pts[1, 0]), float(pts[1, 1]))
+        o = point(None)
+        d = None if o is None else point(o)
+        if d is None:
+            break
+        oo, dd = (float(o[0]), float(o[1])), (float(d[0]), float(d[1]))
         try:
-            od_world(scenario, o, d)
+            od_world(scenario, oo, dd)
         except NoReferencePathError:
             continue
-        return (*o, *d)
+        return (*oo, *dd)
     raise ConfigError(f"traffic.od: no origin-destination pair {dmin:g} map units apart with "
                       f"a reference path found on {scenario.world.place()} in {OD_DRAWS} "
                       "draws; allowed: a smaller traffic.od_min_distance, or od = 'shared'")
