@@ -49,9 +49,10 @@ class Load:
                 "network.agents": self.agents}
 
     def label(self, mm1: bool = True, cars: bool = False) -> str:
-        """``(lambda, mu)``, ``K=...`` or both."""
-        parts = ([f"({self.lam:g}, {self.mu:g})"] if mm1 else []) + \
-            ([f"K={self.agents}"] if cars else [])
+        """``(lambda, mu)``, ``K=...`` or both; ``no load`` for no background load (not
+        ``(0, 1)``)."""
+        mm1_text = f"({self.lam:g}, {self.mu:g})" if self.lam > 0 else "no load"
+        parts = ([mm1_text] if mm1 else []) + ([f"K={self.agents}"] if cars else [])
         return " ".join(parts) or "scenario load"
 
     def as_dict(self) -> dict[str, Any]:
@@ -289,7 +290,8 @@ class PlanResult:
                 note = "; contradicts monotonicity: " + ", ".join(
                     f"feasible at N={a} but infeasible at N={b}" for a, b in ld.contradictions)
             w = ld.load.sojourn_ms
-            out.append(f"{self.label(ld.load):<22} {w:>10.2f} "
+            wt = "-" if ld.load.lam <= 0 else "unstable" if math.isinf(w) else f"{w:.2f}"
+            out.append(f"{self.label(ld.load):<22} {wt:>10} "
                        f"{f'{len(ld.cells)}/{ld.grid_size}':>6}  {ans:>4}  "
                        f"{ld.interval(self.n_values):>16}  {ld.status}{note}")
         out += ["", f"{'load':<22} {'N':>4} {'#':>2} {'reps':>5} {'bound':>6} "
