@@ -221,14 +221,18 @@ _NO_EMCSIM_OTHER_VERSIONS = textwrap.dedent("""\
             return None
 
     sys.meta_path.insert(0, _Hide())
-    _real = versions.get_versions
+    if not hasattr(versions, "_real_get_versions"):  # the nanny and the worker import this
+        versions._real_get_versions = versions.get_versions
 
     def _other(*args, **kwargs):  # a worker of another environment: Dask warns about it
-        out = _real(*args, **kwargs)
-        out["packages"] = {**out["packages"], "numpy": "0.0.1", "cloudpickle": "0.0.1"}
+        out = versions._real_get_versions(*args, **kwargs)
+        out["packages"] = {**out["packages"], "numpy": "0.0.1", "toolz": "0.0.1"}
         return out
 
     versions.get_versions = _other
+    import distributed.worker as _worker  # the name the worker registers with
+
+    _worker.get_versions = _other
     """)
 
 
