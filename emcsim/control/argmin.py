@@ -46,7 +46,7 @@ __all__ = ["best_primitive"]
 _SCAN = 32
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def best_primitive(x: float, y: float, theta: float, idx: np.ndarray, lo: int, hi: int,
                    bx: np.ndarray, by: np.ndarray, steer: np.ndarray, seg: np.ndarray,
                    gx: float, gy: float, w: np.ndarray, sdf: np.ndarray, res: int,
@@ -73,7 +73,7 @@ def best_primitive(x: float, y: float, theta: float, idx: np.ndarray, lo: int, h
                      d_safe, r_check, goal_tol, extra, traj, row)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _frechet(traj: np.ndarray, seg: np.ndarray, row: np.ndarray) -> float:
     """The squared Frechet distance (:func:`~emcsim.control.frechet.frechet_sq`; for 10
     reference points :func:`~emcsim.control.frechet.frechet_sq_m10`)."""

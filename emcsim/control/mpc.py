@@ -184,13 +184,14 @@ def plan_at(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray,
     return j, c, all_c, near
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _best_of(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray,
              seg: np.ndarray, w: np.ndarray, sc: Scratch) -> tuple[int, float, bool]:
     """The least-cost sample of ``idx`` against ``seg`` with weights ``w`` (first on ties)
     and whether all collide: :func:`~emcsim.control.argmin.best_primitive`, the argmin of
     :func:`~emcsim.control.cost.evaluate_primitives` without the costs that cannot win."""
-    return best_primitive(x, y, theta, idx, 0, idx.shape[0], a.bx, a.by, a.steer, seg, a.gx,
+    n = idx.shape[0]  # lo = n - n, not 0: a literal argument compiles its own specialisation
+    return best_primitive(x, y, theta, idx, n - n, n, a.bx, a.by, a.steer, seg, a.gx,
                           a.gy, w, a.sdf, a.res, a.d_safe, a.r_check, a.goal_tol, a.extra,
                           a.reach, sc.traj, sc.row, sc.bound)
 

@@ -125,7 +125,10 @@ def _rollout_all(actions: np.ndarray, v: float, wheelbase: float, dt: float) -> 
     out = np.empty((n, h, 3))
     origin = np.zeros(3)
     for i in range(n):
-        out[i] = rollout(origin, actions[i], v, wheelbase, dt)
+        r = rollout(origin, actions[i], v, wheelbase, dt)
+        for t in range(h):  # element by element: a whole-row assignment compiles numba's
+            for c in range(3):  # shape check and its formatted message (seconds, cold)
+                out[i, t, c] = r[t, c]
     return out
 
 

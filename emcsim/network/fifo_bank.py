@@ -253,7 +253,8 @@ class FifoBank:
         self.needs = np.array([float(x) for x in needs] or [0.0])
         self.period, self.budget, self.model = float(period), int(budget), MODELS[model]
         self.drop = int(bool(drop))
-        self._build()
+        self.ctx = None  # built at the first request: an exclusive fleet never enters one,
+        # and the kernel's compilation (cold cache) is then not paid (issue 24)
 
     def _build(self) -> None:
         self.ctx = _fifo_arrays(
@@ -307,6 +308,8 @@ class FifoBank:
         ``code[:k]``, ``tend[:k]``. Returns how many end before ``limit``."""
         k = len(servers)
         self.srv[:k] = servers
+        if self.ctx is None:
+            self._build()
         r = self._kernel(self.ctx, 0, k, now, t_send, limit)
         while r < 0:
             s, need = divmod(-1 - r, 4)

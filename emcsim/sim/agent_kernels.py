@@ -271,7 +271,8 @@ def serve_batch(ctx, x: float, y: float, theta: float, near: bool, slot: int,
         The misses dropped by this call.
     """
     a_srv, a_code = ctx.a_srv, ctx.a_code
-    m = 0
+    zero = k - k  # not 0: numba compiles a specialisation of a callee for a literal argument
+    m = zero      # (and for the first type inference gives a counter that starts at 0)
     qw = 0
     nw = 0
     for s in range(k):
@@ -288,15 +289,15 @@ def serve_batch(ctx, x: float, y: float, theta: float, near: bool, slot: int,
         return -1, 0, 0.0, qw, nw
     ctx.srv[:m] = a_srv[:m]
     ctx.cnt[:m] = a_code[:m]
-    s = _downlink_row(ctx, 0, m)  # before the samples: taking them cannot be undone
+    s = _downlink_row(ctx, zero, m)  # before the samples: taking them cannot be undone
     if s >= 0:
         return m + s, m, 0.0, qw, nw
-    s = take_samples(ctx, x, y, 0, m)
+    s = take_samples(ctx, x, y, zero, m)
     if s >= 0:
         return s, m, 0.0, qw, nw
     plan_servers(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.idx, ctx.offs[:m + 1],
                  ctx.out_j, ctx.out_cost, ctx.out_allc, ctx.ssc)
-    status, down = _downlinks_at(ctx, 0, m)
+    status, down = _downlinks_at(ctx, zero, m)
     return status, m, down, qw, nw
 
 
