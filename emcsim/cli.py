@@ -398,6 +398,10 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--worker-wait", type=float, default=None, metavar="S",
                     help="with --scheduler: how long to wait for the cluster's first worker "
                          "before the sweep is refused (default: 30 s)")
+    sw.add_argument("--task-seconds", type=float, default=None, metavar="S",
+                    help="pack episodes into tasks of about S seconds, from the measured "
+                         "episode time, and at most 10,000 tasks (default: 2 s with "
+                         "--scheduler; local workers take guided batches of at most 16)")
     _replications(sw, None, "replications per cell and controller (default: the sweep's "
                             "replications)")
     _set(sw)

@@ -460,6 +460,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         if not 0 < args.worker_wait <= 86400:
             raise ConfigError(f"--worker-wait: {args.worker_wait:g} is out of range; allowed: "
                               "seconds in (0, 86400]")
+    if args.task_seconds is not None and not 0 < args.task_seconds <= 3600:
+        raise ConfigError(f"--task-seconds: {args.task_seconds:g} is out of range; allowed: "
+                          "seconds in (0, 3600]")
     try:
         check_store_path(args.store, write=True)
         if args.scheduler is not None:
@@ -491,7 +494,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     try:
         summary = run_sweep(sc, args.store, workers=args.workers, scheduler=args.scheduler,
                             replications=args.replications, progress=not args.quiet,
-                            first_worker_s=wait)
+                            first_worker_s=wait, task_seconds=args.task_seconds)
     except SweepInterrupted:
         raise
     except KeyboardInterrupt as exc:  # before run_sweep took over: the store as it was

@@ -118,6 +118,8 @@ CASES: dict[str, Case] = {
                                   + "|--map|-1", "--map"),
     "--worker-wait 0": _c(3, SW.format("good.toml", F="{F}", good="{good}")
                           + "|--scheduler|tcp://127.0.0.1:1|--worker-wait|0", "--worker-wait"),
+    "--task-seconds 0": _c(3, SW.format("good.toml", F="{F}", good="{good}")
+                           + "|--task-seconds|0", "--task-seconds"),
     "study --capacities 10^30": _c(3, "study|--capacities|10,1000000000000000000000000000000|"
                                       "-o|{tmp}/s.png", "--capacities"),
     # 4. outputs checked before work

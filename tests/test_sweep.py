@@ -223,13 +223,22 @@ def test_dask_cluster_matches_one_worker(tmp_path: Path, reference: tuple[Path, 
                                       "(pip install 'dask[distributed]')")
     import logging
 
-    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+    # four worker processes; the tasks packed by their measured time (the default on Dask,
+    # emcsim.experiments.packing), then again with a short target and with fixed batches
+    with distributed.LocalCluster(n_workers=4, processes=True, threads_per_worker=1,
                                   dashboard_address=":0", silence_logs=logging.ERROR) as cluster:
-        path = tmp_path / "dask.db"
-        summary = run_sweep(tiny(), path, scheduler=cluster.scheduler_address, batch_size=2,
-                            progress=False)
-    assert summary.ran == 12
-    assert records(path) == reference[1]
+        got = {}
+        for name, kw in (("packed", {}), ("short", {"task_seconds": 0.01}),
+                         ("fixed", {"batch_size": 5})):
+            path = tmp_path / f"dask-{name}.db"
+            got[name] = run_sweep(tiny(), path, scheduler=cluster.scheduler_address,
+                                  progress=False, **kw)
+            assert got[name].ran == 12
+            assert records(path) == reference[1], name  # the local pool's records
+    # 9 tasks are simulated (3 standard-MPC episodes of an MPC-equivalent cell are copies)
+    assert all(g.simulated == 9 for g in got.values())
+    assert 1 <= got["packed"].batches <= 9
+    assert got["fixed"].batches == 2
 
 
 BAD = {

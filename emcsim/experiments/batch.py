@@ -69,27 +69,40 @@ def _test_hooks() -> None:
     time.sleep(float(os.environ.get("EMCSIM_TEST_TASK_DELAY_S", 0)))
 
 
-def run_batch(scenario_toml: str, scenario_hash: str,
-              tasks: tuple[Task, ...]) -> tuple[str, list[EpisodeRow]]:
-    """Run a batch of tasks in a worker; return (emcsim version, rows).
+#: Whether this process has run an episode (its first builds the world and loads or
+#: compiles the kernels: not a measure of the episodes to come).
+_WARM = [False]
+
+
+def run_batch(scenario_toml: str, scenario_hash: str, tasks: tuple[Task, ...]
+              ) -> tuple[str, list[EpisodeRow], tuple[float, int]]:
+    """Run a batch of tasks in a worker; return (emcsim version, rows, timing).
 
     The cell scenarios are rebuilt from the base scenario's TOML text (cached per
-    process), so a batch is a few kilobytes to send.
+    process), so a batch is a few kilobytes to send. ``timing`` is ``(seconds, episodes)``
+    of the batch's warm episodes (all but this process's first), from which the driver
+    packs the next batches (:class:`~emcsim.experiments.packing.Batches`).
     """
     from emcsim.sim.episode import run_episode  # the kernels: in the workers only
 
     cells = _worker_cells(scenario_toml, scenario_hash)
     rows = []
+    seconds, timed = 0.0, 0
     for t in tasks:
         _test_hooks()
         overrides, cell = cells[t.cell]
+        t0 = time.perf_counter()
         res = run_episode(cell, t.seed, controller=t.controller)
+        if _WARM[0]:
+            seconds += time.perf_counter() - t0
+            timed += 1
+        _WARM[0] = True
         cars = tuple({k: _plain(v) for k, v in c.record().items()} for c in res.cars)
         rows.append(EpisodeRow(scenario_hash, t.cell, t.replication, t.controller,
                                cell.content_hash, overrides, t.seed,
                                {k: _plain(v) for k, v in res.record().items()},
                                emcsim.__version__, cars))
-    return emcsim.__version__, rows
+    return emcsim.__version__, rows, (seconds, timed)
 
 
 def _worker_cells(scenario_toml: str, scenario_hash: str

@@ -21,13 +21,12 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import math
 import os
 import signal
 import time
 import tomllib
 from collections import Counter, deque
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Callable, Collection
 from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, Executor, Future, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,6 +48,7 @@ from emcsim.experiments.executors import (
     worker_init,
     worker_pool,
 )
+from emcsim.experiments.packing import DEFAULT_TASK_SECONDS, Batches, make_batches
 from emcsim.experiments.results import export_results, load_results
 from emcsim.experiments.store import EpisodeRow, ResultStore, check_store_path
 from emcsim.progress import first_run_note
@@ -60,9 +60,10 @@ if TYPE_CHECKING:
     import pandas as pd
     import xarray as xr
 
-__all__ = ["FIRST_WORKER_S", "MAX_EPISODES", "ClusterError", "SweepError", "SweepInterrupted",
-           "SweepSummary", "Task", "check_scheduler", "export_results", "load_results",
-           "make_batches", "max_workers", "plan_tasks", "run_sweep", "worker_init", "worker_pool"]
+__all__ = ["DEFAULT_TASK_SECONDS", "FIRST_WORKER_S", "MAX_EPISODES", "ClusterError",
+           "SweepError", "SweepInterrupted", "SweepSummary", "Task", "check_scheduler",
+           "export_results", "load_results", "make_batches", "max_workers", "plan_tasks",
+           "run_sweep", "worker_init", "worker_pool"]
 
 #: The most episodes one sweep may plan (cells x replications x controllers): a clear
 #: bound instead of minutes of planning and then a MemoryError.
@@ -103,7 +104,9 @@ class SweepSummary:
     and store, the grid's ``cells`` and ``total`` episodes, the episodes ``skipped``
     (stored before) and ``ran`` (stored now), of which ``simulated`` were computed by the
     workers and the rest :attr:`copied` from MPC-equivalent cells, the ``restarts`` after
-    worker crashes (pool replacements and resubmissions) and the wall time ``elapsed_s``.
+    worker crashes (pool replacements and resubmissions), the wall time ``elapsed_s``
+    and the ``batches`` submitted (the tasks a Dask scheduler saw;
+    :mod:`emcsim.experiments.packing`).
     """
 
     scenario_hash: str
@@ -115,6 +118,7 @@ class SweepSummary:
     restarts: int
     elapsed_s: float
     simulated: int = 0
+    batches: int = 0
 
     @property
     def copied(self) -> int:
@@ -192,24 +196,6 @@ def plan_tasks(scenario: Scenario, replications: int | None = None, *,
             for c in range(n_cells) for r in range(reps) for k in controllers]
 
 
-def make_batches(tasks: Sequence[Task], size: int | None = None,
-                 parallelism: int = 1) -> list[tuple[Task, ...]]:
-    """Consecutive chunks of tasks.
-
-    With ``size``, chunks of that many tasks. By default the sizes are *guided*: each
-    batch takes a quarter of the remaining tasks per worker, at most 16 and at least 1, so
-    early batches keep the per-task overhead small and the last ones are short enough that
-    no worker waits long for another at the end.
-    """
-    n, p = len(tasks), max(1, parallelism)
-    out, i = [], 0
-    while i < n:
-        step = size or max(1, min(16, math.ceil((n - i) / (4 * p))))
-        out.append(tuple(tasks[i:i + step]))
-        i += step
-    return out
-
-
 # -- the driver --------------------------------------------------------------------------
 def _scenario_text(scenario: Scenario) -> str:
     text = scenario.to_toml()
@@ -224,7 +210,7 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
               *, workers: int = 1, executor: Executor | None = None,
               scheduler: str | None = None, replications: int | None = None,
               progress: bool = True, batch_size: int | None = None,
-              max_retries: int = 3,
+              task_seconds: float | None = None, max_retries: int = 3,
               only: Collection[tuple[int, int, str]] | None = None,
               no_worker_timeout_s: float = 120.0,
               first_worker_s: float = FIRST_WORKER_S) -> SweepSummary:
@@ -251,7 +237,14 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
         Show progress on stderr (:mod:`emcsim.progress`: a tqdm bar on a terminal, else a
         line every few seconds): episodes simulated, rate, ETA, cells done, stored.
     batch_size : int, optional
-        Tasks per batch (default: guided sizes, at most 16, shrinking towards the end).
+        Tasks per batch (default: guided sizes, at most 16, shrinking towards the end, on
+        local workers; packed by ``task_seconds`` on a Dask cluster).
+    task_seconds : float, optional
+        Pack batches of about this long, from the episode time the workers measure, and
+        at most :data:`~emcsim.experiments.packing.MAX_TASKS` of them
+        (:mod:`emcsim.experiments.packing`). Default: :data:`DEFAULT_TASK_SECONDS` with
+        ``scheduler``, else the guided sizes. At most one of ``batch_size`` and
+        ``task_seconds``.
     max_retries : int
         Resubmissions of a batch whose worker died before the sweep gives up.
     only : collection of (cell, replication, controller), optional
@@ -303,6 +296,13 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
         if value is not None and (type(value) is not int or value < lo):
             raise ConfigError(f"{name}: {show(value)} is not allowed; allowed: an integer "
                               f">= {lo}")
+    if task_seconds is not None:
+        if batch_size is not None:
+            raise ConfigError("batch_size, task_seconds: give at most one of them")
+        if isinstance(task_seconds, bool) or not isinstance(task_seconds, int | float) \
+                or not 0 < task_seconds <= 3600:
+            raise ConfigError(f"task_seconds: {show(task_seconds)} is not allowed; allowed: "
+                              "seconds in (0, 3600]")
     for name, value in (("no_worker_timeout_s", no_worker_timeout_s),
                         ("first_worker_s", first_worker_s)):
         if isinstance(value, bool) or not isinstance(value, int | float) \
@@ -386,13 +386,17 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
 
         meter.set_postfix(f"cells 0/{len(cell_hashes)}, stored "
                           f"{len(tasks) - len(pending)}/{len(tasks)}")
-        batches = make_batches(dispatch, batch_size, pool.parallelism())
+        if task_seconds is None and batch_size is None and scheduler is not None:
+            task_seconds = DEFAULT_TASK_SECONDS
+        batches = Batches(dispatch, size=batch_size, parallelism=pool.parallelism(),
+                          task_seconds=task_seconds)
         restarts = _drive(pool, text, h, batches, on_rows, max_retries)
         pool.close(cancel=False)
         pool = None
         meter.finish()
         return SweepSummary(**summary, ran=count["ran"], restarts=restarts,
-                            elapsed_s=time.monotonic() - t0, simulated=count["simulated"])
+                            elapsed_s=time.monotonic() - t0, simulated=count["simulated"],
+                            batches=len(batches.cut))
     except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM (emcsim.endings), anywhere above
         with _sigint_ignored():
             if pool is not None:
@@ -515,7 +519,7 @@ def _prepare(pool: _Pool, text: str, h: str, cell: int, max_retries: int) -> Non
                 pool.replace(exc)
 
 
-def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
+def _drive(pool: _Pool, text: str, h: str, batches: Batches,
            on_rows: Callable[[str, list[EpisodeRow]], None], max_retries: int) -> int:
     """Submit batches (a bounded window in flight), retry after crashes; return restarts.
 
@@ -523,8 +527,8 @@ def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
     will ever set is set, and those it left unset or cancelled are resubmitted like the
     failed ones. A passed executor that broke is waited for until its futures are in.
     """
-    queue = deque(range(len(batches)))
-    attempts = [0] * len(batches)
+    queue: deque[int] = deque()  # batches to resubmit, by index
+    attempts: Counter[int] = Counter()
     inflight: dict[Future[Any], int] = {}
     error: BaseException | None = None
     broken: BaseException | None = None
@@ -534,7 +538,7 @@ def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
         """Store a finished future's rows, or count its failure and queue it again."""
         nonlocal error, broken, restarts
         try:
-            version, rows = fut.result()
+            version, rows, (seconds, timed) = fut.result()
         except pool.retryable as exc:
             if isinstance(exc, BrokenExecutor):
                 broken = broken or exc
@@ -545,24 +549,26 @@ def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
         except Exception as exc:  # noqa: BLE001 - re-raised once the window drains
             error = error or exc
             return
+        batches.measured(seconds, timed)
         on_rows(version, rows)  # a store error or a mismatched worker stops at once
 
     def retry(i: int, exc: BaseException | None) -> None:
         nonlocal error
         attempts[i] += 1
         if attempts[i] > max_retries and error is None:
-            t = batches[i][0]
+            t = batches.cut[i][0]
             error = SweepError(
-                f"a batch of {len(batches[i])} tasks from cell {t.cell}, "
+                f"a batch of {len(batches.cut[i])} tasks from cell {t.cell}, "
                 f"replication {t.replication} failed {attempts[i]} times ({exc!r}); "
                 "the completed episodes are stored: run again to resume")
         queue.appendleft(i)
 
     while True:
-        while error is None and broken is None and queue and len(inflight) < pool.window:
-            i = queue.popleft()
+        while error is None and broken is None and (queue or batches.more()) \
+                and len(inflight) < pool.window:
+            i = queue.popleft() if queue else batches.next(pool.parallelism())
             try:
-                inflight[pool.submit(run_batch, text, h, batches[i])] = i
+                inflight[pool.submit(run_batch, text, h, batches.cut[i])] = i
             except BrokenExecutor as exc:
                 queue.appendleft(i)
                 broken = exc
@@ -574,7 +580,7 @@ def _drive(pool: _Pool, text: str, h: str, batches: list[tuple[Task, ...]],
                     take(fut, i)
                 else:  # left unset, or cancelled by the shutdown
                     retry(i, broken)
-            if error is None and queue:
+            if error is None and (queue or batches.more()):
                 pool.renew(broken)
                 restarts += 1
             broken = None
