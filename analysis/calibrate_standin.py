@@ -77,7 +77,8 @@ def fleet_axis(base: Scenario) -> str:
 def sweeps(base: Scenario, lambdas: Sequence[float], replications: int
            ) -> tuple[Scenario, Scenario]:
     """The fleet sweep (the scenario's own fleet axis) and the stand-in sweep (one car of
-    the same kind, ``network.load_lambda`` over ``lambdas``), E-MPC only."""
+    the same kind, ``network.load_lambda`` over ``lambdas``), E-MPC only (:func:`mpc_twin`
+    gives each its standard-MPC twin, the reference of a car's cost)."""
     axis = fleet_axis(base)
     values = dict(base.sweep.axes)[axis]
     explicit = dataclasses.replace(base, name=f"{base.name}-explicit", sweep=SweepConfig(
@@ -210,42 +211,77 @@ def _crossing(x: np.ndarray, f: np.ndarray, y: float) -> float:
     return float(x[-1])
 
 
+def mpc_twin(sweep: Scenario) -> Scenario:
+    """The same sweep under standard MPC (each car alone), as a sweep of its own."""
+    return dataclasses.replace(sweep, name=f"{sweep.name}-mpc", sweep=dataclasses.replace(
+        sweep.sweep, controllers=("mpc",)))
+
+
+def cost_ratios(cars, key: str):
+    """Per episode (``key``, replication, seed): the mean over its cars of E-MPC's
+    cost-to-go over standard MPC's for the same car (same seed and index: the same route or
+    pair and the same local samples), over the cars that reached under both; a ratio is
+    what the edge saves that car whatever the length of its route."""
+    import pandas as pd
+
+    if not len(cars):
+        return pd.DataFrame(columns=[key, "replication", "seed", "ratio"])
+    wide = cars.pivot_table(index=[key, "replication", "seed", "car"], columns="controller",
+                            values=["cost_to_go", "valid"], aggfunc="first")
+    ok = wide["valid"]["empc"].astype(bool) & wide["valid"]["mpc"].astype(bool)
+    r = (wide["cost_to_go"]["empc"] / wide["cost_to_go"]["mpc"])[ok]
+    return r.groupby(level=[key, "replication", "seed"]).mean().rename("ratio").reset_index()
+
+
 def calibrate(base: Scenario, store: Path, *, replications: int, lambdas: Sequence[float],
               workers: int, progress: bool = True) -> dict[str, Any]:
     """Run (or resume) both sweeps into ``store`` and compute the calibration."""
     explicit, standin = sweeps(base, lambdas, replications)
-    axis = fleet_axis(base)
-    run_sweep(explicit, store, workers=workers, progress=progress)
-    run_sweep(standin, store, workers=workers, progress=progress)
+    axis, lam_key = fleet_axis(base), "network.load_lambda"
+    for sw in (explicit, standin, mpc_twin(explicit), mpc_twin(standin)):
+        run_sweep(sw, store, workers=workers, progress=progress)
+
+    def cars_of(sw: Scenario):
+        import pandas as pd
+
+        return pd.concat([load_results(store, x.content_hash, level="car")
+                          for x in (sw, mpc_twin(sw))], ignore_index=True)
+
     ex = load_results(store, explicit.content_hash)
-    ex_cars = load_results(store, explicit.content_hash, level="car")
     st = load_results(store, standin.content_hash)
+    ex_cars, st_cars = cars_of(explicit), cars_of(standin)
+    ex_ratio, st_ratio = cost_ratios(ex_cars, axis), cost_ratios(st_cars, lam_key)
     lam = np.array(sorted(float(x) for x in lambdas))
-    curve = [summarise(st[st["network.load_lambda"].astype(float) == x]) for x in lam]
+    curve = [summarise(st[st[lam_key].astype(float) == x]) for x in lam]
+    for c, x in zip(curve, lam, strict=True):
+        c["cost_ratio"] = mean_ci(st_ratio[st_ratio[lam_key].astype(float) == x]["ratio"]
+                                  .to_numpy(dtype=float))
     s_mean = np.array([c["samples_per_tick"].estimate for c in curve])
     s_low = np.array([c["samples_per_tick"].low for c in curve])
     s_high = np.array([c["samples_per_tick"].high for c in curve])
-    c_mean = np.array([c["cost_to_go"].estimate for c in curve])
-    c_half = np.array([(c["cost_to_go"].high - c["cost_to_go"].low) / 2 for c in curve])
+    r_mean = np.array([c["cost_ratio"].estimate for c in curve])
+    r_half = np.array([(c["cost_ratio"].high - c["cost_ratio"].low) / 2 for c in curve])
     seeds = sorted(int(v) for v in st["seed"].unique())
 
     def by_seed(df) -> np.ndarray:
         d = df.set_index("seed")["fleet.edge_samples_per_tick"]
         return np.array([float(d.loc[s]) for s in seeds])
 
-    curves = np.stack([by_seed(st[st["network.load_lambda"].astype(float) == x])
-                       for x in lam], axis=1)
+    curves = np.stack([by_seed(st[st[lam_key].astype(float) == x]) for x in lam], axis=1)
     rows = []
     mu = base.network.load_mu
     for v in sorted(float(x) for x in ex[axis].unique()):
         g = ex[ex[axis].astype(float) == v]
-        cg = ex_cars[ex_cars[axis].astype(float) == v]
+        cg = ex_cars[(ex_cars[axis].astype(float) == v) & (ex_cars["controller"] == "empc")]
         s = summarise(g, cg)
+        s["cost_ratio"] = mean_ci(ex_ratio[ex_ratio[axis].astype(float) == v]["ratio"]
+                                  .to_numpy(dtype=float))
         eq = equivalent_lambda(lam, s_mean, s_low, s_high, s["samples_per_tick"])
         rows.append({"value": v, **{n: x.as_dict() for n, x in s.items()},
                      "lambda_equivalent": eq,
                      "lambda_paired": paired_lambda(lam, curves, by_seed(g)),
-                     "represents": _represents(eq, lam, c_mean, c_half, s["cost_to_go"], mu)})
+                     "represents": _represents(eq, lam, r_mean, r_half, s["cost_ratio"],
+                                               mu)})
     net = base.network
     return {"scenario": base.name, "place": base.world.place(), "axis": axis,
             "n_servers": net.n_servers, "latency": net.latency,
@@ -258,24 +294,25 @@ def calibrate(base: Scenario, store: Path, *, replications: int, lambdas: Sequen
             "explicit": rows}
 
 
-def _represents(eq: dict[str, Any], lam: np.ndarray, c_mean: np.ndarray, c_half: np.ndarray,
-                cost: Interval, mu: float) -> dict[str, Any]:
+def _represents(eq: dict[str, Any], lam: np.ndarray, r_mean: np.ndarray, r_half: np.ndarray,
+                ratio: Interval, mu: float) -> dict[str, Any]:
     """Whether the stand-in at the equivalent rate represents the flow: not saturated
-    (the rate is finite and below mu) and its cost-to-go there (interpolated, with its
-    95 % half-width) overlaps the flow's mean car's 95 % interval."""
+    (the rate is finite and below mu) and its cost ratio to standard MPC there
+    (interpolated, with its 95 % half-width) overlaps the flow's mean car's 95 % interval:
+    the same edge help buys the same saving."""
     x = eq["estimate"]
     if eq["censored"] == "above" or not math.isfinite(x) or x >= mu:
         return {"ok": False, "why": "saturated: no background rate below mu starves the "
-                                    "stand-in as much", "standin_cost": math.nan}
-    ok_c = ~np.isnan(c_mean)
-    if ok_c.sum() < 2 or math.isnan(cost.estimate):
-        return {"ok": False, "why": "no cost to compare", "standin_cost": math.nan}
-    at = float(np.interp(x, lam[ok_c], c_mean[ok_c]))
-    half = float(np.interp(x, lam[ok_c], c_half[ok_c]))
-    ok = at - half <= cost.high and at + half >= cost.low
-    why = "" if ok else (f"the stand-in's cost there, {at:.0f} +/- {half:.0f}, is outside the "
-                         f"mean car's [{cost.low:.0f}, {cost.high:.0f}]")
-    return {"ok": bool(ok), "why": why, "standin_cost": at}
+                                    "stand-in as much", "standin_ratio": math.nan}
+    ok_r = ~np.isnan(r_mean)
+    if ok_r.sum() < 2 or math.isnan(ratio.estimate):
+        return {"ok": False, "why": "no cost ratio to compare", "standin_ratio": math.nan}
+    at = float(np.interp(x, lam[ok_r], r_mean[ok_r]))
+    half = float(np.interp(x, lam[ok_r], np.nan_to_num(r_half[ok_r])))
+    ok = at - half <= ratio.high and at + half >= ratio.low
+    why = "" if ok else (f"the stand-in saves {1 - at:.1%} +/- {half:.1%} there, the mean "
+                         f"car [{1 - ratio.high:.1%}, {1 - ratio.low:.1%}]")
+    return {"ok": bool(ok), "why": why, "standin_ratio": at}
 
 
 def _fmt(x: float) -> str:
@@ -298,10 +335,10 @@ def table(res: dict[str, Any]) -> str:
             "car counts")
     lines = [head, "",
              f"{'flow':>9} {'cars':>5} {'on road':>8} {'mean car samples/tick':>22} "
-             f"{'car 0':>6} {'mean car cost':>22} {'car PoF':>7}  {'lambda, paired':>18}  "
-             f"{'lambda, bands':>18}  stand-in represents it?"]
+             f"{'car 0':>6} {'mean car E-MPC/MPC':>20} {'car PoF':>7}  {'lambda, paired':>18}"
+             f"  {'lambda, bands':>18}  stand-in represents it?"]
     for r in res["explicit"]:
-        sp, c, eq, pr = (r["samples_per_tick"], r["cost_to_go"], r["lambda_equivalent"],
+        sp, c, eq, pr = (r["samples_per_tick"], r["cost_ratio"], r["lambda_equivalent"],
                          r["lambda_paired"])
         note = {"below": " (at or above lambda = 0)",
                 "above": " (beyond the grid: saturated)"}.get(eq["censored"] or "", "")
@@ -316,7 +353,7 @@ def table(res: dict[str, Any]) -> str:
             f"{_label(res, r['value']):>9} {r['cars']['estimate']:5.1f} {road:8.1f} "
             f"{sp['estimate']:7.1f} [{sp['low']:6.1f}, {sp['high']:6.1f}] "
             f"{r['car0_samples_per_tick']['estimate']:6.1f} "
-            f"{c['estimate']:7.0f} [{c['low']:6.0f}, {c['high']:6.0f}] "
+            f"{c['estimate']:6.3f} [{c['low']:5.3f}, {c['high']:5.3f}] "
             f"{r['pof']['estimate']:7.2f}  {paired:>18}  {_fmt(eq['estimate']):>5} "
             f"[{_fmt(eq['low'])}, {_fmt(eq['high'])}]{note}  {verdict}")
     lines += ["", "cars: cars an episode; on road: cars driving at once (car-seconds over "
@@ -324,15 +361,17 @@ def table(res: dict[str, Any]) -> str:
               "equivalent rate seed by seed (same seeds in both sweeps), mean and 95 % "
               "t-interval; lambda, bands: where the stand-in's mean curve meets the mean "
               "car's, and every rate at which its 95 % band meets the mean car's interval; "
-              "represents: the stand-in is not saturated there and its cost-to-go there "
+              "E-MPC/MPC: a car's cost-to-go under E-MPC over its cost alone under standard "
+              "MPC (same route, same local samples), the mean over the cars that reached under "
+              "both; represents: the stand-in is not saturated there and its ratio there "
               "overlaps the mean car's"]
     lines += ["", "stand-in: one car of the same kind alone with background (lambda, mu)",
-              f"{'lambda':>7} {'rho':>5} {'edge samples/tick':>22} {'cost-to-go':>24}"]
+              f"{'lambda':>7} {'rho':>5} {'edge samples/tick':>22} {'E-MPC/MPC':>22}"]
     for s in res["standin"]:
-        sp, c = s["samples_per_tick"], s["cost_to_go"]
+        sp, c = s["samples_per_tick"], s["cost_ratio"]
         lines.append(f"{s['lambda']:7.0f} {s['lambda'] / res['mu']:5.2f} "
                      f"{sp['estimate']:7.1f} [{sp['low']:6.1f}, {sp['high']:6.1f}] "
-                     f"{c['estimate']:7.0f} [{c['low']:6.0f}, {c['high']:6.0f}]")
+                     f"{c['estimate']:8.3f} [{c['low']:5.3f}, {c['high']:5.3f}]")
     return "\n".join(lines)
 
 

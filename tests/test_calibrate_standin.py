@@ -48,7 +48,7 @@ seed = 0
 [world]
 map_id = 160
 [mpc]
-max_ticks = 60
+max_ticks = 700
 [network]
 request_model = "mm1"
 late_requests = "drop"
@@ -87,7 +87,8 @@ def test_small_calibration_end_to_end(tmp_path, capsys) -> None:
     # four cars on the road at once at most, one at least; every car counts
     assert 1.0 <= four["on_road"]["estimate"] <= 4.0
     assert four["car0_samples_per_tick"]["estimate"] >= four["samples_per_tick"]["low"] - 50
-    assert set(four["represents"]) == {"ok", "why", "standin_cost"}
+    assert set(four["represents"]) == {"ok", "why", "standin_ratio"}
+    assert 0.0 < four["cost_ratio"]["estimate"] < 2.0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # resumable: a second run reuses the store (same answer)
     assert cal.main(args) == 0

@@ -188,3 +188,46 @@ def test_a_district_flow_its_entries_cannot_carry_is_refused_before_any_episode(
     assert p.returncode == 2 and "allowed: at least 0.2531 s" in p.stderr, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
     assert not store.exists()  # no empty store behind
+
+
+def test_a_pair_s_reference_is_planned_once_per_machine(tmp_path: Path, monkeypatch) -> None:
+    """The disk cache gives the planner's reference bit for bit, keeps a pair without a
+    path, and plans again over a file it cannot read."""
+    from emcsim.world import reference_cache
+    from emcsim.world import world as W
+
+    monkeypatch.setenv("EMCSIM_CACHE_DIR", str(tmp_path))
+    sc = Scenario()
+    world_for(sc)
+    calls = []
+    real = W.plan_reference
+
+    def counting(m, cfg):
+        if tuple(m.start) != (0.05, 0.05):  # the map's own route is not a pair's
+            calls.append((tuple(m.start), tuple(m.goal)))
+        return real(m, cfg)
+
+    monkeypatch.setattr(W, "plan_reference", counting)
+    pair = ((0.1, 0.8), (0.9, 0.2))
+    W._od_world.cache_clear()
+    a = W.od_world(sc, *pair)
+    W._od_world.cache_clear()
+    b = W.od_world(sc, *pair)
+    assert len(calls) == 1  # the second came from disk
+    np.testing.assert_array_equal(a.reference.points, b.reference.points)
+    np.testing.assert_array_equal(a.reference.waypoints, b.reference.waypoints)
+    assert a.reference.length == b.reference.length
+    files = list((tmp_path / "references").rglob("*.npz"))
+    assert len(files) == 1 and (files[0].stat().st_mode & 0o777) == 0o600
+    files[0].write_bytes(b"not a zip")  # unreadable: planned again, the same path
+    W._od_world.cache_clear()
+    c = W.od_world(sc, *pair)
+    assert len(calls) == 2
+    np.testing.assert_array_equal(a.reference.points, c.reference.points)
+    bad = ((0.15, 0.5), (0.85, 0.55))  # the start is within the planner's inflation
+    for _ in range(2):
+        W._od_world.cache_clear()
+        with pytest.raises(reference_cache.NoReferencePathError):
+            W.od_world(sc, *bad)
+    assert len(calls) == 3
+    W._od_world.cache_clear()

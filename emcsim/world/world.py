@@ -37,6 +37,7 @@ from emcsim.world.reference import (
     plan_reference,
     reference_from_line,
 )
+from emcsim.world.reference_cache import cached_reference
 
 __all__ = ["World", "line_world", "make_world", "od_world", "require_scenario", "world_for"]
 
@@ -165,14 +166,18 @@ def _od_world(world: WorldConfig, reference: ReferenceConfig, library: LibraryCo
     base = _world(world, reference, library, vehicle, "")  # world_for's cache entry
     m = dataclasses.replace(base.map, start=np.array(origin, dtype=np.float64),
                             goal=np.array(destination, dtype=np.float64))
-    return World(m, plan_reference(m, reference), base.library, base.generator_version)
+    # the map is the world's config's (with the vehicle's and the planner's clearance)
+    ref = cached_reference((world, reference, vehicle, base.generator_version, origin,
+                            destination), lambda: plan_reference(m, reference))
+    return World(m, ref, base.library, base.generator_version)
 
 
 def od_world(scenario: Scenario, origin: tuple[float, float],
              destination: tuple[float, float]) -> World:
     """The (cached) world of a seeded map driven from ``origin`` to ``destination`` (map
     units): the map of :func:`world_for` with its own RRT* reference path (issue 19, a car
-    of ``traffic.od = "random"``).
+    of ``traffic.od = "random"``), planned once per machine
+    (:mod:`emcsim.world.reference_cache`) and kept in the process.
 
     Raises
     ------
