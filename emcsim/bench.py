@@ -102,7 +102,10 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     from emcsim.world.world import world_for
 
     res: dict[str, Any] = {}
-    res["fresh_process_cold_cache"] = _fresh_process(cold=True)
+    # the cold-cache first episode compiles every kernel of it in a fresh process (tens of
+    # CPU seconds): measured by the full benchmark only
+    res["fresh_process_cold_cache"] = ({"skipped": "--quick"} if quick
+                                       else _fresh_process(cold=True))
     res["fresh_process"] = _fresh_process()
     res["cli_one_episode_s_warm_cache"] = _cli_one_episode()
 
@@ -205,9 +208,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
         f"fresh process: import+world {f['import_and_world_s']:.2f} s, first episode "
         f"(compile or cache load) {f['first_episode_s']:.2f} s, peak RSS "
         f"{f['peak_rss_mb']:.0f} MB",
-        f"cold numba cache (first-call compile): import+world "
-        f"{res['fresh_process_cold_cache']['import_and_world_s']:.2f} s, first episode "
-        f"{res['fresh_process_cold_cache']['first_episode_s']:.2f} s",
+        _cold_line(res["fresh_process_cold_cache"]),
         f"`emcsim run` one episode, fresh process, warm cache: "
         f"{res['cli_one_episode_s_warm_cache']:.2f} s",
         *[f"E-MPC {k} (map 160, N=20 uniform, c_i in {{5,10,20,40}}, delta1, p=1{v['load']}): "
@@ -237,6 +238,14 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
         res["traffic"].pop("_line"),
     ])
     return res
+
+
+def _cold_line(cold: dict[str, Any]) -> str:
+    if "skipped" in cold:
+        return "cold numba cache (first-call compile): not measured with --quick"
+    return (f"cold numba cache (first-call compile): import+world "
+            f"{cold['import_and_world_s']:.2f} s, first episode "
+            f"{cold['first_episode_s']:.2f} s")
 
 
 class _CountingEnv(simpy.Environment):

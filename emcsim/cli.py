@@ -573,7 +573,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Benchmark the engine kernels, episodes and E-MPC; with "
                                    "--sweep the sweep throughput.")
     _json_flag(b, "the figures")
-    b.add_argument("--quick", action="store_true", help="fewer repeats")
+    b.add_argument("--quick", action="store_true",
+                   help="fewer repeats, smaller sizes, no cold-cache compile")
     b.add_argument("--sweep", action="store_true",
                    help="sweep throughput with 1 and 2 workers, and sweep memory (minutes)")
     _quiet(b)
