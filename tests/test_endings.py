@@ -115,7 +115,8 @@ def _argv(c: Ending, tmp_path: Path) -> list[str]:
         return ["plan", "p.toml", "--max-cost", "1e9", "--servers", "0,1,2,4", "--full-grid",
                 "--replications", "4", "--max-replications", "4", "--store", store,
                 "--workers", str(c.workers), "--quiet"]
-    return ["run", "p.toml", "--replications", "50", "--quiet"]
+    # enough episodes that a warm cache cannot finish them in the 5 s before the signal
+    return ["run", "p.toml", "--replications", "5000", "--quiet"]
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
