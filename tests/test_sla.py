@@ -33,7 +33,7 @@ from emcsim.planning.search import (
     plan_capacity,
     required_replications,
 )
-from emcsim.plots.plan import frontier_levels, plan_heatmap
+from emcsim.plots.plan import answer_spans, frontier_levels, plan_heatmap
 
 ROOT = Path(__file__).resolve().parents[1]
 Ep = namedtuple("Ep", "valid cost_to_go")
@@ -393,6 +393,15 @@ def test_figure_frontier_is_the_printed_answer() -> None:
         assert all(f"N* = {ld.answer}" in t if ld.answer is not None else
                    t.endswith(("none", "undecided")) for t, ld in zip(ticks, res.loads,
                                                                       strict=True))
+        # the answer's interval: one bar per load with one, from low to high
+        bars = [ln for ln in ax.lines if ln.get_gid() == "answer_interval"]
+        spans = [s for s in answer_spans(res) if s is not None]
+        assert len(bars) == len(spans) and spans
+        for bar, (lo, hi) in zip(bars, spans, strict=True):
+            y0, y1 = bar.get_ydata()
+            assert y0 == pytest.approx(lo - 0.45)
+            assert y1 == pytest.approx(min(hi, len(NS) - 1) + 0.45)
+    assert any(ld.answer_low != ld.answer_high for ld in res.loads)  # one spans cells
     assert "cost limit map 160: 1000" in " ".join(fig._suptitle.get_text().split())
 
 

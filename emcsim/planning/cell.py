@@ -205,9 +205,8 @@ class CellTest:
             Interval(math.nan, math.nan, math.nan, 0, level)
         pof = Interval(math.nan, 0.0, 1.0, 0, level)
         deff = 1.0
-        if d is not None:
-            rate = self.seen["pof"][0] if "pof" in self.seen else \
-                clustered_wilson(d.failed, d.cars, level)
+        if d is not None:  # on every episode the cell ran (its deciding look: ``why``)
+            rate = clustered_wilson(d.failed, d.cars, level)
             pof, deff = rate.interval, rate.design_effect
         margin, limit, corr, saved, eps = None, math.nan, math.nan, math.nan, math.nan
         cost_names = [n for n in self.names if n != "pof" and n in self.seen]

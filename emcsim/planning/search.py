@@ -225,7 +225,8 @@ def prepare_plan(scenario: Scenario, *, max_cost: float | None, max_pof: float |
     within_tolerance : {"fails", "meets"}
         Whether a cell within tolerance whose estimate meets counts as meeting.
     fleet_metric : {"mean", "p95", "worst", "car0"}, optional
-        Default ``"mean"`` when a load has more than one car, else ``"car0"``.
+        Default ``"mean"`` when more than one car drives (a load with several cars, or a
+        ``[traffic]`` flow), else ``"car0"``.
     n_values, loads, agents, maps
         Candidate server counts, M/M/1 pairs ``(lambda, mu)``, numbers of explicit cars and
         map ids; loads are the product of pairs and car counts.
@@ -283,7 +284,15 @@ def prepare_plan(scenario: Scenario, *, max_cost: float | None, max_pof: float |
         str(tolerance), "tolerance")
     ptol = pof_tolerance if isinstance(pof_tolerance, Tolerance) else Tolerance.parse(
         str(pof_tolerance), "pof_tolerance")
-    metric = fleet_metric or default_metric(max(ld.agents for ld in load_list))
+    traffic = getattr(scenario, "traffic", None)  # issue 19's flows, once they are there
+    flows = traffic is not None and (getattr(traffic, "cars", 0) > 1
+                                     or getattr(traffic, "flow_per_min", 0) > 0)
+    metric = fleet_metric or default_metric(2 if flows else
+                                            max(ld.agents for ld in load_list))
+    for name, t, lim in (("tolerance", tol, max_cost), ("pof_tolerance", ptol, max_pof)):
+        if t.relative and lim == 0:
+            raise ConfigError(f"{name}: a percentage of a limit of 0 is 0; allowed: an "
+                              "absolute tolerance (a number without %)")
     sla = SLA(max_cost, max_pof, relative_cost, confidence, relative_gain, reference_c, tol,
               ptol, within_tolerance, metric)
     start = replications if replications is not None else \

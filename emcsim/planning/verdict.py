@@ -207,8 +207,9 @@ class Decision:
     decision : str
         ``feasible``, ``infeasible``, ``within tolerance`` or ``undecided``.
     cost, pof : Interval
-        E-MPC's cost (the metric's mean over valid episodes) and PoF at the level of the
-        look that decided.
+        E-MPC's cost (the metric's mean over valid episodes) and PoF over all the cell's
+        episodes, at the level of its last look (the deciding interval of each constraint
+        is in ``margin`` and ``why``).
     limit : float
         The cost limit on the cell's seeds (NaN without a cost form).
     why : str
