@@ -73,9 +73,16 @@ def plan_report(result: PlanResult, *, figure: str | None, command: str) -> str:
     rule = (f", rule `{result.map_rule}` (worst: the SLA must hold on every map; pooled: on "
             "their episodes together)" if len(result.maps) > 1 or seeded else "")
     cap = "" if s.cap is None else f" (at most {s.cap}: a cell it stops is undecided)"
+    pr = result.pairing()
     paired = (f" Relative limits are tested paired: standard MPC runs on {result.mpc_ratio} "
               "times each cell's seeds, and every test's interval is of E-MPC's mean minus "
-              "the limit on the same seeds, so the limit's uncertainty is inside it."
+              "the limit on the same seeds, so the limit's uncertainty is inside it. The "
+              "correlation of E-MPC and MPC on a seed was "
+              f"{_f(pr['correlation']['median'], '.2f')} (median over the cells; "
+              f"{_f(pr['correlation']['min'], '.2f')} to "
+              f"{_f(pr['correlation']['max'], '.2f')}), which saved "
+              f"{_f(100 * pr['variance_saved']['median'], '.0f')} % of the variance of "
+              "independent samples of the same sizes (median)."
               if result.mpc_ratio else "")
     step = "doubling" if not s.batch else f"{s.batch} at a time"
     lines += ["", f"{world}{rule}. **Servers** N in {list(result.n_values)}.", "",

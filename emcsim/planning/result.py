@@ -258,6 +258,19 @@ class PlanResult:
             out[m] = min(vals) if vals else math.nan
         return out
 
+    def pairing(self) -> dict[str, float]:
+        """The evaluated cells' correlation of E-MPC and MPC on common seeds and the
+        variance the pairing saved: medians, smallest and largest (NaN: no relative form)."""
+        cells = [c.verdict for ld in self.loads for c in ld.cells]
+        out = {}
+        for key in ("correlation", "variance_saved"):
+            vals = [getattr(v, key) for v in cells if not math.isnan(getattr(v, key))]
+            vals.sort()
+            out[key] = {"median": vals[len(vals) // 2] if vals else math.nan,
+                        "min": vals[0] if vals else math.nan,
+                        "max": vals[-1] if vals else math.nan}
+        return out
+
     def spent(self) -> str:
         """``1234 E-MPC, 4000 MPC and 300 MPC(c = 1000) episodes``."""
         rich = (f" and {self.rich_episodes} MPC(c = {self.sla.reference_c})"
@@ -371,7 +384,7 @@ class PlanResult:
                 "tolerances": {str(m): t for m, t in self.tolerances.items()},
                 "mpc_reference": {str(m): _iv(v) for m, v in self.mpc_reference.items()},
                 "rich_reference": {str(m): _iv(v) for m, v in self.rich_reference.items()},
-                "mpc_ratio": self.mpc_ratio,
+                "mpc_ratio": self.mpc_ratio, "pairing": self.pairing(),
                 "episodes": {"empc": self.episodes, "mpc": self.mpc_episodes,
                              "rich": self.rich_episodes},
                 "monotone": self.monotone, **self.extra,
