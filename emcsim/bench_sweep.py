@@ -41,8 +41,24 @@ if __name__ == "__main__":
 """
 
 
+def _warm_worker(scenario_toml: str, pause_s: float) -> int:
+    """A pool's first task: the world of the sweep's first cell and the kernels (a one-tick
+    episode), then a pause, so that each of the pool's workers takes one."""
+    from emcsim.experiments.batch import _base
+    from emcsim.sim.episode import run_episode
+
+    sc = _base(scenario_toml).cells()[0][1].with_overrides({"mpc.max_ticks": 1})
+    run_episode(sc, 0, controller="empc")
+    time.sleep(pause_s)
+    return os.getpid()
+
+
 def _throughput(workers: int, replications: int, store: Path) -> dict[str, Any]:
+    """One sweep on a pool of ``workers``: its start-up (spawning the workers, their imports,
+    the world and the kernels: one warm-up task each) timed apart from the sweep on the
+    warm pool; ``episodes_per_s`` counts both, ``warm_episodes_per_s`` the sweep alone."""
     from emcsim.config import SweepConfig, load_scenario
+    from emcsim.experiments.executors import shutdown_pool, worker_pool
     from emcsim.experiments.sweep import run_sweep
 
     path = Path(__file__).resolve().parents[1] / "scenarios" / "density.toml"
@@ -51,11 +67,21 @@ def _throughput(workers: int, replications: int, store: Path) -> dict[str, Any]:
                                                 ("network.n_servers", (5, 10, 15, 20))),
                                 replications=replications, controllers=("empc",))
     sc = dataclasses.replace(sc, sweep=SweepConfig(**dataclasses.asdict(sweep)))
-    t = time.perf_counter()  # pool start-up, worker imports and world builds included
-    s = run_sweep(sc, store, workers=workers, progress=False)
-    wall = time.perf_counter() - t
-    return {"workers": workers, "episodes": s.ran, "wall_s": wall,
-            "episodes_per_s": s.ran / wall}
+    t = time.perf_counter()
+    pool = worker_pool(workers)
+    try:
+        pids = {f.result() for f in [pool.submit(_warm_worker, sc.to_toml(), 0.5)
+                                     for _ in range(workers)]}
+        startup = time.perf_counter() - t
+        t1 = time.perf_counter()
+        s = run_sweep(sc, store, executor=pool, workers=workers, progress=False)
+        warm = time.perf_counter() - t1
+    finally:
+        shutdown_pool(pool)
+    wall = startup + warm
+    return {"workers": workers, "episodes": s.ran, "wall_s": wall, "startup_s": startup,
+            "warm_s": warm, "warmed_workers": len(pids), "episodes_per_s": s.ran / wall,
+            "warm_episodes_per_s": s.ran / warm}
 
 
 def run_sweep_bench(quick: bool = False) -> dict[str, Any]:
@@ -67,9 +93,14 @@ def run_sweep_bench(quick: bool = False) -> dict[str, Any]:
         runs = {w: [_throughput(w, reps, Path(d) / f"w{w}-{k}.db") for k in range(repeats)]
                 for w in (1, 2)}
         med = {w: statistics.median(r["episodes_per_s"] for r in runs[w]) for w in runs}
-        out["throughput"] = {"1": {**runs[1][0], "episodes_per_s": med[1]},
-                             "2": {**runs[2][0], "episodes_per_s": med[2]},
+        hot = {w: statistics.median(r["warm_episodes_per_s"] for r in runs[w]) for w in runs}
+        up = {w: statistics.median(r["startup_s"] for r in runs[w]) for w in runs}
+        out["throughput"] = {"1": {**runs[1][0], "episodes_per_s": med[1],
+                                   "warm_episodes_per_s": hot[1], "startup_s": up[1]},
+                             "2": {**runs[2][0], "episodes_per_s": med[2],
+                                   "warm_episodes_per_s": hot[2], "startup_s": up[2]},
                              "repeats": repeats, "speedup": med[2] / med[1],
+                             "warm_speedup": hot[2] / hot[1],
                              "all": {str(w): [r["episodes_per_s"] for r in runs[w]]
                                      for w in runs}}
         ticks = 100 if quick else 300
@@ -87,7 +118,10 @@ def run_sweep_bench(quick: bool = False) -> dict[str, Any]:
         f"{t1['episodes_per_s']:.1f} episodes/s, 2 workers {t2['episodes_per_s']:.1f} "
         f"episodes/s ({out['throughput']['speedup']:.2f}x; medians of "
         f"{out['throughput']['repeats']} runs of {t1['episodes']} episodes, worker start-up "
-        f"included)",
+        f"included); start-up (spawn, imports, world, kernels) {t1['startup_s']:.1f} s and "
+        f"{t2['startup_s']:.1f} s; on the warm pool {t1['warm_episodes_per_s']:.1f} and "
+        f"{t2['warm_episodes_per_s']:.1f} episodes/s "
+        f"({out['throughput']['warm_speedup']:.2f}x)",
         f"{m['episodes']}-episode sweep, 2 workers, max_ticks {m['max_ticks']}: "
         f"{m['elapsed_s']:.0f} s; peak RSS driver {m['driver_peak_mb']:.0f} MB, largest "
         f"worker {m['largest_worker_peak_mb']:.0f} MB; total <= "
