@@ -48,6 +48,11 @@ __all__ = ["EngineArrays", "Scratch", "plan_tick", "plan_tick_regions", "execute
 
 REASON_RUNNING = -1
 REASON_REACHED = 0
+#: A car arrives within ``goal_tol`` of its destination *at the end of its route*: where the
+#: reference path's nearest point to it has at most ``ARRIVAL_ARC * goal_tol`` (plus two
+#: points' spacing) of the path left. A route that passes near its own destination earlier
+#: (a loop of a road network, a lane back beside the way out) does not end there.
+ARRIVAL_ARC = 3.0
 REASON_COLLISION = 1
 REASON_TIMEOUT = 2
 
@@ -312,8 +317,9 @@ def _step(a: EngineArrays, x: float, y: float, theta: float, j: int, blind: bool
     reason = REASON_RUNNING
     if collided:
         reason = REASON_COLLISION
-    elif math.sqrt((nx - a.gx) ** 2 + (ny - a.gy) ** 2) <= a.goal_tol:
-        reason = REASON_REACHED
+    elif math.sqrt((nx - a.gx) ** 2 + (ny - a.gy) ** 2) <= a.goal_tol and \
+            (a.ref.shape[0] - 1 - n0) * a.spacing <= ARRIVAL_ARC * a.goal_tol + 2.0 * a.spacing:
+        reason = REASON_REACHED  # at the destination, at the end of its route
     return nx, ny, nth, cost, clearance, reason, region, n0
 
 
