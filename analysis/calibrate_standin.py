@@ -74,11 +74,13 @@ def fleet_axis(base: Scenario) -> str:
                       "'network.agents' axis")
 
 
-def sweeps(base: Scenario, lambdas: Sequence[float], replications: int
-           ) -> tuple[Scenario, Scenario]:
+def sweeps(base: Scenario, lambdas: Sequence[float], replications: int,
+           standin_replications: int | None = None) -> tuple[Scenario, Scenario]:
     """The fleet sweep (the scenario's own fleet axis) and the stand-in sweep (one car of
-    the same kind, ``network.load_lambda`` over ``lambdas``), E-MPC only (:func:`mpc_twin`
-    gives each its standard-MPC twin, the reference of a car's cost)."""
+    the same kind, ``network.load_lambda`` over ``lambdas``, on ``standin_replications``
+    seeds, default ``replications``; the first ``replications`` are the fleet's), E-MPC
+    only (:func:`mpc_twin` gives each its standard-MPC twin, the reference of a car's
+    cost)."""
     axis = fleet_axis(base)
     values = dict(base.sweep.axes)[axis]
     explicit = dataclasses.replace(base, name=f"{base.name}-explicit", sweep=SweepConfig(
@@ -90,7 +92,7 @@ def sweeps(base: Scenario, lambdas: Sequence[float], replications: int
             "traffic.flow_per_min": 0.0, "traffic.duration_s": 0.0, "traffic.cars": 1})
     standin = dataclasses.replace(one, name=f"{base.name}-standin", sweep=SweepConfig(
         axes=(("network.load_lambda", tuple(float(x) for x in lambdas)),),
-        replications=replications, controllers=("empc",)))
+        replications=standin_replications or replications, controllers=("empc",)))
     return explicit, standin
 
 
@@ -234,9 +236,15 @@ def cost_ratios(cars, key: str):
 
 
 def calibrate(base: Scenario, store: Path, *, replications: int, lambdas: Sequence[float],
-              workers: int, progress: bool = True) -> dict[str, Any]:
-    """Run (or resume) both sweeps into ``store`` and compute the calibration."""
-    explicit, standin = sweeps(base, lambdas, replications)
+              workers: int, progress: bool = True,
+              standin_replications: int | None = None) -> dict[str, Any]:
+    """Run (or resume) both sweeps into ``store`` and compute the calibration.
+
+    The stand-in's curve and cost ratios use all its ``standin_replications`` seeds (a
+    single car's ratio is spread by its pair: more seeds narrow the band cheaply); the
+    paired rates use the seeds both sweeps share, the fleet's ``replications``."""
+    s_reps = standin_replications or replications
+    explicit, standin = sweeps(base, lambdas, replications, s_reps)
     axis, lam_key = fleet_axis(base), "network.load_lambda"
     for sw in (explicit, standin, mpc_twin(explicit), mpc_twin(standin)):
         run_sweep(sw, store, workers=workers, progress=progress)
@@ -261,7 +269,8 @@ def calibrate(base: Scenario, store: Path, *, replications: int, lambdas: Sequen
     s_high = np.array([c["samples_per_tick"].high for c in curve])
     r_mean = np.array([c["cost_ratio"].estimate for c in curve])
     r_half = np.array([(c["cost_ratio"].high - c["cost_ratio"].low) / 2 for c in curve])
-    seeds = sorted(int(v) for v in st["seed"].unique())
+    seeds = sorted(set(int(v) for v in st["seed"].unique())
+                   & set(int(v) for v in ex["seed"].unique()))  # common random numbers
 
     def by_seed(df) -> np.ndarray:
         d = df.set_index("seed")["fleet.edge_samples_per_tick"]
@@ -289,6 +298,7 @@ def calibrate(base: Scenario, store: Path, *, replications: int, lambdas: Sequen
             "mu": mu, "agent_stagger_s": net.agent_stagger_s, "agent_phase": net.agent_phase,
             "od": base.traffic.od, "duration_s": base.traffic.duration_s,
             "replications": replications, "seeds": [base.seed, base.seed + replications - 1],
+            "standin_replications": s_reps,
             "standin": [{"lambda": float(x), **{n: v.as_dict() for n, v in c.items()}}
                         for x, c in zip(lam, curve, strict=True)],
             "explicit": rows}
@@ -365,7 +375,8 @@ def table(res: dict[str, Any]) -> str:
               "MPC (same route, same local samples), the mean over the cars that reached under "
               "both; represents: the stand-in is not saturated there and its ratio there "
               "overlaps the mean car's"]
-    lines += ["", "stand-in: one car of the same kind alone with background (lambda, mu)",
+    lines += ["", "stand-in: one car of the same kind alone with background (lambda, mu), "
+              f"{res.get('standin_replications', res['replications'])} replications",
               f"{'lambda':>7} {'rho':>5} {'edge samples/tick':>22} {'E-MPC/MPC':>22}"]
     for s in res["standin"]:
         sp, c = s["samples_per_tick"], s["cost_ratio"]
@@ -427,6 +438,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("scenario", nargs="?", type=Path, default=DEFAULT_SCENARIO)
     p.add_argument("--replications", type=int, default=None,
                    help="episodes per cell (default: the scenario's sweep.replications)")
+    p.add_argument("--standin-replications", type=int, default=None, metavar="R",
+                   help="episodes per stand-in rate (default: --replications; the first "
+                        "--replications seeds are shared with the fleet for the paired "
+                        "rate)")
     p.add_argument("--lambdas", default=None,
                    help="comma-separated stand-in rates, 1/s (default: fractions "
                         + ", ".join(f"{f:g}" for f in DEFAULT_FRACTIONS) + " of mu)")
@@ -446,6 +461,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         reps = args.replications or (base.sweep.replications if base.sweep else 10)
         if reps < 2:
             raise ConfigError(f"--replications: {reps} is not allowed; allowed: >= 2")
+        s_reps = args.standin_replications or reps
+        if s_reps < reps:
+            raise ConfigError(f"--standin-replications: {s_reps} is not allowed; allowed: "
+                              f"at least --replications ({reps})")
         mu = base.network.load_mu
         lambdas = ([float(x) for x in args.lambdas.split(",")] if args.lambdas
                    else [f * mu for f in DEFAULT_FRACTIONS])
@@ -455,7 +474,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             store = args.store or Path(tmp) / "calibration.db"
             res = calibrate(base, store, replications=reps, lambdas=lambdas,
-                            workers=args.workers, progress=not args.json)
+                            workers=args.workers, progress=not args.json,
+                            standin_replications=s_reps)
     except ConfigError as exc:
         print(f"calibrate_standin: {exc}", file=sys.stderr)
         return 2

@@ -94,9 +94,20 @@ def test_small_calibration_end_to_end(tmp_path, capsys) -> None:
     assert cal.main(args) == 0
     assert capsys.readouterr().out == text
     assert "every car counts" in cal.table(res)
+    # more stand-in seeds: the fleet's two seeds stay paired, the curve uses all four
+    more = [*args, "--standin-replications", "4"]
+    assert cal.main(more) == 0
+    res4 = json.loads(capsys.readouterr().out)
+    assert res4["standin_replications"] == 4 and res4["explicit"][0]["cars"] == one["cars"]
+    assert len(res4["explicit"][1]["lambda_paired"]["per_seed"]) == 2
+    assert res4["standin"][0]["cars"]["estimate"] == 1.0
+    assert res4["standin"][0]["samples_per_tick"] != zero["samples_per_tick"]
 
 
 def test_bad_arguments_exit_2(capsys) -> None:
     assert cal.main(["--lambdas", "5"]) == 2
     assert "--lambdas" in capsys.readouterr().err
     assert cal.main(["--replications", "1"]) == 2
+    assert "--replications" in capsys.readouterr().err
+    assert cal.main(["--replications", "3", "--standin-replications", "2"]) == 2
+    assert "--standin-replications: 2 is not allowed" in capsys.readouterr().err
