@@ -466,7 +466,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "--max-replications, the cap is derived from E)")
     pc.add_argument("--dry-run", action="store_true",
                     help="print the cells, the worst-case episodes and a time estimate "
-                         "(one measured episode per map), store nothing, exit 0")
+                         "(one measured episode per map, and per flow with --flows), store "
+                         "nothing, exit 0")
     pc.add_argument("--maps", "--map", dest="maps", default=None, metavar="ID,ID,...",
                     action=_Typed,
                     help="comma-separated map ids (default: the scenario's world.map_id "
@@ -480,6 +481,11 @@ def build_parser() -> argparse.ArgumentParser:
     pc.add_argument("--agents", default=None, metavar="K,K,...",
                     help="comma-separated numbers of explicit cars K to plan for "
                          "(default: the scenario's network.agents axis)")
+    pc.add_argument("--flows", default=None, metavar="F,F,...",
+                    help="comma-separated [traffic] flows to plan for, cars per minute "
+                         "(> 0; the scenario's traffic section gives their window, "
+                         "traffic.duration_s or traffic.cars; default: the scenario's "
+                         "traffic.flow_per_min axis); not with --agents above 1")
     pc.add_argument("--store", type=Path, default=None, metavar="STORE",
                     help="SQLite result store (reused and resumable; default: in-process, "
                          "nothing stored)")

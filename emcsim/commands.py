@@ -560,6 +560,31 @@ def _int_list(name: str, text: str | None) -> list[int] | None:
     return out
 
 
+def _float_list(name: str, text: str | None) -> list[float] | None:
+    """``--flows 6,30.5``: distinct finite numbers > 0 (the planner checks the range)."""
+    if text is None:
+        return None
+    parts = [v.strip() for v in text.split(",")]
+    if not text.strip():
+        raise ConfigError(f"{name}: {text!r} is empty; allowed: at least one number")
+    out = []
+    for v in parts:
+        try:
+            x = float(v)
+        except ValueError:
+            what = "an empty entry" if v == "" else f"{v!r}"
+            raise ConfigError(f"{name}: {text!r} has {what}; allowed: comma-separated "
+                              "numbers > 0, such as 6,30") from None
+        if not math.isfinite(x) or x <= 0:
+            raise ConfigError(f"{name}: {text!r} has {v!r}; allowed: comma-separated "
+                              "numbers > 0, such as 6,30")
+        out.append(x)
+    if len(set(out)) != len(out):
+        dup = next(v for v in out if out.count(v) > 1)
+        raise ConfigError(f"{name}: {text!r} names {dup:g} twice; allowed: distinct numbers")
+    return out
+
+
 def _plan_args(args: argparse.Namespace, sc: Scenario) -> dict[str, Any]:
     """``plan``'s options as :func:`emcsim.planning.search.prepare_plan` arguments."""
     from emcsim.planning.spending import Tolerance
@@ -577,6 +602,7 @@ def _plan_args(args: argparse.Namespace, sc: Scenario) -> dict[str, Any]:
                 replications=args.replications, batch=args.batch,
                 max_replications=args.max_replications, max_episodes=args.max_episodes,
                 maps=maps, agents=agents, n_values=servers, map_rule=args.map_rule,
+                flows=_float_list("--flows", args.flows),
                 strategy="grid" if args.full_grid else "gallop")
 #: The planner's parameters whose ``emcsim plan`` option has another name (every other
 #: parameter is the option of the same dest: ``max_pof`` is ``--max-pof``).
@@ -651,7 +677,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
         rounds[0] += 1
         cells = {(r.scenario.world.map_id, r.scenario.network.n_servers,
                   r.scenario.network.load_lambda, r.scenario.network.load_mu,
-                  r.scenario.network.agents) for r in reqs if r.controller == "empc"}
+                  r.scenario.network.agents, r.scenario.traffic.flow_per_min)
+                 for r in reqs if r.controller == "empc"}
         bar.describe(f"plan {sc.name}: round {rounds[0]}",
                      postfix=f"{len(cells)} cells, up to "
                              f"{max(r.replications for r in reqs)} replications")

@@ -26,6 +26,7 @@ FREE_TEXT = {
     "maps": "a comma list of map ids",
     "servers": "a comma list of server counts",
     "agents": "a comma list of car counts",
+    "flows": "a comma list of flows in cars per minute",
     "sweep": "a scenario name or a sweep hash of the store",
     "store": "a path",
     "cell": "a cell index or label",

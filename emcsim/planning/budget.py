@@ -1,13 +1,15 @@
 """A plan's budget before it runs (``emcsim plan --dry-run``): the cells it could
 evaluate, its worst-case and smallest episode counts, and their wall time from one
-measured episode per distinct world (:mod:`emcsim.experiments.budget`).
+measured episode per distinct world (:mod:`emcsim.experiments.budget`): per map, and per
+map and flow when the plan has a flow axis (a flow's cars are its episode's cost).
 
 - **cells**: every load x candidate N x map (the search visits a few per load, but which
   ones depends on the decisions);
 - **worst case**: every such cell to the hard cap (``--max-replications``, or the cap
   that ``--max-episodes`` allows), plus standard MPC on ``mpc_ratio`` times the cap's
-  seeds and the rich reference on the cap's seeds, per map; without a cap a cell stops by
-  its own bound, which its first stage fixes, so there is no worst case before it runs;
+  seeds and the rich reference on the cap's seeds, per map (and flow); without a cap a
+  cell stops by its own bound, which its first stage fixes, so there is no worst case
+  before it runs;
 - **smallest**: the references' first stage and the largest candidate's first stage at
   every load (what the plan runs before its first decision).
 """
@@ -66,36 +68,44 @@ class PlanBudget:
 
 
 def plan_budget(spec: PlanSpec, workers: int) -> PlanBudget:
-    """Price ``spec`` (module docstring); runs one episode per controller and map."""
+    """Price ``spec`` (module docstring); runs one episode per controller and map (and
+    flow, with a flow axis: a flow's episodes cost more the more cars it brings)."""
     g, sla, s = spec.grid, spec.sla, spec.schedule
     ratio = spec.mpc_ratio if sla.needs_mpc else 0
     gain = sla.relative_gain is not None
-    nl, k, nm = len(g.loads), len(g.ns), len(g.maps)
+    k = len(g.ns)
+    groups = g.groups()
+    members = [[j for j in range(len(g.loads)) if g.fleet(j) == f]
+               for f in range(len(g.flows))]
     samples = []
-    for m in range(nm):  # one E-MPC episode at the middle load and N
-        sc = g.scenario(m, nl // 2, k // 2)
+    for m, f in groups:  # one E-MPC episode at the middle load of the fleet and N
+        j = members[f][len(members[f]) // 2]
+        sc = g.scenario(m, j, k // 2)
+        place = g.base.world.place(g.maps[m])
+        label = f"{place}, {g.flows[f]:g} cars/min" if g.flow_axis else place
         ctrls = ["empc"] + (["mpc"] if ratio else [])
-        samples.append((g.base.world.place(g.maps[m]), sc, ctrls))
+        samples.append((label, sc, ctrls))
     timed = time_worlds(samples)
     if gain:
         rich = time_worlds([(f"{lab} (MPC, c = {sla.reference_c})",
-                             g.rich_scenario(m, sla.reference_c), ["mpc"])
-                            for m, (lab, _, _) in enumerate(samples)])
-        for m, r in enumerate(rich):
-            timed[m].episode_s["rich"] = r.episode_s["mpc"]
+                             g.rich_scenario(grp, sla.reference_c), ["mpc"])
+                            for grp, (lab, _, _) in enumerate(samples)])
+        for grp, r in enumerate(rich):
+            timed[grp].episode_s["rich"] = r.episode_s["mpc"]
 
-    def counts(cap: int, cells_per_map: int) -> list[tuple[int, str, int]]:
+    def counts(cap: int, cells_per_load: int) -> list[tuple[int, str, int]]:
         out = []
-        for m in range(nm):
-            out.append((m, "empc", cells_per_map * cap))
+        for grp, (_, f) in enumerate(groups):
+            out.append((grp, "empc", len(members[f]) * cells_per_load * cap))
             if ratio:
-                out.append((m, "mpc", ratio * cap))
+                out.append((grp, "mpc", ratio * cap))
             if gain:
-                out.append((m, "rich", cap))
+                out.append((grp, "rich", cap))
         return out
 
-    smallest = counts(s.start, nl)
-    worst = None if s.cap is None else counts(s.cap, nl * k)
-    return PlanBudget(nl * k * nm, spec.worst_case, sum(n for _, _, n in smallest), timed,
+    smallest = counts(s.start, 1)
+    worst = None if s.cap is None else counts(s.cap, k)
+    return PlanBudget(len(g.loads) * k * len(g.maps), spec.worst_case,
+                      sum(n for _, _, n in smallest), timed,
                       math.inf if worst is None else estimate_s(worst, timed, workers),
                       estimate_s(smallest, timed, workers), s.cap)

@@ -55,17 +55,18 @@ def plan_report(result: PlanResult, *, figure: str | None, command: str) -> str:
     conf = f"{result.confidence:.0%}"
     lines = [f"# Capacity plan: {result.scenario_name or 'scenario'}", "",
              f"**SLA.** {result.sla.describe()}.", ""]
-    lim = ", ".join(f"{result.place(m)}: {_f(v, '.1f')}" for m, v in result.limits().items())
+    lim = ", ".join(f"{result.reference_name(m)}: {_f(v, '.1f')}"
+                    for m, v in result.limits().items())
     lines.append(f"**Cost limit** (on the references' longest runs): {lim}.")
     for name, refs in (("Standard MPC", result.mpc_reference),
                        (f"MPC with c = {result.sla.reference_c}", result.rich_reference)):
         if refs:
             lines.append(f" {name}'s mean cost: " + ", ".join(
-                f"{result.place(m)}: {iv.estimate:.1f} [{iv.low:.1f}, {iv.high:.1f}] "
+                f"{result.reference_name(m)}: {iv.estimate:.1f} [{iv.low:.1f}, {iv.high:.1f}] "
                 f"({iv.n} valid)" for m, iv in refs.items()) + ".")
     if result.tolerances:
         lines.append(" **Tolerance** (cost units): " + "; ".join(
-            f"{result.place(m)}: " + ", ".join(f"{k} {v:.1f}" for k, v in t.items())
+            f"{result.reference_name(m)}: " + ", ".join(f"{k} {v:.1f}" for k, v in t.items())
             for m, t in result.tolerances.items() if t) + ".")
     seeded = result.seeded
     world = (f"**Maps** {list(result.maps)}" if seeded else

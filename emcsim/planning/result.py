@@ -32,11 +32,14 @@ def sojourn_ms(load: tuple[float, float]) -> float:
 
 @dataclass(frozen=True)
 class Load:
-    """One load of a plan: an M/M/1 background pair and a number of explicit cars."""
+    """One load of a plan: an M/M/1 background pair, a number of explicit cars and a
+    ``[traffic]`` flow in cars per minute (0: none; on a plan without a flow axis, the
+    scenario's own)."""
 
     lam: float
     mu: float
     agents: int = 1
+    flow: float = 0.0
 
     @property
     def sojourn_ms(self) -> float:
@@ -44,25 +47,32 @@ class Load:
         return sojourn_ms((self.lam, self.mu))
 
     def overrides(self) -> dict[str, Any]:
-        """The scenario values of this load."""
-        return {"network.load_lambda": self.lam, "network.load_mu": self.mu,
-                "network.agents": self.agents}
+        """The scenario values of this load (its flow when it has one)."""
+        out: dict[str, Any] = {"network.load_lambda": self.lam, "network.load_mu": self.mu,
+                               "network.agents": self.agents}
+        if self.flow > 0:
+            out["traffic.flow_per_min"] = self.flow
+        return out
 
-    def label(self, mm1: bool = True, cars: bool = False) -> str:
-        """``(lambda, mu)``, ``K=...`` or both; ``no load`` for no background load (not
-        ``(0, 1)``)."""
+    def label(self, mm1: bool = True, cars: bool = False, flows: bool = False) -> str:
+        """``(lambda, mu)``, ``K=...``, ``F cars/min`` or several; ``no load`` for no
+        background load (not ``(0, 1)``)."""
         mm1_text = f"({self.lam:g}, {self.mu:g})" if self.lam > 0 else "no load"
-        parts = ([mm1_text] if mm1 else []) + ([f"K={self.agents}"] if cars else [])
+        parts = ([mm1_text] if mm1 else []) + ([f"K={self.agents}"] if cars else []) + \
+            ([f"{self.flow:g} cars/min"] if flows else [])
         return " ".join(parts) or "scenario load"
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain values for JSON."""
+        """Plain values for JSON (``flow_per_min``: the cells' ``traffic.flow_per_min``, 0
+        without a flow)."""
         return {"lambda": self.lam, "mu": self.mu, "agents": self.agents,
+                "flow_per_min": self.flow,
                 "sojourn_ms": None if math.isinf(self.sojourn_ms) else self.sojourn_ms}
 
-    def sort_key(self) -> tuple[int, float]:
-        """Fewer cars first, then the shorter sojourn (unstable last)."""
-        return self.agents, self.sojourn_ms
+    def sort_key(self) -> tuple[int, float, float]:
+        """Fewer cars first, then the smaller flow, then the shorter sojourn (unstable
+        last)."""
+        return self.agents, self.flow, self.sojourn_ms
 
 
 @dataclass(frozen=True)
@@ -149,9 +159,10 @@ class LoadAnswer:
         return (f"{head}; the fewest N meeting the SLA lies in {self.interval(ns)} with "
                 f"{confidence:.0%}")
 
-    def as_json(self, mm1: bool, cars: bool, confidence: float = math.nan) -> dict[str, Any]:
+    def as_json(self, mm1: bool, cars: bool, confidence: float = math.nan,
+                flows: bool = False) -> dict[str, Any]:
         """The load as in ``emcsim plan --json``."""
-        return {"load": self.load.as_dict(), "label": self.load.label(mm1, cars),
+        return {"load": self.load.as_dict(), "label": self.load.label(mm1, cars, flows),
                 "answer": self.answer, "answer_low": self.answer_low,
                 "answer_high": self.answer_high, "confidence": confidence,
                 "status": self.status,
@@ -174,7 +185,8 @@ class PlanResult:
     strategy: str
     episodes: int
     mpc_episodes: int
-    mpc_reference: dict[int, Interval]
+    #: standard MPC's mean cost per map (per ``(map id, flow)`` with a flow axis)
+    mpc_reference: dict[Any, Interval]
     mm1_axis: bool = True
     cars_axis: bool = False
     scenario_name: str = ""
@@ -185,13 +197,29 @@ class PlanResult:
     places: dict[int, str] = field(default_factory=dict)
     #: how the confidence was spent (None: one test a candidate, one constraint)
     spending: Spending | None = None
-    #: each map's cost tolerances in cost units, by cost form
-    tolerances: dict[int, dict[str, float]] = field(default_factory=dict)
+    #: each map's (map and flow's) cost tolerances in cost units, by cost form
+    tolerances: dict[Any, dict[str, float]] = field(default_factory=dict)
     #: the rich reference's mean cost per map (``relative_gain``)
-    rich_reference: dict[int, Interval] = field(default_factory=dict)
+    rich_reference: dict[Any, Interval] = field(default_factory=dict)
     rich_episodes: int = 0
     #: standard MPC's seeds per cell seed (0: no relative form)
     mpc_ratio: int = 0
+    #: the loads' flows are an axis: the references (``mpc_reference``,
+    #: ``rich_reference``, ``tolerances``, :meth:`limits`) are then keyed by ``(map id,
+    #: flow)``, one per map and flow, instead of by map id
+    flows_axis: bool = False
+
+    def reference_name(self, key: int | tuple[int, float]) -> str:
+        """A reference's key as a reader names it: ``map 160`` or ``map 160, 30
+        cars/min``."""
+        if isinstance(key, tuple):
+            return f"{self.place(key[0])}, {key[1]:g} cars/min"
+        return self.place(key)
+
+    @staticmethod
+    def _key(key: int | tuple[int, float]) -> str:
+        """A reference's key in JSON: ``"160"`` or ``"160/30"`` (map id / flow)."""
+        return f"{key[0]}/{key[1]:g}" if isinstance(key, tuple) else str(key)
 
     def place(self, m: int) -> str:
         """Map ``m`` as a reader names it."""
@@ -238,12 +266,15 @@ class PlanResult:
 
     def label(self, load: Load) -> str:
         """The load's label with the plan's axes."""
-        return load.label(self.mm1_axis, self.cars_axis)
+        return load.label(self.mm1_axis, self.cars_axis, self.flows_axis)
 
-    def limits(self) -> dict[int, float]:
-        """The cost limit per map, from the references' longest runs (NaN: no cost form)."""
+    def limits(self) -> dict[int | tuple[int, float], float]:
+        """The cost limit per map (per map and flow with a flow axis), from the references'
+        longest runs (NaN: no cost form)."""
         out = {}
-        for m in self.maps:
+        keys = ([(m, f) for m in self.maps for f in sorted({ld.load.flow for ld in self.loads})]
+                if self.flows_axis else self.maps)
+        for m in keys:
             vals = []
             for kind, v in self.sla.cost_forms:
                 mpc = self.mpc_reference.get(m)
@@ -280,9 +311,10 @@ class PlanResult:
     def header(self) -> str:
         """What was asked and how it was decided, in three lines."""
         s = self.schedule
-        lim = ", ".join(f"{self.place(m)}: {_f(v, '.1f')}" for m, v in self.limits().items())
-        tol = "; ".join(f"{self.place(m)}: " + ", ".join(f"{k} +-{v:.1f}" for k, v in t.items())
-                        for m, t in self.tolerances.items() if t)
+        lim = ", ".join(f"{self.reference_name(m)}: {_f(v, '.1f')}"
+                        for m, v in self.limits().items())
+        tol = "; ".join(f"{self.reference_name(m)}: " + ", ".join(
+            f"{k} +-{v:.1f}" for k, v in t.items()) for m, t in self.tolerances.items() if t)
         sp = f"; {self.spending.describe()}" if self.spending else ""
         return (f"SLA: {self.sla.describe()}\n"
                 f"cost limit {lim}" + (f"; tolerance {tol}" if tol else "") + "\n"
@@ -327,9 +359,9 @@ class PlanResult:
 
     def to_frame(self) -> pd.DataFrame:
         """Every evaluated cell as a tidy table, one row per (load, N): the load (``label``,
-        ``lambda``, ``mu``, ``agents``, ``sojourn_ms``), ``n_servers``, its place in the
-        search (``order``), ``replications`` per map, the ``decision`` and ``why``, the
-        cost ``limit``, E-MPC's cost and PoF with their interval bounds (``cost``,
+        ``lambda``, ``mu``, ``agents``, ``flow_per_min``, ``sojourn_ms``), ``n_servers``,
+        its place in the search (``order``), ``replications`` per map, the ``decision``
+        and ``why``, the cost ``limit``, E-MPC's cost and PoF with their interval bounds (``cost``,
         ``cost_low``, ``cost_high``, ``pof``, ...), the cost constraint's ``margin``
         (``margin_low``, ``margin_high``), the cell's ``bound``, the ``correlation`` of
         E-MPC and MPC on common seeds, and the load's ``answer`` (N*), ``answer_low``,
@@ -342,6 +374,7 @@ class PlanResult:
                 v = c.verdict
                 rows.append({"label": self.label(ld.load), "lambda": ld.load.lam,
                              "mu": ld.load.mu, "agents": ld.load.agents,
+                             "flow_per_min": ld.load.flow,
                              "sojourn_ms": ld.load.sojourn_ms, "n_servers": c.n_servers,
                              "order": c.order, "replications": c.replications,
                              "decision": v.decision, "why": v.why, "limit": v.limit,
@@ -355,7 +388,8 @@ class PlanResult:
                              "answer": ld.answer, "answer_low": ld.answer_low,
                              "answer_high": ld.answer_high, "status": ld.status,
                              "is_answer": ld.answer == c.n_servers})
-        return pd.DataFrame(rows, columns=["label", "lambda", "mu", "agents", "sojourn_ms",
+        return pd.DataFrame(rows, columns=["label", "lambda", "mu", "agents", "flow_per_min",
+                                           "sojourn_ms",
                                            "n_servers", "order", "replications", "decision",
                                            "why", "limit", "cost", "cost_low", "cost_high",
                                            "pof", "pof_low", "pof_high", "margin",
@@ -380,13 +414,16 @@ class PlanResult:
                                  "max": s.cap, "final_look_confidence": self.level,
                                  "first_look_confidence": sp.early(0) if sp else None,
                                  "alpha_per_test": sp.alpha_test if sp else None},
-                "cost_limits": {str(m): v for m, v in self.limits().items()},
-                "tolerances": {str(m): t for m, t in self.tolerances.items()},
-                "mpc_reference": {str(m): _iv(v) for m, v in self.mpc_reference.items()},
-                "rich_reference": {str(m): _iv(v) for m, v in self.rich_reference.items()},
+                "cost_limits": {self._key(m): v for m, v in self.limits().items()},
+                "tolerances": {self._key(m): t for m, t in self.tolerances.items()},
+                "mpc_reference": {self._key(m): _iv(v)
+                                  for m, v in self.mpc_reference.items()},
+                "rich_reference": {self._key(m): _iv(v)
+                                   for m, v in self.rich_reference.items()},
                 "mpc_ratio": self.mpc_ratio, "pairing": self.pairing(),
                 "episodes": {"empc": self.episodes, "mpc": self.mpc_episodes,
                              "rich": self.rich_episodes},
                 "monotone": self.monotone, **self.extra,
-                "loads": [ld.as_json(self.mm1_axis, self.cars_axis, self.confidence)
+                "loads": [ld.as_json(self.mm1_axis, self.cars_axis, self.confidence,
+                                     self.flows_axis)
                           for ld in self.loads]}

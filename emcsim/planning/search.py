@@ -41,6 +41,7 @@ from emcsim.planning.cell import CellData, CellTest
 from emcsim.planning.frontier import answer_of, next_probes
 from emcsim.planning.grid import (
     AGENTS_KEY,
+    FLOW_KEY,
     LOAD_KEY,
     MAP_KEY,
     N_KEY,
@@ -69,7 +70,7 @@ from emcsim.planning.verdict import (
     required_replications,
 )
 
-__all__ = ["AGENTS_KEY", "FEASIBLE", "INFEASIBLE", "LOAD_KEY", "MAP_KEY", "N_KEY",
+__all__ = ["AGENTS_KEY", "FEASIBLE", "FLOW_KEY", "INFEASIBLE", "LOAD_KEY", "MAP_KEY", "N_KEY",
            "TOLERANCE", "UNDECIDED", "CellPlan", "Decision", "Load", "LoadAnswer",
            "LocalEvaluator", "MapEvidence", "PlanGrid", "PlanResult", "Request", "SLA",
            "PlanSpec", "Schedule", "Unachievable", "answer_of", "judge", "plan_capacity",
@@ -87,13 +88,14 @@ class Unachievable(ConfigError):
 
 
 def worst_case(loads: int, candidates: int, maps: int, cap: int | None, sla: SLA,
-               mpc_ratio: int = MPC_RATIO) -> int | None:
+               mpc_ratio: int = MPC_RATIO, fleets: int = 1) -> int | None:
     """The most episodes a plan can run (None without a cap): every candidate of every
-    load on every map to the cap, and the references."""
+    load on every map to the cap, and the references (on every map, and every flow of a
+    flow axis: ``fleets``)."""
     if cap is None:
         return None
-    per = loads * candidates * maps + maps * (mpc_ratio * sla.needs_mpc
-                                              + (sla.relative_gain is not None))
+    per = loads * candidates * maps + maps * fleets * (mpc_ratio * sla.needs_mpc
+                                                       + (sla.relative_gain is not None))
     return per * cap
 
 
@@ -113,13 +115,14 @@ class PlanSpec:
     cars_axis: bool
     scenario: Scenario
     mpc_ratio: int
+    flows_axis: bool = False
 
     @property
     def worst_case(self) -> int | None:
         """The most episodes the plan can run (None without a cap)."""
         g = self.grid
         return worst_case(len(g.loads), len(g.ns), len(g.maps), self.schedule.cap, self.sla,
-                          self.mpc_ratio)
+                          self.mpc_ratio, len(g.flows))
 
 
 def _check_arguments(scenario: Any, **kwargs: Any) -> None:
@@ -128,7 +131,7 @@ def _check_arguments(scenario: Any, **kwargs: Any) -> None:
     if not isinstance(scenario, Scenario):
         raise TypeError(f"scenario: a {type(scenario).__name__} is not a Scenario; allowed: a "
                         "Scenario (load_scenario(path))")
-    for name in ("n_values", "loads", "agents", "maps"):
+    for name in ("n_values", "loads", "agents", "flows", "maps"):
         v = kwargs[name]
         if v is not None and (isinstance(v, str | bytes) or not isinstance(v, Sequence)):
             raise TypeError(f"{name}: {v!r} is not a list; allowed: a list such as [1, 2, 4] "
@@ -151,7 +154,8 @@ def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float 
                   map_rule: str = "worst", replications: int | None = None,
                   batch: int | None = None, max_replications: int | None = None,
                   max_episodes: int | None = None, strategy: str = "gallop",
-                  mpc_ratio: int = MPC_RATIO, evaluate: Evaluator | None = None,
+                  mpc_ratio: int = MPC_RATIO, flows: Sequence[float] | None = None,
+                  evaluate: Evaluator | None = None,
                   on_round: Callable[[list[Request]], None] | None = None) -> PlanResult:
     """The fewest servers N meeting the SLA for each load, with its confidence interval.
 
@@ -176,8 +180,8 @@ def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float 
     Unachievable
         The largest candidate is decided infeasible at every load.
     """
-    _check_arguments(scenario, n_values=None, loads=None, agents=None, maps=None,
-                     evaluate=evaluate, on_round=on_round)
+    _check_arguments(scenario, n_values=None, loads=None, agents=None, flows=None,
+                     maps=None, evaluate=evaluate, on_round=on_round)
     spec = prepare_plan(
         scenario, max_cost=max_cost, max_pof=max_pof, relative_cost=relative_cost,
         confidence=confidence, relative_gain=relative_gain, reference_c=reference_c,
@@ -185,7 +189,7 @@ def plan_capacity(scenario: Scenario, *, max_cost: float | None, max_pof: float 
         fleet_metric=fleet_metric, n_values=n_values, loads=loads, agents=agents, maps=maps,
         map_rule=map_rule, replications=replications, batch=batch,
         max_replications=max_replications, max_episodes=max_episodes, strategy=strategy,
-        mpc_ratio=mpc_ratio)
+        mpc_ratio=mpc_ratio, flows=flows)
     return run_plan(spec, evaluate=evaluate, on_round=on_round)
 
 
@@ -208,7 +212,8 @@ def prepare_plan(scenario: Scenario, *, max_cost: float | None, max_pof: float |
                   map_rule: str = "worst", replications: int | None = None,
                   batch: int | None = None, max_replications: int | None = None,
                   max_episodes: int | None = None, strategy: str = "gallop",
-                  mpc_ratio: int = MPC_RATIO) -> PlanSpec:
+                  mpc_ratio: int = MPC_RATIO, flows: Sequence[float] | None = None
+                  ) -> PlanSpec:
     """A plan, validated before anything runs.
 
     Parameters
@@ -216,7 +221,8 @@ def prepare_plan(scenario: Scenario, *, max_cost: float | None, max_pof: float |
     scenario : Scenario
         Its sweep may have the axes ``network.n_servers`` (default ``n_values``),
         ``network.load_lambda,network.load_mu`` (default ``loads``), ``network.agents``
-        (default ``agents``) and ``world.map_id`` (default ``maps``); others are refused.
+        (default ``agents``), ``traffic.flow_per_min`` (default ``flows``) and
+        ``world.map_id`` (default ``maps``); others are refused.
     max_cost, max_pof, relative_cost, relative_gain, reference_c, confidence
         The SLA (:class:`~emcsim.planning.verdict.SLA`); ``confidence`` is on each load's
         answer.
@@ -229,7 +235,7 @@ def prepare_plan(scenario: Scenario, *, max_cost: float | None, max_pof: float |
         ``[traffic]`` flow), else ``"car0"``.
     n_values, loads, agents, maps
         Candidate server counts, M/M/1 pairs ``(lambda, mu)``, numbers of explicit cars and
-        map ids; loads are the product of pairs and car counts.
+        map ids; loads are the product of pairs and car counts (or flows).
     map_rule : {"worst", "pooled"}
     replications, batch : int
         The first stage (default ``sweep.replications``, else 20) and the replications
@@ -243,6 +249,12 @@ def prepare_plan(scenario: Scenario, *, max_cost: float | None, max_pof: float |
     strategy : {"gallop", "grid"}
     mpc_ratio : int
         Standard MPC's seeds per cell seed.
+    flows : list of float, optional
+        ``[traffic]`` flows to plan for, cars per minute (> 0): each is a load of the
+        scenario's traffic at ``traffic.flow_per_min`` = that flow (the scenario gives the
+        window, ``traffic.duration_s`` or ``traffic.cars``); refused with ``agents`` above
+        one car. Every flow is checked against the roads of every map first
+        (:func:`emcsim.sim.traffic.check_traffic`).
 
     Raises
     ------
@@ -253,8 +265,8 @@ def prepare_plan(scenario: Scenario, *, max_cost: float | None, max_pof: float |
         Bad thresholds, axes or counts, a worst case above ``max_episodes``, or a PoF
         limit that zero failures cannot reach within the cap.
     """
-    _check_arguments(scenario, n_values=n_values, loads=loads, agents=agents, maps=maps,
-                     evaluate=None, on_round=None)
+    _check_arguments(scenario, n_values=n_values, loads=loads, agents=agents, flows=flows,
+                     maps=maps, evaluate=None, on_round=None)
     if strategy not in ("gallop", "grid"):
         raise ConfigError(f"strategy: {strategy!r} is not allowed; allowed: 'gallop', 'grid'")
     if map_rule not in ("worst", "pooled"):
@@ -279,15 +291,14 @@ def prepare_plan(scenario: Scenario, *, max_cost: float | None, max_pof: float |
         raise ConfigError(f"maps: {list(map_ids)!r} is not allowed; allowed: a non-empty list "
                           "of map ids in [0, 2**31 - 1]")
     map_ids = sorted(set(map_ids))
-    load_list, mm1_axis, cars_axis = parse_loads(scenario, loads, agents)
+    load_list, mm1_axis, cars_axis, flows_axis = parse_loads(scenario, loads, agents, flows)
     tol = tolerance if isinstance(tolerance, Tolerance) else Tolerance.parse(
         str(tolerance), "tolerance")
     ptol = pof_tolerance if isinstance(pof_tolerance, Tolerance) else Tolerance.parse(
         str(pof_tolerance), "pof_tolerance")
-    traffic = getattr(scenario, "traffic", None)  # issue 19's flows, once they are there
-    flows = traffic is not None and (getattr(traffic, "cars", 0) > 1
-                                     or getattr(traffic, "flow_per_min", 0) > 0)
-    metric = fleet_metric or default_metric(2 if flows else
+    tr = scenario.traffic
+    fleet = flows_axis or tr.cars > 1 or tr.flow_per_min > 0
+    metric = fleet_metric or default_metric(2 if fleet else
                                             max(ld.agents for ld in load_list))
     for name, t, lim in (("tolerance", tol, max_cost), ("pof_tolerance", ptol, max_pof)):
         if t.relative and lim == 0:
@@ -298,13 +309,15 @@ def prepare_plan(scenario: Scenario, *, max_cost: float | None, max_pof: float |
     start = replications if replications is not None else \
         scenario.sweep.replications if scenario.sweep else 20
     tests = len(map_ids) if map_rule == "worst" else 1
+    fleets = len({ld.flow for ld in load_list}) if flows_axis else 1
     cap = max_replications
     if max_episodes is not None:
         if type(max_episodes) is not int or max_episodes < 1:
             raise ConfigError(f"max_episodes: {max_episodes!r} is not allowed; allowed: an "
                               "integer >= 1")
         if cap is None:  # the cap the budget allows
-            per = worst_case(len(load_list), len(ns), len(map_ids), 1, sla, mpc_ratio)
+            per = worst_case(len(load_list), len(ns), len(map_ids), 1, sla, mpc_ratio,
+                             fleets)
             cap = max_episodes // per
             if cap < (start if type(start) is int else 2):
                 raise ConfigError(
@@ -314,7 +327,8 @@ def prepare_plan(scenario: Scenario, *, max_cost: float | None, max_pof: float |
                     f"allowed: at least {per * start}")
     sched = Schedule(start, batch if batch is not None else 0, cap)
     spending = Spending(confidence, len(ns), tests, sla.constraints)
-    worst = worst_case(len(load_list), len(ns), len(map_ids), sched.cap, sla, mpc_ratio)
+    worst = worst_case(len(load_list), len(ns), len(map_ids), sched.cap, sla, mpc_ratio,
+                       fleets)
     if max_episodes is not None and worst is not None and worst > max_episodes:
         raise ConfigError(f"max_episodes: {max_episodes} is below the plan's worst case, "
                           f"{worst} episodes ({len(load_list)} loads x {len(ns)} N x "
@@ -332,8 +346,27 @@ def prepare_plan(scenario: Scenario, *, max_cost: float | None, max_pof: float |
                 f"look's confidence {spending.final:.5f}; allowed: max_replications >= "
                 f"{need}, or a larger max_pof")
     base = dataclasses.replace(scenario, sweep=None)
-    return PlanSpec(PlanGrid(base, map_ids, load_list, ns), sla, sched, spending, map_rule,
-                    strategy, mm1_axis, cars_axis, scenario, mpc_ratio)
+    grid = PlanGrid(base, map_ids, load_list, ns, flows_axis)
+    _check_fleets(grid)
+    return PlanSpec(grid, sla, sched, spending, map_rule, strategy, mm1_axis, cars_axis,
+                    scenario, mpc_ratio, flows_axis)
+
+
+def _check_fleets(grid: PlanGrid) -> None:
+    """Every fleet of the plan (each flow, or each number of explicit cars) against the
+    roads of every map, before any episode (:func:`emcsim.sim.traffic.check_traffic`:
+    a district's entries; a seeded map's one route is the scenario's own check)."""
+    from emcsim.sim.traffic import check_traffic
+
+    seen = set()
+    for m in range(len(grid.maps)):
+        for j, ld in enumerate(grid.loads):
+            key = (m, ld.agents, ld.flow)
+            if key in seen or not (grid.flow_axis or ld.agents > 1
+                                   or grid.base.traffic.active):
+                continue
+            seen.add(key)
+            check_traffic(grid.scenario(m, j, 0))
 
 
 def _zero_upper(n: int, level: float) -> float:
@@ -356,14 +389,17 @@ class _Planner:
             on_round
         self.mm1_axis, self.cars_axis, self.scenario = spec.mm1_axis, spec.cars_axis, \
             spec.scenario
+        self.flows_axis = spec.flows_axis
         self.ratio = spec.mpc_ratio if spec.sla.needs_mpc else 0
         grid = spec.grid
         self.emp: dict[tuple[int, int, int], list[Any]] = {}  # (map, load, N index)
-        self.mpc: dict[int, list[Any]] = {}  # map index -> standard MPC, seeds 0 ..
+        # reference group (map index, or map and flow: PlanGrid.reference) -> standard
+        # MPC's and the rich reference's records, seeds 0 ..
+        self.mpc: dict[int, list[Any]] = {}
         self.rich: dict[int, list[Any]] = {}
         self.tests: dict[tuple[int, int], list[CellTest]] = {}
         self.order: dict[int, dict[int, int]] = {j: {} for j in range(len(grid.loads))}
-        self.eps: dict[int, dict[str, float]] = {}  # test index -> cost tolerances
+        self.eps: dict[tuple[int, int], dict[str, float]] = {}  # (test, fleet) -> cost tols
         self._memo: dict[int, tuple] = {}
         self._grown: dict[int, tuple] = {}
 
@@ -375,8 +411,8 @@ class _Planner:
                 for k, r in emp.items() if r > len(self.emp.get(k, ()))]
         keys = [k for k, r in emp.items() if r > len(self.emp.get(k, ()))]
         mk = [m for m, r in mpc.items() if r > len(self.mpc.get(m, ()))]
-        reqs += [Request(g.index(m, 0, 0), g.scenario(m, 0, 0), "mpc", mpc[m], g.sweep)
-                 for m in mk]
+        reqs += [Request(g.index(*g.mpc_cell(m)), g.scenario(*g.mpc_cell(m)), "mpc", mpc[m],
+                         g.sweep) for m in mk]
         rk = [m for m, r in rich.items() if r > len(self.rich.get(m, ()))]
         rreqs = [Request(m, g.rich_scenario(m, c), "mpc", rich[m], g.rich_sweep(c))
                  for m in rk]
@@ -436,9 +472,10 @@ class _Planner:
         e, m_, q, f, c = [], [], [], [], []
         for m in self._maps_of(t):
             runs = self.emp.setdefault((m, j, i), [])
+            grp = self.grid.reference(m, self.grid.fleet(j))
             e.append(_pad(self._costs(runs, r), width))
-            m_.append(_pad(self._costs(self.mpc.setdefault(m, []), self.ratio * r), width))
-            q.append(_pad(self._costs(self.rich.setdefault(m, []), r), width))
+            m_.append(_pad(self._costs(self.mpc.setdefault(grp, []), self.ratio * r), width))
+            q.append(_pad(self._costs(self.rich.setdefault(grp, []), r), width))
             fa, ca = self._failures(runs, r)
             f.append(fa)
             c.append(ca)
@@ -451,13 +488,16 @@ class _Planner:
     def _pilot(self) -> None:
         """The references' first stage on every map, and each test's cost tolerances
         (a fraction of the limit estimated from it)."""
-        s, nm = self.sched.start, len(self.grid.maps)
-        self._run({}, dict.fromkeys(range(nm), self.ratio * s) if self.ratio else {},
-                  dict.fromkeys(range(nm), s) if self.sla.relative_gain is not None else {})
-        for t in range(nm if self.rule == "worst" else 1):
-            mpc = np.concatenate([self._costs(self.mpc.get(m, []), self.ratio * s)
+        g = self.grid
+        s, nm, groups = self.sched.start, len(g.maps), range(len(g.groups()))
+        self._run({}, dict.fromkeys(groups, self.ratio * s) if self.ratio else {},
+                  dict.fromkeys(groups, s) if self.sla.relative_gain is not None else {})
+        for t, fl in ((t, fl) for t in range(nm if self.rule == "worst" else 1)
+                      for fl in range(len(g.flows))):
+            mpc = np.concatenate([self._costs(self.mpc.get(g.reference(m, fl), []),
+                                              self.ratio * s)
                                   for m in self._maps_of(t)]) if self.ratio else np.array([])
-            rich = np.concatenate([self._costs(self.rich.get(m, []), s)
+            rich = np.concatenate([self._costs(self.rich.get(g.reference(m, fl), []), s)
                                    for m in self._maps_of(t)]) \
                 if self.sla.relative_gain is not None else np.array([])
             eps = {}
@@ -471,12 +511,14 @@ class _Planner:
                                       "--replications, an absolute --tolerance, an absolute "
                                       "--max-cost, or a --max-replications cap")
                 eps[name] = self.sla.tolerance.absolute(limit)  # NaN: never within
-            self.eps[t] = eps
+            self.eps[(t, fl)] = eps
 
     # -- cells -----------------------------------------------------------------------
     def _cell_tests(self, j: int, i: int) -> list[CellTest]:
         if (j, i) not in self.tests:
-            self.tests[(j, i)] = [CellTest(self.sla, self.sched, self.spend, self.eps[t])
+            fl = self.grid.fleet(j)
+            self.tests[(j, i)] = [CellTest(self.sla, self.sched, self.spend,
+                                           self.eps[(t, fl)])
                                   for t in range(len(self.grid.maps) if self.rule == "worst"
                                                  else 1)]
         return self.tests[(j, i)]
@@ -511,10 +553,11 @@ class _Planner:
                 looks.append((t, j, i, r))
                 for m in self._maps_of(t):
                     emp[(m, j, i)] = max(emp.get((m, j, i), 0), r)
+                    grp = self.grid.reference(m, self.grid.fleet(j))
                     if self.ratio:
-                        mpc[m] = max(mpc.get(m, 0), self.ratio * r)
+                        mpc[grp] = max(mpc.get(grp, 0), self.ratio * r)
                     if self.sla.relative_gain is not None:
-                        rich[m] = max(rich.get(m, 0), r)
+                        rich[grp] = max(rich.get(grp, 0), r)
         if not looks:
             return False
         self._run(emp, mpc, rich)
@@ -569,7 +612,7 @@ class _Planner:
             j, t = min(tests, key=lambda x: x[1].verdict().pof.estimate)
             p = t.verdict().pof
             return (f"PoF {p.estimate:.3f} [{p.low:.3f}, {p.high:.3f}] at {where} "
-                    f"({g.loads[j].label(self.mm1_axis, self.cars_axis)})")
+                    f"({self._label(j)})")
         vals = []
         for j, t in tests:
             d = t.last
@@ -583,8 +626,11 @@ class _Planner:
             else:
                 vals.append((e, j, f"cost {e:.1f}"))
         _, j, text = min(vals)
-        return (f"{text} at {where} ({g.loads[j].label(self.mm1_axis, self.cars_axis)}; "
+        return (f"{text} at {where} ({self._label(j)}; "
                 f"{metric if metric != 'car0' else 'car 0'})")
+
+    def _label(self, j: int) -> str:
+        return self.grid.loads[j].label(self.mm1_axis, self.cars_axis, self.flows_axis)
 
     # -- the result ------------------------------------------------------------------
     def _verdict(self, j: int, i: int) -> tuple[Decision, list[MapEvidence], int]:
@@ -618,12 +664,16 @@ class _Planner:
         episodes = sum(len(v) for v in self.emp.values())
         from emcsim.network.layout import plan_sites  # which sites each N equips
 
-        refs = {g.maps[m]: mean_ci(self._costs(v, len(v))[~np.isnan(self._costs(v, len(v)))],
-                                   self.sla.confidence) for m, v in self.mpc.items()}
-        rich = {g.maps[m]: mean_ci(self._costs(v, len(v))[~np.isnan(self._costs(v, len(v)))],
-                                   self.sla.confidence) for m, v in self.rich.items()}
-        eps = {g.maps[m]: self.eps[m if self.rule == "worst" else 0]
-               for m in range(len(g.maps))}
+        def key(grp: int) -> int | tuple[int, float]:  # a reference group as the result's
+            m, fl = g.groups()[grp]
+            return (g.maps[m], g.flows[fl]) if self.flows_axis else g.maps[m]
+
+        refs = {key(m): mean_ci(self._costs(v, len(v))[~np.isnan(self._costs(v, len(v)))],
+                                self.sla.confidence) for m, v in sorted(self.mpc.items())}
+        rich = {key(m): mean_ci(self._costs(v, len(v))[~np.isnan(self._costs(v, len(v)))],
+                                self.sla.confidence) for m, v in sorted(self.rich.items())}
+        eps = {key(grp): self.eps[(m if self.rule == "worst" else 0, fl)]
+               for grp, (m, fl) in enumerate(g.groups())}
         return PlanResult(tuple(answers), tuple(g.ns), tuple(g.maps), self.rule, self.sla,
                           self.sched, self.strategy, episodes,
                           sum(len(v) for v in self.mpc.values()), refs, self.mm1_axis,
@@ -632,7 +682,7 @@ class _Planner:
                           places={m: self.scenario.world.place(m) for m in g.maps},
                           spending=self.spend, tolerances=eps, rich_reference=rich,
                           rich_episodes=sum(len(v) for v in self.rich.values()),
-                          mpc_ratio=self.ratio)
+                          mpc_ratio=self.ratio, flows_axis=self.flows_axis)
 
 
 def _mean(x: np.ndarray) -> float:

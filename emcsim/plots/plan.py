@@ -111,12 +111,14 @@ def frontier_levels(result: PlanResult) -> list[float]:
 
 
 def load_label(result: PlanResult, ld: LoadAnswer) -> str:
-    """A load as a tick label: ``K = 4``, ``(50, 300)``, both, or ``none`` (no background
-    load on the M/M/1 axis); never a sojourn of 0 ms."""
+    """A load as a tick label: ``K = 4``, ``30 cars/min``, ``(50, 300)``, several, or
+    ``none`` (no background load on the M/M/1 axis); never a sojourn of 0 ms."""
     load = ld.load
     parts = []
     if result.cars_axis:
         parts.append(f"K = {load.agents}")
+    if result.flows_axis:
+        parts.append(f"{load.flow:g} cars/min")
     if result.mm1_axis or not parts:
         if load.lam > 0:
             w = load.sojourn_ms
@@ -130,6 +132,8 @@ def load_label(result: PlanResult, ld: LoadAnswer) -> str:
 def load_axis_label(result: PlanResult) -> str:
     """What the x axis's loads are."""
     cars, mm1 = result.cars_axis, result.mm1_axis
+    if result.flows_axis:
+        return "load: traffic flow (cars/min)" + (", background (λ, μ) (1/s)" if mm1 else "")
     if cars and mm1:
         return "load: cars K, background (λ, μ) (1/s)"
     if cars:
@@ -321,7 +325,8 @@ def plan_heatmap(result: PlanResult, width_in: float | None = None) -> Figure:
     fig.legend(handles=handles, loc="outside lower center", ncols=1 if stacked else 2,
                fontsize=TEXT_PT, handlelength=1.6)
     s = result.schedule
-    lim = ", ".join(f"{result.place(m)}: {v:.0f}" for m, v in result.limits().items())
+    lim = ", ".join(f"{result.reference_name(m)}: {v:.0f}"
+                    for m, v in result.limits().items())
     head = [result.sla.describe(),
             f"cost limit {lim}; {result.where()}; replications {s.describe()}, "
             f"{result.episodes} E-MPC episodes"]
