@@ -17,7 +17,9 @@ import pytest
 from emcsim.cli import main
 from emcsim.config import ConfigError, Scenario, load_scenario
 from emcsim.planning.grid import FLOW_KEY
+from emcsim.planning.report import plan_report
 from emcsim.planning.search import Unachievable, plan_capacity, prepare_plan
+from emcsim.plots.plan import plan_heatmap
 
 ROOT = Path(__file__).resolve().parents[1]
 Ep = namedtuple("Ep", "valid cost_to_go")
@@ -85,6 +87,14 @@ def test_flows_are_a_load_axis_with_a_reference_per_flow() -> None:
     assert [ld["label"] for ld in doc["loads"]] == ["30 cars/min", "60 cars/min"]
     assert set(doc["mpc_reference"]) == {"160/30", "160/60"}
     assert list(res.to_frame()["flow_per_min"].unique()) == [30.0, 60.0]
+    report = plan_report(res, figure=None, command="emcsim plan ... --flows 30,60")
+    assert "### 30 cars/min" in report and "- 60 cars/min: N* = 20;" in report
+    assert "map 160, 60 cars/min: 159" in report  # its own cost limit
+    fig = plan_heatmap(res)
+    ax = fig.axes[0]
+    ticks = [t.get_text() for t in ax.get_xticklabels()]
+    assert ticks[0].startswith("30 cars/min\n") and ticks[1].startswith("60 cars/min\n")
+    assert ax.get_xlabel() == "load: traffic flow (cars/min)"
 
 
 def test_a_flow_cell_is_the_scenario_at_that_flow() -> None:
@@ -239,3 +249,29 @@ def test_dry_run_with_flows_measures_each_flow_and_stores_nothing(tmp_path: Path
     assert [w["world"] for w in doc["worlds"]] == ["map 160, 30 cars/min",
                                                    "map 160, 60 cars/min"]
     assert all(set(w["episode_s"]) == {"empc", "mpc"} for w in doc["worlds"])
+
+
+def test_a_real_flow_plan_stores_each_flows_cars(tmp_path: Path, capsys) -> None:
+    """Map 160, 30 ticks: 2 cars at 30 cars/min and 4 at 60 during 4 s; the store's
+    episodes are of the flow's cells, and both controllers drive every car."""
+    from emcsim import load_results
+
+    toml = tmp_path / "f.toml"
+    toml.write_text("name = 'f'\n[mpc]\nmax_ticks = 30\n[network]\nrequest_model = 'mm1'\n"
+                    "load_mu = 500.0\ncapacities = [5, 10]\nlatency = 1\n[traffic]\n"
+                    "flow_per_min = 30.0\nduration_s = 4.0\n")
+    db = tmp_path / "plan.db"
+    argv = ["plan", str(toml), "--relative-cost", "2", "--max-pof", "0.99", "--servers",
+            "2,6", "--flows", "30,60", "--replications", "2", "--max-replications", "2",
+            "--store", str(db), "--quiet", "--json", "--report", str(tmp_path / "r.md")]
+    assert main(argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert [(ld["label"], ld["load"]["flow_per_min"]) for ld in doc["loads"]] == [
+        ("30 cars/min", 30.0), ("60 cars/min", 60.0)]
+    assert doc["sla"]["fleet_metric"] == "mean"
+    df = load_results(db)
+    cars = df.groupby(["traffic.flow_per_min", "controller"])["fleet.cars"].unique()
+    assert {k: list(v) for k, v in cars.items()} == {
+        (30.0, "empc"): [2], (30.0, "mpc"): [2], (60.0, "empc"): [4], (60.0, "mpc"): [4]}
+    assert "## Evidence" in (tmp_path / "r.md").read_text()
+    assert "60 cars/min" in (tmp_path / "r.md").read_text()
