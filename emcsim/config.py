@@ -540,6 +540,33 @@ def source_digest(source: str, max_bytes: int = MAX_INPUT_BYTES) -> str:
     return _digest(str(Path(source).resolve()), st.st_mtime_ns, st.st_size, max_bytes)
 
 
+def _with_first_cell(data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` with every swept field it does not fix set to the axis's first value (the
+    first cell's), or ``data`` itself when there is none."""
+    axes = data.get("sweep", {}).get("axes", {}) if isinstance(data.get("sweep"), dict) \
+        else {}
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    changed = False
+    for key, values in axes.items() if isinstance(axes, dict) else ():
+        if not isinstance(values, list) or not values:
+            continue
+        fields = [k.strip() for k in str(key).split(",")]
+        first = values[0]
+        parts = [first] if len(fields) == 1 else (list(first) if isinstance(first, list)
+                                                  else [])
+        if len(parts) != len(fields):
+            continue
+        for f, v in zip(fields, parts, strict=True):
+            sec, _, name = f.partition(".")
+            if sec not in SECTIONS or not name:
+                continue
+            table = out.setdefault(sec, {})
+            if isinstance(table, dict) and name not in table:
+                table[name] = v
+                changed = True
+    return out if changed else data
+
+
 def _note_fixed_and_swept(data: dict[str, Any], p: Path) -> None:
     """One :class:`ScenarioNote` for the fields a file fixes (to another value than the
     default) and also sweeps: the axis sets them in every cell, so the fixed value is not
@@ -609,8 +636,21 @@ def load_scenario(path: str | Path) -> Scenario:
         reason = "nested too deeply" if isinstance(exc, RecursionError) else \
             str(exc).split(";")[0].split(":")[0]
         raise ConfigError(f"{p}: malformed TOML ({reason})") from None
-    sc = Scenario.from_dict(confine_document(data, p.resolve().parent,
-                                             f"the folder of the scenario file {p}"))
+    doc = confine_document(data, p.resolve().parent, f"the folder of the scenario file {p}")
+    try:
+        sc = Scenario.from_dict(doc)
+    except ConfigError:
+        # a base that is valid only with its axes' values (a [traffic] window whose flow is
+        # swept): the swept fields it leaves out take the first cell's values; a file that
+        # is valid as written is read exactly as before (its content hash is unchanged)
+        filled = _with_first_cell(doc)
+        if filled is doc:
+            raise
+        try:
+            sc = Scenario.from_dict(filled)
+        except ConfigError:
+            Scenario.from_dict(doc)  # the file's own error, not the filled one's
+            raise
     _note_fixed_and_swept(data, p)
     from emcsim.network.profiles import network_setting
 

@@ -154,7 +154,7 @@ def _commands(tmp: Path) -> dict[str, tuple[list[str], str]]:
         "sweep": (["sweep", tiny, "--workers", "0", "--json"], "sweep tiny-cap "),
         "plan": (["plan", str(SCENARIOS / "fleet_plan.toml"), "--relative-cost", "0.8",
                   "--max-replications", "4", "--replications", "2", "--servers", "2,6",
-                  "--agents", "2", "--set", "mpc.max_ticks=40", "-o", str(tmp / "f.png"),
+                  "--flows", "12", "--set", "mpc.max_ticks=40", "-o", str(tmp / "f.png"),
                   "--json"], "plan fleet_plan: round "),
         "map": (["map", "--scenario", tiny, "--cell", "1", "-o", str(tmp / "m.png"),
                  "--json"], "map 160: episodes of seed 0: 2/2 ep (100%)"),

@@ -486,7 +486,8 @@ def test_the_howto_shows_the_refusal_the_cli_prints(capsys) -> None:
 
 
 def test_servers_and_agents_options_set_the_axes(tmp_path: Path, capsys) -> None:
-    argv = ["plan", str(ROOT / "scenarios" / "fleet_plan.toml"), "--max-cost", "900",
+    argv = ["plan", str(ROOT / "scenarios" / "standard_mpc.toml"), "--max-cost", "900",
+            "--set", "network.agent_stagger_s=0.5", "--set", "network.request_model=mm1",
             "--max-replications", "4", "--replications", "2", "--servers", "2,6",
             "--agents", "2", "--set", "mpc.max_ticks=40", "--quiet", "--json",
             "-o", str(tmp_path / "f.png")]

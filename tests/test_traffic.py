@@ -60,7 +60,9 @@ def test_the_headway_refusal_is_one_line_and_exit_2(tmp_path: Path) -> None:
     for args in (["run", "scenarios/standard_mpc.toml", "--set", "traffic.flow_per_min=300",
                   "--set", "traffic.duration_s=10"],
                  ["sweep", "scenarios/fleet_plan.toml", "--store", str(store),
-                  "--set", "network.agent_stagger_s=0.1"]):
+                  "--set", "traffic.flow_per_min=300"],
+                 ["sweep", "scenarios/standard_mpc.toml", "--store", str(store),
+                  "--set", "network.agents=4", "--set", "network.agent_stagger_s=0.1"]):
         p = subprocess.run([sys.executable, "-m", "emcsim", *args], cwd=ROOT,
                            capture_output=True, text=True, timeout=120)
         assert p.returncode == 2, p.stderr
@@ -231,3 +233,35 @@ def test_a_pair_s_reference_is_planned_once_per_machine(tmp_path: Path, monkeypa
             W.od_world(sc, *bad)
     assert len(calls) == 3
     W._od_world.cache_clear()
+
+
+def test_a_swept_flow_needs_no_fixed_flow_and_a_valid_file_reads_as_before(tmp_path: Path
+                                                                           ) -> None:
+    """A [traffic] window whose flow is only swept: the base takes the first cell's flow
+    (no 'fixed and also swept' note); a file valid as written reads exactly as before."""
+    import tomllib
+    import warnings
+
+    from emcsim.config import Scenario, load_scenario
+
+    f = tmp_path / "f.toml"
+    f.write_text('name = "f"\n[traffic]\nduration_s = 10.0\n[sweep]\nreplications = 2\n'
+                 '[sweep.axes]\n"traffic.flow_per_min" = [12, 30]\n')
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no note
+        sc = load_scenario(f)
+    assert sc.traffic.flow_per_min == 12.0
+    assert [c.traffic.flow_per_min for _, c in sc.cells()] == [12.0, 30.0]
+    for name in ("multi_agent_explicit.toml", "district_traffic.toml", "multi_agent.toml"):
+        path = ROOT / "scenarios" / name
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            direct = load_scenario(path)
+        data = tomllib.loads(path.read_text())
+        if name == "district_traffic.toml":
+            data["world"]["source"] = str(path.parent / data["world"]["source"])
+        assert direct.content_hash == Scenario.from_dict(data).content_hash
+    bad = tmp_path / "b.toml"
+    bad.write_text('name = "b"\n[traffic]\nduration_s = 10.0\n')
+    with pytest.raises(ConfigError, match="traffic.duration_s: 10.0 is given without"):
+        load_scenario(bad)
