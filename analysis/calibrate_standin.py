@@ -185,7 +185,7 @@ def paired_lambda(lam: np.ndarray, curves: np.ndarray, targets: np.ndarray) -> d
         ``per_seed`` rates (where seed r's non-increasing stand-in envelope reaches its
         target; ``lam[0]`` when the target is at or above it everywhere, ``lam[-1]`` when it
         is below it everywhere, counted as ``censored_high``), and their mean with a 95 %
-        t-interval (``estimate``, ``low``, ``high``).
+        t-interval clipped to ``[lam[0], lam[-1]]`` (``estimate``, ``low``, ``high``).
     """
     rates, high = [], 0
     for curve, y in zip(curves, targets, strict=True):
@@ -197,8 +197,9 @@ def paired_lambda(lam: np.ndarray, curves: np.ndarray, targets: np.ndarray) -> d
             high += 1
         else:
             rates.append(_crossing(lam, env, float(y)))
-    iv = mean_ci(rates)
-    return {"estimate": iv.estimate, "low": iv.low, "high": iv.high, "per_seed": rates,
+    iv = mean_ci(rates)  # a rate lies on the grid: the t-interval is clipped to it
+    return {"estimate": iv.estimate, "low": max(iv.low, float(lam[0])),
+            "high": min(iv.high, float(lam[-1])), "per_seed": rates,
             "censored_high": high}
 
 
@@ -398,11 +399,21 @@ def figure(res: dict[str, Any]):
     ax.fill_between(lam, [s["low"] for s in sp], [s["high"] for s in sp], alpha=0.25,
                     color="C0", label="stand-in, 95 % band")
     ax.plot(lam, [s["estimate"] for s in sp], "o-", color="C0", label="stand-in mean")
-    for j, r in enumerate(res["explicit"]):
-        y = r["samples_per_tick"]["estimate"]
+    levels = [(r["samples_per_tick"]["estimate"], _label(res, r["value"]))
+              for r in res["explicit"]]
+    for j, (y, _) in enumerate(levels):
         ax.axhline(y, color=f"C{1 + j % 9}", lw=0.9, ls="--")
-        ax.annotate(_label(res, r["value"]), (lam[-1], y), fontsize=8, ha="right",
-                    va="bottom")
+    # levels closer than a label's height share one label ("30/min, 60/min")
+    span = max(1e-9, float(np.nanmax([s["high"] for s in sp] + [y for y, _ in levels])))
+    groups: list[list[tuple[float, str]]] = []
+    for y, text in sorted(levels, key=lambda t: t[0]):
+        if groups and abs(y - groups[-1][-1][0]) < 0.04 * span:
+            groups[-1].append((y, text))
+        else:
+            groups.append([(y, text)])
+    for g in groups:
+        ax.annotate(", ".join(t for _, t in g), (lam[-1], max(y for y, _ in g)),
+                    fontsize=8, ha="right", va="bottom")
     ax.set_xlabel(f"background arrival rate lambda per server (1/s), mu = {res['mu']:.0f}/s")
     ax.set_ylabel("mean car: edge samples per tick")
     ax.set_title("(a) stand-in against the fleet")
@@ -428,7 +439,8 @@ def figure(res: dict[str, Any]):
     bx.set_title(f"(b) the fleet on {res['n_servers']} servers behaves like lambda = ...")
     bx.legend(fontsize=8)
     fig.suptitle(f"M/M/1 stand-in calibrated against real traffic: {res['place']}, "
-                 f"delta{res['latency']}, {res['replications']} replications", fontsize=10)
+                 f"delta{res['latency']}, {res['replications']} replications (stand-in "
+                 f"{res.get('standin_replications', res['replications'])})", fontsize=10)
     return fig
 
 

@@ -111,3 +111,14 @@ def test_bad_arguments_exit_2(capsys) -> None:
     assert "--replications" in capsys.readouterr().err
     assert cal.main(["--replications", "3", "--standin-replications", "2"]) == 2
     assert "--standin-replications: 2 is not allowed" in capsys.readouterr().err
+
+
+def test_the_paired_rate_interval_stays_on_the_grid() -> None:
+    lam = np.array([0.0, 100.0, 200.0])
+    curves = np.array([[10.0, 5.0, 0.0]] * 3)
+    # targets at or above the curve (rate 0) on two seeds, 7.0 (rate 60) on the third
+    res = cal.paired_lambda(lam, curves, np.array([10.0, 12.0, 7.0]))
+    assert res["per_seed"] == [0.0, 0.0, 60.0]
+    assert res["estimate"] == 20.0
+    assert res["low"] == 0.0  # the t-interval would reach below 0
+    assert 20.0 < res["high"] <= 200.0
