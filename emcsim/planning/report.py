@@ -60,7 +60,7 @@ def plan_report(result: PlanResult, *, figure: str | None, command: str) -> str:
     lines.append(f"**Cost limit** (on the references' longest runs): {lim}.")
     for name, refs in (("Standard MPC", result.mpc_reference),
                        (f"MPC with c = {result.sla.reference_c}", result.rich_reference)):
-        if refs:
+        if refs and any(iv.n for iv in refs.values()):  # a reference the SLA ran
             lines.append(f" {name}'s mean cost: " + ", ".join(
                 f"{result.reference_name(m)}: {iv.estimate:.1f} [{iv.low:.1f}, {iv.high:.1f}] "
                 f"({iv.n} valid)" for m, iv in refs.items()) + ".")
