@@ -109,7 +109,8 @@ def plan_report(result: PlanResult, *, figure: str | None, command: str) -> str:
         st = ld.status + ("; contradicts monotonicity: " + ", ".join(
             f"feasible at N = {a}, infeasible at N = {b}" for a, b in ld.contradictions)
             if ld.contradictions else "")
-        lines.append(f"| {result.label(ld.load)} | {_f(ld.load.sojourn_ms, '.2f')} | {ans} "
+        soj = _f(ld.load.sojourn_ms, ".2f") if ld.load.lam > 0 else "-"  # no background
+        lines.append(f"| {result.label(ld.load)} | {soj} | {ans} "
                      f"| {ld.interval(result.n_values)} | {st} | "
                      f"{len(ld.cells)}/{ld.grid_size} |")
     lines += _sites(result)
