@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections.abc import Sequence
 
 from emcsim.bench_district import bench_district
@@ -41,4 +40,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from emcsim.commands import script_main
+
+    raise SystemExit(script_main("bench_district", main))

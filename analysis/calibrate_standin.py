@@ -512,4 +512,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from emcsim.commands import script_main
+
+    raise SystemExit(script_main("calibrate_standin", main))

@@ -187,4 +187,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from emcsim.commands import script_main
+
+    raise SystemExit(script_main("estimate_full", main))

@@ -241,4 +241,6 @@ def _figure(name: str, args: argparse.Namespace, sets: dict[str, str], reps: int
 
 
 if __name__ == "__main__":  # workers are spawned processes: keep the top level guarded
-    raise SystemExit(main())
+    from emcsim.commands import script_main
+
+    raise SystemExit(script_main("reproduce_paper", main))

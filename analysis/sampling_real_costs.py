@@ -477,4 +477,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from emcsim.commands import script_main
+
+    raise SystemExit(script_main("sampling_real_costs", main))

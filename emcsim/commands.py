@@ -26,7 +26,7 @@ from emcsim.paths import confine_overrides
 from emcsim.progress import Progress, first_run_note, progress
 from emcsim.validation import parse_overrides, show
 
-__all__ = ["one_line"]
+__all__ = ["one_line", "script_main"]
 
 
 # -- shared helpers ----------------------------------------------------------------------
@@ -34,6 +34,37 @@ def one_line(text: str) -> str:
     """A message as one printable line: control and format characters escaped."""
     return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
                    for c in text)
+
+
+def script_main(name: str, main: Any, argv: Any = None) -> int:
+    """Run an ``analysis/`` script's ``main(argv)`` and end like the command line does: a
+    scenario or store that cannot be used (a store another sweep holds included) is one
+    line and exit 2, Ctrl-C one line and exit 130, never a traceback.
+
+    Parameters
+    ----------
+    name : str
+        The script's name, the first word of the line.
+    main : callable
+        ``main(argv) -> int``.
+    argv : list of str, optional
+        Its arguments (default: ``sys.argv[1:]``).
+    """
+    import sys
+
+    from emcsim.config import ConfigError
+    from emcsim.endings import exit_code, signal_name
+    from emcsim.experiments.store import StoreError
+
+    try:
+        return int(main(argv) or 0)
+    except (ConfigError, StoreError) as exc:
+        print(f"{name}: error: {one_line(str(exc))}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:
+        print(f"{name}: {signal_name(exc)}; what its stores hold is kept: run the same "
+              "command to resume", file=sys.stderr)
+        return exit_code(exc)
 
 
 def _strict(v: Any) -> Any:

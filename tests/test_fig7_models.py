@@ -81,3 +81,37 @@ def test_both_late_work_rules_side_by_side(tmp_path: Path, capsys) -> None:
     assert replies["drop"] > 2 * replies["keep"]
     assert fig7_models.main([str(sc), "--late", "maybe", "--store", str(tmp_path / "y.db")]) \
         == 2
+
+
+def test_a_store_in_use_is_one_line_and_exit_2_in_every_script(tmp_path: Path, capsys) -> None:
+    """The analysis scripts end like the command line: a store another sweep holds is one
+    line naming it, exit 2, no traceback (seen: two reproduce_paper runs on one store)."""
+    from analysis import calibrate_standin, reproduce_paper
+    from emcsim.commands import script_main
+    from emcsim.experiments.store import ResultStore
+
+    store = tmp_path / "busy.db"
+    sc = tmp_path / "s.toml"
+    sc.write_text(SMALL)
+    with ResultStore(store) as held:
+        held.lock()
+        for name, mod, args in (
+                ("fig7_models", fig7_models, [str(sc), "--models", "mm1", "--replications",
+                                              "2", "--workers", "0"]),
+                ("calibrate_standin", calibrate_standin, ["--replications", "2"]),
+                ("reproduce_paper", reproduce_paper, ["--figures", "5e", "--replications",
+                                                      "2", "--workers", "0", "--out",
+                                                      str(tmp_path / "f"), "-q"])):
+            assert script_main(name, mod.main, [*args, "--store", str(store)]) == 2
+            err = capsys.readouterr().err.strip().splitlines()
+            assert err[-1].startswith(f"{name}: error: ") and "in use by another" in err[-1]
+            assert "Traceback" not in "\n".join(err)
+
+
+def test_every_analysis_script_ends_through_script_main() -> None:
+    root = Path(__file__).resolve().parents[1] / "analysis"
+    scripts = [p for p in sorted(root.glob("*.py")) if '__name__ == "__main__"' in p.read_text()]
+    assert len(scripts) >= 8
+    for p in scripts:
+        tail = p.read_text().split('__name__ == "__main__"', 1)[1]
+        assert f'script_main("{p.stem}", main)' in tail, p.name
