@@ -352,3 +352,29 @@ def test_a_district_map_with_long_labels_fits_its_canvas(tmp_path, monkeypatch) 
     assert abs(c.y0 - a.y0) < 2 and abs(c.y1 - a.y1) < 2  # as tall as the map
     legend = fig.legends[0].get_window_extent(r)
     assert legend.y1 < fig.axes[0].xaxis.label.get_window_extent(r).y0  # below the x label
+
+
+def test_fig7_values_fit_their_cells_or_are_left_to_the_colour() -> None:
+    """The paper's nine loads: at page width every value fits its cell (measured by the
+    renderer); at column width the values would overrun their cells (4-digit costs in
+    17 pt), so the colour alone carries them and the panel says so."""
+    from emcsim.plots.paper import fig7_heatmaps
+
+    loads = [(10, 100), (20, 200), (10, 200), (50, 300), (20, 300), (80, 400), (50, 400),
+             (100, 500), (80, 100)]
+    cells = [{"network.n_servers": n, "network.load_lambda": a, "network.load_mu": b}
+             for n in (5, 20, 45) for a, b in loads]
+    df = _episodes(cells, 3, lambda ax, ctrl, r: 1239.0 - ax["network.n_servers"],
+                   lambda *a: True)
+    page = fig7_heatmaps(df, n_values=[5, 20, 45], width_in=7.0)
+    page.canvas.draw()
+    r = page.canvas.get_renderer()
+    for ax in page.axes[:2]:
+        values = [t for t in ax.texts if t.get_gid() == "value"]
+        assert len(values) == 3 * len(loads)
+        cell = ax.get_window_extent(r).width / len(loads)
+        assert max(t.get_window_extent(r).width for t in values) < cell
+    column = fig7_heatmaps(df, n_values=[5, 20, 45], width_in=3.5)
+    for ax in column.axes[:2]:
+        assert not [t for t in ax.texts if t.get_gid() == "value"]
+        assert "values by colour only" in " ".join(ax.get_title(loc="left").split())

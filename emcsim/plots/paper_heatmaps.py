@@ -20,7 +20,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from emcsim.experiments.stats import wilson
-from emcsim.plots.style import COLUMN_IN, PAGE_IN, TEXT_PT, new_figure, styled
+from emcsim.plots.style import PAGE_IN, TEXT_PT, new_figure, styled
 
 __all__ = ["fig6_heatmap", "fig7_heatmaps", "heat_matrix", "sojourn_time", "sort_loads"]
 
@@ -80,16 +80,27 @@ def _pof(g: pd.DataFrame) -> float:
     return wilson(fails, len(g)).estimate
 
 
+def _fits(mat: np.ndarray, fmt: str, cell_pt: float | None) -> bool:
+    """Whether every cell's value, at :data:`TEXT_PT`, fits a cell ``cell_pt`` points wide
+    (a digit is about 0.6 of the font size; unknown width: it fits)."""
+    if cell_pt is None:
+        return True
+    longest = max((len(format(v, fmt)) for v in mat.ravel() if np.isfinite(v)), default=1)
+    return longest * 0.6 * TEXT_PT <= 0.92 * cell_pt
+
+
 def _draw(ax: Axes, mat: np.ndarray, origin: str, cmap: str, fmt: str, label: str,
           vmin: float | None = None, vmax: float | None = None,
-          not_run: Sequence[int] = ()) -> None:
-    """``mat`` as a heat map, every cell labelled; the rows in ``not_run`` (never run)
-    hatched grey and marked so (told apart from a cell whose episodes were all failures,
-    "–")."""
+          not_run: Sequence[int] = (), cell_pt: float | None = None) -> bool:
+    """``mat`` as a heat map, every cell labelled when its value fits a cell ``cell_pt``
+    points wide (else the colour alone carries it, and this returns False); the rows in
+    ``not_run`` (never run) hatched grey and marked so (told apart from a cell whose
+    episodes were all failures, "–")."""
     im = ax.imshow(np.ma.masked_invalid(mat), origin=origin, cmap=cmap, aspect="auto",
                    vmin=vmin, vmax=vmax)
     lo, hi = im.norm.vmin, im.norm.vmax  # the colour scale, fixed or from the data
     mid = 0.5 * (lo + hi) if lo is not None and hi is not None else 0.0
+    values = _fits(mat, fmt, cell_pt)
     for i in range(mat.shape[0]):
         if i in not_run:
             ax.add_patch(Rectangle((-0.5, i - 0.5), mat.shape[1], 1.0, facecolor="0.92",
@@ -98,7 +109,7 @@ def _draw(ax: Axes, mat: np.ndarray, origin: str, cmap: str, fmt: str, label: st
                     fontsize=TEXT_PT, color="0.3", gid="not-run-label",
                     bbox={"boxstyle": "round,pad=0.15", "fc": "0.92", "ec": "none"})
             continue
-        for j in range(mat.shape[1]):
+        for j in range(mat.shape[1] if values else 0):
             v = mat[i, j]
             text = "–" if not np.isfinite(v) else format(v, fmt)
             dark = np.isfinite(v) and v > mid
@@ -106,6 +117,7 @@ def _draw(ax: Axes, mat: np.ndarray, origin: str, cmap: str, fmt: str, label: st
                     color="white" if dark else "black")
     cbar = ax.figure.colorbar(im, ax=ax, shrink=0.9, pad=0.02)
     cbar.set_label(label)
+    return values
 
 
 def _mpc_note(df: pd.DataFrame) -> str:
@@ -143,7 +155,8 @@ def fig6_heatmap(df: pd.DataFrame, title: str = "Localized observation histories
     mat = heat_matrix(e, BETA, OMEGA, betas, omegas, _mean_valid_cost)
     fig = new_figure(width_in, 0.3 * len(betas) + 1.9 + 0.2 * (width_in < 5))
     ax = fig.add_subplot()
-    _draw(ax, mat, "upper", "YlOrRd", ".0f", "mean cost-to-go,\nvalid E-MPC episodes")
+    shown = _draw(ax, mat, "upper", "YlOrRd", ".0f", "mean cost-to-go,\nvalid E-MPC episodes",
+                  cell_pt=(width_in - 1.6) * 72 / max(len(omegas), 1))
     ax.set_xticks(range(len(omegas)), [str(o) for o in omegas])
     ax.set_yticks(range(len(betas)), [f"{b:g}" for b in betas])
     if len(omegas) * 4.5 * TEXT_PT > width_in * 72 * 0.75:
@@ -159,7 +172,9 @@ def fig6_heatmap(df: pd.DataFrame, title: str = "Localized observation histories
     else:
         best = "no valid episode"
     note = _mpc_note(df)
-    ax.set_title(_wrap(f"{title}\n{best}" + (f"; {note}" if note else ""), width_in))
+    narrow = "" if shown else "; values by colour only at this width"
+    ax.set_title(_wrap(f"{title}\n{best}" + (f"; {note}" if note else "") + narrow,
+                       width_in))
     return fig
 
 
@@ -172,7 +187,7 @@ def _wrap(text: str, width_in: float) -> str:
 
 @styled
 def fig7_heatmaps(df: pd.DataFrame, title: str = "Multi-agent scenario",
-                  width_in: float = COLUMN_IN,
+                  width_in: float = PAGE_IN,
                   n_values: Sequence[int] | None = None) -> Figure:
     """Fig. 7: E-MPC cost-to-go and probability of failure over N x (lambda, mu).
 
@@ -218,14 +233,15 @@ def fig7_heatmaps(df: pd.DataFrame, title: str = "Multi-agent scenario",
     per_col = (width_in - 1.4) * 72 / max(len(loads), 1) / (1 if stacked else 2)
     for ax, (stat, cmap, fmt, label, name, lo, hi) in zip(axes, panels, strict=True):
         mat = heat_matrix(e, SERVERS, [LAMBDA, MU], ns, loads, stat)
-        _draw(ax, mat, "lower", cmap, fmt, label, lo, hi, not_run)
+        shown = _draw(ax, mat, "lower", cmap, fmt, label, lo, hi, not_run, cell_pt=per_col)
         ax.set_xticks(range(len(loads)), labels)
         if per_col < 5.5 * TEXT_PT:  # "(100, 500)" does not fit its column: upright
             ax.tick_params(axis="x", labelrotation=90)
         ax.set_yticks(range(len(ns)), [str(n) for n in ns])
         ax.set_xlabel("(λ, μ) background load (1/s),\nby mean sojourn time")
         ax.set_ylabel("N, edge servers")
-        ax.set_title(name, loc="left")
+        ax.set_title(name if shown else f"{name} (values by colour only at this width)",
+                     loc="left")
     note = _mpc_note(df)
     gone = "" if not not_run else "; not run: N = " + ", ".join(str(ns[i]) for i in not_run)
     fig.suptitle(_wrap(title + (f" ({note})" if note else "") + gone, width_in))
