@@ -61,7 +61,8 @@ nav:
       - Calibration: calibration.md
       - Reproduction: reproduction.md
       - "Results: the map-160 plan": results/plan_map160.md
+      - "Results: the same, seeds from 100000": results/plan_map160_seed100000.md
       - "Results: the map-160 plan, late work kept": results/plan_map160_keep.md
-      - "Results: the same, seeds from 100000": results/plan_map160_keep_seed100000.md
+      - "Results: kept, seeds from 100000": results/plan_map160_keep_seed100000.md
       - "Results: the fleet plan": results/fleet_plan.md
       - "Results: the Helsinki plan": results/helsinki_plan.md
