@@ -572,48 +572,53 @@ def _stored(store: str, sc: Scenario) -> tuple[int, None, Path | None]:
         return 0, None, path
 
 
-def _int_list(name: str, text: str | None) -> list[int] | None:
+def _number_list(name: str, text: str | None, parse: Any, allowed: str, one: str,
+                 distinct: str, show: Any = str) -> list[Any] | None:
+    """``text`` split at commas, each part through ``parse`` (``None``: refused), distinct;
+    ``None`` when the option is not given. Every refusal is one line naming ``name``."""
     if text is None:
         return None
-    parts = [v.strip() for v in text.split(",")]
     if not text.strip():
-        raise ConfigError(f"{name}: {text!r} is empty; allowed: at least one integer")
-    try:
-        out = [int(v) for v in parts]
-    except ValueError:
-        bad = next(v for v in parts if not v.lstrip("+-").isdigit())
-        what = "an empty entry" if bad == "" else f"{bad!r}"
-        raise ConfigError(f"{name}: {text!r} has {what}; allowed: comma-separated "
-                          "integers, such as 1,2,4") from None
+        raise ConfigError(f"{name}: {text!r} is empty; allowed: at least one {one}")
+    out = []
+    for v in (p.strip() for p in text.split(",")):
+        x = parse(v)
+        if x is None:
+            what = "an empty entry" if v == "" else f"{v!r}"
+            raise ConfigError(f"{name}: {text!r} has {what}; allowed: {allowed}")
+        out.append(x)
     if len(set(out)) != len(out):
         dup = next(v for v in out if out.count(v) > 1)
-        raise ConfigError(f"{name}: {text!r} names {dup} twice; allowed: distinct integers")
+        raise ConfigError(f"{name}: {text!r} names {show(dup)} twice; allowed: distinct "
+                          f"{distinct}")
     return out
+
+
+def _int_or_none(v: str) -> int | None:
+    try:
+        return int(v)
+    except ValueError:
+        return None
+
+
+def _flow_or_none(v: str) -> float | None:
+    try:
+        x = float(v)
+    except ValueError:
+        return None
+    return x if math.isfinite(x) and x > 0 else None
+
+
+def _int_list(name: str, text: str | None) -> list[int] | None:
+    """``--servers 5,10``: distinct integers."""
+    return _number_list(name, text, _int_or_none, "comma-separated integers, such as 1,2,4",
+                        "integer", "integers")
 
 
 def _float_list(name: str, text: str | None) -> list[float] | None:
     """``--flows 6,30.5``: distinct finite numbers > 0 (the planner checks the range)."""
-    if text is None:
-        return None
-    parts = [v.strip() for v in text.split(",")]
-    if not text.strip():
-        raise ConfigError(f"{name}: {text!r} is empty; allowed: at least one number")
-    out = []
-    for v in parts:
-        try:
-            x = float(v)
-        except ValueError:
-            what = "an empty entry" if v == "" else f"{v!r}"
-            raise ConfigError(f"{name}: {text!r} has {what}; allowed: comma-separated "
-                              "numbers > 0, such as 6,30") from None
-        if not math.isfinite(x) or x <= 0:
-            raise ConfigError(f"{name}: {text!r} has {v!r}; allowed: comma-separated "
-                              "numbers > 0, such as 6,30")
-        out.append(x)
-    if len(set(out)) != len(out):
-        dup = next(v for v in out if out.count(v) > 1)
-        raise ConfigError(f"{name}: {text!r} names {dup:g} twice; allowed: distinct numbers")
-    return out
+    return _number_list(name, text, _flow_or_none, "comma-separated numbers > 0, such as 6,30",
+                        "number", "numbers", show=lambda x: f"{x:g}")
 
 
 def _plan_args(args: argparse.Namespace, sc: Scenario) -> dict[str, Any]:
