@@ -410,7 +410,23 @@ class Scenario:
     # -- dict / TOML edge -------------------------------------------------
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Scenario:
-        """Build a scenario from a parsed TOML document."""
+        """Build a scenario from a parsed TOML document.
+
+        A base that is valid only with its axes' values (a ``[traffic]`` window whose flow
+        is only swept) takes the first cell's values for the swept fields it leaves out; a
+        document valid as written is read exactly as it is (its content hash unchanged).
+        """
+        try:
+            return cls._from_dict(data)
+        except ConfigError:
+            filled = _with_first_cell(data) if isinstance(data, dict) else data
+            if filled is data:
+                raise
+            # the first cell's error (a flow its route cannot carry), not "no flow given"
+            return cls._from_dict(filled)
+
+    @classmethod
+    def _from_dict(cls, data: dict[str, Any]) -> Scenario:
         top = {"name", "version", "seed", "sweep", *SECTIONS}
         for key in data:
             if key not in top:
@@ -636,21 +652,8 @@ def load_scenario(path: str | Path) -> Scenario:
         reason = "nested too deeply" if isinstance(exc, RecursionError) else \
             str(exc).split(";")[0].split(":")[0]
         raise ConfigError(f"{p}: malformed TOML ({reason})") from None
-    doc = confine_document(data, p.resolve().parent, f"the folder of the scenario file {p}")
-    try:
-        sc = Scenario.from_dict(doc)
-    except ConfigError:
-        # a base that is valid only with its axes' values (a [traffic] window whose flow is
-        # swept): the swept fields it leaves out take the first cell's values; a file that
-        # is valid as written is read exactly as before (its content hash is unchanged)
-        filled = _with_first_cell(doc)
-        if filled is doc:
-            raise
-        try:
-            sc = Scenario.from_dict(filled)
-        except ConfigError:
-            Scenario.from_dict(doc)  # the file's own error, not the filled one's
-            raise
+    sc = Scenario.from_dict(confine_document(data, p.resolve().parent,
+                                             f"the folder of the scenario file {p}"))
     _note_fixed_and_swept(data, p)
     from emcsim.network.profiles import network_setting
 

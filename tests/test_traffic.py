@@ -265,3 +265,10 @@ def test_a_swept_flow_needs_no_fixed_flow_and_a_valid_file_reads_as_before(tmp_p
     bad.write_text('name = "b"\n[traffic]\nduration_s = 10.0\n')
     with pytest.raises(ConfigError, match="traffic.duration_s: 10.0 is given without"):
         load_scenario(bad)
+    # the same rule for a document built in Python, and a first cell's own error is the one
+    # shown (a flow the route cannot carry), not "no flow given"
+    doc = tomllib.loads(f.read_text())
+    assert Scenario.from_dict(doc).content_hash == sc.content_hash
+    doc["sweep"]["axes"]["traffic.flow_per_min"] = [300, 30]
+    with pytest.raises(ConfigError, match="allowed: at most 242.4 cars/min"):
+        Scenario.from_dict(doc)
