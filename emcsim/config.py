@@ -53,6 +53,7 @@ from emcsim.validation import (
     ScenarioNote,
     UnstableQueueWarning,
     _check_scalar,
+    check_path,
     dict_to_toml,
     key_text,
     parse_literal,
@@ -622,9 +623,7 @@ def load_scenario(path: str | Path) -> Scenario:
         file's folder or names no regular file; unknown keys, wrong types or out-of-range
         values. The message names the file or the field.
     """
-    if isinstance(path, bool) or not isinstance(path, str | os.PathLike):
-        raise TypeError(f"path: {show(path)} is not a path; allowed: a str or a pathlib.Path "
-                        "of a scenario TOML file")
+    check_path("path", path, " of a scenario TOML file")
     p = Path(path)
     try:
         raw = read_input("", p, MAX_SCENARIO_BYTES, "TOML scenario file")

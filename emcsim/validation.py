@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tomllib
 import types
 import typing
@@ -19,8 +20,8 @@ from typing import Any
 from emcsim.suggest import did_you_mean
 
 __all__ = ["PATH_KINDS", "ConfigError", "ScenarioNote", "UnstableQueueWarning", "check_bool",
-           "check_callable", "check_int", "dict_to_toml", "parse_literal", "parse_overrides",
-           "show", "spec"]
+           "check_callable", "check_int", "check_path", "dict_to_toml", "parse_literal",
+           "parse_overrides", "show", "spec"]
 
 
 class ConfigError(ValueError):
@@ -299,6 +300,15 @@ def check_bool(name: str, value: Any) -> bool:
     """A boolean argument: TypeError naming ``name`` otherwise (``"yes"``, 1)."""
     if not isinstance(value, bool):
         raise TypeError(f"{name}: {show(value)} is not a bool; allowed: True or False")
+    return value
+
+
+def check_path(name: str, value: Any, of: str = "") -> Any:
+    """A path argument (a str or an ``os.PathLike``): TypeError naming ``name`` otherwise;
+    ``of`` says what it is the path of (``" of a result store"``)."""
+    if not isinstance(value, str | os.PathLike):
+        raise TypeError(f"{name}: {show(value)} is not a path; allowed: a str or a "
+                        f"pathlib.Path{of}")
     return value
 
 

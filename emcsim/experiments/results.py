@@ -27,6 +27,7 @@ from emcsim.experiments.frame import (
     record_columns,
     resolve_sweep,
 )
+from emcsim.validation import check_path
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -90,9 +91,7 @@ def load_results(path: str | os.PathLike[str], scenario_hash: str | None = None,
         A ``level`` or ``as_`` not allowed; (:class:`~emcsim.experiments.store.StoreError`)
         not a regular file, not an emcsim result store, or corrupted.
     """
-    if isinstance(path, bool) or not isinstance(path, str | os.PathLike):
-        raise TypeError(f"path: {path!r} is not a path; allowed: a str or a pathlib.Path of a "
-                        "result store")
+    check_path("path", path, " of a result store")
     if scenario_hash is not None and not isinstance(scenario_hash, str):
         raise TypeError(f"scenario_hash: {scenario_hash!r} is not a string; allowed: a sweep "
                         "hash (16 hex digits) or None for every sweep")

@@ -37,6 +37,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from emcsim.validation import check_path
+
 try:
     import fcntl
 except ImportError:  # pragma: no cover - Windows: no writer lock
@@ -532,8 +534,7 @@ def check_store_path(path: str | os.PathLike[str], *, write: bool) -> bool:
         parent that is a file, or (``write``) a store or a folder this user cannot write
         (SQLite would leave ``-wal``/``-shm`` files behind).
     """
-    if not isinstance(path, str | os.PathLike):
-        raise TypeError(f"store path: {path!r} is not a path; allowed: a str or a pathlib.Path")
+    check_path("store path", path)
     if str(path) == "" or (isinstance(path, str) and not path.strip()):
         raise StoreError(f"{str(path)!r} is empty; allowed: the path of a result store file")
     p = Path(path)

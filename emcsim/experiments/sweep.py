@@ -54,7 +54,7 @@ from emcsim.experiments.store import EpisodeRow, ResultStore, check_store_path
 from emcsim.progress import first_run_note
 from emcsim.progress import progress as progress_meter
 from emcsim.sim.controllers import CONTROLLERS, mpc_equivalence_key
-from emcsim.validation import check_bool, show
+from emcsim.validation import check_bool, check_path, show
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -279,9 +279,7 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
     if not isinstance(scenario, Scenario | str | os.PathLike):
         raise TypeError(f"scenario: a {type(scenario).__name__} is not a Scenario or a path; "
                         "allowed: a Scenario, or a scenario TOML file")
-    if isinstance(store_path, bool) or not isinstance(store_path, str | os.PathLike):
-        raise TypeError(f"store_path: {show(store_path)} is not a path; allowed: a str or a "
-                        "pathlib.Path of a result store")
+    check_path("store_path", store_path, " of a result store")
     if executor is not None and not isinstance(executor, Executor):
         raise TypeError(f"executor: a {type(executor).__name__} is not a "
                         "concurrent.futures.Executor; allowed: an Executor, or None")
