@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import pytest
+from helpers import check_one_line_exit_2
 
 from emcsim.cli import main
 
@@ -205,16 +206,6 @@ def _fill(argv: tuple[str, ...], env: dict[str, str]) -> list[str]:
     return [a.format(**env) for a in argv]
 
 
-def _check(rc: int, err: str, names: tuple[str, ...], argv: list[str]) -> None:
-    assert rc == 2, (argv, err)
-    assert "Traceback" not in err, err
-    lines = err.strip("\n").splitlines()
-    assert len(lines) == 1, (argv, err)
-    assert lines[0].startswith("emcsim"), lines[0]
-    for name in names:
-        assert name in lines[0], (name, lines[0])
-
-
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_bad_input_exits_2_with_one_line(case: str, files, tmp_path: Path,
                                          capfd: pytest.CaptureFixture[str],
@@ -236,7 +227,7 @@ def test_bad_input_exits_2_with_one_line(case: str, files, tmp_path: Path,
     except SystemExit as exc:  # argparse
         rc = exc.code if isinstance(exc.code, int) else 1
     out, err = capfd.readouterr()
-    _check(rc, err, c.names, argv)
+    check_one_line_exit_2(rc, err, c.names, argv)
     assert _sha(good) == before
     assert sorted(os.listdir(tmp_path)) == listing  # no new store, -wal, -shm or temp file
     assert _sha(folder / "good.db") == _sha(folder / "ro.db") or c.needs != "readonly"
@@ -256,8 +247,9 @@ def test_unreachable_scheduler_is_one_line_and_creates_no_store(tmp_path: Path,
                            "--store", str(store), "--scheduler", "tcp://127.0.0.1:1"],
                           capture_output=True, text=True, cwd=tmp_path, env=env, timeout=120,
                           check=False)
-    _check(proc.returncode, proc.stderr, ("--scheduler", "tcp://127.0.0.1:1", "reach"),
-           ["sweep"])
+    check_one_line_exit_2(proc.returncode, proc.stderr,
+                          ("--scheduler", "tcp://127.0.0.1:1", "reach"),
+                          ["sweep"])
     assert list(tmp_path.iterdir()) == []
 
 
@@ -266,7 +258,7 @@ def test_non_utf8_file_as_a_real_process(tmp_path: Path, files) -> None:
     proc = subprocess.run([sys.executable, "-m", "emcsim", "run", str(folder / "binary.toml")],
                           capture_output=True, text=True, cwd=tmp_path, timeout=120,
                           check=False)
-    _check(proc.returncode, proc.stderr, ("binary.toml", "UTF-8"), ["run"])
+    check_one_line_exit_2(proc.returncode, proc.stderr, ("binary.toml", "UTF-8"), ["run"])
 
 
 def test_cases_are_json_safe() -> None:

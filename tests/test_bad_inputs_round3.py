@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import pytest
+from helpers import check_one_line_exit_2, small_district
 
 from emcsim.cli import main
 
@@ -201,23 +202,6 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _box(x0, y0, x1, y1) -> list:
-    return [[[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]]
-
-
-def _district(**site) -> dict:
-    return {"type": "FeatureCollection", "emcsim": {"unit": "m", "extent": [0, 0, 40, 40]},
-            "features": [
-                {"type": "Feature", "properties": {"role": "obstacle"},
-                 "geometry": {"type": "Polygon", "coordinates": _box(15, 15, 25, 25)}},
-                {"type": "Feature", "properties": {"role": "start"},
-                 "geometry": {"type": "Point", "coordinates": [5, 5]}},
-                {"type": "Feature", "properties": {"role": "goal"},
-                 "geometry": {"type": "Point", "coordinates": [35, 35]}},
-                {"type": "Feature", "properties": {"role": "site", "name": "a", **site},
-                 "geometry": {"type": "Point", "coordinates": [5, 35]}}]}
-
-
 def _file_world(source: str) -> str:
     return f'[world]\nkind = "file"\nsource = "{source}"\nlength_unit = "m"\n'
 
@@ -232,9 +216,9 @@ def files(tmp_path_factory: pytest.TempPathFactory):
     top = tmp_path_factory.mktemp("round3")
     d = top / "f"
     d.mkdir()
-    (top / "outside.geojson").write_text(json.dumps(_district()))
-    (d / "d.geojson").write_text(json.dumps(_district()))
-    (d / "d2.geojson").write_text(json.dumps(_district(capacity=5)))
+    (top / "outside.geojson").write_text(json.dumps(small_district()))
+    (d / "d.geojson").write_text(json.dumps(small_district()))
+    (d / "d2.geojson").write_text(json.dumps(small_district(capacity=5)))
     os.mkfifo(d / "fifo")
     (d / "zero").symlink_to("/dev/zero")
     (d / "out").symlink_to(top / "outside.geojson")
@@ -244,13 +228,13 @@ def files(tmp_path_factory: pytest.TempPathFactory):
     with open(d / "big.geojson", "wb") as fh:  # sparse: 17 MiB on paper, no disk
         fh.truncate(17 << 20)
     ring = [[20 + 10 * (k % 7) / 7, 20 + 10 * (k % 11) / 11] for k in range(60_000)]
-    many = _district()
+    many = small_district()
     many["features"][0]["geometry"]["coordinates"] = [ring + [ring[0]]]
     (d / "many.geojson").write_text(json.dumps(many, separators=(",", ":")))
     (d / "deep.geojson").write_text("[" * 100_000 + "]" * 100_000)
-    (d / "cap.geojson").write_text(json.dumps(_district(capacity=10**30)))
+    (d / "cap.geojson").write_text(json.dumps(small_district(capacity=10**30)))
     for name, bad in (("nan", "NaN"), ("inf", "Infinity"), ("huge", "1e999")):
-        (d / f"{name}.geojson").write_text(json.dumps(_district()).replace(
+        (d / f"{name}.geojson").write_text(json.dumps(small_district()).replace(
             "[5, 35]", f"[5, {bad}]"))
     for name, source in (("abs", str(top / "outside.geojson")), ("up", "../outside.geojson"),
                          ("link_out", "out"), ("fifo", "fifo"), ("devzero", "/dev/zero"),
@@ -306,16 +290,6 @@ def _warm_up() -> None:
     import emcsim.world.district  # noqa: F401
 
 
-def _check(rc: int, err: str, names: tuple[str, ...], argv: list[str]) -> None:
-    assert rc == 2, (argv, err)
-    assert "Traceback" not in err, err
-    lines = err.strip("\n").splitlines()
-    assert len(lines) == 1, (argv, err)
-    assert lines[0].startswith("emcsim"), lines[0]
-    for name in names:
-        assert name in lines[0], (name, lines[0])
-
-
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_bad_input_exits_2_with_one_line_within_2_s(case: str, files, tmp_path: Path,
                                                      capfd: pytest.CaptureFixture[str],
@@ -338,7 +312,7 @@ def test_bad_input_exits_2_with_one_line_within_2_s(case: str, files, tmp_path: 
         rc = exc.code if isinstance(exc.code, int) else 1
     elapsed = time.monotonic() - t0
     _, err = capfd.readouterr()
-    _check(rc, err, c.names, argv)
+    check_one_line_exit_2(rc, err, c.names, argv)
     assert _sha(good) == before
     assert sorted(os.listdir(tmp_path)) == listing  # no new store, -wal, -shm or temp file
     assert sorted(os.listdir(folder)) == folder_listing

@@ -7,25 +7,9 @@ import json
 from pathlib import Path
 
 import pytest
+from helpers import box, small_district
 
 from emcsim.cli import main
-
-
-def _box(x0, y0, x1, y1) -> list:
-    return [[[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]]
-
-
-def _valid() -> dict:
-    return {"type": "FeatureCollection", "emcsim": {"unit": "m", "extent": [0, 0, 40, 40]},
-            "features": [
-                {"type": "Feature", "properties": {"role": "obstacle"},
-                 "geometry": {"type": "Polygon", "coordinates": _box(15, 15, 25, 25)}},
-                {"type": "Feature", "properties": {"role": "start"},
-                 "geometry": {"type": "Point", "coordinates": [5, 5]}},
-                {"type": "Feature", "properties": {"role": "goal"},
-                 "geometry": {"type": "Point", "coordinates": [35, 35]}},
-                {"type": "Feature", "properties": {"role": "site", "name": "a"},
-                 "geometry": {"type": "Point", "coordinates": [5, 35]}}]}
 
 
 def _feature(role: str, geometry: dict, **props) -> dict:
@@ -34,7 +18,7 @@ def _feature(role: str, geometry: dict, **props) -> dict:
 
 def _with(change):
     def make() -> dict:
-        doc = _valid()
+        doc = small_district()
         change(doc)
         return doc
     return make
@@ -69,7 +53,7 @@ def _drop(i):
 
 
 BOWTIE = {"type": "Polygon", "coordinates": [[[2, 20], [10, 28], [10, 20], [2, 28], [2, 20]]]}
-WALL = {"type": "Polygon", "coordinates": _box(18, 0, 22, 40)}
+WALL = {"type": "Polygon", "coordinates": box(18, 0, 22, 40)}
 
 #: (case, document maker or raw text, extra --set, words the one line must hold)
 CASES = [
@@ -85,7 +69,7 @@ CASES = [
     ("self-intersecting polygon", _add(_feature("obstacle", BOWTIE)), [],
      ["features[4]", "not valid", "Self-intersection"]),
     ("polygon leaves the extent",
-     _add(_feature("obstacle", {"type": "Polygon", "coordinates": _box(30, 30, 50, 38)})), [],
+     _add(_feature("obstacle", {"type": "Polygon", "coordinates": box(30, 30, 50, 38)})), [],
      ["features[4]", "leaves emcsim.extent"]),
     ("start inside an obstacle", _feat(1, geometry={"type": "Point", "coordinates": [20, 20]}),
      [], ["start (20, 20) m", "inside an obstacle"]),  # as the file wrote it
@@ -124,7 +108,7 @@ def _scenario(tmp_path: Path, source: str = "d.geojson") -> Path:
 def test_a_bad_district_is_refused_with_one_line(tmp_path: Path,
                                                  capsys: pytest.CaptureFixture[str],
                                                  case, doc, sets, words) -> None:
-    text = doc if isinstance(doc, str) else json.dumps((doc or _valid)())
+    text = doc if isinstance(doc, str) else json.dumps((doc or small_district)())
     (tmp_path / "d.geojson").write_text(text)
     argv = ["run", str(_scenario(tmp_path)), "--episodes", "1", "--controller", "empc"]
     for s in sets:
@@ -143,7 +127,7 @@ def test_a_source_outside_the_scenario_folder_is_refused(tmp_path: Path,
                                                          ) -> None:
     inner = tmp_path / "inner"
     inner.mkdir()
-    (tmp_path / "d.geojson").write_text(json.dumps(_valid()))
+    (tmp_path / "d.geojson").write_text(json.dumps(small_district()))
     rc = main(["run", str(_scenario(inner, "../d.geojson")), "--episodes", "1"])
     _, err = capsys.readouterr()
     assert rc == 2 and len(err.strip().splitlines()) == 1
@@ -151,7 +135,7 @@ def test_a_source_outside_the_scenario_folder_is_refused(tmp_path: Path,
 
 
 def test_a_valid_district_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    (tmp_path / "d.geojson").write_text(json.dumps(_valid()))
+    (tmp_path / "d.geojson").write_text(json.dumps(small_district()))
     rc = main(["run", str(_scenario(tmp_path)), "--episodes", "1", "--controller", "empc",
                "--set", "network.placement='sites'"])
     out, err = capsys.readouterr()

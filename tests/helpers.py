@@ -1,0 +1,39 @@
+"""What several test files share: the one-line refusal check and a small district file.
+
+Not a test module (pytest collects ``test_*.py`` only); the test files import it by name,
+as pytest puts this folder on ``sys.path`` for the test modules in it.
+"""
+
+from __future__ import annotations
+
+
+def check_one_line_exit_2(rc: int, err: str, names: tuple[str, ...], argv: list[str]) -> None:
+    """A refusal: exit 2, one stderr line that starts with ``emcsim`` and names every one
+    of ``names``, no traceback."""
+    assert rc == 2, (argv, err)
+    assert "Traceback" not in err, err
+    lines = err.strip("\n").splitlines()
+    assert len(lines) == 1, (argv, err)
+    assert lines[0].startswith("emcsim"), lines[0]
+    for name in names:
+        assert name in lines[0], (name, lines[0])
+
+
+def box(x0: float, y0: float, x1: float, y1: float) -> list:
+    """A rectangle as GeoJSON polygon coordinates (one closed ring)."""
+    return [[[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]]
+
+
+def small_district(**site) -> dict:
+    """A 40 m x 40 m district: one building, a start, a goal and one site named ``a`` (its
+    extra properties ``site``)."""
+    return {"type": "FeatureCollection", "emcsim": {"unit": "m", "extent": [0, 0, 40, 40]},
+            "features": [
+                {"type": "Feature", "properties": {"role": "obstacle"},
+                 "geometry": {"type": "Polygon", "coordinates": box(15, 15, 25, 25)}},
+                {"type": "Feature", "properties": {"role": "start"},
+                 "geometry": {"type": "Point", "coordinates": [5, 5]}},
+                {"type": "Feature", "properties": {"role": "goal"},
+                 "geometry": {"type": "Point", "coordinates": [35, 35]}},
+                {"type": "Feature", "properties": {"role": "site", "name": "a", **site},
+                 "geometry": {"type": "Point", "coordinates": [5, 35]}}]}
