@@ -37,3 +37,18 @@ def small_district(**site) -> dict:
                  "geometry": {"type": "Point", "coordinates": [35, 35]}},
                 {"type": "Feature", "properties": {"role": "site", "name": "a", **site},
                  "geometry": {"type": "Point", "coordinates": [5, 35]}}]}
+
+
+#: A Dask worker preload that makes ``emcsim`` unimportable in the worker (a worker of an
+#: environment without it).
+NO_EMCSIM_PRELOAD = """\
+import sys
+
+class _Hide:
+    def find_spec(self, name, path=None, target=None):
+        if name == "emcsim" or name.startswith("emcsim."):
+            raise ModuleNotFoundError(f"No module named {name!r}")
+        return None
+
+sys.meta_path.insert(0, _Hide())
+"""

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import pytest
+from helpers import NO_EMCSIM_PRELOAD
 
 PY = sys.executable
 SCENARIO = textwrap.dedent("""\
@@ -210,18 +211,9 @@ def test_a_failure_before_any_episode_leaves_no_store(tmp_path: Path, monkeypatc
 
 
 # -- group 6: Dask ----------------------------------------------------------------------------
-_NO_EMCSIM_OTHER_VERSIONS = textwrap.dedent("""\
-    import sys
-
+_NO_EMCSIM_OTHER_VERSIONS = NO_EMCSIM_PRELOAD + textwrap.dedent("""\
     import distributed.versions as versions
 
-    class _Hide:
-        def find_spec(self, name, path=None, target=None):
-            if name == "emcsim" or name.startswith("emcsim."):
-                raise ModuleNotFoundError(f"No module named {name!r}")
-            return None
-
-    sys.meta_path.insert(0, _Hide())
     if not hasattr(versions, "_real_get_versions"):  # the nanny and the worker import this
         versions._real_get_versions = versions.get_versions
 

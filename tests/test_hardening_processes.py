@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import NO_EMCSIM_PRELOAD
 
 from emcsim.config import ConfigError
 
@@ -276,17 +277,7 @@ def test_unreachable_and_malformed_schedulers(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
-_NO_EMCSIM = textwrap.dedent("""\
-    import sys
-
-    class _Hide:
-        def find_spec(self, name, path=None, target=None):
-            if name == "emcsim" or name.startswith("emcsim."):
-                raise ModuleNotFoundError(f"No module named {name!r}")
-            return None
-
-    sys.meta_path.insert(0, _Hide())
-    """)
+_NO_EMCSIM = NO_EMCSIM_PRELOAD
 
 _OTHER_VERSION = textwrap.dedent("""\
     import emcsim
