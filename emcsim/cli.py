@@ -36,18 +36,16 @@ from emcsim.commands import (
     cmd_animate,
     cmd_bench,
     cmd_config,
-    cmd_export,
     cmd_library,
     cmd_map,
-    cmd_plan,
-    cmd_plot,
     cmd_run,
     cmd_schema,
     cmd_study,
-    cmd_sweep,
     cmd_warmup,
     one_line,
 )
+from emcsim.commands_results import cmd_export, cmd_plot
+from emcsim.commands_sweep import cmd_plan, cmd_sweep
 from emcsim.config import ConfigError, UnstableQueueWarning
 from emcsim.endings import exit_code, signal_name, sigterm_raises
 from emcsim.experiments.sweep import SweepInterrupted, max_workers
