@@ -151,3 +151,26 @@ def test_a_store_without_the_figures_sweep_names_its_scenario(store, tmp_path, c
                  str(tmp_path / "x.png")]) == 2
     assert "--sweep: the store holds 2 sweeps" in capsys.readouterr().err
     assert math.isfinite(1.0)
+
+
+def test_heatmap_values_fit_their_cells_or_are_left_to_the_colour() -> None:
+    """Twelve columns of 3-digit costs: at page width every value fits its cell (measured
+    by the renderer); at column width they would overrun it, so the colour carries them
+    and the title says so (the same rule as the paper's heat maps)."""
+    rows = [{"controller": "empc", "seed": r, "valid": True, "network.n_servers": n,
+             "network.latency": d, "cost_to_go": 100.0 + d - n + r}
+            for n in (5, 20) for d in range(12) for r in range(3)]
+    df = pd.DataFrame(rows)
+    page = metric_heatmap(df, "network.latency", "network.n_servers", "cost_to_go",
+                          width_in=7.0)
+    page.canvas.draw()
+    r = page.canvas.get_renderer()
+    ax = page.axes[0]
+    values = [t for t in ax.texts if t.get_gid() == "value"]
+    assert len(values) == 24
+    assert max(t.get_window_extent(r).width for t in values) < \
+        ax.get_window_extent(r).width / 12
+    column = metric_heatmap(df, "network.latency", "network.n_servers", "cost_to_go",
+                            width_in=3.5)
+    assert not [t for t in column.axes[0].texts if t.get_gid() == "value"]
+    assert "values by colour only" in " ".join(column.axes[0].get_title().split())

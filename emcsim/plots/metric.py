@@ -23,7 +23,7 @@ from matplotlib.colors import TwoSlopeNorm
 from matplotlib.figure import Figure
 
 from emcsim.experiments.stats import Interval, mean_ci, paired_difference, wilson
-from emcsim.plots.style import COLUMN_IN, new_figure, styled
+from emcsim.plots.style import COLUMN_IN, fits, new_figure, styled
 
 __all__ = ["DERIVED", "column_label", "metric_heatmap", "metric_plot", "metric_table",
            "plottable_columns"]
@@ -286,14 +286,18 @@ def metric_heatmap(df: pd.DataFrame, x: str, y: str, z: str, *, controller: str 
         norm = TwoSlopeNorm(vcenter=0.0, vmin=-bound, vmax=bound)
     im = ax.imshow(np.ma.masked_invalid(m), origin="lower", aspect="auto",
                    cmap="RdBu_r" if paired else "viridis", norm=norm)
-    for (i, j), v in np.ndenumerate(m):
-        if math.isfinite(v):
-            f = float(im.norm(v))
-            dark = abs(f - 0.5) > 0.3 if paired else f < 0.5  # viridis is dark below
-            ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=8,
-                    color="w" if dark else "k", gid="value")
-        else:
-            ax.text(j, i, "–", ha="center", va="center", fontsize=8, color="0.4", gid="value")
+    # a value shown only where every value fits its cell (else the colour carries it)
+    shown = fits([f"{v:.3g}" for v in m.ravel() if math.isfinite(v)],
+                 (w - 1.6) * 72 / max(len(cols), 1))
+    if shown:
+        for (i, j), v in np.ndenumerate(m):
+            if math.isfinite(v):
+                f = float(im.norm(v))
+                dark = abs(f - 0.5) > 0.3 if paired else f < 0.5  # viridis is dark below
+                ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=8,
+                        color="w" if dark else "k", gid="value")
+            else:
+                ax.text(j, i, "–", ha="center", va="center", fontsize=8, color="0.4", gid="value")
     ax.set_xticks(range(len(cols)), [_value_label(x, c) for c in cols])
     ax.set_yticks(range(len(rows)), [_value_label(y, r) for r in rows])
     if sum(len(_value_label(x, c)) + 2 for c in cols) * 0.6 * 8 > w * 72 * 0.6:
@@ -304,6 +308,7 @@ def metric_heatmap(df: pd.DataFrame, x: str, y: str, z: str, *, controller: str 
     who = "" if paired else f"{_CONTROLLERS.get(controller, controller)} "
     cbar = fig.colorbar(im, ax=ax)
     cbar.set_label(who + _stat_label(z, paired, 0.0, all_episodes, numeric))
-    if title:
-        ax.set_title(title)
+    narrow = "" if shown else "values by colour only at this width"
+    if title or narrow:
+        ax.set_title("; ".join(t for t in (title, narrow) if t))
     return fig

@@ -20,7 +20,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from emcsim.experiments.stats import wilson
-from emcsim.plots.style import PAGE_IN, TEXT_PT, new_figure, styled
+from emcsim.plots.style import PAGE_IN, TEXT_PT, fits, new_figure, styled
 
 __all__ = ["fig6_heatmap", "fig7_heatmaps", "heat_matrix", "sojourn_time", "sort_loads"]
 
@@ -80,15 +80,6 @@ def _pof(g: pd.DataFrame) -> float:
     return wilson(fails, len(g)).estimate
 
 
-def _fits(mat: np.ndarray, fmt: str, cell_pt: float | None) -> bool:
-    """Whether every cell's value, at :data:`TEXT_PT`, fits a cell ``cell_pt`` points wide
-    (a digit is about 0.6 of the font size; unknown width: it fits)."""
-    if cell_pt is None:
-        return True
-    longest = max((len(format(v, fmt)) for v in mat.ravel() if np.isfinite(v)), default=1)
-    return longest * 0.6 * TEXT_PT <= 0.92 * cell_pt
-
-
 def _draw(ax: Axes, mat: np.ndarray, origin: str, cmap: str, fmt: str, label: str,
           vmin: float | None = None, vmax: float | None = None,
           not_run: Sequence[int] = (), cell_pt: float | None = None) -> bool:
@@ -100,7 +91,7 @@ def _draw(ax: Axes, mat: np.ndarray, origin: str, cmap: str, fmt: str, label: st
                    vmin=vmin, vmax=vmax)
     lo, hi = im.norm.vmin, im.norm.vmax  # the colour scale, fixed or from the data
     mid = 0.5 * (lo + hi) if lo is not None and hi is not None else 0.0
-    values = _fits(mat, fmt, cell_pt)
+    values = fits([format(v, fmt) for v in mat.ravel() if np.isfinite(v)], cell_pt)
     for i in range(mat.shape[0]):
         if i in not_run:
             ax.add_patch(Rectangle((-0.5, i - 0.5), mat.shape[1], 1.0, facecolor="0.92",

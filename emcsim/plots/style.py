@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import functools
 import textwrap
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from typing import ParamSpec, TypeVar
 
@@ -20,7 +20,7 @@ import matplotlib as mpl
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-__all__ = ["COLUMN_IN", "MIN_PT", "PAGE_IN", "RC", "TEXT_PT", "TITLE_PT", "fill",
+__all__ = ["COLUMN_IN", "MIN_PT", "PAGE_IN", "RC", "TEXT_PT", "TITLE_PT", "fill", "fits",
            "new_figure", "rc", "styled", "wrap_labels"]
 
 _P = ParamSpec("_P")
@@ -81,6 +81,15 @@ def new_figure(width_in: float = COLUMN_IN, height_in: float | None = None,
 
 #: The width of an average character of DejaVu Sans, in ems (a generous estimate).
 CHAR_EM = 0.6
+
+
+def fits(texts: Iterable[str], width_pt: float | None, size_pt: float = TEXT_PT) -> bool:
+    """Whether the longest line of ``texts`` fits ``width_pt`` points (with a margin) at
+    ``size_pt``: a heat map's cell labels against its cells' width (None: unknown, fits)."""
+    if width_pt is None:
+        return True
+    longest = max((len(line) for t in texts for line in t.split("\n")), default=1)
+    return longest * CHAR_EM * size_pt <= 0.92 * width_pt
 
 
 def fill(text: str, width_pt: float, size_pt: float = TEXT_PT) -> str:
