@@ -345,6 +345,12 @@ class Scenario:
                 "traffic.flow_per_min x duration_s"
         return self.network.agents, "network.agents"
 
+    @property
+    def max_cars(self) -> int:
+        """The most cars an episode can drive: ``traffic.cars``, a flow's
+        ``ceil(flow_per_min x duration_s / 60)``, or ``network.agents``."""
+        return self._cars()[0]
+
     def _check_axes(self) -> None:
         """Every axis value gives a valid cell, and no two cells are the same cell."""
         assert self.sweep is not None

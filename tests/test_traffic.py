@@ -272,3 +272,29 @@ def test_a_swept_flow_needs_no_fixed_flow_and_a_valid_file_reads_as_before(tmp_p
     doc["sweep"]["axes"]["traffic.flow_per_min"] = [300, 30]
     with pytest.raises(ConfigError, match="allowed: at most 242.4 cars/min"):
         Scenario.from_dict(doc)
+
+
+@pytest.mark.parametrize("discipline", ["fifo", "ps"])
+def test_cars_of_a_flow_share_a_server_s_capacity(discipline: str) -> None:
+    """An anytime server computes at most ``c_i`` samples per replan period of its
+    processor's time, whoever asks (paper II-B1): all the cars of a flow together get at
+    most ``c_i`` per period of the episode's span. With no background load one car has its
+    server to itself, but a flow's cars compete (a fleet built as for one agent gave each
+    of 12 cars the whole window: 48,000 samples where one server computes 15,040), and a
+    flow's records are those of as many explicit agents entering at the same times."""
+    c = 40
+    base = Scenario().with_overrides({
+        "mpc.max_ticks": 100, "network.n_servers": 1, "network.capacities": [c],
+        "network.latency": 0, "network.request_model": "anytime",
+        "network.discipline": discipline})
+    r = run_episode(base.with_overrides({"traffic.flow_per_min": 240,
+                                         "traffic.duration_s": 3.0}), 0, controller="empc")
+    period = base.mpc.replan_period_s
+    assert len(r.cars) == 12
+    span = max(car.entry_s + car.ticks * period for car in r.cars)  # the first enters at 0
+    total = sum(car.edge_samples for car in r.cars)
+    assert 0 < total <= c * (span / period + 1)
+    agents = run_episode(base.with_overrides({"network.agents": 12,
+                                              "network.agent_stagger_s": 0.25}), 0,
+                         controller="empc")
+    assert [car.edge_samples for car in agents.cars] == [car.edge_samples for car in r.cars]

@@ -66,7 +66,7 @@ class Fleet:
 
     def __init__(self, env: simpy.Environment, scenario: Scenario, world, seed: int,
                  positions: np.ndarray, capacities: np.ndarray,
-                 setting: LatencySetting, prior=None) -> None:
+                 setting: LatencySetting, prior=None, agents: int | None = None) -> None:
         net = scenario.network
         self.env = env
         self.period = scenario.mpc.replan_period_s
@@ -106,8 +106,10 @@ class Fleet:
         self.drop = net.late_requests == "drop"
         self._service = None  # the agents' service draws, by server (M/M/1 models)
         mm1 = self.model != "anytime"
-        # an anytime server with no background load and one agent never has competing work
-        self.exclusive = self.model == "anytime" and not self.loaded and net.agents == 1
+        # an anytime server with no background load and one agent never has competing work;
+        # the agents are the episode's cars (a [traffic] flow's too), not network.agents
+        self.agents = scenario.max_cars if agents is None else agents
+        self.exclusive = self.model == "anytime" and not self.loaded and self.agents == 1
         #: a request's computation is known on arrival, in arrays: an exclusive server's
         #: (:func:`enter_exclusive`) or FIFO's (:class:`FifoBank`)
         self.arrays = self.exclusive or net.discipline == "fifo"
@@ -465,12 +467,14 @@ def enter_exclusive(caps: np.ndarray, needs: np.ndarray, servers: np.ndarray, no
 
 
 def build_fleet(env: simpy.Environment, scenario: Scenario, world, seed: int,
-                prior=None) -> Fleet:
+                prior=None, agents: int | None = None) -> Fleet:
     """Place the servers, draw their capacities and build their processes.
 
     ``prior`` is the edge's shared sampling prior (a
     :class:`emcsim.control.priors.PriorSampler`) when ``prior.mode = "history"``; the
-    episode layer builds it (histories come from earlier episodes).
+    episode layer builds it (histories come from earlier episodes). ``agents`` is the
+    number of cars of the episode (default: the most the scenario can drive,
+    :attr:`~emcsim.config.Scenario.max_cars`).
     """
     net = scenario.network
     setting = network_setting(net)
@@ -481,4 +485,5 @@ def build_fleet(env: simpy.Environment, scenario: Scenario, world, seed: int,
     else:
         positions = np.empty((0, 2))
         caps = np.empty(0, dtype=np.int64)
-    return Fleet(env, scenario, world, seed, positions, caps, setting, prior)
+    return Fleet(env, scenario, world, seed, positions, caps, setting, prior, agents)
+

@@ -170,13 +170,15 @@ def server_layout(scenario: Scenario, world, seed: int) -> ServerLayout:
     return ServerLayout(positions, caps, names)
 
 
-def fleet_for(env, scenario: Scenario, world, seed: int, prior=None) -> Fleet:
-    """The episode's fleet (module docstring); ``world`` in map units."""
+def fleet_for(env, scenario: Scenario, world, seed: int, prior=None,
+              agents: int | None = None) -> Fleet:
+    """The episode's fleet (module docstring); ``world`` in map units; ``agents``: the
+    episode's cars (:func:`~emcsim.network.fleet.build_fleet`)."""
     sc = scenario.in_map_units()
     net = sc.network
     frame = world.frame
     if frame.identity and net.placement != "sites" and net.coverage_range == 0.0:
-        return build_fleet(env, sc, world, seed, prior)
+        return build_fleet(env, sc, world, seed, prior, agents)
     lay = server_layout(sc, world, seed)
     s = frame.scale
     setting = setting_for(sc)
@@ -187,7 +189,7 @@ def fleet_for(env, scenario: Scenario, world, seed: int, prior=None) -> Fleet:
         sc = dataclasses.replace(sc, network=dataclasses.replace(net,
                                                                  coverage_resolution=cells))
     return Fleet(env, sc, world.framed, seed, np.ascontiguousarray(lay.positions * s),
-                 lay.capacities, setting, prior)
+                 lay.capacities, setting, prior, agents)
 
 
 def plan_sites(scenario: Scenario, n_values, maps) -> dict:

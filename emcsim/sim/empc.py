@@ -96,7 +96,8 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
     trace : EpisodeTrace or None
     """
     env = simpy.Environment() if env is None else env
-    fleet = fleet_for(env, scenario, world, seed, prior)  # layout in the engine frame
+    fleet = fleet_for(env, scenario, world, seed, prior,  # layout in the engine frame
+                      agents=len(local))
     if on_fleet is not None:
         on_fleet(fleet)
     h = world.library.H
