@@ -185,6 +185,9 @@ class AgentProcess:
         #: (exclusive or FIFO), sampled in the kernels and without region maps, takes the
         #: array path end to end
         self.array_path = fleet.arrays and self.kernel_samples and fleet.known is None
+        #: the episode's only agent: on the array path its replies are evaluated on arrival
+        #: (:meth:`_serve_ahead`)
+        self.alone = fleet.agents == 1
         n = max(fleet.n, 1)
         cap = fleet.max_samples * n
         h = a.bx.shape[1]
@@ -243,7 +246,11 @@ class AgentProcess:
                 self._a_srv[:k] = srv
                 self._a_code[:k] = code[:k]
         if not n_early:
-            _Call(self.env, max(t_send - now, 0.0), partial(self._send_batch, tick, k))
+            wait = max(t_send - now, 0.0)
+            if self.alone:
+                self._serve_ahead(tick, k, now, wait)
+            else:
+                _Call(self.env, wait, partial(self._send_batch, tick, k))
             return
         self._schedule(tick, now, *split_ends(servers, code, tend, limit), [])
 
@@ -251,6 +258,47 @@ class AgentProcess:
         """At the send time, the computations of :meth:`_arrive` (all of the tick's) end:
         their replies are the tick's rows, evaluated and sent in one kernel call
         (:func:`~emcsim.sim.agent_kernels.serve_batch`)."""
+        st, m, down = self._serve_batch(tick, k)
+        if not m:
+            return
+        if st == -1:  # the usual case: one delivery
+            _Call(self.env, down, partial(self._deliver_rows, tick, 0, m))
+        else:
+            self._downlinks(tick, 0, m)
+
+    def _serve_ahead(self, tick: _Tick, k: int, now: float, wait: float) -> None:
+        """:meth:`_send_batch` for a lone agent, on arrival: its computations are known
+        (nothing else reaches its servers before the send time, and nothing else draws
+        from their sample and downlink rows), so the replies are evaluated now and their
+        delivery, the event that matters, is scheduled at the instant the send event's
+        delivery would have: ``(now + wait) + down``, in SimPy's arithmetic. Where that
+        instant is not ``now`` plus a delay in floating point, or the replies do not
+        arrive together, the send time keeps its own event."""
+        st, m, down = self._serve_batch(tick, k)
+        if not m:
+            return
+        if st == -1:
+            at = (now + wait) + down
+            delay = at - now
+            if now + delay == at:
+                _Call(self.env, delay, partial(self._deliver_rows, tick, 0, m))
+                return
+            _Call(self.env, wait, partial(self._send_rows, tick, m, down))
+            return
+        _Call(self.env, wait, partial(self._send_rows, tick, m, -1.0))
+
+    def _send_rows(self, tick: _Tick, m: int, down: float, _: Event | None = None) -> None:
+        """At the send time, the replies that :meth:`_serve_ahead` evaluated leave: one
+        delivery after ``down`` s, or (``down < 0``) by :meth:`_downlinks`."""
+        if down >= 0.0:
+            _Call(self.env, down, partial(self._deliver_rows, tick, 0, m))
+        else:
+            self._downlinks(tick, 0, m)
+
+    def _serve_batch(self, tick: _Tick, k: int) -> tuple[int, int, float]:
+        """The kernel calls of :meth:`_send_batch` (refilling rows as asked): the status
+        of :func:`~emcsim.sim.agent_kernels.serve_batch`, the replies and their common
+        downlink latency."""
         x, y, th = tick.pose
         serve, ctx, net = self.kernels.serve_batch, self.ctx, self.out.net
         if self.banded_down:
@@ -267,13 +315,8 @@ class AgentProcess:
             else:
                 self.fleet.down.refill(int(self._a_srv[st - m]))
         tick.pending = 0
-        if not m:
-            return
         tick.nr = m
-        if st == -1:  # the usual case: one delivery
-            _Call(self.env, down, partial(self._deliver_rows, tick, 0, m))
-        else:
-            self._downlinks(tick, 0, m)
+        return st, m, down
 
     def _arrive_all(self, tick: _Tick, servers: list[int], _: Event | None = None) -> None:
         """Requests of ``tick`` reach ``servers`` now (in this order), through
