@@ -469,13 +469,22 @@ class Scenario:
 
     @property
     def content_hash(self) -> str:
-        """A 16-hex-digit SHA-256 of the canonical content (name excluded)."""
+        """A 16-hex-digit SHA-256 of the canonical content (name excluded).
+
+        A file the scenario names counts by its bytes, read at each call; a scenario that
+        names none keeps its hash after the first call (it is frozen: a sweep's episodes
+        ask for it once each)."""
+        known = self.__dict__.get("_content_hash")
+        if known is not None:
+            return known
         d = self.to_dict()
         d.pop("name")
         d["prior"].pop("cache_dir")  # where results are cached does not change them
+        files = False
         for dotted in path_fields():  # a file counts by its bytes, not by its path
             sec, name = dotted.split(".")
             value = d[sec].get(name)
+            files = files or bool(value)
             if value and dotted == "network.latency_profile":  # its CSV files' delays too
                 from emcsim.network.profiles import profile_digest
 
@@ -493,7 +502,10 @@ class Scenario:
             if not d[key] and getattr(sec, "_added", False):  # a newer section unused
                 del d[key]
         text = json.dumps(d, sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+        if not files:
+            object.__setattr__(self, "_content_hash", digest)  # not a field: eq, repr and
+        return digest                                          # fields are unchanged
 
     def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
         """Return a copy with dotted-key overrides applied (``{"mpc.c": 20}``).

@@ -123,6 +123,14 @@ def test_a_profile_counts_by_its_bytes(tmp_path: Path) -> None:
     b.write_text(b.read_text().replace("coverage_range = 4.0", "coverage_range = 5.0"))
     assert Scenario().with_overrides({"network.latency_profile": str(b)}).content_hash \
         != sa.content_hash
+    assert sb.content_hash != sa.content_hash  # the same object reads the file again
+
+
+def test_a_scenario_with_no_file_keeps_its_hash_and_equals_a_fresh_one() -> None:
+    sc = Scenario().with_overrides({"mpc.c": 20})
+    first = sc.content_hash
+    assert sc.content_hash == first == Scenario().with_overrides({"mpc.c": 20}).content_hash
+    assert sc == Scenario().with_overrides({"mpc.c": 20}) and "_content_hash" not in repr(sc)
 
 
 # -- empirical distributions: chi-square against the file's own numbers ------------------
