@@ -149,6 +149,18 @@ def test_best_primitive_is_the_argmin_of_every_cost(weights: str) -> None:
     assert weights != "scenario" or checked > 0  # some blind spots were among them
 
 
+def test_the_visiting_order_is_numpy_s_stable_argsort() -> None:
+    from emcsim.control.argmin import _stable_order
+
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 3, 33, 64, 65, 100, 257, 1000, 1001):
+        for trial in range(6):  # ties (few distinct keys) and distinct keys
+            key = rng.integers(0, 4, n).astype(float) if trial % 2 else rng.random(n)
+            buf = np.concatenate([key, rng.random(5)])  # only key[:n] counts
+            np.testing.assert_array_equal(_stable_order(buf, n),
+                                          np.argsort(key, kind="stable"))
+
+
 def test_plan_servers_and_step_and_plan_equal_plan_tick_and_execute_step() -> None:
     from emcsim.control.mpc import (
         execute_step,

@@ -45,6 +45,10 @@ __all__ = ["best_primitive"]
 #: Up to this many samples the next one to visit is found by a scan, beyond by one sort.
 _SCAN = 32
 
+#: The merge sort of a large batch's visiting order starts from insertion-sorted runs of this
+#: many samples.
+_RUN = 8
+
 
 @nb.njit(cache=True, inline="always")
 def best_primitive(x: float, y: float, theta: float, idx: np.ndarray, lo: int, hi: int,
@@ -80,6 +84,60 @@ def _frechet(traj: np.ndarray, seg: np.ndarray, row: np.ndarray) -> float:
     if seg.shape[0] == 10:
         return frechet_sq_m10(traj, seg, row)
     return frechet_sq(traj, seg, row)
+
+
+@nb.njit(cache=True)
+def _stable_order(key: np.ndarray, n: int) -> np.ndarray:
+    """The indices ``0 .. n - 1`` in order of ``key[:n]`` (finite), ties in index order:
+    ``np.argsort(key[:n], kind="stable")``. A merge sort (insertion-sorted runs of
+    :data:`_RUN`, then merged with their keys beside them) written out because numba's own
+    ``argsort`` compiles its generic implementation into every kernel that reaches it
+    (about 0.6 CPU s of a cold first episode); tested against NumPy's."""
+    order = np.empty(n, np.int64)
+    keys = np.empty(n)
+    tmp = np.empty(n, np.int64)
+    ktmp = np.empty(n)
+    for lo in range(0, n, _RUN):  # insertion sort of each run: stable (strictly greater moves)
+        hi = min(lo + _RUN, n)
+        for i in range(lo, hi):
+            v = key[i]
+            q = i
+            while q > lo and keys[q - 1] > v:
+                keys[q] = keys[q - 1]
+                order[q] = order[q - 1]
+                q -= 1
+            keys[q] = v
+            order[q] = i
+    width = _RUN
+    while width < n:
+        for lo in range(0, n, 2 * width):
+            mid = min(lo + width, n)
+            hi = min(lo + 2 * width, n)
+            a, b, o = lo, mid, lo
+            while a < mid and b < hi:
+                if keys[b] < keys[a]:  # strictly less: the left run first on ties
+                    ktmp[o] = keys[b]
+                    tmp[o] = order[b]
+                    b += 1
+                else:
+                    ktmp[o] = keys[a]
+                    tmp[o] = order[a]
+                    a += 1
+                o += 1
+            while a < mid:
+                ktmp[o] = keys[a]
+                tmp[o] = order[a]
+                a += 1
+                o += 1
+            while b < hi:
+                ktmp[o] = keys[b]
+                tmp[o] = order[b]
+                b += 1
+                o += 1
+        order, tmp = tmp, order
+        keys, ktmp = ktmp, keys
+        width *= 2
+    return order
 
 
 @nb.njit(cache=True)
@@ -164,7 +222,7 @@ def _by_bound(x: float, y: float, theta: float, idx: np.ndarray, lo: int, hi: in
     all_c = True
     # the visiting order: least (low2, k) first; a stable sort for a large batch, a scan
     # of the unvisited (visited ones hold inf) for a small one, where few are visited
-    order = np.argsort(low[:n], kind="mergesort") if n > _SCAN else np.empty(0, np.int64)
+    order = _stable_order(low, n) if n > _SCAN else idx[:0]
     for v in range(n):
         if n > _SCAN:
             r = order[v]

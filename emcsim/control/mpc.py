@@ -379,7 +379,8 @@ def run_mpc_episode(a: EngineArrays, pose0: np.ndarray, indices: np.ndarray, sc:
     x, y, th = pose0[0], pose0[1], pose0[2]
     tracing = trace_pose.shape[0] > 0
     if tracing:
-        trace_pose[0] = pose0
+        for q in range(3):  # element by element: a row assignment compiles numba's shape
+            trace_pose[0, q] = pose0[q]  # check and its message (about a CPU second, cold)
     cost_to_go = 0.0
     path = 0.0
     blind_ticks = 0

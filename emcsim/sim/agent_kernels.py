@@ -193,7 +193,9 @@ def arrive_exclusive(ctx, srv: np.ndarray, now: float, t_send: float, limit: flo
     """:func:`~emcsim.network.fleet.enter_exclusive` of ``srv`` into ``a_srv``, ``a_code``,
     ``a_tend``; returns how many end before ``limit``."""
     k = srv.shape[0]
-    ctx.a_srv[:k] = srv
+    a_srv = ctx.a_srv
+    for s in range(k):  # element by element: a slice assignment compiles numba's shape
+        a_srv[s] = srv[s]  # check and its formatted message (about a CPU second, cold)
     return enter_exclusive(ctx.caps, ctx.needs, srv, now, t_send, ctx.period, ctx.budget,
                            limit, ctx.a_code, ctx.a_tend)
 
@@ -287,8 +289,10 @@ def serve_batch(ctx, x: float, y: float, theta: float, near: bool, slot: int,
             nw += 1
     if m == 0:
         return -1, 0, 0.0, qw, nw
-    ctx.srv[:m] = a_srv[:m]
-    ctx.cnt[:m] = a_code[:m]
+    srv, cnt = ctx.srv, ctx.cnt
+    for s in range(m):  # element by element (arrive_exclusive)
+        srv[s] = a_srv[s]
+        cnt[s] = a_code[s]
     s = _downlink_row(ctx, zero, m)  # before the samples: taking them cannot be undone
     if s >= 0:
         return m + s, m, 0.0, qw, nw
