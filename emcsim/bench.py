@@ -106,7 +106,12 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     # CPU seconds): measured by the full benchmark only
     res["fresh_process_cold_cache"] = ({"skipped": "--quick"} if quick
                                        else _fresh_process(cold=True))
-    res["fresh_process"] = _fresh_process()
+    from emcsim._numba_cache import kernels_cached
+
+    warmed = not kernels_cached()
+    if warmed:  # a first run on a fresh clone: fill the cache, so the figure is a cache load
+        _fresh_process()
+    res["fresh_process"] = {**_fresh_process(), "cache_filled_first": warmed}
     res["cli_one_episode_s_warm_cache"] = _cli_one_episode()
 
     sc = Scenario()
