@@ -2,8 +2,11 @@
 
 One root holds every cache: ``$EMCSIM_CACHE_DIR`` when set, else
 ``$XDG_CACHE_HOME/emcsim``, else ``~/.cache/emcsim``. Inside it, ``numba/<source hash>``
-holds numba's compiled kernels (pickled index files that numba loads) and
-``histories/`` (or the folder that ``prior.cache_dir`` names) the observation histories.
+holds numba's compiled kernels (pickled index files that numba loads),
+``histories/`` (or the folder that ``prior.cache_dir`` names) the observation histories,
+``references/`` the reference paths of seeded maps and origin-destination pairs, and
+``arrays/`` the primitive libraries' selections (:mod:`emcsim.world.reference_cache`,
+NumPy files read without pickle).
 The environment chooses the root; a scenario file never does.
 
 Folders are created owner-only (``0o700``), the root and every folder below it that emcsim

@@ -134,6 +134,7 @@ def test_a_district_planning_error_speaks_metres(tmp_path: Path,
                                                  capsys: pytest.CaptureFixture[str]) -> None:
     # 2 x 1.6 m > the 3 m gap: no way through (in map units: 0.16, start (0.5, 0.5))
     line = _refused(_closed_gap(tmp_path, 1.6), capsys)
+    assert _refused(_closed_gap(tmp_path, 1.6), capsys) == line  # the failure, from disk
     for w in ["reference.inflation: 1.6 m leaves no collision-free path", "(5, 5) m",
               "(35, 5) m", "route 'east' in gap.geojson", "allowed: a smaller inflation"]:
         assert w in line, (w, line)

@@ -212,6 +212,7 @@ def test_a_pair_s_reference_is_planned_once_per_machine(tmp_path: Path, monkeypa
     monkeypatch.setattr(W, "plan_reference", counting)
     pair = ((0.1, 0.8), (0.9, 0.2))
     W._od_world.cache_clear()
+    before = set((tmp_path / "references").rglob("*.npz"))  # the map's own route, if built
     a = W.od_world(sc, *pair)
     W._od_world.cache_clear()
     b = W.od_world(sc, *pair)
@@ -219,7 +220,7 @@ def test_a_pair_s_reference_is_planned_once_per_machine(tmp_path: Path, monkeypa
     np.testing.assert_array_equal(a.reference.points, b.reference.points)
     np.testing.assert_array_equal(a.reference.waypoints, b.reference.waypoints)
     assert a.reference.length == b.reference.length
-    files = list((tmp_path / "references").rglob("*.npz"))
+    files = list(set((tmp_path / "references").rglob("*.npz")) - before)
     assert len(files) == 1 and (files[0].stat().st_mode & 0o777) == 0o600
     files[0].write_bytes(b"not a zip")  # unreadable: planned again, the same path
     W._od_world.cache_clear()
@@ -298,3 +299,41 @@ def test_cars_of_a_flow_share_a_server_s_capacity(discipline: str) -> None:
                                               "network.agent_stagger_s": 0.25}), 0,
                          controller="empc")
     assert [car.edge_samples for car in agents.cars] == [car.edge_samples for car in r.cars]
+
+
+def test_a_seeded_world_is_built_from_its_parts_on_disk_bit_for_bit(tmp_path: Path,
+                                                                     monkeypatch) -> None:
+    """A seeded map's reference and the library's selection are computed once a machine
+    (``<cache root>/references``, ``<cache root>/arrays``, files owner-only) and read back
+    bit for bit; an unreadable file is computed again."""
+    from emcsim.world import world as W
+
+    monkeypatch.setenv("EMCSIM_CACHE_DIR", str(tmp_path))
+    sc = Scenario().with_overrides({"world.map_id": 37, "library.K": 300})  # not cached yet
+    W._world.cache_clear()
+    W._library.cache_clear()
+    built = world_for(sc)
+    files = [*(tmp_path / "references").rglob("*.npz"), *(tmp_path / "arrays").rglob("*.npy")]
+    assert len(files) == 2 and all((f.stat().st_mode & 0o777) == 0o600 for f in files)
+    calls = []
+    real_plan, real_select = W.plan_reference, W.library_selection
+    monkeypatch.setattr(W, "plan_reference", lambda *a: calls.append("plan") or real_plan(*a))
+    monkeypatch.setattr(W, "library_selection",
+                        lambda *a: calls.append("select") or real_select(*a))
+    for damaged in (False, True):
+        if damaged:
+            for f in files:
+                f.write_bytes(b"not an array")
+        W._world.cache_clear()
+        W._library.cache_clear()
+        again = world_for(sc)
+        assert sorted(calls) == ([] if not damaged else ["plan", "select"])
+        for got in (again.reference.points, again.reference.waypoints, again.reference.cumlen):
+            assert got.dtype == np.float64
+        np.testing.assert_array_equal(again.reference.points, built.reference.points)
+        np.testing.assert_array_equal(again.reference.cumlen, built.reference.cumlen)
+        assert again.reference.length == built.reference.length
+        np.testing.assert_array_equal(again.library.actions, built.library.actions)
+        np.testing.assert_array_equal(again.library.poses, built.library.poses)
+    W._world.cache_clear()
+    W._library.cache_clear()

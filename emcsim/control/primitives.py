@@ -169,8 +169,20 @@ def _dispersion_select(poses: np.ndarray, first: int, k: int) -> np.ndarray:
     return chosen
 
 
+def library_selection(cfg: LibraryConfig, vehicle: VehicleConfig) -> np.ndarray:
+    """Which of :func:`candidate_actions` form the library (ascending indices): the first
+    ``K``, or the farthest-point selection of their rollouts at the nominal speed."""
+    cand = candidate_actions(cfg)
+    if cfg.selection == "first":
+        return np.arange(cfg.K)
+    nominal = _rollout_all(cand, vehicle.speed, vehicle.wheelbase, cfg.horizon_s / cfg.H)
+    first = int(np.argmin(np.abs(cand).sum(axis=1)))
+    return np.sort(_dispersion_select(nominal, first, cfg.K))
+
+
 def build_library(cfg: LibraryConfig, vehicle: VehicleConfig,
-                  speed: float | None = None) -> PrimitiveLibrary:
+                  speed: float | None = None, keep: np.ndarray | None = None
+                  ) -> PrimitiveLibrary:
     """Build the library D_alpha.
 
     Parameters
@@ -184,15 +196,13 @@ def build_library(cfg: LibraryConfig, vehicle: VehicleConfig,
         Roll-out speed; the vehicle's speed by default. The selection is always
         made at the nominal speed, so index ``j`` is the same action sequence
         in every speed variant.
+    keep : ndarray, optional
+        The selection, :func:`library_selection` (computed when not given).
     """
     dt = cfg.horizon_s / cfg.H
     cand = candidate_actions(cfg)
-    if cfg.selection == "first":
-        keep = np.arange(cfg.K)
-    else:
-        nominal = _rollout_all(cand, vehicle.speed, vehicle.wheelbase, dt)
-        first = int(np.argmin(np.abs(cand).sum(axis=1)))
-        keep = np.sort(_dispersion_select(nominal, first, cfg.K))
+    if keep is None:
+        keep = library_selection(cfg, vehicle)
     actions = np.ascontiguousarray(cand[keep])
     v = vehicle.speed if speed is None else speed
     return PrimitiveLibrary(actions, _rollout_all(actions, v, vehicle.wheelbase, dt), v, dt,

@@ -11,6 +11,10 @@ the hash of emcsim's model code (:func:`emcsim._numba_cache.source_hash`: an edi
 plans again). A pair without a path is kept too (``.json`` with the reason), so it is not
 planned again either. A file that cannot be read is planned again and replaced; the cache
 never changes a result (a cached reference is the one the planner gives, bit for bit).
+
+A seeded map's own reference is kept the same way, and so is the library's farthest-point
+selection (:func:`cached_array`, ``<cache root>/arrays``): each is about a sixth of a second
+that every worker process and every ``emcsim`` command spent again (issue 24).
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from emcsim.atomic import atomic_path
 from emcsim.caches import cache_root, private_dir
 from emcsim.world.reference import NoReferencePathError, ReferencePath
 
-__all__ = ["cached_reference", "reference_dir"]
+__all__ = ["cached_array", "cached_reference", "reference_dir"]
 
 
 def reference_dir() -> Path:
@@ -92,3 +96,22 @@ def _write_failure(d: Path, bad: Path, exc: NoReferencePathError) -> None:
         with atomic_path(bad) as tmp:
             tmp.write_text(text)
         os.chmod(bad, 0o600)
+
+
+def cached_array(parts: tuple, compute) -> np.ndarray:
+    """``compute()`` (an ndarray of numbers), computed once for the identity ``parts`` (as
+    :func:`cached_reference`) and read from ``<cache root>/arrays`` afterwards, bit for
+    bit."""
+    key = _key(("array", parts))
+    d = cache_root() / "arrays" / key[:2]
+    npy = d / f"{key}.npy"
+    with contextlib.suppress(OSError, ValueError):
+        if npy.exists():
+            return np.load(npy, allow_pickle=False)
+    out = np.asarray(compute())
+    with contextlib.suppress(OSError, ValueError):  # a cache that cannot be written:
+        private_dir(d, cache_root())                # compute again next time
+        with atomic_path(npy, suffix=".npy") as tmp:
+            np.save(tmp, out, allow_pickle=False)
+        os.chmod(npy, 0o600)
+    return out

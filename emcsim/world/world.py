@@ -24,7 +24,7 @@ from emcsim.config import (
     WorldConfig,
     source_digest,
 )
-from emcsim.control.primitives import PrimitiveLibrary, build_library
+from emcsim.control.primitives import PrimitiveLibrary, build_library, library_selection
 from emcsim.validation import check_int
 from emcsim.world.district import District
 from emcsim.world.district_world import district_for, district_map
@@ -37,7 +37,7 @@ from emcsim.world.reference import (
     plan_reference,
     reference_from_line,
 )
-from emcsim.world.reference_cache import cached_reference
+from emcsim.world.reference_cache import cached_array, cached_reference
 
 __all__ = ["World", "line_world", "make_world", "od_world", "require_scenario", "world_for"]
 
@@ -101,7 +101,9 @@ class World:
 
 @lru_cache(maxsize=64)
 def _library(cfg: LibraryConfig, vehicle: VehicleConfig) -> PrimitiveLibrary:
-    return build_library(cfg, vehicle)
+    keep = cached_array(("library selection", cfg, vehicle),
+                        lambda: library_selection(cfg, vehicle))  # on disk: once a machine
+    return build_library(cfg, vehicle, keep=keep)
 
 
 @lru_cache(maxsize=256)
@@ -111,15 +113,18 @@ def _world(world: WorldConfig, reference: ReferenceConfig, library: LibraryConfi
         # connectivity is judged at the planner's inflation, so every kept map has a
         # reference
         m = generate_map(world, clearance=max(vehicle.radius, reference.inflation))
-        return World(m, plan_reference(m, reference), _library(library, vehicle))
+        ref = cached_reference((world, reference, vehicle, GENERATOR_VERSION, "route"),
+                               lambda: plan_reference(m, reference))  # once a machine
+        return World(m, ref, _library(library, vehicle))
     d = district_for(world)
     m, route = district_map(d, world)
     if route.line is not None:  # the route given as a line: it is the reference
         ref = reference_from_line(np.asarray(route.line, dtype=np.float64),
                                   reference.spacing)
     else:
-        try:
-            ref = plan_reference(m, reference)
+        try:  # the file's bytes (digest) and the whole configuration key the cached route
+            ref = cached_reference((world, reference, vehicle, digest, GENERATOR_VERSION,
+                                    "district route"), lambda: plan_reference(m, reference))
         except NoReferencePathError as e:  # name the route and the file, not a map id
             where = (f"in {Path(world.source).name}" if world.kind == "file"
                      else f"of the city grid of world.map_id {world.map_id}")
