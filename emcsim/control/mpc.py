@@ -214,7 +214,7 @@ def _argmin(idx: np.ndarray, costs: np.ndarray, collides: np.ndarray, lo: int,
     return idx[best_k], costs[best_k], all_c
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def plan_servers(a: EngineArrays, x: float, y: float, theta: float, near: bool,
                  seg: np.ndarray, idx: np.ndarray, offsets: np.ndarray, out_j: np.ndarray,
                  out_cost: np.ndarray, out_allc: np.ndarray, sc: Scratch) -> None:
@@ -296,7 +296,7 @@ def execute_step(a: EngineArrays, x: float, y: float, theta: float, j: int, blin
     return nx, ny, nth, cost, clearance, reason, region
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _step(a: EngineArrays, x: float, y: float, theta: float, j: int, blind: bool,
           w: np.ndarray, sc: Scratch) -> tuple[float, float, float, float, float, int, int,
                                                int]:
@@ -323,7 +323,7 @@ def _step(a: EngineArrays, x: float, y: float, theta: float, j: int, blind: bool
     return nx, ny, nth, cost, clearance, reason, region, n0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def step_and_plan(a: EngineArrays, x: float, y: float, theta: float, j: int, blind: bool,
                   near: bool, idx: np.ndarray, seg: np.ndarray, sc: Scratch
                   ) -> tuple[float, float, float, float, float, int, int, int, float, bool,

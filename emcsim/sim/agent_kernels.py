@@ -341,6 +341,17 @@ def take_samples(ctx, x: float, y: float, o: int, k: int) -> int:
 
 
 @nb.njit(cache=True)
+def _plan_servers_once(a: EngineArrays, x: float, y: float, theta: float, near: bool,
+                       seg: np.ndarray, idx: np.ndarray, offsets: np.ndarray,
+                       out_j: np.ndarray, out_cost: np.ndarray, out_allc: np.ndarray,
+                       sc: Scratch) -> None:
+    """:func:`~emcsim.control.mpc.plan_servers` compiled once for the kernels that call it
+    off the usual path (:func:`serve`, :func:`serve_samples`): it is inlined where it is
+    hot (:func:`serve_batch`), and a copy inlined in each caller costs compile time."""
+    plan_servers(a, x, y, theta, near, seg, idx, offsets, out_j, out_cost, out_allc, sc)
+
+
+@nb.njit(cache=True)
 def serve(ctx, x: float, y: float, theta: float, near: bool, slot: int, o: int,
           k: int) -> int:
     """:func:`take_samples` and :func:`~emcsim.control.mpc.plan_servers` for reply rows
@@ -349,8 +360,9 @@ def serve(ctx, x: float, y: float, theta: float, near: bool, slot: int, o: int,
     s = take_samples(ctx, x, y, o, k)
     if s >= 0:
         return s
-    plan_servers(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.idx, ctx.offs[:k + 1],
-                 ctx.out_j[o:], ctx.out_cost[o:], ctx.out_allc[o:], ctx.ssc)
+    _plan_servers_once(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.idx,
+                       ctx.offs[:k + 1], ctx.out_j[o:], ctx.out_cost[o:], ctx.out_allc[o:],
+                       ctx.ssc)
     return -1
 
 
@@ -360,8 +372,9 @@ def serve_samples(ctx, x: float, y: float, theta: float, near: bool, slot: int, 
     """:func:`~emcsim.control.mpc.plan_servers` of reply rows ``o .. o + k - 1`` on the
     samples already in ``idx``, ``offs`` (a prior's), at the pose of the tick whose segment
     is ``segs[slot]``."""
-    plan_servers(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.idx, ctx.offs[:k + 1],
-                 ctx.out_j[o:], ctx.out_cost[o:], ctx.out_allc[o:], ctx.ssc)
+    _plan_servers_once(ctx.a, x, y, theta, near, ctx.segs[slot], ctx.idx,
+                       ctx.offs[:k + 1], ctx.out_j[o:], ctx.out_cost[o:], ctx.out_allc[o:],
+                       ctx.ssc)
 
 
 class AgentKernels:
