@@ -32,7 +32,7 @@ from tqdm.std import EMA
 __all__ = ["COMPILE_NOTE", "LINE_INTERVAL_S", "Progress", "first_run_note", "progress"]
 
 #: What the first episode says when numba's kernels are not in the cache yet.
-COMPILE_NOTE = "compiling kernels (first run only, about 20-60 s)"
+COMPILE_NOTE = "compiling kernels (first run only, about 10-60 s)"
 
 #: Seconds between two plain lines on a stream that is not a terminal.
 LINE_INTERVAL_S = 5.0
@@ -213,7 +213,7 @@ def progress(desc: str, total: int | None = None, *, unit: str = "ep", enabled: 
         Where to write (default: ``sys.stderr``, read when the meter opens).
     first_note : str, optional
         Said at once, until the first unit is done (``"compiling kernels (first run only,
-        about 20-60 s)"``: :func:`first_run_note`).
+        about 10-60 s)"``: :func:`first_run_note`).
     interval_s : float, optional
         Seconds between plain lines (default :data:`LINE_INTERVAL_S`) or between bar
         redraws on a terminal.
