@@ -29,7 +29,10 @@ on arrival (servers known on arrival), the servers' samples, their evaluation ag
 reference segment and weights that the agent computed for the same broadcast pose and the
 downlink draws, and the merge of the replies in time with the decision's step and the next
 local plan; the kernels are called through their compiled entry points; random draws come
-from per-stream blocks.
+from per-stream blocks. A lone agent's servers see nothing else before the send time, so its
+replies are evaluated on arrival and the send time is no event of its own: the delivery is
+scheduled at the instant it would have had (:meth:`AgentProcess._serve_ahead`), three events
+a tick.
 """
 
 from __future__ import annotations
