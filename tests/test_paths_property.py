@@ -74,7 +74,9 @@ def _sources(sc) -> list[str]:
     return [sc.world.source] + [c.world.source for _, c in sc.cells()]
 
 
-def _check(outcome, root: Path, value: str) -> None:
+def _check(outcome, root: Path, value: str, base: str | None = None) -> None:
+    """``base``: the scenario's own value when ``value`` is only on its sweep axis (the
+    fixed value the axis replaces: confined too, and the base keeps it)."""
     want = _expected(root, value)
     if isinstance(outcome, ConfigError):
         msg = str(outcome)
@@ -82,12 +84,12 @@ def _check(outcome, root: Path, value: str) -> None:
         assert want is None, (value, msg)  # a good file inside the folder is accepted
         return
     assert want is not None, (value, _sources(outcome))
-    for v in _sources(outcome):
+    for k, v in enumerate(_sources(outcome)):
         p = Path(v)
         assert p.is_absolute() and p == p.resolve(), v
         assert p.is_relative_to(root), v
         assert stat.S_ISREG(os.stat(p).st_mode), v
-        assert p == want, (value, v, want)
+        assert p == (want if k or base is None else _expected(root, base)), (value, v, want)
 
 
 def _run(fn):
@@ -116,7 +118,7 @@ def test_world_source_is_confined_fixed_swept_and_set(tree, value: str) -> None:
         swept.write_text(dict_to_toml({
             "world": {"kind": "file", "source": "d.geojson"},
             "sweep": {"replications": 1, "axes": {"world.source": [value]}}}))
-        _check(_run(lambda: load_scenario(swept)), root, value)
+        _check(_run(lambda: load_scenario(swept)), root, value, base="d.geojson")
 
         args = argparse.Namespace(scenario=root / "base.toml", set=[f"world.source={value}"],
                                   map=None)
@@ -136,3 +138,9 @@ def test_the_property_sees_both_outcomes(tree) -> None:
                                                            "source": "top_link/outside.geojson"}}))
     with pytest.raises(ConfigError, match="leaves"):
         load_scenario(root / "bad.toml")
+    # fixed and also swept: the cells take the axis's file, the base keeps its own (a
+    # value the generator reaches only now and then; it failed the check before)
+    (root / "both.toml").write_text(dict_to_toml({
+        "world": {"kind": "file", "source": "d.geojson"},
+        "sweep": {"replications": 1, "axes": {"world.source": ["sub/e.geojson"]}}}))
+    _check(load_scenario(root / "both.toml"), root, "sub/e.geojson", base="d.geojson")
