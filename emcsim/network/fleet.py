@@ -62,6 +62,9 @@ class Fleet:
     servers : list of EdgeServer
     guard : float
         A server sends its reply this long before the agent's deadline, s.
+    agents : int
+        The cars of the episode, whose requests compete for the servers (one car with no
+        background load has its servers to itself: :attr:`exclusive`).
     """
 
     def __init__(self, env: simpy.Environment, scenario: Scenario, world, seed: int,
@@ -486,4 +489,3 @@ def build_fleet(env: simpy.Environment, scenario: Scenario, world, seed: int,
         positions = np.empty((0, 2))
         caps = np.empty(0, dtype=np.int64)
     return Fleet(env, scenario, world, seed, positions, caps, setting, prior, agents)
-
