@@ -164,6 +164,8 @@ def scenario_title(scenario: Scenario, cell: int | None = None, cells: int | Non
     >>> print(scenario_title(sc, 2, 8, {"network.latency": 1, "network.capacities": [10]}))
     map 160, δ1 (HARQ A, coverage 0.4), N = 20 servers
     sweep cell 2 of 8: c = 10
+    >>> print(scenario_title(sc.with_overrides({"traffic.cars": 4})))
+    map 160, δ1 (HARQ A, coverage 0.4), N = 20 servers, 4 cars
     """
     net = scenario.network
     setting = setting_for(scenario.in_map_units()) if net.latency_profile \
@@ -180,13 +182,17 @@ def scenario_title(scenario: Scenario, cell: int | None = None, cells: int | Non
     label = f"profile {setting.name}" if net.latency_profile else f"δ{net.latency}"
     parts = [scenario.world.place(), f"{label} ({link}{cover})",
              f"N = {net.n_servers} server{'' if net.n_servers == 1 else 's'}"]
-    if net.agents > 1:
-        parts.append(f"{net.agents} cars")
+    tr = scenario.traffic
+    if tr.flow_per_min > 0.0:  # the fleet however it is given: a flow, cars or agents
+        parts.append(f"{tr.flow_per_min:g} cars/min for {tr.duration_s:g} s")
+    elif scenario.max_cars > 1:
+        parts.append(f"{scenario.max_cars} cars")
     head = ", ".join(parts)
     if cell is None or not cells or cells < 2:
         return head
     shown = {"world.map_id", "network.latency", "network.n_servers", "network.agents",
-             "network.latency_profile"}  # already in the first line
+             "network.latency_profile", "traffic.cars", "traffic.flow_per_min",
+             "traffic.duration_s"}  # already in the first line
     rest = {k: v for k, v in (overrides or {}).items() if k not in shown}
     what = cell_label(rest) if rest else ""
     return f"{head}\nsweep cell {cell} of {cells}" + (f": {what}" if what else "")
