@@ -261,13 +261,9 @@ class AgentProcess:
         """At the send time, the computations of :meth:`_arrive` (all of the tick's) end:
         their replies are the tick's rows, evaluated and sent in one kernel call
         (:func:`~emcsim.sim.agent_kernels.serve_batch`)."""
-        st, m, down = self._serve_batch(tick, k)
-        if not m:
-            return
-        if st == -1:  # the usual case: one delivery
-            _Call(self.env, down, partial(self._deliver_rows, tick, 0, m))
-        else:
-            self._downlinks(tick, 0, m)
+        m, down = self._serve_batch(tick, k)
+        if m:
+            self._send_rows(tick, m, down)
 
     def _serve_ahead(self, tick: _Tick, k: int, now: float, wait: float) -> None:
         """:meth:`_send_batch` for a lone agent, on arrival: its computations are known
@@ -277,31 +273,29 @@ class AgentProcess:
         delivery would have: ``(now + wait) + down``, in SimPy's arithmetic. Where that
         instant is not ``now`` plus a delay in floating point, or the replies do not
         arrive together, the send time keeps its own event."""
-        st, m, down = self._serve_batch(tick, k)
+        m, down = self._serve_batch(tick, k)
         if not m:
             return
-        if st == -1:
+        if down >= 0.0:
             at = (now + wait) + down
             delay = at - now
             if now + delay == at:
                 _Call(self.env, delay, partial(self._deliver_rows, tick, 0, m))
                 return
-            _Call(self.env, wait, partial(self._send_rows, tick, m, down))
-            return
-        _Call(self.env, wait, partial(self._send_rows, tick, m, -1.0))
+        _Call(self.env, wait, partial(self._send_rows, tick, m, down))
 
     def _send_rows(self, tick: _Tick, m: int, down: float, _: Event | None = None) -> None:
-        """At the send time, the replies that :meth:`_serve_ahead` evaluated leave: one
-        delivery after ``down`` s, or (``down < 0``) by :meth:`_downlinks`."""
+        """The tick's ``m`` evaluated replies leave now: one delivery after ``down`` s (the
+        usual case), or (``down < 0``) one per instant by :meth:`_downlinks`."""
         if down >= 0.0:
             _Call(self.env, down, partial(self._deliver_rows, tick, 0, m))
         else:
             self._downlinks(tick, 0, m)
 
-    def _serve_batch(self, tick: _Tick, k: int) -> tuple[int, int, float]:
-        """The kernel calls of :meth:`_send_batch` (refilling rows as asked): the status
-        of :func:`~emcsim.sim.agent_kernels.serve_batch`, the replies and their common
-        downlink latency."""
+    def _serve_batch(self, tick: _Tick, k: int) -> tuple[int, float]:
+        """The kernel calls of :meth:`_send_batch` (refilling rows as asked): the replies,
+        and their common downlink latency (-1 where they do not arrive together:
+        :func:`~emcsim.sim.agent_kernels.serve_batch`'s status -2)."""
         x, y, th = tick.pose
         serve, ctx, net = self.kernels.serve_batch, self.ctx, self.out.net
         if self.banded_down:
@@ -319,7 +313,7 @@ class AgentProcess:
                 self.fleet.down.refill(int(self._a_srv[st - m]))
         tick.pending = 0
         tick.nr = m
-        return st, m, down
+        return m, (down if st == -1 else -1.0)
 
     def _arrive_all(self, tick: _Tick, servers: list[int], _: Event | None = None) -> None:
         """Requests of ``tick`` reach ``servers`` now (in this order), through
