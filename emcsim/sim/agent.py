@@ -38,110 +38,29 @@ a tick.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from functools import partial
 
 import numpy as np
 import simpy
-from simpy.events import NORMAL, Event
+from simpy.events import Event
 
 from emcsim.control.mpc import (
     REASON_RUNNING,
-    REASON_TIMEOUT,
     EngineArrays,
     Scratch,
 )
 from emcsim.network.fleet import Fleet, split_ends
 from emcsim.sim import agent_kernels as ak
 from emcsim.sim.agent_kernels import AgentKernels, prior_fields
-from emcsim.sim.result import NetworkCounters
+from emcsim.sim.tick import DECISION_PRIORITY, Call, Decision, EmpcOutcome, Tick
 
-__all__ = ["DECISION_PRIORITY", "AgentProcess", "EmpcOutcome"]
-
-#: SimPy processes events of equal time by priority; NORMAL is 1. The agent decides last.
-DECISION_PRIORITY = 2
+__all__ = ["DECISION_PRIORITY", "AgentProcess", "EmpcOutcome"]  # two from emcsim.sim.tick
 
 #: A computation that ends this much (s) before the send time is sent at once; the others
 #: of a tick are sent together at the send time (rounding of event times stays below it).
 _EARLY = 1e-9
 
 _INF = math.inf
-
-
-class _Decision(Event):
-    """A timeout processed after all normal events of the same instant."""
-
-    def __init__(self, env: simpy.Environment, delay: float) -> None:
-        self.env = env  # Event.__init__ inlined, and the two fields that Timeout sets
-        self.callbacks = []
-        self._ok = True
-        self._value = None
-        env.schedule(self, DECISION_PRIORITY, delay)
-
-
-class _Call(Event):
-    """``env.timeout(delay)`` with ``fn`` as its one callback (Timeout's fields, without
-    its checks: the delays here are never negative)."""
-
-    def __init__(self, env: simpy.Environment, delay: float, fn: Callable) -> None:
-        self.env = env
-        self.callbacks = [fn]
-        self._ok = True
-        self._value = None
-        env.schedule(self, NORMAL, delay)
-
-
-@dataclass
-class EmpcOutcome:
-    """What one E-MPC agent process leaves behind."""
-
-    ticks: int = 0
-    reason: int = REASON_TIMEOUT
-    cost_to_go: float = 0.0
-    path_length: float = 0.0
-    blind_ticks: int = 0
-    min_clearance: float = math.inf
-    samples: int = 0
-    net: NetworkCounters = field(default_factory=NetworkCounters)
-    region_ticks: list[int] = field(default_factory=lambda: [0, 0, 0])
-    poses: list[tuple[float, float, float]] = field(default_factory=list)
-    chosen: list[int] = field(default_factory=list)
-    step_cost: list[float] = field(default_factory=list)
-    replies_per_tick: list[int] = field(default_factory=list)
-    server_requests: np.ndarray | None = None
-    server_replies: np.ndarray | None = None
-
-
-class _Tick:
-    """The requests of one agent tick.
-
-    ``segs[slot]`` of the agent and ``near`` are the reference segment and the weight
-    choice of the broadcast pose (the agent's own plan computed them). The tick's replies
-    are rows ``0 .. nr - 1`` of the agent's reply table (:mod:`emcsim.sim.agent_kernels`);
-    those that arrived in time are ``order[:na]``. ``pending`` counts the requests whose
-    computation has not ended, ``computed`` those that ended at the send time and wait for
-    the others.
-    """
-
-    __slots__ = ("pose", "t0", "deadline", "t_send", "pending", "computed", "nr", "na",
-                 "decided", "previous", "slot", "near")
-
-    def __init__(self, pose: tuple[float, float, float], t0: float, deadline: float,
-                 t_send: float, previous: tuple[float, float, int] | None, slot: int,
-                 near: bool) -> None:
-        self.pose = pose
-        self.previous = previous  # (x, y, j) of the previous cost-optimal primitive
-        self.t0 = t0
-        self.deadline = deadline
-        self.t_send = t_send
-        self.slot = slot
-        self.near = near
-        self.pending = 0
-        self.computed: list[tuple[int, int]] = []
-        self.nr = 0
-        self.na = 0
-        self.decided = False
 
 
 class AgentProcess:
@@ -225,7 +144,7 @@ class AgentProcess:
             float(fleet.period), int(fleet.budget), *prior_fields(fleet))
 
     # -- request path (callbacks, no generators) ---------------------------
-    def _arrive(self, tick: _Tick, servers: list[int], srv: np.ndarray,
+    def _arrive(self, tick: Tick, servers: list[int], srv: np.ndarray,
                 _: Event | None = None) -> None:
         """The requests of ``tick`` reach ``servers`` (``srv`` as an array) now, all of the
         tick's together: on the array path their computations are entered in one call and,
@@ -253,11 +172,11 @@ class AgentProcess:
             if self.alone:
                 self._serve_ahead(tick, k, now, wait)
             else:
-                _Call(self.env, wait, partial(self._send_batch, tick, k))
+                Call(self.env, wait, partial(self._send_batch, tick, k))
             return
         self._schedule(tick, now, *split_ends(servers, code, tend, limit), [])
 
-    def _send_batch(self, tick: _Tick, k: int, _: Event | None = None) -> None:
+    def _send_batch(self, tick: Tick, k: int, _: Event | None = None) -> None:
         """At the send time, the computations of :meth:`_arrive` (all of the tick's) end:
         their replies are the tick's rows, evaluated and sent in one kernel call
         (:func:`~emcsim.sim.agent_kernels.serve_batch`)."""
@@ -265,7 +184,7 @@ class AgentProcess:
         if m:
             self._send_rows(tick, m, down)
 
-    def _serve_ahead(self, tick: _Tick, k: int, now: float, wait: float) -> None:
+    def _serve_ahead(self, tick: Tick, k: int, now: float, wait: float) -> None:
         """:meth:`_send_batch` for a lone agent, on arrival: its computations are known
         (nothing else reaches its servers before the send time, and nothing else draws
         from their sample and downlink rows), so the replies are evaluated now and their
@@ -280,19 +199,19 @@ class AgentProcess:
             at = (now + wait) + down
             delay = at - now
             if now + delay == at:
-                _Call(self.env, delay, partial(self._deliver_rows, tick, 0, m))
+                Call(self.env, delay, partial(self._deliver_rows, tick, 0, m))
                 return
-        _Call(self.env, wait, partial(self._send_rows, tick, m, down))
+        Call(self.env, wait, partial(self._send_rows, tick, m, down))
 
-    def _send_rows(self, tick: _Tick, m: int, down: float, _: Event | None = None) -> None:
+    def _send_rows(self, tick: Tick, m: int, down: float, _: Event | None = None) -> None:
         """The tick's ``m`` evaluated replies leave now: one delivery after ``down`` s (the
         usual case), or (``down < 0``) one per instant by :meth:`_downlinks`."""
         if down >= 0.0:
-            _Call(self.env, down, partial(self._deliver_rows, tick, 0, m))
+            Call(self.env, down, partial(self._deliver_rows, tick, 0, m))
         else:
             self._downlinks(tick, 0, m)
 
-    def _serve_batch(self, tick: _Tick, k: int) -> tuple[int, float]:
+    def _serve_batch(self, tick: Tick, k: int) -> tuple[int, float]:
         """The kernel calls of :meth:`_send_batch` (refilling rows as asked): the replies,
         and their common downlink latency (-1 where they do not arrive together:
         :func:`~emcsim.sim.agent_kernels.serve_batch`'s status -2)."""
@@ -315,7 +234,7 @@ class AgentProcess:
         tick.nr = m
         return m, (down if st == -1 else -1.0)
 
-    def _arrive_all(self, tick: _Tick, servers: list[int], _: Event | None = None) -> None:
+    def _arrive_all(self, tick: Tick, servers: list[int], _: Event | None = None) -> None:
         """Requests of ``tick`` reach ``servers`` now (in this order), through
         :meth:`~emcsim.network.fleet.Fleet.requests`."""
         now = self.env.now
@@ -323,7 +242,7 @@ class AgentProcess:
                                                     _EARLY)
         self._schedule(tick, now, at_send, ends, events)
 
-    def _schedule(self, tick: _Tick, now: float, at_send: list[tuple[int, int]],
+    def _schedule(self, tick: Tick, now: float, at_send: list[tuple[int, int]],
                   ends: list[tuple[float, int, int]],
                   events: list[tuple[int, simpy.Event]]) -> None:
         """The ends of computations entered now.
@@ -334,13 +253,13 @@ class AgentProcess:
         event per request."""
         env = self.env
         for t_end, i, code in ends:
-            _Call(env, t_end - now, partial(self._computed, tick, i, code))
+            Call(env, t_end - now, partial(self._computed, tick, i, code))
         for i, ev in events:
             ev.callbacks.append(lambda e, i=i: self._computed(tick, i, e.value))
         if at_send:
-            _Call(env, max(tick.t_send - now, 0.0), partial(self._computed_all, tick, at_send))
+            Call(env, max(tick.t_send - now, 0.0), partial(self._computed_all, tick, at_send))
 
-    def _computed_all(self, tick: _Tick, batch: list[tuple[int, int]],
+    def _computed_all(self, tick: Tick, batch: list[tuple[int, int]],
                       _: Event | None = None) -> None:
         """:meth:`_computed` for computations that all end now, at the send time (the
         tick's replies cannot be complete before the last of them)."""
@@ -359,7 +278,7 @@ class AgentProcess:
             tick.computed = []
             tick.pending = 0
 
-    def _computed(self, tick: _Tick, i: int, code: int, _: Event | None = None) -> None:
+    def _computed(self, tick: Tick, i: int, code: int, _: Event | None = None) -> None:
         """Server ``i``'s computation for ``tick`` ended now with sample code ``code``.
 
         Replies that end at the send time are sent together when the last of the tick's
@@ -381,7 +300,7 @@ class AgentProcess:
             tick.computed = []
             tick.pending = 0
 
-    def _send(self, tick: _Tick, computed: list[tuple[int, int]]) -> None:
+    def _send(self, tick: Tick, computed: list[tuple[int, int]]) -> None:
         """The servers of ``computed`` evaluate their samples at the broadcast pose and send
         their best, as the tick's next reply rows."""
         fleet, kern, ctx = self.fleet, self.kernels, self.ctx
@@ -427,11 +346,11 @@ class AgentProcess:
                 break
             fleet.down.refill(computed[st][0])
         if st == -1:  # the usual case: one delivery
-            _Call(self.env, down, partial(self._deliver_rows, tick, o, o + k))
+            Call(self.env, down, partial(self._deliver_rows, tick, o, o + k))
         else:
             self._downlinks(tick, o, k)
 
-    def _downlinks(self, tick: _Tick, o: int, k: int) -> None:
+    def _downlinks(self, tick: Tick, o: int, k: int) -> None:
         """Deliveries of reply rows ``o .. o + k - 1`` whose downlink latencies
         (``dlat``) differ, are lost or zero: one event per instant (replies arriving
         together are one event), in row order."""
@@ -446,9 +365,9 @@ class AgentProcess:
             else:
                 downs[down] = [r]
         for down, rows in downs.items():
-            _Call(self.env, down, partial(self._deliver_list, tick, rows))
+            Call(self.env, down, partial(self._deliver_list, tick, rows))
 
-    def _deliver_rows(self, tick: _Tick, lo: int, hi: int, _: Event | None = None) -> None:
+    def _deliver_rows(self, tick: Tick, lo: int, hi: int, _: Event | None = None) -> None:
         """Reply rows ``lo .. hi - 1`` of ``tick`` arrive now: in time, or discarded (too
         late to matter)."""
         if not self._in_time(tick, hi - lo):
@@ -458,7 +377,7 @@ class AgentProcess:
             self._order[na:na + hi - lo] = self._rows[lo:hi]
         tick.na = na + hi - lo
 
-    def _deliver_list(self, tick: _Tick, rows: list[int], _: Event | None = None) -> None:
+    def _deliver_list(self, tick: Tick, rows: list[int], _: Event | None = None) -> None:
         """:meth:`_deliver_rows` of the reply rows ``rows``."""
         if not self._in_time(tick, len(rows)):
             return
@@ -467,7 +386,7 @@ class AgentProcess:
             self._order[q] = r
         tick.na = na + len(rows)
 
-    def _in_time(self, tick: _Tick, n: int) -> bool:
+    def _in_time(self, tick: Tick, n: int) -> bool:
         """``n`` replies of ``tick`` arrive now: in time (their round trips are kept), or
         too late to matter (counted and discarded)."""
         now = self.env.now
@@ -477,7 +396,7 @@ class AgentProcess:
         self.out.net.rtts.extend([now - tick.t0] * n)
         return True
 
-    def _uplinks(self, tick: _Tick, avail: list[int], lat: list[float]) -> None:
+    def _uplinks(self, tick: Tick, avail: list[int], lat: list[float]) -> None:
         """Requests of ``tick`` to ``avail`` with uplink latencies ``lat``: lost, late (at or
         after the send time) or delivered; deliveries at the same instant are one event
         (the HARQ ladder makes most of a tick's uplinks arrive together), the servers in
@@ -501,7 +420,7 @@ class AgentProcess:
         if now_servers is not None:
             self._arrive_all(tick, now_servers)
         for up, servers in ups.items():
-            _Call(self.env, up, partial(self._arrive_all, tick, servers))
+            Call(self.env, up, partial(self._arrive_all, tick, servers))
 
     # -- the replan loop -----------------------------------------------------
     def run(self, start_delay: float) -> simpy.events.Generator:
@@ -536,7 +455,7 @@ class AgentProcess:
             t0 = env.now
             deadline = t0 + period
             t_send = deadline - guard
-            tick = _Tick((x, y, th), t0, deadline, t_send, previous, t & 1, near)
+            tick = Tick((x, y, th), t0, deadline, t_send, previous, t & 1, near)
             if fleet.n:
                 reach, srv = reach_of(x, y)
                 if everyone:
@@ -559,11 +478,11 @@ class AgentProcess:
                         if up == 0.0:
                             arrive(tick, avail, srv)
                         else:
-                            _Call(env, up, partial(arrive, tick, avail, srv))
+                            Call(env, up, partial(arrive, tick, avail, srv))
                     else:
                         self._uplinks(tick, avail, lat[:k].tolist())
             samples += c_local
-            yield _Decision(env, period)
+            yield Decision(env, period)
             tick.decided = True
             na = tick.na
             if na:
