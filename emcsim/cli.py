@@ -33,11 +33,9 @@ from emcsim import __version__
 from emcsim.commands import (
     PENDING_NOTES,
     _note,
-    cmd_animate,
     cmd_bench,
     cmd_config,
     cmd_library,
-    cmd_map,
     cmd_run,
     cmd_schema,
     cmd_study,
@@ -46,6 +44,7 @@ from emcsim.commands import (
 )
 from emcsim.commands_results import cmd_export, cmd_plot
 from emcsim.commands_sweep import cmd_plan, cmd_sweep
+from emcsim.commands_views import cmd_animate, cmd_map
 from emcsim.config import ConfigError, UnstableQueueWarning
 from emcsim.endings import exit_code, signal_name, sigterm_raises
 from emcsim.experiments.sweep import SweepInterrupted, max_workers
