@@ -158,6 +158,9 @@ class AgentProcess:
         fleet = self.fleet
         k = len(servers)
         if fleet.exclusive:
+            if self.alone and not self.banded_down:  # entered and served in one call
+                self._arrive_serve(tick, servers, srv, now, t_send, limit)
+                return
             n_early = self.kernels.arrive_exclusive(self.ctx, srv, now, t_send, limit)
             code, tend = self._a_code, self._a_tend
         else:
@@ -176,6 +179,32 @@ class AgentProcess:
             return
         self._schedule(tick, now, *split_ends(servers, code, tend, limit), [])
 
+    def _arrive_serve(self, tick: Tick, servers: list[int], srv: np.ndarray, now: float,
+                      t_send: float, limit: float) -> None:
+        """:meth:`_arrive` of a lone agent's exclusive servers (distance bands aside): the
+        computations entered and, when all end at the send time, served
+        (:meth:`_serve_ahead`) in one kernel call
+        (:func:`~emcsim.sim.agent_kernels.arrive_serve`)."""
+        x, y, th = tick.pose
+        early, st, m, down, qw, nw = self.kernels.arrive_serve(
+            self.ctx, srv, now, t_send, limit, x, y, th, tick.near, tick.slot)
+        if early:
+            self._schedule(tick, now, *split_ends(servers, self._a_code, self._a_tend, limit),
+                           [])
+            return
+        net = self.out.net
+        net.queue_wait += qw
+        net.no_window += nw
+        if st >= 0:  # a row to refill first: the rest as the send event would
+            m, down = self._serve_batch(tick, m, st)
+        else:
+            tick.pending = 0
+            tick.nr = m
+            if st != -1:
+                down = -1.0
+        if m:
+            self._deliver_ahead(tick, m, down, now, max(t_send - now, 0.0))
+
     def _send_batch(self, tick: Tick, k: int, _: Event | None = None) -> None:
         """At the send time, the computations of :meth:`_arrive` (all of the tick's) end:
         their replies are the tick's rows, evaluated and sent in one kernel call
@@ -193,8 +222,12 @@ class AgentProcess:
         instant is not ``now`` plus a delay in floating point, or the replies do not
         arrive together, the send time keeps its own event."""
         m, down = self._serve_batch(tick, k)
-        if not m:
-            return
+        if m:
+            self._deliver_ahead(tick, m, down, now, wait)
+
+    def _deliver_ahead(self, tick: Tick, m: int, down: float, now: float, wait: float) -> None:
+        """The delivery of :meth:`_serve_ahead`'s ``m`` replies (downlink ``down``, -1:
+        they do not arrive together), whose send time is ``wait`` s from now."""
         if down >= 0.0:
             at = (now + wait) + down
             delay = at - now
@@ -211,25 +244,28 @@ class AgentProcess:
         else:
             self._downlinks(tick, 0, m)
 
-    def _serve_batch(self, tick: Tick, k: int) -> tuple[int, float]:
+    def _serve_batch(self, tick: Tick, k: int, refill: int = -1) -> tuple[int, float]:
         """The kernel calls of :meth:`_send_batch` (refilling rows as asked): the replies,
         and their common downlink latency (-1 where they do not arrive together:
-        :func:`~emcsim.sim.agent_kernels.serve_batch`'s status -2)."""
+        :func:`~emcsim.sim.agent_kernels.serve_batch`'s status -2). ``refill >= 0``: a
+        call before returned that status for ``k`` replies (its misses dropped)."""
         x, y, th = tick.pose
         serve, ctx, net = self.kernels.serve_batch, self.ctx, self.out.net
         if self.banded_down:
             self.fleet.down.prepare(self._a_srv[:k], x, y)
+        st, m = refill, k
         while True:
+            if st >= 0:
+                k = m  # the misses are gone: calling again repeats nothing
+                if st < m:
+                    self.fleet.sample_rows.refill(int(self._a_srv[st]), int(self._a_code[st]))
+                else:
+                    self.fleet.down.refill(int(self._a_srv[st - m]))
             st, m, down, qw, nw = serve(ctx, x, y, th, tick.near, tick.slot, k)
             net.queue_wait += qw
             net.no_window += nw
             if st < 0:
                 break
-            k = m  # the misses are gone: calling again repeats nothing
-            if st < m:
-                self.fleet.sample_rows.refill(int(self._a_srv[st]), int(self._a_code[st]))
-            else:
-                self.fleet.down.refill(int(self._a_srv[st - m]))
         tick.pending = 0
         tick.nr = m
         return m, (down if st == -1 else -1.0)

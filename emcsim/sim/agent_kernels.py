@@ -49,7 +49,8 @@ from emcsim.control.priors import prior_indices
 from emcsim.control.sampling import uniform_into
 from emcsim.network.fleet import Fleet, enter_exclusive
 
-__all__ = ["AgentArrays", "AgentKernels", "agent_arrays", "arrive_exclusive", "decide",
+__all__ = ["AgentArrays", "AgentKernels", "agent_arrays", "arrive_exclusive", "arrive_serve",
+           "decide",
            "downlinks", "first_plan", "kernels_for", "prior_fields", "serve", "serve_batch",
            "serve_samples", "take_samples", "uplinks"]
 
@@ -198,6 +199,24 @@ def arrive_exclusive(ctx, srv: np.ndarray, now: float, t_send: float, limit: flo
         a_srv[s] = srv[s]  # check and its formatted message (about a CPU second, cold)
     return enter_exclusive(ctx.caps, ctx.needs, srv, now, t_send, ctx.period, ctx.budget,
                            limit, ctx.a_code, ctx.a_tend)
+
+
+@nb.njit(cache=True)
+def arrive_serve(ctx, srv: np.ndarray, now: float, t_send: float, limit: float, x: float,
+                 y: float, theta: float, near: bool, slot: int
+                 ) -> tuple[int, int, int, float, int, int]:
+    """:func:`arrive_exclusive`, then, when every computation ends at the send time,
+    :func:`serve_batch` at once (a lone agent's exclusive servers: nothing else reaches
+    them before the send time, :meth:`~emcsim.sim.agent.AgentProcess._serve_ahead`).
+
+    Returns ``early`` (computations ending before ``limit``; when not 0 nothing was served
+    and the rest is ``-3, 0, 0.0, 0, 0``), then :func:`serve_batch`'s five values.
+    """
+    early = arrive_exclusive(ctx, srv, now, t_send, limit)
+    if early:
+        return early, -3, 0, 0.0, 0, 0
+    st, m, down, qw, nw = serve_batch(ctx, x, y, theta, near, slot, srv.shape[0])
+    return 0, st, m, down, qw, nw
 
 
 @nb.njit(cache=True)
@@ -392,7 +411,7 @@ class AgentKernels:
         # the servers' kernels of this fleet's sampling and sensing only (each resolved
         # kernel is a compiled library in memory)
         self.serve = self.serve_batch = self.serve_samples = self.take_samples = None
-        self.uplinks = self.downlinks = self.arrive_exclusive = None
+        self.uplinks = self.downlinks = self.arrive_exclusive = self.arrive_serve = None
         self.plan_tick_regions = plan_tick_regions
         if not fleet.n:
             return
@@ -401,6 +420,9 @@ class AgentKernels:
         self.downlinks = entry_point(downlinks, ctx, 0, 0)
         if fleet.exclusive:
             self.arrive_exclusive = entry_point(arrive_exclusive, ctx, srv, 0.0, 0.0, 0.0)
+            if fleet.agents == 1 and kernel_samples and fleet.known is None:
+                self.arrive_serve = entry_point(arrive_serve, ctx, srv, 0.0, 0.0, 0.0, x, y,
+                                                th, False, 0)
         if fleet.known is None:
             if kernel_samples:
                 self.serve = entry_point(serve, ctx, x, y, th, False, 0, 0, 0)
@@ -417,7 +439,8 @@ class AgentKernels:
 
 #: Resolved kernels by the numba type of the agent's arrays (which holds every argument
 #: type but the region maps'), the type of the servers' region maps (if any), and the
-#: fleet's sampling (in the kernels or not), size (none or some) and exclusive servers.
+#: fleet's sampling (in the kernels or not), size (none or some), exclusive servers and
+#: lone agent.
 _KERNELS: dict[tuple, AgentKernels] = {}
 
 
@@ -446,7 +469,7 @@ def kernels_for(a: EngineArrays, ctx: AgentArrays, pose0: np.ndarray, fleet: Fle
     """
     regions = fleet.known is not None and fleet.n > 0
     key = (nb.typeof(ctx), nb.typeof(fleet.known[0]) if regions else None,
-           kernel_samples, fleet.n > 0, fleet.exclusive)
+           kernel_samples, fleet.n > 0, fleet.exclusive, fleet.agents == 1)
     got = _KERNELS.get(key)
     if got is None:
         got = _KERNELS[key] = AgentKernels(a, ctx, pose0, fleet, kernel_samples, sc_server)
