@@ -308,9 +308,19 @@ class FifoBank:
         ``code[:k]``, ``tend[:k]``. Returns how many end before ``limit``."""
         k = len(servers)
         self.srv[:k] = servers
+        ctx = self.arrays()
+        return self.resume(self._kernel(ctx, 0, k, now, t_send, limit), k, now, t_send, limit)
+
+    def arrays(self):
+        """The bank's arrays for its kernel :func:`fifo_tick` (built at the first call)."""
         if self.ctx is None:
             self._build()
-        r = self._kernel(self.ctx, 0, k, now, t_send, limit)
+        return self.ctx
+
+    def resume(self, r: int, k: int, now: float, t_send: float, limit: float) -> int:
+        """:meth:`enter` of ``srv[:k]`` after a :func:`fifo_tick` call returned ``r``:
+        the draws it stops for, until it is done; returns how many end before
+        ``limit``."""
         while r < 0:
             s, need = divmod(-1 - r, 4)
             self._supply(s, need, now)

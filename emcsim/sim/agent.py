@@ -108,8 +108,13 @@ class AgentProcess:
         #: array path end to end
         self.array_path = fleet.arrays and self.kernel_samples and fleet.known is None
         #: the episode's only agent: on the array path its replies are evaluated on arrival
-        #: (:meth:`_serve_ahead`)
+        #: (:meth:`_serve_ahead`), and without distance bands on the downlink (whose rows
+        #: are prepared in Python before the replies are served) a tick's requests are
+        #: entered and served in one kernel call (:meth:`_arrive_alone`)
         self.alone = fleet.agents == 1
+        self._enter_serve = None  # resolved at the first FIFO arrival
+        #: the FIFO servers' bank (None: exclusive servers)
+        self._bank = None if fleet.exclusive else fleet.bank
         n = max(fleet.n, 1)
         cap = fleet.max_samples * n
         h = a.bx.shape[1]
@@ -158,9 +163,6 @@ class AgentProcess:
         fleet = self.fleet
         k = len(servers)
         if fleet.exclusive:
-            if self.alone and not self.banded_down:  # entered and served in one call
-                self._arrive_serve(tick, servers, srv, now, t_send, limit)
-                return
             n_early = self.kernels.arrive_exclusive(self.ctx, srv, now, t_send, limit)
             code, tend = self._a_code, self._a_tend
         else:
@@ -179,22 +181,34 @@ class AgentProcess:
             return
         self._schedule(tick, now, *split_ends(servers, code, tend, limit), [])
 
-    def _arrive_serve(self, tick: Tick, servers: list[int], srv: np.ndarray, now: float,
-                      t_send: float, limit: float) -> None:
-        """:meth:`_arrive` of a lone agent's exclusive servers (distance bands aside): the
-        computations entered and, when all end at the send time, served
-        (:meth:`_serve_ahead`) in one kernel call
-        (:func:`~emcsim.sim.agent_kernels.arrive_serve`)."""
+    def _arrive_alone(self, tick: Tick, servers: list[int], srv: np.ndarray,
+                      _: Event | None = None) -> None:
+        """:meth:`_arrive` of a lone agent: the computations entered and,
+        when all end at the send time, served (:meth:`_serve_ahead`) in one kernel call
+        (:func:`~emcsim.sim.agent_kernels.arrive_serve` for exclusive servers,
+        :func:`~emcsim.sim.agent_kernels.enter_serve` for FIFO ones); on the array path,
+        without distance bands on the downlink."""
+        now = self.env.now
+        t_send = tick.t_send
+        limit = t_send - _EARLY
         x, y, th = tick.pose
-        early, st, m, down, qw, nw = self.kernels.arrive_serve(
-            self.ctx, srv, now, t_send, limit, x, y, th, tick.near, tick.slot)
-        if early:
-            self._schedule(tick, now, *split_ends(servers, self._a_code, self._a_tend, limit),
-                           [])
+        bank = self._bank
+        if bank is None:
+            r, st, m, down, qw, nw = self.kernels.arrive_serve(
+                self.ctx, srv, now, t_send, limit, x, y, th, tick.near, tick.slot)
+        else:
+            arrays = bank.arrays()
+            if self._enter_serve is None:
+                self._enter_serve = ak.enter_serve_for(self.ctx, arrays)
+            r, st, m, down, qw, nw = self._enter_serve(
+                self.ctx, arrays, srv, now, t_send, limit, x, y, th, tick.near, tick.slot)
+        if r:  # not served: some end early, or (FIFO) a draw is needed first
+            self._arrive_rest(tick, servers, srv, now, t_send, limit, r)
             return
-        net = self.out.net
-        net.queue_wait += qw
-        net.no_window += nw
+        if qw or nw:
+            net = self.out.net
+            net.queue_wait += qw
+            net.no_window += nw
         if st >= 0:  # a row to refill first: the rest as the send event would
             m, down = self._serve_batch(tick, m, st)
         else:
@@ -203,7 +217,24 @@ class AgentProcess:
             if st != -1:
                 down = -1.0
         if m:
-            self._deliver_ahead(tick, m, down, now, max(t_send - now, 0.0))
+            self._deliver_ahead(tick, m, down, now, t_send - now if t_send > now else 0.0)
+
+    def _arrive_rest(self, tick: Tick, servers: list[int], srv: np.ndarray, now: float,
+                     t_send: float, limit: float, r: int) -> None:
+        """:meth:`_arrive` after :meth:`_arrive_alone`'s kernel returned ``r`` (not 0)."""
+        bank = self._bank
+        if bank is None:
+            code, tend = self._a_code, self._a_tend
+        else:
+            k = len(servers)
+            r = bank.resume(r, k, now, t_send, limit) if r < 0 else r
+            code, tend = bank.code, bank.tend
+            if not r:
+                self._a_srv[:k] = srv
+                self._a_code[:k] = code[:k]
+                self._serve_ahead(tick, k, now, max(t_send - now, 0.0))
+                return
+        self._schedule(tick, now, *split_ends(servers, code, tend, limit), [])
 
     def _send_batch(self, tick: Tick, k: int, _: Event | None = None) -> None:
         """At the send time, the computations of :meth:`_arrive` (all of the tick's) end:
@@ -476,7 +507,8 @@ class AgentProcess:
         period, guard = self.period, fleet.guard
         previous = None
         reach_of, available, everyone = fleet.reach, fleet.available, fleet.p >= 1.0
-        arrive, lat = self._arrive, self._lat
+        fused = self.array_path and self.alone and not self.banded_down
+        arrive, lat = (self._arrive_alone if fused else self._arrive), self._lat
         decide, uplinks, ctx = self.kernels.decide, self.kernels.uplinks, self.ctx
         # counters kept in locals in the loop, written to ``net`` / ``out`` at the end
         n_req = n_unavail = n_with_reply = n_replies = 0

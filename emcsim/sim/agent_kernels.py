@@ -47,10 +47,11 @@ from emcsim.control.mpc import (
 )
 from emcsim.control.priors import prior_indices
 from emcsim.control.sampling import uniform_into
+from emcsim.network.fifo_bank import fifo_tick
 from emcsim.network.fleet import Fleet, enter_exclusive
 
 __all__ = ["AgentArrays", "AgentKernels", "agent_arrays", "arrive_exclusive", "arrive_serve",
-           "decide",
+           "decide", "enter_serve", "enter_serve_for",
            "downlinks", "first_plan", "kernels_for", "prior_fields", "serve", "serve_batch",
            "serve_samples", "take_samples", "uplinks"]
 
@@ -217,6 +218,48 @@ def arrive_serve(ctx, srv: np.ndarray, now: float, t_send: float, limit: float, 
         return early, -3, 0, 0.0, 0, 0
     st, m, down, qw, nw = serve_batch(ctx, x, y, theta, near, slot, srv.shape[0])
     return 0, st, m, down, qw, nw
+
+
+@nb.njit(cache=True)
+def enter_serve(ctx, bank, srv: np.ndarray, now: float, t_send: float, limit: float,
+                x: float, y: float, theta: float, near: bool, slot: int
+                ) -> tuple[int, int, int, float, int, int]:
+    """:func:`arrive_serve` for FIFO servers: the requests to ``srv`` enter the bank
+    (:func:`~emcsim.network.fifo_bank.fifo_tick` of its arrays ``bank``) and, when every
+    computation ends at the send time, are served at once.
+
+    Returns ``fifo_tick``'s result (when not 0 nothing was served: a draw is needed first,
+    :meth:`~emcsim.network.fifo_bank.FifoBank.resume`, or some end early, and the rest is
+    ``-3, 0, 0.0, 0, 0``), then :func:`serve_batch`'s five values.
+    """
+    k = srv.shape[0]
+    bsrv = bank.srv
+    for s in range(k):  # element by element (arrive_exclusive)
+        bsrv[s] = srv[s]
+    r = fifo_tick(bank, 0, k, now, t_send, limit)
+    if r != 0:
+        return r, -3, 0, 0.0, 0, 0
+    a_srv, a_code, code = ctx.a_srv, ctx.a_code, bank.code
+    for s in range(k):
+        a_srv[s] = srv[s]
+        a_code[s] = code[s]
+    st, m, down, qw, nw = serve_batch(ctx, x, y, theta, near, slot, k)
+    return 0, st, m, down, qw, nw
+
+
+#: :func:`enter_serve` resolved by the types of the agent's and the bank's arrays.
+_ENTER_SERVE: dict[tuple, object] = {}
+
+
+def enter_serve_for(ctx, bank):
+    """The compiled entry point of :func:`enter_serve` for these arrays' types."""
+    key = (nb.typeof(ctx), nb.typeof(bank))
+    got = _ENTER_SERVE.get(key)
+    if got is None:
+        got = _ENTER_SERVE[key] = entry_point(enter_serve, ctx, bank,
+                                              np.zeros(1, dtype=np.int64), 0.0, 0.0, 0.0,
+                                              0.0, 0.0, 0.0, False, 0)
+    return got
 
 
 @nb.njit(cache=True)
