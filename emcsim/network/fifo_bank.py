@@ -308,8 +308,10 @@ class FifoBank:
         ``code[:k]``, ``tend[:k]``. Returns how many end before ``limit``."""
         k = len(servers)
         self.srv[:k] = servers
-        ctx = self.arrays()
-        return self.resume(self._kernel(ctx, 0, k, now, t_send, limit), k, now, t_send, limit)
+        if self.ctx is None:
+            self._build()
+        r = self._kernel(self.ctx, 0, k, now, t_send, limit)
+        return r if r >= 0 else self.resume(r, k, now, t_send, limit)
 
     def arrays(self):
         """The bank's arrays for its kernel :func:`fifo_tick` (built at the first call)."""

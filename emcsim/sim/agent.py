@@ -112,7 +112,7 @@ class AgentProcess:
         #: are prepared in Python before the replies are served) a tick's requests are
         #: entered and served in one kernel call (:meth:`_arrive_alone`)
         self.alone = fleet.agents == 1
-        self._enter_serve = None  # resolved at the first FIFO arrival
+        self._enter_bank = self._enter_serve = None  # resolved at the first FIFO arrival
         #: the FIFO servers' bank (None: exclusive servers)
         self._bank = None if fleet.exclusive else fleet.bank
         n = max(fleet.n, 1)
@@ -165,13 +165,18 @@ class AgentProcess:
         if fleet.exclusive:
             n_early = self.kernels.arrive_exclusive(self.ctx, srv, now, t_send, limit)
             code, tend = self._a_code, self._a_tend
-        else:
+        else:  # entered into the bank, and (none early) copied into a_srv, a_code
             bank = fleet.bank
-            n_early = bank.enter(srv, now, t_send, limit)
+            arrays = bank.ctx if bank.ctx is not None else bank.arrays()
+            if self._enter_bank is None:
+                self._enter_bank, self._enter_serve = ak.bank_entries(self.ctx, arrays)
+            n_early = self._enter_bank(self.ctx, arrays, srv, now, t_send, limit)
+            if n_early < 0:
+                n_early = bank.resume(n_early, k, now, t_send, limit)
+                if not n_early:
+                    self._a_srv[:k] = srv
+                    self._a_code[:k] = bank.code[:k]
             code, tend = bank.code, bank.tend
-            if not n_early:
-                self._a_srv[:k] = srv
-                self._a_code[:k] = code[:k]
         if not n_early:
             wait = max(t_send - now, 0.0)
             if self.alone:
@@ -197,9 +202,9 @@ class AgentProcess:
             r, st, m, down, qw, nw = self.kernels.arrive_serve(
                 self.ctx, srv, now, t_send, limit, x, y, th, tick.near, tick.slot)
         else:
-            arrays = bank.arrays()
+            arrays = bank.ctx if bank.ctx is not None else bank.arrays()
             if self._enter_serve is None:
-                self._enter_serve = ak.enter_serve_for(self.ctx, arrays)
+                self._enter_bank, self._enter_serve = ak.bank_entries(self.ctx, arrays)
             r, st, m, down, qw, nw = self._enter_serve(
                 self.ctx, arrays, srv, now, t_send, limit, x, y, th, tick.near, tick.slot)
         if r:  # not served: some end early, or (FIFO) a draw is needed first

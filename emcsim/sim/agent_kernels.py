@@ -51,7 +51,7 @@ from emcsim.network.fifo_bank import fifo_tick
 from emcsim.network.fleet import Fleet, enter_exclusive
 
 __all__ = ["AgentArrays", "AgentKernels", "agent_arrays", "arrive_exclusive", "arrive_serve",
-           "decide", "enter_serve", "enter_serve_for",
+           "bank_entries", "decide", "enter_bank", "enter_serve",
            "downlinks", "first_plan", "kernels_for", "prior_fields", "serve", "serve_batch",
            "serve_samples", "take_samples", "uplinks"]
 
@@ -221,44 +221,60 @@ def arrive_serve(ctx, srv: np.ndarray, now: float, t_send: float, limit: float, 
 
 
 @nb.njit(cache=True)
-def enter_serve(ctx, bank, srv: np.ndarray, now: float, t_send: float, limit: float,
-                x: float, y: float, theta: float, near: bool, slot: int
-                ) -> tuple[int, int, int, float, int, int]:
-    """:func:`arrive_serve` for FIFO servers: the requests to ``srv`` enter the bank
-    (:func:`~emcsim.network.fifo_bank.fifo_tick` of its arrays ``bank``) and, when every
-    computation ends at the send time, are served at once.
+def enter_bank(ctx, bank, srv: np.ndarray, now: float, t_send: float, limit: float) -> int:
+    """The requests to ``srv`` enter the FIFO servers' bank
+    (:func:`~emcsim.network.fifo_bank.fifo_tick` of its arrays ``bank``, what
+    :meth:`~emcsim.network.fifo_bank.FifoBank.enter` calls); when every computation ends at
+    the send time their servers and codes are also copied into ``a_srv``, ``a_code``.
 
-    Returns ``fifo_tick``'s result (when not 0 nothing was served: a draw is needed first,
-    :meth:`~emcsim.network.fifo_bank.FifoBank.resume`, or some end early, and the rest is
-    ``-3, 0, 0.0, 0, 0``), then :func:`serve_batch`'s five values.
+    Returns ``fifo_tick``'s result: the computations that end before ``limit``, or (below
+    0) the draw needed first (:meth:`~emcsim.network.fifo_bank.FifoBank.resume`).
     """
     k = srv.shape[0]
     bsrv = bank.srv
     for s in range(k):  # element by element (arrive_exclusive)
         bsrv[s] = srv[s]
     r = fifo_tick(bank, 0, k, now, t_send, limit)
+    if r == 0:
+        a_srv, a_code, code = ctx.a_srv, ctx.a_code, bank.code
+        for s in range(k):
+            a_srv[s] = srv[s]
+            a_code[s] = code[s]
+    return r
+
+
+@nb.njit(cache=True)
+def enter_serve(ctx, bank, srv: np.ndarray, now: float, t_send: float, limit: float,
+                x: float, y: float, theta: float, near: bool, slot: int
+                ) -> tuple[int, int, int, float, int, int]:
+    """:func:`arrive_serve` for FIFO servers: :func:`enter_bank` and, when every
+    computation ends at the send time, :func:`serve_batch` at once.
+
+    Returns :func:`enter_bank`'s result (when not 0 nothing was served, and the rest is
+    ``-3, 0, 0.0, 0, 0``), then :func:`serve_batch`'s five values.
+    """
+    r = enter_bank(ctx, bank, srv, now, t_send, limit)
     if r != 0:
         return r, -3, 0, 0.0, 0, 0
-    a_srv, a_code, code = ctx.a_srv, ctx.a_code, bank.code
-    for s in range(k):
-        a_srv[s] = srv[s]
-        a_code[s] = code[s]
-    st, m, down, qw, nw = serve_batch(ctx, x, y, theta, near, slot, k)
+    st, m, down, qw, nw = serve_batch(ctx, x, y, theta, near, slot, srv.shape[0])
     return 0, st, m, down, qw, nw
 
 
-#: :func:`enter_serve` resolved by the types of the agent's and the bank's arrays.
-_ENTER_SERVE: dict[tuple, object] = {}
+#: :func:`enter_bank` and :func:`enter_serve` resolved by the types of the agent's and the
+#: bank's arrays.
+_BANK_ENTRIES: dict[tuple, tuple] = {}
 
 
-def enter_serve_for(ctx, bank):
-    """The compiled entry point of :func:`enter_serve` for these arrays' types."""
+def bank_entries(ctx, bank) -> tuple:
+    """The compiled entry points of :func:`enter_bank` and :func:`enter_serve` for these
+    arrays' types."""
     key = (nb.typeof(ctx), nb.typeof(bank))
-    got = _ENTER_SERVE.get(key)
+    got = _BANK_ENTRIES.get(key)
     if got is None:
-        got = _ENTER_SERVE[key] = entry_point(enter_serve, ctx, bank,
-                                              np.zeros(1, dtype=np.int64), 0.0, 0.0, 0.0,
-                                              0.0, 0.0, 0.0, False, 0)
+        srv = np.zeros(1, dtype=np.int64)
+        got = _BANK_ENTRIES[key] = (
+            entry_point(enter_bank, ctx, bank, srv, 0.0, 0.0, 0.0),
+            entry_point(enter_serve, ctx, bank, srv, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0))
     return got
 
 
