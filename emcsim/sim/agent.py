@@ -246,8 +246,11 @@ class AgentProcess:
         their replies are the tick's rows, evaluated and sent in one kernel call
         (:func:`~emcsim.sim.agent_kernels.serve_batch`)."""
         m, down = self._serve_batch(tick, k)
-        if m:
-            self._send_rows(tick, m, down)
+        if m:  # _send_rows, inlined
+            if down >= 0.0:
+                Call(self.env, down, partial(self._deliver_rows, tick, 0, m))
+            else:
+                self._downlinks(tick, 0, m)
 
     def _serve_ahead(self, tick: Tick, k: int, now: float, wait: float) -> None:
         """:meth:`_send_batch` for a lone agent, on arrival: its computations are known
@@ -442,12 +445,16 @@ class AgentProcess:
     def _deliver_rows(self, tick: Tick, lo: int, hi: int, _: Event | None = None) -> None:
         """Reply rows ``lo .. hi - 1`` of ``tick`` arrive now: in time, or discarded (too
         late to matter)."""
-        if not self._in_time(tick, hi - lo):
+        now = self.env.now  # _in_time, inlined
+        n = hi - lo
+        if tick.decided or now > tick.deadline:
+            self.out.net.downlink_late += n
             return
+        self.out.net.rtts.extend([now - tick.t0] * n)
         na = tick.na
         if na != lo:  # the kernels set order[r] = r for the rows they wrote
-            self._order[na:na + hi - lo] = self._rows[lo:hi]
-        tick.na = na + hi - lo
+            self._order[na:na + n] = self._rows[lo:hi]
+        tick.na = na + n
 
     def _deliver_list(self, tick: Tick, rows: list[int], _: Event | None = None) -> None:
         """:meth:`_deliver_rows` of the reply rows ``rows``."""
@@ -515,6 +522,7 @@ class AgentProcess:
         fused = self.array_path and self.alone and not self.banded_down
         arrive, lat = (self._arrive_alone if fused else self._arrive), self._lat
         decide, uplinks, ctx = self.kernels.decide, self.kernels.uplinks, self.ctx
+        has_servers, banded_up = fleet.n > 0, self.banded_up
         # counters kept in locals in the loop, written to ``net`` / ``out`` at the end
         n_req = n_unavail = n_with_reply = n_replies = 0
         samples = blind_ticks = 0
@@ -529,7 +537,7 @@ class AgentProcess:
             deadline = t0 + period
             t_send = deadline - guard
             tick = Tick((x, y, th), t0, deadline, t_send, previous, t & 1, near)
-            if fleet.n:
+            if has_servers:
                 reach, srv = reach_of(x, y)
                 if everyone:
                     avail = reach
@@ -540,7 +548,7 @@ class AgentProcess:
                 k = len(avail)
                 if k:
                     n_req += k
-                    if self.banded_up:
+                    if banded_up:
                         fleet.up.prepare(srv, x, y)
                     code, up = uplinks(ctx, srv, t0, t_send)
                     while code >= 0:
