@@ -44,6 +44,7 @@ import numpy as np
 import simpy
 from simpy.events import Event
 
+from emcsim.control.engine_ref import engine_ref
 from emcsim.control.mpc import (
     REASON_RUNNING,
     EngineArrays,
@@ -141,11 +142,11 @@ class AgentProcess:
         self._rows = np.arange(n, dtype=np.int64)
         rows, up, down = fleet.sample_rows, fleet.up, fleet.down
         self.ctx = ak.agent_arrays(
-            a, np.ascontiguousarray(local), self.segs, sc_agent, sc_server, rows.buf, rows.pos,
-            rows.end, self._srv, self._cnt, self._idx, self._offsets, self._j, self._cost,
-            self._allc, fleet.K, up.buf, up.pos, up.end, down.buf, down.pos, down.end,
-            self._lat, self._dlat, self._order, self._req, self._rep, self._stats,
-            self._a_srv, self._a_code, self._a_tend, fleet.caps, fleet.needs,
+            engine_ref(a), np.ascontiguousarray(local), self.segs, sc_agent, sc_server,
+            rows.buf, rows.pos, rows.end, self._srv, self._cnt, self._idx, self._offsets,
+            self._j, self._cost, self._allc, fleet.K, up.buf, up.pos, up.end, down.buf,
+            down.pos, down.end, self._lat, self._dlat, self._order, self._req, self._rep,
+            self._stats, self._a_srv, self._a_code, self._a_tend, fleet.caps, fleet.needs,
             float(fleet.period), int(fleet.budget), *prior_fields(fleet))
 
     # -- request path (callbacks, no generators) ---------------------------

@@ -78,7 +78,8 @@ class AgentArrays(structref.StructRefProxy):
     :class:`~emcsim.control.mpc.EngineArrays` and the scratch arrays cost about a
     microsecond a call, a structure reference about a tenth of it. Fields:
 
-    - the engine arrays ``a``, the agent's local samples ``local`` (T_max, c), the
+    - the engine arrays ``a`` (an :class:`~emcsim.control.engine_ref.EngineRef`: one
+      reference, not a tuple of 16 arrays), the agent's local samples ``local`` (T_max, c), the
       reference segments of two consecutive ticks ``segs`` (2, H, 2), the agent's and the
       servers' scratch ``sc`` and ``ssc``;
     - the fleet's sample rows ``buf``, ``pos``, ``end``
