@@ -1,4 +1,4 @@
-"""The engine arrays behind one reference, for the kernels of the E-MPC agent.
+"""The engine arrays and scratch behind one reference, for the kernels of the E-MPC agent.
 
 :class:`~emcsim.control.mpc.EngineArrays` is a NamedTuple of 34 fields, 16 of them arrays.
 numba holds a tuple by value: reading it out of a structure (the agent's
@@ -8,7 +8,8 @@ operations an array, about a tenth of an E-MPC tick in all (``py-spy --native``)
 :class:`EngineRef` holds the same fields behind one reference: a field is read when used,
 and passing it moves one pointer. The kernels read its fields by the same names
 (``a.bx``, ``a.sdf``, ...), so every engine function compiles for either; the values are
-the same, so are the results.
+the same, so are the results. :class:`ScratchRef` does the same for
+:class:`~emcsim.control.mpc.Scratch` (7 arrays).
 """
 
 from __future__ import annotations
@@ -17,9 +18,9 @@ from numba.core import types
 from numba.experimental import structref
 
 from emcsim._jit import nb
-from emcsim.control.mpc import EngineArrays
+from emcsim.control.mpc import EngineArrays, Scratch
 
-__all__ = ["EngineRef", "engine_ref"]
+__all__ = ["EngineRef", "ScratchRef", "engine_ref", "scratch_ref"]
 
 
 @structref.register
@@ -52,3 +53,29 @@ def _engine_ref(bx, by, actions, steer, ref, spacing, step_len, gx, gy, weights,
 def engine_ref(a: EngineArrays) -> EngineRef:
     """An :class:`EngineRef` of ``a``'s fields (the same arrays, not copies)."""
     return _engine_ref(*a)
+
+
+@structref.register
+class ScratchRefType(types.StructRef):
+    """numba type of :class:`ScratchRef`."""
+
+    def preprocess_fields(self, fields):  # noqa: D102 - numba's hook
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class ScratchRef(structref.StructRefProxy):
+    """:class:`~emcsim.control.mpc.Scratch`'s arrays behind one reference (built by
+    :func:`scratch_ref`)."""
+
+
+structref.define_proxy(ScratchRef, ScratchRefType, list(Scratch._fields))
+
+
+@nb.njit(cache=True)
+def _scratch_ref(seg, traj, row, costs, collides, feats, bound):
+    return ScratchRef(seg, traj, row, costs, collides, feats, bound)
+
+
+def scratch_ref(sc: Scratch) -> ScratchRef:
+    """A :class:`ScratchRef` of ``sc``'s arrays (the same arrays, not copies)."""
+    return _scratch_ref(*sc)

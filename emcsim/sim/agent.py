@@ -44,7 +44,7 @@ import numpy as np
 import simpy
 from simpy.events import Event
 
-from emcsim.control.engine_ref import engine_ref
+from emcsim.control.engine_ref import engine_ref, scratch_ref
 from emcsim.control.mpc import (
     REASON_RUNNING,
     EngineArrays,
@@ -142,7 +142,8 @@ class AgentProcess:
         self._rows = np.arange(n, dtype=np.int64)
         rows, up, down = fleet.sample_rows, fleet.up, fleet.down
         self.ctx = ak.agent_arrays(
-            engine_ref(a), np.ascontiguousarray(local), self.segs, sc_agent, sc_server,
+            engine_ref(a), np.ascontiguousarray(local), self.segs, scratch_ref(sc_agent),
+            scratch_ref(sc_server),
             rows.buf, rows.pos, rows.end, self._srv, self._cnt, self._idx, self._offsets,
             self._j, self._cost, self._allc, fleet.K, up.buf, up.pos, up.end, down.buf,
             down.pos, down.end, self._lat, self._dlat, self._order, self._req, self._rep,
