@@ -48,7 +48,16 @@ from emcsim.network.server import DISCIPLINES, EdgeServer
 from emcsim.rng import stream
 from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
 
-__all__ = ["Fleet", "SampleRows", "build_fleet", "enter_exclusive", "split_ends"]
+__all__ = ["TABLE_CELLS", "TABLE_ROOM", "Fleet", "SampleRows", "build_fleet",
+           "enter_exclusive", "split_ends"]
+
+#: A coverage raster of at most this many cells keeps a table of the cells found for the
+#: agents' kernels (:meth:`Fleet._cell_table`; 256 x 256: 256 kB an episode).
+TABLE_CELLS = 256 * 256
+
+#: Room in that table: this many cells of every server covering (a cell found when it is
+#: full is answered by :meth:`Fleet.reach` alone).
+TABLE_ROOM = 1024
 
 
 class Fleet:
@@ -86,6 +95,7 @@ class Fleet:
         self._reach: dict[int, tuple[list[int], np.ndarray]] = {}
         self._res = None if self.coverage is None or setting.coverage_range is None \
             else self.coverage.resolution
+        self._cell_table(n)
         self._avail = stream(seed, "availability") if self.p < 1.0 else None
         #: every server's uplink latencies (:meth:`uplink` draws one)
         self.up = LinkRows(seed, "uplink", n, setting.uplink, positions)
@@ -172,11 +182,45 @@ class Fleet:
             iy = 0
         elif iy >= r:
             iy = r - 1
-        got = self._reach.get(iy * r + ix)
+        key = iy * r + ix
+        got = self._reach.get(key)
         if got is None:
-            cell = self.coverage.covering_cell(ix, iy).astype(np.int64)
-            got = self._reach[iy * r + ix] = cell.tolist(), cell
+            cell = self.coverage.covering_cell(ix, iy).astype(np.int64, copy=False)
+            got = self._reach[key] = cell.tolist(), cell
+            lo, k = self._cell_fill, len(cell)
+            if self.cell_r > 0 and lo + k <= self.cell_srv.shape[0]:  # into the kernels' table
+                self.cell_srv[lo:lo + k] = cell
+                self.cell_n[key] = k
+                self.cell_at[key] = lo
+                self._cell_fill = lo + k
         return got
+
+    def _cell_table(self, n: int) -> None:
+        """The cells' servers that :meth:`reach` found, as arrays for the agents' kernels
+        (:func:`~emcsim.sim.agent_kernels.decide_up`): cell ``key``'s servers are
+        ``cell_srv[cell_at[key]:][:cell_n[key]]`` (``cell_at[key] = -1``: not yet found);
+        :attr:`cells` maps the same keys to :meth:`reach`'s answers. ``cell_r`` is the
+        cells per map unit, -1 when every server covers everywhere (key 0), 0 when there
+        is no table (more than :data:`TABLE_CELLS` cells: a kernel then asks :meth:`reach`)."""
+        r = self._res
+        self._cell_fill = 0
+        self.cells = self._reach
+        if r is None:  # one cell: every server
+            self.cell_r = -1
+            self.cell_at = np.zeros(1, dtype=np.int32)
+            self.cell_n = np.full(1, n, dtype=np.int64)
+            self.cell_srv = self._everyone[1]
+            self._reach[0] = self._everyone
+        elif r * r <= TABLE_CELLS:
+            self.cell_r = r
+            self.cell_at = np.full(r * r, -1, dtype=np.int32)
+            self.cell_n = np.empty(r * r, dtype=np.int64)  # read where cell_at is set
+            self.cell_srv = np.empty(n * TABLE_ROOM, dtype=np.int64)
+        else:
+            self.cell_r = 0
+            self.cell_at = np.full(1, -1, dtype=np.int32)
+            self.cell_n = np.zeros(1, dtype=np.int64)
+            self.cell_srv = np.empty(1, dtype=np.int64)
 
     def available(self, reach: list[int]) -> list[int]:
         """Bernoulli(p) availability of each reachable server for this move."""

@@ -148,7 +148,8 @@ class AgentProcess:
             self._j, self._cost, self._allc, fleet.K, up.buf, up.pos, up.end, down.buf,
             down.pos, down.end, self._lat, self._dlat, self._order, self._req, self._rep,
             self._stats, self._a_srv, self._a_code, self._a_tend, fleet.caps, fleet.needs,
-            float(fleet.period), int(fleet.budget), *prior_fields(fleet))
+            float(fleet.period), int(fleet.budget), *prior_fields(fleet), fleet.cell_r,
+            fleet.cell_at, fleet.cell_n, fleet.cell_srv)
 
     # -- request path (callbacks, no generators) ---------------------------
     def _arrive(self, tick: Tick, servers: list[int], srv: np.ndarray,
@@ -525,6 +526,10 @@ class AgentProcess:
         arrive, lat = (self._arrive_alone if fused else self._arrive), self._lat
         decide, uplinks, ctx = self.kernels.decide, self.kernels.uplinks, self.ctx
         has_servers, banded_up = fleet.n > 0, self.banded_up
+        # the next tick's requests drawn in the decision's kernel (every server available,
+        # no distance bands on the uplink); ``key`` >= 0: they were
+        fused_up = has_servers and everyone and not banded_up
+        decide_up, cells, key = self.kernels.decide_up, fleet.cells, -1
         # counters kept in locals in the loop, written to ``net`` / ``out`` at the end
         n_req = n_unavail = n_with_reply = n_replies = 0
         samples = blind_ticks = 0
@@ -540,19 +545,23 @@ class AgentProcess:
             t_send = deadline - guard
             tick = Tick((x, y, th), t0, deadline, t_send, previous, t & 1, near)
             if has_servers:
-                reach, srv = reach_of(x, y)
-                if everyone:
-                    avail = reach
+                if key >= 0:  # the requests drawn with the decision before (decide_up)
+                    avail, srv = cells[key]
                 else:
-                    avail = available(reach)
-                    srv = np.array(avail, dtype=np.int64)
-                    n_unavail += len(reach) - len(avail)
+                    reach, srv = reach_of(x, y)
+                    if everyone:
+                        avail = reach
+                    else:
+                        avail = available(reach)
+                        srv = np.array(avail, dtype=np.int64)
+                        n_unavail += len(reach) - len(avail)
                 k = len(avail)
                 if k:
                     n_req += k
-                    if banded_up:
-                        fleet.up.prepare(srv, x, y)
-                    code, up = uplinks(ctx, srv, t0, t_send)
+                    if key < 0:
+                        if banded_up:
+                            fleet.up.prepare(srv, x, y)
+                        code, up = uplinks(ctx, srv, t0, t_send)
                     while code >= 0:
                         fleet.up.refill(avail[code])
                         code, up = uplinks(ctx, srv, t0, t_send)
@@ -573,8 +582,14 @@ class AgentProcess:
                 n_replies += na
             # the replies in time, the decision's step, and the next tick's local plan at
             # the new pose
-            j, blind, nx, ny, nth, c, clear, reason, region, j2, cost, blind2, near = decide(
-                ctx, x, y, th, j, cost, blind, tick.near, t + 1, na)
+            if fused_up:  # and the next tick's requests, to a cell of the fleet's table
+                t1 = env.now
+                (j, blind, nx, ny, nth, c, clear, reason, region, j2, cost, blind2, near, key,
+                 code, up) = decide_up(ctx, x, y, th, j, cost, blind, tick.near, t + 1, na, t1,
+                                       (t1 + period) - guard)
+            else:
+                j, blind, nx, ny, nth, c, clear, reason, region, j2, cost, blind2, near = \
+                    decide(ctx, x, y, th, j, cost, blind, tick.near, t + 1, na)
             previous = (x, y, j)  # broadcast with the next state (paper II-B3)
             region_ticks[region] += 1
             path_length += math.hypot(nx - x, ny - y)

@@ -38,6 +38,7 @@ from numba.experimental import structref
 from emcsim._jit import nb
 from emcsim.control.fastcall import entry_point
 from emcsim.control.mpc import (
+    REASON_RUNNING,
     EngineArrays,
     Scratch,
     plan_at,
@@ -51,7 +52,7 @@ from emcsim.network.fifo_bank import fifo_tick
 from emcsim.network.fleet import Fleet, enter_exclusive
 
 __all__ = ["AgentArrays", "AgentKernels", "agent_arrays", "arrive_exclusive", "arrive_serve",
-           "bank_entries", "decide", "enter_bank", "enter_serve",
+           "bank_entries", "decide", "decide_up", "enter_bank", "enter_serve",
            "downlinks", "first_plan", "kernels_for", "prior_fields", "serve", "serve_batch",
            "serve_samples", "take_samples", "uplinks"]
 
@@ -68,7 +69,7 @@ _FIELDS = ["a", "local", "segs", "sc", "ssc", "buf", "pos", "end", "srv", "cnt",
            "out_j", "out_cost", "out_allc", "K", "ubuf", "upos", "uend", "dbuf", "dpos",
            "dend", "lat", "dlat", "order", "req", "rep", "stats", "a_srv", "a_code",
            "a_tend", "caps", "needs", "period", "budget", "prior", "pkeys", "poffs", "pidx",
-           "pcum", "pbeta", "pdec"]
+           "pcum", "pbeta", "pdec", "cell_r", "cell_at", "cell_n", "cell_srv"]
 
 
 class AgentArrays(structref.StructRefProxy):
@@ -94,6 +95,8 @@ class AgentArrays(structref.StructRefProxy):
     - per server, the agent's requests ``req`` and replies in time ``rep``; ``stats[0]``,
       the edge samples of the replies in time;
     - the exclusive servers' ``caps``, ``needs``, and ``period``, ``budget``;
+    - the fleet's table of the coverage cells found so far ``cell_r``, ``cell_at``,
+      ``cell_n``, ``cell_srv`` (:meth:`~emcsim.network.fleet.Fleet._cell_table`);
     - ``prior``: the servers sample from an observation history
       (:class:`~emcsim.control.priors.PriorSampler`'s arrays ``pkeys``, ``poffs``,
       ``pidx``, ``pcum``, ``beta`` ``pbeta``, anchor ``decimals`` ``pdec``), else
@@ -110,12 +113,14 @@ structref.define_proxy(AgentArrays, AgentArraysType, _FIELDS)
 def agent_arrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, out_j,
                  out_cost, out_allc, K, ubuf, upos, uend, dbuf, dpos, dend, lat, dlat,  # noqa: N803
                  order, req, rep, stats, a_srv, a_code, a_tend, caps, needs, period, budget,
-                 prior, pkeys, poffs, pidx, pcum, pbeta, pdec):
+                 prior, pkeys, poffs, pidx, pcum, pbeta, pdec, cell_r, cell_at, cell_n,
+                 cell_srv):
     """An :class:`AgentArrays` of these arrays (constructed in compiled, cached code)."""
     return AgentArrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, out_j,
                        out_cost, out_allc, K, ubuf, upos, uend, dbuf, dpos, dend, lat, dlat,
                        order, req, rep, stats, a_srv, a_code, a_tend, caps, needs, period,
-                       budget, prior, pkeys, poffs, pidx, pcum, pbeta, pdec)
+                       budget, prior, pkeys, poffs, pidx, pcum, pbeta, pdec, cell_r, cell_at,
+                       cell_n, cell_srv)
 
 
 @nb.njit(cache=True)
@@ -159,6 +164,57 @@ def decide(ctx, x: float, y: float, theta: float, j: int, cost: float, blind: bo
     nx, ny, nth, c, clear, reason, region, j2, c2, b2, near2 = step_and_plan(
         ctx.a, x, y, theta, j, blind, near, idx, ctx.segs[t_next & 1], ctx.sc)
     return j, blind, nx, ny, nth, c, clear, reason, region, j2, c2, b2, near2
+
+
+@nb.njit(cache=True)
+def _cell_key(ctx, x: float, y: float) -> int:
+    """The key of the coverage cell of ``(x, y)`` (:meth:`~emcsim.network.fleet.Fleet.reach`'s
+    arithmetic), or -1 without a table."""
+    r = ctx.cell_r
+    if r <= 0:
+        return 0 if r < 0 else -1
+    ix = int(x * r)
+    if ix < 0:
+        ix = 0
+    elif ix >= r:
+        ix = r - 1
+    iy = int(y * r)
+    if iy < 0:
+        iy = 0
+    elif iy >= r:
+        iy = r - 1
+    return iy * r + ix
+
+
+@nb.njit(cache=True)
+def decide_up(ctx, x: float, y: float, theta: float, j: int, cost: float, blind: bool,
+              near: bool, t_next: int, na: int, t0: float, t_send: float):
+    """:func:`decide`, then, when the car goes on to tick ``t_next`` (leaving at ``t0``,
+    sending at ``t_send``) and the servers of its new cell are in the fleet's table,
+    :func:`uplinks` to them: the next tick's requests leave in the same call.
+
+    Returns
+    -------
+    decide's thirteen values, then
+    key : int
+        The new cell's key (:attr:`~emcsim.network.fleet.Fleet.cells`), or -1: nothing was
+        drawn (the car stops, or the cell is not in the table); then ``code, up`` of
+        :func:`uplinks` (``code`` -1 also with ``key`` -1).
+    """
+    j, blind, nx, ny, nth, c, clear, reason, region, j2, c2, b2, near2 = decide(
+        ctx, x, y, theta, j, cost, blind, near, t_next, na)
+    key = -1
+    code = -1
+    up = 0.0
+    if reason == REASON_RUNNING and t_next < ctx.local.shape[0]:
+        key = _cell_key(ctx, nx, ny)
+        if key >= 0:
+            lo = ctx.cell_at[key]
+            if lo < 0:
+                key = -1
+            elif ctx.cell_n[key] > 0:  # no requests from a cell no server covers
+                code, up = uplinks(ctx, ctx.cell_srv[lo:lo + ctx.cell_n[key]], t0, t_send)
+    return j, blind, nx, ny, nth, c, clear, reason, region, j2, c2, b2, near2, key, code, up
 
 
 @nb.njit(cache=True)
@@ -472,11 +528,14 @@ class AgentKernels:
         # kernel is a compiled library in memory)
         self.serve = self.serve_batch = self.serve_samples = self.take_samples = None
         self.uplinks = self.downlinks = self.arrive_exclusive = self.arrive_serve = None
+        self.decide_up = None
         self.plan_tick_regions = plan_tick_regions
         if not fleet.n:
             return
         srv = np.zeros(1, dtype=np.int64)  # an argument of the type the loop passes
         self.uplinks = entry_point(uplinks, ctx, srv, 0.0, 0.0)
+        self.decide_up = entry_point(decide_up, ctx, x, y, th, 0, 0.0, False, False, 1, 0,
+                                     0.0, 0.0)
         self.downlinks = entry_point(downlinks, ctx, 0, 0)
         if fleet.exclusive:
             self.arrive_exclusive = entry_point(arrive_exclusive, ctx, srv, 0.0, 0.0, 0.0)
