@@ -344,3 +344,51 @@ def test_the_array_path_gives_what_the_list_path_gives(overrides: dict, monkeypa
     assert rec is None or same_record(rec2, rec)
     if history:  # the prior was drawn from: the history holds the anchors of the route
         assert rec["edge_samples"] > 0 and rec["ticks"] > 150
+
+
+@pytest.mark.parametrize("overrides", [
+    {"network.coverage_range": 0.35, "network.latency": 1},
+    {"network.coverage_range": 0.35, "network.agents": 3, "network.agent_stagger_s": 0.5,
+     "network.request_model": "anytime"},
+], ids=["one car", "three cars"])
+def test_the_kernels_cell_table_holds_what_reach_found(overrides: dict, monkeypatch) -> None:
+    """The next tick's requests are drawn in the decision's kernel for a cell in the fleet's
+    table (``Fleet._cell_table``): the table holds for every cell what ``Fleet.reach``
+    answered, and an episode whose table is full after a few cells (``TABLE_ROOM``: the
+    other cells answered in Python) has the same outcomes."""
+    import emcsim.network.fleet as fleet_mod
+    from emcsim.sim import agent as agent_mod
+
+    sc = Scenario().with_overrides({"network.n_servers": 12, "network.capacities": [3, 10, 40],
+                                    "network.placement": "uniform", "mpc.max_ticks": 200,
+                                    **overrides})
+    fleets = []
+    init = agent_mod.AgentProcess.__init__
+
+    def keep(self, env, a, fleet, *args, **kwargs) -> None:
+        init(self, env, a, fleet, *args, **kwargs)
+        fleets.append(fleet)
+
+    monkeypatch.setattr(agent_mod.AgentProcess, "__init__", keep)
+    asked = []
+    reach = fleet_mod.Fleet.reach
+
+    def counted(self, x: float, y: float):
+        asked.append((x, y))
+        return reach(self, x, y)
+
+    monkeypatch.setattr(fleet_mod.Fleet, "reach", counted)
+    dig = outcomes_digest(sc, 5)
+    fleet = fleets[-1]
+    assert fleet.cell_r > 0 and len(fleet.cells) > 10
+    # Python looked up each car's first cell and each cell found first: every other tick's
+    # requests left from the table
+    assert len(asked) <= len(fleet.cells) + sc.network.agents
+    for key, (servers, srv) in fleet.cells.items():
+        lo, n = fleet.cell_at[key], fleet.cell_n[key]
+        assert lo >= 0
+        assert fleet.cell_srv[lo:lo + n].tolist() == servers == srv.tolist()
+    monkeypatch.setattr(fleet_mod, "TABLE_ROOM", 1)  # room for 12 servers: a cell or a few
+    assert outcomes_digest(sc, 5) == dig
+    small = fleets[-1]
+    assert 0 < int((small.cell_at >= 0).sum()) < len(small.cells)
