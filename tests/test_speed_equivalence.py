@@ -314,7 +314,7 @@ def test_the_array_path_gives_what_the_list_path_gives(overrides: dict, monkeypa
                                                         tmp_path: Path) -> None:
     """A tick whose requests all arrive together takes the array path
     (``emcsim.sim.agent_kernels``), its samples drawn in the kernels; the per-request path
-    of lists (``Fleet.requests``, ``AgentProcess._send``, ``Fleet.server_samples``)
+    of lists (``Fleet.requests``, ``ListPath._send``, ``Fleet.server_samples``)
     handles every tick too. Both give the same outcomes of every agent, and the same
     record and trace."""
     from emcsim.sim.agent import AgentProcess

@@ -2,7 +2,7 @@
 
 :class:`~emcsim.control.mpc.EngineArrays` is a NamedTuple of 34 fields, 16 of them arrays.
 numba holds a tuple by value: reading it out of a structure (the agent's
-:class:`~emcsim.sim.agent_kernels.AgentArrays`) or passing it to a function that is not
+:class:`~emcsim.sim.agent_arrays.AgentArrays`) or passing it to a function that is not
 inlined takes a reference to each of its arrays and gives them back after, two atomic
 operations an array, about a tenth of an E-MPC tick in all (``py-spy --native``).
 :class:`EngineRef` holds the same fields behind one reference: a field is read when used,
