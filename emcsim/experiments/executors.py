@@ -7,6 +7,11 @@ parent-death signal on Linux, a watch thread everywhere). A Dask cluster is chec
 it is used: a malformed or unreachable scheduler, or a worker that cannot run this emcsim
 (missing, another version or source), raises :class:`ClusterError`; a cluster left without
 workers stops the sweep with :class:`SweepError`.
+
+Under :func:`kept_pools` a process keeps its local pools between sweeps: a sweep takes a
+healthy kept pool of its worker count instead of spawning one (spawn, imports, the world
+and the kernels cost each pool about a second), recovers from crashes as always, and hands
+the pool back at its normal end; leaving the context shuts the kept pools down.
 """
 
 from __future__ import annotations
@@ -20,9 +25,10 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import BrokenExecutor, Executor, Future
 from concurrent.futures.process import BrokenProcessPool, ProcessPoolExecutor
+from contextvars import ContextVar
 from typing import Any
 
 import emcsim
@@ -30,8 +36,8 @@ from emcsim.config import ConfigError
 from emcsim.endings import signals_ignored
 from emcsim.validation import show
 
-__all__ = ["FIRST_WORKER_S", "ClusterError", "SweepError", "check_scheduler", "max_workers",
-           "shutdown_pool", "worker_init", "worker_pool"]
+__all__ = ["FIRST_WORKER_S", "ClusterError", "SweepError", "check_scheduler", "kept_pools",
+           "max_workers", "shutdown_pool", "worker_init", "worker_pool"]
 
 
 def max_workers() -> int:
@@ -166,6 +172,104 @@ def _sigint_blocked():
 
 #: Ignore a second Ctrl-C (or SIGTERM) while an interrupted sweep cleans up.
 _sigint_ignored = signals_ignored
+
+
+# -- pools kept between sweeps --------------------------------------------------------------
+def _healthy(ex: ProcessPoolExecutor) -> bool:
+    """Whether ``ex`` can take work: not shut down or broken, its manager thread (once
+    started) alive, and every one of its workers alive."""
+    procs = _workers(ex)
+    manager = getattr(ex, "_executor_manager_thread", None)
+    return (not getattr(ex, "_shutdown_thread", False) and not _pool_broken(ex)
+            and len(procs) == getattr(ex, "_max_workers", -1)
+            and all(p.exitcode is None for p in procs)
+            and (manager is None or manager.is_alive()))
+
+
+class _Keeper:
+    """The idle local pools of one :func:`kept_pools` context, by worker count."""
+
+    def __init__(self) -> None:
+        self.idle: dict[int, list[ProcessPoolExecutor]] = {}
+        self.open = True
+
+    def take(self, workers: int) -> ProcessPoolExecutor | None:
+        """A healthy kept pool of ``workers`` workers, no longer kept (None: spawn one). A
+        kept pool that broke meanwhile (a worker killed) is shut down, its workers killed."""
+        kept = self.idle.get(workers, [])
+        while kept:
+            ex = kept.pop()
+            if _healthy(ex):
+                return ex
+            shutdown_pool(ex, terminate=True)
+        return None
+
+    def give(self, ex: ProcessPoolExecutor, workers: int) -> None:
+        """Keep ``ex`` for the next sweep; one that is no longer healthy, or a context that
+        has ended, gets it shut down instead (a pool that is not healthy, killed)."""
+        healthy = _healthy(ex)
+        if self.open and healthy:
+            self.idle.setdefault(workers, []).append(ex)
+        else:
+            shutdown_pool(ex, terminate=not healthy)
+
+    def close(self, terminate: bool) -> None:
+        """Shut every kept pool down (``terminate``: kill the workers, wait for nothing)."""
+        self.open = False
+        pools = [ex for kept in self.idle.values() for ex in kept]
+        self.idle.clear()
+        for ex in pools:
+            shutdown_pool(ex, terminate=terminate)
+
+
+#: The :func:`kept_pools` context of this thread (None: every sweep spawns its own pool).
+_KEEPER: ContextVar[_Keeper | None] = ContextVar("emcsim_kept_pools", default=None)
+
+
+@contextlib.contextmanager
+def kept_pools() -> Iterator[None]:
+    """Keep this thread's local worker pools between sweeps while the context lasts.
+
+    Inside it, a sweep (:func:`~emcsim.experiments.sweep.run_sweep` with ``workers >= 1``
+    and neither ``executor`` nor ``scheduler``) takes a kept pool of the same worker count,
+    when one is healthy, instead of spawning one: its workers have imported emcsim and
+    loaded the kernels already (about a second a pool). The sweep owns the pool while it
+    runs: a pool that breaks is replaced exactly as without the context, and at the
+    sweep's normal end the pool is handed back to the context instead of being shut down.
+    After Ctrl-C, SIGTERM or any error the pool is shut down as it is without the context
+    (its workers stopped) and not kept. A kept pool whose worker died between sweeps is
+    shut down (its workers killed) when the next sweep asks for one, and that sweep spawns
+    a new pool.
+
+    Leaving the context shuts every kept pool down and waits for it; on an exception
+    (Ctrl-C included) the workers are killed first. Records do not depend on it: what a
+    worker keeps between tasks (worlds, kernels) never changes what an episode computes.
+
+    The pools are this thread's (workers are tied to the thread that spawns them,
+    :func:`worker_init`). A nested ``kept_pools()`` shares the outer context's pools; only
+    the outermost one shuts them down.
+
+    Examples
+    --------
+    >>> from emcsim.experiments.sweep import kept_pools, run_sweep
+    >>> with kept_pools():  # doctest: +SKIP
+    ...     run_sweep("scenarios/latency.toml", "paper.db", workers=2)
+    ...     run_sweep("scenarios/density.toml", "paper.db", workers=2)  # the same workers
+    """
+    if _KEEPER.get() is not None:  # nested: the outer context keeps and closes the pools
+        yield
+        return
+    keeper = _Keeper()
+    token = _KEEPER.set(keeper)
+    try:
+        yield
+    except BaseException:
+        with _sigint_ignored():
+            _KEEPER.reset(token)
+            keeper.close(terminate=True)
+        raise
+    _KEEPER.reset(token)
+    keeper.close(terminate=False)
 
 
 class _InlineExecutor(Executor):
@@ -311,6 +415,8 @@ class _Pool:
         self._check_at = -math.inf
         self._no_workers_since: float | None = None
         self._bad_since: float | None = None
+        self._keeper: _Keeper | None = None
+        self._closed = False
         if executor is not None:
             self.ex = executor
         elif scheduler is not None:
@@ -329,7 +435,10 @@ class _Pool:
             self.ex = self.client.get_executor(pure=False)
             self.retryable += (distributed.KilledWorker,)
         else:
-            self.ex = self._new_pool()
+            # under kept_pools(): a kept pool of this size, handed back at a normal end
+            self._keeper = _KEEPER.get() if workers > 0 else None
+            kept = self._keeper.take(workers) if self._keeper is not None else None
+            self.ex = kept if kept is not None else self._new_pool()
         self._at = -math.inf
 
     @property
@@ -450,8 +559,19 @@ class _Pool:
         self.renew(exc)
 
     def close(self, *, cancel: bool, terminate: bool = False) -> None:
-        """Shut the pool down; ``terminate``: stop the worker processes now."""
-        if self.owned:
+        """Shut the pool down; ``terminate``: stop the worker processes now.
+
+        Under :func:`kept_pools`, a normal end (neither ``cancel`` nor ``terminate``) hands
+        a local pool back to the context instead (shut down there if it is not healthy).
+        """
+        if self._closed:
+            return
+        self._closed = True
+        keeper, self._keeper = self._keeper, None
+        if keeper is not None and self.owned and not (cancel or terminate) \
+                and isinstance(self.ex, ProcessPoolExecutor):
+            keeper.give(self.ex, self.workers)
+        elif self.owned:
             if isinstance(self.ex, ProcessPoolExecutor) and _pool_broken(self.ex):
                 _kill_workers(self.ex)  # else its manager thread may wait for one forever
             if terminate and isinstance(self.ex, ProcessPoolExecutor):

@@ -14,7 +14,8 @@ within about a second of their driver's death, even a ``kill -9``. Ctrl-C in the
 stops the workers and raises :class:`SweepInterrupted` with the count of stored episodes.
 A Dask cluster is checked before any store is created: an unreachable scheduler or a
 worker that cannot run this emcsim raises :class:`ClusterError`, and a cluster left
-without workers stops the sweep.
+without workers stops the sweep. Under :func:`kept_pools` (re-exported here) the sweeps of
+one process share their local worker pools instead of spawning one each.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from emcsim.experiments.executors import (
     _require_dask,
     _sigint_ignored,
     check_scheduler,
+    kept_pools,
     max_workers,
     worker_init,
     worker_pool,
@@ -62,8 +64,8 @@ if TYPE_CHECKING:
 
 __all__ = ["DEFAULT_TASK_SECONDS", "FIRST_WORKER_S", "MAX_EPISODES", "ClusterError",
            "SweepError", "SweepInterrupted", "SweepSummary", "Task", "check_scheduler",
-           "export_results", "load_results", "make_batches", "max_workers", "plan_tasks",
-           "run_sweep", "worker_init", "worker_pool"]
+           "export_results", "kept_pools", "load_results", "make_batches", "max_workers",
+           "plan_tasks", "run_sweep", "worker_init", "worker_pool"]
 
 #: The most episodes one sweep may plan (cells x replications x controllers): a clear
 #: bound instead of minutes of planning and then a MemoryError.
@@ -226,7 +228,8 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
         world and the cluster have been checked).
     workers : int
         Local worker processes, at most :func:`max_workers` (``0``: run in this process).
-        With ``executor``, a hint of its parallelism.
+        With ``executor``, a hint of its parallelism. Under :func:`kept_pools` the sweep
+        takes a kept pool of this many workers when there is one, and hands it back.
     executor : concurrent.futures.Executor, optional
         Submit to this executor instead (it is not shut down).
     scheduler : str, optional
