@@ -18,6 +18,9 @@ reason go to ``<out>/fig8_maps.json``. ``--set section.key=value`` changes every
 (and so its sweep hash), e.g. ``--set mpc.max_ticks=40`` for a smoke test; on a field a
 figure's sweep varies it replaces that axis (:func:`emcsim.overrides.apply_overrides`).
 
+The figures' sweeps share one pool of ``--workers`` local worker processes
+(:func:`emcsim.experiments.sweep.kept_pools`), spawned once instead of once a figure.
+
 Progress goes to stderr (:mod:`emcsim.progress`): the figures done, and each sweep's
 episodes with rate and ETA (a tqdm bar on a terminal, a plain line every few seconds
 otherwise); ``--quiet`` turns it off. The commands and "wrote" lines go to stdout.
@@ -162,6 +165,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(args: argparse.Namespace) -> int:
+    from emcsim.experiments.sweep import kept_pools
     from emcsim.progress import progress
 
     reps = 200 if args.full else args.replications
@@ -174,8 +178,10 @@ def _main(args: argparse.Namespace) -> int:
     sets = parse_overrides(args.set)
     t_all = time.perf_counter()
     total = 0
-    with progress("reproduce_paper: figures", total=len(names), unit="fig",
-                  enabled=not (args.quiet or args.plan_only)) as figures:
+    # one local worker pool for every figure's sweep (each would spawn its own: about a
+    # second of start-up a figure), recovered by each sweep as its own
+    with kept_pools(), progress("reproduce_paper: figures", total=len(names), unit="fig",
+                                enabled=not (args.quiet or args.plan_only)) as figures:
         for name in names:
             total += _figure(name, args, sets, reps, figures)
     if args.plan_only:
