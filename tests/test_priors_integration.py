@@ -69,7 +69,7 @@ def test_history_prior_changes_edge_samples_and_laplace_runs(tmp_path: Path) -> 
 def test_a_sweep_builds_its_histories_in_a_worker_not_in_the_driver(tmp_path: Path,
                                                                     monkeypatch) -> None:
     """The driver loads no kernels (issue 12's memory): the first pending cell's world and
-    the histories are built by a worker (:func:`emcsim.experiments.batch.prepare_sweep`),
+    the histories are built by the workers (:mod:`emcsim.experiments.prepare`),
     then loaded from the cache by every worker; the records are those of an in-process
     sweep over the same cache."""
     import dataclasses

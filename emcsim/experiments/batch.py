@@ -1,8 +1,11 @@
 """A sweep's unit of work and the worker side: :class:`Task` (one episode of a sweep),
-:func:`run_batch` (a batch of tasks run in a worker, the rows it returns) and
-:func:`prepare_sweep` (the sweep's first task: the first cell's world and the observation
-histories). Workers rebuild the cells from the base scenario's TOML text, cached per
-process, so a batch is a few kilobytes to send. The driver is :mod:`emcsim.experiments.sweep`.
+:func:`run_batch` (a batch of tasks run in a worker, the rows it returns),
+:func:`prepare_sweep` (the sweep's first task: the first cell's world, the fleet checks and
+the observation histories still to build), :func:`collect_runs` (a chunk of a history's
+collection runs) and :func:`save_group_histories` (a history group assembled and saved).
+Workers rebuild the cells from the base scenario's TOML text, cached per process, so a
+batch is a few kilobytes to send. The driver is :mod:`emcsim.experiments.sweep` (and
+:mod:`emcsim.experiments.prepare` for the tasks before the batches).
 """
 
 from __future__ import annotations
@@ -12,13 +15,16 @@ import os
 import time
 import tomllib
 from functools import lru_cache
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import emcsim
 from emcsim.config import Scenario
 from emcsim.experiments.store import EpisodeRow
 
-__all__ = ["Task", "prepare_sweep", "run_batch"]
+if TYPE_CHECKING:
+    from emcsim.sim.collection import CollectionRun
+
+__all__ = ["Task", "collect_runs", "prepare_sweep", "run_batch", "save_group_histories"]
 
 
 class Task(NamedTuple):
@@ -55,9 +61,10 @@ def _plain(value: Any) -> Any:
 def _test_hooks() -> None:
     """Fault injection, for the tests only (inactive unless the variables are set).
 
-    ``EMCSIM_TEST_CRASH_ONCE=<path>``: the first task to run while ``<path>`` does
-    not exist creates it and kills its worker process (``os._exit(1)``).
-    ``EMCSIM_TEST_TASK_DELAY_S=<s>``: every task sleeps this long first.
+    ``EMCSIM_TEST_CRASH_ONCE=<path>``: the first task (or chunk of collection runs,
+    :func:`collect_runs`) to run while ``<path>`` does not exist creates it and kills its
+    worker process (``os._exit(1)``).
+    ``EMCSIM_TEST_TASK_DELAY_S=<s>``: every task (and chunk) sleeps this long first.
     ``EMCSIM_TEST_PREPARE_S=<path>:<s>``: :func:`prepare_sweep` creates ``<path>`` and then
     sleeps ``<s>`` seconds (a long preparation, to interrupt).
     """
@@ -114,17 +121,20 @@ def _worker_cells(scenario_toml: str, scenario_hash: str
     return cells
 
 
-def prepare_sweep(scenario_toml: str, scenario_hash: str, cell: int) -> int:
+def prepare_sweep(scenario_toml: str, scenario_hash: str, cell: int) -> tuple[int, ...]:
     """Run in a worker before any batch: build the world of ``cell`` (a scenario without a
-    reference path fails here, with its :class:`~emcsim.config.ConfigError`), check every
-    cell's fleet against its roads (:func:`~emcsim.sim.traffic.check_traffic`) and build every
-    observation history the sweep's cells need (built once, then loaded from the cache by
-    every worker). Returns the number of histories.
+    reference path fails here, with its :class:`~emcsim.config.ConfigError`) and check every
+    cell's fleet against its roads (:func:`~emcsim.sim.traffic.check_traffic`). Returns, per
+    history group of the cells (:func:`~emcsim.sim.history.history_groups`), the collection
+    runs its histories not yet cached need (0: all are cached).
 
-    The driver itself never loads the kernels: its memory is the store's and the
-    scheduling's, not numba's (issue 12's memory figure).
+    The driver then has the runs collected in chunks on every worker (:func:`collect_runs`)
+    and each group assembled and saved by one (:func:`save_group_histories`); every worker
+    loads the cached files at its first episode (:mod:`emcsim.experiments.prepare`). The
+    driver itself never loads the kernels: its memory is the store's and the scheduling's,
+    not numba's (issue 12's memory figure).
     """
-    from emcsim.sim.episode import prepare_histories
+    from emcsim.sim.history import runs_needed
     from emcsim.sim.traffic import check_traffic
     from emcsim.world.world import world_for
 
@@ -137,4 +147,38 @@ def prepare_sweep(scenario_toml: str, scenario_hash: str, cell: int) -> int:
         mark, _, seconds = prepare.rpartition(":")
         open(mark, "w").close()  # noqa: SIM115 - a marker file, created empty
         time.sleep(float(seconds))
-    return prepare_histories(_base(scenario_toml))
+    return tuple(runs_needed(sc, oms) for sc, oms in _groups(scenario_toml, scenario_hash))
+
+
+@lru_cache(maxsize=8)
+def _groups(scenario_toml: str, scenario_hash: str) -> list[tuple[Scenario, list[int]]]:
+    from emcsim.sim.history import history_groups
+
+    _worker_cells(scenario_toml, scenario_hash)  # the same emcsim as the driver's
+    return history_groups(_base(scenario_toml))
+
+
+def collect_runs(scenario_toml: str, scenario_hash: str, group: int, start: int, stop: int
+                 ) -> list[CollectionRun]:
+    """Run collection runs ``start .. stop - 1`` of history group ``group`` (its index in
+    the list whose run counts :func:`prepare_sweep` returned) in a worker; return them as
+    :class:`~emcsim.sim.collection.CollectionRun` (what a history reads of a run)."""
+    from emcsim.sim.episode import run_episode
+    from emcsim.sim.history import collection_runs
+
+    _test_hooks()
+    sc, _ = _groups(scenario_toml, scenario_hash)[group]
+    return collection_runs(sc, start, stop, run_episode)
+
+
+def save_group_histories(scenario_toml: str, scenario_hash: str, group: int,
+                         runs: list[CollectionRun]) -> int:
+    """Assemble and save the histories of group ``group`` not yet cached from its
+    collection runs (all of them, in order: :func:`collect_runs`' chunks joined) in a
+    worker; return how many were saved. The assembly is
+    :func:`~emcsim.control.priors.collect_history`, whose module defines numba kernels:
+    it runs here, not in the driver."""
+    from emcsim.sim.history import save_histories
+
+    sc, omegas = _groups(scenario_toml, scenario_hash)[group]
+    return len(save_histories(sc, omegas, runs))

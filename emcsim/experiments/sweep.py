@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any
 import emcsim
 from emcsim.config import MAX_SEED, ConfigError, Scenario, load_scenario
 from emcsim.endings import signum_of
-from emcsim.experiments.batch import Task, prepare_sweep, run_batch
+from emcsim.experiments.batch import Task, run_batch
 from emcsim.experiments.executors import (
     FIRST_WORKER_S,
     ClusterError,
@@ -51,6 +51,7 @@ from emcsim.experiments.executors import (
     worker_pool,
 )
 from emcsim.experiments.packing import DEFAULT_TASK_SECONDS, Batches, make_batches
+from emcsim.experiments.prepare import prepare_on
 from emcsim.experiments.results import export_results, load_results
 from emcsim.experiments.store import EpisodeRow, ResultStore, check_store_path
 from emcsim.progress import first_run_note
@@ -354,8 +355,8 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
                              if any(c.prior.mode == "history" for _, c in cells) else ""))
         pool = _Pool(workers, executor, scheduler, no_worker_timeout_s,
                      first_worker_s)  # before any write
-        # no reference path: a ConfigError, now; histories: built once, in a worker
-        _prepare(pool, text, h, pending[0].cell, max_retries)
+        # no reference path: a ConfigError, now; histories: collected on every worker
+        prepared = prepare_on(pool, text, h, pending[0].cell, max_retries)
         if store is None:
             store, created = _new_store(store_path), True
         cells_left = Counter(t.cell for t in pending)
@@ -391,7 +392,7 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
             task_seconds = DEFAULT_TASK_SECONDS
         batches = Batches(dispatch, size=batch_size, parallelism=pool.parallelism(),
                           task_seconds=task_seconds)
-        restarts = _drive(pool, text, h, batches, on_rows, max_retries)
+        restarts = prepared + _drive(pool, text, h, batches, on_rows, max_retries)
         pool.close(cancel=False)
         pool = None
         meter.finish()
@@ -490,34 +491,6 @@ def _follow(row: EpisodeRow, cell: int, cells: list[tuple[dict[str, Any], Scenar
     record = {**row.record, "scenario_hash": sc.content_hash}
     return dataclasses.replace(row, cell=cell, cell_hash=sc.content_hash,
                                overrides=overrides, record=record)
-
-
-def _prepare(pool: _Pool, text: str, h: str, cell: int, max_retries: int) -> None:
-    """:func:`prepare_sweep` in the pool, resubmitted after a crash like a batch."""
-    attempts = 0
-    while True:
-        try:
-            fut = pool.submit(prepare_sweep, text, h, cell)
-            while True:
-                finished, _ = wait([fut], timeout=1.0)
-                pool.check_workers()
-                if finished:
-                    break
-                stalled = pool.stalled()
-                if stalled is not None:
-                    raise stalled
-            fut.result()
-            return
-        except pool.retryable as exc:
-            attempts += 1
-            if attempts > max_retries:
-                if isinstance(exc, BrokenExecutor):
-                    pool.retire()
-                raise SweepError(f"preparing the sweep (cell {cell}'s world and the "
-                                 f"observation histories) failed {attempts} times ({exc!r}); "
-                                 "no episode was run: run again") from exc
-            if isinstance(exc, BrokenExecutor):
-                pool.replace(exc)
 
 
 def _drive(pool: _Pool, text: str, h: str, batches: Batches,
