@@ -10,16 +10,19 @@ episode, so a rerun only adds what is missing) into ``--store`` with
 :func:`emcsim.experiments.sweep.run_sweep`, then its episodes (replications
 ``0 .. R-1``) are loaded and drawn with :mod:`emcsim.plots.paper` into ``--out``.
 Fig. 4 runs its four episodes itself (map 160 under scenario 1 with c = 100, map 878 with
-icy roads). Fig. 8's ``--maps-random`` maps are chosen by
+icy roads). Fig. 8's ``--maps-random`` maps are chosen by the rule of
 :func:`emcsim.plots.paper.fig8_map_ids` (the first solvable ids on which standard MPC
 completes at least one of the R replications, so every map has an MPC value; it runs those
-MPC episodes first, also under ``--plan-only``); the choice and every skipped id with its
-reason go to ``<out>/fig8_maps.json``. ``--set section.key=value`` changes every scenario
-(and so its sweep hash), e.g. ``--set mpc.max_ticks=40`` for a smoke test; on a field a
-figure's sweep varies it replaces that axis (:func:`emcsim.overrides.apply_overrides`).
+MPC episodes first, also under ``--plan-only``), the ids screened on the ``--workers``
+processes and taken in id order (:func:`fig8_selection`: the same choice); the choice and
+every skipped id with its reason go to ``<out>/fig8_maps.json``. ``--set
+section.key=value`` changes every scenario (and so its sweep hash), e.g. ``--set
+mpc.max_ticks=40`` for a smoke test; on a field a figure's sweep varies it replaces that
+axis (:func:`emcsim.overrides.apply_overrides`).
 
-The figures' sweeps share one pool of ``--workers`` local worker processes
-(:func:`emcsim.experiments.sweep.kept_pools`), spawned once instead of once a figure.
+The figures' sweeps and Fig. 8's screening share one pool of ``--workers`` local worker
+processes (:func:`emcsim.experiments.sweep.kept_pools`), spawned once instead of once a
+figure.
 
 Progress goes to stderr (:mod:`emcsim.progress`): the figures done, and each sweep's
 episodes with rate and ETA (a tqdm bar on a terminal, a plain line every few seconds
@@ -29,6 +32,8 @@ otherwise); ``--quiet`` turns it off. The commands and "wrote" lines go to stdou
 from __future__ import annotations
 
 import argparse
+import contextlib
+import itertools
 import json
 import os
 import shlex
@@ -48,6 +53,8 @@ from emcsim.plots.paper import (
     fig4_map_views,
     fig8_map_ids,
     random_maps_scenario,
+    screen_map_id,
+    select_map_ids,
 )
 from emcsim.validation import parse_overrides
 
@@ -72,15 +79,41 @@ def _figures(text: str) -> list[str]:
     return [n for n in ALL if n in names]  # paper order, no duplicates
 
 
+def fig8_selection(n: int, base: Scenario, replications: int, workers: int = 0
+                   ) -> MapSelection:
+    """:func:`~emcsim.plots.paper.fig8_map_ids` ``(n, base, replications)``, its ids
+    screened on ``workers`` worker processes (``0``: in this process, one after another).
+
+    Ids ``0, 1, ...`` go to the workers in order (a window of twice the workers ahead,
+    :func:`emcsim.experiments.jobs.map_jobs`; under
+    :func:`~emcsim.experiments.sweep.kept_pools` the figures' pool) and their
+    :func:`~emcsim.plots.paper.screen_map_id` verdicts are taken in id order by
+    :func:`~emcsim.plots.paper.select_map_ids`, so the chosen ids and the skipped ones with
+    their reasons are those of the sequential function; the screenings still in flight
+    when the last map is found are cancelled.
+    """
+    if workers == 0:
+        return fig8_map_ids(n, base, replications)
+    from emcsim.experiments.jobs import map_jobs
+
+    args = ((base, i, replications) for i in itertools.count())
+    with contextlib.closing(map_jobs(screen_map_id, args, workers=workers,
+                                     describe=lambda a: f"screening map id {a[1]}")) \
+            as reasons:
+        return select_map_ids(n, reasons, base, replications)
+
+
 def figure_scenario(name: str, sets: dict[str, str], maps_random: int,
-                    replications: int = 10) -> tuple[Scenario, MapSelection | None]:
+                    replications: int = 10, workers: int = 0
+                    ) -> tuple[Scenario, MapSelection | None]:
     """The base scenario (with its sweep) of a figure, ``--set`` applied, and for Fig. 8
-    the choice of its ``maps_random`` maps at ``replications`` (None for the others)."""
+    the choice of its ``maps_random`` maps at ``replications`` (None for the others),
+    screened on ``workers`` processes (:func:`fig8_selection`)."""
     file = FIGURES[name][0]
     if file is None:
         base = Scenario().with_overrides(sets) if sets else Scenario()
         try:
-            sel = fig8_map_ids(maps_random, base, replications)
+            sel = fig8_selection(maps_random, base, replications, workers)
         except ValueError as exc:
             raise ConfigError(f"--maps-random: {exc}") from None
         return random_maps_scenario(list(sel.ids), base), sel
@@ -100,7 +133,7 @@ def _plan_line(name: str, sc: Scenario, reps: int) -> tuple[str, int]:
         from emcsim.sim.history import history_path
 
         missing = [o for o in omegas if not history_path(sc.cell({}), o).exists()]
-        extra = (f" + {max(omegas)} history collection runs in the driver"
+        extra = (f" + {max(omegas)} history collection runs on the workers"
                  if missing else " (histories cached)")
     return f"fig {name}: {sc.name}: {cells} cells x {reps} replications x " \
            f"{len(sc.sweep.controllers) if sc.sweep else 2} controllers = {len(tasks)} rows, " \
@@ -215,7 +248,7 @@ def _figure(name: str, args: argparse.Namespace, sets: dict[str, str], reps: int
             print(f"wrote {path} ({time.perf_counter() - t0:.1f} s)")
         figures.update(1)
         return total
-    sc, sel = figure_scenario(name, sets, args.maps_random, reps)
+    sc, sel = figure_scenario(name, sets, args.maps_random, reps, args.workers)
     if sel is not None:
         print(f"fig {name} maps: {', '.join(map(str, sel.ids))}: {sel.summary()}",
               flush=True)

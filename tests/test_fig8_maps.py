@@ -24,6 +24,8 @@ from emcsim.plots.paper import (
     fig8_random_maps,
     mpc_never_valid,
     random_maps_scenario,
+    screen_map_id,
+    select_map_ids,
     solvable_map_ids,
 )
 from emcsim.sim.episode import mpc_equivalence_key, run_episode
@@ -106,6 +108,32 @@ def test_rule_on_real_mpc_episodes() -> None:
             assert reasons[i] == never
 
 
+@pytest.mark.timeout(240)
+def test_screening_on_workers_chooses_what_the_sequential_rule_chooses() -> None:
+    # the case of the test above (both skip reasons occur), its ids screened on two
+    # workers and taken in id order
+    base = Scenario().with_overrides({"mpc.max_ticks": 700})
+    sel = fig8_map_ids(4, base, 2)
+    assert reproduce_paper.fig8_selection(4, base, 2, workers=2) == sel
+    assert reproduce_paper.fig8_selection(4, base, 2, workers=0) == sel
+    assert len(set(dict(sel.skipped).values())) == 2
+
+
+def test_select_map_ids_takes_screenings_in_id_order() -> None:
+    never = mpc_never_valid(3)
+    reasons = [SKIP_UNSOLVABLE, None, never, None, None, "unused"]
+    sel = select_map_ids(2, iter(reasons), Scenario(), 3, start=10)
+    assert sel.ids == (11, 13) and sel.skipped == ((10, SKIP_UNSOLVABLE), (12, never))
+    with pytest.raises(ValueError, match=r"^fewer than 4 maps qualify among ids 10\.\.14 "
+                                         r"\(3 did"):
+        select_map_ids(4, iter(reasons[:5]), Scenario(), 3, start=10)
+    with pytest.raises(ValueError, match=r"among ids 0\.\.1 \(0 did"):
+        select_map_ids(1, iter([never] * 9), Scenario(), 3, max_ids=2)
+    solvable = solvable_map_ids(1)[0]
+    assert screen_map_id(Scenario(), solvable, 3, lambda sc, seed: seed == 2) is None
+    assert screen_map_id(Scenario(), solvable, 3, lambda sc, seed: seed == 3) == never
+
+
 def _frame(maps: list[int]) -> pd.DataFrame:
     rows = [{"sweep_hash": "h", "cell": k, "replication": r, "controller": c, "seed": r,
              "world.map_id": m, "map_id": m, "valid": True,
@@ -150,10 +178,10 @@ def test_reproduce_plan_only_prints_fig8_selection(capsys: pytest.CaptureFixture
     assert f"fig 8 maps: {sel.ids[0]}, {sel.ids[1]}: {sel.summary()}" in out
     assert "fig 8: random_maps: 20 cells x 2 replications x 2 controllers = 80 rows" in out
     # too few qualifying maps is a usage error of the script
-    def none_qualify(n: int, base: Scenario, reps: int) -> MapSelection:
+    def none_qualify(n: int, base: Scenario, reps: int, workers: int) -> MapSelection:
         raise ValueError(f"fewer than {n} maps qualify among ids 0..99")
 
-    monkeypatch.setattr(reproduce_paper, "fig8_map_ids", none_qualify)
+    monkeypatch.setattr(reproduce_paper, "fig8_selection", none_qualify)
     assert reproduce_paper.main(["--plan-only", "--figures", "8", "--maps-random", "3"]) == 2
     assert "--maps-random: fewer than 3 maps qualify" in capsys.readouterr().err
 

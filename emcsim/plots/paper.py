@@ -9,15 +9,18 @@ explicit hash) and draws it; ``emcsim plot`` is its command line. The builders l
 :mod:`emcsim.plots.paper_bars` (Fig. 5, Fig. 8) and :mod:`emcsim.plots.paper_heatmaps`
 (Fig. 6, Fig. 7) and are re-exported here. :func:`fig4_map_views` is the exception that
 runs episodes itself: it draws the traces of MPC and E-MPC on one map and seed; and
-:func:`fig8_map_ids`, which chooses Fig. 8's maps, runs standard MPC to screen them.
+:func:`fig8_map_ids`, which chooses Fig. 8's maps, runs standard MPC to screen them
+(:func:`screen_map_id` an id, :func:`select_map_ids` the first that qualify, in id order,
+from screenings done anywhere).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import os
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -44,8 +47,8 @@ __all__ = ["FIGURES", "NEEDS", "RANDOM_MAPS_NAME", "RANDOM_MAP_OPTIONS", "SKIP_U
            "MapSelection", "bar_table", "build_figure", "fig4_map_views", "fig5_bars",
            "fig6_heatmap", "fig7_heatmaps", "fig8_map_ids", "fig8_random_maps",
            "figure_from_store", "figure_scenario_name", "figure_source", "mpc_never_valid",
-           "paired_reduction", "random_maps_scenario", "select_sweep", "sojourn_time",
-           "solvable_map_ids", "sort_loads"]
+           "paired_reduction", "random_maps_scenario", "screen_map_id", "select_map_ids",
+           "select_sweep", "sojourn_time", "solvable_map_ids", "sort_loads"]
 
 #: Figure name -> (scenario file in ``scenarios/`` or None, builder, varied axis or None).
 FIGURES: dict[str, tuple[str | None, Callable[..., Figure], str | None]] = {
@@ -297,6 +300,10 @@ def fig8_map_ids(n: int, scenario: Scenario | None = None, replications: int = 1
     :func:`random_maps_scenario` shares it). Replications of a map stop at its first valid
     episode.
 
+    Each id is screened by :func:`screen_map_id` and the ids are taken in order by
+    :func:`select_map_ids`; ``analysis/reproduce_paper.py`` screens ids on worker
+    processes with the same two functions, and chooses the same maps.
+
     Parameters
     ----------
     n : int
@@ -325,31 +332,73 @@ def fig8_map_ids(n: int, scenario: Scenario | None = None, replications: int = 1
     ValueError
         Fewer than ``n`` ids qualify among the ``max_ids`` tried, or bad arguments.
     """
+    sc = _screened_base(scenario)
+    reasons = (screen_map_id(sc, i, replications, mpc_valid) for i in itertools.count(start))
+    return select_map_ids(n, reasons, sc, replications, start, max_ids=max_ids)
+
+
+def _screened_base(scenario: Scenario | None) -> Scenario:
+    sc = scenario or Scenario()
+    return dataclasses.replace(sc, sweep=None) if sc.sweep is not None else sc
+
+
+def screen_map_id(scenario: Scenario, map_id: int, replications: int,
+                  mpc_valid: Callable[[Scenario, int], bool] = _mpc_valid) -> str | None:
+    """Why Fig. 8 skips map ``map_id`` (:data:`SKIP_UNSOLVABLE` or :func:`mpc_never_valid`),
+    or None when it qualifies (the rule of :func:`fig8_map_ids`).
+
+    ``scenario`` is the base scenario (its sweep table is ignored). Its replications stop
+    at the first valid standard-MPC episode (seeds ``scenario.seed + r``, ``r <
+    replications``). A module-level function: worker processes can run it.
+    """
+    sc = _screened_base(scenario)
+    if not _solvable(sc, map_id):
+        return SKIP_UNSOLVABLE
+    cell = sc.with_overrides({"world.map_id": map_id})
+    if any(mpc_valid(cell, sc.seed + r) for r in range(replications)):
+        return None
+    return mpc_never_valid(replications)
+
+
+def select_map_ids(n: int, reasons: Iterable[str | None], scenario: Scenario | None = None,
+                   replications: int = 10, start: int = 0, *,
+                   max_ids: int | None = None) -> MapSelection:
+    """The first ``n`` qualifying ids, from the screening of ids ``start, start + 1, ...``.
+
+    ``reasons`` gives :func:`screen_map_id` of each id in that order (computed anywhere:
+    in this process, or on workers); it is read only up to the ``n``-th qualifying id, or
+    the ``max_ids``-th id (default ``100 n``), so it may be endless. ``scenario``
+    (its seed) and ``replications`` are those the ids were screened with.
+
+    Raises
+    ------
+    ValueError
+        Fewer than ``n`` ids qualify among the ``max_ids`` screened, or ``reasons`` ends
+        first; ``n < 0`` or ``replications < 1``.
+    """
     if n < 0 or replications < 1:
         raise ValueError(f"n = {n}, replications = {replications}: need n >= 0 and "
                          "replications >= 1")
-    sc = scenario or Scenario()
-    if sc.sweep is not None:
-        sc = dataclasses.replace(sc, sweep=None)
+    sc = _screened_base(scenario)
     limit = max_ids if max_ids is not None else 100 * max(n, 1)
-    never = mpc_never_valid(replications)
     ids: list[int] = []
     skipped: list[tuple[int, str]] = []
+    given = iter(reasons)
     i = start
     while len(ids) < n:
-        if i - start >= limit:
+        reason = next(given, _END) if i - start < limit else _END
+        if reason is _END:
             raise ValueError(f"fewer than {n} maps qualify among ids {start}..{i - 1} "
                              f"({len(ids)} did; skipped: {dict(Counter(r for _, r in skipped))})")
-        if not _solvable(sc, i):
-            skipped.append((i, SKIP_UNSOLVABLE))
+        if reason is None:
+            ids.append(i)
         else:
-            cell = sc.with_overrides({"world.map_id": i})
-            if any(mpc_valid(cell, sc.seed + r) for r in range(replications)):
-                ids.append(i)
-            else:
-                skipped.append((i, never))
+            skipped.append((i, reason))
         i += 1
     return MapSelection(tuple(ids), tuple(skipped), replications, sc.seed, start)
+
+
+_END = object()  # no more screened ids
 
 
 def random_maps_scenario(map_ids: list[int], base: Scenario | None = None,
