@@ -231,7 +231,8 @@ def kept_pools() -> Iterator[None]:
     """Keep this thread's local worker pools between sweeps while the context lasts.
 
     Inside it, a sweep (:func:`~emcsim.experiments.sweep.run_sweep` with ``workers >= 1``
-    and neither ``executor`` nor ``scheduler``) takes a kept pool of the same worker count,
+    and neither ``executor`` nor ``scheduler``; also
+    :func:`~emcsim.experiments.jobs.map_jobs`) takes a kept pool of the same worker count,
     when one is healthy, instead of spawning one: its workers have imported emcsim and
     loaded the kernels already (about a second a pool). The sweep owns the pool while it
     runs: a pool that breaks is replaced exactly as without the context, and at the
