@@ -14,7 +14,8 @@ within about a second of their driver's death, even a ``kill -9``. Ctrl-C in the
 stops the workers and raises :class:`SweepInterrupted` with the count of stored episodes.
 A Dask cluster is checked before any store is created: an unreachable scheduler or a
 worker that cannot run this emcsim raises :class:`ClusterError`, and a cluster left
-without workers stops the sweep.
+without workers stops the sweep. Under :func:`kept_pools` (re-exported here) the sweeps of
+one process share their local worker pools instead of spawning one each.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from typing import TYPE_CHECKING, Any
 import emcsim
 from emcsim.config import MAX_SEED, ConfigError, Scenario, load_scenario
 from emcsim.endings import signum_of
-from emcsim.experiments.batch import Task, prepare_sweep, run_batch
+from emcsim.experiments.batch import Task, run_batch
 from emcsim.experiments.executors import (
     FIRST_WORKER_S,
     ClusterError,
@@ -44,11 +45,13 @@ from emcsim.experiments.executors import (
     _require_dask,
     _sigint_ignored,
     check_scheduler,
+    kept_pools,
     max_workers,
     worker_init,
     worker_pool,
 )
 from emcsim.experiments.packing import DEFAULT_TASK_SECONDS, Batches, make_batches
+from emcsim.experiments.prepare import prepare_on
 from emcsim.experiments.results import export_results, load_results
 from emcsim.experiments.store import EpisodeRow, ResultStore, check_store_path
 from emcsim.progress import first_run_note
@@ -62,8 +65,8 @@ if TYPE_CHECKING:
 
 __all__ = ["DEFAULT_TASK_SECONDS", "FIRST_WORKER_S", "MAX_EPISODES", "ClusterError",
            "SweepError", "SweepInterrupted", "SweepSummary", "Task", "check_scheduler",
-           "export_results", "load_results", "make_batches", "max_workers", "plan_tasks",
-           "run_sweep", "worker_init", "worker_pool"]
+           "export_results", "kept_pools", "load_results", "make_batches", "max_workers",
+           "plan_tasks", "run_sweep", "worker_init", "worker_pool"]
 
 #: The most episodes one sweep may plan (cells x replications x controllers): a clear
 #: bound instead of minutes of planning and then a MemoryError.
@@ -226,7 +229,8 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
         world and the cluster have been checked).
     workers : int
         Local worker processes, at most :func:`max_workers` (``0``: run in this process).
-        With ``executor``, a hint of its parallelism.
+        With ``executor``, a hint of its parallelism. Under :func:`kept_pools` the sweep
+        takes a kept pool of this many workers when there is one, and hands it back.
     executor : concurrent.futures.Executor, optional
         Submit to this executor instead (it is not shut down).
     scheduler : str, optional
@@ -351,8 +355,8 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
                              if any(c.prior.mode == "history" for _, c in cells) else ""))
         pool = _Pool(workers, executor, scheduler, no_worker_timeout_s,
                      first_worker_s)  # before any write
-        # no reference path: a ConfigError, now; histories: built once, in a worker
-        _prepare(pool, text, h, pending[0].cell, max_retries)
+        # no reference path: a ConfigError, now; histories: collected on every worker
+        prepared = prepare_on(pool, text, h, pending[0].cell, max_retries)
         if store is None:
             store, created = _new_store(store_path), True
         cells_left = Counter(t.cell for t in pending)
@@ -388,7 +392,7 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
             task_seconds = DEFAULT_TASK_SECONDS
         batches = Batches(dispatch, size=batch_size, parallelism=pool.parallelism(),
                           task_seconds=task_seconds)
-        restarts = _drive(pool, text, h, batches, on_rows, max_retries)
+        restarts = prepared + _drive(pool, text, h, batches, on_rows, max_retries)
         pool.close(cancel=False)
         pool = None
         meter.finish()
@@ -487,34 +491,6 @@ def _follow(row: EpisodeRow, cell: int, cells: list[tuple[dict[str, Any], Scenar
     record = {**row.record, "scenario_hash": sc.content_hash}
     return dataclasses.replace(row, cell=cell, cell_hash=sc.content_hash,
                                overrides=overrides, record=record)
-
-
-def _prepare(pool: _Pool, text: str, h: str, cell: int, max_retries: int) -> None:
-    """:func:`prepare_sweep` in the pool, resubmitted after a crash like a batch."""
-    attempts = 0
-    while True:
-        try:
-            fut = pool.submit(prepare_sweep, text, h, cell)
-            while True:
-                finished, _ = wait([fut], timeout=1.0)
-                pool.check_workers()
-                if finished:
-                    break
-                stalled = pool.stalled()
-                if stalled is not None:
-                    raise stalled
-            fut.result()
-            return
-        except pool.retryable as exc:
-            attempts += 1
-            if attempts > max_retries:
-                if isinstance(exc, BrokenExecutor):
-                    pool.retire()
-                raise SweepError(f"preparing the sweep (cell {cell}'s world and the "
-                                 f"observation histories) failed {attempts} times ({exc!r}); "
-                                 "no episode was run: run again") from exc
-            if isinstance(exc, BrokenExecutor):
-                pool.replace(exc)
 
 
 def _drive(pool: _Pool, text: str, h: str, batches: Batches,
