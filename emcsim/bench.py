@@ -315,8 +315,9 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
         prof.disable()
         st = pstats.Stats(prof)
         tot = sum(v[2] for v in st.stats.values())  # type: ignore[attr-defined]
-        kernels = ("first_plan", "decide", "uplinks", "arrive_exclusive", "serve_batch",
-                   "serve", "serve_samples", "downlinks", "fifo_tick", "enter_exclusive",
+        kernels = ("first_plan", "decide", "decide_up", "uplinks", "arrive_exclusive",
+                   "arrive_serve", "enter_bank", "enter_serve", "serve_batch", "serve",
+                   "serve_samples", "downlinks", "fifo_tick", "enter_exclusive",
                    "plan_servers", "take_samples", "plan_tick_regions")  # jitted calls, or
         # their entry points (built-ins)
         numba_t = sum(v[2] for k, v in st.stats.items()  # type: ignore[attr-defined]
