@@ -1,10 +1,14 @@
-"""What several test files share: the one-line refusal check and a small district file.
+"""What several test files share: the one-line refusal check, a small district file and
+the check that no worker process is left.
 
 Not a test module (pytest collects ``test_*.py`` only); the test files import it by name,
 as pytest puts this folder on ``sys.path`` for the test modules in it.
 """
 
 from __future__ import annotations
+
+import multiprocessing
+import time
 
 
 def check_one_line_exit_2(rc: int, err: str, names: tuple[str, ...], argv: list[str]) -> None:
@@ -52,3 +56,11 @@ class _Hide:
 
 sys.meta_path.insert(0, _Hide())
 """
+
+
+def no_worker_left() -> None:
+    """Within 10 s this process has no child process left (a pool's workers are gone)."""
+    deadline = time.monotonic() + 10
+    while multiprocessing.active_children() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert multiprocessing.active_children() == []

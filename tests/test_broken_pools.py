@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import no_worker_left
 
 from emcsim.config import Scenario, SweepConfig
 from emcsim.experiments import executors
@@ -74,13 +75,6 @@ def _spawn_during_the_crash(monkeypatch: pytest.MonkeyPatch, marker: Path, where
     monkeypatch.setattr(mp_context.SpawnProcess, "_Popen", staticmethod(spawn))
 
 
-def _no_worker_left() -> None:
-    deadline = time.monotonic() + 10
-    while multiprocessing.active_children() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert multiprocessing.active_children() == []
-
-
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize("where", ["before", "after"])
 @pytest.mark.parametrize("start_all", [True, False], ids=["start-all", "spawn-on-submit"])
@@ -99,7 +93,7 @@ def test_a_crash_while_a_worker_is_spawned(tmp_path: Path, monkeypatch: pytest.M
     assert (tmp_path / "crashed").exists() and summary.restarts >= 1
     assert summary.ran == 12
     assert records(tmp_path / "c.db") == reference
-    _no_worker_left()
+    no_worker_left()
 
 
 @pytest.mark.timeout(240)
@@ -120,7 +114,7 @@ def test_a_pool_whose_manager_thread_died_is_replaced(tmp_path: Path,
     assert [str(e) for e in seen] == ["injected: the manager thread died"]
     assert summary.restarts >= 1 and summary.ran == 12
     assert records(tmp_path / "m.db") == reference
-    _no_worker_left()
+    no_worker_left()
 
 
 def test_a_worker_pool_starts_every_worker_at_once() -> None:
@@ -134,7 +128,7 @@ def test_a_worker_pool_starts_every_worker_at_once() -> None:
         assert set(multiprocessing.active_children()) - before == started  # none spawned
     finally:
         executors.shutdown_pool(ex)
-    _no_worker_left()
+    no_worker_left()
 
 
 @pytest.mark.timeout(240)
@@ -150,6 +144,6 @@ def test_a_passed_pool_that_breaks_stops_the_sweep_with_one_error(
                       progress=False)
     finally:
         executors.shutdown_pool(ex)
-    _no_worker_left()
+    no_worker_left()
     run_sweep(tiny(), tmp_path / "p.db", workers=0, progress=False)
     assert records(tmp_path / "p.db") == reference

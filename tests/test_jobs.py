@@ -7,10 +7,10 @@ from __future__ import annotations
 import contextlib
 import itertools
 import multiprocessing
-import time
 from pathlib import Path
 
 import pytest
+from helpers import no_worker_left
 
 from emcsim.config import ConfigError
 from emcsim.experiments import executors
@@ -19,19 +19,12 @@ from emcsim.experiments.jobs import map_jobs
 from emcsim.experiments.sweep import SweepError, kept_pools
 
 
-def _no_worker_left() -> None:
-    deadline = time.monotonic() + 10
-    while multiprocessing.active_children() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert multiprocessing.active_children() == []
-
-
 @pytest.mark.timeout(120)
 def test_results_come_in_order_on_any_number_of_workers() -> None:
     args = [(i, 2) for i in range(20)]
     assert list(map_jobs(pow, args, workers=0)) == [i * i for i in range(20)]
     assert list(map_jobs(pow, args, workers=2)) == [i * i for i in range(20)]
-    _no_worker_left()
+    no_worker_left()
 
 
 @pytest.mark.timeout(120)
@@ -44,7 +37,7 @@ def test_an_endless_stream_closed_early_keeps_the_pool() -> None:
         assert len(pids) == 2 and len(executors._KEEPER.get().idle[2]) == 1
         assert list(map_jobs(abs, [(-3,), (4,)], workers=2)) == [3, 4]
         assert {p.pid for p in multiprocessing.active_children()} == pids
-    _no_worker_left()
+    no_worker_left()
 
 
 @pytest.mark.timeout(120)
@@ -53,18 +46,18 @@ def test_a_job_whose_worker_died_runs_again(tmp_path: Path,
     monkeypatch.setenv("EMCSIM_TEST_CRASH_ONCE", str(tmp_path / "crashed"))
     assert list(map_jobs(_test_hooks, [()] * 5, workers=2)) == [None] * 5
     assert (tmp_path / "crashed").exists()
-    _no_worker_left()
+    no_worker_left()
     (tmp_path / "crashed").unlink()
     with pytest.raises(SweepError, match=r"^job 0 \(_test_hooks\) failed 1 times .*; run again"):
         list(map_jobs(_test_hooks, [()], workers=1, max_retries=0))
-    _no_worker_left()
+    no_worker_left()
 
 
 @pytest.mark.timeout(120)
 def test_a_jobs_own_error_is_raised_as_it_is() -> None:
     with pytest.raises(ValueError, match="invalid literal"):
         list(map_jobs(int, [("1",), ("x",), ("3",)], workers=2))
-    _no_worker_left()
+    no_worker_left()
 
 
 def test_bad_arguments_are_refused_at_the_call() -> None:

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import no_worker_left
 
 from emcsim.config import Scenario, SweepConfig
 from emcsim.experiments import executors
@@ -53,13 +54,6 @@ def _pids() -> set[int]:
     return {p.pid for p in multiprocessing.active_children()}
 
 
-def _no_worker_left() -> None:
-    deadline = time.monotonic() + 10
-    while multiprocessing.active_children() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert multiprocessing.active_children() == []
-
-
 @pytest.mark.timeout(240)
 def test_two_sweeps_share_the_workers_and_store_the_records_of_separate_sweeps(
         tmp_path: Path, separate: dict) -> None:
@@ -71,7 +65,7 @@ def test_two_sweeps_share_the_workers_and_store_the_records_of_separate_sweeps(
         with kept_pools():  # nested: the outer context's pools
             run_sweep(B, tmp_path / "k.db", workers=2, progress=False)
         assert _pids() == first  # the same two processes ran the second sweep
-    _no_worker_left()
+    no_worker_left()
     assert records(tmp_path / "k.db") == separate
 
 
@@ -89,7 +83,7 @@ def test_a_worker_killed_between_sweeps_is_replaced(tmp_path: Path, separate: di
         assert summary.ran == 4
         second = _pids()
         assert len(second) == 2 and not second & first  # a new pool, the old one gone
-    _no_worker_left()
+    no_worker_left()
     assert records(tmp_path / "k.db") == separate
 
 
@@ -101,7 +95,7 @@ def test_a_sweep_that_fails_does_not_keep_its_pool(tmp_path: Path,
         with pytest.raises(SweepError, match="failed 1 times"):
             run_sweep(A, tmp_path / "f.db", workers=2, batch_size=2, max_retries=0,
                       progress=False)
-        _no_worker_left()  # shut down as without the context, not kept
+        no_worker_left()  # shut down as without the context, not kept
         assert executors._KEEPER.get().idle == {}
 
 
@@ -111,5 +105,5 @@ def test_no_worker_outlives_a_context_left_by_an_exception(tmp_path: Path) -> No
         run_sweep(B, tmp_path / "e.db", workers=2, progress=False)
         assert len(_pids()) == 2
         raise KeyboardInterrupt
-    _no_worker_left()
+    no_worker_left()
     assert executors._KEEPER.get() is None
