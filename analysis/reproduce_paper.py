@@ -9,21 +9,20 @@ For every requested figure the scenario's sweep is run (or resumed: the store ke
 episode, so a rerun only adds what is missing) into ``--store`` with
 :func:`emcsim.experiments.sweep.run_sweep`, then its episodes (replications
 ``0 .. R-1``) are loaded and drawn with :mod:`emcsim.plots.paper` into ``--out``.
-Fig. 4 runs its four traced episodes itself (map 160 under scenario 1 with c = 100, map 878
-with icy roads), each view's two on a worker (:func:`emcsim.plots.paper.fig4_episodes`), so
-that a fresh install compiles the two views' kernels side by side. Fig. 8's
-``--maps-random`` maps are chosen by the rule of :func:`emcsim.plots.paper.fig8_map_ids`
-(the first solvable ids on which standard MPC completes at least one of the R
-replications, so every map has an MPC value; it runs those MPC episodes first, also under
-``--plan-only``), the ids screened on the ``--workers`` processes and taken in id order
-(:func:`fig8_selection`: the same choice); the choice and every skipped id with its reason
-go to ``<out>/fig8_maps.json``. ``--set section.key=value`` changes every scenario (and so
-its sweep hash), e.g. ``--set mpc.max_ticks=40`` for a smoke test; on a field a figure's
-sweep varies it replaces that axis (:func:`emcsim.overrides.apply_overrides`).
+Fig. 4 runs its four episodes itself (map 160 under scenario 1 with c = 100, map 878 with
+icy roads). Fig. 8's ``--maps-random`` maps are chosen by the rule of
+:func:`emcsim.plots.paper.fig8_map_ids` (the first solvable ids on which standard MPC
+completes at least one of the R replications, so every map has an MPC value; it runs those
+MPC episodes first, also under ``--plan-only``), the ids screened on the ``--workers``
+processes and taken in id order (:func:`fig8_selection`: the same choice); the choice and
+every skipped id with its reason go to ``<out>/fig8_maps.json``. ``--set
+section.key=value`` changes every scenario (and so its sweep hash), e.g. ``--set
+mpc.max_ticks=40`` for a smoke test; on a field a figure's sweep varies it replaces that
+axis (:func:`emcsim.overrides.apply_overrides`).
 
-The figures' sweeps, Fig. 4's episodes and Fig. 8's screening share one pool of
-``--workers`` local worker processes (:func:`emcsim.experiments.sweep.kept_pools`), spawned
-once instead of once a figure.
+The figures' sweeps and Fig. 8's screening share one pool of ``--workers`` local worker
+processes (:func:`emcsim.experiments.sweep.kept_pools`), spawned once instead of once a
+figure.
 
 Progress goes to stderr (:mod:`emcsim.progress`): the figures done, and each sweep's
 episodes with rate and ETA (a tqdm bar on a terminal, a plain line every few seconds
@@ -51,7 +50,6 @@ from emcsim.plots.paper import (
     FIGURES,
     MapSelection,
     build_figure,
-    fig4_episodes,
     fig4_map_views,
     fig8_map_ids,
     random_maps_scenario,
@@ -235,29 +233,19 @@ def _figure(name: str, args: argparse.Namespace, sets: dict[str, str], reps: int
     total = 0
     t0 = time.perf_counter()
     if name == "4":
-        views = []
         for out_name, file, cell, title in FIG4:
             sc = load_scenario(SCENARIOS / file).cell(cell)
             sc = sc.with_overrides(sets) if sets else sc
-            views.append((out_name, file, sc, title))
             if args.plan_only:
                 print(f"fig {out_name}: map {sc.world.map_id}, 2 traced episodes "
                       f"(MPC, E-MPC; seed {args.fig4_seed})")
                 total += 2
-        if not args.plan_only:  # the views' episodes on the figures' workers, side by side
-            from emcsim.experiments.jobs import map_jobs
-
-            jobs = [(sc, args.fig4_seed) for _, _, sc, _ in views]
-            with contextlib.closing(map_jobs(fig4_episodes, jobs, workers=args.workers,
-                                             describe=lambda a: f"fig 4, map "
-                                             f"{a[0].world.map_id}")) as episodes:
-                for (out_name, file, sc, title), eps in zip(views, episodes, strict=True):
-                    print(f"$ emcsim map {sc.world.map_id} --scenario scenarios/{file} "
-                          f"--seed {args.fig4_seed}  # {out_name}")
-                    path = save_figure(fig4_map_views(sc, args.fig4_seed, title,
-                                                      episodes=eps),
-                                       args.out / f"fig{out_name}.png")
-                    print(f"wrote {path} ({time.perf_counter() - t0:.1f} s)")
+                continue
+            print(f"$ emcsim map {sc.world.map_id} --scenario scenarios/{file} --seed "
+                  f"{args.fig4_seed}  # {out_name}")
+            path = save_figure(fig4_map_views(sc, args.fig4_seed, title),
+                               args.out / f"fig{out_name}.png")
+            print(f"wrote {path} ({time.perf_counter() - t0:.1f} s)")
         figures.update(1)
         return total
     sc, sel = figure_scenario(name, sets, args.maps_random, reps, args.workers)

@@ -320,21 +320,6 @@ def test_reproduce_paper_smoke(smoke: tuple[Path, Path, int]) -> None:
     assert len(df) == 2 * 6 * 2 * 2 and (df.ticks <= 40).all()
 
 
-@pytest.mark.timeout(240)
-def test_fig4_on_workers_draws_what_one_process_draws(tmp_path: Path) -> None:
-    """Fig. 4's episodes run on the figures' workers (``fig4_episodes`` jobs); the driver
-    draws from them the very files it draws from its own episodes."""
-    files = {}
-    for workers in ("0", "2"):
-        out = tmp_path / f"w{workers}"
-        assert reproduce_paper.main(["--figures", "4", "--set", "mpc.max_ticks=30",
-                                     "--workers", workers, "--quiet", "--store",
-                                     str(tmp_path / f"{workers}.db"), "--out", str(out)]) == 0
-        files[workers] = {p.name: p.read_bytes() for p in out.iterdir()}
-    assert sorted(files["0"]) == ["fig4ab.png", "fig4cd.png"]
-    assert files["2"] == files["0"]
-
-
 def test_reproduce_paper_plan_only(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     assert reproduce_paper.main(["--plan-only", "--figures", "7,5a", "--store",
                                  str(tmp_path / "none.db")]) == 0

@@ -45,7 +45,7 @@ from emcsim.suggest import did_you_mean
 __all__ = ["FIGURES", "NEEDS", "RANDOM_MAPS_NAME", "RANDOM_MAP_OPTIONS", "SKIP_UNSOLVABLE",
            "TITLES",
            "MapSelection", "bar_table", "build_figure", "fig4_map_views", "fig5_bars",
-           "fig4_episodes", "fig6_heatmap", "fig7_heatmaps", "fig8_map_ids", "fig8_random_maps",
+           "fig6_heatmap", "fig7_heatmaps", "fig8_map_ids", "fig8_random_maps",
            "figure_from_store", "figure_scenario_name", "figure_source", "mpc_never_valid",
            "paired_reduction", "random_maps_scenario", "screen_map_id", "select_map_ids",
            "select_sweep", "sojourn_time", "solvable_map_ids", "sort_loads"]
@@ -419,19 +419,9 @@ def random_maps_scenario(map_ids: list[int], base: Scenario | None = None,
     return Scenario.from_dict(b)
 
 
-def fig4_episodes(scenario: Scenario, seed: int) -> dict:
-    """Fig. 4's two traced episodes of ``scenario`` at ``seed``, ``{"mpc": result, "empc":
-    result}`` (:class:`~emcsim.sim.result.EpisodeResult`): what :func:`fig4_map_views`
-    draws, run apart from it (a job for a figure's worker processes)."""
-    from emcsim.sim.episode import run_episode
-
-    sc = dataclasses.replace(scenario, sweep=None) if scenario.sweep is not None else scenario
-    return {ctrl: run_episode(sc, seed, controller=ctrl, trace=True) for ctrl in ("mpc", "empc")}
-
-
 @styled
 def fig4_map_views(scenario: Scenario, seed: int, title: str | None = None,
-                   width_in: float = PAGE_IN, episodes: dict | None = None) -> Figure:
+                   width_in: float = PAGE_IN) -> Figure:
     """Fig. 4: standard MPC and E-MPC on the same map and seed, side by side.
 
     Runs both episodes with traces (the one figure that does not read records) and draws
@@ -450,12 +440,10 @@ def fig4_map_views(scenario: Scenario, seed: int, title: str | None = None,
     width_in : float
         Figure width, inches (a page by default; under 5 in the panels stand one above
         the other).
-    episodes : dict, optional
-        :func:`fig4_episodes` of the same scenario and seed, run elsewhere (by default run
-        here).
     """
     from emcsim.plots.animate import fleet_layout
     from emcsim.plots.mapview import plot_map
+    from emcsim.sim.episode import run_episode
     from emcsim.world.regions import scenario_regions
     from emcsim.world.world import world_for
 
@@ -466,9 +454,8 @@ def fig4_map_views(scenario: Scenario, seed: int, title: str | None = None,
     panel = width_in if stacked else width_in / 2
     fig = new_figure(width_in, (2 * panel + 1.6) if stacked else panel + 1.4)
     axes = fig.subplots(2, 1) if stacked else fig.subplots(1, 2)
-    episodes = episodes if episodes is not None else fig4_episodes(sc, seed)
     for ax, ctrl in zip(axes, ("mpc", "empc"), strict=True):
-        r = episodes[ctrl]
+        r = run_episode(sc, seed, controller=ctrl, trace=True)
         kw: dict[str, Any] = {}
         if ctrl == "empc" and sc.network.n_servers > 0:
             lay = fleet_layout(sc, world, seed)
