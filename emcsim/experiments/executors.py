@@ -5,8 +5,9 @@ Local workers are spawned with :func:`worker_init`, so they ignore Ctrl-C (the d
 stops them) and exit within about a second of their driver's death, even a ``kill -9`` (a
 parent-death signal on Linux, a watch thread everywhere). A Dask cluster is checked before
 it is used: a malformed or unreachable scheduler, or a worker that cannot run this emcsim
-(missing, another version or source), raises :class:`ClusterError`; a cluster left without
-workers stops the sweep with :class:`SweepError`.
+(missing, another version or source), raises :class:`ClusterError`
+(:mod:`emcsim.experiments.dask_cluster`'s checks); a cluster left without workers stops the
+sweep with :class:`SweepError`.
 
 Under :func:`kept_pools` a process keeps its local pools between sweeps: a sweep takes a
 healthy kept pool of its worker count instead of spawning one (spawn, imports, the world
@@ -20,7 +21,6 @@ import contextlib
 import math
 import multiprocessing
 import os
-import re
 import signal
 import sys
 import threading
@@ -32,9 +32,17 @@ from contextvars import ContextVar
 from typing import Any
 
 import emcsim
-from emcsim.config import ConfigError
 from emcsim.endings import signals_ignored
-from emcsim.validation import show
+from emcsim.experiments.dask_cluster import (
+    FIRST_WORKER_S,
+    ClusterError,
+    _connect,
+    _first_worker,
+    _identity,
+    _probe,
+    _require_dask,
+    check_scheduler,
+)
 
 __all__ = ["FIRST_WORKER_S", "ClusterError", "SweepError", "check_scheduler", "kept_pools",
            "max_workers", "shutdown_pool", "worker_init", "worker_pool"]
@@ -48,15 +56,6 @@ def max_workers() -> int:
 class SweepError(RuntimeError):
     """A batch failed more often than the retry limit allows, or the cluster has no
     workers left."""
-
-
-class ClusterError(ConfigError):
-    """A Dask scheduler address that is malformed or cannot be reached, or a worker that
-    cannot run this emcsim. ``address`` and ``detail`` give the parts of the message."""
-
-    def __init__(self, address: Any, detail: str) -> None:
-        super().__init__(f"scheduler: {show(address)} {detail}")
-        self.address, self.detail = address, detail
 
 
 # -- worker processes ---------------------------------------------------------------------
@@ -288,113 +287,6 @@ class _InlineExecutor(Executor):
         return fut
 
 
-# -- Dask ------------------------------------------------------------------------------------
-_SCHEDULER = re.compile(r"(?:(?P<scheme>[a-z]+)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|"
-                        r"[A-Za-z0-9][A-Za-z0-9._-]*):(?P<port>[0-9]+)")
-_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
-_SCHEDULER_ALLOWED = ("allowed: tcp://HOST:PORT (or tls://, ws://, wss://, ucx://; "
-                      "HOST:PORT means tcp), PORT in 1..65535")
-
-
-def check_scheduler(address: Any) -> str:
-    """Check the form of a Dask scheduler address (nothing is contacted); return it.
-
-    Raises
-    ------
-    ClusterError
-        Not a string, empty, an unknown scheme, no port or a port outside 1..65535.
-    """
-    if not isinstance(address, str) or not address.strip():
-        raise ClusterError(address, f"is not a scheduler address; {_SCHEDULER_ALLOWED}")
-    if address.startswith("inproc://") and len(address) > len("inproc://"):
-        return address  # an in-process cluster (LocalCluster(processes=False))
-    m = _SCHEDULER.fullmatch(address)
-    if m is None or (m["scheme"] is not None and m["scheme"] not in _SCHEMES):
-        raise ClusterError(address, f"is not a scheduler address; {_SCHEDULER_ALLOWED}")
-    if not 1 <= int(m["port"]) <= 65535:
-        raise ClusterError(address, f"has port {int(m['port'])}; {_SCHEDULER_ALLOWED}")
-    return address
-
-
-def _require_dask(scheduler: str) -> Any:
-    """The ``distributed`` module, or an ImportError that says how to install it."""
-    try:
-        import distributed
-    except ImportError:
-        raise ImportError(f"scheduler={scheduler!r} needs dask.distributed; install it "
-                          "with: pip install 'dask[distributed]'") from None
-    return distributed
-
-
-def _identity() -> tuple[str, str]:
-    """This process's emcsim: (version, source hash)."""
-    from emcsim._numba_cache import source_hash
-
-    return emcsim.__version__, source_hash()
-
-
-def _probe() -> Callable[[], tuple[str, str, str]]:
-    """A function that reports a worker's emcsim. Defined in a closure so that cloudpickle
-    sends it by value: it loads on a worker without emcsim and says so."""
-
-    def probe() -> tuple[str, str, str]:
-        try:
-            import emcsim as mod
-            from emcsim._numba_cache import source_hash
-
-            return "ok", mod.__version__, source_hash()
-        except Exception as exc:  # noqa: BLE001 - the report is the point
-            return "error", f"{type(exc).__name__}: {exc}", ""
-
-    return probe
-
-
-#: How long a sweep waits for a Dask cluster's first worker by default, s (``emcsim sweep
-#: --worker-wait``).
-FIRST_WORKER_S = 30.0
-
-
-def _connect(distributed: Any, address: str) -> tuple[Any, list[str]]:
-    """A client of the scheduler and the first line of each warning Dask gave while it
-    connected (its version check; said only once the workers are known to run this
-    emcsim, so a worker that cannot is one line), or ClusterError (the connect timeout is
-    Dask's ``distributed.comm.timeouts.connect``, 30 s by default)."""
-    import logging
-    import warnings
-
-    quiet = [logging.getLogger(n) for n in ("distributed", "distributed.client",
-                                             "distributed.comm", "distributed.core")]
-    levels = [lg.level for lg in quiet]
-    for lg in quiet:
-        lg.setLevel(logging.CRITICAL)
-    try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            client = distributed.Client(address, set_as_default=False)
-        said = [str(w.message).strip().splitlines()[0] for w in caught
-                if str(w.message).strip()]
-        return client, list(dict.fromkeys(said))
-    except (OSError, TimeoutError) as exc:
-        reason = " ".join(str(exc).split())[:200] or type(exc).__name__
-        raise ClusterError(address, f"cannot be reached ({reason}); allowed: the address of "
-                           "a running Dask scheduler") from None
-    finally:
-        for lg, lv in zip(quiet, levels, strict=True):
-            lg.setLevel(lv)
-
-
-def _first_worker(client: Any, address: str, wait_s: float) -> None:
-    """Wait up to ``wait_s`` seconds for the cluster's first worker, or ClusterError."""
-    if client.scheduler_info(n_workers=-1).get("workers"):
-        return
-    try:
-        client.wait_for_workers(1, timeout=wait_s)
-    except TimeoutError:
-        raise ClusterError(address, f"has no worker after {wait_s:g} s; allowed: a scheduler "
-                           f"with at least one worker (start one with: dask worker {address}), "
-                           "or a longer wait (--worker-wait S)") from None
-
-
 class _Pool:
     """The executor a sweep submits to; replaces its own process pool when it breaks.
 
@@ -545,6 +437,20 @@ class _Pool:
         if isinstance(self.ex, ProcessPoolExecutor):
             _kill_workers(self.ex)  # a worker spawned too late to be terminated, if any
         self.ex.shutdown(wait=True, cancel_futures=True)
+
+    def settle(self, inflight: dict[Future[Any], int],
+               take: Callable[[Future[Any], int], None],
+               retry: Callable[[int, BaseException], None], broken: BaseException) -> None:
+        """After ``broken``: :meth:`retire` (then every future our own pool will ever set is
+        set), and each future of ``inflight`` (emptied) to ``take(future, i)`` when it is
+        done, to ``retry(i, broken)`` when it was left unset or cancelled by the shutdown."""
+        self.retire()
+        for fut, i in list(inflight.items()):
+            del inflight[fut]
+            if fut.done() and not fut.cancelled():
+                take(fut, i)
+            else:
+                retry(i, broken)
 
     def renew(self, exc: BaseException) -> None:
         """A new pool in place of the retired one, broken by ``exc``. A passed executor is

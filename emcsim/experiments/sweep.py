@@ -547,13 +547,7 @@ def _drive(pool: _Pool, text: str, h: str, batches: Batches,
                 queue.appendleft(i)
                 broken = exc
         if broken is not None and (pool.owned or not inflight):
-            pool.retire()  # now every future it will set is set
-            for fut, i in list(inflight.items()):
-                del inflight[fut]
-                if fut.done() and not fut.cancelled():
-                    take(fut, i)
-                else:  # left unset, or cancelled by the shutdown
-                    retry(i, broken)
+            pool.settle(inflight, take, retry, broken)
             if error is None and (queue or batches.more()):
                 pool.renew(broken)
                 restarts += 1
