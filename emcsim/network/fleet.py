@@ -92,15 +92,16 @@ class Fleet:
                                   net.coverage_resolution) if n else None)
         self.n = n
         self._everyone = list(range(n)), np.arange(n, dtype=np.int64)
-        self._reach: dict[int, tuple[list[int], np.ndarray]] = {}
+        #: :meth:`reach`'s answers by cell key, found on first use
+        self.cells: dict[int, tuple[list[int], np.ndarray]] = {}
         self._res = None if self.coverage is None or setting.coverage_range is None \
             else self.coverage.resolution
-        self._cell_table(n)
         self._avail = stream(seed, "availability") if self.p < 1.0 else None
         #: every server's uplink latencies (:meth:`uplink` draws one)
         self.up = LinkRows(seed, "uplink", n, setting.uplink, positions)
         #: every server's downlink latencies (:meth:`downlink` draws one)
         self.down = LinkRows(seed, "downlink", n, setting.downlink, positions)
+        self._cell_table(n)
         self._K = self.K = world.library.K
         self.loaded = net.load_lambda > 0.0
         self.model = resolve(net.request_model, net.load_lambda)
@@ -183,10 +184,10 @@ class Fleet:
         elif iy >= r:
             iy = r - 1
         key = iy * r + ix
-        got = self._reach.get(key)
+        got = self.cells.get(key)
         if got is None:
             cell = self.coverage.covering_cell(ix, iy).astype(np.int64, copy=False)
-            got = self._reach[key] = cell.tolist(), cell
+            got = self.cells[key] = cell.tolist(), cell
             lo, k = self._cell_fill, len(cell)
             if self.cell_r > 0 and lo + k <= self.cell_srv.shape[0]:  # into the kernels' table
                 self.cell_srv[lo:lo + k] = cell
@@ -201,26 +202,27 @@ class Fleet:
         ``cell_srv[cell_at[key]:][:cell_n[key]]`` (``cell_at[key] = -1``: not yet found);
         :attr:`cells` maps the same keys to :meth:`reach`'s answers. ``cell_r`` is the
         cells per map unit, -1 when every server covers everywhere (key 0), 0 when there
-        is no table (more than :data:`TABLE_CELLS` cells: a kernel then asks :meth:`reach`)."""
+        is no table: more than :data:`TABLE_CELLS` cells, or requests that a kernel cannot
+        draw (availability below 1, drawn in Python; uplink distance bands, prepared in
+        Python); the agent then asks :meth:`reach`."""
         r = self._res
         self._cell_fill = 0
-        self.cells = self._reach
-        if r is None:  # one cell: every server
-            self.cell_r = -1
-            self.cell_at = np.zeros(1, dtype=np.int32)
-            self.cell_n = np.full(1, n, dtype=np.int64)
-            self.cell_srv = self._everyone[1]
-            self._reach[0] = self._everyone
-        elif r * r <= TABLE_CELLS:
-            self.cell_r = r
-            self.cell_at = np.full(r * r, -1, dtype=np.int32)
-            self.cell_n = np.empty(r * r, dtype=np.int64)  # read where cell_at is set
-            self.cell_srv = np.empty(n * TABLE_ROOM, dtype=np.int64)
-        else:
+        if n == 0 or self.p < 1.0 or self.up.banded or (r is not None and r * r > TABLE_CELLS):
             self.cell_r = 0
             self.cell_at = np.full(1, -1, dtype=np.int32)
             self.cell_n = np.zeros(1, dtype=np.int64)
             self.cell_srv = np.empty(1, dtype=np.int64)
+        elif r is None:  # one cell: every server
+            self.cell_r = -1
+            self.cell_at = np.zeros(1, dtype=np.int32)
+            self.cell_n = np.full(1, n, dtype=np.int64)
+            self.cell_srv = self._everyone[1]
+            self.cells[0] = self._everyone
+        else:
+            self.cell_r = r
+            self.cell_at = np.full(r * r, -1, dtype=np.int32)
+            self.cell_n = np.empty(r * r, dtype=np.int64)  # read where cell_at is set
+            self.cell_srv = np.empty(n * TABLE_ROOM, dtype=np.int64)
 
     def available(self, reach: list[int]) -> list[int]:
         """Bernoulli(p) availability of each reachable server for this move."""

@@ -162,17 +162,28 @@ class AgentProcess(ListPath):
         now = self.env.now
         t_send = tick.t_send
         limit = t_send - _EARLY
-        fleet = self.fleet
-        k = len(servers)
-        if fleet.exclusive:
+        bank = self._bank
+        if bank is None:
             n_early = self.kernels.arrive_exclusive(self.ctx, srv, now, t_send, limit)
-            code, tend = self._a_code, self._a_tend
         else:  # entered into the bank, and (none early) copied into a_srv, a_code
-            bank = fleet.bank
             arrays = bank.ctx if bank.ctx is not None else bank.arrays()
             if self._enter_bank is None:
                 self._enter_bank, self._enter_serve = ak.bank_entries(self.ctx, arrays)
             n_early = self._enter_bank(self.ctx, arrays, srv, now, t_send, limit)
+        self._entered(tick, servers, srv, now, t_send, limit, n_early)
+
+    def _entered(self, tick: Tick, servers: list[int], srv: np.ndarray, now: float,
+                 t_send: float, limit: float, n_early: int) -> None:
+        """The rest of an arrival on the array path whose requests a kernel entered and
+        found ``n_early`` of them ending before ``limit``; below 0 (FIFO servers) a draw is
+        needed first (:meth:`~emcsim.network.fifo_bank.FifoBank.resume`). None early: the
+        replies are sent together at the send time (a lone agent's evaluated now,
+        :meth:`_serve_ahead`); else each computation's end is its event."""
+        k = len(servers)
+        bank = self._bank
+        if bank is None:
+            code, tend = self._a_code, self._a_tend
+        else:
             if n_early < 0:
                 n_early = bank.resume(n_early, k, now, t_send, limit)
                 if not n_early:
@@ -210,7 +221,7 @@ class AgentProcess(ListPath):
             r, st, m, down, qw, nw = self._enter_serve(
                 self.ctx, arrays, srv, now, t_send, limit, x, y, th, tick.near, tick.slot)
         if r:  # not served: some end early, or (FIFO) a draw is needed first
-            self._arrive_rest(tick, servers, srv, now, t_send, limit, r)
+            self._entered(tick, servers, srv, now, t_send, limit, r)
             return
         if qw or nw:
             net = self.out.net
@@ -226,33 +237,13 @@ class AgentProcess(ListPath):
         if m:
             self._deliver_ahead(tick, m, down, now, t_send - now if t_send > now else 0.0)
 
-    def _arrive_rest(self, tick: Tick, servers: list[int], srv: np.ndarray, now: float,
-                     t_send: float, limit: float, r: int) -> None:
-        """:meth:`_arrive` after :meth:`_arrive_alone`'s kernel returned ``r`` (not 0)."""
-        bank = self._bank
-        if bank is None:
-            code, tend = self._a_code, self._a_tend
-        else:
-            k = len(servers)
-            r = bank.resume(r, k, now, t_send, limit) if r < 0 else r
-            code, tend = bank.code, bank.tend
-            if not r:
-                self._a_srv[:k] = srv
-                self._a_code[:k] = code[:k]
-                self._serve_ahead(tick, k, now, max(t_send - now, 0.0))
-                return
-        self._schedule(tick, now, *split_ends(servers, code, tend, limit), [])
-
     def _send_batch(self, tick: Tick, k: int, _: Event | None = None) -> None:
         """At the send time, the computations of :meth:`_arrive` (all of the tick's) end:
         their replies are the tick's rows, evaluated and sent in one kernel call
         (:func:`~emcsim.sim.agent_kernels.serve_batch`)."""
         m, down = self._serve_batch(tick, k)
-        if m:  # _send_rows, inlined
-            if down >= 0.0:
-                Call(self.env, down, partial(self._deliver_rows, tick, 0, m))
-            else:
-                self._downlinks(tick, 0, m)
+        if m:
+            self._send_rows(tick, m, down)
 
     def _serve_ahead(self, tick: Tick, k: int, now: float, wait: float) -> None:
         """:meth:`_send_batch` for a lone agent, on arrival: its computations are known
@@ -383,9 +374,9 @@ class AgentProcess(ListPath):
         arrive, lat = (self._arrive_alone if fused else self._arrive), self._lat
         decide, uplinks, ctx = self.kernels.decide, self.kernels.uplinks, self.ctx
         has_servers, banded_up = fleet.n > 0, self.banded_up
-        # the next tick's requests drawn in the decision's kernel (every server available,
-        # no distance bands on the uplink); ``key`` >= 0: they were
-        fused_up = has_servers and everyone and not banded_up
+        # the next tick's requests drawn in the decision's kernel where the fleet keeps its
+        # table of cells (Fleet._cell_table); ``key`` >= 0: they were
+        fused_up = has_servers and fleet.cell_r != 0
         decide_up, cells, key = self.kernels.decide_up, fleet.cells, -1
         # counters kept in locals in the loop, written to ``net`` / ``out`` at the end
         n_req = n_unavail = n_with_reply = n_replies = 0

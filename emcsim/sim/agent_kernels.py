@@ -473,7 +473,7 @@ class AgentKernels:
         self.downlinks = entry_point(downlinks, ctx, 0, 0)
         if fleet.exclusive:
             self.arrive_exclusive = entry_point(arrive_exclusive, ctx, srv, 0.0, 0.0, 0.0)
-            if fleet.agents == 1 and kernel_samples and fleet.known is None:
+            if kernel_samples and fleet.known is None:  # (exclusive: one agent)
                 self.arrive_serve = entry_point(arrive_serve, ctx, srv, 0.0, 0.0, 0.0, x, y,
                                                 th, False, 0)
         if fleet.known is None:
@@ -492,8 +492,7 @@ class AgentKernels:
 
 #: Resolved kernels by the numba type of the agent's arrays (which holds every argument
 #: type but the region maps'), the type of the servers' region maps (if any), and the
-#: fleet's sampling (in the kernels or not), size (none or some), exclusive servers and
-#: lone agent.
+#: fleet's sampling (in the kernels or not), size (none or some) and exclusive servers.
 _KERNELS: dict[tuple, AgentKernels] = {}
 
 
@@ -522,7 +521,7 @@ def kernels_for(a: EngineArrays, ctx: AgentArrays, pose0: np.ndarray, fleet: Fle
     """
     regions = fleet.known is not None and fleet.n > 0
     key = (nb.typeof(ctx), nb.typeof(fleet.known[0]) if regions else None,
-           kernel_samples, fleet.n > 0, fleet.exclusive, fleet.agents == 1)
+           kernel_samples, fleet.n > 0, fleet.exclusive)
     got = _KERNELS.get(key)
     if got is None:
         got = _KERNELS[key] = AgentKernels(a, ctx, pose0, fleet, kernel_samples, sc_server)
