@@ -19,7 +19,7 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["MAX_SEED", "purpose_key", "seed_sequence", "stream"]
+__all__ = ["MAX_SEED", "check_seed", "purpose_key", "seed_sequence", "stream"]
 
 #: The largest seed: replication seeds are stored as SQLite INTEGERs (signed 64 bits).
 MAX_SEED = 2**63 - 1
@@ -42,6 +42,19 @@ def purpose_key(name: str) -> int:
     return int.from_bytes(hashlib.sha256(name.encode()).digest()[:4], "little")
 
 
+def check_seed(seed: int) -> None:
+    """Refuse a root seed that is not an integer in ``[0, MAX_SEED]``: a ``bool``, a float or
+    a string raises TypeError, a value outside ValueError."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        raise TypeError(f"seed: {seed!r} is not an integer; allowed: an integer in [0, "
+                        "2**63 - 1]")
+    if seed < 0:
+        raise ValueError(f"seed: {seed} is negative; a seed must be >= 0")
+    if seed > MAX_SEED:
+        raise ValueError(f"seed: {seed} is out of range; allowed: at most 2**63 - 1 = "
+                         f"{MAX_SEED}")
+
+
 def seed_sequence(seed: int, name: str, *index: int) -> np.random.SeedSequence:
     """Return the :class:`~numpy.random.SeedSequence` of a named stream.
 
@@ -56,14 +69,7 @@ def seed_sequence(seed: int, name: str, *index: int) -> np.random.SeedSequence:
         Further integers that tell streams of one purpose apart (agent id,
         server id, ...).
     """
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
-        raise TypeError(f"seed: {seed!r} is not an integer; allowed: an integer in [0, "
-                        "2**63 - 1]")
-    if seed < 0:
-        raise ValueError(f"seed: {seed} is negative; a seed must be >= 0")
-    if seed > MAX_SEED:
-        raise ValueError(f"seed: {seed} is out of range; allowed: at most 2**63 - 1 = "
-                         f"{MAX_SEED}")
+    check_seed(seed)
     return np.random.SeedSequence(entropy=seed, spawn_key=(purpose_key(name), *index))
 
 

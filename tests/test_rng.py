@@ -76,3 +76,42 @@ def test_does_not_touch_global_state() -> None:
     state = np.random.get_state()[1].copy()  # noqa: NPY002
     stream(1, "agent", 0).random(10)
     np.testing.assert_array_equal(np.random.get_state()[1], state)  # noqa: NPY002
+
+
+_EDGES = [0, 1, 2**32 - 1, 2**32, 2**32 + 1, 2**63 - 1]
+
+
+def test_indexed_stream_is_numpys_seed_sequence() -> None:
+    """The compiled copy of SeedSequence's mixing gives numpy's state words and so the same
+    generator as :func:`stream`: on random seeds, names and indices (seed 20261224) and on
+    the edges of the 32-bit words (0, 2**32 - 1, 2**32, 2**63 - 1) in both places."""
+    from emcsim.rng import MAX_SEED
+    from emcsim.seed_words import _state, indexed_stream
+
+    rs = np.random.default_rng(20261224)
+    cases = [(s, f"e{k}", i) for k, s in enumerate(_EDGES) for i in _EDGES]
+    for _ in range(400):
+        s = int(rs.integers(0, MAX_SEED)) if rs.random() < 0.5 else int(rs.integers(0, 100))
+        i = int(rs.integers(0, MAX_SEED)) if rs.random() < 0.3 else int(rs.integers(0, 300))
+        cases.append((s, f"name{int(rs.integers(0, 10**6))}", i))
+    cases += [(3, "server", 7), (3, "uplink", 7), (3, "downlink", 0)]
+    for s, name, i in cases:
+        want = seed_sequence(s, name, i).generate_state(4, np.uint64)
+        np.testing.assert_array_equal(_state(s, purpose_key(name), i), want)
+        np.testing.assert_array_equal(indexed_stream(s, name, i).random(4),
+                                      stream(s, name, i).random(4))
+    gen = indexed_stream(5, "server", 1)  # numpy's own words for any other request
+    np.testing.assert_array_equal(gen.bit_generator.seed_seq.generate_state(3),
+                                  seed_sequence(5, "server", 1).generate_state(3))
+    big = indexed_stream(5, "server", 2**64)  # outside the compiled words: numpy's path
+    np.testing.assert_array_equal(big.random(3), stream(5, "server", 2**64).random(3))
+
+
+@pytest.mark.parametrize("seed", [-1, 2**63, 1.0, True, "3"])
+def test_indexed_stream_refuses_seeds_as_stream_does(seed) -> None:
+    from emcsim.seed_words import indexed_stream
+
+    with pytest.raises((TypeError, ValueError)) as want:
+        stream(seed, "server", 0)
+    with pytest.raises(type(want.value), match=str(want.value).split(";")[0][:20]):
+        indexed_stream(seed, "server", 0)

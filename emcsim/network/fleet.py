@@ -46,6 +46,7 @@ from emcsim.network.requests import (
 )
 from emcsim.network.server import DISCIPLINES, EdgeServer
 from emcsim.rng import stream
+from emcsim.seed_words import indexed_stream
 from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
 
 __all__ = ["TABLE_CELLS", "TABLE_ROOM", "Fleet", "SampleRows", "build_fleet",
@@ -132,7 +133,7 @@ class Fleet:
         if self._fifo:
             blocks = [_exponential_blocks(seed, i, 1.0 / net.load_mu) for i in range(n)]
             self.bank = FifoBank(n, lam=net.load_lambda, mu=net.load_mu,
-                                 load_rng=((lambda i: stream(seed, "load", i))
+                                 load_rng=((lambda i: indexed_stream(seed, "load", i))
                                            if net.load_lambda > 0.0 else None),
                                  service=(lambda i: next(blocks[i])) if mm1 else None,
                                  model=self.model, caps=self._caps, needs=self._need,
@@ -143,8 +144,8 @@ class Fleet:
                 self._service = [_exponentials(seed, i, 1.0 / net.load_mu) for i in range(n)]
             self.servers = [EdgeServer(env, discipline=DISCIPLINES[net.discipline](),
                                        lam=net.load_lambda, mu=net.load_mu,
-                                       rng=(stream(seed, "load", i) if net.load_lambda > 0.0
-                                            else None))
+                                       rng=(indexed_stream(seed, "load", i)
+                                            if net.load_lambda > 0.0 else None))
                             for i in range(n)]
         self.known = _known_regions(scenario, world, positions, setting, n)
         self.prior = prior
@@ -412,7 +413,7 @@ def _exponentials(seed: int, i: int, mean: float) -> Iterator[float]:
 
 def _exponential_blocks(seed: int, i: int, mean: float) -> Iterator[np.ndarray]:
     """The same works, :data:`~emcsim.network.fifo_bank.SERVICE_BLOCK` at a time."""
-    rng = stream(seed, "request", i)  # created at the first draw
+    rng = indexed_stream(seed, "request", i)  # created at the first draw
     while True:
         yield rng.exponential(mean, SERVICE_BLOCK)
 
@@ -425,23 +426,28 @@ class SampleRows:
     by call; a numba kernel may read and advance ``pos`` itself
     (:func:`emcsim.sim.agent_kernels.take_samples`) after :meth:`refill` made room. The
     arrays are allocated once (a kernel may hold them); a row has room for ``max_take``
-    more values after a refill.
+    more values after a refill. A row's first block is :data:`SIZE` values and each next
+    one twice its last, up to :data:`MAX_BLOCK`: a busy server's row is refilled a few
+    times an episode, an idle one's draws little (the values are the stream's in order,
+    whatever the blocks).
     """
 
     SIZE = 512
+    MAX_BLOCK = 4096
 
     def __init__(self, seed: int, n: int, max_take: int) -> None:
         self.seed = seed
         self.max_take = max(max_take, 1)
-        self.buf = np.empty((n, self.SIZE + 2 * self.max_take))  # rows touched on use
+        self.buf = np.empty((n, self.MAX_BLOCK + 2 * self.max_take))  # rows touched on use
         self.pos = np.zeros(n, dtype=np.int64)
         self.end = np.zeros(n, dtype=np.int64)
         self._rngs: list[np.random.Generator | None] = [None] * n
+        self._block = [self.SIZE] * n
 
     def _rng(self, i: int) -> np.random.Generator:
         rng = self._rngs[i]
         if rng is None:
-            rng = self._rngs[i] = stream(self.seed, "server", i)  # created at first use
+            rng = self._rngs[i] = indexed_stream(self.seed, "server", i)  # created at first use
         return rng
 
     def refill(self, i: int, n: int) -> None:
@@ -449,7 +455,10 @@ class SampleRows:
         ones)."""
         p, e = int(self.pos[i]), int(self.end[i])
         rest = e - p
-        new = self._rng(i).random(max(self.SIZE, n))
+        block = self._block[i]
+        if block < self.MAX_BLOCK:
+            self._block[i] = 2 * block
+        new = self._rng(i).random(max(block, n))
         row = self.buf[i]
         row[:rest] = row[p:e]
         row[rest:rest + new.shape[0]] = new

@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from emcsim.network.delays import BandedDelay
-from emcsim.rng import stream
+from emcsim.seed_words import indexed_stream
 
 __all__ = ["LinkRows"]
 
@@ -67,7 +67,7 @@ class LinkRows:
         if self.profile is not None:
             rng = self._rngs[i]
             if rng is None:  # created at the first draw: a server no agent reaches costs
-                rng = self._rngs[i] = stream(self.seed, self.name, i)  # nothing
+                rng = self._rngs[i] = indexed_stream(self.seed, self.name, i)  # nothing
             if self.banded:
                 self._u[i] = rng.random(self.SIZE)  # mapped by prepare()
             else:

@@ -23,7 +23,7 @@ from emcsim.config import Scenario
 from emcsim.control.mpc import EngineArrays, make_scratch
 from emcsim.network.fleet import Fleet
 from emcsim.network.layout import fleet_for
-from emcsim.rng import stream
+from emcsim.seed_words import indexed_stream
 from emcsim.sim.agent import AgentProcess, EmpcOutcome
 from emcsim.sim.agent_kernels import kernels_for
 from emcsim.sim.result import EpisodeTrace
@@ -44,7 +44,7 @@ def agent_phases(scenario: Scenario, seed: int, agents: int) -> np.ndarray:
     out = np.zeros(agents)
     if scenario.network.agent_phase == "random":
         for k in range(1, agents):
-            out[k] = stream(seed, "phase", k).random() * period
+            out[k] = indexed_stream(seed, "phase", k).random() * period
     return out
 
 
