@@ -134,7 +134,9 @@ class AgentProcess(ListPath):
         self._order = np.zeros(n, dtype=np.int64)
         self._req = np.zeros(n, dtype=np.int64)
         self._rep = np.zeros(n, dtype=np.int64)
-        self._stats = np.zeros(1, dtype=np.int64)
+        self._stats = np.zeros(ak.N_STATS, dtype=np.int64)
+        self._acc = np.zeros(ak.N_ACC)
+        self._acc[ak.MIN_CLEAR] = math.inf
         self._a_srv = np.zeros(n, dtype=np.int64)
         self._a_code = np.zeros(n, dtype=np.int64)
         self._a_tend = np.zeros(n)
@@ -146,7 +148,8 @@ class AgentProcess(ListPath):
             rows.buf, rows.pos, rows.end, self._srv, self._cnt, self._idx, self._offsets,
             self._j, self._cost, self._allc, fleet.K, up.buf, up.pos, up.end, down.buf,
             down.pos, down.end, self._lat, self._dlat, self._order, self._req, self._rep,
-            self._stats, self._a_srv, self._a_code, self._a_tend, fleet.caps, fleet.needs,
+            self._stats, self._a_srv, self._a_code, self._a_tend, self._acc, fleet.caps,
+            fleet.needs,
             float(fleet.period), int(fleet.budget), *prior_fields(fleet), fleet.cell_r,
             fleet.cell_at, fleet.cell_n, fleet.cell_srv)
 
@@ -378,15 +381,13 @@ class AgentProcess(ListPath):
         # table of cells (Fleet._cell_table); ``key`` >= 0: they were
         fused_up = has_servers and fleet.cell_r != 0
         decide_up, cells, key = self.kernels.decide_up, fleet.cells, -1
-        # counters kept in locals in the loop, written to ``net`` / ``out`` at the end
-        n_req = n_unavail = n_with_reply = n_replies = 0
-        samples = blind_ticks = 0
-        cost_to_go = path_length = 0.0
-        min_clear = math.inf
-        region_ticks = [0, 0, 0]
+        # counters kept in locals in the loop (and the decisions' in the kernels' ``stats``,
+        # ``acc``), written to ``net`` / ``out`` at the end
+        n_req = n_unavail = samples = 0
+        path_length = 0.0
         t = 0
         if n_ticks:
-            j, cost, blind, near = self.kernels.first_plan(ctx, x, y, th)
+            near = self.kernels.first_plan(ctx, x, y, th)
         for t in range(n_ticks):
             t0 = env.now
             deadline = t0 + period
@@ -425,49 +426,40 @@ class AgentProcess(ListPath):
             yield Decision(env, period)
             tick.decided = True
             na = tick.na
-            if na:
-                n_with_reply += 1
-                n_replies += na
             # the replies in time, the decision's step, and the next tick's local plan at
             # the new pose
             if fused_up:  # and the next tick's requests, to a cell of the fleet's table
                 t1 = env.now
-                (j, blind, nx, ny, nth, c, clear, reason, region, j2, cost, blind2, near, key,
-                 code, up) = decide_up(ctx, x, y, th, j, cost, blind, tick.near, t + 1, na, t1,
-                                       (t1 + period) - guard)
+                j, nx, ny, nth, c, reason, near, key, code, up = decide_up(
+                    ctx, x, y, th, tick.near, t + 1, na, t1, (t1 + period) - guard)
             else:
-                j, blind, nx, ny, nth, c, clear, reason, region, j2, cost, blind2, near = \
-                    decide(ctx, x, y, th, j, cost, blind, tick.near, t + 1, na)
+                j, nx, ny, nth, c, reason, near = decide(ctx, x, y, th, tick.near, t + 1, na)
             previous = (x, y, j)  # broadcast with the next state (paper II-B3)
-            region_ticks[region] += 1
             path_length += math.hypot(nx - x, ny - y)
             x, y, th = nx, ny, nth
-            cost_to_go += c
-            blind_ticks += blind
-            if clear < min_clear:
-                min_clear = clear
             if trace:
                 out.poses.append((x, y, th))
                 out.chosen.append(j)
                 out.step_cost.append(c)
                 out.replies_per_tick.append(na)
-            j, blind = j2, blind2
             if reason != REASON_RUNNING:
                 out.reason = reason
                 t += 1
                 break
         else:
             t = n_ticks
-        edge_samples = int(self._stats[0])
+        edge_samples = int(self._stats[ak.EDGE_SAMPLES])
         out.ticks = t
         out.samples = samples + edge_samples
-        out.cost_to_go = cost_to_go
+        stats, acc = self._stats.tolist(), self._acc.tolist()
+        out.cost_to_go = acc[ak.COST_TO_GO]
         out.path_length = path_length
-        out.blind_ticks = blind_ticks
-        out.min_clearance = min_clear
-        out.region_ticks = region_ticks
+        out.blind_ticks = stats[ak.BLIND_TICKS]
+        out.min_clearance = acc[ak.MIN_CLEAR]
+        out.region_ticks = stats[ak.REGIONS:ak.REGIONS + 3]
         net.requests, net.unavailable = n_req, n_unavail
-        net.ticks_with_reply, net.replies, net.edge_samples = n_with_reply, n_replies, edge_samples
+        net.ticks_with_reply, net.replies = stats[ak.WITH_REPLY], stats[ak.REPLIES]
+        net.edge_samples = edge_samples
         out.server_requests = self._req[:fleet.n].copy()
         out.server_replies = self._rep[:fleet.n].copy()
         # replies still in flight when the agent stops would arrive after its last deadline

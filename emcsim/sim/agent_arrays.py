@@ -28,7 +28,7 @@ class AgentArraysType(types.StructRef):
 _FIELDS = ["a", "local", "segs", "sc", "ssc", "buf", "pos", "end", "srv", "cnt", "idx", "offs",
            "out_j", "out_cost", "out_allc", "K", "ubuf", "upos", "uend", "dbuf", "dpos",
            "dend", "lat", "dlat", "order", "req", "rep", "stats", "a_srv", "a_code",
-           "a_tend", "caps", "needs", "period", "budget", "prior", "pkeys", "poffs", "pidx",
+           "a_tend", "acc", "caps", "needs", "period", "budget", "prior", "pkeys", "poffs", "pidx",
            "pcum", "pbeta", "pdec", "cell_r", "cell_at", "cell_n", "cell_srv"]
 
 
@@ -52,8 +52,10 @@ class AgentArrays(structref.StructRefProxy):
       a send ``idx`` with ``offs``;
     - the tick's requests' uplink latencies ``lat``, and the computations entered at one
       arrival ``a_srv``, ``a_code``, ``a_tend``;
-    - per server, the agent's requests ``req`` and replies in time ``rep``; ``stats[0]``,
-      the edge samples of the replies in time;
+    - per server, the agent's requests ``req`` and replies in time ``rep``; the episode's
+      counts ``stats`` (int64) and sums ``acc`` (float64), and its own plan for the coming
+      decision in both (entries named in :mod:`emcsim.sim.agent_kernels`: ``EDGE_SAMPLES``,
+      ``PLAN_J``, ...);
     - the exclusive servers' ``caps``, ``needs``, and ``period``, ``budget``;
     - the fleet's table of the coverage cells found so far ``cell_r``, ``cell_at``,
       ``cell_n``, ``cell_srv`` (:meth:`~emcsim.network.fleet.Fleet._cell_table`);
@@ -72,15 +74,15 @@ structref.define_proxy(AgentArrays, AgentArraysType, _FIELDS)
 @nb.njit(cache=True)
 def agent_arrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, out_j,
                  out_cost, out_allc, K, ubuf, upos, uend, dbuf, dpos, dend, lat, dlat,  # noqa: N803
-                 order, req, rep, stats, a_srv, a_code, a_tend, caps, needs, period, budget,
-                 prior, pkeys, poffs, pidx, pcum, pbeta, pdec, cell_r, cell_at, cell_n,
-                 cell_srv):
+                 order, req, rep, stats, a_srv, a_code, a_tend, acc, caps, needs, period,
+                 budget, prior, pkeys, poffs, pidx, pcum, pbeta, pdec, cell_r, cell_at,
+                 cell_n, cell_srv):
     """An :class:`AgentArrays` of these arrays (constructed in compiled, cached code)."""
     return AgentArrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, out_j,
                        out_cost, out_allc, K, ubuf, upos, uend, dbuf, dpos, dend, lat, dlat,
-                       order, req, rep, stats, a_srv, a_code, a_tend, caps, needs, period,
-                       budget, prior, pkeys, poffs, pidx, pcum, pbeta, pdec, cell_r, cell_at,
-                       cell_n, cell_srv)
+                       order, req, rep, stats, a_srv, a_code, a_tend, acc, caps, needs,
+                       period, budget, prior, pkeys, poffs, pidx, pcum, pbeta, pdec, cell_r,
+                       cell_at, cell_n, cell_srv)
 
 
 def prior_fields(fleet: Fleet) -> tuple:

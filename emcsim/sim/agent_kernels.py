@@ -57,33 +57,54 @@ __all__ = ["AgentKernels", "arrive_exclusive", "arrive_serve",
            "serve_samples", "take_samples", "uplinks"]
 
 
-@nb.njit(cache=True)
-def first_plan(ctx, x: float, y: float, theta: float) -> tuple[int, float, bool, bool]:
-    """:func:`~emcsim.control.mpc.plan_at` of tick 0 (its segment into ``segs[0]``)."""
-    return plan_at(ctx.a, x, y, theta, ctx.local[0], ctx.segs[0], ctx.sc)
+#: ``stats``' and ``acc``'s entries: what the decisions count and sum over the episode, and
+#: the agent's own plan for the coming decision (:func:`first_plan`, :func:`decide`)
+EDGE_SAMPLES, PLAN_J, PLAN_BLIND, BLIND_TICKS, WITH_REPLY, REPLIES, REGIONS = 0, 1, 2, 3, 4, 5, 6
+PLAN_COST, COST_TO_GO, MIN_CLEAR = 0, 1, 2
+N_STATS, N_ACC = REGIONS + 3, 3
 
 
 @nb.njit(cache=True)
-def decide(ctx, x: float, y: float, theta: float, j: int, cost: float, blind: bool,
-           near: bool, t_next: int, na: int):
+def first_plan(ctx, x: float, y: float, theta: float) -> bool:
+    """:func:`~emcsim.control.mpc.plan_at` of tick 0 (its segment into ``segs[0]``), the
+    agent's plan kept in ``stats``, ``acc``; returns its weight choice ``near``."""
+    j, cost, blind, near = plan_at(ctx.a, x, y, theta, ctx.local[0], ctx.segs[0], ctx.sc)
+    ctx.stats[PLAN_J] = j
+    ctx.stats[PLAN_BLIND] = blind
+    ctx.acc[PLAN_COST] = cost
+    return near
+
+
+@nb.njit(cache=True)
+def decide(ctx, x: float, y: float, theta: float, near: bool, t_next: int, na: int):
     """The decision of the tick before ``t_next`` at ``(x, y, theta)``.
 
-    The agent's own best ``j`` (cost ``cost``, ``blind`` when all its samples collide)
-    against the replies ``order[:na]`` in arrival order: a reply replaces the best only
-    when cheaper; the decision is blind only when every candidate collides. Counts the
-    replies per server and their samples. Then
+    The agent's own plan (``stats[PLAN_J]``, cost ``acc[PLAN_COST]``, all its samples
+    colliding ``stats[PLAN_BLIND]``) against the replies ``order[:na]`` in arrival order: a
+    reply replaces the best only when cheaper; the decision is blind only when every
+    candidate collides. Counts the replies per server and their samples. Then
     :func:`~emcsim.control.mpc.step_and_plan`: the step, and tick ``t_next``'s local plan
-    (none past the last tick), its segment into ``segs[t_next % 2]``.
+    (none past the last tick), its segment into ``segs[t_next % 2]``, kept as the next
+    decision's own plan. The episode's sums and counts (cost to go, least clearance, blind
+    ticks, ticks with a reply, replies, ticks by region) are kept in ``stats``, ``acc``.
 
     Returns
     -------
-    j, blind
+    j : int
         The decision.
-    x, y, theta, step_cost, clearance, reason, region, best, cost, all_collide, near
+    x, y, theta, step_cost : float
         As :func:`~emcsim.control.mpc.step_and_plan`.
+    reason : int
+        As :func:`~emcsim.control.mpc.step_and_plan`.
+    near : bool
+        The next tick's weight choice.
     """
     order, srv, cnt, rep = ctx.order, ctx.srv, ctx.cnt, ctx.rep
     out_j, out_cost, out_allc = ctx.out_j, ctx.out_cost, ctx.out_allc
+    stats, acc = ctx.stats, ctx.acc
+    j = stats[PLAN_J]
+    blind = stats[PLAN_BLIND] != 0
+    cost = acc[PLAN_COST]
     edge = 0
     for q in range(na):
         s = order[q]
@@ -92,12 +113,23 @@ def decide(ctx, x: float, y: float, theta: float, j: int, cost: float, blind: bo
         blind = blind and out_allc[s]
         if out_cost[s] < cost:
             j, cost = out_j[s], out_cost[s]
-    ctx.stats[0] += edge
+    stats[EDGE_SAMPLES] += edge
+    if na:
+        stats[WITH_REPLY] += 1
+        stats[REPLIES] += na
     local = ctx.local
     idx = local[t_next] if t_next < local.shape[0] else local[0, :0]
     nx, ny, nth, c, clear, reason, region, j2, c2, b2, near2 = step_and_plan(
         ctx.a, x, y, theta, j, blind, near, idx, ctx.segs[t_next & 1], ctx.sc)
-    return j, blind, nx, ny, nth, c, clear, reason, region, j2, c2, b2, near2
+    stats[REGIONS + region] += 1
+    stats[BLIND_TICKS] += blind
+    acc[COST_TO_GO] += c
+    if clear < acc[MIN_CLEAR]:
+        acc[MIN_CLEAR] = clear
+    stats[PLAN_J] = j2
+    stats[PLAN_BLIND] = b2
+    acc[PLAN_COST] = c2
+    return j, nx, ny, nth, c, reason, near2
 
 
 @nb.njit(cache=True)
@@ -121,22 +153,21 @@ def _cell_key(ctx, x: float, y: float) -> int:
 
 
 @nb.njit(cache=True)
-def decide_up(ctx, x: float, y: float, theta: float, j: int, cost: float, blind: bool,
-              near: bool, t_next: int, na: int, t0: float, t_send: float):
+def decide_up(ctx, x: float, y: float, theta: float, near: bool, t_next: int, na: int,
+              t0: float, t_send: float):
     """:func:`decide`, then, when the car goes on to tick ``t_next`` (leaving at ``t0``,
     sending at ``t_send``) and the servers of its new cell are in the fleet's table,
     :func:`uplinks` to them: the next tick's requests leave in the same call.
 
     Returns
     -------
-    decide's thirteen values, then
+    decide's seven values, then
     key : int
         The new cell's key (:attr:`~emcsim.network.fleet.Fleet.cells`), or -1: nothing was
         drawn (the car stops, or the cell is not in the table); then ``code, up`` of
         :func:`uplinks` (``code`` -1 also with ``key`` -1).
     """
-    j, blind, nx, ny, nth, c, clear, reason, region, j2, c2, b2, near2 = decide(
-        ctx, x, y, theta, j, cost, blind, near, t_next, na)
+    j, nx, ny, nth, c, reason, near2 = decide(ctx, x, y, theta, near, t_next, na)
     key = -1
     code = -1
     up = 0.0
@@ -148,7 +179,7 @@ def decide_up(ctx, x: float, y: float, theta: float, j: int, cost: float, blind:
                 key = -1
             elif ctx.cell_n[key] > 0:  # no requests from a cell no server covers
                 code, up = uplinks(ctx, ctx.cell_srv[lo:lo + ctx.cell_n[key]], t0, t_send)
-    return j, blind, nx, ny, nth, c, clear, reason, region, j2, c2, b2, near2, key, code, up
+    return j, nx, ny, nth, c, reason, near2, key, code, up
 
 
 @nb.njit(cache=True)
@@ -457,7 +488,7 @@ class AgentKernels:
                  kernel_samples: bool, sc_server: Scratch) -> None:
         x, y, th = (float(v) for v in pose0)
         self.first_plan = entry_point(first_plan, ctx, x, y, th)
-        self.decide = entry_point(decide, ctx, x, y, th, 0, 0.0, False, False, 1, 0)
+        self.decide = entry_point(decide, ctx, x, y, th, False, 1, 0)
         # the servers' kernels of this fleet's sampling and sensing only (each resolved
         # kernel is a compiled library in memory)
         self.serve = self.serve_batch = self.serve_samples = self.take_samples = None
@@ -468,8 +499,7 @@ class AgentKernels:
             return
         srv = np.zeros(1, dtype=np.int64)  # an argument of the type the loop passes
         self.uplinks = entry_point(uplinks, ctx, srv, 0.0, 0.0)
-        self.decide_up = entry_point(decide_up, ctx, x, y, th, 0, 0.0, False, False, 1, 0,
-                                     0.0, 0.0)
+        self.decide_up = entry_point(decide_up, ctx, x, y, th, False, 1, 0, 0.0, 0.0)
         self.downlinks = entry_point(downlinks, ctx, 0, 0)
         if fleet.exclusive:
             self.arrive_exclusive = entry_point(arrive_exclusive, ctx, srv, 0.0, 0.0, 0.0)
