@@ -42,7 +42,7 @@ from functools import partial
 
 import numpy as np
 import simpy
-from simpy.events import Event
+from simpy.events import NORMAL, Event
 
 from emcsim.control.engine_ref import engine_ref, scratch_ref
 from emcsim.control.mpc import (
@@ -154,11 +154,12 @@ class AgentProcess(ListPath):
             fleet.cell_at, fleet.cell_n, fleet.cell_srv)
 
     # -- request path (callbacks, no generators) ---------------------------
-    def _arrive(self, tick: Tick, servers: list[int], srv: np.ndarray,
-                _: Event | None = None) -> None:
-        """The requests of ``tick`` reach ``servers`` (``srv`` as an array) now, all of the
-        tick's together: on the array path their computations are entered in one call and,
-        when all end at the send time, sent in one event (:meth:`_send_batch`)."""
+    def _arrive(self, tick: Tick) -> None:
+        """The requests of ``tick`` reach its servers (``tick.servers``, ``tick.srv``) now,
+        all together (the tick is this event): on the array path their computations are
+        entered in one call and, when all end at the send time, sent in one event
+        (:meth:`_send_batch`)."""
+        servers, srv = tick.servers, tick.srv
         if not self.array_path:
             self._arrive_all(tick, servers)
             return
@@ -202,8 +203,7 @@ class AgentProcess(ListPath):
             return
         self._schedule(tick, now, *split_ends(servers, code, tend, limit), [])
 
-    def _arrive_alone(self, tick: Tick, servers: list[int], srv: np.ndarray,
-                      _: Event | None = None) -> None:
+    def _arrive_alone(self, tick: Tick) -> None:
         """:meth:`_arrive` of a lone agent: the computations entered and,
         when all end at the send time, served (:meth:`_serve_ahead`) in one kernel call
         (:func:`~emcsim.sim.agent_kernels.arrive_serve` for exclusive servers,
@@ -213,6 +213,7 @@ class AgentProcess(ListPath):
         t_send = tick.t_send
         limit = t_send - _EARLY
         x, y, th = tick.pose
+        srv = tick.srv
         bank = self._bank
         if bank is None:
             r, st, m, down, qw, nw = self.kernels.arrive_serve(
@@ -224,7 +225,7 @@ class AgentProcess(ListPath):
             r, st, m, down, qw, nw = self._enter_serve(
                 self.ctx, arrays, srv, now, t_send, limit, x, y, th, tick.near, tick.slot)
         if r:  # not served: some end early, or (FIFO) a draw is needed first
-            self._entered(tick, servers, srv, now, t_send, limit, r)
+            self._entered(tick, tick.servers, srv, now, t_send, limit, r)
             return
         if qw or nw:
             net = self.out.net
@@ -267,9 +268,19 @@ class AgentProcess(ListPath):
             at = (now + wait) + down
             delay = at - now
             if now + delay == at:
-                Call(self.env, delay, partial(self._deliver_rows, tick, 0, m))
+                if tick.callbacks is None:  # the tick is free to be the delivery's event
+                    tick.sent = m
+                    tick.callbacks = [self._delivered]  # (Tick.at, inlined)
+                    self.env.schedule(tick, NORMAL, delay)
+                else:
+                    Call(self.env, delay, partial(self._deliver_rows, tick, 0, m))
                 return
         Call(self.env, wait, partial(self._send_rows, tick, m, down))
+
+    def _delivered(self, tick: Tick) -> None:
+        """The tick as the delivery of its first ``sent`` reply rows
+        (:meth:`_deliver_ahead`)."""
+        self._deliver_rows(tick, 0, tick.sent)
 
     def _send_rows(self, tick: Tick, m: int, down: float, _: Event | None = None) -> None:
         """The tick's ``m`` evaluated replies leave now: one delivery after ``down`` s (the
@@ -381,6 +392,9 @@ class AgentProcess(ListPath):
         # table of cells (Fleet._cell_table); ``key`` >= 0: they were
         fused_up = has_servers and fleet.cell_r != 0
         decide_up, cells, key = self.kernels.decide_up, fleet.cells, -1
+        schedule = env.schedule
+        no_servers: list[int] = []
+        no_srv = self._srv[:0]
         # counters kept in locals in the loop (and the decisions' in the kernels' ``stats``,
         # ``acc``), written to ``net`` / ``out`` at the end
         n_req = n_unavail = samples = 0
@@ -392,7 +406,6 @@ class AgentProcess(ListPath):
             t0 = env.now
             deadline = t0 + period
             t_send = deadline - guard
-            tick = Tick((x, y, th), t0, deadline, t_send, previous, t & 1, near)
             if has_servers:
                 if key >= 0:  # the requests drawn with the decision before (decide_up)
                     avail, srv = cells[key]
@@ -404,6 +417,8 @@ class AgentProcess(ListPath):
                         avail = available(reach)
                         srv = np.array(avail, dtype=np.int64)
                         n_unavail += len(reach) - len(avail)
+                tick = Tick(env, (x, y, th), t0, deadline, t_send, previous, t & 1, near,
+                            avail, srv)
                 k = len(avail)
                 if k:
                     n_req += k
@@ -417,11 +432,15 @@ class AgentProcess(ListPath):
                     if code == -1:  # the usual case: one arrival for all
                         tick.pending = k
                         if up == 0.0:
-                            arrive(tick, avail, srv)
-                        else:
-                            Call(env, up, partial(arrive, tick, avail, srv))
+                            arrive(tick)
+                        else:  # the tick is the arrival's event (Tick.at, inlined)
+                            tick.callbacks = [arrive]
+                            schedule(tick, NORMAL, up)
                     else:
                         self._uplinks(tick, avail, lat[:k].tolist())
+            else:
+                tick = Tick(env, (x, y, th), t0, deadline, t_send, previous, t & 1, near,
+                            no_servers, no_srv)
             samples += c_local
             yield Decision(env, period)
             tick.decided = True

@@ -71,23 +71,37 @@ class EmpcOutcome:
     server_replies: np.ndarray | None = None
 
 
-class Tick:
-    """The requests of one agent tick.
+class Tick(Event):
+    """The requests of one agent tick, and the event of their arrival and of their replies'
+    delivery where each is one event (a tick's usual case).
 
     ``segs[slot]`` of the agent and ``near`` are the reference segment and the weight
-    choice of the broadcast pose (the agent's own plan computed them). The tick's replies
-    are rows ``0 .. nr - 1`` of the agent's reply table (:mod:`emcsim.sim.agent_kernels`);
-    those that arrived in time are ``order[:na]``. ``pending`` counts the requests whose
+    choice of the broadcast pose (the agent's own plan computed them); ``servers`` (a list)
+    and ``srv`` (an array) the servers it requests. The tick's replies are rows
+    ``0 .. nr - 1`` of the agent's reply table (:mod:`emcsim.sim.agent_kernels`); those
+    that arrived in time are ``order[:na]``. ``pending`` counts the requests whose
     computation has not ended, ``computed`` those that ended at the send time and wait for
     the others.
+
+    As an event (SimPy's ``Timeout`` fields, scheduled by :meth:`at`), the tick is first the
+    arrival of all its requests, then (once that was processed: ``callbacks`` is None
+    again) the delivery of all its replies: one object a tick instead of an event and a
+    ``functools.partial`` for each. SimPy processes each scheduling as its own event, in
+    the order of its insertion among events of the same instant, as it would a new one.
+    ``sent``: the reply rows ``0 .. sent - 1`` its delivery brings.
     """
 
     __slots__ = ("pose", "t0", "deadline", "t_send", "pending", "computed", "nr", "na",
-                 "decided", "previous", "slot", "near")
+                 "decided", "previous", "slot", "near", "servers", "srv", "sent", "env",
+                 "callbacks", "_ok", "_value")
 
-    def __init__(self, pose: tuple[float, float, float], t0: float, deadline: float,
-                 t_send: float, previous: tuple[float, float, int] | None, slot: int,
-                 near: bool) -> None:
+    def __init__(self, env: simpy.Environment, pose: tuple[float, float, float], t0: float,
+                 deadline: float, t_send: float, previous: tuple[float, float, int] | None,
+                 slot: int, near: bool, servers: list[int], srv: np.ndarray) -> None:
+        self.env = env
+        self.callbacks = None  # not scheduled
+        self._ok = True
+        self._value = None
         self.pose = pose
         self.previous = previous  # (x, y, j) of the previous cost-optimal primitive
         self.t0 = t0
@@ -95,8 +109,17 @@ class Tick:
         self.t_send = t_send
         self.slot = slot
         self.near = near
+        self.servers = servers
+        self.srv = srv
         self.pending = 0
         self.computed: list[tuple[int, int]] = []
         self.nr = 0
         self.na = 0
+        self.sent = 0
         self.decided = False
+
+    def at(self, delay: float, fn: Callable) -> None:
+        """Schedule the tick as an event ``delay`` s from now with the one callback ``fn``
+        (the tick must not be scheduled already: ``callbacks`` None)."""
+        self.callbacks = [fn]
+        self.env.schedule(self, NORMAL, delay)
