@@ -13,7 +13,7 @@ import numpy as np
 
 from emcsim._jit import nb
 
-__all__ = ["uniform_indices", "uniform_into"]
+__all__ = ["uniform_index", "uniform_indices", "uniform_into"]
 
 
 def uniform_indices(u: np.ndarray, K: int) -> np.ndarray:  # noqa: N803 - the paper's symbol
@@ -33,8 +33,14 @@ def uniform_indices(u: np.ndarray, K: int) -> np.ndarray:  # noqa: N803 - the pa
     return np.minimum((np.asarray(u) * K).astype(np.int64), K - 1)
 
 
+@nb.njit(cache=True, inline="always")
+def uniform_index(u: float, K: int) -> int:  # noqa: N803
+    """:func:`uniform_indices` of one uniform (for kernels)."""
+    return min(int(u * K), K - 1)
+
+
 @nb.njit(cache=True)
 def uniform_into(u: np.ndarray, K: int, out: np.ndarray) -> None:  # noqa: N803
     """:func:`uniform_indices` written into ``out`` (one call, for the hot path)."""
     for k in range(u.shape[0]):
-        out[k] = min(int(u[k] * K), K - 1)
+        out[k] = uniform_index(u[k], K)

@@ -46,7 +46,7 @@ from emcsim.control.mpc import (
     step_and_plan,
 )
 from emcsim.control.priors import prior_indices
-from emcsim.control.sampling import uniform_into
+from emcsim.control.sampling import uniform_index
 from emcsim.network.fifo_bank import fifo_tick
 from emcsim.network.fleet import Fleet, enter_exclusive
 from emcsim.sim.agent_arrays import AgentArrays
@@ -323,9 +323,10 @@ def _downlinks_at(ctx, o: int, k: int) -> tuple[int, float]:
 @nb.njit(cache=True)
 def _downlink_row(ctx, o: int, k: int) -> int:
     """The first ``s`` whose server ``srv[o + s]`` has no downlink value left, or -1."""
+    srv, dpos, dend = ctx.srv, ctx.dpos, ctx.dend  # read once (plan_servers)
     for s in range(k):
-        i = ctx.srv[o + s]
-        if ctx.dpos[i] >= ctx.dend[i]:
+        i = srv[o + s]
+        if dpos[i] >= dend[i]:
             return s
     return -1
 
@@ -432,8 +433,10 @@ def take_samples(ctx, x: float, y: float, o: int, k: int) -> int:
         if ctx.prior:
             prior_indices(buf[i, p:p + n], x, y, ctx.pkeys, ctx.poffs, ctx.pidx, ctx.pcum,
                           ctx.pbeta, ctx.pdec, ctx.K, idx[q:q + n])
-        else:
-            uniform_into(buf[i, p:p + n], ctx.K, idx[q:q + n])
+        else:  # uniform_into on the row in place (a view takes and gives back a reference)
+            big_k = ctx.K
+            for r in range(n):
+                idx[q + r] = uniform_index(buf[i, p + r], big_k)
         pos[i] = p + n
         q += n
         offs[s + 1] = q
