@@ -353,9 +353,11 @@ def test_the_array_path_gives_what_the_list_path_gives(overrides: dict, monkeypa
 ], ids=["one car", "three cars"])
 def test_the_kernels_cell_table_holds_what_reach_found(overrides: dict, monkeypatch) -> None:
     """The next tick's requests are drawn in the decision's kernel for a cell in the fleet's
-    table (``Fleet._cell_table``): the table holds for every cell what ``Fleet.reach``
-    answered, and an episode whose table is full after a few cells (``TABLE_ROOM``: the
-    other cells answered in Python) has the same outcomes."""
+    table (``Fleet._cell_table``), and a cell not yet in it is found by the kernel itself:
+    the table holds for every cell what the coverage answers Python
+    (``Coverage.covering_cell``, which ``Fleet.reach`` asks), Python asked ``reach`` only for
+    each car's first cell, and an episode whose table is full after a few cells
+    (``TABLE_ROOM``: the other cells answered in Python) has the same outcomes."""
     import emcsim.network.fleet as fleet_mod
     from emcsim.sim import agent as agent_mod
 
@@ -380,14 +382,16 @@ def test_the_kernels_cell_table_holds_what_reach_found(overrides: dict, monkeypa
     monkeypatch.setattr(fleet_mod.Fleet, "reach", counted)
     dig = outcomes_digest(sc, 5)
     fleet = fleets[-1]
-    assert fleet.cell_r > 0 and len(fleet.cells) > 10
-    # Python looked up each car's first cell and each cell found first: every other tick's
-    # requests left from the table
-    assert len(asked) <= len(fleet.cells) + sc.network.agents
-    for key, (servers, srv) in fleet.cells.items():
+    r = fleet.cell_r
+    found = np.flatnonzero(fleet.cell_at >= 0)
+    assert r > 0 and len(found) > 10
+    assert len(asked) <= sc.network.agents  # each car's first cell; the kernel found the rest
+    for key in found.tolist():
         lo, n = fleet.cell_at[key], fleet.cell_n[key]
-        assert lo >= 0
-        assert fleet.cell_srv[lo:lo + n].tolist() == servers == srv.tolist()
+        want = fleet.coverage.covering_cell(key % r, key // r).tolist()
+        assert fleet.cell_srv[lo:lo + n].tolist() == want
+    for key, (servers, srv) in fleet.cells.items():  # Python's answers, from the table
+        assert servers == srv.tolist() == fleet.coverage.covering_cell(key % r, key // r).tolist()
     monkeypatch.setattr(fleet_mod, "TABLE_ROOM", 1)  # room for 12 servers: a cell or a few
     assert outcomes_digest(sc, 5) == dig
     small = fleets[-1]

@@ -36,7 +36,7 @@ from emcsim.network.fifo_bank import SERVICE_BLOCK, FifoBank, FifoServerView
 from emcsim.network.links import LinkRows
 from emcsim.network.placement import PLACEMENTS
 from emcsim.network.profiles import LatencySetting, network_setting
-from emcsim.network.radio import Coverage
+from emcsim.network.radio import Coverage, no_kernel_fields
 from emcsim.network.requests import (
     QUEUE_WAIT,
     budget_time,
@@ -187,14 +187,27 @@ class Fleet:
         key = iy * r + ix
         got = self.cells.get(key)
         if got is None:
+            if self.cell_r > 0 and self.cell_at[key] >= 0:  # a kernel found it
+                return self.table_cell(key)
             cell = self.coverage.covering_cell(ix, iy).astype(np.int64, copy=False)
             got = self.cells[key] = cell.tolist(), cell
-            lo, k = self._cell_fill, len(cell)
+            lo, k = int(self.cell_fill[0]), len(cell)
             if self.cell_r > 0 and lo + k <= self.cell_srv.shape[0]:  # into the kernels' table
                 self.cell_srv[lo:lo + k] = cell
                 self.cell_n[key] = k
                 self.cell_at[key] = lo
-                self._cell_fill = lo + k
+                self.cell_fill[0] = lo + k
+        return got
+
+    def table_cell(self, key: int) -> tuple[list[int], np.ndarray]:
+        """:meth:`reach`'s answer for cell ``key`` of the kernels' table (found by
+        :meth:`reach` or by :func:`~emcsim.sim.agent_kernels.decide_up`), kept in
+        :attr:`cells`."""
+        got = self.cells.get(key)
+        if got is None:
+            lo = int(self.cell_at[key])
+            cell = self.cell_srv[lo:lo + int(self.cell_n[key])]  # the table only grows
+            got = self.cells[key] = cell.tolist(), cell
         return got
 
     def _cell_table(self, n: int) -> None:
@@ -205,9 +218,14 @@ class Fleet:
         cells per map unit, -1 when every server covers everywhere (key 0), 0 when there
         is no table: more than :data:`TABLE_CELLS` cells, or requests that a kernel cannot
         draw (availability below 1, drawn in Python; uplink distance bands, prepared in
-        Python); the agent then asks :meth:`reach`."""
+        Python); the agent then asks :meth:`reach`. ``cell_fill[0]``: the table's rows in
+        use; a kernel that meets a cell not yet found finds its servers itself
+        (:func:`~emcsim.network.radio.coverage_cell` of :attr:`cell_cov`, the coverage's
+        :meth:`~emcsim.network.radio.Coverage.kernel_fields`) and appends it."""
         r = self._res
-        self._cell_fill = 0
+        self.cell_fill = np.zeros(1, dtype=np.int64)
+        self.cell_cov = (self.coverage.kernel_fields() if r is not None and self.coverage
+                         is not None else no_kernel_fields())
         if n == 0 or self.p < 1.0 or self.up.banded or (r is not None and r * r > TABLE_CELLS):
             self.cell_r = 0
             self.cell_at = np.full(1, -1, dtype=np.int32)

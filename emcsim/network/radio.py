@@ -31,6 +31,8 @@ __all__ = [
     "LatencySetting",
     "LATENCY_SETTINGS",
     "Coverage",
+    "coverage_cell",
+    "no_kernel_fields",
 ]
 
 
@@ -90,7 +92,7 @@ def _coverage_raster(servers: np.ndarray, boxes: np.ndarray, coverage_range: flo
 
 
 @nb.njit(cache=True)
-def _coverage_cell(servers: np.ndarray, boxes: np.ndarray, near: np.ndarray,
+def coverage_cell(servers: np.ndarray, boxes: np.ndarray, near: np.ndarray,
                    near_start: np.ndarray, coverage_range: float, r: int, ix: int,
                    iy: int, edges: np.ndarray, offsets: np.ndarray, pbox: np.ndarray,
                    pnear: np.ndarray, pnear_start: np.ndarray) -> np.ndarray:
@@ -153,6 +155,14 @@ def _near_obstacles(servers: np.ndarray, bounds: np.ndarray, coverage_range: flo
     dy = np.maximum(np.maximum(bounds[:, 1] - sy, sy - bounds[:, 3]), 0.0)
     hit = (np.sqrt(dx * dx + dy * dy) <= coverage_range + 1e-9) & ~holds
     return _rows(hit)
+
+
+def no_kernel_fields() -> tuple:
+    """:meth:`Coverage.kernel_fields` of no coverage (empty arrays of the same types)."""
+    f8, i8 = np.float64, np.int64
+    return (np.zeros((0, 2), f8), np.zeros((0, 4), f8), np.zeros(0, i8), np.zeros(1, i8), 0.0,
+            np.zeros((0, 4), f8), np.zeros(1, i8), np.zeros((0, 4), f8), np.zeros(0, i8),
+            np.zeros(1, i8))
 
 
 class Coverage:
@@ -246,6 +256,18 @@ class Coverage:
                     self._pnear, self._pnear_start)
         return self._raster
 
+    def kernel_fields(self) -> tuple:
+        """The arrays of :func:`coverage_cell` (the servers, obstacle boxes, polygon edges
+        and the per-server lists of obstacles near them, the range), for a kernel that
+        finds a cell's servers itself (:func:`~emcsim.sim.agent_kernels.decide_up`); the
+        same types with no coverage range, unused then (:func:`no_kernel_fields`)."""
+        if self.coverage_range is None:
+            return no_kernel_fields()
+        c = np.ascontiguousarray
+        return (c(self.servers), c(self._boxes), c(self._near), c(self._near_start),
+                float(self.coverage_range), c(self._edges), c(self._offsets), c(self._pbox),
+                c(self._pnear), c(self._pnear_start))
+
     def cell(self, x: float, y: float) -> tuple[int, int]:
         """Raster cell ``(ix, iy)`` that contains ``(x, y)``, clipped to the map."""
         r = self.resolution
@@ -272,7 +294,7 @@ class Coverage:
         (finite range)."""
         if self._raster is not None:
             return np.flatnonzero(self._raster[:, iy, ix]).astype(np.int64, copy=False)
-        return _coverage_cell(self.servers, self._boxes, self._near, self._near_start,
+        return coverage_cell(self.servers, self._boxes, self._near, self._near_start,
                               float(self.coverage_range), self.resolution, ix, iy,
                               self._edges, self._offsets, self._pbox, self._pnear,
                               self._pnear_start)

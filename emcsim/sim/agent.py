@@ -151,7 +151,7 @@ class AgentProcess(ListPath):
             self._stats, self._a_srv, self._a_code, self._a_tend, self._acc, fleet.caps,
             fleet.needs,
             float(fleet.period), int(fleet.budget), *prior_fields(fleet), fleet.cell_r,
-            fleet.cell_at, fleet.cell_n, fleet.cell_srv)
+            fleet.cell_at, fleet.cell_n, fleet.cell_srv, fleet.cell_fill, *fleet.cell_cov)
 
     # -- request path (callbacks, no generators) ---------------------------
     def _arrive(self, tick: Tick) -> None:
@@ -391,7 +391,8 @@ class AgentProcess(ListPath):
         # the next tick's requests drawn in the decision's kernel where the fleet keeps its
         # table of cells (Fleet._cell_table); ``key`` >= 0: they were
         fused_up = has_servers and fleet.cell_r != 0
-        decide_up, cells, key = self.kernels.decide_up, fleet.cells, -1
+        decide_up, cells, table_cell, key = (self.kernels.decide_up, fleet.cells,
+                                             fleet.table_cell, -1)
         schedule = env.schedule
         no_servers: list[int] = []
         no_srv = self._srv[:0]
@@ -408,7 +409,8 @@ class AgentProcess(ListPath):
             t_send = deadline - guard
             if has_servers:
                 if key >= 0:  # the requests drawn with the decision before (decide_up)
-                    avail, srv = cells[key]
+                    got = cells.get(key)  # (or the kernel found the cell: Fleet.table_cell)
+                    avail, srv = got if got is not None else table_cell(key)
                 else:
                     reach, srv = reach_of(x, y)
                     if everyone:

@@ -29,7 +29,9 @@ _FIELDS = ["a", "local", "segs", "sc", "ssc", "buf", "pos", "end", "srv", "cnt",
            "out_j", "out_cost", "out_allc", "K", "ubuf", "upos", "uend", "dbuf", "dpos",
            "dend", "lat", "dlat", "order", "req", "rep", "stats", "a_srv", "a_code",
            "a_tend", "acc", "caps", "needs", "period", "budget", "prior", "pkeys", "poffs", "pidx",
-           "pcum", "pbeta", "pdec", "cell_r", "cell_at", "cell_n", "cell_srv"]
+           "pcum", "pbeta", "pdec", "cell_r", "cell_at", "cell_n", "cell_srv", "cell_fill",
+           "cov_srv", "cov_boxes", "cov_near", "cov_near_start", "cov_range", "cov_edges",
+           "cov_offsets", "cov_pbox", "cov_pnear", "cov_pnear_start"]
 
 
 class AgentArrays(structref.StructRefProxy):
@@ -58,7 +60,9 @@ class AgentArrays(structref.StructRefProxy):
       ``PLAN_J``, ...);
     - the exclusive servers' ``caps``, ``needs``, and ``period``, ``budget``;
     - the fleet's table of the coverage cells found so far ``cell_r``, ``cell_at``,
-      ``cell_n``, ``cell_srv`` (:meth:`~emcsim.network.fleet.Fleet._cell_table`);
+      ``cell_n``, ``cell_srv``, ``cell_fill`` (:meth:`~emcsim.network.fleet.Fleet._cell_table`),
+      and what a kernel needs to find a cell itself, ``cov_*``
+      (:meth:`~emcsim.network.radio.Coverage.kernel_fields`);
     - ``prior``: the servers sample from an observation history
       (:class:`~emcsim.control.priors.PriorSampler`'s arrays ``pkeys``, ``poffs``,
       ``pidx``, ``pcum``, ``beta`` ``pbeta``, anchor ``decimals`` ``pdec``), else
@@ -76,13 +80,16 @@ def agent_arrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, ou
                  out_cost, out_allc, K, ubuf, upos, uend, dbuf, dpos, dend, lat, dlat,  # noqa: N803
                  order, req, rep, stats, a_srv, a_code, a_tend, acc, caps, needs, period,
                  budget, prior, pkeys, poffs, pidx, pcum, pbeta, pdec, cell_r, cell_at,
-                 cell_n, cell_srv):
+                 cell_n, cell_srv, cell_fill, cov_srv, cov_boxes, cov_near, cov_near_start,
+                 cov_range, cov_edges, cov_offsets, cov_pbox, cov_pnear, cov_pnear_start):
     """An :class:`AgentArrays` of these arrays (constructed in compiled, cached code)."""
     return AgentArrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, out_j,
                        out_cost, out_allc, K, ubuf, upos, uend, dbuf, dpos, dend, lat, dlat,
                        order, req, rep, stats, a_srv, a_code, a_tend, acc, caps, needs,
                        period, budget, prior, pkeys, poffs, pidx, pcum, pbeta, pdec, cell_r,
-                       cell_at, cell_n, cell_srv)
+                       cell_at, cell_n, cell_srv, cell_fill, cov_srv, cov_boxes, cov_near,
+                       cov_near_start, cov_range, cov_edges, cov_offsets, cov_pbox, cov_pnear,
+                       cov_pnear_start)
 
 
 def prior_fields(fleet: Fleet) -> tuple:

@@ -49,6 +49,7 @@ from emcsim.control.priors import prior_indices
 from emcsim.control.sampling import uniform_index
 from emcsim.network.fifo_bank import fifo_tick
 from emcsim.network.fleet import Fleet, enter_exclusive
+from emcsim.network.radio import coverage_cell
 from emcsim.sim.agent_arrays import AgentArrays
 
 __all__ = ["AgentKernels", "arrive_exclusive", "arrive_serve",
@@ -153,6 +154,28 @@ def _cell_key(ctx, x: float, y: float) -> int:
 
 
 @nb.njit(cache=True)
+def _find_cell(ctx, key: int) -> int:
+    """The servers of cell ``key`` (:func:`~emcsim.network.radio.coverage_cell`, what
+    :meth:`~emcsim.network.fleet.Fleet.reach` asks the coverage) appended to the table;
+    their first row, or -1 (nothing appended) when the table has no room."""
+    r = ctx.cell_r
+    hit = coverage_cell(ctx.cov_srv, ctx.cov_boxes, ctx.cov_near, ctx.cov_near_start,
+                        ctx.cov_range, r, key % r, key // r, ctx.cov_edges, ctx.cov_offsets,
+                        ctx.cov_pbox, ctx.cov_pnear, ctx.cov_pnear_start)
+    lo = ctx.cell_fill[0]
+    n = hit.shape[0]
+    table = ctx.cell_srv
+    if lo + n > table.shape[0]:
+        return -1
+    for s in range(n):
+        table[lo + s] = hit[s]
+    ctx.cell_n[key] = n
+    ctx.cell_at[key] = lo
+    ctx.cell_fill[0] = lo + n
+    return lo
+
+
+@nb.njit(cache=True)
 def decide_up(ctx, x: float, y: float, theta: float, near: bool, t_next: int, na: int,
               t0: float, t_send: float):
     """:func:`decide`, then, when the car goes on to tick ``t_next`` (leaving at ``t0``,
@@ -175,7 +198,9 @@ def decide_up(ctx, x: float, y: float, theta: float, near: bool, t_next: int, na
         key = _cell_key(ctx, nx, ny)
         if key >= 0:
             lo = ctx.cell_at[key]
-            if lo < 0:
+            if lo < 0:  # not found yet: its servers found here
+                lo = _find_cell(ctx, key)
+            if lo < 0:  # the table is full
                 key = -1
             elif ctx.cell_n[key] > 0:  # no requests from a cell no server covers
                 code, up = uplinks(ctx, ctx.cell_srv[lo:lo + ctx.cell_n[key]], t0, t_send)
