@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing
 import os
 import statistics
 import subprocess
@@ -41,15 +42,16 @@ if __name__ == "__main__":
 """
 
 
-def _warm_worker(scenario_toml: str, pause_s: float) -> int:
+def _warm_worker(scenario_toml: str, barrier) -> int:
     """A pool's first task: the world of the sweep's first cell and the kernels (a one-tick
-    episode), then a pause, so that each of the pool's workers takes one."""
+    episode), then a wait at ``barrier`` until every worker of the pool has done the same,
+    so that each takes one (the start-up ends when the last worker is warm)."""
     from emcsim.experiments.batch import _base
     from emcsim.sim.episode import run_episode
 
     sc = _base(scenario_toml).cells()[0][1].with_overrides({"mpc.max_ticks": 1})
     run_episode(sc, 0, controller="empc")
-    time.sleep(pause_s)
+    barrier.wait(120.0)
     return os.getpid()
 
 
@@ -67,17 +69,19 @@ def _throughput(workers: int, replications: int, store: Path) -> dict[str, Any]:
                                                 ("network.n_servers", (5, 10, 15, 20))),
                                 replications=replications, controllers=("empc",))
     sc = dataclasses.replace(sc, sweep=SweepConfig(**dataclasses.asdict(sweep)))
-    t = time.perf_counter()
-    pool = worker_pool(workers)
-    try:
-        pids = {f.result() for f in [pool.submit(_warm_worker, sc.to_toml(), 0.5)
-                                     for _ in range(workers)]}
-        startup = time.perf_counter() - t
-        t1 = time.perf_counter()
-        s = run_sweep(sc, store, executor=pool, workers=workers, progress=False)
-        warm = time.perf_counter() - t1
-    finally:
-        shutdown_pool(pool)
+    with multiprocessing.Manager() as manager:  # its server started before the clock
+        barrier = manager.Barrier(workers)
+        t = time.perf_counter()
+        pool = worker_pool(workers)
+        try:
+            pids = {f.result() for f in [pool.submit(_warm_worker, sc.to_toml(), barrier)
+                                         for _ in range(workers)]}
+            startup = time.perf_counter() - t
+            t1 = time.perf_counter()
+            s = run_sweep(sc, store, executor=pool, workers=workers, progress=False)
+            warm = time.perf_counter() - t1
+        finally:
+            shutdown_pool(pool)
     wall = startup + warm
     return {"workers": workers, "episodes": s.ran, "wall_s": wall, "startup_s": startup,
             "warm_s": warm, "warmed_workers": len(pids), "episodes_per_s": s.ran / wall,

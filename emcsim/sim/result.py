@@ -60,7 +60,7 @@ class NetworkCounters:
 
     def fields(self) -> dict[str, float]:
         """The flat result fields these counters fill."""
-        r = np.asarray(self.rtts)
+        r = np.array(self.rtts, dtype=np.float64)  # (the dtype known: half the time)
         return {
             "replies_in_time": self.replies, "uplink_lost": self.uplink_lost,
             "uplink_late": self.uplink_late, "queue_wait_misses": self.queue_wait,
