@@ -216,7 +216,7 @@ class AgentProcess(ListPath):
         srv = tick.srv
         bank = self._bank
         if bank is None:
-            r, st, m, down, qw, nw = self.kernels.arrive_serve(
+            r, st, m, down, qw, nw = self._arrive_serve(
                 self.ctx, srv, now, t_send, limit, x, y, th, tick.near, tick.slot)
         else:
             arrays = bank.ctx if bank.ctx is not None else bank.arrays()
@@ -270,17 +270,12 @@ class AgentProcess(ListPath):
             if now + delay == at:
                 if tick.callbacks is None:  # the tick is free to be the delivery's event
                     tick.sent = m
-                    tick.callbacks = [self._delivered]  # (Tick.at, inlined)
+                    tick.callbacks = [self._deliver_rows]  # (Tick.at, inlined)
                     self.env.schedule(tick, NORMAL, delay)
                 else:
                     Call(self.env, delay, partial(self._deliver_rows, tick, 0, m))
                 return
         Call(self.env, wait, partial(self._send_rows, tick, m, down))
-
-    def _delivered(self, tick: Tick) -> None:
-        """The tick as the delivery of its first ``sent`` reply rows
-        (:meth:`_deliver_ahead`)."""
-        self._deliver_rows(tick, 0, tick.sent)
 
     def _send_rows(self, tick: Tick, m: int, down: float, _: Event | None = None) -> None:
         """The tick's ``m`` evaluated replies leave now: one delivery after ``down`` s (the
@@ -333,9 +328,13 @@ class AgentProcess(ListPath):
         for down, rows in downs.items():
             Call(self.env, down, partial(self._deliver_list, tick, rows))
 
-    def _deliver_rows(self, tick: Tick, lo: int, hi: int, _: Event | None = None) -> None:
+    def _deliver_rows(self, tick: Tick, lo: int = 0, hi: int = -1,
+                      _: Event | None = None) -> None:
         """Reply rows ``lo .. hi - 1`` of ``tick`` arrive now: in time, or discarded (too
-        late to matter)."""
+        late to matter). Called with the tick alone, the tick is the delivery's event and
+        brings its first ``sent`` rows (:meth:`_deliver_ahead`)."""
+        if hi < 0:
+            hi = tick.sent
         now = self.env.now  # _in_time, inlined
         n = hi - lo
         if tick.decided or now > tick.deadline:
@@ -386,6 +385,7 @@ class AgentProcess(ListPath):
         reach_of, available, everyone = fleet.reach, fleet.available, fleet.p >= 1.0
         fused = self.array_path and self.alone and not self.banded_down
         arrive, lat = (self._arrive_alone if fused else self._arrive), self._lat
+        self._arrive_serve = self.kernels.arrive_serve
         decide, uplinks, ctx = self.kernels.decide, self.kernels.uplinks, self.ctx
         has_servers, banded_up = fleet.n > 0, self.banded_up
         # the next tick's requests drawn in the decision's kernel where the fleet keeps its
