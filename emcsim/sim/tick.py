@@ -93,15 +93,15 @@ class Tick(Event):
 
     __slots__ = ("pose", "t0", "deadline", "t_send", "pending", "computed", "nr", "na",
                  "decided", "previous", "slot", "near", "servers", "srv", "sent", "env",
-                 "callbacks", "_ok", "_value")
+                 "callbacks")
+    _ok = True  # SimPy's Timeout fields, the same for every tick
+    _value = None
 
     def __init__(self, env: simpy.Environment, pose: tuple[float, float, float], t0: float,
                  deadline: float, t_send: float, previous: tuple[float, float, int] | None,
                  slot: int, near: bool, servers: list[int], srv: np.ndarray) -> None:
         self.env = env
         self.callbacks = None  # not scheduled
-        self._ok = True
-        self._value = None
         self.pose = pose
         self.previous = previous  # (x, y, j) of the previous cost-optimal primitive
         self.t0 = t0
