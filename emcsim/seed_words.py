@@ -52,6 +52,23 @@ def _words_of(v: int, out: np.ndarray, n: int) -> int:
     return n
 
 
+@nb.njit(cache=True, inline="always")
+def _hashmix(v, h, mult):
+    """numpy's ``hashmix`` of the word ``v`` with the running constant ``h`` (multiplier
+    ``mult``): the mixed word and the next constant."""
+    v ^= h
+    h = (h * mult) & _M32
+    v = (v * h) & _M32
+    return v ^ (v >> _SHIFT), h
+
+
+@nb.njit(cache=True, inline="always")
+def _mix(x, y):
+    """numpy's ``mix`` of two words."""
+    r = ((_MIX_L * x) - (_MIX_R * y)) & _M32  # modulo 2**32 (unsigned wrap, then the mask)
+    return r ^ (r >> _SHIFT)
+
+
 @nb.njit(cache=True)
 def _state(seed: int, key: int, index: int) -> np.ndarray:
     """``SeedSequence(entropy=seed, spawn_key=(key, index)).generate_state(4, np.uint64)``."""
@@ -62,35 +79,21 @@ def _state(seed: int, key: int, index: int) -> np.ndarray:
     mixer = np.zeros(_POOL, dtype=np.uint64)
     h = _INIT_A
     for i in range(_POOL):  # mix_entropy
-        v = entropy[i] ^ h  # hashmix
-        h = (h * _MULT_A) & _M32
-        v = (v * h) & _M32
-        mixer[i] = v ^ (v >> _SHIFT)
+        mixer[i], h = _hashmix(entropy[i], h, _MULT_A)
     for s in range(_POOL):
         for d in range(_POOL):
             if s != d:
-                v = mixer[s] ^ h
-                h = (h * _MULT_A) & _M32
-                v = (v * h) & _M32
-                v ^= v >> _SHIFT
-                r = ((_MIX_L * mixer[d]) - (_MIX_R * v)) & _M32  # mix
-                mixer[d] = r ^ (r >> _SHIFT)
+                v, h = _hashmix(mixer[s], h, _MULT_A)
+                mixer[d] = _mix(mixer[d], v)
     for s in range(_POOL, n):
         for d in range(_POOL):
-            v = entropy[s] ^ h
-            h = (h * _MULT_A) & _M32
-            v = (v * h) & _M32
-            v ^= v >> _SHIFT
-            r = ((_MIX_L * mixer[d]) - (_MIX_R * v)) & _M32
-            mixer[d] = r ^ (r >> _SHIFT)
+            v, h = _hashmix(entropy[s], h, _MULT_A)
+            mixer[d] = _mix(mixer[d], v)
     out = np.empty(4, dtype=np.uint64)  # generate_state: 8 words, little-endian pairs
     h = _INIT_B
     lo = np.uint64(0)
     for k in range(8):
-        v = mixer[k % _POOL] ^ h
-        h = (h * _MULT_B) & _M32
-        v = (v * h) & _M32
-        v ^= v >> _SHIFT
+        v, h = _hashmix(mixer[k % _POOL], h, _MULT_B)
         if k % 2 == 0:
             lo = v
         else:

@@ -224,8 +224,7 @@ class Fleet:
         :meth:`~emcsim.network.radio.Coverage.kernel_fields`) and appends it."""
         r = self._res
         self.cell_fill = np.zeros(1, dtype=np.int64)
-        self.cell_cov = (self.coverage.kernel_fields() if r is not None and self.coverage
-                         is not None else no_kernel_fields())
+        self.cell_cov = self.coverage.kernel_fields() if r is not None else no_kernel_fields()
         if n == 0 or self.p < 1.0 or self.up.banded or (r is not None and r * r > TABLE_CELLS):
             self.cell_r = 0
             self.cell_at = np.full(1, -1, dtype=np.int32)

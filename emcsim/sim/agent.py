@@ -270,7 +270,7 @@ class AgentProcess(ListPath):
             if now + delay == at:
                 if tick.callbacks is None:  # the tick is free to be the delivery's event
                     tick.sent = m
-                    tick.callbacks = [self._deliver_rows]  # (Tick.at, inlined)
+                    tick.callbacks = [self._deliver_rows]
                     self.env.schedule(tick, NORMAL, delay)
                 else:
                     Call(self.env, delay, partial(self._deliver_rows, tick, 0, m))
@@ -435,7 +435,7 @@ class AgentProcess(ListPath):
                         tick.pending = k
                         if up == 0.0:
                             arrive(tick)
-                        else:  # the tick is the arrival's event (Tick.at, inlined)
+                        else:  # the tick is the arrival's event
                             tick.callbacks = [arrive]
                             schedule(tick, NORMAL, up)
                     else:

@@ -83,9 +83,10 @@ class Tick(Event):
     computation has not ended, ``computed`` those that ended at the send time and wait for
     the others.
 
-    As an event (SimPy's ``Timeout`` fields, scheduled by :meth:`at`), the tick is first the
-    arrival of all its requests, then (once that was processed: ``callbacks`` is None
-    again) the delivery of all its replies: one object a tick instead of an event and a
+    As an event (SimPy's ``Timeout`` fields; the agent sets ``callbacks`` to its one
+    callback and calls ``env.schedule``), the tick is first the arrival of all its
+    requests, then (once that was processed: ``callbacks`` is None again) the delivery of
+    all its replies: one object a tick instead of an event and a
     ``functools.partial`` for each. SimPy processes each scheduling as its own event, in
     the order of its insertion among events of the same instant, as it would a new one.
     ``sent``: the reply rows ``0 .. sent - 1`` its delivery brings.
@@ -117,9 +118,3 @@ class Tick(Event):
         self.na = 0
         self.sent = 0
         self.decided = False
-
-    def at(self, delay: float, fn: Callable) -> None:
-        """Schedule the tick as an event ``delay`` s from now with the one callback ``fn``
-        (the tick must not be scheduled already: ``callbacks`` None)."""
-        self.callbacks = [fn]
-        self.env.schedule(self, NORMAL, delay)
