@@ -24,7 +24,9 @@ __all__ = ["run_sweep_bench"]
 
 _MEMORY = """
 import json, resource, sys, time
+from emcsim.bench_sweep import _peak_rss_mb
 from emcsim.config import Scenario, SweepConfig
+from emcsim.experiments.executors import shutdown_pool, worker_pool
 from emcsim.experiments.sweep import run_sweep
 if __name__ == "__main__":
     base = Scenario().with_overrides({"mpc.max_ticks": int(sys.argv[2]), "network.latency": 1,
@@ -34,12 +36,26 @@ if __name__ == "__main__":
     sc = dataclasses.replace(base, sweep=SweepConfig(axes=axes, replications=200,
                                                      controllers=("empc",)))
     t = time.perf_counter()
-    s = run_sweep(sc, sys.argv[1], workers=2, progress=False)
+    pool = worker_pool(2)
+    try:
+        s = run_sweep(sc, sys.argv[1], executor=pool, workers=2, progress=False)
+        elapsed = time.perf_counter() - t
+        kids = max(f.result() for f in [pool.submit(_peak_rss_mb, 0.5) for _ in range(2)])
+    finally:
+        shutdown_pool(pool)
     me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    print(json.dumps({"episodes": s.ran, "elapsed_s": time.perf_counter() - t,
+    print(json.dumps({"episodes": s.ran, "elapsed_s": elapsed,
                       "driver_peak_mb": me, "largest_worker_peak_mb": kids}))
 """
+
+
+def _peak_rss_mb(hold_s: float = 0.0) -> float:
+    """This process's peak resident set, MB (a worker's, asked as a task; ``hold_s``: busy
+    the worker for that long, so that the pool's other workers take the other tasks)."""
+    import resource
+
+    time.sleep(hold_s)
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def _warm_worker(scenario_toml: str, barrier) -> int:
@@ -55,10 +71,13 @@ def _warm_worker(scenario_toml: str, barrier) -> int:
     return os.getpid()
 
 
-def _throughput(workers: int, replications: int, store: Path) -> dict[str, Any]:
-    """One sweep on a pool of ``workers``: its start-up (spawning the workers, their imports,
-    the world and the kernels: one warm-up task each) timed apart from the sweep on the
-    warm pool; ``episodes_per_s`` counts both, ``warm_episodes_per_s`` the sweep alone."""
+def _throughput(workers: int, replications: int, store: Path,
+                method: str | None = None) -> dict[str, Any]:
+    """One sweep on a pool of ``workers``: its start-up (starting the workers, forked from
+    the fork server or spawned as ``method`` says, the imports a spawned worker does, the
+    world and the kernels not yet loaded: one warm-up task each) timed apart from the sweep
+    on the warm pool; ``episodes_per_s`` counts both, ``warm_episodes_per_s`` the sweep
+    alone (``replications=0``: the start-up alone)."""
     from emcsim.config import SweepConfig, load_scenario
     from emcsim.experiments.executors import shutdown_pool, worker_pool
     from emcsim.experiments.sweep import run_sweep
@@ -67,16 +86,18 @@ def _throughput(workers: int, replications: int, store: Path) -> dict[str, Any]:
     sc = load_scenario(path)
     sweep = dataclasses.replace(sc.sweep, axes=(("world.map_id", (160,)),
                                                 ("network.n_servers", (5, 10, 15, 20))),
-                                replications=replications, controllers=("empc",))
+                                replications=max(1, replications), controllers=("empc",))
     sc = dataclasses.replace(sc, sweep=SweepConfig(**dataclasses.asdict(sweep)))
     with multiprocessing.Manager() as manager:  # its server started before the clock
         barrier = manager.Barrier(workers)
         t = time.perf_counter()
-        pool = worker_pool(workers)
+        pool = worker_pool(workers, method)
         try:
             pids = {f.result() for f in [pool.submit(_warm_worker, sc.to_toml(), barrier)
                                          for _ in range(workers)]}
             startup = time.perf_counter() - t
+            if replications == 0:
+                return {"workers": workers, "startup_s": startup, "warmed_workers": len(pids)}
             t1 = time.perf_counter()
             s = run_sweep(sc, store, executor=pool, workers=workers, progress=False)
             warm = time.perf_counter() - t1
@@ -88,11 +109,30 @@ def _throughput(workers: int, replications: int, store: Path) -> dict[str, Any]:
             "warm_episodes_per_s": s.ran / warm}
 
 
+def _ready(pool: Any) -> Any:
+    """``pool`` once one of its workers has run a task."""
+    pool.submit(int).result()
+    return pool
+
+
 def run_sweep_bench(quick: bool = False) -> dict[str, Any]:
     """Throughput with 1 and 2 workers, and the 10,000-episode memory figure."""
+    from emcsim.experiments.executors import shutdown_pool, worker_pool
+    from emcsim.experiments.fork_server import start_fork_server, start_method
+
     reps = 10 if quick else 60
     out: dict[str, Any] = {}
     repeats = 1 if quick else 3
+    # the fork server (once a process: its imports and kernels) before the clocks, as the
+    # driver's own imports are; the pools then fork from it (a spawned pool's start-up is
+    # measured beside, for the record)
+    t = time.perf_counter()
+    forked = start_method() != "spawn" and start_fork_server()
+    if forked:
+        shutdown_pool(_ready(worker_pool(1)))
+    out["fork_server_s"] = time.perf_counter() - t if forked else None
+    out["spawned_startup_s"] = {str(w): _throughput(w, 0, Path(), "spawn")["startup_s"]
+                                for w in (1, 2)}
     with tempfile.TemporaryDirectory() as d:
         runs = {w: [_throughput(w, reps, Path(d) / f"w{w}-{k}.db") for k in range(repeats)]
                 for w in (1, 2)}
@@ -117,15 +157,20 @@ def run_sweep_bench(quick: bool = False) -> dict[str, Any]:
                                             + 2 * mem["largest_worker_peak_mb"])
         out["memory"] = mem
     t1, t2, m = out["throughput"]["1"], out["throughput"]["2"], out["memory"]
+    fs, sp = out["fork_server_s"], out["spawned_startup_s"]
     out["_table"] = "\n".join([
         f"sweep, scenario 2b cells (map 160, N in 5..20, E-MPC): 1 worker "
         f"{t1['episodes_per_s']:.1f} episodes/s, 2 workers {t2['episodes_per_s']:.1f} "
         f"episodes/s ({out['throughput']['speedup']:.2f}x; medians of "
         f"{out['throughput']['repeats']} runs of {t1['episodes']} episodes, worker start-up "
-        f"included); start-up (spawn, imports, world, kernels) {t1['startup_s']:.1f} s and "
-        f"{t2['startup_s']:.1f} s; on the warm pool {t1['warm_episodes_per_s']:.1f} and "
-        f"{t2['warm_episodes_per_s']:.1f} episodes/s "
-        f"({out['throughput']['warm_speedup']:.2f}x)",
+        f"included); start-up ({'forked from the fork server' if fs is not None else 'spawned'}"
+        f", world, kernels) {t1['startup_s']:.2f} s and {t2['startup_s']:.2f} s; on the warm "
+        f"pool {t1['warm_episodes_per_s']:.1f} and {t2['warm_episodes_per_s']:.1f} "
+        f"episodes/s ({out['throughput']['warm_speedup']:.2f}x)",
+        "worker start-up: the fork server once a process "
+        + (f"{fs:.2f} s (imports, kernels)" if fs is not None else "(none here)")
+        + f"; spawned pools instead {sp['1']:.2f} s (1 worker) and {sp['2']:.2f} s "
+        f"(2 workers) each",
         f"{m['episodes']}-episode sweep, 2 workers, max_ticks {m['max_ticks']}: "
         f"{m['elapsed_s']:.0f} s; peak RSS driver {m['driver_peak_mb']:.0f} MB, largest "
         f"worker {m['largest_worker_peak_mb']:.0f} MB; total <= "

@@ -53,7 +53,6 @@ def _spawn_during_the_crash(monkeypatch: pytest.MonkeyPatch, marker: Path, where
     """Every worker spawned after the first one waits for the crash (``marker`` exists, at
     most 5 s) and 0.3 s more, so that the pool's manager thread breaks the pool meanwhile:
     ``before`` its process exists, or ``after`` (it exists, the pool has not listed it)."""
-    orig = mp_context.SpawnProcess._Popen
     spawns = [0]
 
     def wait_for_the_crash() -> None:
@@ -64,15 +63,20 @@ def _spawn_during_the_crash(monkeypatch: pytest.MonkeyPatch, marker: Path, where
                 time.sleep(0.01)
             time.sleep(0.3)
 
-    def spawn(process_obj: object) -> object:
-        if where == "before":
-            wait_for_the_crash()
-        popen = orig(process_obj)
-        if where == "after":
-            wait_for_the_crash()
-        return popen
+    def slowed(orig: object) -> object:
+        def start(process_obj: object) -> object:
+            if where == "before":
+                wait_for_the_crash()
+            popen = orig(process_obj)
+            if where == "after":
+                wait_for_the_crash()
+            return popen
+        return staticmethod(start)
 
-    monkeypatch.setattr(mp_context.SpawnProcess, "_Popen", staticmethod(spawn))
+    # spawned or forked from the fork server (emcsim.experiments.fork_server), alike
+    for kind in (mp_context.SpawnProcess, getattr(mp_context, "ForkServerProcess", None)):
+        if kind is not None:
+            monkeypatch.setattr(kind, "_Popen", slowed(kind._Popen))
 
 
 @pytest.mark.timeout(240)

@@ -75,11 +75,11 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def _start_sweep(tmp_path: Path, workers: int, delay: float, **popen) -> tuple[
-        subprocess.Popen, Path]:
+def _start_sweep(tmp_path: Path, workers: int, delay: float, start: str = "",
+                 **popen) -> tuple[subprocess.Popen, Path]:
     sc = _scenario(tmp_path / "s.toml")
     store = tmp_path / "s.db"
-    env = {**os.environ, "EMCSIM_TEST_TASK_DELAY_S": str(delay)}
+    env = {**os.environ, "EMCSIM_TEST_TASK_DELAY_S": str(delay), "EMCSIM_WORKER_START": start}
     # SIGINT as a terminal leaves it: a shell ignores it in the jobs it puts in the
     # background, and the children of a test run started that way would inherit the ignore
     proc = subprocess.Popen([PY, "-m", "emcsim", "sweep", str(sc), "--store", str(store),
@@ -101,15 +101,28 @@ def _workers(pid: int) -> list[int]:
     return [p.pid for p in psutil.Process(pid).children(recursive=True)]
 
 
+def _forked(pid: int, kids: list[int]) -> bool:
+    """Whether the workers among ``kids`` of the driver ``pid`` were forked by a fork server
+    (their parent is a child of the driver) rather than spawned (the driver's children)."""
+    psutil = pytest.importorskip("psutil")
+    return any(psutil.Process(k).ppid() != pid for k in kids)
+
+
+#: The ways local workers start (EMCSIM_WORKER_START; "": the default, the fork server).
+STARTS = ["spawn"] + (["forkserver"] if sys.platform != "win32" else [])
+
+
 # -- orphans -------------------------------------------------------------------------------
-def test_sigkill_of_the_driver_leaves_no_worker(tmp_path: Path) -> None:
+@pytest.mark.parametrize("start", STARTS)
+def test_sigkill_of_the_driver_leaves_no_worker(tmp_path: Path, start: str) -> None:
     pytest.importorskip("psutil")
-    proc, store = _start_sweep(tmp_path, workers=2, delay=0.25)
+    proc, store = _start_sweep(tmp_path, workers=2, delay=0.25, start=start)
     kids: list[int] = []
     try:
         _wait_rows(proc, store, 2)
         kids = _workers(proc.pid)
-        assert len(kids) >= 2, kids  # two workers (and the resource tracker)
+        assert len(kids) >= 2, kids  # two workers (and the resource tracker, fork server)
+        assert _forked(proc.pid, kids) == (start == "forkserver")
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
         deadline = time.monotonic() + 10
@@ -122,14 +135,17 @@ def test_sigkill_of_the_driver_leaves_no_worker(tmp_path: Path) -> None:
 
 
 # -- Ctrl-C --------------------------------------------------------------------------------
-def test_ctrl_c_ends_a_sweep_with_one_line_and_stops_workers(tmp_path: Path) -> None:
+@pytest.mark.parametrize("start", STARTS)
+def test_ctrl_c_ends_a_sweep_with_one_line_and_stops_workers(tmp_path: Path,
+                                                             start: str) -> None:
     pytest.importorskip("psutil")
-    proc, store = _start_sweep(tmp_path, workers=2, delay=0.25, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True)
+    proc, store = _start_sweep(tmp_path, workers=2, delay=0.25, start=start,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     kids: list[int] = []
     try:
         _wait_rows(proc, store, 2)
         kids = _workers(proc.pid)
+        assert _forked(proc.pid, kids) == (start == "forkserver")
         os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C reaches the whole group
         out, err = proc.communicate(timeout=60)
         assert proc.returncode == 130, err

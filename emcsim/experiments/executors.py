@@ -1,17 +1,18 @@
-"""The executors a sweep submits to: spawned local worker processes, a Dask cluster, or
-any ``concurrent.futures.Executor`` (used by :mod:`emcsim.experiments.sweep`).
+"""The executors a sweep submits to: local worker processes, a Dask cluster, or any
+``concurrent.futures.Executor`` (used by :mod:`emcsim.experiments.sweep`).
 
-Local workers are spawned with :func:`worker_init`, so they ignore Ctrl-C (the driver
-stops them) and exit within about a second of their driver's death, even a ``kill -9`` (a
-parent-death signal on Linux, a watch thread everywhere). A Dask cluster is checked before
+Local workers are forked from the warm fork server or spawned
+(:mod:`emcsim.experiments.fork_server`), and start with :func:`worker_init`, so they ignore
+Ctrl-C (the driver stops them) and exit within about a second of their driver's death, even
+a ``kill -9`` (a parent-death signal on Linux, a watch thread everywhere). A Dask cluster is checked before
 it is used: a malformed or unreachable scheduler, or a worker that cannot run this emcsim
 (missing, another version or source), raises :class:`ClusterError`
 (:mod:`emcsim.experiments.dask_cluster`'s checks); a cluster left without workers stops the
 sweep with :class:`SweepError`.
 
 Under :func:`kept_pools` a process keeps its local pools between sweeps: a sweep takes a
-healthy kept pool of its worker count instead of spawning one (spawn, imports, the world
-and the kernels cost each pool about a second), recovers from crashes as always, and hands
+healthy kept pool of its worker count instead of starting one (the world and the kernels
+not preloaded cost a forked pool about 0.1 s, a spawned one about a second), recovers from crashes as always, and hands
 the pool back at its normal end; leaving the context shuts the kept pools down.
 """
 
@@ -43,6 +44,7 @@ from emcsim.experiments.dask_cluster import (
     _require_dask,
     check_scheduler,
 )
+from emcsim.experiments.fork_server import forget_server_pipe, pool_context
 
 __all__ = ["FIRST_WORKER_S", "ClusterError", "SweepError", "check_scheduler", "kept_pools",
            "max_workers", "shutdown_pool", "worker_init", "worker_pool"]
@@ -59,46 +61,71 @@ class SweepError(RuntimeError):
 
 
 # -- worker processes ---------------------------------------------------------------------
-def worker_init(driver_pid: int, parent_signal: bool = True) -> None:
+def worker_init(driver_pid: int, parent_signal: bool = True, forked: bool = False) -> None:
     """Initializer of a sweep's worker processes.
 
     Ctrl-C is ignored (a terminal sends it to the whole process group; the driver stops
     its workers itself), and the worker exits as soon as its driver is gone, however the
-    driver ended: on Linux the kernel sends it SIGKILL when the driver dies
-    (``PR_SET_PDEATHSIG``, when ``parent_signal``: the pool is used from the thread that
-    spawns the workers), and on every platform a daemon thread checks the parent process id
-    every 0.5 s (it runs whenever the worker's Python code does, between numba calls).
+    driver ended: on Linux the kernel sends it SIGKILL when its parent dies
+    (``PR_SET_PDEATHSIG``): the driver itself when the worker was spawned (when
+    ``parent_signal``: the pool is used from the thread that spawns the workers), or, when
+    ``forked`` from the fork server (:mod:`emcsim.experiments.fork_server`), the fork
+    server, which exits as soon as the driver is gone; and on every platform a daemon
+    thread checks every 0.5 s that the parent and the driver are alive (it runs whenever
+    the worker's Python code does, between numba calls).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-    if parent_signal and sys.platform.startswith("linux"):
+    parent = os.getppid() if forked else driver_pid
+    if forked:
+        forget_server_pipe()  # else the fork server would outlive the driver
+    if (parent_signal or forked) and sys.platform.startswith("linux"):
         with contextlib.suppress(Exception):
             import ctypes
 
             ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)
-    if os.getppid() != driver_pid:  # the driver died before the signal was set up
+    if not _alive(parent, driver_pid):  # gone before the signal was set up
         os._exit(1)
-    threading.Thread(target=_watch_driver, args=(driver_pid,), daemon=True,
+    threading.Thread(target=_watch_driver, args=(parent, driver_pid), daemon=True,
                      name="emcsim-driver-watch").start()
 
 
-def _watch_driver(driver_pid: int) -> None:
-    while os.getppid() == driver_pid:
+def _alive(parent: int, driver_pid: int) -> bool:
+    """Whether this process's parent is still ``parent`` and the driver still exists."""
+    if os.getppid() != parent:
+        return False
+    if parent == driver_pid:
+        return True
+    try:
+        os.kill(driver_pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # exists, another user's (not ours: a reused process id)
+        return False
+    return True
+
+
+def _watch_driver(parent: int, driver_pid: int) -> None:
+    while _alive(parent, driver_pid):
         time.sleep(0.5)
     os._exit(1)
 
 
-def worker_pool(workers: int) -> ProcessPoolExecutor:
-    """A process pool of ``workers`` spawned sweep workers (:func:`worker_init`).
+def worker_pool(workers: int, method: str | None = None) -> ProcessPoolExecutor:
+    """A process pool of ``workers`` sweep workers (:func:`worker_init`), forked from the
+    warm fork server where it can be used, else spawned (``method``:
+    :func:`~emcsim.experiments.fork_server.pool_context`).
 
-    Use it from one thread (the one that submits: Python spawns the workers there). A
+    Use it from one thread (the one that submits: Python starts the workers there). A
     pool passed to :func:`run_sweep` as ``executor`` is not shut down by it.
     """
-    ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=worker_init,
+    ctx = pool_context(method)
+    forked = ctx.get_start_method() == "forkserver"
+    ex = ProcessPoolExecutor(workers, mp_context=ctx, initializer=worker_init,
                              initargs=(os.getpid(),
-                                       threading.current_thread() is threading.main_thread()))
+                                       threading.current_thread() is threading.main_thread(),
+                                       forked))
     with _sigint_blocked():
         _start_all(ex, workers)  # every worker now: see "a broken local pool" below
     return ex
@@ -342,7 +369,8 @@ class _Pool:
     def _new_pool(self) -> Executor:
         if self.workers == 0:  # this process, this thread
             return _InlineExecutor()
-        # spawn: no fork of a process that holds numba/LLVM state or threads
+        # forked from the fork server or spawned: the driver (threads, numba/LLVM state)
+        # is never forked
         return worker_pool(self.workers)
 
     def submit(self, *args: Any) -> Future[Any]:
