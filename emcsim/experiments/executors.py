@@ -4,16 +4,17 @@
 Local workers are forked from the warm fork server or spawned
 (:mod:`emcsim.experiments.fork_server`), and start with :func:`worker_init`, so they ignore
 Ctrl-C (the driver stops them) and exit within about a second of their driver's death, even
-a ``kill -9`` (a parent-death signal on Linux, a watch thread everywhere). A Dask cluster is checked before
-it is used: a malformed or unreachable scheduler, or a worker that cannot run this emcsim
-(missing, another version or source), raises :class:`ClusterError`
+a ``kill -9`` (a parent-death signal on Linux, a watch thread everywhere). A Dask cluster is
+checked before it is used: a malformed or unreachable scheduler, or a worker that cannot run
+this emcsim (missing, another version or source), raises :class:`ClusterError`
 (:mod:`emcsim.experiments.dask_cluster`'s checks); a cluster left without workers stops the
 sweep with :class:`SweepError`.
 
 Under :func:`kept_pools` a process keeps its local pools between sweeps: a sweep takes a
 healthy kept pool of its worker count instead of starting one (the world and the kernels
-not preloaded cost a forked pool about 0.1 s, a spawned one about a second), recovers from crashes as always, and hands
-the pool back at its normal end; leaving the context shuts the kept pools down.
+not preloaded cost a forked pool about 0.1 s, a spawned one about a second), recovers from
+crashes as always, and hands the pool back at its normal end; leaving the context shuts the
+kept pools down.
 """
 
 from __future__ import annotations
