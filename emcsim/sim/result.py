@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -68,8 +69,32 @@ class NetworkCounters:
             "downlink_late": self.downlink_late, "unavailable_server_ticks": self.unavailable,
             "ticks_with_reply": self.ticks_with_reply, "edge_samples": self.edge_samples,
             "rtt_mean_s": float(r.mean()) if r.size else float("nan"),
-            "rtt_p99_s": float(np.quantile(r, 0.99)) if r.size else float("nan"),
+            "rtt_p99_s": quantile_linear(r, 0.99) if r.size else float("nan"),
         }
+
+
+def quantile_linear(r: np.ndarray, q: float) -> float:
+    """``np.quantile(r, q)`` (its default method, ``"linear"``) of a non-empty 1-D float64
+    array, the same float: numpy's own steps (the virtual index, its bounds, the partition
+    at the same positions, the interpolation from whichever end is nearer, NaN when ``r``
+    holds one), without the generic function's argument handling (about 60 of its 75 us
+    on 3,000 values). Tested against ``np.quantile``."""
+    n = r.shape[0]
+    v = (n - 1) * q
+    if math.isnan(v) or v >= n - 1:  # numpy: index -1, the largest value
+        lo = hi = -1
+    elif v < 0:
+        lo = hi = 0
+    else:
+        lo = math.floor(v)
+        hi = lo + 1
+    part = np.partition(r, np.unique(np.array([0, -1, lo, hi]) % n))
+    if math.isnan(part[-1]):  # NaN sorts last: numpy's answer is NaN
+        return math.nan
+    a, b = float(part[lo]), float(part[hi])
+    t = v - lo
+    d = b - a
+    return b - d * (1 - t) if t >= 0.5 else a + d * t
 
 @dataclass(frozen=True)
 class CarResult:
