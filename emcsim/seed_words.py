@@ -1,6 +1,7 @@
-"""The generator of a stream with one index, seeded by a compiled copy of numpy's
+"""The generator of a stream with one index or none, seeded by a compiled copy of numpy's
 ``SeedSequence`` (the streams an episode creates by the dozen: a server's samples, its
-uplink and downlink latencies, its background work).
+uplink and downlink latencies, its background work; the car's samples, the servers'
+placement and capacities).
 
 :func:`emcsim.rng.stream` builds ``SeedSequence(entropy=seed, spawn_key=(key, i))`` and a
 ``PCG64`` from it: about 11 us, of which 5 us are numpy's Python-level coercion of the
@@ -24,7 +25,7 @@ from numpy.random.bit_generator import ISeedSequence
 from emcsim._jit import nb
 from emcsim.rng import MAX_SEED, check_seed, purpose_key, seed_sequence
 
-__all__ = ["indexed_stream"]
+__all__ = ["indexed_stream", "named_stream"]
 
 _M32 = np.uint64(0xFFFFFFFF)
 _INIT_A = np.uint64(0x43B0D7E5)
@@ -71,11 +72,13 @@ def _mix(x, y):
 
 @nb.njit(cache=True)
 def _state(seed: int, key: int, index: int) -> np.ndarray:
-    """``SeedSequence(entropy=seed, spawn_key=(key, index)).generate_state(4, np.uint64)``."""
+    """``SeedSequence(entropy=seed, spawn_key=(key, index)).generate_state(4, np.uint64)``;
+    ``index < 0``: ``spawn_key=(key,)``."""
     entropy = np.zeros(_POOL + 6, dtype=np.uint64)  # 32-bit words
     n = _words_of(seed, entropy, 0)
     n = _words_of(key, entropy, max(n, _POOL))  # a spawn key: the run entropy padded to 4
-    n = _words_of(index, entropy, n)
+    if index >= 0:
+        n = _words_of(index, entropy, n)
     mixer = np.zeros(_POOL, dtype=np.uint64)
     h = _INIT_A
     for i in range(_POOL):  # mix_entropy
@@ -107,13 +110,14 @@ class _Words(ISeedSequence):
 
     __slots__ = ("index", "name", "seed", "words")
 
-    def __init__(self, seed: int, name: str, index: int, words: np.ndarray) -> None:
+    def __init__(self, seed: int, name: str, index: int | None, words: np.ndarray) -> None:
         self.seed, self.name, self.index, self.words = seed, name, index, words
 
     def generate_state(self, n_words: int, dtype=np.uint32) -> np.ndarray:
         if n_words == 4 and dtype is np.uint64:
             return self.words.copy()
-        return seed_sequence(self.seed, self.name, self.index).generate_state(n_words, dtype)
+        index = () if self.index is None else (self.index,)
+        return seed_sequence(self.seed, self.name, *index).generate_state(n_words, dtype)
 
 
 def indexed_stream(seed: int, name: str, index: int) -> np.random.Generator:
@@ -141,3 +145,18 @@ def indexed_stream(seed: int, name: str, index: int) -> np.random.Generator:
         return np.random.Generator(np.random.PCG64(seed_sequence(seed, name, index)))
     words = _state(int(seed), purpose_key(name), int(index))
     return np.random.Generator(np.random.PCG64(_Words(seed, name, index, words)))
+
+
+def named_stream(seed: int, name: str) -> np.random.Generator:
+    """:func:`emcsim.rng.stream` ``(seed, name)`` (no index), the same generator, seeded by
+    compiled arithmetic (:func:`indexed_stream`).
+
+    Examples
+    --------
+    >>> from emcsim.rng import stream
+    >>> bool((named_stream(7, "placement").random(4) == stream(7, "placement").random(4)).all())
+    True
+    """
+    check_seed(seed)
+    words = _state(int(seed), purpose_key(name), -1)
+    return np.random.Generator(np.random.PCG64(_Words(seed, name, None, words)))

@@ -107,6 +107,30 @@ def test_indexed_stream_is_numpys_seed_sequence() -> None:
     np.testing.assert_array_equal(big.random(3), stream(5, "server", 2**64).random(3))
 
 
+def test_named_stream_is_numpys_seed_sequence() -> None:
+    """The same for a stream without an index (spawn key ``(key,)``), seed 20261225."""
+    from emcsim.rng import MAX_SEED
+    from emcsim.seed_words import _state, named_stream
+
+    rs = np.random.default_rng(20261225)
+    cases = [(s, f"e{k}") for k, s in enumerate(_EDGES)]
+    cases += [(int(rs.integers(0, MAX_SEED)) if rs.random() < 0.5 else int(rs.integers(0, 100)),
+               f"name{int(rs.integers(0, 10**6))}") for _ in range(300)]
+    cases += [(3, "placement"), (3, "capacity"), (0, "availability")]
+    for s, name in cases:
+        want = seed_sequence(s, name).generate_state(4, np.uint64)
+        np.testing.assert_array_equal(_state(s, purpose_key(name), -1), want)
+        np.testing.assert_array_equal(named_stream(s, name).random(4), stream(s, name).random(4))
+    gen = named_stream(5, "placement")  # numpy's own words for any other request
+    np.testing.assert_array_equal(gen.bit_generator.seed_seq.generate_state(3),
+                                  seed_sequence(5, "placement").generate_state(3))
+    for seed in (-1, 2**63, 1.0, True, "3"):  # refused as stream refuses them
+        with pytest.raises((TypeError, ValueError)) as want:
+            stream(seed, "placement")
+        with pytest.raises(type(want.value), match=str(want.value).split(";")[0][:20]):
+            named_stream(seed, "placement")
+
+
 @pytest.mark.parametrize("seed", [-1, 2**63, 1.0, True, "3"])
 def test_indexed_stream_refuses_seeds_as_stream_does(seed) -> None:
     from emcsim.seed_words import indexed_stream

@@ -45,8 +45,7 @@ from emcsim.network.requests import (
     served_window,
 )
 from emcsim.network.server import DISCIPLINES, EdgeServer
-from emcsim.rng import stream
-from emcsim.seed_words import indexed_stream
+from emcsim.seed_words import indexed_stream, named_stream
 from emcsim.world.regions import KIND_IDS, region_raster, scenario_regions
 
 __all__ = ["TABLE_CELLS", "TABLE_ROOM", "Fleet", "SampleRows", "build_fleet",
@@ -97,7 +96,7 @@ class Fleet:
         self.cells: dict[int, tuple[list[int], np.ndarray]] = {}
         self._res = None if self.coverage is None or setting.coverage_range is None \
             else self.coverage.resolution
-        self._avail = stream(seed, "availability") if self.p < 1.0 else None
+        self._avail = named_stream(seed, "availability") if self.p < 1.0 else None
         #: every server's uplink latencies (:meth:`uplink` draws one)
         self.up = LinkRows(seed, "uplink", n, setting.uplink, positions)
         #: every server's downlink latencies (:meth:`downlink` draws one)
@@ -555,8 +554,8 @@ def build_fleet(env: simpy.Environment, scenario: Scenario, world, seed: int,
     setting = network_setting(net)
     n = net.n_servers
     if n:
-        positions = PLACEMENTS[net.placement](world.map, n, stream(seed, "placement"))
-        caps = stream(seed, "capacity").choice(np.array(net.capacities, dtype=np.int64), n)
+        positions = PLACEMENTS[net.placement](world.map, n, named_stream(seed, "placement"))
+        caps = named_stream(seed, "capacity").choice(np.array(net.capacities, dtype=np.int64), n)
     else:
         positions = np.empty((0, 2))
         caps = np.empty(0, dtype=np.int64)

@@ -37,7 +37,7 @@ from emcsim.network.fleet import Fleet, build_fleet
 from emcsim.network.placement import PLACEMENTS
 from emcsim.network.profiles import network_setting
 from emcsim.network.radio import Coverage, LatencySetting
-from emcsim.rng import stream
+from emcsim.seed_words import named_stream
 
 __all__ = ["RANK_SPACING", "ServerLayout", "chosen_sites", "fleet_for", "plan_sites",
            "server_layout", "setting_for", "site_ranking"]
@@ -161,8 +161,8 @@ def server_layout(scenario: Scenario, world, seed: int) -> ServerLayout:
         positions = np.array([s.position for s in sites], dtype=np.float64)
         names = tuple(s.name for s in sites)
     else:
-        positions = PLACEMENTS[net.placement](world.map, n, stream(seed, "placement"))
-    caps = stream(seed, "capacity").choice(np.array(net.capacities, dtype=np.int64), n)
+        positions = PLACEMENTS[net.placement](world.map, n, named_stream(seed, "placement"))
+    caps = named_stream(seed, "capacity").choice(np.array(net.capacities, dtype=np.int64), n)
     if names:
         own = [s.capacity for s in sites]
         caps = np.array([c if o is None else o for c, o in zip(caps, own, strict=True)],

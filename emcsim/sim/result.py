@@ -165,7 +165,7 @@ def fleet_summary(cars: Sequence[CarResult]) -> dict[str, Any]:
         "fleet_failed": failed,
         "fleet_pof": failed / n if n else nan,
         "fleet_cost_mean": float(costs.mean()) if costs.size else nan,
-        "fleet_cost_p95": float(np.quantile(costs, 0.95)) if costs.size else nan,
+        "fleet_cost_p95": quantile_linear(costs, 0.95) if costs.size else nan,
         "fleet_cost_worst": float(costs.max()) if costs.size else nan,
         "fleet_edge_samples_per_tick": (float(np.mean([c.edge_samples_per_tick for c in cars]))
                                         if n else nan),

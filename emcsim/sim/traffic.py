@@ -39,7 +39,7 @@ import numpy as np
 from emcsim.config import ConfigError, Scenario
 from emcsim.control.mpc import EngineArrays
 from emcsim.headways import check_flow, check_stagger, min_gap_m, min_headway_s
-from emcsim.rng import stream
+from emcsim.seed_words import named_stream
 from emcsim.world.reference import NoReferencePathError
 from emcsim.world.world import World, line_world, od_world, world_for
 
@@ -165,7 +165,7 @@ def _arrivals(scenario: Scenario, seed: int) -> list[float]:
     if tr.arrival == "periodic":
         n = tr.cars if tr.cars else max(1, math.ceil(tr.duration_s / mean - 1e-9))
         return [k * mean for k in range(n)]
-    rng = stream(seed, "traffic")
+    rng = named_stream(seed, "traffic")
     out = [0.0]
     if tr.cars:
         if tr.cars > 1:
@@ -278,7 +278,7 @@ def _traffic(scenario: Scenario, world: World, seed: int) -> list[CarEntry]:
             entries = [(own, None, None)] * n
             points = [tuple(world.reference.points[0])] * n
         else:  # random pairs, drawn in car order
-            rng = stream(seed, "od")
+            rng = named_stream(seed, "od")
             pairs = [_od_pair(scenario, world, rng) for _ in range(n)]
             entries = [("od", None, p) for p in pairs]
             points = [(p[0], p[1]) for p in pairs]
@@ -291,7 +291,8 @@ def _traffic(scenario: Scenario, world: World, seed: int) -> list[CarEntry]:
         elif tr.od == "routes":
             order = [(r0 + k) % len(names) for k in range(n)]
         else:
-            order = stream(seed, "od").choice(len(names), n, p=weights / weights.sum()).tolist()
+            order = named_stream(seed, "od").choice(len(names), n,
+                                                    p=weights / weights.sum()).tolist()
         entries = [(names[r], names[r], None) for r in order]
         points = [tuple(starts[r]) for r in order]
         _check_district_flow(scenario, world, names, ent, weights, r0)
