@@ -1,5 +1,5 @@
-"""What several test files share: the one-line refusal check, a small district file and
-the check that no worker process is left.
+"""What several test files share: the one-line refusal check, a small district file, the
+check that no worker process is left, and a tiny sweep with its stored records.
 
 Not a test module (pytest collects ``test_*.py`` only); the test files import it by name,
 as pytest puts this folder on ``sys.path`` for the test modules in it.
@@ -7,8 +7,11 @@ as pytest puts this folder on ``sys.path`` for the test modules in it.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import multiprocessing
 import time
+from pathlib import Path
 
 
 def check_one_line_exit_2(rc: int, err: str, names: tuple[str, ...], argv: list[str]) -> None:
@@ -64,3 +67,22 @@ def no_worker_left() -> None:
     while multiprocessing.active_children() and time.monotonic() < deadline:
         time.sleep(0.05)
     assert multiprocessing.active_children() == []
+
+
+def tiny_sweep():
+    """40 ticks, 2 cells x 3 replications x 2 controllers (12 episodes)."""
+    from emcsim.config import Scenario, SweepConfig
+
+    base = Scenario().with_overrides({"mpc.max_ticks": 40})
+    sweep = SweepConfig(axes=(("network.n_servers", (0, 2)), ("network.latency", (1,))),
+                        replications=3)
+    return dataclasses.replace(base, name="tiny", sweep=sweep)
+
+
+def stored_records(path: Path) -> dict[tuple, str]:
+    """A store's records by (cell, replication, controller), as JSON text."""
+    from emcsim.experiments.store import ResultStore
+
+    with ResultStore(path, create=False) as store:
+        return {(r["cell"], r["replication"], r["controller"]):
+                json.dumps(r["record"], sort_keys=True) for r in store.records()}

@@ -11,8 +11,6 @@ leaves no worker process behind. Before the fix the first two hung for ever (the
 from __future__ import annotations
 
 import concurrent.futures.process as cf_process
-import dataclasses
-import json
 import multiprocessing
 import multiprocessing.context as mp_context
 import threading
@@ -20,33 +18,17 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import no_worker_left
+from helpers import no_worker_left, stored_records, tiny_sweep
 
-from emcsim.config import Scenario, SweepConfig
 from emcsim.experiments import executors
-from emcsim.experiments.store import ResultStore
 from emcsim.experiments.sweep import run_sweep
-
-
-def tiny() -> Scenario:
-    """40 ticks, 2 cells x 3 replications x 2 controllers (12 episodes)."""
-    base = Scenario().with_overrides({"mpc.max_ticks": 40})
-    sweep = SweepConfig(axes=(("network.n_servers", (0, 2)), ("network.latency", (1,))),
-                        replications=3)
-    return dataclasses.replace(base, name="tiny", sweep=sweep)
-
-
-def records(path: Path) -> dict[tuple, str]:
-    with ResultStore(path, create=False) as store:
-        return {(r["cell"], r["replication"], r["controller"]):
-                json.dumps(r["record"], sort_keys=True) for r in store.records()}
 
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple, str]:
     path = tmp_path_factory.mktemp("ref") / "ref.db"
-    run_sweep(tiny(), path, workers=0, progress=False)
-    return records(path)
+    run_sweep(tiny_sweep(), path, workers=0, progress=False)
+    return stored_records(path)
 
 
 def _spawn_during_the_crash(monkeypatch: pytest.MonkeyPatch, marker: Path, where: str) -> None:
@@ -93,10 +75,10 @@ def test_a_crash_while_a_worker_is_spawned(tmp_path: Path, monkeypatch: pytest.M
         monkeypatch.setattr(executors, "_start_all", lambda ex, workers: None)
     _spawn_during_the_crash(monkeypatch, tmp_path / "crashed", where)
     monkeypatch.setenv("EMCSIM_TEST_CRASH_ONCE", str(tmp_path / "crashed"))
-    summary = run_sweep(tiny(), tmp_path / "c.db", workers=2, batch_size=2, progress=False)
+    summary = run_sweep(tiny_sweep(), tmp_path / "c.db", workers=2, batch_size=2, progress=False)
     assert (tmp_path / "crashed").exists() and summary.restarts >= 1
     assert summary.ran == 12
-    assert records(tmp_path / "c.db") == reference
+    assert stored_records(tmp_path / "c.db") == reference
     no_worker_left()
 
 
@@ -114,10 +96,10 @@ def test_a_pool_whose_manager_thread_died_is_replaced(tmp_path: Path,
     seen: list[BaseException] = []
     monkeypatch.setattr(threading, "excepthook", lambda args: seen.append(args.exc_value))
     monkeypatch.setenv("EMCSIM_TEST_CRASH_ONCE", str(tmp_path / "crashed"))
-    summary = run_sweep(tiny(), tmp_path / "m.db", workers=2, batch_size=2, progress=False)
+    summary = run_sweep(tiny_sweep(), tmp_path / "m.db", workers=2, batch_size=2, progress=False)
     assert [str(e) for e in seen] == ["injected: the manager thread died"]
     assert summary.restarts >= 1 and summary.ran == 12
-    assert records(tmp_path / "m.db") == reference
+    assert stored_records(tmp_path / "m.db") == reference
     no_worker_left()
 
 
@@ -144,10 +126,10 @@ def test_a_passed_pool_that_breaks_stops_the_sweep_with_one_error(
     ex = executors.worker_pool(2)
     try:
         with pytest.raises(RuntimeError, match="the executor broke .* run the sweep again"):
-            run_sweep(tiny(), tmp_path / "p.db", executor=ex, workers=2, batch_size=2,
+            run_sweep(tiny_sweep(), tmp_path / "p.db", executor=ex, workers=2, batch_size=2,
                       progress=False)
     finally:
         executors.shutdown_pool(ex)
     no_worker_left()
-    run_sweep(tiny(), tmp_path / "p.db", workers=0, progress=False)
-    assert records(tmp_path / "p.db") == reference
+    run_sweep(tiny_sweep(), tmp_path / "p.db", workers=0, progress=False)
+    assert stored_records(tmp_path / "p.db") == reference

@@ -12,7 +12,6 @@ tests/test_hardening_processes.py.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import os
 import subprocess
@@ -21,11 +20,10 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import no_worker_left
+from helpers import no_worker_left, stored_records, tiny_sweep
 
-from emcsim.config import ConfigError, Scenario, SweepConfig
+from emcsim.config import ConfigError
 from emcsim.experiments import executors, fork_server
-from emcsim.experiments.store import ResultStore
 from emcsim.experiments.sweep import run_sweep
 
 pytestmark = pytest.mark.skipif(not fork_server.forkserver_available(),
@@ -34,24 +32,10 @@ pytestmark = pytest.mark.skipif(not fork_server.forkserver_available(),
 REPO = Path(__file__).resolve().parents[1]
 
 
-def tiny() -> Scenario:
-    """40 ticks, 2 cells x 3 replications x 2 controllers (12 episodes)."""
-    base = Scenario().with_overrides({"mpc.max_ticks": 40})
-    sweep = SweepConfig(axes=(("network.n_servers", (0, 2)), ("network.latency", (1,))),
-                        replications=3)
-    return dataclasses.replace(base, name="tiny", sweep=sweep)
-
-
-def records(path: Path) -> dict[tuple, str]:
-    with ResultStore(path, create=False) as store:
-        return {(r["cell"], r["replication"], r["controller"]):
-                json.dumps(r["record"], sort_keys=True) for r in store.records()}
-
-
 _FRESH = """
 import json, os, sys
 from pathlib import Path
-from test_fork_server import records, tiny
+from helpers import stored_records, tiny_sweep
 from emcsim.config import ConfigError
 from emcsim.experiments import executors, fork_server
 from emcsim.experiments.sweep import run_sweep
@@ -67,12 +51,12 @@ def start(ex):
 
 if __name__ == "__main__":
     out, d = {}, Path(sys.argv[1])
-    run_sweep(tiny(), d / "inline.db", workers=0, progress=False)
+    run_sweep(tiny_sweep(), d / "inline.db", workers=0, progress=False)
     ex = executors.worker_pool(2)
     try:
         out["first"] = start(ex)
         out["parent_is_driver"] = ex.submit(parent_and, "X").result()[0] == os.getpid()
-        run_sweep(tiny(), d / "forked.db", executor=ex, workers=2, batch_size=2,
+        run_sweep(tiny_sweep(), d / "forked.db", executor=ex, workers=2, batch_size=2,
                   progress=False)
     finally:
         executors.shutdown_pool(ex)
@@ -82,7 +66,7 @@ if __name__ == "__main__":
         out["changed"] = start(ex)
         out["changed_sees"] = ex.submit(parent_and, "EMCSIM_TEST_FORK_VAR").result() == (
             os.getpid(), "seen")
-        run_sweep(tiny(), d / "spawned.db", executor=ex, workers=2, batch_size=2,
+        run_sweep(tiny_sweep(), d / "spawned.db", executor=ex, workers=2, batch_size=2,
                   progress=False)
     finally:
         executors.shutdown_pool(ex)
@@ -91,7 +75,7 @@ if __name__ == "__main__":
         out["refused"] = False
     except ConfigError as exc:
         out["refused"] = "the fork server cannot be used" in str(exc)
-    out["same"] = [records(d / f"{k}.db") == records(d / "inline.db")
+    out["same"] = [stored_records(d / f"{k}.db") == stored_records(d / "inline.db")
                    for k in ("forked", "spawned")]
     print(json.dumps(out))
 """
@@ -134,14 +118,14 @@ def test_the_start_variable_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
 
 _CRASH = """
 import json, sys
-from test_fork_server import tiny
+from helpers import tiny_sweep
 from emcsim.experiments import executors
 from emcsim.experiments.sweep import run_sweep
 if __name__ == "__main__":
     ex = executors.worker_pool(2)
     method = ex._mp_context.get_start_method()
     executors.shutdown_pool(ex)
-    s = run_sweep(tiny(), sys.argv[1], workers=2, batch_size=2, progress=False)
+    s = run_sweep(tiny_sweep(), sys.argv[1], workers=2, batch_size=2, progress=False)
     print(json.dumps({"method": method, "restarts": s.restarts, "ran": s.ran}))
 """
 
@@ -149,14 +133,14 @@ if __name__ == "__main__":
 @pytest.mark.timeout(300)
 def test_a_forked_worker_that_crashes_is_replaced(tmp_path: Path) -> None:
     # the crash marker is in the environment from the driver's start, so the pools fork
-    run_sweep(tiny(), tmp_path / "ref.db", workers=0, progress=False)
+    run_sweep(tiny_sweep(), tmp_path / "ref.db", workers=0, progress=False)
     out = _python(_CRASH, tmp_path, str(tmp_path / "c.db"),
                   EMCSIM_TEST_CRASH_ONCE=str(tmp_path / "crashed"))
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert got["method"] == "forkserver" and got["restarts"] >= 1 and got["ran"] == 12
     assert (tmp_path / "crashed").exists()
-    assert records(tmp_path / "c.db") == records(tmp_path / "ref.db")
+    assert stored_records(tmp_path / "c.db") == stored_records(tmp_path / "ref.db")
 
 
 _HOLD = """

@@ -109,7 +109,7 @@ def _forked(pid: int, kids: list[int]) -> bool:
 
 
 #: The ways local workers start (EMCSIM_WORKER_START; "": the default, the fork server).
-STARTS = ["spawn"] + (["forkserver"] if sys.platform != "win32" else [])
+STARTS = ["spawn"] + (["forkserver"] if sys.platform.startswith("linux") else [])
 
 
 # -- orphans -------------------------------------------------------------------------------

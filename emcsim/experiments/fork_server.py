@@ -3,7 +3,7 @@
 A spawned worker imports numpy, scipy, numba, SimPy, shapely and emcsim and loads the
 kernels from numba's cache before its first episode: about a second of CPU a worker, paid
 again by every pool (``emcsim bench --sweep``: the start-up that kept 2 workers under 1.8x
-one). On POSIX a pool's workers are instead forked from Python's fork server
+one). On Linux a pool's workers are instead forked from Python's fork server
 (:mod:`multiprocessing.forkserver`), which this module starts once a process with
 :mod:`emcsim.experiments.fork_preload` loaded (the imports and the kernels of a short
 standard-MPC and E-MPC episode): a worker then starts in milliseconds with all of that in
@@ -13,8 +13,9 @@ The fork server is a single-threaded process that forks nothing but workers, so 
 another thread can be copied held (the reason the driver itself is never forked: it has
 threads and numba/LLVM state). It was started with the driver's environment of that time; a
 pool asked for under another environment (a variable set or changed since) is spawned, so a
-worker always sees its driver's environment as a spawned one would. Windows has no fork
-server: pools are spawned there. ``EMCSIM_WORKER_START=spawn`` spawns every pool (and
+worker always sees its driver's environment as a spawned one would. Elsewhere than on Linux
+pools are spawned (Windows has no fork server; on macOS forking a process that has loaded
+the system's frameworks is not safe). ``EMCSIM_WORKER_START=spawn`` spawns every pool (and
 ``=forkserver`` refuses to run where the fork server cannot be used).
 
 The driver-death guarantees of :func:`~emcsim.experiments.executors.worker_init` hold for
@@ -28,6 +29,7 @@ from __future__ import annotations
 import multiprocessing
 import multiprocessing.context
 import os
+import sys
 import threading
 
 from emcsim.validation import ConfigError
@@ -44,8 +46,11 @@ _server_env: dict[str, str] | None = None
 
 
 def forkserver_available() -> bool:
-    """Whether this platform has Python's fork server (POSIX)."""
-    return "forkserver" in multiprocessing.get_all_start_methods()
+    """Whether pools fork from the fork server here: on Linux (macOS has one too, but a
+    fork of a process that has loaded its system frameworks, as numpy's Accelerate, is not
+    safe there; Python spawns by default on macOS for that reason)."""
+    return sys.platform.startswith("linux") and \
+        "forkserver" in multiprocessing.get_all_start_methods()
 
 
 def start_fork_server() -> bool:
