@@ -55,7 +55,7 @@ def script_main(name: str, main: Any, argv: Any = None) -> int:
     import sys
 
     from emcsim.config import ConfigError
-    from emcsim.endings import exit_code, signal_name
+    from emcsim.endings import exit_code, interrupt_of, signal_name
     from emcsim.experiments.store import StoreError
 
     try:
@@ -63,7 +63,10 @@ def script_main(name: str, main: Any, argv: Any = None) -> int:
     except (ConfigError, StoreError) as exc:
         print(f"{name}: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt as exc:
+    except BaseException as caught:  # Ctrl-C or SIGTERM (emcsim.endings), or an error
+        exc = interrupt_of(caught)
+        if exc is None:
+            raise
         print(f"{name}: {signal_name(exc)}; what its stores hold is kept: run the same "
               "command to resume", file=sys.stderr)
         return exit_code(exc)

@@ -23,7 +23,7 @@ from emcsim.commands import (
     one_line,
 )
 from emcsim.config import MAX_SWEEP_REPLICATIONS, ConfigError, Scenario
-from emcsim.endings import signals_ignored, signum_of
+from emcsim.endings import interrupt_of, signals_ignored, signum_of
 from emcsim.validation import show
 
 __all__ = ["cmd_plan", "cmd_sweep"]
@@ -236,18 +236,16 @@ def cmd_plan(args: argparse.Namespace) -> int:
     except ValueError as exc:  # a file that is not a result store; an unachievable SLA
         bar.abort()
         raise ConfigError(_plan_words(args, str(exc))) from None
-    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: say what the store keeps
+    except BaseException as caught:  # Ctrl-C or SIGTERM (emcsim.endings): say what is kept
         bar.abort()
-        if not isinstance(inner, StoreEvaluator):
+        exc = interrupt_of(caught)
+        if exc is None or not isinstance(inner, StoreEvaluator):
             raise
         with signals_ignored():
             inner.close(terminate=True)
             stored = inner.stored()
         where = inner.store if inner.store.exists() else None
         raise SweepInterrupted(stored, None, where, signum_of(exc), what="plan") from None
-    except BaseException:
-        bar.abort()
-        raise
     finally:
         if isinstance(inner, StoreEvaluator):
             inner.close()

@@ -283,3 +283,66 @@ def test_a_cluster_that_cannot_run_the_sweep_is_one_line(case: str, tmp_path: Pa
     assert not (tmp_path / "s.db").exists()
     if preload is None:  # it waited as long as it said, not Dask's 5 s or forever
         assert 2.0 <= elapsed < 60, elapsed
+
+
+# -- a signal's exception lost in C code ----------------------------------------------------
+def _lost_signal(signum: int):
+    """A stand-in for C code that loses the handler's exception (numba boxing a structure
+    reference raises ``TypeError: StructRefProxy._numba_box_() missing 2 required positional
+    arguments``): the handler runs, its exception is swallowed, another error comes out."""
+    from emcsim import endings
+
+    handler = endings._raise_terminated if signum == signal.SIGTERM else \
+        endings._raise_interrupted
+
+    def fake(*args, **kwargs):
+        with contextlib.suppress(KeyboardInterrupt):
+            handler(signum, None)
+        raise TypeError("StructRefProxy._numba_box_() missing 2 required positional "
+                        "arguments: 'ty' and 'mi'")
+    return fake
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_an_error_raised_for_a_lost_signal_ends_as_the_signal(tmp_path: Path, monkeypatch,
+                                                              capsys, signum: int) -> None:
+    from emcsim import cli
+    from emcsim.experiments import episodes
+
+    (tmp_path / "s.toml").write_text(PLAN)
+    monkeypatch.setattr(episodes, "run_episode", _lost_signal(signum))
+    rc = cli.main(["run", str(tmp_path / "s.toml"), "--episodes", "1"])
+    err = capsys.readouterr().err
+    assert rc == 128 + signum, err
+    name = "terminated \\(SIGTERM\\)" if signum == signal.SIGTERM else "interrupted"
+    assert re.fullmatch(f"emcsim: {name}; nothing was written\n", err), err
+    # without a signal the same error is the error it is
+    monkeypatch.setattr(episodes, "run_episode", lambda *a, **k: int("x"))
+    with pytest.raises(ValueError, match="invalid literal"):
+        cli.main(["run", str(tmp_path / "s.toml"), "--episodes", "1"])
+
+
+def test_a_sweep_whose_signal_was_lost_says_what_it_stored(tmp_path: Path, monkeypatch,
+                                                          capsys) -> None:
+    from emcsim import cli
+    from emcsim.experiments import store as store_mod
+
+    (tmp_path / "s.toml").write_text(SCENARIO)
+    add, calls = store_mod.ResultStore.add, [0]
+    lost = _lost_signal(signal.SIGTERM)
+
+    def add_then_lose(self, rows):
+        calls[0] += 1
+        if calls[0] == 2:  # the second batch: the first one's rows are stored
+            lost()
+        return add(self, rows)
+
+    monkeypatch.setattr(store_mod.ResultStore, "add", add_then_lose)
+    rc = cli.main(["sweep", str(tmp_path / "s.toml"), "--store", str(tmp_path / "s.db"),
+                   "--workers", "0", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 143, err
+    m = re.fullmatch(r"emcsim: sweep terminated \(SIGTERM\): (\d+) of 24 episodes stored in "
+                     r".*s\.db; run the same command to resume\n", err)
+    assert m, err
+    assert int(m.group(1)) == _rows(tmp_path / "s.db") > 0

@@ -23,6 +23,7 @@ from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, Future, wait
 from typing import Any
 
 from emcsim.config import ConfigError
+from emcsim.endings import interrupt_of
 from emcsim.experiments.executors import SweepError, _Pool, _sigint_ignored, max_workers
 from emcsim.validation import show
 
@@ -196,12 +197,8 @@ def _mapped(fn: Callable[..., Any], args: Iterable[tuple[Any, ...]], workers: in
     except GeneratorExit:  # closed early: a normal end (the pool is kept or shut down)
         pool.close(cancel=False)
         raise
-    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop the workers now
+    except BaseException as caught:  # Ctrl-C or SIGTERM (emcsim.endings): stop the workers now
         with _sigint_ignored():
-            pool.close(cancel=True, terminate=True)
-        raise
-    except BaseException:
-        with _sigint_ignored():
-            pool.close(cancel=True)
+            pool.close(cancel=True, terminate=interrupt_of(caught) is not None)
         raise
     pool.close(cancel=False)

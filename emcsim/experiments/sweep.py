@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 
 import emcsim
 from emcsim.config import MAX_SEED, ConfigError, Scenario, load_scenario
-from emcsim.endings import signum_of
+from emcsim.endings import interrupt_of, signum_of
 from emcsim.experiments.batch import Task, run_batch
 from emcsim.experiments.executors import (
     FIRST_WORKER_S,
@@ -399,30 +399,22 @@ def run_sweep(scenario: Scenario | str | os.PathLike[str], store_path: str | os.
         return SweepSummary(**summary, ran=count["ran"], restarts=restarts,
                             elapsed_s=time.monotonic() - t0, simulated=count["simulated"],
                             batches=len(batches.cut))
-    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM (emcsim.endings), anywhere above
+    except BaseException as caught:
+        exc = interrupt_of(caught)  # Ctrl-C or SIGTERM (emcsim.endings), anywhere above
         with _sigint_ignored():
             if pool is not None:
-                pool.close(cancel=True, terminate=True)
+                pool.close(cancel=True, terminate=exc is not None)
                 pool = None
             if meter is not None:
-                meter.abort()  # the interrupt's one line says what is stored
-            stored = len(store.done_keys(h) & keys) if store is not None else 0
-            if created and count["ran"] == 0:
-                _remove_store(store)
-                store = None
-            path = store.path if store is not None else None
-        raise SweepInterrupted(stored, len(tasks), path, signum_of(exc)) from None
-    except BaseException:
-        with _sigint_ignored():
-            if pool is not None:
-                pool.close(cancel=True)
-                pool = None
-            if meter is not None:
-                meter.abort()
+                meter.abort()  # an interrupt's one line says what is stored
+            stored = len(store.done_keys(h) & keys) if store is not None and exc else 0
             if created and count["ran"] == 0:  # no empty store is left behind
                 _remove_store(store)
                 store = None
-        raise
+            path = store.path if store is not None else None
+        if exc is None:
+            raise
+        raise SweepInterrupted(stored, len(tasks), path, signum_of(exc)) from None
     finally:
         if pool is not None:
             pool.close(cancel=True)
