@@ -96,6 +96,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     """Run the benchmarks and return their figures (``_table`` is the text form)."""
     from emcsim.config import Scenario
     from emcsim.control.cost import nearest_reference_index, reference_segment
+    from emcsim.control.engine_ref import engine_ref, scratch_ref
     from emcsim.control.mpc import make_scratch, plan_at, plan_tick, tick_weights
     from emcsim.control.numpy_cost import evaluate_numpy
     from emcsim.sim.episode import engine_arrays, run_episode
@@ -134,12 +135,20 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     plan_at(a, x, y, th, idx, segs, scratch)
     reps = 200 if quick else 2000
     np_reps = 5 if quick else 20
-    times, np_times, best_times, ratios = [], [], [], []
+    # plan_tick as MpcEngine calls it: the arrays and the scratch behind one reference each
+    # (the tuple of 34 arrays costs about 3 us a call to unbox: measured beside)
+    ra, rs = engine_ref(a), scratch_ref(scratch)
+    plan_tick(ra, x, y, th, idx, rs)
+    times, np_times, best_times, ratios, tuple_times = [], [], [], [], []
     for _ in range(5):  # the three side by side in each round: the ratio sees one load
         t = time.perf_counter()
         for _ in range(reps):
-            plan_tick(a, x, y, th, idx, scratch)
+            plan_tick(ra, x, y, th, idx, rs)
         times.append((time.perf_counter() - t) / (reps * batch))
+        t = time.perf_counter()
+        for _ in range(reps // 4):
+            plan_tick(a, x, y, th, idx, scratch)
+        tuple_times.append((time.perf_counter() - t) / (reps // 4 * batch))
         t = time.perf_counter()
         for _ in range(np_reps):
             evaluate_numpy(a, x, y, th, idx, seg, w)
@@ -154,6 +163,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     best_ns = statistics.median(best_times) * 1e9
     res["engine"] = {"H": lib.H, "segment_points": lib.H, "K": lib.K, "batch": batch,
                      "ns_per_eval": ns, "evals_per_s": 1e9 / ns, "numpy_ns_per_eval": np_ns,
+                     "ns_per_eval_tuple_call": statistics.median(tuple_times) * 1e9,
                      "numpy_over_numba": statistics.median(ratios),
                      "argmin_ns_per_sample": best_ns, "argmin_samples_per_s": 1e9 / best_ns,
                      "numpy_over_argmin": np_ns / best_ns}
@@ -202,7 +212,9 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
         f"of {len(floor_runs)} runs, {min(floor_runs):,.0f}-{max(floor_runs):,.0f}); "
         f"'n ev' below: a tick costs as much time as n bare events",
         f"engine: {e['evals_per_s'] / 1e6:.2f} M evals/s ({e['ns_per_eval']:.0f} ns each; "
-        f"H={e['H']}, segment {e['segment_points']} points, batch {batch}, every cost); plain "
+        f"H={e['H']}, segment {e['segment_points']} points, batch {batch}, every cost, "
+        f"called as MpcEngine calls it; {e['ns_per_eval_tuple_call']:.0f} ns with the arrays "
+        f"passed as their tuple); plain "
         f"NumPy {e['numpy_ns_per_eval']:.0f} ns each = {e['numpy_over_numba']:.1f}x slower; "
         f"the best of the batch as the simulator takes it (plan_at, bounds skip the costs "
         f"that cannot win): {e['argmin_ns_per_sample']:.0f} ns a sample = "

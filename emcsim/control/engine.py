@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from emcsim.config import ConfigError, Scenario
+from emcsim.control.engine_ref import engine_ref, scratch_ref
 from emcsim.control.mpc import EngineArrays, make_scratch, plan_tick
 from emcsim.control.sampling import uniform_indices
 from emcsim.validation import check_bool, check_int
@@ -136,6 +137,9 @@ class MpcEngine:
         self.arrays = engine_arrays(world, scenario)
         self.K = world.library.K
         self._scratch = make_scratch(world.library.H, self.K)
+        # the same arrays behind one reference each: a call unboxes two objects instead of
+        # the 34 fields of the arrays and the 7 of the scratch (about 3 us a call)
+        self._refs = engine_ref(self.arrays), scratch_ref(self._scratch)
 
     def plan(self, pose: np.ndarray, indices: np.ndarray | None = None, *,
              count: int | None = None, rng: np.random.Generator | None = None,
@@ -192,11 +196,14 @@ class MpcEngine:
         if idx.ndim != 1 or idx.size == 0 or idx.min() < 0 or idx.max() >= self.K:
             raise ValueError(f"indices: {idx!r} is not allowed; allowed: a non-empty 1-D array "
                              f"of values in [0, {self.K})")
-        sc = self._scratch if idx.size <= self.K else make_scratch(self.world.library.H,
-                                                                   idx.size)
+        ref, sc_ref = self._refs
+        sc = self._scratch
+        if idx.size > self.K:
+            sc = make_scratch(self.world.library.H, idx.size)
+            sc_ref = scratch_ref(sc)
         x, y, th = (float(v) for v in pose)
         s = self.arrays.scale  # the pose in map units, the engine in its frame
-        best, cost, blind = plan_tick(self.arrays, x * s, y * s, th, idx, sc)
+        best, cost, blind = plan_tick(ref, x * s, y * s, th, idx, sc_ref)
         if return_costs:
             return int(best), float(cost), bool(blind), sc.costs[: idx.size].copy()
         return int(best), float(cost), bool(blind)
