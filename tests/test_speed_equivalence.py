@@ -149,6 +149,40 @@ def test_best_primitive_is_the_argmin_of_every_cost(weights: str) -> None:
     assert weights != "scenario" or checked > 0  # some blind spots were among them
 
 
+@pytest.mark.parametrize("weights", ["scenario", "negative", "infinite"])
+def test_best_primitives_is_best_primitive_of_each_slice(weights: str) -> None:
+    # one call for several servers' slices at one pose: the inputs' checks and the visiting
+    # rule are decided once for the pose, the values those of one call a slice
+    from emcsim.control.argmin import best_primitive, best_primitives
+
+    world, a = _engine()
+    rng = np.random.default_rng({"scenario": 11, "negative": 12, "infinite": 13}[weights])
+    h = a.bx.shape[1]
+    traj, row, low = np.empty((h, 2)), np.empty(h), np.empty(1000)
+    for x, y, th in _test_poses(world, rng, 200):
+        w = a.weights[rng.integers(2)].copy()
+        if weights == "negative":
+            w[rng.integers(6)] = -1.5
+        elif weights == "infinite":
+            w[rng.integers(6)] = np.inf
+        counts = rng.choice([1, 2, 5, 33, 40, 300], rng.integers(1, 6))
+        offs = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        idx = rng.integers(0, a.bx.shape[0], offs[-1])
+        *_, seg = _argmin_reference(a, x, y, th, idx[:1], w)
+        k = len(counts)
+        out_j, out_c, out_b = np.empty(k, np.int64), np.empty(k), np.empty(k, np.bool_)
+        best_primitives(x, y, th, idx, offs, a.bx, a.by, a.steer, seg, a.gx, a.gy, w, a.sdf,
+                        a.res, a.d_safe, a.r_check, a.goal_tol, a.extra, a.reach, traj, row,
+                        low, out_j, out_c, out_b)
+        for s in range(k):
+            j, c, allc = best_primitive(x, y, th, idx, offs[s], offs[s + 1], a.bx, a.by,
+                                        a.steer, seg, a.gx, a.gy, w, a.sdf, a.res, a.d_safe,
+                                        a.r_check, a.goal_tol, a.extra, a.reach, traj, row,
+                                        low)
+            assert out_j[s] == j and out_b[s] == allc
+            assert out_c[s] == c or (math.isnan(c) and math.isnan(out_c[s]))
+
+
 def test_the_visiting_order_is_numpy_s_stable_argsort() -> None:
     from emcsim.control.argmin import _stable_order
 

@@ -40,7 +40,7 @@ from emcsim._jit import nb
 from emcsim.control.cost import primitive_poses, sdf_at
 from emcsim.control.frechet import frechet_sq, frechet_sq_m10
 
-__all__ = ["best_primitive"]
+__all__ = ["best_primitive", "best_primitives"]
 
 #: Up to this many samples the next one to visit is found by a scan, beyond by one sort.
 _SCAN = 32
@@ -198,6 +198,52 @@ def _by_bound(x: float, y: float, theta: float, idx: np.ndarray, lo: int, hi: in
               gy: float, w: np.ndarray, sdf: np.ndarray, res: int, d_safe: float,
               r_check: float, goal_tol: float, extra: float, traj: np.ndarray,
               row: np.ndarray, low: np.ndarray) -> tuple[int, float, bool]:
+    """The samples in order of ``low2`` (finite inputs, no pose can reach the destination):
+    :func:`_by_bound_body` compiled once, for :func:`best_primitive`'s callers."""
+    return _by_bound_body(x, y, theta, idx, lo, hi, bx, by, steer, seg, gx, gy, w, sdf, res,
+                          d_safe, r_check, goal_tol, extra, traj, row, low)
+
+
+@nb.njit(cache=True)
+def best_primitives(x: float, y: float, theta: float, idx: np.ndarray, offsets: np.ndarray,
+                    bx: np.ndarray, by: np.ndarray, steer: np.ndarray, seg: np.ndarray,
+                    gx: float, gy: float, w: np.ndarray, sdf: np.ndarray, res: int,
+                    d_safe: float, r_check: float, goal_tol: float, extra: float,
+                    reach: float, traj: np.ndarray, row: np.ndarray, low: np.ndarray,
+                    out_j: np.ndarray, out_cost: np.ndarray, out_allc: np.ndarray) -> None:
+    """:func:`best_primitive` of each slice ``idx[offsets[s]:offsets[s + 1]]`` (non-empty)
+    at one pose, into ``out_j[s]``, ``out_cost[s]``, ``out_allc[s]``, in one call.
+
+    The same values as one :func:`best_primitive` call a slice, bit for bit: the inputs'
+    checks and the visiting rule are the pose's, so they are decided once. One call instead
+    of one a slice saves the reference counts of the ten arrays each call passes (an
+    atomic instruction each way, several percent of an E-MPC tick)."""
+    finite = (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)
+              and math.isfinite(extra) and d_safe > 0.0 and math.isfinite(d_safe))
+    for i in range(w.shape[0]):
+        finite = finite and math.isfinite(w[i]) and w[i] >= 0.0
+    far = math.sqrt((x - gx) ** 2 + (y - gy) ** 2) > reach + goal_tol + 1e-9
+    for s in range(offsets.shape[0] - 1):
+        if finite and far:
+            j, c, all_c = _by_bound_body(x, y, theta, idx, offsets[s], offsets[s + 1], bx, by,
+                                         steer, seg, gx, gy, w, sdf, res, d_safe, r_check,
+                                         goal_tol, extra, traj, row, low)
+        else:
+            j, c, all_c = _in_order(x, y, theta, idx, offsets[s], offsets[s + 1], bx, by,
+                                    steer, seg, gx, gy, w, sdf, res, d_safe, r_check,
+                                    goal_tol, extra, traj, row)
+        out_j[s] = j
+        out_cost[s] = c
+        out_allc[s] = all_c
+
+
+@nb.njit(cache=True, inline="always")
+def _by_bound_body(x: float, y: float, theta: float, idx: np.ndarray, lo: int, hi: int,
+                   bx: np.ndarray, by: np.ndarray, steer: np.ndarray, seg: np.ndarray,
+                   gx: float, gy: float, w: np.ndarray, sdf: np.ndarray, res: int,
+                   d_safe: float, r_check: float, goal_tol: float, extra: float,
+                   traj: np.ndarray, row: np.ndarray, low: np.ndarray
+                   ) -> tuple[int, float, bool]:
     """The samples in order of ``low2`` (finite inputs, no pose can reach the destination).
 
     The answer is the least ``(cost, k)``: the least cost, the first sample on ties."""

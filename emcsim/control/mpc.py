@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from emcsim._jit import nb
-from emcsim.control.argmin import best_primitive
+from emcsim.control.argmin import best_primitive, best_primitives
 from emcsim.control.cost import (
     N_FEATURES,
     clear_sight,
@@ -227,16 +227,9 @@ def plan_servers(a: EngineArrays, x: float, y: float, theta: float, near: bool,
     ``out_cost[s]``, ``out_allc[s]``.
     """
     w = a.weights[1] if near else a.weights[0]
-    # the fields read once: each read of an array field takes and gives back a reference
-    # (two atomic instructions), per server in the loop
-    bx, by, steer, sdf, traj, row, bound = a.bx, a.by, a.steer, a.sdf, sc.traj, sc.row, sc.bound
-    for s in range(offsets.shape[0] - 1):
-        j, c, all_c = best_primitive(x, y, theta, idx, offsets[s], offsets[s + 1], bx, by,
-                                     steer, seg, a.gx, a.gy, w, sdf, a.res, a.d_safe,
-                                     a.r_check, a.goal_tol, a.extra, a.reach, traj, row, bound)
-        out_j[s] = j
-        out_cost[s] = c
-        out_allc[s] = all_c
+    best_primitives(x, y, theta, idx, offsets, a.bx, a.by, a.steer, seg, a.gx, a.gy, w, a.sdf,
+                    a.res, a.d_safe, a.r_check, a.goal_tol, a.extra, a.reach, sc.traj, sc.row,
+                    sc.bound, out_j, out_cost, out_allc)
 
 
 @nb.njit(cache=True)
