@@ -65,16 +65,25 @@ def best_primitive(x: float, y: float, theta: float, idx: np.ndarray, lo: int, h
     ``reach``, the largest distance of a library pose from its start pose; ``traj``
     (H, 2), ``row`` (H,) and ``low`` (>= ``hi - lo``) are scratch.
     """
+    if _visit_by_bound(x, y, theta, gx, gy, w, d_safe, goal_tol, extra, reach):
+        return _by_bound(x, y, theta, idx, lo, hi, bx, by, steer, seg, gx, gy, w, sdf, res,
+                         d_safe, r_check, goal_tol, extra, traj, row, low)
+    return _in_order(x, y, theta, idx, lo, hi, bx, by, steer, seg, gx, gy, w, sdf, res,
+                     d_safe, r_check, goal_tol, extra, traj, row)
+
+
+@nb.njit(cache=True, inline="always")
+def _visit_by_bound(x: float, y: float, theta: float, gx: float, gy: float, w: np.ndarray,
+                    d_safe: float, goal_tol: float, extra: float, reach: float) -> bool:
+    """Whether a pose's samples are visited in order of ``low2`` (:func:`_by_bound_body`):
+    finite inputs and weights >= 0, and no pose can reach the destination; else in order
+    (:func:`_in_order`)."""
     finite = (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)
               and math.isfinite(extra) and d_safe > 0.0 and math.isfinite(d_safe))
     for i in range(w.shape[0]):
         finite = finite and math.isfinite(w[i]) and w[i] >= 0.0
     far = math.sqrt((x - gx) ** 2 + (y - gy) ** 2) > reach + goal_tol + 1e-9
-    if finite and far:
-        return _by_bound(x, y, theta, idx, lo, hi, bx, by, steer, seg, gx, gy, w, sdf, res,
-                         d_safe, r_check, goal_tol, extra, traj, row, low)
-    return _in_order(x, y, theta, idx, lo, hi, bx, by, steer, seg, gx, gy, w, sdf, res,
-                     d_safe, r_check, goal_tol, extra, traj, row)
+    return finite and far
 
 
 @nb.njit(cache=True, inline="always")
@@ -218,13 +227,9 @@ def best_primitives(x: float, y: float, theta: float, idx: np.ndarray, offsets: 
     checks and the visiting rule are the pose's, so they are decided once. One call instead
     of one a slice saves the reference counts of the ten arrays each call passes (an
     atomic instruction each way, several percent of an E-MPC tick)."""
-    finite = (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)
-              and math.isfinite(extra) and d_safe > 0.0 and math.isfinite(d_safe))
-    for i in range(w.shape[0]):
-        finite = finite and math.isfinite(w[i]) and w[i] >= 0.0
-    far = math.sqrt((x - gx) ** 2 + (y - gy) ** 2) > reach + goal_tol + 1e-9
+    by_bound = _visit_by_bound(x, y, theta, gx, gy, w, d_safe, goal_tol, extra, reach)
     for s in range(offsets.shape[0] - 1):
-        if finite and far:
+        if by_bound:
             j, c, all_c = _by_bound_body(x, y, theta, idx, offsets[s], offsets[s + 1], bx, by,
                                          steer, seg, gx, gy, w, sdf, res, d_safe, r_check,
                                          goal_tol, extra, traj, row, low)
