@@ -1,5 +1,6 @@
 """What several test files share: the one-line refusal check, a small district file, the
-check that no worker process is left, and a tiny sweep with its stored records.
+checks that no worker process is left (in this process, or among given process ids), and a
+tiny sweep with its stored records.
 
 Not a test module (pytest collects ``test_*.py`` only); the test files import it by name,
 as pytest puts this folder on ``sys.path`` for the test modules in it.
@@ -7,6 +8,7 @@ as pytest puts this folder on ``sys.path`` for the test modules in it.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import multiprocessing
@@ -86,3 +88,17 @@ def stored_records(path: Path) -> dict[tuple, str]:
     with ResultStore(path, create=False) as store:
         return {(r["cell"], r["replication"], r["controller"]):
                 json.dumps(r["record"], sort_keys=True) for r in store.records()}
+
+
+def alive(pids: list[int]) -> list[int]:
+    """Those of ``pids`` still running (a zombie, waiting to be reaped, is not): psutil's
+    view, the test skipped without it."""
+    import pytest
+
+    psutil = pytest.importorskip("psutil")
+    out = []
+    for pid in pids:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+                out.append(pid)
+    return out

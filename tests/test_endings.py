@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import pytest
-from helpers import NO_EMCSIM_PRELOAD
+from helpers import NO_EMCSIM_PRELOAD, alive
 
 PY = sys.executable
 SCENARIO = textwrap.dedent("""\
@@ -96,16 +96,6 @@ def _default_signals() -> None:
         signal.signal(s, signal.SIG_DFL)
 
 
-def _alive(pids: list[int]) -> list[int]:
-    psutil = pytest.importorskip("psutil")
-    out = []
-    for pid in pids:
-        with contextlib.suppress(psutil.NoSuchProcess):
-            if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
-                out.append(pid)
-    return out
-
-
 def _argv(c: Ending, tmp_path: Path) -> list[str]:
     store = str(tmp_path / "s.db")
     if c.command == "sweep":
@@ -163,9 +153,9 @@ def test_a_signal_ends_with_one_line_its_code_and_the_stored_count(case: str,
     if c.when == "prepare":  # nothing was stored: no store (nor -wal, -shm) is left
         assert sorted(os.listdir(tmp_path)) == ["preparing", "s.toml"]
     deadline = time.monotonic() + 10
-    while _alive(kids) and time.monotonic() < deadline:
+    while alive(kids) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert _alive(kids) == [], "a worker outlived the signal"
+    assert alive(kids) == [], "a worker outlived the signal"
     if store.exists():
         with contextlib.closing(sqlite3.connect(store)) as conn:
             assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"

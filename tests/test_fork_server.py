@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import no_worker_left, stored_records, tiny_sweep
+from helpers import alive, no_worker_left, stored_records, tiny_sweep
 
 from emcsim.config import ConfigError
 from emcsim.experiments import executors, fork_server
@@ -184,21 +184,11 @@ def test_workers_busy_in_compiled_code_die_with_their_driver(tmp_path: Path,
         proc.kill()
         proc.wait(timeout=30)
         deadline = time.monotonic() + 10
-        while time.monotonic() < deadline and _alive(psutil, kids):
+        while time.monotonic() < deadline and alive(kids):
             time.sleep(0.1)
-        assert _alive(psutil, kids) == [], "workers outlived their driver by 10 s"
+        assert alive(kids) == [], "workers outlived their driver by 10 s"
     finally:
         for k in [proc.pid, *kids]:
             with contextlib.suppress(Exception):
                 os.kill(k, 9)
 
-
-def _alive(psutil: object, pids: list[int]) -> list[int]:
-    out = []
-    for pid in pids:
-        try:
-            if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:  # type: ignore[attr-defined]
-                out.append(pid)
-        except psutil.NoSuchProcess:  # type: ignore[attr-defined]
-            pass
-    return out

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import NO_EMCSIM_PRELOAD
+from helpers import NO_EMCSIM_PRELOAD, alive
 
 from emcsim.config import ConfigError
 
@@ -52,21 +52,9 @@ def _rows(path: Path) -> int:
         return 0
 
 
-def _alive(pids: list[int]) -> list[int]:
-    psutil = pytest.importorskip("psutil")
-    out = []
-    for pid in pids:
-        try:
-            if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
-                out.append(pid)
-        except psutil.NoSuchProcess:
-            pass
-    return out
-
-
 def _reap_kill(pids: list[int]) -> None:
     """Clean-up after a failed test: end the processes this test started, by PID."""
-    for pid in _alive(pids):
+    for pid in alive(pids):
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGKILL)
 
@@ -126,9 +114,9 @@ def test_sigkill_of_the_driver_leaves_no_worker(tmp_path: Path, start: str) -> N
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
         deadline = time.monotonic() + 10
-        while _alive(kids) and time.monotonic() < deadline:
+        while alive(kids) and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert _alive(kids) == [], "workers outlived their driver by 10 s"
+        assert alive(kids) == [], "workers outlived their driver by 10 s"
     finally:
         _reap_kill([proc.pid, *kids])
     assert 2 <= _rows(store) < 32
@@ -157,9 +145,9 @@ def test_ctrl_c_ends_a_sweep_with_one_line_and_stops_workers(tmp_path: Path,
         assert m, lines[0]
         assert int(m.group(1)) == _rows(store)
         deadline = time.monotonic() + 10
-        while _alive(kids) and time.monotonic() < deadline:
+        while alive(kids) and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert _alive(kids) == []
+        assert alive(kids) == []
     finally:
         _reap_kill([proc.pid, *kids])
     again = subprocess.run([PY, "-m", "emcsim", "sweep", str(tmp_path / "s.toml"), "--store",

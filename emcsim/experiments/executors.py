@@ -100,9 +100,7 @@ def _alive(parent: int, driver_pid: int) -> bool:
         return True
     try:
         os.kill(driver_pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:  # exists, another user's (not ours: a reused process id)
+    except OSError:  # gone, or another user's process (not ours: a reused process id)
         return False
     return True
 

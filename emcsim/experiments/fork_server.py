@@ -26,6 +26,7 @@ and the worker's parent-death signal (the fork server is its parent) kills it.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import multiprocessing.context
 import os
@@ -118,8 +119,6 @@ def forget_server_pipe() -> None:
 
     fd = getattr(forkserver._forkserver, "_forkserver_alive_fd", None)
     if fd is not None and getattr(forkserver._forkserver, "_forkserver_pid", 0) is None:
-        try:
+        with contextlib.suppress(OSError):
             os.close(fd)
-        except OSError:
-            pass
         forkserver._forkserver._forkserver_alive_fd = None

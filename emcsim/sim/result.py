@@ -96,6 +96,7 @@ def quantile_linear(r: np.ndarray, q: float) -> float:
     d = b - a
     return b - d * (1 - t) if t >= 0.5 else a + d * t
 
+
 @dataclass(frozen=True)
 class CarResult:
     """One car of an episode (a row of the store's ``cars`` table).
