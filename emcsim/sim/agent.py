@@ -224,8 +224,22 @@ class AgentProcess(ListPath):
                 self._enter_bank, self._enter_serve = ak.bank_entries(self.ctx, arrays)
             r, st, m, down, qw, nw = self._enter_serve(
                 self.ctx, arrays, srv, now, t_send, limit, x, y, th, tick.near, tick.slot)
+        self._served(tick, now, r, st, m, down, qw, nw)
+
+    def _arrive_served(self, tick: Tick, _: Event | None = None) -> None:
+        """:meth:`_arrive_alone` of requests to exclusive servers whose kernel call the
+        decision before made (:func:`~emcsim.sim.agent_kernels.decide_serve`, its values
+        in ``tick.served``)."""
+        self._served(tick, self.env.now, *tick.served)
+
+    def _served(self, tick: Tick, now: float, r: int, st: int, m: int, down: float, qw: int,
+                nw: int) -> None:
+        """The rest of :meth:`_arrive_alone` after its kernel call returned ``r, st, m,
+        down, qw, nw`` (:func:`~emcsim.sim.agent_kernels.arrive_serve`'s values) at
+        ``now``."""
+        t_send = tick.t_send
         if r:  # not served: some end early, or (FIFO) a draw is needed first
-            self._entered(tick, tick.servers, srv, now, t_send, limit, r)
+            self._entered(tick, tick.servers, tick.srv, now, t_send, t_send - _EARLY, r)
             return
         if qw or nw:
             net = self.out.net
@@ -393,6 +407,13 @@ class AgentProcess(ListPath):
         fused_up = has_servers and fleet.cell_r != 0
         decide_up, cells, table_cell, key = (self.kernels.decide_up, fleet.cells,
                                              fleet.table_cell, -1)
+        # a lone agent's exclusive servers: the next tick's arrival served in the
+        # decision's kernel too (decide_serve); ``early`` >= 0: it was, with these values
+        ahead = (fused and fused_up and self._bank is None
+                 and self.kernels.decide_serve is not None)
+        decide_serve, arrive_served = self.kernels.decide_serve, self._arrive_served
+        early = st = m = qw = nw = -1
+        down = 0.0
         schedule = env.schedule
         no_servers: list[int] = []
         no_srv = self._srv[:0]
@@ -425,6 +446,7 @@ class AgentProcess(ListPath):
                 if k:
                     n_req += k
                     if key < 0:
+                        early = -1
                         if banded_up:
                             fleet.up.prepare(srv, x, y)
                         code, up = uplinks(ctx, srv, t0, t_send)
@@ -433,7 +455,14 @@ class AgentProcess(ListPath):
                         code, up = uplinks(ctx, srv, t0, t_send)
                     if code == -1:  # the usual case: one arrival for all
                         tick.pending = k
-                        if up == 0.0:
+                        if early >= 0:  # served in the decision's kernel
+                            tick.served = early, st, m, down, qw, nw
+                            if up == 0.0:
+                                arrive_served(tick)
+                            else:
+                                tick.callbacks = [arrive_served]
+                                schedule(tick, NORMAL, up)
+                        elif up == 0.0:
                             arrive(tick)
                         else:  # the tick is the arrival's event
                             tick.callbacks = [arrive]
@@ -449,7 +478,12 @@ class AgentProcess(ListPath):
             na = tick.na
             # the replies in time, the decision's step, and the next tick's local plan at
             # the new pose
-            if fused_up:  # and the next tick's requests, to a cell of the fleet's table
+            if ahead:  # and the next tick's requests, and their arrival (decide_serve)
+                t1 = env.now
+                (j, nx, ny, nth, c, reason, near, key, code, up, early, st, m, down, qw,
+                 nw) = decide_serve(ctx, x, y, th, tick.near, t + 1, na, t1,
+                                    (t1 + period) - guard)
+            elif fused_up:  # and the next tick's requests, to a cell of the fleet's table
                 t1 = env.now
                 j, nx, ny, nth, c, reason, near, key, code, up = decide_up(
                     ctx, x, y, th, tick.near, t + 1, na, t1, (t1 + period) - guard)

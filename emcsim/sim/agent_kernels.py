@@ -51,9 +51,10 @@ from emcsim.network.fifo_bank import fifo_tick
 from emcsim.network.fleet import Fleet, enter_exclusive
 from emcsim.network.radio import coverage_cell
 from emcsim.sim.agent_arrays import AgentArrays
+from emcsim.sim.list_path import EARLY
 
 __all__ = ["AgentKernels", "arrive_exclusive", "arrive_serve",
-           "bank_entries", "decide", "decide_up", "enter_bank", "enter_serve",
+           "bank_entries", "decide", "decide_serve", "decide_up", "enter_bank", "enter_serve",
            "downlinks", "first_plan", "kernels_for", "serve", "serve_batch",
            "serve_samples", "take_samples", "uplinks"]
 
@@ -205,6 +206,33 @@ def decide_up(ctx, x: float, y: float, theta: float, near: bool, t_next: int, na
             elif ctx.cell_n[key] > 0:  # no requests from a cell no server covers
                 code, up = uplinks(ctx, ctx.cell_srv[lo:lo + ctx.cell_n[key]], t0, t_send)
     return j, nx, ny, nth, c, reason, near2, key, code, up
+
+
+@nb.njit(cache=True)
+def decide_serve(ctx, x: float, y: float, theta: float, near: bool, t_next: int, na: int,
+                 t0: float, t_send: float):
+    """:func:`decide_up` for a lone agent's exclusive servers, then, when the next tick's
+    requests were drawn and all arrive together before the send time (``code`` -1), their
+    arrival at ``t0 + up`` (the instant SimPy gives their event) as :func:`arrive_serve`
+    at the new pose: nothing else reaches those servers or draws from their rows before
+    then, and an exclusive server's computation depends only on its arrival and send
+    times, so the values are those of the call on arrival
+    (:meth:`~emcsim.sim.agent.AgentProcess._arrive_served`).
+
+    Returns
+    -------
+    decide_up's ten values, then :func:`arrive_serve`'s six (``early`` -1: not served,
+    the rest ``-3, 0, 0.0, 0, 0``).
+    """
+    j, nx, ny, nth, c, reason, near2, key, code, up = decide_up(ctx, x, y, theta, near,
+                                                                t_next, na, t0, t_send)
+    if key >= 0 and code == -1 and ctx.cell_n[key] > 0:
+        lo = ctx.cell_at[key]
+        early, st, m, down, qw, nw = arrive_serve(
+            ctx, ctx.cell_srv[lo:lo + ctx.cell_n[key]], t0 + up, t_send, t_send - EARLY, nx,
+            ny, nth, near2, t_next & 1)
+        return j, nx, ny, nth, c, reason, near2, key, code, up, early, st, m, down, qw, nw
+    return j, nx, ny, nth, c, reason, near2, key, code, up, -1, -3, 0, 0.0, 0, 0
 
 
 @nb.njit(cache=True)
@@ -521,7 +549,7 @@ class AgentKernels:
         # kernel is a compiled library in memory)
         self.serve = self.serve_batch = self.serve_samples = self.take_samples = None
         self.uplinks = self.downlinks = self.arrive_exclusive = self.arrive_serve = None
-        self.decide_up = None
+        self.decide_up = self.decide_serve = None
         self.plan_tick_regions = plan_tick_regions
         if not fleet.n:
             return
@@ -534,6 +562,8 @@ class AgentKernels:
             if kernel_samples and fleet.known is None:  # (exclusive: one agent)
                 self.arrive_serve = entry_point(arrive_serve, ctx, srv, 0.0, 0.0, 0.0, x, y,
                                                 th, False, 0)
+                self.decide_serve = entry_point(decide_serve, ctx, x, y, th, False, 1, 0,
+                                                0.0, 0.0)
         if fleet.known is None:
             if kernel_samples:
                 self.serve = entry_point(serve, ctx, x, y, th, False, 0, 0, 0)

@@ -93,8 +93,8 @@ class Tick(Event):
     """
 
     __slots__ = ("pose", "t0", "deadline", "t_send", "pending", "computed", "nr", "na",
-                 "decided", "previous", "slot", "near", "servers", "srv", "sent", "env",
-                 "callbacks")
+                 "decided", "previous", "slot", "near", "servers", "srv", "sent", "served",
+                 "env", "callbacks")
     _ok = True  # SimPy's Timeout fields, the same for every tick
     _value = None
 
