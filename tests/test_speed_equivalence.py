@@ -123,7 +123,8 @@ def test_best_primitive_is_the_argmin_of_every_cost(weights: str) -> None:
     rng = np.random.default_rng({"scenario": 1, "zeros": 2, "frechet only": 3,
                                  "negative": 4, "infinite": 5}[weights])
     h = a.bx.shape[1]
-    traj, row, low = np.empty((h, 2)), np.empty(h), np.empty(1000)
+    traj, row, low = np.empty((h, 2)), np.empty(h), np.empty(900)
+    rank = np.empty(600, dtype=np.int64)
     checked = 0
     for x, y, th in _test_poses(world, rng, 300):
         w = a.weights[rng.integers(2)].copy()
@@ -142,7 +143,7 @@ def test_best_primitive_is_the_argmin_of_every_cost(weights: str) -> None:
         j, c, allc, seg = _argmin_reference(a, x, y, th, idx, w)
         got = best_primitive(x, y, th, idx, 0, n, a.bx, a.by, a.steer, seg, a.gx, a.gy, w,
                              a.sdf, a.res, a.d_safe, a.r_check, a.goal_tol, a.extra, a.reach,
-                             traj, row, low)
+                             traj, row, low, rank)
         assert got[0] == j and got[2] == allc
         assert got[1] == c or (math.isnan(c) and math.isnan(got[1]))
         checked += allc
@@ -158,7 +159,8 @@ def test_best_primitives_is_best_primitive_of_each_slice(weights: str) -> None:
     world, a = _engine()
     rng = np.random.default_rng({"scenario": 11, "negative": 12, "infinite": 13}[weights])
     h = a.bx.shape[1]
-    traj, row, low = np.empty((h, 2)), np.empty(h), np.empty(1000)
+    traj, row, low = np.empty((h, 2)), np.empty(h), np.empty(3000)
+    rank = np.empty(2000, dtype=np.int64)
     for x, y, th in _test_poses(world, rng, 200):
         w = a.weights[rng.integers(2)].copy()
         if weights == "negative":
@@ -173,12 +175,12 @@ def test_best_primitives_is_best_primitive_of_each_slice(weights: str) -> None:
         out_j, out_c, out_b = np.empty(k, np.int64), np.empty(k), np.empty(k, np.bool_)
         best_primitives(x, y, th, idx, offs, a.bx, a.by, a.steer, seg, a.gx, a.gy, w, a.sdf,
                         a.res, a.d_safe, a.r_check, a.goal_tol, a.extra, a.reach, traj, row,
-                        low, out_j, out_c, out_b)
+                        low, rank, out_j, out_c, out_b)
         for s in range(k):
             j, c, allc = best_primitive(x, y, th, idx, offs[s], offs[s + 1], a.bx, a.by,
                                         a.steer, seg, a.gx, a.gy, w, a.sdf, a.res, a.d_safe,
                                         a.r_check, a.goal_tol, a.extra, a.reach, traj, row,
-                                        low)
+                                        low, rank)
             assert out_j[s] == j and out_b[s] == allc
             assert out_c[s] == c or (math.isnan(c) and math.isnan(out_c[s]))
 
@@ -191,8 +193,10 @@ def test_the_visiting_order_is_numpy_s_stable_argsort() -> None:
         for trial in range(6):  # ties (few distinct keys) and distinct keys
             key = rng.integers(0, 4, n).astype(float) if trial % 2 else rng.random(n)
             buf = np.concatenate([key, rng.random(5)])  # only key[:n] counts
-            np.testing.assert_array_equal(_stable_order(buf, n),
-                                          np.argsort(key, kind="stable"))
+            rank, keys = np.empty(2 * n + 3, dtype=np.int64), np.empty(2 * n + 3)
+            at = _stable_order(buf, n, rank, keys)
+            assert at in (0, n)
+            np.testing.assert_array_equal(rank[at:at + n], np.argsort(key, kind="stable"))
 
 
 def test_plan_servers_and_step_and_plan_equal_plan_tick_and_execute_step() -> None:

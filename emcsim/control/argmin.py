@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from emcsim._jit import nb
+from emcsim._jit import NO_REFCOUNTS, nb
 from emcsim.control.cost import primitive_poses, sdf_at
 from emcsim.control.frechet import frechet_sq, frechet_sq_m10
 
@@ -55,19 +55,20 @@ def best_primitive(x: float, y: float, theta: float, idx: np.ndarray, lo: int, h
                    bx: np.ndarray, by: np.ndarray, steer: np.ndarray, seg: np.ndarray,
                    gx: float, gy: float, w: np.ndarray, sdf: np.ndarray, res: int,
                    d_safe: float, r_check: float, goal_tol: float, extra: float,
-                   reach: float, traj: np.ndarray, row: np.ndarray, low: np.ndarray
-                   ) -> tuple[int, float, bool]:
+                   reach: float, traj: np.ndarray, row: np.ndarray, low: np.ndarray,
+                   rank: np.ndarray) -> tuple[int, float, bool]:
     """The least-cost sample of ``idx[lo:hi]`` (first on ties), its cost, and whether all
     of them collide: the argmin of :func:`~emcsim.control.cost.evaluate_primitives` over
     ``lo:hi``, bit for bit.
 
     Parameters are those of ``evaluate_primitives`` (``lo:hi`` non-empty), and
     ``reach``, the largest distance of a library pose from its start pose; ``traj``
-    (H, 2), ``row`` (H,) and ``low`` (>= ``hi - lo``) are scratch.
+    (H, 2), ``row`` (H,), ``low`` (>= ``3 (hi - lo)``) and ``rank`` (int64, >= ``2 (hi -
+    lo)``) are scratch.
     """
     if _visit_by_bound(x, y, theta, gx, gy, w, d_safe, goal_tol, extra, reach):
         return _by_bound(x, y, theta, idx, lo, hi, bx, by, steer, seg, gx, gy, w, sdf, res,
-                         d_safe, r_check, goal_tol, extra, traj, row, low)
+                         d_safe, r_check, goal_tol, extra, traj, row, low, rank)
     return _in_order(x, y, theta, idx, lo, hi, bx, by, steer, seg, gx, gy, w, sdf, res,
                      d_safe, r_check, goal_tol, extra, traj, row)
 
@@ -95,17 +96,20 @@ def _frechet(traj: np.ndarray, seg: np.ndarray, row: np.ndarray) -> float:
     return frechet_sq(traj, seg, row)
 
 
-@nb.njit(cache=True)
-def _stable_order(key: np.ndarray, n: int) -> np.ndarray:
+@nb.njit(cache=True, **NO_REFCOUNTS)
+def _stable_order(key: np.ndarray, n: int, rank: np.ndarray, keys: np.ndarray) -> int:
     """The indices ``0 .. n - 1`` in order of ``key[:n]`` (finite), ties in index order:
-    ``np.argsort(key[:n], kind="stable")``. A merge sort (insertion-sorted runs of
-    :data:`_RUN`, then merged with their keys beside them) written out because numba's own
-    ``argsort`` compiles its generic implementation into every kernel that reaches it
-    (about 0.6 CPU s of a cold first episode); tested against NumPy's."""
-    order = np.empty(n, np.int64)
-    keys = np.empty(n)
-    tmp = np.empty(n, np.int64)
-    ktmp = np.empty(n)
+    ``np.argsort(key[:n], kind="stable")``, into ``rank[o:o + n]``; returns ``o`` (0 or
+    ``n``; ``rank`` and ``keys`` hold ``2 n`` values). A merge sort (insertion-sorted runs
+    of :data:`_RUN`, then merged with their keys beside them) written out because numba's
+    own ``argsort`` compiles its generic implementation into every kernel that reaches it
+    (about 0.6 CPU s of a cold first episode), and into the caller's scratch because the
+    kernels that call it count no references (:func:`best_primitives`); tested against
+    NumPy's."""
+    order = rank[:n]
+    tmp = rank[n:2 * n]
+    ktmp = keys[n:2 * n]
+    keys = keys[:n]
     for lo in range(0, n, _RUN):  # insertion sort of each run: stable (strictly greater moves)
         hi = min(lo + _RUN, n)
         for i in range(lo, hi):
@@ -118,6 +122,7 @@ def _stable_order(key: np.ndarray, n: int) -> np.ndarray:
             keys[q] = v
             order[q] = i
     width = _RUN
+    at = 0  # order is rank[at:at + n]
     while width < n:
         for lo in range(0, n, 2 * width):
             mid = min(lo + width, n)
@@ -145,8 +150,9 @@ def _stable_order(key: np.ndarray, n: int) -> np.ndarray:
                 o += 1
         order, tmp = tmp, order
         keys, ktmp = ktmp, keys
+        at = n - at
         width *= 2
-    return order
+    return at
 
 
 @nb.njit(cache=True)
@@ -162,7 +168,7 @@ def _ends(p0x: float, p0y: float, pnx: float, pny: float, seg: np.ndarray) -> fl
     return max(d00, dx * dx + dy * dy)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **NO_REFCOUNTS)
 def _in_order(x: float, y: float, theta: float, idx: np.ndarray, lo: int, hi: int,
               bx: np.ndarray, by: np.ndarray, steer: np.ndarray, seg: np.ndarray, gx: float,
               gy: float, w: np.ndarray, sdf: np.ndarray, res: int, d_safe: float,
@@ -201,25 +207,27 @@ def _in_order(x: float, y: float, theta: float, idx: np.ndarray, lo: int, hi: in
     return idx[best_k], best_c, all_c
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **NO_REFCOUNTS)
 def _by_bound(x: float, y: float, theta: float, idx: np.ndarray, lo: int, hi: int,
               bx: np.ndarray, by: np.ndarray, steer: np.ndarray, seg: np.ndarray, gx: float,
               gy: float, w: np.ndarray, sdf: np.ndarray, res: int, d_safe: float,
               r_check: float, goal_tol: float, extra: float, traj: np.ndarray,
-              row: np.ndarray, low: np.ndarray) -> tuple[int, float, bool]:
+              row: np.ndarray, low: np.ndarray, rank: np.ndarray
+              ) -> tuple[int, float, bool]:
     """The samples in order of ``low2`` (finite inputs, no pose can reach the destination):
     :func:`_by_bound_body` compiled once, for :func:`best_primitive`'s callers."""
     return _by_bound_body(x, y, theta, idx, lo, hi, bx, by, steer, seg, gx, gy, w, sdf, res,
-                          d_safe, r_check, goal_tol, extra, traj, row, low)
+                          d_safe, r_check, goal_tol, extra, traj, row, low, rank)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **NO_REFCOUNTS)
 def best_primitives(x: float, y: float, theta: float, idx: np.ndarray, offsets: np.ndarray,
                     bx: np.ndarray, by: np.ndarray, steer: np.ndarray, seg: np.ndarray,
                     gx: float, gy: float, w: np.ndarray, sdf: np.ndarray, res: int,
                     d_safe: float, r_check: float, goal_tol: float, extra: float,
                     reach: float, traj: np.ndarray, row: np.ndarray, low: np.ndarray,
-                    out_j: np.ndarray, out_cost: np.ndarray, out_allc: np.ndarray) -> None:
+                    rank: np.ndarray, out_j: np.ndarray, out_cost: np.ndarray,
+                    out_allc: np.ndarray) -> None:
     """:func:`best_primitive` of each slice ``idx[offsets[s]:offsets[s + 1]]`` (non-empty)
     at one pose, into ``out_j[s]``, ``out_cost[s]``, ``out_allc[s]``, in one call.
 
@@ -232,7 +240,7 @@ def best_primitives(x: float, y: float, theta: float, idx: np.ndarray, offsets: 
         if by_bound:
             j, c, all_c = _by_bound_body(x, y, theta, idx, offsets[s], offsets[s + 1], bx, by,
                                          steer, seg, gx, gy, w, sdf, res, d_safe, r_check,
-                                         goal_tol, extra, traj, row, low)
+                                         goal_tol, extra, traj, row, low, rank)
         else:
             j, c, all_c = _in_order(x, y, theta, idx, offsets[s], offsets[s + 1], bx, by,
                                     steer, seg, gx, gy, w, sdf, res, d_safe, r_check,
@@ -247,7 +255,7 @@ def _by_bound_body(x: float, y: float, theta: float, idx: np.ndarray, lo: int, h
                    bx: np.ndarray, by: np.ndarray, steer: np.ndarray, seg: np.ndarray,
                    gx: float, gy: float, w: np.ndarray, sdf: np.ndarray, res: int,
                    d_safe: float, r_check: float, goal_tol: float, extra: float,
-                   traj: np.ndarray, row: np.ndarray, low: np.ndarray
+                   traj: np.ndarray, row: np.ndarray, low: np.ndarray, rank: np.ndarray
                    ) -> tuple[int, float, bool]:
     """The samples in order of ``low2`` (finite inputs, no pose can reach the destination).
 
@@ -273,7 +281,8 @@ def _by_bound_body(x: float, y: float, theta: float, idx: np.ndarray, lo: int, h
     all_c = True
     # the visiting order: least (low2, k) first; a stable sort for a large batch, a scan
     # of the unvisited (visited ones hold inf) for a small one, where few are visited
-    order = _stable_order(low, n) if n > _SCAN else idx[:0]
+    at = _stable_order(low, n, rank, low[n:]) if n > _SCAN else 0
+    order = rank[at:at + n]
     for v in range(n):
         if n > _SCAN:
             r = order[v]

@@ -9,7 +9,7 @@ operations an array, about a tenth of an E-MPC tick in all (``py-spy --native``)
 and passing it moves one pointer. The kernels read its fields by the same names
 (``a.bx``, ``a.sdf``, ...), so every engine function compiles for either; the values are
 the same, so are the results. :class:`ScratchRef` does the same for
-:class:`~emcsim.control.mpc.Scratch` (7 arrays).
+:class:`~emcsim.control.mpc.Scratch` (8 arrays).
 """
 
 from __future__ import annotations
@@ -72,8 +72,8 @@ structref.define_proxy(ScratchRef, ScratchRefType, list(Scratch._fields))
 
 
 @nb.njit(cache=True)
-def _scratch_ref(seg, traj, row, costs, collides, feats, bound):
-    return ScratchRef(seg, traj, row, costs, collides, feats, bound)
+def _scratch_ref(seg, traj, row, costs, collides, feats, bound, rank):
+    return ScratchRef(seg, traj, row, costs, collides, feats, bound, rank)
 
 
 def scratch_ref(sc: Scratch) -> ScratchRef:

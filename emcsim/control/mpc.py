@@ -122,13 +122,14 @@ class Scratch(NamedTuple):
     collides: np.ndarray
     feats: np.ndarray
     bound: np.ndarray
+    rank: np.ndarray
 
 
 def make_scratch(H: int, batch: int) -> Scratch:  # noqa: N803 - the paper's symbol
     """Allocate scratch arrays for horizon ``H`` and up to ``batch`` samples."""
     return Scratch(np.empty((H, 2)), np.empty((H, 2)), np.empty(H), np.empty(max(batch, 1)),
                    np.empty(max(batch, 1), dtype=np.bool_), np.empty(N_FEATURES),
-                   np.empty(max(batch, 1)))
+                   np.empty(3 * max(batch, 1)), np.empty(2 * max(batch, 1), dtype=np.int64))
 
 
 @nb.njit(cache=True)
@@ -198,7 +199,7 @@ def _best_of(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray,
     n = idx.shape[0]  # lo = n - n, not 0: a literal argument compiles its own specialisation
     return best_primitive(x, y, theta, idx, n - n, n, a.bx, a.by, a.steer, seg, a.gx,
                           a.gy, w, a.sdf, a.res, a.d_safe, a.r_check, a.goal_tol, a.extra,
-                          a.reach, sc.traj, sc.row, sc.bound)
+                          a.reach, sc.traj, sc.row, sc.bound, sc.rank)
 
 
 @nb.njit(cache=True)
@@ -229,7 +230,7 @@ def plan_servers(a: EngineArrays, x: float, y: float, theta: float, near: bool,
     w = a.weights[1] if near else a.weights[0]
     best_primitives(x, y, theta, idx, offsets, a.bx, a.by, a.steer, seg, a.gx, a.gy, w, a.sdf,
                     a.res, a.d_safe, a.r_check, a.goal_tol, a.extra, a.reach, sc.traj, sc.row,
-                    sc.bound, out_j, out_cost, out_allc)
+                    sc.bound, sc.rank, out_j, out_cost, out_allc)
 
 
 @nb.njit(cache=True)
