@@ -28,7 +28,7 @@ from itertools import chain
 import numpy as np
 import simpy
 
-from emcsim._jit import nb
+from emcsim._jit import NO_REFCOUNTS, nb
 from emcsim.config import Scenario
 from emcsim.control.priors import LaplacePrior
 from emcsim.control.sampling import uniform_into
@@ -510,7 +510,7 @@ def split_ends(servers: list[int], code: np.ndarray, tend: np.ndarray, limit: fl
     return at_send, ends
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **NO_REFCOUNTS)
 def enter_exclusive(caps: np.ndarray, needs: np.ndarray, servers: np.ndarray, now: float,
                     t_send: float, period: float, budget: int, limit: float,
                     code: np.ndarray, tend: np.ndarray) -> int:

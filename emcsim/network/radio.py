@@ -18,7 +18,7 @@ import math
 import numpy as np
 import shapely
 
-from emcsim._jit import nb
+from emcsim._jit import NO_REFCOUNTS, nb
 from emcsim.network.delays import HarqProfile
 from emcsim.network.profiles import LATENCY_SETTINGS, PROFILE_A, PROFILE_B, LatencySetting
 from emcsim.world.maps import Map, raster_shape
@@ -93,15 +93,26 @@ def _coverage_raster(servers: np.ndarray, boxes: np.ndarray, coverage_range: flo
 
 @nb.njit(cache=True)
 def coverage_cell(servers: np.ndarray, boxes: np.ndarray, near: np.ndarray,
-                   near_start: np.ndarray, coverage_range: float, r: int, ix: int,
-                   iy: int, edges: np.ndarray, offsets: np.ndarray, pbox: np.ndarray,
-                   pnear: np.ndarray, pnear_start: np.ndarray) -> np.ndarray:
+                  near_start: np.ndarray, coverage_range: float, r: int, ix: int,
+                  iy: int, edges: np.ndarray, offsets: np.ndarray, pbox: np.ndarray,
+                  pnear: np.ndarray, pnear_start: np.ndarray) -> np.ndarray:
     """The servers that cover the centre of cell ``(ix, iy)``, ascending: one cell of
-    :func:`_coverage_raster`, by the same arithmetic."""
+    :func:`_coverage_raster`, by the same arithmetic (:func:`covering_into`)."""
+    hit = np.empty(servers.shape[0], dtype=np.int64)
+    n = covering_into(servers, boxes, near, near_start, coverage_range, r, ix, iy, edges,
+                      offsets, pbox, pnear, pnear_start, hit)
+    return hit[:n]
+
+
+@nb.njit(cache=True, **NO_REFCOUNTS)
+def covering_into(servers: np.ndarray, boxes: np.ndarray, near: np.ndarray,
+                  near_start: np.ndarray, coverage_range: float, r: int, ix: int, iy: int,
+                  edges: np.ndarray, offsets: np.ndarray, pbox: np.ndarray,
+                  pnear: np.ndarray, pnear_start: np.ndarray, out: np.ndarray) -> int:
+    """:func:`coverage_cell` into ``out`` (one place per server): how many servers."""
     r2 = coverage_range * coverage_range
     cy = (iy + 0.5) / r
     cx = (ix + 0.5) / r
-    hit = np.empty(servers.shape[0], dtype=np.int64)
     n = 0
     for i in range(servers.shape[0]):
         sx, sy = servers[i, 0], servers[i, 1]
@@ -109,9 +120,9 @@ def coverage_cell(servers: np.ndarray, boxes: np.ndarray, near: np.ndarray,
             continue
         if _clear(sx, sy, cx, cy, boxes, near, near_start[i], near_start[i + 1], edges,
                   offsets, pbox, pnear, pnear_start[i], pnear_start[i + 1]):
-            hit[n] = i
+            out[n] = i
             n += 1
-    return hit[:n]
+    return n
 
 
 @nb.njit(cache=True)

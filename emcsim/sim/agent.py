@@ -151,7 +151,8 @@ class AgentProcess(ListPath):
             self._stats, self._a_srv, self._a_code, self._a_tend, self._acc, fleet.caps,
             fleet.needs,
             float(fleet.period), int(fleet.budget), *prior_fields(fleet), fleet.cell_r,
-            fleet.cell_at, fleet.cell_n, fleet.cell_srv, fleet.cell_fill, *fleet.cell_cov)
+            fleet.cell_at, fleet.cell_n, fleet.cell_srv, fleet.cell_fill,
+            np.empty(n, dtype=np.int64), *fleet.cell_cov)
 
     # -- request path (callbacks, no generators) ---------------------------
     def _arrive(self, tick: Tick) -> None:

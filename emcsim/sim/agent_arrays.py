@@ -30,8 +30,8 @@ _FIELDS = ["a", "local", "segs", "sc", "ssc", "buf", "pos", "end", "srv", "cnt",
            "dend", "lat", "dlat", "order", "req", "rep", "stats", "a_srv", "a_code",
            "a_tend", "acc", "caps", "needs", "period", "budget", "prior", "pkeys", "poffs", "pidx",
            "pcum", "pbeta", "pdec", "cell_r", "cell_at", "cell_n", "cell_srv", "cell_fill",
-           "cov_srv", "cov_boxes", "cov_near", "cov_near_start", "cov_range", "cov_edges",
-           "cov_offsets", "cov_pbox", "cov_pnear", "cov_pnear_start"]
+           "cell_hit", "cov_srv", "cov_boxes", "cov_near", "cov_near_start", "cov_range",
+           "cov_edges", "cov_offsets", "cov_pbox", "cov_pnear", "cov_pnear_start"]
 
 
 class AgentArrays(structref.StructRefProxy):
@@ -61,6 +61,7 @@ class AgentArrays(structref.StructRefProxy):
     - the exclusive servers' ``caps``, ``needs``, and ``period``, ``budget``;
     - the fleet's table of the coverage cells found so far ``cell_r``, ``cell_at``,
       ``cell_n``, ``cell_srv``, ``cell_fill`` (:meth:`~emcsim.network.fleet.Fleet._cell_table`),
+      a cell's servers as a kernel finds them ``cell_hit`` (one per server),
       and what a kernel needs to find a cell itself, ``cov_*``
       (:meth:`~emcsim.network.radio.Coverage.kernel_fields`);
     - ``prior``: the servers sample from an observation history
@@ -80,14 +81,16 @@ def agent_arrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, ou
                  out_cost, out_allc, K, ubuf, upos, uend, dbuf, dpos, dend, lat, dlat,  # noqa: N803
                  order, req, rep, stats, a_srv, a_code, a_tend, acc, caps, needs, period,
                  budget, prior, pkeys, poffs, pidx, pcum, pbeta, pdec, cell_r, cell_at,
-                 cell_n, cell_srv, cell_fill, cov_srv, cov_boxes, cov_near, cov_near_start,
+                 cell_n, cell_srv, cell_fill, cell_hit, cov_srv, cov_boxes, cov_near,
+                 cov_near_start,
                  cov_range, cov_edges, cov_offsets, cov_pbox, cov_pnear, cov_pnear_start):
     """An :class:`AgentArrays` of these arrays (constructed in compiled, cached code)."""
     return AgentArrays(a, local, segs, sc, ssc, buf, pos, end, srv, cnt, idx, offs, out_j,
                        out_cost, out_allc, K, ubuf, upos, uend, dbuf, dpos, dend, lat, dlat,
                        order, req, rep, stats, a_srv, a_code, a_tend, acc, caps, needs,
                        period, budget, prior, pkeys, poffs, pidx, pcum, pbeta, pdec, cell_r,
-                       cell_at, cell_n, cell_srv, cell_fill, cov_srv, cov_boxes, cov_near,
+                       cell_at, cell_n, cell_srv, cell_fill, cell_hit, cov_srv, cov_boxes,
+                       cov_near,
                        cov_near_start, cov_range, cov_edges, cov_offsets, cov_pbox, cov_pnear,
                        cov_pnear_start)
 

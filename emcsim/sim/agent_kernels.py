@@ -49,7 +49,7 @@ from emcsim.control.priors import prior_indices
 from emcsim.control.sampling import uniform_index
 from emcsim.network.fifo_bank import fifo_tick
 from emcsim.network.fleet import Fleet, enter_exclusive
-from emcsim.network.radio import coverage_cell
+from emcsim.network.radio import covering_into
 from emcsim.sim.agent_arrays import AgentArrays
 from emcsim.sim.list_path import EARLY
 
@@ -160,11 +160,11 @@ def _find_cell(ctx, key: int) -> int:
     :meth:`~emcsim.network.fleet.Fleet.reach` asks the coverage) appended to the table;
     their first row, or -1 (nothing appended) when the table has no room."""
     r = ctx.cell_r
-    hit = coverage_cell(ctx.cov_srv, ctx.cov_boxes, ctx.cov_near, ctx.cov_near_start,
-                        ctx.cov_range, r, key % r, key // r, ctx.cov_edges, ctx.cov_offsets,
-                        ctx.cov_pbox, ctx.cov_pnear, ctx.cov_pnear_start)
+    hit = ctx.cell_hit
+    n = covering_into(ctx.cov_srv, ctx.cov_boxes, ctx.cov_near, ctx.cov_near_start,
+                      ctx.cov_range, r, key % r, key // r, ctx.cov_edges, ctx.cov_offsets,
+                      ctx.cov_pbox, ctx.cov_pnear, ctx.cov_pnear_start, hit)
     lo = ctx.cell_fill[0]
-    n = hit.shape[0]
     table = ctx.cell_srv
     if lo + n > table.shape[0]:
         return -1

@@ -28,7 +28,7 @@ import numpy as np
 import shapely
 from scipy import ndimage
 
-from emcsim._jit import nb
+from emcsim._jit import NO_REFCOUNTS, nb
 from emcsim.config import WorldConfig
 from emcsim.rng import stream
 from emcsim.world.polygons import boxed_polygon_distance, polygon_signed_distance
@@ -179,7 +179,7 @@ def signed_distance(points: np.ndarray, boxes: np.ndarray, width: float, height:
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **NO_REFCOUNTS)
 def map_clearance(px: float, py: float, boxes: np.ndarray, width: float, height: float,
                   edges: np.ndarray, offsets: np.ndarray, pbox: np.ndarray) -> float:
     """Exact signed distance of one point to the walls of ``[0, width] x [0, height]``, the
