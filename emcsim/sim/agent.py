@@ -233,6 +233,42 @@ class AgentProcess(ListPath):
         in ``tick.served``)."""
         self._served(tick, self.env.now, *tick.served)
 
+    def _arrive_groups(self, tick: Tick, lat: list[float]) -> None:
+        """Requests of ``tick`` with uplink latencies ``lat`` that differ, whose computations
+        the decision's kernel entered at their arrivals and served
+        (:func:`~emcsim.sim.agent_kernels.arrive_groups`, its values in ``tick.served``):
+        the lost and late are counted now, as :meth:`_uplinks` counts them; each other
+        arrival instant is an event, the last of them the one that sends
+        (:meth:`_arrive_served`)."""
+        net, t0, t_send = self.out.net, tick.t0, tick.t_send
+        ups = set()
+        pending = 0
+        for up in lat:
+            if up == _INF:
+                net.uplink_lost += 1
+            elif t0 + up >= t_send:
+                net.uplink_late += 1
+            else:
+                pending += 1
+                ups.add(up)
+        tick.pending = pending
+        if not ups:
+            return
+        *before, last = sorted(ups)
+        env = self.env
+        for up in before:
+            if up != 0.0:
+                Call(env, up, self._arrived)
+        if last == 0.0:
+            self._arrive_served(tick)
+        else:
+            tick.callbacks = [self._arrive_served]
+            env.schedule(tick, NORMAL, last)
+
+    def _arrived(self, _: Event) -> None:
+        """An arrival of :meth:`_arrive_groups` before the last: what it starts was entered
+        with its instant in the decision's kernel."""
+
     def _served(self, tick: Tick, now: float, r: int, st: int, m: int, down: float, qw: int,
                 nw: int) -> None:
         """The rest of :meth:`_arrive_alone` after its kernel call returned ``r, st, m,
@@ -468,6 +504,9 @@ class AgentProcess(ListPath):
                         else:  # the tick is the arrival's event
                             tick.callbacks = [arrive]
                             schedule(tick, NORMAL, up)
+                    elif early == 0:  # served in the decision's kernel (arrive_groups)
+                        tick.served = early, st, m, down, qw, nw
+                        self._arrive_groups(tick, lat[:k].tolist())
                     else:
                         self._uplinks(tick, avail, lat[:k].tolist())
             else:

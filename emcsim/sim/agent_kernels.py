@@ -53,7 +53,7 @@ from emcsim.network.radio import covering_into
 from emcsim.sim.agent_arrays import AgentArrays
 from emcsim.sim.list_path import EARLY
 
-__all__ = ["AgentKernels", "arrive_exclusive", "arrive_serve",
+__all__ = ["AgentKernels", "arrive_exclusive", "arrive_groups", "arrive_serve",
            "bank_entries", "decide", "decide_serve", "decide_up", "enter_bank", "enter_serve",
            "downlinks", "first_plan", "kernels_for", "serve", "serve_batch",
            "serve_samples", "take_samples", "uplinks"]
@@ -212,27 +212,70 @@ def decide_up(ctx, x: float, y: float, theta: float, near: bool, t_next: int, na
 def decide_serve(ctx, x: float, y: float, theta: float, near: bool, t_next: int, na: int,
                  t0: float, t_send: float):
     """:func:`decide_up` for a lone agent's exclusive servers, then, when the next tick's
-    requests were drawn and all arrive together before the send time (``code`` -1), their
-    arrival at ``t0 + up`` (the instant SimPy gives their event) as :func:`arrive_serve`
-    at the new pose: nothing else reaches those servers or draws from their rows before
-    then, and an exclusive server's computation depends only on its arrival and send
-    times, so the values are those of the call on arrival
-    (:meth:`~emcsim.sim.agent.AgentProcess._arrive_served`).
+    requests were drawn, their arrival: all together at ``t0 + up`` (the instant SimPy
+    gives their event; ``code`` -1) as :func:`arrive_serve` at the new pose, or at their
+    own instants (``code`` -2) as :func:`arrive_groups`. Nothing else reaches those
+    servers or draws from their rows before then, and an exclusive server's computation
+    depends only on its arrival and send times, so the values are those of the calls on
+    arrival (:meth:`~emcsim.sim.agent.AgentProcess._arrive_served`).
 
     Returns
     -------
-    decide_up's ten values, then :func:`arrive_serve`'s six (``early`` -1: not served,
-    the rest ``-3, 0, 0.0, 0, 0``).
+    decide_up's ten values, then :func:`arrive_serve`'s or :func:`arrive_groups`' six
+    (``early`` -1: not served, the rest ``-3, 0, 0.0, 0, 0``).
     """
     j, nx, ny, nth, c, reason, near2, key, code, up = decide_up(ctx, x, y, theta, near,
                                                                 t_next, na, t0, t_send)
-    if key >= 0 and code == -1 and ctx.cell_n[key] > 0:
+    if key >= 0 and code < 0 and ctx.cell_n[key] > 0:
         lo = ctx.cell_at[key]
-        early, st, m, down, qw, nw = arrive_serve(
-            ctx, ctx.cell_srv[lo:lo + ctx.cell_n[key]], t0 + up, t_send, t_send - EARLY, nx,
-            ny, nth, near2, t_next & 1)
+        srv = ctx.cell_srv[lo:lo + ctx.cell_n[key]]
+        if code == -1:
+            early, st, m, down, qw, nw = arrive_serve(ctx, srv, t0 + up, t_send,
+                                                      t_send - EARLY, nx, ny, nth, near2,
+                                                      t_next & 1)
+        else:
+            early, st, m, down, qw, nw = arrive_groups(ctx, srv, t0, t_send, t_send - EARLY,
+                                                       nx, ny, nth, near2, t_next & 1)
         return j, nx, ny, nth, c, reason, near2, key, code, up, early, st, m, down, qw, nw
     return j, nx, ny, nth, c, reason, near2, key, code, up, -1, -3, 0, 0.0, 0, 0
+
+
+@nb.njit(cache=True)
+def arrive_groups(ctx, srv: np.ndarray, t0: float, t_send: float, limit: float, x: float,
+                  y: float, theta: float, near: bool, slot: int
+                  ) -> tuple[int, int, int, float, int, int]:
+    """A lone agent's requests to exclusive servers ``srv`` that left at ``t0`` with
+    uplink latencies ``lat[:k]`` that differ (:func:`uplinks`' -2): each that is neither
+    lost nor late enters its server at its own arrival ``t0 + lat[s]``; when none ends
+    before ``limit``, their replies are the tick's rows, in the order in which the list
+    path's computations end at the send time (latency ascending, the servers' order
+    among equal ones: :meth:`~emcsim.sim.list_path.ListPath._computed_all` of each
+    arrival, in the order of the arrivals), served as :func:`serve_batch` serves one
+    arrival's.
+
+    Returns ``0`` and :func:`serve_batch`'s five values, or, when some computation ends
+    before ``limit`` (the list path's case), ``-1, -3, 0, 0.0, 0, 0`` (nothing drawn).
+    """
+    lat, a_srv, a_code, a_tend = ctx.lat, ctx.a_srv, ctx.a_code, ctx.a_tend
+    m = 0
+    for s in range(srv.shape[0]):  # the pending requests' positions by latency (stable)
+        up = lat[s]
+        if up == np.inf or t0 + up >= t_send:
+            continue
+        q = m
+        while q > 0 and lat[a_code[q - 1]] > up:
+            a_code[q] = a_code[q - 1]
+            q -= 1
+        a_code[q] = s
+        m += 1
+    for q in range(m):
+        s = a_code[q]
+        a_srv[q] = srv[s]
+        if enter_exclusive(ctx.caps, ctx.needs, a_srv[q:q + 1], t0 + lat[s], t_send,
+                           ctx.period, ctx.budget, limit, a_code[q:q + 1], a_tend[q:q + 1]):
+            return -1, -3, 0, 0.0, 0, 0
+    st, m2, down, qw, nw = serve_batch(ctx, x, y, theta, near, slot, m)
+    return 0, st, m2, down, qw, nw
 
 
 @nb.njit(cache=True)
