@@ -175,7 +175,7 @@ def plan_tick(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray
     return _argmin(idx, sc.costs, sc.collides, 0, idx.shape[0])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def plan_at(a: EngineArrays, x: float, y: float, theta: float, idx: np.ndarray,
             seg: np.ndarray, sc: Scratch) -> tuple[int, float, bool, bool]:
     """:func:`plan_tick` that leaves the pose's reference segment in ``seg`` (H, 2) and

@@ -436,19 +436,22 @@ class AgentProcess(ListPath):
         reach_of, available, everyone = fleet.reach, fleet.available, fleet.p >= 1.0
         fused = self.array_path and self.alone and not self.banded_down
         arrive, lat = (self._arrive_alone if fused else self._arrive), self._lat
-        self._arrive_serve = self.kernels.arrive_serve
-        decide, uplinks, ctx = self.kernels.decide, self.kernels.uplinks, self.ctx
+        kernels = self.kernels  # each resolved (compiled on a cold cache) when first read
+        self._arrive_serve = kernels.arrive_serve
+        uplinks, ctx = kernels.uplinks, self.ctx
         has_servers, banded_up = fleet.n > 0, self.banded_up
         # the next tick's requests drawn in the decision's kernel where the fleet keeps its
         # table of cells (Fleet._cell_table); ``key`` >= 0: they were
         fused_up = has_servers and fleet.cell_r != 0
-        decide_up, cells, table_cell, key = (self.kernels.decide_up, fleet.cells,
-                                             fleet.table_cell, -1)
+        cells, table_cell, key = fleet.cells, fleet.table_cell, -1
         # a lone agent's exclusive servers: the next tick's arrival served in the
         # decision's kernel too (decide_serve); ``early`` >= 0: it was, with these values
         ahead = (fused and fused_up and self._bank is None
-                 and self.kernels.decide_serve is not None)
-        decide_serve, arrive_served = self.kernels.decide_serve, self._arrive_served
+                 and kernels.decide_serve is not None)
+        decide_serve = kernels.decide_serve if ahead else None
+        decide_up = kernels.decide_up if fused_up and not ahead else None
+        decide = None if fused_up else kernels.decide
+        arrive_served = self._arrive_served
         early = st = m = qw = nw = -1
         down = 0.0
         schedule = env.schedule
@@ -460,7 +463,7 @@ class AgentProcess(ListPath):
         path_length = 0.0
         t = 0
         if n_ticks:
-            near = self.kernels.first_plan(ctx, x, y, th)
+            near = kernels.first_plan(ctx, x, y, th)
         for t in range(n_ticks):
             t0 = env.now
             deadline = t0 + period

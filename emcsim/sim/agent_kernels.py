@@ -581,44 +581,56 @@ class AgentKernels:
     (:func:`emcsim.control.fastcall.entry_point`): the agent loop calls them with arguments
     of fixed types, and numba's per-call typing of the arguments would cost more than a
     10-sample tick's evaluation. Resolving takes a few hundred microseconds, so the
-    resolved kernels are kept per argument types (:func:`kernels_for`)."""
+    resolved kernels are kept per argument types (:func:`kernels_for`).
+
+    Each kernel is resolved when first read (compiled then on a cold cache): an agent's
+    path uses some of them (a lone agent's exclusive servers :func:`decide_serve`, not
+    :func:`decide_up` nor :func:`decide`), and each is a compiled library of its own. A
+    kernel this fleet's sampling and sensing cannot use is None."""
 
     def __init__(self, a: EngineArrays, ctx: AgentArrays, pose0: np.ndarray, fleet: Fleet,
                  kernel_samples: bool, sc_server: Scratch) -> None:
         x, y, th = (float(v) for v in pose0)
-        self.first_plan = entry_point(first_plan, ctx, x, y, th)
-        self.decide = entry_point(decide, ctx, x, y, th, False, 1, 0)
-        # the servers' kernels of this fleet's sampling and sensing only (each resolved
-        # kernel is a compiled library in memory)
+        specs = {"first_plan": (first_plan, ctx, x, y, th),
+                 "decide": (decide, ctx, x, y, th, False, 1, 0)}
         self.serve = self.serve_batch = self.serve_samples = self.take_samples = None
         self.uplinks = self.downlinks = self.arrive_exclusive = self.arrive_serve = None
         self.decide_up = self.decide_serve = None
         self.plan_tick_regions = plan_tick_regions
+        self._specs = specs
         if not fleet.n:
             return
         srv = np.zeros(1, dtype=np.int64)  # an argument of the type the loop passes
-        self.uplinks = entry_point(uplinks, ctx, srv, 0.0, 0.0)
-        self.decide_up = entry_point(decide_up, ctx, x, y, th, False, 1, 0, 0.0, 0.0)
-        self.downlinks = entry_point(downlinks, ctx, 0, 0)
+        specs["uplinks"] = (uplinks, ctx, srv, 0.0, 0.0)
+        specs["decide_up"] = (decide_up, ctx, x, y, th, False, 1, 0, 0.0, 0.0)
+        specs["downlinks"] = (downlinks, ctx, 0, 0)
         if fleet.exclusive:
-            self.arrive_exclusive = entry_point(arrive_exclusive, ctx, srv, 0.0, 0.0, 0.0)
+            specs["arrive_exclusive"] = (arrive_exclusive, ctx, srv, 0.0, 0.0, 0.0)
             if kernel_samples and fleet.known is None:  # (exclusive: one agent)
-                self.arrive_serve = entry_point(arrive_serve, ctx, srv, 0.0, 0.0, 0.0, x, y,
-                                                th, False, 0)
-                self.decide_serve = entry_point(decide_serve, ctx, x, y, th, False, 1, 0,
-                                                0.0, 0.0)
+                specs["arrive_serve"] = (arrive_serve, ctx, srv, 0.0, 0.0, 0.0, x, y, th,
+                                         False, 0)
+                specs["decide_serve"] = (decide_serve, ctx, x, y, th, False, 1, 0, 0.0, 0.0)
         if fleet.known is None:
             if kernel_samples:
-                self.serve = entry_point(serve, ctx, x, y, th, False, 0, 0, 0)
-                self.serve_batch = entry_point(serve_batch, ctx, x, y, th, False, 0, 0)
+                specs["serve"] = (serve, ctx, x, y, th, False, 0, 0, 0)
+                specs["serve_batch"] = (serve_batch, ctx, x, y, th, False, 0, 0)
             else:
-                self.serve_samples = entry_point(serve_samples, ctx, x, y, th, False, 0, 0,
-                                                 0)
-            return
-        if kernel_samples:
-            self.take_samples = entry_point(take_samples, ctx, x, y, 0, 0)
-        self.plan_tick_regions = entry_point(plan_tick_regions, a, fleet.known[0], x, y, th,
-                                             srv, sc_server)
+                specs["serve_samples"] = (serve_samples, ctx, x, y, th, False, 0, 0, 0)
+        else:
+            if kernel_samples:
+                specs["take_samples"] = (take_samples, ctx, x, y, 0, 0)
+            specs["plan_tick_regions"] = (plan_tick_regions, a, fleet.known[0], x, y, th,
+                                          srv, sc_server)
+        for name in specs:  # unset: __getattr__ resolves them when first read
+            self.__dict__.pop(name, None)
+
+    def __getattr__(self, name: str):
+        spec = self.__dict__.get("_specs", {}).get(name)
+        if spec is None:
+            raise AttributeError(name)
+        got = entry_point(*spec)
+        setattr(self, name, got)
+        return got
 
 
 #: Resolved kernels by the numba type of the agent's arrays (which holds every argument
