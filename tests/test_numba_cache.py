@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -72,9 +73,10 @@ def test_kernel_modules_take_numba_from_emcsim_jit() -> None:
     """The source side of the test above: every module that decorates a cached kernel
     imports ``nb`` from :mod:`emcsim._jit` (no module imports numba on its own first)."""
     root = Path(emcsim.__file__).parent
+    takes_nb = re.compile(r"^from emcsim\._jit import (.*, )?nb(,|$)", re.MULTILINE)
     offenders = [str(p.relative_to(root)) for p in root.rglob("*.py")
                  if "cache=True" in p.read_text() and p.name != "_jit.py"
-                 and "from emcsim._jit import nb" not in p.read_text()]
+                 and not takes_nb.search(p.read_text())]
     assert not offenders
 
 
