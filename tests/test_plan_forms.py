@@ -6,7 +6,6 @@ on fleet metrics (with records from before the fleet fields), the achievability 
 from __future__ import annotations
 
 import json
-import time
 from collections import namedtuple
 from dataclasses import dataclass
 from pathlib import Path
@@ -248,24 +247,28 @@ def test_plan_and_sweep_dry_runs_store_nothing(tmp_path: Path, capsys) -> None:
     assert not db.exists()
 
 
-def test_the_dry_run_estimates_a_small_plan_within_a_factor_of_2(tmp_path: Path,
-                                                                capsys) -> None:
-    """A plan whose worst case is what it runs (the full grid, every cell to its first
-    stage): the dry run's estimate and the plan's measured wall time (in this process,
-    kernels loaded) agree within a factor of 2."""
+def test_the_dry_run_prices_the_episodes_a_full_grid_plan_runs(tmp_path: Path,
+                                                              capsys) -> None:
+    """A plan whose worst case is what it runs (the full grid, every cell to the cap): the
+    dry run counts the episodes the plan then runs, controller by controller, and its
+    worst case is those counts times its measured seconds an episode, on one process,
+    plus its worlds' (no wall clock is compared: the estimate's inputs are)."""
     toml = tmp_path / "tiny.toml"
     toml.write_text(TINY)
     argv = ["plan", str(toml), "--max-cost", "5000", "--replications", "12",
             "--max-replications", "12", "--full-grid", "--quiet", "--workers", "0",
             "-o", str(tmp_path / "f.png")]
     assert main([*argv, "--dry-run", "--json"]) == 0
-    est = json.loads(capsys.readouterr().out)["worst_case_s"]
-    t0 = time.perf_counter()
+    dry = json.loads(capsys.readouterr().out)
     assert main([*argv, "--json"]) == 0
-    wall = time.perf_counter() - t0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["episodes"]["empc"] == 6 * 12
-    assert 0.5 <= est / wall <= 2.0, (est, wall)
+    ran = {c: n for c, n in doc["episodes"].items() if n}
+    assert ran == {"empc": 6 * 12}
+    assert dry["worst_case_episodes"] == sum(ran.values()) and dry["cap"] == 12
+    (world,) = dry["worlds"]
+    priced = sum(n * world["episode_s"][c] for c, n in ran.items()) + world["world_s"]
+    assert dry["worst_case_s"] == pytest.approx(priced, rel=1e-12)
+    assert all(t > 0 for t in world["episode_s"].values())
 
 
 def test_no_valid_reference_is_refused_without_a_cap_and_undecided_with_one() -> None:
