@@ -237,21 +237,10 @@ class AgentProcess(ListPath):
         """Requests of ``tick`` with uplink latencies ``lat`` that differ, whose computations
         the decision's kernel entered at their arrivals and served
         (:func:`~emcsim.sim.agent_kernels.arrive_groups`, its values in ``tick.served``):
-        the lost and late are counted now, as :meth:`_uplinks` counts them; each other
-        arrival instant is an event, the last of them the one that sends
-        (:meth:`_arrive_served`)."""
-        net, t0, t_send = self.out.net, tick.t0, tick.t_send
-        ups = set()
-        pending = 0
-        for up in lat:
-            if up == _INF:
-                net.uplink_lost += 1
-            elif t0 + up >= t_send:
-                net.uplink_late += 1
-            else:
-                pending += 1
-                ups.add(up)
-        tick.pending = pending
+        the lost and late are counted now, as :meth:`_uplinks` counts them
+        (:meth:`_by_arrival`); each other arrival instant is an event, the last of them
+        the one that sends (:meth:`_arrive_served`)."""
+        ups = self._by_arrival(tick, range(len(lat)), lat)
         if not ups:
             return
         *before, last = sorted(ups)

@@ -40,6 +40,17 @@ class ListPath:
         after the send time) or delivered; deliveries at the same instant are one event
         (the HARQ ladder makes most of a tick's uplinks arrive together), the servers in
         their order."""
+        ups = self._by_arrival(tick, avail, lat)
+        now_servers = ups.pop(0.0, None)
+        if now_servers is not None:
+            self._arrive_all(tick, now_servers)
+        for up, servers in ups.items():
+            Call(self.env, up, partial(self._arrive_all, tick, servers))
+
+    def _by_arrival(self, tick: Tick, avail, lat: list[float]) -> dict[float, list[int]]:
+        """The requests of ``tick`` to ``avail`` (uplink latencies ``lat``) that arrive
+        before the send time, by latency in order of first appearance (the servers in
+        their order); the lost and the late are counted, ``tick.pending`` set."""
         net, t0, t_send = self.out.net, tick.t0, tick.t_send
         ups: dict[float, list[int]] = {}
         pending = 0
@@ -55,11 +66,7 @@ class ListPath:
                 else:
                     ups[up] = [i]
         tick.pending = pending
-        now_servers = ups.pop(0.0, None)
-        if now_servers is not None:
-            self._arrive_all(tick, now_servers)
-        for up, servers in ups.items():
-            Call(self.env, up, partial(self._arrive_all, tick, servers))
+        return ups
 
     def _arrive_all(self, tick: Tick, servers: list[int], _: Event | None = None) -> None:
         """Requests of ``tick`` reach ``servers`` now (in this order), through
