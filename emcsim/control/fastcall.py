@@ -19,7 +19,19 @@ from typing import Any
 
 import numba
 
-__all__ = ["entry_point"]
+__all__ = ["compiled_entry", "entry_point", "signature_of"]
+
+
+def signature_of(*args: Any) -> tuple:
+    """The numba types of ``args`` (a signature for :func:`compiled_entry`)."""
+    return tuple(numba.typeof(a) for a in args)
+
+
+def compiled_entry(kernel: Any, sig: tuple) -> Callable[..., Any]:
+    """The compiled entry point of ``kernel`` for the numba types ``sig``."""
+    if not isinstance(kernel, numba.core.dispatcher.Dispatcher):
+        return kernel
+    return kernel.compile(sig)
 
 
 def entry_point(kernel: Any, *args: Any) -> Callable[..., Any]:
@@ -31,7 +43,4 @@ def entry_point(kernel: Any, *args: Any) -> Callable[..., Any]:
     *args
         Representative arguments: later calls must pass values of the same numba types.
     """
-    if not isinstance(kernel, numba.core.dispatcher.Dispatcher):
-        return kernel
-    sig = tuple(numba.typeof(a) for a in args)
-    return kernel.compile(sig)
+    return compiled_entry(kernel, signature_of(*args))

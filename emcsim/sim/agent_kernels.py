@@ -35,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from emcsim._jit import nb
-from emcsim.control.fastcall import entry_point
+from emcsim.control.fastcall import compiled_entry, entry_point, signature_of
 from emcsim.control.mpc import (
     REASON_RUNNING,
     EngineArrays,
@@ -598,8 +598,17 @@ class AgentKernels:
         self.decide_up = self.decide_serve = None
         self.plan_tick_regions = plan_tick_regions
         self._specs = specs
-        if not fleet.n:
-            return
+        if fleet.n:
+            self._servers_kernels(a, ctx, fleet, kernel_samples, sc_server, x, y, th)
+        for name, (kernel, *args) in specs.items():  # the types only: no array is kept
+            specs[name] = kernel, signature_of(*args)
+            self.__dict__.pop(name, None)  # unset: __getattr__ resolves it when first read
+
+    def _servers_kernels(self, a: EngineArrays, ctx: AgentArrays, fleet: Fleet,
+                         kernel_samples: bool, sc_server: Scratch, x: float, y: float,
+                         th: float) -> None:
+        """The servers' kernels of this fleet's sampling and sensing, into ``_specs``."""
+        specs = self._specs
         srv = np.zeros(1, dtype=np.int64)  # an argument of the type the loop passes
         specs["uplinks"] = (uplinks, ctx, srv, 0.0, 0.0)
         specs["decide_up"] = (decide_up, ctx, x, y, th, False, 1, 0, 0.0, 0.0)
@@ -621,14 +630,12 @@ class AgentKernels:
                 specs["take_samples"] = (take_samples, ctx, x, y, 0, 0)
             specs["plan_tick_regions"] = (plan_tick_regions, a, fleet.known[0], x, y, th,
                                           srv, sc_server)
-        for name in specs:  # unset: __getattr__ resolves them when first read
-            self.__dict__.pop(name, None)
 
     def __getattr__(self, name: str):
         spec = self.__dict__.get("_specs", {}).get(name)
         if spec is None:
             raise AttributeError(name)
-        got = entry_point(*spec)
+        got = compiled_entry(*spec)
         setattr(self, name, got)
         return got
 
