@@ -23,12 +23,27 @@ __all__ = ["compiled_entry", "entry_point", "signature_of"]
 
 
 def signature_of(*args: Any) -> tuple:
-    """The numba types of ``args`` (a signature for :func:`compiled_entry`)."""
+    """The numba types of ``args``: a signature for :func:`compiled_entry`, which keeps no
+    reference to the arguments themselves.
+
+    Parameters
+    ----------
+    *args
+        Representative arguments of a kernel.
+    """
     return tuple(numba.typeof(a) for a in args)
 
 
 def compiled_entry(kernel: Any, sig: tuple) -> Callable[..., Any]:
-    """The compiled entry point of ``kernel`` for the numba types ``sig``."""
+    """The compiled entry point of ``kernel`` for the numba types ``sig`` (compiled, or
+    loaded from the cache, on first use).
+
+    Parameters
+    ----------
+    kernel : numba dispatcher (or a plain function under ``NUMBA_DISABLE_JIT``)
+    sig : tuple of numba types
+        As :func:`signature_of` gives them.
+    """
     if not isinstance(kernel, numba.core.dispatcher.Dispatcher):
         return kernel
     return kernel.compile(sig)
