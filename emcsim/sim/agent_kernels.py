@@ -576,6 +576,11 @@ def serve_samples(ctx, x: float, y: float, theta: float, near: bool, slot: int, 
                        ctx.ssc)
 
 
+#: The kernels :class:`AgentKernels` offers that are None where the fleet cannot use them.
+_OPTIONAL = ("serve", "serve_batch", "serve_samples", "take_samples", "uplinks",
+                "downlinks", "arrive_exclusive", "arrive_serve", "decide_up", "decide_serve")
+
+
 class AgentKernels:
     """The kernels of an episode, resolved to their compiled entry points
     (:func:`emcsim.control.fastcall.entry_point`): the agent loop calls them with arguments
@@ -593,16 +598,16 @@ class AgentKernels:
         x, y, th = (float(v) for v in pose0)
         specs = {"first_plan": (first_plan, ctx, x, y, th),
                  "decide": (decide, ctx, x, y, th, False, 1, 0)}
-        self.serve = self.serve_batch = self.serve_samples = self.take_samples = None
-        self.uplinks = self.downlinks = self.arrive_exclusive = self.arrive_serve = None
-        self.decide_up = self.decide_serve = None
-        self.plan_tick_regions = plan_tick_regions
         self._specs = specs
         if fleet.n:
             self._servers_kernels(a, ctx, fleet, kernel_samples, sc_server, x, y, th)
         for name, (kernel, *args) in specs.items():  # the types only: no array is kept
             specs[name] = kernel, signature_of(*args)
-            self.__dict__.pop(name, None)  # unset: __getattr__ resolves it when first read
+        for name in _OPTIONAL:  # those in specs stay unset: __getattr__ resolves them
+            if name not in specs:
+                setattr(self, name, None)
+        if "plan_tick_regions" not in specs:
+            self.plan_tick_regions = plan_tick_regions
 
     def _servers_kernels(self, a: EngineArrays, ctx: AgentArrays, fleet: Fleet,
                          kernel_samples: bool, sc_server: Scratch, x: float, y: float,
