@@ -53,7 +53,7 @@ from emcsim.control.mpc import (
 from emcsim.network.fleet import Fleet, split_ends
 from emcsim.sim import agent_kernels as ak
 from emcsim.sim.agent_arrays import agent_arrays, prior_fields
-from emcsim.sim.agent_kernels import AgentKernels
+from emcsim.sim.agent_entries import AgentKernels, bank_entries
 from emcsim.sim.list_path import EARLY as _EARLY
 from emcsim.sim.list_path import ListPath
 from emcsim.sim.tick import DECISION_PRIORITY, Call, Decision, EmpcOutcome, Tick
@@ -84,7 +84,7 @@ class AgentProcess(ListPath):
     sc_agent, sc_server : Scratch
         The agent's scratch, and the servers' (shared: kernel calls are synchronous).
     kernels : AgentKernels or None
-        The episode's resolved kernels (:func:`~emcsim.sim.agent_kernels.kernels_for`);
+        The episode's resolved kernels (:func:`~emcsim.sim.agent_entries.kernels_for`);
         None for the first agent, which resolves them.
 
     Attributes
@@ -173,7 +173,7 @@ class AgentProcess(ListPath):
         else:  # entered into the bank, and (none early) copied into a_srv, a_code
             arrays = bank.ctx if bank.ctx is not None else bank.arrays()
             if self._enter_bank is None:
-                self._enter_bank, self._enter_serve = ak.bank_entries(self.ctx, arrays)
+                self._enter_bank, self._enter_serve = bank_entries(self.ctx, arrays)
             n_early = self._enter_bank(self.ctx, arrays, srv, now, t_send, limit)
         self._entered(tick, servers, srv, now, t_send, limit, n_early)
 
@@ -222,7 +222,7 @@ class AgentProcess(ListPath):
         else:
             arrays = bank.ctx if bank.ctx is not None else bank.arrays()
             if self._enter_serve is None:
-                self._enter_bank, self._enter_serve = ak.bank_entries(self.ctx, arrays)
+                self._enter_bank, self._enter_serve = bank_entries(self.ctx, arrays)
             r, st, m, down, qw, nw = self._enter_serve(
                 self.ctx, arrays, srv, now, t_send, limit, x, y, th, tick.near, tick.slot)
         self._served(tick, now, r, st, m, down, qw, nw)

@@ -25,7 +25,7 @@ from emcsim.network.fleet import Fleet
 from emcsim.network.layout import fleet_for
 from emcsim.seed_words import indexed_stream
 from emcsim.sim.agent import AgentProcess, EmpcOutcome
-from emcsim.sim.agent_kernels import kernels_for
+from emcsim.sim.agent_entries import kernels_for
 from emcsim.sim.result import EpisodeTrace
 
 __all__ = ["EmpcOutcome", "agent_phases", "agent_starts", "run_empc"]
