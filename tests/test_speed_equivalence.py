@@ -63,6 +63,54 @@ def test_coverage_by_cell_equals_the_whole_raster() -> None:
         np.testing.assert_array_equal(lazy.raster, whole)
 
 
+def _occupancy_whole_raster(boxes, polygons, r, width, height) -> np.ndarray:
+    """The occupied cell centres, every box and polygon tested on every cell (the code
+    before the windows of ``maps._window``)."""
+    import shapely
+
+    from emcsim.world.maps import raster_shape
+
+    ny, nx = raster_shape(r, width, height)
+    x, y = np.meshgrid((np.arange(nx) + 0.5) / r, (np.arange(ny) + 0.5) / r)
+    inner = np.zeros((ny, nx), dtype=bool)
+    for b in boxes:
+        inner |= (x >= b[0]) & (x <= b[2]) & (y >= b[1]) & (y <= b[3])
+    for poly in polygons:
+        x0, y0, x1, y1 = poly.bounds
+        win = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+        if win.any():
+            inner[win] |= shapely.intersects_xy(poly, x[win], y[win])
+    return inner
+
+
+def test_the_raster_s_windows_occupy_what_the_whole_raster_does() -> None:
+    """Each box and polygon is tested on the cells of its bounding box only: the same
+    occupancy as testing every cell, for edges on cell centres, beyond the extent and
+    anywhere between (random extents, resolutions, boxes and polygons; seed 1)."""
+    import shapely
+
+    from emcsim.world.maps import signed_distance_raster
+
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        r = int(rng.integers(5, 60))
+        w, h = float(rng.uniform(0.3, 2.5)), float(rng.uniform(0.3, 2.5))
+        nb = int(rng.integers(0, 6))
+        c = rng.integers(-3, int(w * r) + 3, size=(nb, 2))
+        d = rng.integers(0, 5, size=(nb, 2))
+        boxes = np.column_stack([(c + 0.5) / r, (c + 0.5 + d) / r]).reshape(nb, 4)
+        boxes[:nb // 2] += rng.uniform(-0.05, 0.05, size=(nb // 2, 4))  # off the centres
+        polygons = []
+        for _ in range(int(rng.integers(0, 4))):
+            cx, cy = rng.uniform(-0.2, w + 0.2), rng.uniform(-0.2, h + 0.2)
+            p = shapely.MultiPoint(rng.uniform(-0.3, 0.3, (5, 2)) + (cx, cy)).convex_hull
+            if p.area > 0:
+                polygons.append(p)
+        sdf = signed_distance_raster(boxes, r, w, h, tuple(polygons))
+        want = _occupancy_whole_raster(boxes, polygons, r, w, h)
+        np.testing.assert_array_equal(sdf < 0, want)
+
+
 # -- the simulator's kernels against plan_tick / execute_step ------------------------------
 
 def _engine(sensing: str = "none"):

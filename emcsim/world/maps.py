@@ -252,18 +252,33 @@ def signed_distance_raster(obstacles: np.ndarray, resolution: int, width: float 
     occ[:, nx + 1:] = True
     inner = np.zeros((ny, nx), dtype=bool)
     for b in obstacles:
-        inner |= (x >= b[0]) & (x <= b[2]) & (y >= b[1]) & (y <= b[3])
+        w = _window(b, r, ny, nx)
+        xs, ys = x[w], y[w]
+        inner[w] |= (xs >= b[0]) & (xs <= b[2]) & (ys >= b[1]) & (ys <= b[3])
     for poly in polygons:
-        x0, y0, x1, y1 = poly.bounds
-        win = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)  # test the bounding box only
+        x0, y0, x1, y1 = bounds = poly.bounds
+        w = _window(bounds, r, ny, nx)
+        xs, ys = x[w], y[w]
+        win = (xs >= x0) & (xs <= x1) & (ys >= y0) & (ys <= y1)  # the bounding box only
         if win.any():
-            inner[win] |= shapely.intersects_xy(poly, x[win], y[win])
+            inner[w][win] |= shapely.intersects_xy(poly, xs[win], ys[win])
     occ[1:ny + 1, 1:nx + 1] = inner
     h = 1.0 / r
     outside = ndimage.distance_transform_edt(~occ) * h - 0.5 * h
     inside = ndimage.distance_transform_edt(occ) * h - 0.5 * h
     sdf = np.where(occ, -inside, outside)[1:-1, 1:-1]
     return np.ascontiguousarray(sdf, dtype=np.float64)
+
+
+def _window(bounds, r: int, ny: int, nx: int) -> tuple[slice, slice]:
+    """The rows and columns of a raster of ``r`` cells per unit (centres ``(i + 0.5) / r``)
+    whose centres may lie in ``bounds`` (x0, y0, x1, y1), a cell wider on each side than
+    they can: the caller tests the centres in it exactly, so that a box or a polygon costs
+    its own cells, not the raster's."""
+    x0, y0, x1, y1 = (float(v) for v in bounds)
+    cols = slice(max(0, math.floor(x0 * r - 0.5) - 1), max(0, min(nx, math.ceil(x1 * r) + 1)))
+    rows = slice(max(0, math.floor(y0 * r - 0.5) - 1), max(0, min(ny, math.ceil(y1 * r) + 1)))
+    return rows, cols
 
 
 def _connected(sdf: np.ndarray, clearance: float, a: np.ndarray, b: np.ndarray,
