@@ -8,8 +8,10 @@ compared: ``event_equivalents_per_tick = floor rate / ticks per second`` is the 
 tick in bare SimPy events. For the E-MPC workloads W1 and W2 a short floor run is also
 taken right before each episode, and ``event_equivalents_per_tick_paired`` is the median of
 the pairs' ratios (the host's load drifts between the process's floor runs and the
-episodes; within a pair it hardly does). Nothing here is asserted by the tests; the
-figures are printed (and returned as JSON).
+episodes; within a pair it hardly does); for the explicit agents and the traffic flows,
+whose episodes last seconds, ``event_equivalents_per_agent_tick_paired`` takes the mean of
+a short floor run on each side of each episode (:mod:`emcsim.bench_floor`). Nothing here
+is asserted by the tests; the figures are printed (and returned as JSON).
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ from typing import Any
 import numpy as np
 import simpy
 
+from emcsim.bench_floor import floor_runs, paired_floor, simpy_floor
+
 __all__ = ["run_bench", "simpy_floor"]
 
 _FIRST_CALL = """
@@ -41,32 +45,6 @@ t2 = time.perf_counter()
 print(json.dumps({"import_and_world_s": t1 - t0, "first_episode_s": t2 - t1,
                   "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
-
-
-def simpy_floor(n: int = 100_000, repeats: int = 5) -> float:
-    """SimPy's floor on this machine: bare timeouts per second.
-
-    One process in a fresh :class:`simpy.Environment` yields ``n`` timeouts one after
-    another (each is created, scheduled, processed and resumes the process: what the
-    cheapest event of a simulation costs); the median rate of ``repeats`` runs.
-    """
-    return statistics.median(_floor_runs(n, repeats))
-
-
-def _floor_runs(n: int, repeats: int) -> list[float]:
-    rates = []
-    for _ in range(repeats):
-        env = simpy.Environment()
-
-        def loop(env: simpy.Environment):
-            for _ in range(n):
-                yield env.timeout(1.0)
-
-        env.process(loop(env))
-        t = time.perf_counter()
-        env.run()
-        rates.append(n / (time.perf_counter() - t))
-    return rates
 
 
 def _fresh_process(cold: bool = False) -> dict[str, Any]:
@@ -168,7 +146,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
                      "argmin_ns_per_sample": best_ns, "argmin_samples_per_s": 1e9 / best_ns,
                      "numpy_over_argmin": np_ns / best_ns}
 
-    floor_runs = _floor_runs(100_000, 3 if quick else 5)  # before and after the episodes
+    runs = floor_runs(100_000, 3 if quick else 5)  # before and after the episodes
     run_episode(sc, 0)
     n_ep = 5 if quick else 20
     rates, valid = [], 0
@@ -188,13 +166,13 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
                                       if quick else bench_district())
     res["osm_district"], osm_line = bench_osm(episodes=1 if quick else 3,
                                               max_ticks=1000 if quick else 3000)
-    floor_runs += _floor_runs(100_000, 3 if quick else 5)
-    floor = statistics.median(floor_runs)
+    runs += floor_runs(100_000, 3 if quick else 5)
+    floor = statistics.median(runs)
     from emcsim.bench_traffic import bench_traffic
 
     res["traffic"] = bench_traffic(quick, floor)
-    res["simpy_floor"] = {"timeouts_per_s": floor, "runs": len(floor_runs),
-                          "min": min(floor_runs), "max": max(floor_runs),
+    res["simpy_floor"] = {"timeouts_per_s": floor, "runs": len(runs),
+                          "min": min(runs), "max": max(runs),
                           "method": "one process yielding 100,000 env.timeout(1) in a fresh "
                                     "Environment; median of the runs before and after the "
                                     "episode benchmarks"}
@@ -209,7 +187,7 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
     e, m, f = res["engine"], res["mpc_episode"], res["fresh_process"]
     res["_table"] = "\n".join([
         f"SimPy floor: {floor:,.0f} bare timeouts/s ({1e6 / floor:.2f} us an event; median "
-        f"of {len(floor_runs)} runs, {min(floor_runs):,.0f}-{max(floor_runs):,.0f}); "
+        f"of {len(runs)} runs, {min(runs):,.0f}-{max(runs):,.0f}); "
         f"'n ev' below: a tick costs as much time as n bare events",
         f"engine: {e['evals_per_s'] / 1e6:.2f} M evals/s ({e['ns_per_eval']:.0f} ns each; "
         f"H={e['H']}, segment {e['segment_points']} points, batch {batch}, every cost, "
@@ -239,9 +217,11 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
           for k, v in res["empc"].items()],
         *[f"explicit agents ({v['model']}{v['label']}, 20 servers, delta1, {v['phase']} "
           f"phases, stagger {v['stagger_s']} s): "
-          + ", ".join(f"K={k}: {r:,.0f} ({floor / r:.1f} ev)"
+          + ", ".join(f"K={k}: {r:,.0f} ({floor / r:.1f} ev; "
+                      f"{v['event_equivalents_per_agent_tick_paired'][k]:.1f} paired)"
                       for k, r in v["agent_ticks_per_s_median"].items())
-          + " agent-ticks/s (median of " + str(v["repeats"]) + ")"
+          + " agent-ticks/s (median of " + str(v["repeats"]) + "; 'paired': against the "
+          "mean of a floor run on each side of each episode)"
           for v in res["agents"].values()],
         f"E-MPC W1 with an observation-history prior on every server (beta 0.5, Omega "
         f"{res['prior']['omega']}): {res['prior']['ticks_per_s_median']:,.0f} ticks/s "
@@ -277,13 +257,6 @@ class _CountingEnv(simpy.Environment):
         super().schedule(event, priority, delay)
 
 
-#: Bare timeouts of the floor run measured right before each E-MPC episode (about 20 ms, as
-#: long as an episode): the host's load drifts on the scale of seconds, so a ratio of two
-#: figures taken tens of seconds apart moves with it; a ratio of a pair taken together
-#: moves much less.
-_PAIRED_FLOOR = 30_000
-
-
 def _bench_empc(quick: bool) -> dict[str, Any]:
     import cProfile
     import pstats
@@ -305,7 +278,7 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
         run_episode(sc, 0, controller="empc")  # warm-up
         rates, floors = [], []
         for s in range(reps):  # each episode beside a short floor run: the pair sees one load
-            floors.append(_floor_runs(_PAIRED_FLOOR, 1)[0])
+            floors.append(paired_floor())
             t = time.perf_counter()
             r = run_episode(sc, s, controller="empc")
             rates.append(r.ticks / (time.perf_counter() - t))
@@ -366,21 +339,25 @@ def _bench_agents(quick: bool) -> dict[str, Any]:
     reps = 1 if quick else 3
     out = {}
     for name, (ov, label, ks) in models.items():
-        rates = {}
+        rates, paired = {}, {}
         for k in ks:
             sc = base.with_overrides({**ov, "network.agents": k})
             world = world_for(sc)
             a = engine_arrays(world, sc)
-            got = []
+            got, pairs = [], []
             for s in range(reps):
                 local = [local_samples(sc, s, world.library.K, agent=i) for i in range(k)]
+                before = paired_floor()  # a floor run on each side of the episode
                 t = time.perf_counter()
                 outs, _ = run_empc(sc, a, world, s, local)
                 got.append(sum(o.ticks for o in outs) / (time.perf_counter() - t))
+                pairs.append((before + paired_floor()) / 2 / got[-1])
             rates[k] = statistics.median(got)
+            paired[k] = statistics.median(pairs)
         out[name] = {"model": name.split("_")[0], "label": label, "stagger_s": 0.5,
                      "phase": "locked" if name.endswith("_locked") else "random",
-                     "repeats": reps, "agent_ticks_per_s_median": rates}
+                     "repeats": reps, "agent_ticks_per_s_median": rates,
+                     "event_equivalents_per_agent_tick_paired": paired}
     return out
 
 

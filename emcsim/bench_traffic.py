@@ -6,7 +6,8 @@ round robin, its servers, delta1), cars entering periodically at 230 cars a minu
 routes carry at most 237 at 8 m/s with 4.05 m cars), ``traffic.cars`` of them; the world is
 built (and the kernels warmed) before the clock starts. Quick: map 160's one route, flows of
 1 and 16 cars at 200 cars a minute. Each figure is one episode (seed 0) of E-MPC; a car's
-ticks all count.
+ticks all count. Each figure is given against the run's floor and against the mean of a
+floor run on each side of its episode (``_paired``).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ def _base(quick: bool):
 def bench_traffic(quick: bool, floor: float) -> dict[str, Any]:
     """The flows' figures; ``floor`` is the SimPy floor (bare timeouts per second) measured
     in the same run."""
+    from emcsim.bench_floor import paired_floor
     from emcsim.sim.episode import run_episode
 
     base, flow, where = _base(quick)
@@ -46,22 +48,32 @@ def bench_traffic(quick: bool, floor: float) -> dict[str, Any]:
     for n in sizes:
         sc = base.with_overrides({"traffic.cars": n, "traffic.flow_per_min": flow,
                                   "traffic.od": od})
+        before = paired_floor()  # a floor run on each side of the episode
         t = time.perf_counter()
         r = run_episode(sc, 0, controller="empc")
         wall = time.perf_counter() - t
+        beside = (before + paired_floor()) / 2
         ticks = sum(c.ticks for c in r.cars)
         rate = ticks / wall
         flows[n] = {"cars": r.fleet_cars, "agent_ticks": ticks, "wall_s": wall,
                     "agent_ticks_per_s": rate, "event_equivalents_per_agent_tick": floor / rate,
+                    "paired_floor_timeouts_per_s": beside,
+                    "event_equivalents_per_agent_tick_paired": beside / rate,
                     "fleet_pof": r.fleet_pof, "fleet_edge_samples_per_tick":
                         r.fleet_edge_samples_per_tick}
     top = max(sizes)
     ratio = flows[top]["event_equivalents_per_agent_tick"] / \
         flows[16]["event_equivalents_per_agent_tick"]
+    ratio_paired = flows[top]["event_equivalents_per_agent_tick_paired"] / \
+        flows[16]["event_equivalents_per_agent_tick_paired"]
     line = (f"traffic flows ({where}, {flow:g} cars/min): "
             + ", ".join(f"{n} cars {v['agent_ticks_per_s']:,.0f} agent-ticks/s "
-                        f"({v['event_equivalents_per_agent_tick']:.1f} ev)"
+                        f"({v['event_equivalents_per_agent_tick']:.1f} ev, "
+                        f"{v['event_equivalents_per_agent_tick_paired']:.1f} paired)"
                         for n, v in flows.items())
-            + f"; {top} cars cost {ratio:.2f}x an agent-tick at 16")
+            + f"; {top} cars cost {ratio:.2f}x an agent-tick at 16 ({ratio_paired:.2f}x "
+              f"paired; 'paired': against the mean of a floor run on each side of the "
+              f"episode)")
     return {"where": where, "flow_per_min": flow, "flows": flows,
-            f"cost_{top}_over_16": ratio, "_line": line}
+            f"cost_{top}_over_16": ratio, f"cost_{top}_over_16_paired": ratio_paired,
+            "_line": line}

@@ -39,6 +39,13 @@ def test_the_floor_and_every_ratio_to_it(bench: dict) -> None:
         for k, rate in v["agent_ticks_per_s_median"].items():
             assert math.isclose(v["event_equivalents_per_agent_tick"][k],
                                 floor["timeouts_per_s"] / rate, rel_tol=1e-12)
+            # paired: each episode against the floor runs beside it, a ratio of the same
+            # order as the global one (the host's speed within one run moves it by less
+            # than a factor of 4)
+            paired = v["event_equivalents_per_agent_tick_paired"][k]
+            assert 0.25 < paired / v["event_equivalents_per_agent_tick"][k] < 4.0
+        assert set(v["event_equivalents_per_agent_tick_paired"]) == set(
+            v["agent_ticks_per_s_median"])
     assert set(bench["agents"]["anytime"]["agent_ticks_per_s_median"]) == {"1", "16", "64"}
 
 
@@ -79,5 +86,9 @@ def test_traffic_flows_count_every_car_s_ticks(bench: dict) -> None:
                             rel_tol=1e-12)
         assert math.isclose(v["event_equivalents_per_agent_tick"],
                             floor / v["agent_ticks_per_s"], rel_tol=1e-12)
+        assert math.isclose(v["event_equivalents_per_agent_tick_paired"],
+                            v["paired_floor_timeouts_per_s"] / v["agent_ticks_per_s"],
+                            rel_tol=1e-12)
     assert math.isclose(t["cost_16_over_16"], 1.0)
+    assert math.isclose(t["cost_16_over_16_paired"], 1.0)
     assert "traffic flows" in bench["_table"]
