@@ -41,8 +41,11 @@ _KERNEL_CACHE_PATHS = """
 import importlib, json, pkgutil, sys
 import emcsim
 from numba.core.dispatcher import Dispatcher
+# fork_preload decorates no kernel: importing it is the fork server's warm-up, two episodes
+# that would compile every kernel into the empty cache (about 40 CPU seconds)
 for m in pkgutil.walk_packages(emcsim.__path__, "emcsim."):
-    if not m.name.startswith(("emcsim.plots", "emcsim.bench", "emcsim.__main__")):
+    if not m.name.startswith(("emcsim.plots", "emcsim.bench", "emcsim.__main__",
+                              "emcsim.experiments.fork_preload")):
         importlib.import_module(m.name)
 import numba
 paths = {f"{name}.{k}": v._cache.cache_path for name, mod in list(sys.modules.items())
