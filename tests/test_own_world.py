@@ -195,6 +195,24 @@ def test_grid_worlds_are_connected_and_well_planned(seed: int) -> None:
         np.testing.assert_allclose(w.reference.points[[0, -1]], [m.start, m.goal])
 
 
+def test_a_district_s_routes_share_one_raster_built_as_a_fresh_one() -> None:
+    """The raster depends on the district, not the route: both routes' maps hold the one
+    built for the first, equal to a fresh build; another district (seed) gets its own."""
+    from emcsim.world.district_world import district_for, split_rectangles
+    from emcsim.world.maps import signed_distance_raster
+
+    sc = _grid(5, iterations=2500)  # worlds no other test built
+    a, b = (world_for(sc.with_overrides({"world.route": r})).map for r in ("A", "B"))
+    assert a.sdf is b.sdf and not np.array_equal(a.start, b.start)
+    d = district_for(sc.world)
+    boxes, polygons = split_rectangles(d.obstacles)
+    fresh = signed_distance_raster(boxes, a.resolution, d.width, d.height, polygons,
+                                   square=True)
+    np.testing.assert_array_equal(a.sdf, fresh)
+    other = world_for(_grid(6, iterations=2500).with_overrides({"world.route": "A"})).map
+    assert other.sdf is not a.sdf and not np.array_equal(other.sdf, a.sdf)
+
+
 def test_grid_worlds_are_deterministic_by_seed() -> None:
     a, b, c = city_grid(seed=11), city_grid(seed=11), city_grid(seed=12)
     assert [p.wkb for p in a.obstacles] == [p.wkb for p in b.obstacles]

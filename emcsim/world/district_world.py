@@ -10,6 +10,7 @@ units uses ``min(world.sdf_resolution, MAX_RASTER_CELLS / L)`` cells per unit.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -60,6 +61,27 @@ def split_rectangles(polygons) -> tuple[np.ndarray, tuple[shapely.Polygon, ...]]
     return np.asarray(boxes, dtype=np.float64).reshape(-1, 4), tuple(rest)
 
 
+#: The last districts' rasters by (digest, extent, cells per unit): every route of a
+#: district has the same raster (a site ranking builds the world of each route in turn).
+_RASTERS: OrderedDict[tuple, np.ndarray] = OrderedDict()
+_RASTERS_KEPT = 2
+
+
+def _raster(d: District, boxes: np.ndarray, polygons: tuple, res: int) -> np.ndarray:
+    """The district's signed-distance raster at ``res`` cells per unit, built once for all
+    its routes (their maps share it; nothing writes to a map's raster)."""
+    key = (d.digest, d.extent, res)
+    sdf = _RASTERS.get(key)
+    if sdf is None:
+        sdf = signed_distance_raster(boxes, res, d.width, d.height, polygons, square=True)
+        _RASTERS[key] = sdf
+        while len(_RASTERS) > _RASTERS_KEPT:
+            _RASTERS.popitem(last=False)
+    else:
+        _RASTERS.move_to_end(key)
+    return sdf
+
+
 def district_map(d: District, cfg: WorldConfig) -> tuple[Map, Route]:
     """The map of the district's route ``cfg.route`` (default: its first)."""
     route = d.route(cfg.route or None)
@@ -72,7 +94,7 @@ def district_map(d: District, cfg: WorldConfig) -> tuple[Map, Route]:
                 else "world.kind: the city grid")
         raise ConfigError(f"{what} is {longest * k:g} m across; allowed: at most "
                           f"{MAX_RASTER_CELLS // 4 * k:g} m")
-    sdf = signed_distance_raster(boxes, res, d.width, d.height, polygons, square=True)
+    sdf = _raster(d, boxes, polygons, res)
     m = Map(cfg.map_id, boxes, np.asarray(route.start, dtype=np.float64),
             np.asarray(route.goal, dtype=np.float64), sdf, res, 0, polygons, d.width,
             d.height)
