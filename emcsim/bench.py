@@ -261,7 +261,10 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
     import cProfile
     import pstats
 
+    from numba.core.dispatcher import Dispatcher
+
     from emcsim.config import Scenario
+    from emcsim.sim import agent_kernels
     from emcsim.sim.empc import run_empc
     from emcsim.sim.episode import engine_arrays, local_samples, run_episode
     from emcsim.world.world import world_for
@@ -300,11 +303,11 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
         prof.disable()
         st = pstats.Stats(prof)
         tot = sum(v[2] for v in st.stats.values())  # type: ignore[attr-defined]
-        kernels = ("first_plan", "decide", "decide_up", "uplinks", "arrive_exclusive",
-                   "arrive_serve", "enter_bank", "enter_serve", "serve_batch", "serve",
-                   "serve_samples", "downlinks", "fifo_tick", "enter_exclusive",
-                   "plan_servers", "take_samples", "plan_tick_regions")  # jitted calls, or
-        # their entry points (built-ins)
+        # the jitted calls, or their entry points (built-ins): every agent kernel and the
+        # network's the loop calls directly
+        kernels = {n for n, v in vars(agent_kernels).items()
+                   if isinstance(v, Dispatcher)} | {"fifo_tick", "enter_exclusive",
+                                                   "plan_servers", "plan_tick_regions"}
         numba_t = sum(v[2] for k, v in st.stats.items()  # type: ignore[attr-defined]
                       if k[2] in kernels or any(k[2].endswith(f".{n}>") for n in kernels))
         out[name] = {"ticks_per_s_median": statistics.median(rates), "repeats": reps,
