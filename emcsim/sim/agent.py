@@ -53,7 +53,7 @@ from emcsim.control.mpc import (
 from emcsim.network.fleet import Fleet, split_ends
 from emcsim.sim import agent_kernels as ak
 from emcsim.sim.agent_arrays import agent_arrays, prior_fields
-from emcsim.sim.agent_entries import AgentKernels, bank_entries
+from emcsim.sim.agent_entries import AgentKernels, bank_decide_entry, bank_entries
 from emcsim.sim.list_path import EARLY as _EARLY
 from emcsim.sim.list_path import ListPath
 from emcsim.sim.tick import DECISION_PRIORITY, Call, Decision, EmpcOutcome, Tick
@@ -228,9 +228,10 @@ class AgentProcess(ListPath):
         self._served(tick, now, r, st, m, down, qw, nw)
 
     def _arrive_served(self, tick: Tick, _: Event | None = None) -> None:
-        """:meth:`_arrive_alone` of requests to exclusive servers whose kernel call the
-        decision before made (:func:`~emcsim.sim.agent_kernels.decide_serve`, its values
-        in ``tick.served``)."""
+        """:meth:`_arrive_alone` of requests whose kernel call the decision before made
+        (:func:`~emcsim.sim.agent_kernels.decide_serve` for exclusive servers,
+        :func:`~emcsim.sim.agent_kernels.decide_enter` for FIFO ones; its values in
+        ``tick.served``)."""
         self._served(tick, self.env.now, *tick.served)
 
     def _arrive_groups(self, tick: Tick, lat: list[float]) -> None:
@@ -438,10 +439,17 @@ class AgentProcess(ListPath):
         ahead = (fused and fused_up and self._bank is None
                  and kernels.decide_serve is not None)
         decide_serve = kernels.decide_serve if ahead else None
-        decide_up = kernels.decide_up if fused_up and not ahead else None
+        # and a lone agent's FIFO servers: the next tick's requests entered into the bank
+        # in the decision's kernel (decide_enter); the bank's arrays read at each call
+        # (a longer sojourn log rebuilds them)
+        bank = self._bank
+        ahead_bank = fused and fused_up and bank is not None
+        decide_enter = bank_decide_entry(ctx, bank.arrays()) if ahead_bank else None
+        decide_up = kernels.decide_up if fused_up and not (ahead or ahead_bank) else None
         decide = None if fused_up else kernels.decide
         arrive_served = self._arrive_served
         early = st = m = qw = nw = -1
+        entered = False  # the next tick's requests were entered in the decision's kernel
         down = 0.0
         schedule = env.schedule
         no_servers: list[int] = []
@@ -475,7 +483,7 @@ class AgentProcess(ListPath):
                 if k:
                     n_req += k
                     if key < 0:
-                        early = -1
+                        entered = False
                         if banded_up:
                             fleet.up.prepare(srv, x, y)
                         code, up = uplinks(ctx, srv, t0, t_send)
@@ -484,7 +492,7 @@ class AgentProcess(ListPath):
                         code, up = uplinks(ctx, srv, t0, t_send)
                     if code == -1:  # the usual case: one arrival for all
                         tick.pending = k
-                        if early >= 0:  # served in the decision's kernel
+                        if entered:  # entered (and served) in the decision's kernel
                             tick.served = early, st, m, down, qw, nw
                             if up == 0.0:
                                 arrive_served(tick)
@@ -496,7 +504,8 @@ class AgentProcess(ListPath):
                         else:  # the tick is the arrival's event
                             tick.callbacks = [arrive]
                             schedule(tick, NORMAL, up)
-                    elif early == 0:  # served in the decision's kernel (arrive_groups)
+                    elif entered and early == 0:  # served in the decision's kernel
+                        # (arrive_groups)
                         tick.served = early, st, m, down, qw, nw
                         self._arrive_groups(tick, lat[:k].tolist())
                     else:
@@ -515,6 +524,12 @@ class AgentProcess(ListPath):
                 (j, nx, ny, nth, c, reason, near, key, code, up, early, st, m, down, qw,
                  nw) = decide_serve(ctx, x, y, th, tick.near, t + 1, na, t1,
                                     (t1 + period) - guard)
+                entered = early >= 0
+            elif ahead_bank:  # and their entry into the FIFO bank (decide_enter)
+                t1 = env.now
+                (j, nx, ny, nth, c, reason, near, key, code, up, entered, early, st, m, down,
+                 qw, nw) = decide_enter(ctx, bank.ctx, x, y, th, tick.near, t + 1, na, t1,
+                                        (t1 + period) - guard)
             elif fused_up:  # and the next tick's requests, to a cell of the fleet's table
                 t1 = env.now
                 j, nx, ny, nth, c, reason, near, key, code, up = decide_up(

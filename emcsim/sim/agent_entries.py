@@ -4,7 +4,7 @@ The agent loop calls its kernels with arguments of fixed types, and numba's per-
 of the arguments would cost more than a 10-sample tick's evaluation, so each kernel is
 resolved once per argument types (:func:`emcsim.control.fastcall.compiled_entry`) and kept:
 :func:`kernels_for` gives an episode's :class:`AgentKernels`, :func:`bank_entries` the FIFO
-bank's two entries.
+bank's two entries and :func:`bank_decide_entry` a lone agent's decision with its bank.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from emcsim.sim.agent_kernels import (
     arrive_exclusive,
     arrive_serve,
     decide,
+    decide_enter,
     decide_serve,
     decide_up,
     downlinks,
@@ -33,7 +34,7 @@ from emcsim.sim.agent_kernels import (
     uplinks,
 )
 
-__all__ = ["AgentKernels", "bank_entries", "kernels_for"]
+__all__ = ["AgentKernels", "bank_decide_entry", "bank_entries", "kernels_for"]
 
 
 #: :func:`enter_bank` and :func:`enter_serve` resolved by the types of the agent's and the
@@ -51,6 +52,21 @@ def bank_entries(ctx, bank) -> tuple:
         got = _BANK_ENTRIES[key] = (
             entry_point(enter_bank, ctx, bank, srv, 0.0, 0.0, 0.0),
             entry_point(enter_serve, ctx, bank, srv, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0))
+    return got
+
+
+#: :func:`decide_enter` resolved by the types of the agent's and the bank's arrays.
+_DECIDE_ENTER: dict[tuple, object] = {}
+
+
+def bank_decide_entry(ctx, bank):
+    """The compiled entry point of :func:`decide_enter` for these arrays' types (resolved,
+    and compiled on a cold cache, by a lone agent with FIFO servers only)."""
+    key = (nb.typeof(ctx), nb.typeof(bank))
+    got = _DECIDE_ENTER.get(key)
+    if got is None:
+        got = _DECIDE_ENTER[key] = entry_point(decide_enter, ctx, bank, 0.0, 0.0, 0.0,
+                                               False, 1, 0, 0.0, 0.0)
     return got
 
 

@@ -238,6 +238,35 @@ def decide_serve(ctx, x: float, y: float, theta: float, near: bool, t_next: int,
 
 
 @nb.njit(cache=True)
+def decide_enter(ctx, bank, x: float, y: float, theta: float, near: bool, t_next: int,
+                 na: int, t0: float, t_send: float):
+    """:func:`decide_serve` for a lone agent's FIFO servers (the bank's arrays ``bank``):
+    :func:`decide_up`, then, when the next tick's requests were drawn and arrive together
+    (``code`` -1), their arrival at ``t0 + up`` as :func:`enter_serve` at the new pose.
+    Nothing else enters the bank or draws from the agent's rows before then (one agent),
+    and the bank's state advances only when a request enters it (the workload recursion
+    of :func:`~emcsim.network.fifo_bank.fifo_tick`, its background arrivals drawn up to the
+    entry's instant), so the values are those of the call on arrival; a draw the bank
+    stops for (``r`` below 0) is made then, at that instant
+    (:meth:`~emcsim.network.fifo_bank.FifoBank.resume`).
+
+    Returns
+    -------
+    decide_up's ten values, then ``entered`` (the requests entered the bank) and
+    :func:`enter_serve`'s six (``0, -3, 0, 0.0, 0, 0`` when not entered).
+    """
+    j, nx, ny, nth, c, reason, near2, key, code, up = decide_up(ctx, x, y, theta, near,
+                                                                t_next, na, t0, t_send)
+    if key >= 0 and code == -1 and ctx.cell_n[key] > 0:
+        lo = ctx.cell_at[key]
+        srv = ctx.cell_srv[lo:lo + ctx.cell_n[key]]
+        r, st, m, down, qw, nw = enter_serve(ctx, bank, srv, t0 + up, t_send,
+                                             t_send - EARLY, nx, ny, nth, near2, t_next & 1)
+        return j, nx, ny, nth, c, reason, near2, key, code, up, True, r, st, m, down, qw, nw
+    return j, nx, ny, nth, c, reason, near2, key, code, up, False, 0, -3, 0, 0.0, 0, 0
+
+
+@nb.njit(cache=True)
 def arrive_groups(ctx, srv: np.ndarray, t0: float, t_send: float, limit: float, x: float,
                   y: float, theta: float, near: bool, slot: int
                   ) -> tuple[int, int, int, float, int, int]:
