@@ -5,12 +5,13 @@ apart from steady state. Every episode figure is also given as a ratio to the Si
 measured in the same process (:func:`simpy_floor`: bare timeouts per second), so that
 figures from machines of different speed, or from one machine under different load, can be
 compared: ``event_equivalents_per_tick = floor rate / ticks per second`` is the cost of a
-tick in bare SimPy events. For the E-MPC workloads W1 and W2 a short floor run is also
-taken right before each episode, and ``event_equivalents_per_tick_paired`` is the median of
-the pairs' ratios (the host's load drifts between the process's floor runs and the
-episodes; within a pair it hardly does); for the explicit agents and the traffic flows,
-whose episodes last seconds, ``event_equivalents_per_agent_tick_paired`` takes the mean of
-a short floor run on each side of each episode (:mod:`emcsim.bench_floor`). Nothing here
+tick in bare SimPy events. The host's load drifts between the process's floor runs and
+the episodes, so each episode is also paired with the mean of a short floor run on each
+side of it (:mod:`emcsim.bench_floor`): ``event_equivalents_per_tick_paired`` (E-MPC W1
+and W2) and ``event_equivalents_per_agent_tick_paired`` (explicit agents, traffic flows)
+are the medians of the pairs' ratios; ``event_equivalents_per_tick_paired_before`` is
+W1's and W2's against the run before each episode only (the pairing until the seventh
+speed session). Nothing here
 is asserted by the tests; the figures are printed (and returned as JSON).
 """
 
@@ -209,8 +210,9 @@ def run_bench(quick: bool = False) -> dict[str, Any]:
         *[f"E-MPC {k} (map 160, N=20 uniform, c_i in {{5,10,20,40}}, delta1, p=1{v['load']}): "
           f"{v['ticks_per_s_median']:,.0f} ticks/s "
           f"({v['event_equivalents_per_tick']:.1f} ev/tick; "
-          f"{v['event_equivalents_per_tick_paired']:.1f} ev/tick against a floor run beside "
-          f"each episode), median of {v['repeats']} "
+          f"{v['event_equivalents_per_tick_paired']:.1f} ev/tick against the floor runs on "
+          f"each side of each episode, {v['event_equivalents_per_tick_paired_before']:.1f} "
+          f"against the one before), median of {v['repeats']} "
           f"(setup included; "
           f"{v['setup_s']:.3f} s setup), {v['events_per_tick']:.1f} SimPy events/tick, "
           f"numba engine {v['numba_share']:.0%} of profiled time"
@@ -279,12 +281,14 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
     for name, (ov, label) in loads.items():
         sc = base.with_overrides(ov)
         run_episode(sc, 0, controller="empc")  # warm-up
-        rates, floors = [], []
-        for s in range(reps):  # each episode beside a short floor run: the pair sees one load
-            floors.append(paired_floor())
+        rates, before, after = [], [], []
+        for s in range(reps):  # each episode between two short floor runs: they see its load
+            before.append(paired_floor())
             t = time.perf_counter()
             r = run_episode(sc, s, controller="empc")
             rates.append(r.ticks / (time.perf_counter() - t))
+            after.append(paired_floor())
+        floors = [(b + f) / 2 for b, f in zip(before, after, strict=True)]
         world = world_for(sc)
         a = engine_arrays(world, sc)
         local = [local_samples(sc, 0, world.library.K)]
@@ -312,8 +316,12 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
                       if k[2] in kernels or any(k[2].endswith(f".{n}>") for n in kernels))
         out[name] = {"ticks_per_s_median": statistics.median(rates), "repeats": reps,
                      "ticks_per_s": rates, "paired_floor_timeouts_per_s": floors,
+                     "floor_before_timeouts_per_s": before,
+                     "floor_after_timeouts_per_s": after,
                      "event_equivalents_per_tick_paired": statistics.median(
                          f / r for f, r in zip(floors, rates, strict=True)),
+                     "event_equivalents_per_tick_paired_before": statistics.median(
+                         f / r for f, r in zip(before, rates, strict=True)),
                      "events_per_tick": events / max(outs[0].ticks, 1), "setup_s": setup,
                      "episode_s": total, "numba_share": numba_t / tot if tot else 0.0,
                      "load": label}

@@ -27,12 +27,20 @@ def test_the_floor_and_every_ratio_to_it(bench: dict) -> None:
         # the ratio is the floor's rate over the tick rate, recomputed here
         assert math.isclose(w["event_equivalents_per_tick"],
                             floor["timeouts_per_s"] / w["ticks_per_s_median"], rel_tol=1e-12)
-        # the paired ratio: the median of each episode's floor run over its tick rate
+        # the paired ratio: the median of each episode's floor (the mean of the runs on
+        # each side of it) over its tick rate; and against the run before it only
+        for f, b, a in zip(w["paired_floor_timeouts_per_s"], w["floor_before_timeouts_per_s"],
+                           w["floor_after_timeouts_per_s"], strict=True):
+            assert math.isclose(f, (b + a) / 2, rel_tol=1e-12)
         pairs = sorted(f / r for f, r in zip(w["paired_floor_timeouts_per_s"],
                                             w["ticks_per_s"], strict=True))
         assert len(pairs) == w["repeats"] and min(w["paired_floor_timeouts_per_s"]) > 0
         assert math.isclose(w["event_equivalents_per_tick_paired"], pairs[len(pairs) // 2],
                             rel_tol=1e-12)
+        before = sorted(f / r for f, r in zip(w["floor_before_timeouts_per_s"],
+                                              w["ticks_per_s"], strict=True))
+        assert math.isclose(w["event_equivalents_per_tick_paired_before"],
+                            before[len(before) // 2], rel_tol=1e-12)
         assert math.isclose(w["ticks_per_s_median"], sorted(w["ticks_per_s"])[len(pairs) // 2],
                             rel_tol=1e-12)
     for v in bench["agents"].values():
