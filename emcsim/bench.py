@@ -11,8 +11,8 @@ side of it (:mod:`emcsim.bench_floor`): ``event_equivalents_per_tick_paired`` (E
 and W2) and ``event_equivalents_per_agent_tick_paired`` (explicit agents, traffic flows)
 are the medians of the pairs' ratios; ``event_equivalents_per_tick_paired_before`` is
 W1's and W2's against the run before each episode only (the pairing until the seventh
-speed session). Nothing here
-is asserted by the tests; the figures are printed (and returned as JSON).
+speed session). Nothing here is asserted by the tests; the figures are printed (and
+returned as JSON).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import simpy
 
-from emcsim.bench_floor import floor_runs, paired_floor, simpy_floor
+from emcsim.bench_floor import between_floors, floor_runs, simpy_floor
 
 __all__ = ["run_bench", "simpy_floor"]
 
@@ -281,14 +281,11 @@ def _bench_empc(quick: bool) -> dict[str, Any]:
     for name, (ov, label) in loads.items():
         sc = base.with_overrides(ov)
         run_episode(sc, 0, controller="empc")  # warm-up
-        rates, before, after = [], [], []
-        for s in range(reps):  # each episode between two short floor runs: they see its load
-            before.append(paired_floor())
-            t = time.perf_counter()
-            r = run_episode(sc, s, controller="empc")
-            rates.append(r.ticks / (time.perf_counter() - t))
-            after.append(paired_floor())
-        floors = [(b + f) / 2 for b, f in zip(before, after, strict=True)]
+        runs = [between_floors(lambda sc=sc, s=s: run_episode(sc, s, controller="empc"))
+                for s in range(reps)]  # each episode between two short floor runs
+        rates = [p.value.ticks / p.seconds for p in runs]
+        before, after = [p.before for p in runs], [p.after for p in runs]
+        floors = [p.floor for p in runs]
         world = world_for(sc)
         a = engine_arrays(world, sc)
         local = [local_samples(sc, 0, world.library.K)]
@@ -358,11 +355,10 @@ def _bench_agents(quick: bool) -> dict[str, Any]:
             got, pairs = [], []
             for s in range(reps):
                 local = [local_samples(sc, s, world.library.K, agent=i) for i in range(k)]
-                before = paired_floor()  # a floor run on each side of the episode
-                t = time.perf_counter()
-                outs, _ = run_empc(sc, a, world, s, local)
-                got.append(sum(o.ticks for o in outs) / (time.perf_counter() - t))
-                pairs.append((before + paired_floor()) / 2 / got[-1])
+                p = between_floors(lambda sc=sc, a=a, world=world, s=s, local=local:
+                                   run_empc(sc, a, world, s, local))
+                got.append(sum(o.ticks for o in p.value[0]) / p.seconds)
+                pairs.append(p.floor / got[-1])
             rates[k] = statistics.median(got)
             paired[k] = statistics.median(pairs)
         out[name] = {"model": name.split("_")[0], "label": label, "stagger_s": 0.5,

@@ -12,10 +12,13 @@ from __future__ import annotations
 
 import statistics
 import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import simpy
 
-__all__ = ["PAIRED_FLOOR", "floor_runs", "paired_floor", "simpy_floor"]
+__all__ = ["PAIRED_FLOOR", "Paired", "between_floors", "floor_runs", "paired_floor",
+           "simpy_floor"]
 
 #: Bare timeouts of a paired floor run (about 20 ms, as long as an E-MPC episode).
 PAIRED_FLOOR = 30_000
@@ -51,3 +54,26 @@ def floor_runs(n: int, repeats: int) -> list[float]:
 def paired_floor() -> float:
     """One short floor run (:data:`PAIRED_FLOOR` timeouts), taken beside an episode."""
     return floor_runs(PAIRED_FLOOR, 1)[0]
+
+
+class Paired(NamedTuple):
+    """An episode timed between two floor runs (:func:`between_floors`)."""
+
+    value: Any  #: what the episode returned
+    seconds: float  #: its wall time
+    before: float  #: the floor run before it, bare timeouts a second
+    after: float  #: the floor run after it
+
+    @property
+    def floor(self) -> float:
+        """The floor beside the episode: the mean of the runs on each side of it."""
+        return (self.before + self.after) / 2
+
+
+def between_floors(run: Callable[[], Any]) -> Paired:
+    """``run()`` timed between two short floor runs, which see the load it saw."""
+    before = paired_floor()
+    t = time.perf_counter()
+    value = run()
+    seconds = time.perf_counter() - t
+    return Paired(value, seconds, before, paired_floor())

@@ -12,7 +12,6 @@ floor run on each side of its episode (``_paired``).
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +36,7 @@ def _base(quick: bool):
 def bench_traffic(quick: bool, floor: float) -> dict[str, Any]:
     """The flows' figures; ``floor`` is the SimPy floor (bare timeouts per second) measured
     in the same run."""
-    from emcsim.bench_floor import paired_floor
+    from emcsim.bench_floor import between_floors
     from emcsim.sim.episode import run_episode
 
     base, flow, where = _base(quick)
@@ -48,11 +47,8 @@ def bench_traffic(quick: bool, floor: float) -> dict[str, Any]:
     for n in sizes:
         sc = base.with_overrides({"traffic.cars": n, "traffic.flow_per_min": flow,
                                   "traffic.od": od})
-        before = paired_floor()  # a floor run on each side of the episode
-        t = time.perf_counter()
-        r = run_episode(sc, 0, controller="empc")
-        wall = time.perf_counter() - t
-        beside = (before + paired_floor()) / 2
+        got = between_floors(lambda sc=sc: run_episode(sc, 0, controller="empc"))
+        r, wall, beside = got.value, got.seconds, got.floor
         ticks = sum(c.ticks for c in r.cars)
         rate = ticks / wall
         flows[n] = {"cars": r.fleet_cars, "agent_ticks": ticks, "wall_s": wall,
