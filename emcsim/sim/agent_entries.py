@@ -37,42 +37,38 @@ from emcsim.sim.agent_kernels import (
 __all__ = ["AgentKernels", "bank_decide_entry", "bank_entries", "kernels_for"]
 
 
-#: :func:`enter_bank` and :func:`enter_serve` resolved by the types of the agent's and the
-#: bank's arrays.
-_BANK_ENTRIES: dict[tuple, tuple] = {}
+#: The bank's kernels' compiled entry points, by kernel and by the types of the agent's and
+#: the bank's arrays.
+_BANK_ENTRIES: dict[tuple, object] = {}
+
+
+def _bank_entry(kernel, ctx, bank, *args):
+    """The compiled entry point of a kernel taking the agent's and the bank's arrays first
+    (``args``: representative values of the rest), resolved once per their types."""
+    key = (kernel, nb.typeof(ctx), nb.typeof(bank))
+    got = _BANK_ENTRIES.get(key)
+    if got is None:
+        got = _BANK_ENTRIES[key] = entry_point(kernel, ctx, bank, *args)
+    return got
 
 
 def bank_entries(ctx, bank) -> tuple:
     """The compiled entry points of :func:`enter_bank` and :func:`enter_serve` for these
     arrays' types."""
-    key = (nb.typeof(ctx), nb.typeof(bank))
-    got = _BANK_ENTRIES.get(key)
-    if got is None:
-        srv = np.zeros(1, dtype=np.int64)
-        got = _BANK_ENTRIES[key] = (
-            entry_point(enter_bank, ctx, bank, srv, 0.0, 0.0, 0.0),
-            entry_point(enter_serve, ctx, bank, srv, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0))
-    return got
-
-
-#: :func:`decide_enter` resolved by the types of the agent's and the bank's arrays.
-_DECIDE_ENTER: dict[tuple, object] = {}
+    srv = np.zeros(1, dtype=np.int64)
+    return (_bank_entry(enter_bank, ctx, bank, srv, 0.0, 0.0, 0.0),
+            _bank_entry(enter_serve, ctx, bank, srv, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False, 0))
 
 
 def bank_decide_entry(ctx, bank):
     """The compiled entry point of :func:`decide_enter` for these arrays' types (resolved,
     and compiled on a cold cache, by a lone agent with FIFO servers only)."""
-    key = (nb.typeof(ctx), nb.typeof(bank))
-    got = _DECIDE_ENTER.get(key)
-    if got is None:
-        got = _DECIDE_ENTER[key] = entry_point(decide_enter, ctx, bank, 0.0, 0.0, 0.0,
-                                               False, 1, 0, 0.0, 0.0)
-    return got
+    return _bank_entry(decide_enter, ctx, bank, 0.0, 0.0, 0.0, False, 1, 0, 0.0, 0.0)
 
 
 #: The kernels :class:`AgentKernels` offers that are None where the fleet cannot use them.
 _OPTIONAL = ("serve", "serve_batch", "serve_samples", "take_samples", "uplinks",
-                "downlinks", "arrive_exclusive", "arrive_serve", "decide_up", "decide_serve")
+             "downlinks", "arrive_exclusive", "arrive_serve", "decide_up", "decide_serve")
 
 
 class AgentKernels:
