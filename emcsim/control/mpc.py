@@ -386,12 +386,16 @@ def run_mpc_episode(a: EngineArrays, pose0: np.ndarray, indices: np.ndarray, sc:
     t_max = indices.shape[0]
     if t_max == 0:
         return t, reason, cost_to_go, path, blind_ticks, min_clear
-    j, _, blind, near = plan_at(a, x, y, th, indices[0], sc.seg, sc)
-    none = indices[0, :0]
+    # one planning site and one stepping site, each inlined once (a cold cache types and
+    # compiles the argmin's call once, not for the first plan and again for the later ones):
+    # the operations of plan_at, then of step_and_plan, a tick, so the same values
+    n0, _ = nearest_on_path(a.ref, a.ref_gap, x, y)
     while t < t_max:
-        nxt = indices[t + 1] if t + 1 < t_max else none
-        nx, ny, nth, c, clear, r, region, j2, _, blind2, near2 = step_and_plan(
-            a, x, y, th, j, blind, near, nxt, sc.seg, sc)
+        reference_segment(a.ref, a.spacing, n0, a.step_len, sc.seg)
+        near = clear_sight(a.sdf, a.res, x, y, a.gx, a.gy, a.sight_range)
+        w = a.weights[1] if near else a.weights[0]
+        j, _, blind = _best_of(a, x, y, th, indices[t], sc.seg, w, sc)
+        nx, ny, nth, c, clear, r, region, n0 = _step(a, x, y, th, j, blind, w, sc)
         region_ticks[region] += 1
         path += math.sqrt((nx - x) ** 2 + (ny - y) ** 2)
         x, y, th = nx, ny, nth
@@ -408,5 +412,4 @@ def run_mpc_episode(a: EngineArrays, pose0: np.ndarray, indices: np.ndarray, sc:
         if r != REASON_RUNNING:
             reason = r
             break
-        j, blind, near = j2, blind2, near2
     return t, reason, cost_to_go, path, blind_ticks, min_clear
