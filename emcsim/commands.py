@@ -260,9 +260,6 @@ def _cells_shown(labels: list[str]) -> str:
 
 # -- run -----------------------------------------------------------------------------------
 def cmd_run(args: argparse.Namespace) -> int:
-    from emcsim.experiments.paired import paired_episodes, paired_json, paired_table, run_paired
-    from emcsim.experiments.report import run_report
-
     sc = _scenario(args)
     reps_flag = flag(args, "replications", "--replications")
     reps = args.replications
@@ -291,6 +288,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.until_ci is not None and args.workers:
         raise ConfigError(f"--workers: {args.workers} with --until-ci; allowed: 0 (sequential "
                           "stopping adds one episode at a time)")
+    # the runners (scipy.stats, the engine) imported once the arguments are checked: bad
+    # input is told in a fraction of a second
+    from emcsim.experiments.paired import paired_episodes, paired_json, paired_table, run_paired
+    from emcsim.experiments.report import run_report
+
     if controller != "both" and sc.sweep is None:
         if args.until_ci is not None:
             _check_until_ci(args, reps)
@@ -347,12 +349,14 @@ def _sequential_report(args: argparse.Namespace, sc: Scenario, seed: int, contro
 
 # -- map and animate --------------------------------------------------------------------------
 def cmd_library(args: argparse.Namespace) -> int:
+    # --set named as typed, its paths confined as every command's (to the scenario file's
+    # folder, else the working directory), before the plotting imports
+    sc = _scenario(args, base=None if args.scenario is not None else Scenario())
+    sc = dataclasses.replace(sc, sweep=None)
     from emcsim.plots.library import plot_library
     from emcsim.plots.mapview import save_figure
     from emcsim.world.world import make_world
 
-    base = Scenario() if args.scenario is None else load_scenario(args.scenario)
-    sc, _ = apply_overrides(dataclasses.replace(base, sweep=None), parse_overrides(args.set))
     lib = make_world(sc.world.map_id, sc).library
     save_figure(plot_library(lib, width_in=args.width or 3.5), args.output)
     if args.json:
@@ -429,15 +433,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_study(args: argparse.Namespace) -> int:
-    from emcsim.experiments.paired import (
-        paired_episodes,
-        paired_json,
-        paired_table,
-        run_paired,
-    )
-    from emcsim.experiments.study import study_figure, study_scenario
-    from emcsim.plots.mapview import save_figure
-
     reps_flag = flag(args, "replications", "--replications")
     if args.replications < 2:
         raise ConfigError(f"{reps_flag}: {args.replications} is out of range; allowed: >= 2")
@@ -450,6 +445,8 @@ def cmd_study(args: argparse.Namespace) -> int:
     if args.map < 0:
         raise ConfigError(f"--map: {args.map} is negative; allowed: >= 0")
     _int_arg("--map", args.map, 0, 2**31 - 1)
+    from emcsim.experiments.study import study_scenario
+
     sc = study_scenario(args.map, caps)
     if args.set:
         sc = _scenario(args, base=sc)
@@ -459,6 +456,10 @@ def cmd_study(args: argparse.Namespace) -> int:
         raise ConfigError(f"--seed: {seed} is negative; allowed: >= 0")
     _seeds("--seed", seed, args.replications)
     seeds = range(seed, seed + args.replications)
+    from emcsim.experiments.paired import paired_episodes, paired_json, paired_table, run_paired
+    from emcsim.plots.mapview import save_figure
+    from emcsim.plots.study import study_figure
+
     _first_world(sc)
     with _meter(args, f"study map {args.map}", paired_episodes(sc, seeds)) as bar:
         cells = run_paired(sc, seeds, progress=bar.update_to, workers=args.workers)

@@ -75,8 +75,6 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from emcsim.plots.mapview import save_figure
-
     custom = {"--x": args.x, "--y": args.y, "--z": args.z, "--hue": args.hue,
               "--controller": args.controller, "--paired": args.paired or None,
               "--heatmap": args.heatmap or None, "--all-episodes": args.all_episodes or None}
@@ -88,10 +86,11 @@ def cmd_plot(args: argparse.Namespace) -> int:
         raise ConfigError(f"--width: {args.width:g} is out of range; allowed: 1 to 20 (inches)")
     if args.figure is None:
         return _plot_metric(args)
+    store = _existing_store(args)  # before the plotting imports: a missing store is told at once
+    h = _sweep_hash(args, store)
+    from emcsim.plots.mapview import save_figure
     from emcsim.plots.paper import figure_from_store
 
-    store = _existing_store(args)
-    h = _sweep_hash(args, store)
     try:
         fig, h = figure_from_store(store, args.figure, h, width_in=args.width)
     except ValueError as exc:  # not a store, no such sweep, no episodes, missing columns
@@ -105,11 +104,6 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def _plot_metric(args: argparse.Namespace) -> int:
     """``plot --x --y [--hue] [--controller] [--ci] [--paired]`` or ``--heatmap --z``."""
-    from emcsim.experiments.results import load_results
-    from emcsim.experiments.store import ResultStore
-    from emcsim.plots.mapview import save_figure
-    from emcsim.plots.metric import metric_heatmap, metric_plot, metric_table
-
     if args.x is None or args.y is None:
         missing = "--x" if args.x is None else "--y"
         raise ConfigError(f"{missing}: missing; allowed: --figure NAME (a paper figure), or "
@@ -128,6 +122,11 @@ def _plot_metric(args: argparse.Namespace) -> int:
         raise ConfigError(f"--controller: {args.controller!r} with --paired; allowed: both "
                           "(the pairs are E-MPC - MPC)")
     store = _existing_store(args)
+    from emcsim.experiments.results import load_results
+    from emcsim.experiments.store import ResultStore
+    from emcsim.plots.mapview import save_figure
+    from emcsim.plots.metric import metric_heatmap, metric_plot, metric_table
+
     h = _sweep_hash(args, store)
     if h is None:
         with ResultStore(store, create=False) as st:

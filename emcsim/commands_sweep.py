@@ -191,6 +191,7 @@ def _plan_words(args: argparse.Namespace, message: str) -> str:
 def cmd_plan(args: argparse.Namespace) -> int:
     import shlex
 
+    sc = _scenario(args, seed=True)  # bad --set input told before the planner's imports
     from emcsim.atomic import atomic_path
     from emcsim.experiments.sweep import SweepInterrupted
     from emcsim.planning import search
@@ -199,7 +200,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from emcsim.plots.mapview import save_figure
     from emcsim.plots.plan import plan_heatmap
 
-    sc = _scenario(args, seed=True)
     try:
         spec = search.prepare_plan(sc, **_plan_args(args, sc))
     except ValueError as exc:  # bad thresholds, named as the options were typed

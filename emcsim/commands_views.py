@@ -77,6 +77,13 @@ def cmd_map(args: argparse.Namespace) -> int:
 
 
 def cmd_animate(args: argparse.Namespace) -> int:
+    if args.every < 1:
+        raise ConfigError(f"--every: {args.every} is out of range; allowed: >= 1")
+    k, ov, sc, n_cells = _pick_cell(args, _scenario(args))
+    seed = sc.seed if args.seed is None else args.seed
+    if seed < 0:
+        raise ConfigError(f"--seed: {seed} is negative; allowed: >= 0")
+    _int_arg("--seed", seed, 0, MAX_SEED)
     from emcsim.plots.animate import (
         animate_episode,
         fleet_layout,
@@ -86,13 +93,6 @@ def cmd_animate(args: argparse.Namespace) -> int:
     from emcsim.sim.episode import run_episode
     from emcsim.world.world import world_for
 
-    if args.every < 1:
-        raise ConfigError(f"--every: {args.every} is out of range; allowed: >= 1")
-    k, ov, sc, n_cells = _pick_cell(args, _scenario(args))
-    seed = sc.seed if args.seed is None else args.seed
-    if seed < 0:
-        raise ConfigError(f"--seed: {seed} is negative; allowed: >= 0")
-    _int_arg("--seed", seed, 0, MAX_SEED)
     w = world_for(sc)
     _note(args)
     with _meter(args, f"animate: {args.controller} episode of seed {seed}", 1) as bar:

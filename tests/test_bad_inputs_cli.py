@@ -264,3 +264,32 @@ def test_non_utf8_file_as_a_real_process(tmp_path: Path, files) -> None:
 def test_cases_are_json_safe() -> None:
     """The table doubles as the issue's record: every case is plain strings."""
     json.dumps({k: list(v.argv) for k, v in CASES.items()})
+
+
+_REFUSALS = """
+import contextlib, io, sys
+from emcsim.cli import main
+S = sys.argv[1]
+argvs = [["run", S, "--set", "mpc.c=0"], ["study", "--set", "mpc.c=0"],
+         ["study", "--replications", "1"], ["animate", S, "--set", "mpc.c=0"],
+         ["plan", S, "--set", "mpc.c=0"], ["library", "--set", "mpc.c=0"],
+         ["plot", "--figure", "5a", "--store", sys.argv[2]],
+         ["plot", "--x", "seed", "--y", "cost_to_go", "--store", sys.argv[2]]]
+codes = []
+for argv in argvs:
+    with contextlib.redirect_stderr(io.StringIO()):
+        codes.append(main(argv))
+heavy = [m for m in ("scipy.stats", "matplotlib", "emcsim.sim.episode", "emcsim.control.mpc")
+         if m in sys.modules]
+print(codes, heavy)
+"""
+
+
+def test_a_refusal_is_told_before_the_runners_are_imported(tmp_path: Path) -> None:
+    """Bad arguments are checked before a command imports its runners (scipy.stats, the
+    engine, matplotlib: about 2 s of a process), so a refusal comes at once: none of them is
+    imported by the refusals of run, study, animate, plan, library and plot."""
+    proc = subprocess.run([sys.executable, "-c", _REFUSALS, str(ROOT / "scenarios" /
+                           "standard_mpc.toml"), str(tmp_path / "missing.db")],
+                          capture_output=True, text=True, timeout=120, check=True)
+    assert proc.stdout.strip() == f"{[2] * 8} []", proc.stdout + proc.stderr

@@ -287,6 +287,7 @@ def _warm_up() -> None:
     import emcsim.plots.animate  # noqa: F401
     import emcsim.plots.paper  # noqa: F401
     import emcsim.plots.plan  # noqa: F401
+    import emcsim.plots.study  # noqa: F401
     import emcsim.world.district  # noqa: F401
 
 

@@ -270,7 +270,8 @@ def _fig8(**kw):
 
 
 def _study(**kw):
-    from emcsim.experiments.study import run_study, study_figure
+    from emcsim.experiments.study import run_study
+    from emcsim.plots.study import study_figure
 
     sc = Scenario().with_overrides({"mpc.max_ticks": 700})
     cells = run_study(sc.world.map_id, (10, 100), range(3))
