@@ -63,6 +63,12 @@ CASES: dict[str, Case] = {
                                       "/etc/passwd", "--set world.source", "leaves"),
     "--set source ..": _c(1, "run|{F}/good_district.toml|--set|world.source=../x.geojson",
                           "--set world.source", "leaves"),
+    "library --set source /etc/passwd": _c(1, "library|--scenario|{F}/good_district.toml|--set|"
+                                              "world.source=/etc/passwd|-o|{F}/l.png",
+                                              "--set world.source", "leaves"),
+    "library --set source ..": _c(1, "library|--scenario|{F}/good_district.toml|--set|"
+                                     "world.source=../x.geojson|-o|{F}/l.png",
+                                  "--set world.source", "leaves"),
     "--set source a FIFO": _c(1, "run|{F}/good_district.toml|--set|world.source=fifo",
                               "--set world.source", "FIFO"),
     "--set source a device link": _c(1, "run|{F}/good_district.toml|--set|world.source="
