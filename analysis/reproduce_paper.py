@@ -46,6 +46,7 @@ from pathlib import Path
 from emcsim.commands import one_line
 from emcsim.config import ConfigError, Scenario, load_scenario
 from emcsim.overrides import apply_overrides
+from emcsim.paths import confine_overrides
 from emcsim.plots.paper import (
     FIGURES,
     MapSelection,
@@ -208,7 +209,8 @@ def _main(args: argparse.Namespace) -> int:
         if value < lo:
             raise ConfigError(f"{key}: {value} is out of range; allowed: >= {lo}")
     names = _figures(args.figures)
-    sets = parse_overrides(args.set)
+    # --set paths confined to the working directory, as emcsim's own commands confine them
+    sets = confine_overrides(parse_overrides(args.set), Path.cwd(), "the working directory")
     t_all = time.perf_counter()
     total = 0
     # one local worker pool for every figure's sweep (each would spawn its own: about a

@@ -333,6 +333,19 @@ def test_reproduce_paper_plan_only(capsys: pytest.CaptureFixture[str], tmp_path:
     assert reproduce_paper.main(["--figures", "5z", "--plan-only"]) == 2
 
 
+@pytest.mark.parametrize("value", ["/etc/passwd", "../outside.geojson"])
+def test_reproduce_paper_confines_set_paths(value: str, capsys: pytest.CaptureFixture[str],
+                                            tmp_path: Path,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """A path given by ``--set`` stays in the working directory, as the CLI's own do."""
+    monkeypatch.chdir(tmp_path)
+    assert reproduce_paper.main(["--plan-only", "--figures", "5a", "--set",
+                                 f"world.source={value}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--set world.source" in err[0] and "leaves" in err[0], err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_cli_plot(smoke: tuple[Path, Path, int], tmp_path: Path,
                   capsys: pytest.CaptureFixture[str]) -> None:
     store = smoke[0]
