@@ -227,9 +227,10 @@ def test_two_processes_create_one_new_store_at_once_20_times(tmp_path: Path) -> 
 def test_two_sweeps_into_one_store_one_runs_the_other_is_told(tmp_path: Path) -> None:
     """The documented contract: one sweep writes a store at a time; a second one started
     meanwhile exits 2 with one line naming the store (nothing is computed twice)."""
-    sc = _scenario(tmp_path / "s.toml", replications=8)  # 24 tasks of 0.5 s: the first
-    store = tmp_path / "s.db"                               # sweep runs for about 12 s
-    env = {**os.environ, "EMCSIM_TEST_TASK_DELAY_S": "0.5"}
+    sc = _scenario(tmp_path / "s.toml", replications=8)  # 24 tasks: the first sweep's
+    store = tmp_path / "s.db"                               # later ones wait for the gate
+    gate = tmp_path / "gate"
+    env = {**os.environ, "EMCSIM_TEST_TASK_GATE": str(gate)}
     cmd = [PY, "-m", "emcsim", "sweep", str(sc), "--store", str(store), "--workers", "0",
            "--quiet"]
     first = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
@@ -238,6 +239,8 @@ def test_two_sweeps_into_one_store_one_runs_the_other_is_told(tmp_path: Path) ->
         _wait_rows(first, store, 1)
         second = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True,
                                 timeout=120, check=False)
+        assert first.poll() is None  # the second met the first still running
+        gate.touch()
         out, err = first.communicate(timeout=120)
     finally:
         if first.poll() is None:

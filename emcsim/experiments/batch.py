@@ -67,6 +67,9 @@ def _test_hooks() -> None:
     ``EMCSIM_TEST_TASK_DELAY_S=<s>``: every task (and chunk) sleeps this long first.
     ``EMCSIM_TEST_PREPARE_S=<path>:<s>``: :func:`prepare_sweep` creates ``<path>`` and then
     sleeps ``<s>`` seconds (a long preparation, to interrupt).
+    ``EMCSIM_TEST_TASK_GATE=<path>``: every batch (and chunk) of a process but its first
+    waits until ``<path>`` exists before its first task (at most two minutes): a sweep held
+    running for as long as a test needs, and no longer (:func:`_gate`).
     """
     marker = os.environ.get("EMCSIM_TEST_CRASH_ONCE")
     if marker:
@@ -74,6 +77,21 @@ def _test_hooks() -> None:
             os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
             os._exit(1)
     time.sleep(float(os.environ.get("EMCSIM_TEST_TASK_DELAY_S", 0)))
+
+
+def _gate() -> None:
+    """``EMCSIM_TEST_TASK_GATE`` (:func:`_test_hooks`), at the start of a batch or chunk."""
+    gate = os.environ.get("EMCSIM_TEST_TASK_GATE")
+    if gate:
+        if _GATE_PASSED[0]:
+            deadline = time.monotonic() + 120.0
+            while not os.path.exists(gate) and time.monotonic() < deadline:
+                time.sleep(0.02)
+        _GATE_PASSED[0] = True
+
+
+#: Whether this process has started a batch past ``EMCSIM_TEST_TASK_GATE`` (:func:`_gate`).
+_GATE_PASSED = [False]
 
 
 #: Whether this process has run an episode (its first builds the world and loads or
@@ -95,6 +113,7 @@ def run_batch(scenario_toml: str, scenario_hash: str, tasks: tuple[Task, ...]
     cells = _worker_cells(scenario_toml, scenario_hash)
     rows = []
     seconds, timed = 0.0, 0
+    _gate()
     for t in tasks:
         _test_hooks()
         overrides, cell = cells[t.cell]
@@ -166,6 +185,7 @@ def collect_runs(scenario_toml: str, scenario_hash: str, group: int, start: int,
     from emcsim.sim.episode import run_episode
     from emcsim.sim.history import collection_runs
 
+    _gate()
     _test_hooks()
     sc, _ = _groups(scenario_toml, scenario_hash)[group]
     return collection_runs(sc, start, stop, run_episode)
