@@ -156,3 +156,50 @@ def test_connectivity_rule_removes_obstacles_until_connected() -> None:
         assert m.solvable == (m.obstacles_removed == 0)
         removed.append(m.obstacles_removed)
     assert max(removed) > 0
+
+
+# -- a random map generated once a machine (emcsim.world.world._random_map) -------------------
+@pytest.mark.parametrize("map_id", [160, 11, 0])  # 11: 16 obstacles removed
+def test_a_random_map_read_from_disk_is_the_generated_one(map_id: int, tmp_path,
+                                                          monkeypatch) -> None:
+    from emcsim.config import Scenario
+    from emcsim.world.world import _random_map
+
+    monkeypatch.setenv("EMCSIM_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(_numba_folder()))  # the kernels as cached
+    sc = Scenario().with_overrides({"world.map_id": map_id})
+    clearance = max(sc.vehicle.radius, sc.reference.inflation)
+    want = generate_map(sc.world, clearance=clearance)
+    made = _random_map(sc.world, clearance)  # generated, and kept on disk
+    assert any(tmp_path.rglob("*.npy"))
+    read = _random_map(sc.world, clearance)  # read back
+    for m in (made, read):
+        assert (m.map_id, m.resolution, m.obstacles_removed) == \
+            (want.map_id, want.resolution, want.obstacles_removed)
+        assert m.obstacles.tobytes() == want.obstacles.tobytes()
+        assert m.sdf.tobytes() == want.sdf.tobytes() and m.sdf.flags.c_contiguous
+        assert np.array_equal(m.start, want.start) and np.array_equal(m.goal, want.goal)
+
+
+def _numba_folder():
+    from emcsim._numba_cache import cache_folder
+
+    return cache_folder()
+
+
+def test_a_world_read_from_disk_does_not_import_scipy_ndimage(tmp_path) -> None:
+    """A second process finds the map's raster on disk: it neither builds it nor imports
+    scipy.ndimage (a third of a worker's imports)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "EMCSIM_CACHE_DIR": str(tmp_path),
+           "NUMBA_CACHE_DIR": str(_numba_folder())}
+    code = ("import sys\nfrom emcsim.config import Scenario\n"
+            "from emcsim.world.world import world_for\nworld_for(Scenario())\n"
+            "print('scipy.ndimage' in sys.modules)")
+    runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                           text=True, timeout=120, check=True).stdout.split()[-1]
+            for _ in range(2)]
+    assert runs == ["True", "False"]

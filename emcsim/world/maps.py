@@ -26,7 +26,6 @@ from functools import cached_property
 
 import numpy as np
 import shapely
-from scipy import ndimage
 
 from emcsim._jit import NO_REFCOUNTS, nb
 from emcsim.config import WorldConfig
@@ -34,7 +33,8 @@ from emcsim.rng import stream
 from emcsim.world.polygons import boxed_polygon_distance, polygon_signed_distance
 
 __all__ = ["GENERATOR_VERSION", "START", "GOAL", "Map", "box_signed_distance", "generate_map",
-           "map_clearance", "raster_shape", "signed_distance", "signed_distance_raster"]
+           "map_from_raster", "map_clearance", "raster_shape", "signed_distance",
+           "signed_distance_raster"]
 
 GENERATOR_VERSION = 1
 START = (0.05, 0.05)
@@ -263,6 +263,10 @@ def signed_distance_raster(obstacles: np.ndarray, resolution: int, width: float 
         if win.any():
             inner[w][win] |= shapely.intersects_xy(poly, xs[win], ys[win])
     occ[1:ny + 1, 1:nx + 1] = inner
+    from scipy import ndimage  # here, not at import: a process that loads its worlds from
+    # the disk cache never builds a raster (scipy.ndimage and its array-API layer: about a
+    # third of a worker's imports)
+
     h = 1.0 / r
     outside = ndimage.distance_transform_edt(~occ) * h - 0.5 * h
     inside = ndimage.distance_transform_edt(occ) * h - 0.5 * h
@@ -283,6 +287,8 @@ def _window(bounds, r: int, ny: int, nx: int) -> tuple[slice, slice]:
 
 def _connected(sdf: np.ndarray, clearance: float, a: np.ndarray, b: np.ndarray,
                resolution: int | None = None) -> bool:
+    from scipy import ndimage  # as in signed_distance_raster
+
     free = sdf > clearance
     labels, _ = ndimage.label(free)
     ny, nx = sdf.shape
@@ -290,6 +296,18 @@ def _connected(sdf: np.ndarray, clearance: float, a: np.ndarray, b: np.ndarray,
     ia = labels[min(int(a[1] * r), ny - 1), min(int(a[0] * r), nx - 1)]
     ib = labels[min(int(b[1] * r), ny - 1), min(int(b[0] * r), nx - 1)]
     return bool(ia != 0 and ia == ib)
+
+
+def map_from_raster(cfg: WorldConfig, removed: int, sdf: np.ndarray) -> Map:
+    """The map :func:`generate_map` gives for ``cfg``, from the number of obstacles its
+    connectivity rule removed and its raster ``sdf`` (both kept on disk by
+    :mod:`emcsim.world.world`): the obstacles are drawn again (a seeded stream, cheap) and
+    the last ``removed`` dropped, as the rule drops them."""
+    obstacles = _draw_obstacles(cfg)
+    if removed:
+        obstacles = obstacles[:len(obstacles) - removed]
+    return Map(cfg.map_id, obstacles, np.array(START), np.array(GOAL), sdf, cfg.sdf_resolution,
+               removed)
 
 
 def generate_map(cfg: WorldConfig, clearance: float = 0.025) -> Map:

@@ -50,7 +50,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import networkx as nx
 import numpy as np
 import shapely
 from shapely.geometry.polygon import orient
@@ -513,6 +512,9 @@ def visibility_shortest_path(m: Map, inflation: float) -> tuple[np.ndarray, floa
     iu, ju = np.triu_indices(len(pts), k=1)
     vis = shapely.covers(free, _segments(pts[iu], pts[ju]))
     w = np.linalg.norm(pts[iu] - pts[ju], axis=1)
+    import networkx as nx  # here, not at import: a reference path is built once a map and
+    # then read from the disk cache, and networkx is a tenth of a worker's imports
+
     g = nx.Graph()
     g.add_nodes_from(range(len(pts)))
     g.add_weighted_edges_from(np.column_stack([iu[vis], ju[vis], w[vis]]).tolist())

@@ -29,7 +29,7 @@ from emcsim.validation import check_int
 from emcsim.world.district import District
 from emcsim.world.district_world import district_for, district_map
 from emcsim.world.frame import Frame, frame_of, framed_map, framed_reference
-from emcsim.world.maps import GENERATOR_VERSION, Map, generate_map
+from emcsim.world.maps import GENERATOR_VERSION, Map, generate_map, map_from_raster
 from emcsim.world.reference import (
     NoReferencePathError,
     ReferencePath,
@@ -106,13 +106,32 @@ def _library(cfg: LibraryConfig, vehicle: VehicleConfig) -> PrimitiveLibrary:
     return build_library(cfg, vehicle, keep=keep)
 
 
+def _random_map(world: WorldConfig, clearance: float) -> Map:
+    """:func:`~emcsim.world.maps.generate_map`, generated once a machine: its raster and
+    the count of obstacles its connectivity rule removed are kept on disk
+    (:func:`~emcsim.world.reference_cache.cached_array`, keyed by the configuration and
+    emcsim's source) and read back bit for bit, so that a worker does not build the raster
+    again (nor import scipy.ndimage, about a third of its imports)."""
+    made: list[Map] = []
+
+    def make() -> Map:
+        if not made:
+            made.append(generate_map(world, clearance=clearance))
+        return made[0]
+
+    parts = ("random map", world, clearance, GENERATOR_VERSION)
+    removed = int(cached_array(parts + ("removed",), lambda: np.int64(make().obstacles_removed)))
+    sdf = cached_array(parts + ("sdf",), lambda: make().sdf)
+    return made[0] if made else map_from_raster(world, removed, sdf)
+
+
 @lru_cache(maxsize=256)
 def _world(world: WorldConfig, reference: ReferenceConfig, library: LibraryConfig,
            vehicle: VehicleConfig, digest: str = "") -> World:
     if world.kind == "random":
         # connectivity is judged at the planner's inflation, so every kept map has a
         # reference
-        m = generate_map(world, clearance=max(vehicle.radius, reference.inflation))
+        m = _random_map(world, max(vehicle.radius, reference.inflation))
         ref = cached_reference((world, reference, vehicle, GENERATOR_VERSION, "route"),
                                lambda: plan_reference(m, reference))  # once a machine
         return World(m, ref, _library(library, vehicle))
