@@ -5,8 +5,10 @@ One root holds every cache: ``$EMCSIM_CACHE_DIR`` when set, else
 holds numba's compiled kernels (pickled index files that numba loads),
 ``histories/`` (or the folder that ``prior.cache_dir`` names) the observation histories,
 ``references/`` the reference paths of seeded maps and origin-destination pairs, and
-``arrays/`` the primitive libraries' selections (:mod:`emcsim.world.reference_cache`,
-NumPy files read without pickle).
+``arrays/`` the primitive libraries' selections and the seeded maps' rasters (about 2 MB a
+map at the default 512 cells a unit; :mod:`emcsim.world.reference_cache`, NumPy files read
+without pickle). Every key includes emcsim's source hash, so an edited emcsim computes
+afresh; nothing prunes the entries of older sources (delete the folder to reclaim them).
 The environment chooses the root; a scenario file never does.
 
 Folders are created owner-only (``0o700``), the root and every folder below it that emcsim
