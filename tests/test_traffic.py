@@ -303,9 +303,10 @@ def test_cars_of_a_flow_share_a_server_s_capacity(discipline: str) -> None:
 
 def test_a_seeded_world_is_built_from_its_parts_on_disk_bit_for_bit(tmp_path: Path,
                                                                      monkeypatch) -> None:
-    """A seeded map's reference and the library's selection are computed once a machine
-    (``<cache root>/references``, ``<cache root>/arrays``, files owner-only) and read back
-    bit for bit; an unreadable file is computed again."""
+    """A seeded map's reference, its raster (and the count of obstacles removed) and the
+    library's selection are computed once a machine (``<cache root>/references``,
+    ``<cache root>/arrays``, files owner-only) and read back bit for bit; an unreadable
+    file is computed again."""
     from emcsim.world import world as W
 
     monkeypatch.setenv("EMCSIM_CACHE_DIR", str(tmp_path))
@@ -314,12 +315,14 @@ def test_a_seeded_world_is_built_from_its_parts_on_disk_bit_for_bit(tmp_path: Pa
     W._library.cache_clear()
     built = world_for(sc)
     files = [*(tmp_path / "references").rglob("*.npz"), *(tmp_path / "arrays").rglob("*.npy")]
-    assert len(files) == 2 and all((f.stat().st_mode & 0o777) == 0o600 for f in files)
+    assert len(files) == 4 and all((f.stat().st_mode & 0o777) == 0o600 for f in files)
     calls = []
-    real_plan, real_select = W.plan_reference, W.library_selection
+    real_plan, real_select, real_map = W.plan_reference, W.library_selection, W.generate_map
     monkeypatch.setattr(W, "plan_reference", lambda *a: calls.append("plan") or real_plan(*a))
     monkeypatch.setattr(W, "library_selection",
                         lambda *a: calls.append("select") or real_select(*a))
+    monkeypatch.setattr(W, "generate_map",
+                        lambda *a, **k: calls.append("map") or real_map(*a, **k))
     for damaged in (False, True):
         if damaged:
             for f in files:
@@ -327,7 +330,10 @@ def test_a_seeded_world_is_built_from_its_parts_on_disk_bit_for_bit(tmp_path: Pa
         W._world.cache_clear()
         W._library.cache_clear()
         again = world_for(sc)
-        assert sorted(calls) == ([] if not damaged else ["plan", "select"])
+        assert sorted(calls) == ([] if not damaged else ["map", "plan", "select"])
+        calls.clear()
+        assert again.map.sdf.tobytes() == built.map.sdf.tobytes()
+        np.testing.assert_array_equal(again.map.obstacles, built.map.obstacles)
         for got in (again.reference.points, again.reference.waypoints, again.reference.cumlen):
             assert got.dtype == np.float64
         np.testing.assert_array_equal(again.reference.points, built.reference.points)
