@@ -405,14 +405,16 @@ def test_figure_frontier_is_the_printed_answer() -> None:
     assert "cost limit map 160: 1000" in " ".join(fig._suptitle.get_text().split())
 
 
-def test_killed_plan_resumes_with_identical_answers(tmp_path: Path) -> None:
+def test_killed_plan_resumes_with_identical_answers(tmp_path: Path, capsys) -> None:
+    """A plan killed by SIGKILL (its own process) and run again on its store gives the
+    answers of an uninterrupted plan (the reference and the resumption in this process)."""
     toml = tmp_path / "tiny.toml"
     toml.write_text(TINY)
     ref_db, db = tmp_path / "ref.db", tmp_path / "killed.db"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     cmd = [sys.executable, "-m", "emcsim"]
-    ref = subprocess.run([*cmd, *_argv(toml, ref_db), "--json", "-o", str(tmp_path / "a.png")],
-                         capture_output=True, text=True, env=env, check=True)
+    assert main([*_argv(toml, ref_db), "--json", "-o", str(tmp_path / "a.png")]) == 0
+    ref = capsys.readouterr().out
     proc = subprocess.Popen([*cmd, *_argv(toml, db), "--json", "-o", str(tmp_path / "b.png")],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     deadline = time.monotonic() + 120
@@ -429,9 +431,8 @@ def test_killed_plan_resumes_with_identical_answers(tmp_path: Path) -> None:
     if killed:
         proc.send_signal(signal.SIGKILL)
     proc.wait()
-    again = subprocess.run([*cmd, *_argv(toml, db), "--json", "-o", str(tmp_path / "c.png")],
-                           capture_output=True, text=True, env=env, check=True)
-    a, b = json.loads(ref.stdout), json.loads(again.stdout)
+    assert main([*_argv(toml, db), "--json", "-o", str(tmp_path / "c.png")]) == 0
+    a, b = json.loads(ref), json.loads(capsys.readouterr().out)
     assert a["loads"] == b["loads"]
     assert killed, "the plan finished before it could be killed"
 
