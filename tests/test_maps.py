@@ -187,19 +187,24 @@ def _numba_folder():
     return cache_folder()
 
 
-def test_a_world_read_from_disk_does_not_import_scipy_ndimage(tmp_path) -> None:
-    """A second process finds the map's raster on disk: it neither builds it nor imports
-    scipy.ndimage (a third of a worker's imports)."""
+def test_a_world_read_from_disk_does_not_import_scipy_ndimage(tmp_path, monkeypatch) -> None:
+    """A process that finds the map's raster on disk (written here) neither builds it nor
+    imports scipy.ndimage (a third of a worker's imports)."""
     import os
     import subprocess
     import sys
 
+    from emcsim.config import Scenario
+    from emcsim.world.world import _random_map
+
     env = {**os.environ, "EMCSIM_CACHE_DIR": str(tmp_path),
            "NUMBA_CACHE_DIR": str(_numba_folder())}
+    monkeypatch.setenv("EMCSIM_CACHE_DIR", str(tmp_path))
+    sc = Scenario()
+    _random_map(sc.world, max(sc.vehicle.radius, sc.reference.inflation))  # onto the disk
     code = ("import sys\nfrom emcsim.config import Scenario\n"
             "from emcsim.world.world import world_for\nworld_for(Scenario())\n"
             "print('scipy.ndimage' in sys.modules)")
-    runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                           text=True, timeout=120, check=True).stdout.split()[-1]
-            for _ in range(2)]
-    assert runs == ["True", "False"]
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=120, check=True).stdout.split()
+    assert out[-1] == "False"
