@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from emcsim.cli import COMMON, _Refused, build_parser, commands, main, refused
+from emcsim.cli import COMMON, build_parser, commands, main, refused
+from emcsim.cli_options import _Refused
 
 ROOT = Path(__file__).resolve().parents[1]
 STANDARD = str(ROOT / "scenarios" / "standard_mpc.toml")

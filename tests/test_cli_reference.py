@@ -6,7 +6,8 @@ import argparse
 import re
 from pathlib import Path
 
-from emcsim.cli import _Refused, build_parser, commands
+from emcsim.cli import build_parser, commands
+from emcsim.cli_options import _Refused
 from emcsim.cli_reference import cli_reference
 
 ROOT = Path(__file__).resolve().parents[1]
