@@ -162,6 +162,47 @@ def _argmin_reference(a, x, y, th, idx, w):
     return int(idx[k]), float(costs[k]), bool(coll.all()), seg
 
 
+def test_a_scratch_holds_what_its_horizon_and_batch_can_need() -> None:
+    from emcsim.control.argmin import SCAN
+    from emcsim.control.mpc import make_scratch
+
+    assert make_scratch(10, SCAN).row is None and make_scratch(10, SCAN).rank is None
+    assert make_scratch(12, 1).row.shape == (12,)
+    assert make_scratch(10, SCAN + 1).rank.shape == (2 * (SCAN + 1),)
+    assert make_scratch(10, 1, sort=True).rank.shape == (2,)
+    assert make_scratch(10, 100, sort=False).rank is None
+
+
+def test_without_the_general_row_and_the_sort_the_kernels_give_the_same_values() -> None:
+    """A scratch of H = 10 and at most SCAN samples (``row`` and ``rank`` None: the kernels
+    compiled without the general Frechet program and the sort) gives the values of one with
+    both arrays, sample by sample and for the argmin."""
+    from emcsim.control.argmin import SCAN, best_primitive
+    from emcsim.control.cost import evaluate_primitives
+
+    world, a = _engine()
+    h = a.bx.shape[1]
+    assert h == 10
+    rng = np.random.default_rng(7)
+    traj, row, low = np.empty((h, 2)), np.empty(h), np.empty(3 * SCAN)
+    rank = np.empty(2 * SCAN, dtype=np.int64)
+    costs, coll = np.empty((2, SCAN)), np.empty((2, SCAN), dtype=np.bool_)
+    for x, y, th in _test_poses(world, rng, 200):
+        w = a.weights[rng.integers(2)]
+        n = int(rng.integers(1, SCAN + 1))
+        idx = rng.integers(0, a.bx.shape[0], n)
+        j, c, allc, seg = _argmin_reference(a, x, y, th, idx, w)
+        args = (a.bx, a.by, a.steer, seg, a.gx, a.gy, w, a.sdf, a.res, a.d_safe, a.r_check,
+                a.goal_tol, a.extra)
+        for i, r in enumerate((row, None)):
+            evaluate_primitives(x, y, th, idx, *args, costs[i], coll[i], traj, r)
+        assert np.array_equal(costs[0, :n], costs[1, :n], equal_nan=True)
+        assert np.array_equal(coll[0, :n], coll[1, :n])
+        arrays = best_primitive(x, y, th, idx, 0, n, *args, a.reach, traj, row, low, rank)
+        nones = best_primitive(x, y, th, idx, 0, n, *args, a.reach, traj, None, low, None)
+        assert arrays == nones == (j, c, allc)
+
+
 @pytest.mark.parametrize("weights", ["scenario", "zeros", "frechet only", "negative",
                                      "infinite"])
 def test_best_primitive_is_the_argmin_of_every_cost(weights: str) -> None:

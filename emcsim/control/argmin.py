@@ -38,12 +38,12 @@ import numpy as np
 
 from emcsim._jit import NO_REFCOUNTS, nb
 from emcsim.control.cost import primitive_poses, sdf_at
-from emcsim.control.frechet import frechet_sq, frechet_sq_m10
+from emcsim.control.frechet import frechet_sq_of
 
-__all__ = ["best_primitive", "best_primitives"]
+__all__ = ["SCAN", "best_primitive", "best_primitives"]
 
 #: Up to this many samples the next one to visit is found by a scan, beyond by one sort.
-_SCAN = 32
+SCAN = 32
 
 #: The merge sort of a large batch's visiting order starts from insertion-sorted runs of this
 #: many samples.
@@ -85,15 +85,6 @@ def _visit_by_bound(x: float, y: float, theta: float, gx: float, gy: float, w: n
         finite = finite and math.isfinite(w[i]) and w[i] >= 0.0
     far = math.sqrt((x - gx) ** 2 + (y - gy) ** 2) > reach + goal_tol + 1e-9
     return finite and far
-
-
-@nb.njit(cache=True, inline="always")
-def _frechet(traj: np.ndarray, seg: np.ndarray, row: np.ndarray) -> float:
-    """The squared Frechet distance (:func:`~emcsim.control.frechet.frechet_sq`; for 10
-    reference points :func:`~emcsim.control.frechet.frechet_sq_m10`)."""
-    if seg.shape[0] == 10:
-        return frechet_sq_m10(traj, seg, row)
-    return frechet_sq(traj, seg, row)
 
 
 @nb.njit(cache=True, **NO_REFCOUNTS)
@@ -198,7 +189,7 @@ def _in_order(x: float, y: float, theta: float, idx: np.ndarray, lo: int, hi: in
                     + w[3] * clear * inv_h + w[4] * coll * inv_h + w[5] * extra)
             if low1 >= best_c:  # cannot be less than the best so far
                 continue
-        fr = math.sqrt(_frechet(traj, seg, row))
+        fr = math.sqrt(frechet_sq_of(traj, seg, row))
         cost = (w[0] * fr + w[1] * steer[j] + w[2] * dg + w[3] * clear * inv_h
                 + w[4] * coll * inv_h + w[5] * extra)
         if k == lo or cost < best_c:
@@ -281,10 +272,13 @@ def _by_bound_body(x: float, y: float, theta: float, idx: np.ndarray, lo: int, h
     all_c = True
     # the visiting order: least (low2, k) first; a stable sort for a large batch, a scan
     # of the unvisited (visited ones hold inf) for a small one, where few are visited
-    at = _stable_order(low, n, rank, low[n:]) if n > _SCAN else 0
-    order = rank[at:at + n]
+    # without ``rank`` (a scratch of at most SCAN samples: make_scratch) numba prunes the
+    # sort from the kernel by the argument's type, and n <= SCAN scans as before
+    if rank is not None:
+        at = _stable_order(low, n, rank, low[n:]) if n > SCAN else 0
+        order = rank[at:at + n]
     for v in range(n):
-        if n > _SCAN:
+        if rank is not None and n > SCAN:
             r = order[v]
         else:
             r = -1
@@ -321,7 +315,7 @@ def _by_bound_body(x: float, y: float, theta: float, idx: np.ndarray, lo: int, h
                     + w[3] * clear * inv_h + w[4] * coll * inv_h + w[5] * extra)
             if low1 > best_c or (low1 == best_c and k > best_k):
                 continue
-        fr = math.sqrt(_frechet(traj, seg, row))
+        fr = math.sqrt(frechet_sq_of(traj, seg, row))
         cost = (w[0] * fr + w[1] * steer[j] + w[2] * dg + w[3] * clear * inv_h
                 + w[4] * coll * inv_h + w[5] * extra)
         if best_k < 0 or cost < best_c or (cost == best_c and k < best_k):

@@ -41,9 +41,8 @@ from emcsim.control.frechet import (
     LANE_POINTS,
     LANES,
     LANES_OUT,
-    frechet_sq,
     frechet_sq_lanes,
-    frechet_sq_m10,
+    frechet_sq_of,
 )
 from emcsim.control.vehicle import step
 
@@ -223,13 +222,13 @@ def evaluate_primitives(x: float, y: float, theta: float, idx: np.ndarray, bx: n
     collides : ndarray, shape (B,), bool
         Output: whether any predicted pose collides.
     traj, row : ndarray
-        Scratch, shapes (H, 2) and (H,).
+        Scratch, shapes (H, 2) and (H,); ``row`` None where ``seg`` has 10 points
+        (:func:`~emcsim.control.frechet.frechet_sq_of`).
     """
     c = math.cos(theta)
     s = math.sin(theta)
     hh = bx.shape[1]
     inv_h = 1.0 / hh
-    m10 = seg.shape[0] == 10
     nb_ = idx.shape[0]
     # whole sets of LANES samples at H = 10: the Frechet programs side by side (vectorized)
     full = nb_ - nb_ % LANES if hh == LANE_POINTS and seg.shape[0] == LANE_POINTS else 0
@@ -262,10 +261,7 @@ def evaluate_primitives(x: float, y: float, theta: float, idx: np.ndarray, bx: n
         j = idx[k]
         clear, coll = primitive_poses(x, y, c, s, j, bx, by, gx, gy, sdf, res, d_safe,
                                       r_check, goal_tol, traj)
-        if m10:  # the same program with its row in registers (loop-invariant branch)
-            fr = math.sqrt(frechet_sq_m10(traj, seg, row))
-        else:
-            fr = math.sqrt(frechet_sq(traj, seg, row))
+        fr = math.sqrt(frechet_sq_of(traj, seg, row))  # 10 points: the row in registers
         ex = traj[hh - 1, 0] - gx
         ey = traj[hh - 1, 1] - gy
         dg = math.sqrt(ex * ex + ey * ey)
@@ -295,7 +291,6 @@ def evaluate_rollouts(x: float, y: float, theta: float, idx: np.ndarray, actions
     """
     hh = actions.shape[1]
     inv_h = 1.0 / hh
-    m10 = seg.shape[0] == 10
     for k in range(idx.shape[0]):
         j = idx[k]
         clear = 0.0
@@ -316,10 +311,7 @@ def evaluate_rollouts(x: float, y: float, theta: float, idx: np.ndarray, actions
                 clear += 1.0 - d / d_safe
             if d < r_check:
                 coll += 1
-        if m10:  # the same program with its row in registers (loop-invariant branch)
-            fr = math.sqrt(frechet_sq_m10(traj, seg, row))
-        else:
-            fr = math.sqrt(frechet_sq(traj, seg, row))
+        fr = math.sqrt(frechet_sq_of(traj, seg, row))  # 10 points: the row in registers
         ex = traj[hh - 1, 0] - gx
         ey = traj[hh - 1, 1] - gy
         dg = math.sqrt(ex * ex + ey * ey)

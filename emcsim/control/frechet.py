@@ -23,7 +23,7 @@ import numpy as np
 from emcsim._jit import nb
 
 __all__ = ["LANES", "LANES_OUT", "LANE_POINTS", "frechet_distance", "frechet_sq",
-           "frechet_sq_lanes", "frechet_sq_m10", "lanes_buffer"]
+           "frechet_sq_lanes", "frechet_sq_m10", "frechet_sq_of", "lanes_buffer"]
 
 #: Curves per call of :func:`frechet_sq_lanes` (a compile-time constant: the loops over the
 #: lanes are the innermost, so LLVM turns them into vector instructions).
@@ -77,6 +77,23 @@ def frechet_sq(p: np.ndarray, q: np.ndarray, row: np.ndarray) -> float:
     return row[m - 1]
 
 
+@nb.njit(cache=True, inline="always")
+def frechet_sq_of(p: np.ndarray, q: np.ndarray, row: np.ndarray | None) -> float:
+    """:func:`frechet_sq_m10` for ``q`` of 10 points, else :func:`frechet_sq` (the same
+    value).
+
+    ``row`` is None in a scratch of H = 10 (:func:`emcsim.control.mpc.make_scratch`), where
+    every segment has 10 points: numba then prunes the general program from the kernel
+    by the argument's type (``row is None``), so a kernel of the default horizon neither
+    types nor compiles it (a cold cache's first episode compiles less).
+    """
+    if row is None:
+        return frechet_sq_m10(p, q, row)
+    if q.shape[0] == 10:
+        return frechet_sq_m10(p, q, row)
+    return frechet_sq(p, q, row)
+
+
 @nb.njit(cache=True)
 def frechet_sq_m10(p: np.ndarray, q: np.ndarray, row: np.ndarray) -> float:
     """:func:`frechet_sq` for ``q`` of exactly 10 points (H = 10, the default horizon),
@@ -88,7 +105,7 @@ def frechet_sq_m10(p: np.ndarray, q: np.ndarray, row: np.ndarray) -> float:
     ----------
     p : ndarray, shape (n, >=2)
     q : ndarray, shape (10, >=2)
-    row : ndarray
+    row : ndarray or None
         Unused (the signature of :func:`frechet_sq`, so that a kernel can take either).
     """
     n = p.shape[0]

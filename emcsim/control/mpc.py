@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from emcsim._jit import nb
-from emcsim.control.argmin import best_primitive, best_primitives
+from emcsim.control.argmin import SCAN, best_primitive, best_primitives
 from emcsim.control.cost import (
     N_FEATURES,
     clear_sight,
@@ -113,23 +113,39 @@ class EngineArrays(NamedTuple):
 
 
 class Scratch(NamedTuple):
-    """Work arrays reused across ticks (one set per caller)."""
+    """Work arrays reused across ticks (one set per caller).
+
+    ``row`` (the general Frechet program's row) is None at H = 10, and ``rank`` (the
+    argmin's stable sort of a large batch) None for a batch of at most 32 samples
+    (:func:`make_scratch`): numba prunes the code that would use them from a kernel by the
+    field's type, so a kernel compiles only what such a scratch can need.
+    """
 
     seg: np.ndarray
     traj: np.ndarray
-    row: np.ndarray
+    row: np.ndarray | None
     costs: np.ndarray
     collides: np.ndarray
     feats: np.ndarray
     bound: np.ndarray
-    rank: np.ndarray
+    rank: np.ndarray | None
 
 
-def make_scratch(H: int, batch: int) -> Scratch:  # noqa: N803 - the paper's symbol
-    """Allocate scratch arrays for horizon ``H`` and up to ``batch`` samples."""
-    return Scratch(np.empty((H, 2)), np.empty((H, 2)), np.empty(H), np.empty(max(batch, 1)),
-                   np.empty(max(batch, 1), dtype=np.bool_), np.empty(N_FEATURES),
-                   np.empty(3 * max(batch, 1)), np.empty(2 * max(batch, 1), dtype=np.int64))
+def make_scratch(H: int, batch: int, sort: bool | None = None  # noqa: N803 - the paper's
+                 ) -> Scratch:
+    """Allocate scratch arrays for horizon ``H`` and up to ``batch`` samples.
+
+    ``sort``: whether to allocate ``rank`` (the argmin's stable sort, needed beyond
+    :data:`~emcsim.control.argmin.SCAN` samples); by default when ``batch`` needs it. A
+    caller whose batch changes from one configuration to the next passes True, so that
+    its kernels see one type (numba compiles a kernel once a type).
+    """
+    n = max(batch, 1)
+    rank = np.empty(2 * n, dtype=np.int64) if (batch > SCAN if sort is None else sort) \
+        else None
+    return Scratch(np.empty((H, 2)), np.empty((H, 2)), None if H == 10 else np.empty(H),
+                   np.empty(n), np.empty(n, dtype=np.bool_), np.empty(N_FEATURES),
+                   np.empty(3 * n), rank)
 
 
 @nb.njit(cache=True)

@@ -106,8 +106,10 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
     if starts is None:
         starts = agent_starts(scenario, seed, len(local))
     kernels = None
-    sc_server = make_scratch(h, fleet.max_samples * max(fleet.n, 1))  # shared: calls are
-    for k, samples in enumerate(local):                                # synchronous
+    # shared (calls are synchronous), with the sort's ranks whatever the fleet's batch, so
+    # that the agents' kernels see one type in every cell
+    sc_server = make_scratch(h, fleet.max_samples * max(fleet.n, 1), sort=True)
+    for k, samples in enumerate(local):
         arrays, pose = (a, world.framed.start_pose) if routes is None else \
             routes[k % len(routes)]
         ag = AgentProcess(env, arrays, fleet, pose, samples, scenario.mpc.replan_period_s,
