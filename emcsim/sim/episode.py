@@ -17,7 +17,7 @@ from emcsim.config import MAX_SEED, ConfigError, Scenario
 from emcsim.control.engine import engine_arrays
 from emcsim.control.mpc import EngineArrays, make_scratch, run_mpc_episode
 from emcsim.control.sampling import uniform_indices
-from emcsim.seed_words import indexed_stream
+from emcsim.rng import stream
 from emcsim.sim import history as _history
 from emcsim.sim.controllers import CONTROLLERS, mpc_equivalence_key
 from emcsim.sim.result import REASONS, CarResult, EpisodeResult, EpisodeTrace, fleet_summary
@@ -32,9 +32,12 @@ def local_samples(scenario: Scenario, seed: int, K: int, agent: int = 0) -> np.n
     """The agent's uniform local samples for every tick, shape (T_max, c).
 
     Drawn as uniforms ``u`` from the stream ``("agent", agent)`` and mapped to
-    ``floor(u K)``: the multinomial M(c, 1/K, ..., 1/K) of paper II-B1.
+    ``floor(u K)``: the multinomial M(c, 1/K, ..., 1/K) of paper II-B1. The stream is
+    numpy's own (:func:`emcsim.rng.stream`): one a car and episode, so the compiled seeding
+    of :mod:`emcsim.seed_words` (the same generator) would save 9 us an episode and cost a
+    standard-MPC process its compilation (0.6 CPU s on a cold cache).
     """
-    u = indexed_stream(seed, "agent", agent).random((scenario.mpc.max_ticks, scenario.mpc.c))
+    u = stream(seed, "agent", agent).random((scenario.mpc.max_ticks, scenario.mpc.c))
     return uniform_indices(u, K)
 
 
