@@ -115,6 +115,14 @@ def _ready(pool: Any) -> Any:
     return pool
 
 
+def _paired(runs: dict[int, list[dict[str, Any]]], key: str) -> float:
+    """The median over the 2-worker runs of each one's rate over the mean of the 1-worker
+    runs before and after it (``runs[1]`` holds one run more, interleaved)."""
+    return statistics.median(
+        two[key] / ((runs[1][k][key] + runs[1][k + 1][key]) / 2)
+        for k, two in enumerate(runs[2]))
+
+
 def run_sweep_bench(quick: bool = False) -> dict[str, Any]:
     """Throughput with 1 and 2 workers, and the 10,000-episode memory figure."""
     from emcsim.experiments.executors import shutdown_pool, worker_pool
@@ -134,8 +142,14 @@ def run_sweep_bench(quick: bool = False) -> dict[str, Any]:
     out["spawned_startup_s"] = {str(w): _throughput(w, 0, Path(), "spawn")["startup_s"]
                                 for w in (1, 2)}
     with tempfile.TemporaryDirectory() as d:
-        runs = {w: [_throughput(w, reps, Path(d) / f"w{w}-{k}.db") for k in range(repeats)]
-                for w in (1, 2)}
+        # interleaved, 1 2 1 2 ... 1: each 2-worker run between two 1-worker runs, so that a
+        # change of the host's speed between runs (this host's per-core speed switches
+        # by up to 2x from one second to the next) moves a pair less than two blocks
+        runs: dict[int, list[dict[str, Any]]] = {1: [], 2: []}
+        for k in range(repeats):
+            for w in (1, 2):
+                runs[w].append(_throughput(w, reps, Path(d) / f"w{w}-{k}.db"))
+        runs[1].append(_throughput(1, reps, Path(d) / f"w1-{repeats}.db"))
         med = {w: statistics.median(r["episodes_per_s"] for r in runs[w]) for w in runs}
         hot = {w: statistics.median(r["warm_episodes_per_s"] for r in runs[w]) for w in runs}
         up = {w: statistics.median(r["startup_s"] for r in runs[w]) for w in runs}
@@ -145,6 +159,8 @@ def run_sweep_bench(quick: bool = False) -> dict[str, Any]:
                                    "warm_episodes_per_s": hot[2], "startup_s": up[2]},
                              "repeats": repeats, "speedup": med[2] / med[1],
                              "warm_speedup": hot[2] / hot[1],
+                             "speedup_paired": _paired(runs, "episodes_per_s"),
+                             "warm_speedup_paired": _paired(runs, "warm_episodes_per_s"),
                              "all": {str(w): [r["episodes_per_s"] for r in runs[w]]
                                      for w in runs}}
         ticks = 100 if quick else 300
@@ -161,12 +177,14 @@ def run_sweep_bench(quick: bool = False) -> dict[str, Any]:
     out["_table"] = "\n".join([
         f"sweep, scenario 2b cells (map 160, N in 5..20, E-MPC): 1 worker "
         f"{t1['episodes_per_s']:.1f} episodes/s, 2 workers {t2['episodes_per_s']:.1f} "
-        f"episodes/s ({out['throughput']['speedup']:.2f}x; medians of "
+        f"episodes/s ({out['throughput']['speedup_paired']:.2f}x paired, "
+        f"{out['throughput']['speedup']:.2f}x of the medians; "
         f"{out['throughput']['repeats']} runs of {t1['episodes']} episodes, worker start-up "
         f"included); start-up ({'forked from the fork server' if fs is not None else 'spawned'}"
         f", world, kernels) {t1['startup_s']:.2f} s and {t2['startup_s']:.2f} s; on the warm "
         f"pool {t1['warm_episodes_per_s']:.1f} and {t2['warm_episodes_per_s']:.1f} "
-        f"episodes/s ({out['throughput']['warm_speedup']:.2f}x)",
+        f"episodes/s ({out['throughput']['warm_speedup_paired']:.2f}x paired, "
+        f"{out['throughput']['warm_speedup']:.2f}x)",
         "worker start-up: the fork server once a process "
         + (f"{fs:.2f} s (imports, kernels)" if fs is not None else "(none here)")
         + f"; spawned pools instead {sp['1']:.2f} s (1 worker) and {sp['2']:.2f} s "

@@ -100,3 +100,12 @@ def test_traffic_flows_count_every_car_s_ticks(bench: dict) -> None:
     assert math.isclose(t["cost_16_over_16"], 1.0)
     assert math.isclose(t["cost_16_over_16_paired"], 1.0)
     assert "traffic flows" in bench["_table"]
+
+
+def test_the_sweep_speedup_pairs_each_two_worker_run_with_its_neighbours() -> None:
+    from emcsim.bench_sweep import _paired
+
+    runs = {1: [{"r": 10.0}, {"r": 30.0}, {"r": 20.0}, {"r": 20.0}],
+            2: [{"r": 38.0}, {"r": 50.0}, {"r": 36.0}]}
+    # 38 / 20, 50 / 25, 36 / 20: the median of 1.9, 2.0, 1.8
+    assert math.isclose(_paired(runs, "r"), 1.9, rel_tol=1e-12)
