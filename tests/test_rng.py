@@ -139,3 +139,16 @@ def test_indexed_stream_refuses_seeds_as_stream_does(seed) -> None:
         stream(seed, "server", 0)
     with pytest.raises(type(want.value), match=str(want.value).split(";")[0][:20]):
         indexed_stream(seed, "server", 0)
+
+
+@pytest.mark.parametrize("seed, agent", [(0, 0), (7, 3), (2**63 - 1, 199)])
+def test_the_cars_samples_are_the_same_however_their_stream_is_seeded(seed, agent) -> None:
+    # standard MPC seeds the car's stream with numpy (no kernel to compile), E-MPC with the
+    # compiled words: one generator
+    from emcsim.config import Scenario
+    from emcsim.sim.episode import local_samples
+
+    sc = Scenario().with_overrides({"mpc.max_ticks": 50})
+    a = local_samples(sc, seed, 1000, agent=agent, compiled=True)
+    b = local_samples(sc, seed, 1000, agent=agent, compiled=False)
+    assert a.shape == (50, sc.mpc.c) and np.array_equal(a, b)

@@ -18,6 +18,7 @@ from emcsim.control.engine import engine_arrays
 from emcsim.control.mpc import EngineArrays, make_scratch, run_mpc_episode
 from emcsim.control.sampling import uniform_indices
 from emcsim.rng import stream
+from emcsim.seed_words import indexed_stream
 from emcsim.sim import history as _history
 from emcsim.sim.controllers import CONTROLLERS, mpc_equivalence_key
 from emcsim.sim.result import REASONS, CarResult, EpisodeResult, EpisodeTrace, fleet_summary
@@ -28,16 +29,19 @@ from emcsim.world.world import World, require_scenario, world_for
 __all__ = ["CONTROLLERS", "agent_setups", "build_histories", "engine_arrays", "local_samples",
            "mpc_equivalence_key", "prepare_histories", "run_episode"]
 
-def local_samples(scenario: Scenario, seed: int, K: int, agent: int = 0) -> np.ndarray:  # noqa: N803
+def local_samples(scenario: Scenario, seed: int, K: int, agent: int = 0, *,  # noqa: N803
+                  compiled: bool = True) -> np.ndarray:
     """The agent's uniform local samples for every tick, shape (T_max, c).
 
     Drawn as uniforms ``u`` from the stream ``("agent", agent)`` and mapped to
-    ``floor(u K)``: the multinomial M(c, 1/K, ..., 1/K) of paper II-B1. The stream is
-    numpy's own (:func:`emcsim.rng.stream`): one a car and episode, so the compiled seeding
-    of :mod:`emcsim.seed_words` (the same generator) would save 9 us an episode and cost a
-    standard-MPC process its compilation (0.6 CPU s on a cold cache).
+    ``floor(u K)``: the multinomial M(c, 1/K, ..., 1/K) of paper II-B1. ``compiled``: the
+    stream seeded by :func:`emcsim.seed_words.indexed_stream` (2 us; an E-MPC episode
+    compiles its kernel anyway, for the servers' streams) or, False, by numpy's
+    :func:`emcsim.rng.stream` (11 us), the same generator, so that a standard-MPC episode
+    does not compile the seeding kernel (0.65 CPU s of a cold cache's first episode).
     """
-    u = stream(seed, "agent", agent).random((scenario.mpc.max_ticks, scenario.mpc.c))
+    make = indexed_stream if compiled else stream
+    u = make(seed, "agent", agent).random((scenario.mpc.max_ticks, scenario.mpc.c))
     return uniform_indices(u, K)
 
 
@@ -82,7 +86,7 @@ def run_episode(scenario: Scenario, seed: int = 0, *, controller: str = "mpc",
     world = world_for(scenario)
     arrays = _arrays_of(world, scenario)
     setups = car_setups(scenario, world, seed, _arrays_of)
-    idx = local_samples(scenario, seed, world.library.K)
+    idx = local_samples(scenario, seed, world.library.K, compiled=controller == "empc")
     if controller == "empc":
         return _run_empc(scenario, world, arrays, seed, idx, trace, declared.content_hash,
                          setups)
@@ -126,7 +130,7 @@ def _car(setup: CarSetup, reason: int, ticks: int, cost: float, path: float, bli
 def _mpc_car(scenario: Scenario, st: CarSetup, seed: int) -> CarResult:
     """Car ``st`` alone under standard MPC, on its own local samples."""
     a = st.arrays
-    idx = local_samples(scenario, seed, st.world.library.K, agent=st.entry.car)
+    idx = local_samples(scenario, seed, st.world.library.K, agent=st.entry.car, compiled=False)
     empty = np.empty((0, 3)), np.empty(0, np.int64), np.empty(0)
     ticks, reason, ctg, path, blind, clear = run_mpc_episode(
         a, st.pose, idx, make_scratch(st.world.library.H, scenario.mpc.c), *empty,
