@@ -10,8 +10,10 @@ episode, so a rerun only adds what is missing) into ``--store`` with
 :func:`emcsim.experiments.sweep.run_sweep`, then its episodes (replications
 ``0 .. R-1``) are loaded and drawn with :mod:`emcsim.plots.paper` into ``--out``.
 Fig. 4 runs its four episodes itself (map 160 under scenario 1 with c = 100, map 878 with
-icy roads). Fig. 8's ``--maps-random`` maps are chosen by the rule of
-:func:`emcsim.plots.paper.fig8_map_ids` (the first solvable ids on which standard MPC
+icy roads), after the sweeps: its traced episodes then load the kernels the sweeps' workers
+compiled into numba's cache instead of compiling them in this process first (about 35 of
+the 40 s Fig. 4 took first on a cold cache). Fig. 8's ``--maps-random`` maps are chosen
+by the rule of :func:`emcsim.plots.paper.fig8_map_ids` (the first solvable ids on which standard MPC
 completes at least one of the R replications, so every map has an MPC value; it runs those
 MPC episodes first, also under ``--plan-only``), the ids screened on the ``--workers``
 processes and taken in id order (:func:`fig8_selection`: the same choice); the choice and
@@ -62,6 +64,8 @@ from emcsim.validation import parse_overrides
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 ALL = ("4", *FIGURES)
+#: The order figures run in: the sweeps first, Fig. 4 last (see the module docstring).
+RUN_ORDER = (*FIGURES, "4")
 #: Fig. 4: (output name, scenario file, cell overrides, title).
 FIG4 = (
     ("4ab", "compute_capacity.toml", {"world.map_id": 160, "network.capacities": [100]},
@@ -77,7 +81,7 @@ def _figures(text: str) -> list[str]:
     if bad or not names:
         raise ConfigError(f"--figures: {text!r} is not allowed; allowed: a comma list of "
                           + ", ".join(ALL))
-    return [n for n in ALL if n in names]  # paper order, no duplicates
+    return [n for n in RUN_ORDER if n in names]  # no duplicates
 
 
 def fig8_selection(n: int, base: Scenario, replications: int, workers: int = 0

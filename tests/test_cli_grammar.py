@@ -313,3 +313,13 @@ def test_reproduce_paper_has_help_on_every_option_and_one_line_errors(capsys) ->
     (line,) = capsys.readouterr().err.splitlines()
     assert line.startswith("reproduce_paper.py: error: argument --replications") and "'abc'" \
         in line
+
+
+def test_reproduce_paper_runs_fig4_after_the_sweeps() -> None:
+    # Fig. 4's traced episodes load the kernels the sweeps' workers compiled (on a cold
+    # cache they would compile them in the driver first); every other figure in paper order
+    from analysis import reproduce_paper
+
+    assert reproduce_paper._figures("4,5a") == ["5a", "4"]
+    assert reproduce_paper._figures(",".join(reproduce_paper.ALL)) == [
+        *[n for n in reproduce_paper.ALL if n != "4"], "4"]
