@@ -11,8 +11,8 @@ episode, so a rerun only adds what is missing) into ``--store`` with
 ``0 .. R-1``) are loaded and drawn with :mod:`emcsim.plots.paper` into ``--out``.
 Fig. 4 runs its four episodes itself (map 160 under scenario 1 with c = 100, map 878 with
 icy roads), after the sweeps: its traced episodes then load the kernels the sweeps' workers
-compiled into numba's cache instead of compiling them in this process first (about 35 of
-the 40 s Fig. 4 took first on a cold cache). Fig. 8's ``--maps-random`` maps are chosen
+compiled into numba's cache (about 2 s) instead of compiling them in this process first
+(33-40 s on a cold cache, with one core idle). Fig. 8's ``--maps-random`` maps are chosen
 by the rule of :func:`emcsim.plots.paper.fig8_map_ids` (the first solvable ids on which standard MPC
 completes at least one of the R replications, so every map has an MPC value; it runs those
 MPC episodes first, also under ``--plan-only``), the ids screened on the ``--workers``
