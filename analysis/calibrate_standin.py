@@ -50,8 +50,7 @@ from emcsim.config import ConfigError, Scenario, SweepConfig, load_scenario
 from emcsim.experiments.results import load_results
 from emcsim.experiments.stats import Interval, mean_ci, wilson
 from emcsim.experiments.sweep import run_sweep
-from emcsim.paths import confine_overrides
-from emcsim.validation import parse_overrides
+from emcsim.paths import working_dir_overrides
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SCENARIO = ROOT / "scenarios" / "multi_agent_explicit.toml"
@@ -470,8 +469,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         base = load_scenario(args.scenario)
         if args.set:
-            base = base.with_overrides(confine_overrides(parse_overrides(args.set), Path.cwd(),
-                                                      "the working directory"))
+            base = base.with_overrides(working_dir_overrides(args.set))
         reps = args.replications or (base.sweep.replications if base.sweep else 10)
         if reps < 2:
             raise ConfigError(f"--replications: {reps} is not allowed; allowed: >= 2")

@@ -20,15 +20,13 @@ from typing import Any
 from emcsim.atomic import atomic_path
 from emcsim.config import Scenario, load_scenario, parse_literal
 from emcsim.experiments.paired import PairedCell, paired_json, paired_table, run_paired
-from emcsim.paths import confine_overrides
+from emcsim.paths import working_dir_overrides
 from emcsim.sim.episode import prepare_histories
-from emcsim.validation import parse_overrides
 
 
 def _customised(sc: Scenario, sets: list[str], axes: list[str]) -> Scenario:
     if sets:
-        sc = sc.with_overrides(confine_overrides(parse_overrides(sets), Path.cwd(),
-                                                  "the working directory"))
+        sc = sc.with_overrides(working_dir_overrides(sets))
     if axes and sc.sweep is not None:
         new = dict(sc.sweep.axes)
         for a in axes:

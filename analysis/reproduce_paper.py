@@ -48,7 +48,7 @@ from pathlib import Path
 from emcsim.commands import one_line
 from emcsim.config import ConfigError, Scenario, load_scenario
 from emcsim.overrides import apply_overrides
-from emcsim.paths import confine_overrides
+from emcsim.paths import working_dir_overrides
 from emcsim.plots.paper import (
     FIGURES,
     MapSelection,
@@ -59,7 +59,6 @@ from emcsim.plots.paper import (
     screen_map_id,
     select_map_ids,
 )
-from emcsim.validation import parse_overrides
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -214,7 +213,7 @@ def _main(args: argparse.Namespace) -> int:
             raise ConfigError(f"{key}: {value} is out of range; allowed: >= {lo}")
     names = _figures(args.figures)
     # --set paths confined to the working directory, as emcsim's own commands confine them
-    sets = confine_overrides(parse_overrides(args.set), Path.cwd(), "the working directory")
+    sets = working_dir_overrides(args.set)
     t_all = time.perf_counter()
     total = 0
     # one local worker pool for every figure's sweep (each would spawn its own: about a

@@ -53,9 +53,8 @@ from emcsim.config import ConfigError, Scenario, load_scenario
 from emcsim.control.engine import engine_arrays
 from emcsim.control.mpc import EngineArrays, make_scratch, plan_tick
 from emcsim.control.sampling import uniform_indices
-from emcsim.paths import confine_overrides
+from emcsim.paths import working_dir_overrides
 from emcsim.rng import stream
-from emcsim.validation import parse_overrides
 from emcsim.world.world import HEADING_LOOKAHEAD, World, world_for
 
 
@@ -457,8 +456,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         sc = load_scenario(args.scenario) if args.scenario else Scenario()
         if args.set:
-            sc = sc.with_overrides(confine_overrides(parse_overrides(args.set), Path.cwd(),
-                                                  "the working directory"))
+            sc = sc.with_overrides(working_dir_overrides(args.set))
     except ConfigError as exc:
         ap.error(str(exc))
     if args.max_m < 2:

@@ -25,15 +25,16 @@ import errno
 import functools
 import os
 import stat
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from emcsim.config_sections import SECTIONS
-from emcsim.validation import ConfigError, key_text, parse_literal, show
+from emcsim.validation import ConfigError, key_text, parse_literal, parse_overrides, show
 
 __all__ = ["MAX_INPUT_BYTES", "InputTooLarge", "check_input", "confine", "confine_overrides",
-           "confine_document", "file_kind", "path_fields", "read_input"]
+           "confine_document", "file_kind", "path_fields", "read_input",
+           "working_dir_overrides"]
 
 #: The largest file a path-like field may name unless its spec says otherwise, bytes.
 MAX_INPUT_BYTES = 16 << 20
@@ -217,6 +218,13 @@ def confine_overrides(overrides: Mapping[str, Any], root: str | os.PathLike[str]
             out[key] = _confined_checked(f"{label} {key_text(k)}", value, root, origin,
                                          fields[k])
     return out
+
+
+def working_dir_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """``--set section.key=value`` items of a script (no scenario file to confine them to):
+    parsed (:func:`~emcsim.validation.parse_overrides`) and every path-like value confined
+    to the working directory (:func:`confine_overrides`)."""
+    return confine_overrides(parse_overrides(items), Path.cwd(), "the working directory")
 
 
 def confine_document(data: Any, root: str | os.PathLike[str], origin: str) -> Any:
