@@ -1,12 +1,12 @@
 """Local workers forked from the warm fork server (emcsim.experiments.fork_server).
 
 A pool forks its workers from the fork server when the driver's environment is the one the
-server started with, and spawns them otherwise (a worker sees its driver's environment
-either way); forked, spawned and in-process runs store the same records; a forked worker
-that crashes is replaced as a spawned one is. Each runs its driver in a fresh process: the
-fork server is started once a process, under the environment of its first pool. The
-driver-death and Ctrl-C guarantees are tested for both ways in
-tests/test_hardening_processes.py.
+server started with (pytest's PYTEST_CURRENT_TEST aside), and spawns them otherwise (a
+worker sees its driver's environment either way); forked, spawned and in-process runs store
+the same records; a forked worker that crashes is replaced as a spawned one is. Each runs
+its driver in a fresh process: the fork server is started once a process, under the
+environment of its first pool. The driver-death and Ctrl-C guarantees are tested for both
+ways in tests/test_hardening_processes.py.
 """
 
 from __future__ import annotations
@@ -60,6 +60,21 @@ if __name__ == "__main__":
                   progress=False)
     finally:
         executors.shutdown_pool(ex)
+    # a variable that configures nothing (pytest's id of the running test): still forked,
+    # and the worker sees the driver's value, or none where the driver has none
+    os.environ["PYTEST_CURRENT_TEST"] = "another test (call)"
+    ex = executors.worker_pool(2)
+    try:
+        out["inert"] = start(ex)
+        out["inert_sees"] = ex.submit(parent_and, "PYTEST_CURRENT_TEST").result()[1]
+    finally:
+        executors.shutdown_pool(ex)
+    del os.environ["PYTEST_CURRENT_TEST"]
+    ex = executors.worker_pool(2)
+    try:
+        out["inert_unset"] = [start(ex), ex.submit(parent_and, "PYTEST_CURRENT_TEST").result()[1]]
+    finally:
+        executors.shutdown_pool(ex)
     os.environ["EMCSIM_TEST_FORK_VAR"] = "seen"
     ex = executors.worker_pool(2)
     try:
@@ -96,10 +111,12 @@ def _python(script: str, tmp_path: Path, *args: str, **env: str) -> subprocess.C
 @pytest.mark.timeout(300)
 def test_pools_fork_from_the_fork_server_unless_the_environment_changed(
         tmp_path: Path) -> None:
-    out = _python(_FRESH, tmp_path, str(tmp_path))
+    out = _python(_FRESH, tmp_path, str(tmp_path), PYTEST_CURRENT_TEST="the first (call)")
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert got == {"first": "forkserver", "parent_is_driver": False,  # the server's child
+                   "inert": "forkserver", "inert_sees": "another test (call)",
+                   "inert_unset": ["forkserver", None],
                    "changed": "spawn", "changed_sees": True, "refused": True,
                    "same": [True, True]}, got
 

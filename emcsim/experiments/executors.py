@@ -45,7 +45,12 @@ from emcsim.experiments.dask_cluster import (
     _require_dask,
     check_scheduler,
 )
-from emcsim.experiments.fork_server import forget_server_pipe, pool_context
+from emcsim.experiments.fork_server import (
+    adopt_inert,
+    forget_server_pipe,
+    inert_values,
+    pool_context,
+)
 
 __all__ = ["FIRST_WORKER_S", "ClusterError", "SweepError", "check_scheduler", "kept_pools",
            "max_workers", "shutdown_pool", "worker_init", "worker_pool"]
@@ -62,7 +67,8 @@ class SweepError(RuntimeError):
 
 
 # -- worker processes ---------------------------------------------------------------------
-def worker_init(driver_pid: int, parent_signal: bool = True, forked: bool = False) -> None:
+def worker_init(driver_pid: int, parent_signal: bool = True, forked: bool = False,
+                inert: dict[str, str] | None = None) -> None:
     """Initializer of a sweep's worker processes.
 
     Ctrl-C is ignored (a terminal sends it to the whole process group; the driver stops
@@ -73,7 +79,9 @@ def worker_init(driver_pid: int, parent_signal: bool = True, forked: bool = Fals
     ``forked`` from the fork server (:mod:`emcsim.experiments.fork_server`), the fork
     server, which exits as soon as the driver is gone; and on every platform a daemon
     thread checks every 0.5 s that the parent and the driver are alive (it runs whenever
-    the worker's Python code does, between numba calls).
+    the worker's Python code does, between numba calls). A forked worker takes the
+    driver's values of the variables that do not keep it from forking (``inert``:
+    :func:`~emcsim.experiments.fork_server.adopt_inert`).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if hasattr(signal, "pthread_sigmask"):
@@ -81,6 +89,7 @@ def worker_init(driver_pid: int, parent_signal: bool = True, forked: bool = Fals
     parent = os.getppid() if forked else driver_pid
     if forked:
         forget_server_pipe()  # else the fork server would outlive the driver
+        adopt_inert(inert or {})
     if (parent_signal or forked) and sys.platform.startswith("linux"):
         with contextlib.suppress(Exception):
             import ctypes
@@ -124,7 +133,7 @@ def worker_pool(workers: int, method: str | None = None) -> ProcessPoolExecutor:
     ex = ProcessPoolExecutor(workers, mp_context=ctx, initializer=worker_init,
                              initargs=(os.getpid(),
                                        threading.current_thread() is threading.main_thread(),
-                                       forked))
+                                       forked, inert_values()))
     with _sigint_blocked():
         _start_all(ex, workers)  # every worker now: see "a broken local pool" below
     return ex

@@ -13,10 +13,15 @@ The fork server is a single-threaded process that forks nothing but workers, so 
 another thread can be copied held (the reason the driver itself is never forked: it has
 threads and numba/LLVM state). It was started with the driver's environment of that time; a
 pool asked for under another environment (a variable set or changed since) is spawned, so a
-worker always sees its driver's environment as a spawned one would. Elsewhere than on Linux
-pools are spawned (Windows has no fork server; on macOS forking a process that has loaded
-the system's frameworks is not safe). ``EMCSIM_WORKER_START=spawn`` spawns every pool (and
-``=forkserver`` refuses to run where the fork server cannot be used).
+worker always sees its driver's environment as a spawned one would. The variables of
+:data:`INERT` configure nothing (pytest's ``PYTEST_CURRENT_TEST``, the running test's id,
+rewritten at each phase of every test): a change of them alone keeps the fork server, and a
+forked worker takes the driver's values of them when it starts (:func:`adopt_inert`), so its
+environment is still its driver's. Without that exception every pool after a test suite's
+first spawned its workers (74 spawned workers in emcsim's own suite, 109 CPU s). Elsewhere
+than on Linux pools are spawned (Windows has no fork server; on macOS forking a process that
+has loaded the system's frameworks is not safe). ``EMCSIM_WORKER_START=spawn`` spawns every
+pool (and ``=forkserver`` refuses to run where the fork server cannot be used).
 
 The driver-death guarantees of :func:`~emcsim.experiments.executors.worker_init` hold for
 forked workers too: a forked worker closes its copy of the fork server's liveness pipe
@@ -35,15 +40,42 @@ import threading
 
 from emcsim.validation import ConfigError
 
-__all__ = ["PRELOAD", "START_VARIABLE", "forget_server_pipe", "forkserver_available",
-           "pool_context", "start_fork_server", "start_method"]
+__all__ = ["INERT", "PRELOAD", "START_VARIABLE", "adopt_inert", "forget_server_pipe",
+           "forkserver_available", "inert_values", "pool_context", "start_fork_server",
+           "start_method"]
 
 #: The module the fork server imports before it forks any worker.
 PRELOAD = "emcsim.experiments.fork_preload"
 
 _lock = threading.Lock()
-#: The environment the fork server was started with (None: not started by this module).
+#: The environment the fork server was started with (None: not started by this module),
+#: without the :data:`INERT` variables.
 _server_env: dict[str, str] | None = None
+#: Environment variables that configure nothing a worker does, so a change of them alone
+#: does not make the driver's environment another one than the fork server's: pytest sets
+#: ``PYTEST_CURRENT_TEST`` to the running test's id and phase (for introspection only).
+INERT = frozenset({"PYTEST_CURRENT_TEST"})
+
+
+def _configuring() -> dict[str, str]:
+    """This process's environment without the :data:`INERT` variables."""
+    return {k: v for k, v in os.environ.items() if k not in INERT}
+
+
+def inert_values() -> dict[str, str]:
+    """This process's values of the :data:`INERT` variables that are set."""
+    return {k: os.environ[k] for k in INERT if k in os.environ}
+
+
+def adopt_inert(values: dict[str, str]) -> None:
+    """In a forked worker: take the driver's :data:`INERT` variables (``values``, from
+    :func:`inert_values`; one unset there is removed here), so that the worker's
+    environment is its driver's, as a spawned worker's is."""
+    for k in INERT:
+        if k in values:
+            os.environ[k] = values[k]
+        else:
+            os.environ.pop(k, None)
 
 
 def forkserver_available() -> bool:
@@ -57,7 +89,8 @@ def forkserver_available() -> bool:
 def start_fork_server() -> bool:
     """Start the fork server now, with :data:`PRELOAD` and this process's environment, if
     it is not running yet; return whether pools can fork from it now (False: no fork
-    server here, or it runs under another environment than this process's now)."""
+    server here, or it runs under another environment than this process's now, the
+    :data:`INERT` variables aside)."""
     global _server_env
     if not forkserver_available():
         return False
@@ -67,8 +100,8 @@ def start_fork_server() -> bool:
         if _server_env is None:
             forkserver.set_forkserver_preload([PRELOAD])
             forkserver.ensure_running()
-            _server_env = dict(os.environ)
-        return _server_env == dict(os.environ)
+            _server_env = _configuring()
+        return _server_env == _configuring()
 
 
 #: The environment variable that chooses how local workers start by default.
