@@ -6,12 +6,13 @@ episodes or cars (:func:`episodes_frame`) and :func:`resolve_sweep`.
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Collection
 from typing import TYPE_CHECKING, Any
 
 from emcsim.config import METRES_PER_MAP_UNIT
-from emcsim.experiments.store import ResultStore, StoreError
+from emcsim.experiments.store import ResultStore, StoreError, load_record
 from emcsim.sim.result import FLEET_FIELDS, fleet_defaults
 from emcsim.suggest import did_you_mean
 
@@ -81,24 +82,29 @@ def episodes_frame(path: str | os.PathLike[str], scenario_hash: str | None = Non
     if level not in LEVELS:
         raise ValueError(f"level: {level!r} is not allowed; allowed: "
                          + ", ".join(repr(v) for v in LEVELS))
-    with ResultStore(path, create=False) as store:
-        rows = store.records(scenario_hash)
-        cars = store.car_records(scenario_hash) if level == "car" else {}
     out = []
-    for r in rows:
-        row: dict[str, Any] = {"sweep_hash": r["scenario_hash"],
-                               **{k: r[k] for k in KEY_COLUMNS[1:]}}
-        row.update((k, _proper(v)) for k, v in r["overrides"].items())
-        rec = fleet_defaults(r["record"])
-        if level == "car":
-            if "world.map_id" not in row:
-                row["world.map_id"] = rec.get("map_id")
-            key = (r["scenario_hash"], r["cell"], r["replication"], r["controller"])
-            for car in cars.get(key) or [_car_zero(rec)]:
-                out.append({**row, **_car_columns(car)})
-            continue
-        row.update(record_columns(rec, skip=row))
-        out.append(row)
+    # a sweep's overrides are one JSON text a cell: each decoded once, its values proper
+    # (immutable tuples, so the rows of a cell can share them)
+    cells: dict[str, tuple[tuple[str, Any], ...]] = {}
+    with ResultStore(path, create=False) as store:
+        cars = store.car_records(scenario_hash) if level == "car" else {}
+        for h, cell, rep, ctrl, seed, ch, _version, ov, text in store.raw_records(
+                scenario_hash):
+            items = cells.get(ov)
+            if items is None:
+                items = cells[ov] = tuple((k, _proper(v)) for k, v in json.loads(ov).items())
+            row: dict[str, Any] = {"sweep_hash": h, "cell": cell, "replication": rep,
+                                   "controller": ctrl, "seed": seed, "cell_hash": ch}
+            row.update(items)
+            rec = fleet_defaults(load_record(text))
+            if level == "car":
+                if "world.map_id" not in row:
+                    row["world.map_id"] = rec.get("map_id")
+                for car in cars.get((h, cell, rep, ctrl)) or [_car_zero(rec)]:
+                    out.append({**row, **_car_columns(car)})
+                continue
+            row.update(record_columns(rec, skip=row))
+            out.append(row)
     keys = CAR_KEY_COLUMNS if level == "car" else KEY_COLUMNS
     return pd.DataFrame(out) if out else pd.DataFrame(columns=list(keys))
 

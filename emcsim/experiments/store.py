@@ -45,7 +45,7 @@ except ImportError:  # pragma: no cover - Windows: no writer lock
     fcntl = None  # type: ignore[assignment]
 
 __all__ = ["EpisodeRow", "ResultStore", "SCHEMA_VERSION", "STORE_FORMAT", "StoreBusyError",
-           "StoreError", "check_store_path"]
+           "StoreError", "check_store_path", "load_record"]
 
 
 class StoreError(ValueError):
@@ -184,7 +184,8 @@ def _dump_record(record: dict[str, Any]) -> str:
     return json.dumps({**out, "_nonfinite": bad} if bad else out, allow_nan=False)
 
 
-def _load_record(text: str) -> dict[str, Any]:
+def load_record(text: str) -> dict[str, Any]:
+    """A stored record's JSON text as the record (its non-finite floats restored)."""
     rec = json.loads(text)
     rec.update((k, float(v)) for k, v in rec.pop("_nonfinite", {}).items())
     return rec
@@ -418,6 +419,22 @@ class ResultStore:
             ``emcsim_version``, ``overrides`` (dict) and ``record`` (dict, exactly
             :meth:`~emcsim.sim.result.EpisodeResult.record`).
         """
+        out = []
+        for h, cell, rep, ctrl, seed, ch, ver, ov, rec in self.raw_records(scenario_hash,
+                                                                           cells):
+            out.append({"scenario_hash": h, "cell": cell, "replication": rep,
+                        "controller": ctrl, "seed": seed, "cell_hash": ch,
+                        "emcsim_version": ver, "overrides": json.loads(ov),
+                        "record": load_record(rec)})
+        return out
+
+    def raw_records(self, scenario_hash: str | None = None,
+                    cells: Iterable[int] | None = None) -> Iterable[tuple[Any, ...]]:
+        """:meth:`records`'s rows as stored, in key order: ``(scenario_hash, cell,
+        replication, controller, seed, cell_hash, emcsim_version, overrides, record)`` with
+        ``overrides`` and ``record`` their JSON text (:func:`load_record` reads a record),
+        for a reader that decodes each distinct ``overrides`` text once (a sweep has one
+        a cell, not one an episode)."""
         sql = ("SELECT scenario_hash, cell, replication, controller, seed, cell_hash, "
                "emcsim_version, overrides, record FROM episodes")
         args: tuple[Any, ...] = ()
@@ -429,13 +446,7 @@ class ResultStore:
                 sql += f" AND cell IN ({', '.join('?' * len(want))})"
                 args += tuple(want)
         sql += " ORDER BY scenario_hash, cell, replication, controller"
-        out = []
-        for h, cell, rep, ctrl, seed, ch, ver, ov, rec in self.conn.execute(sql, args):
-            out.append({"scenario_hash": h, "cell": cell, "replication": rep,
-                        "controller": ctrl, "seed": seed, "cell_hash": ch,
-                        "emcsim_version": ver, "overrides": json.loads(ov),
-                        "record": _load_record(rec)})
-        return out
+        return self.conn.execute(sql, args)
 
     def car_records(self, scenario_hash: str | None = None,
                     cells: Iterable[int] | None = None) -> dict[tuple[str, int, int, str],
@@ -457,7 +468,7 @@ class ResultStore:
                 args += tuple(want)
         sql += " ORDER BY scenario_hash, cell, replication, controller, car"
         for h, cell, rep, ctrl, rec in self.conn.execute(sql, args):
-            out.setdefault((h, cell, rep, ctrl), []).append(_load_record(rec))
+            out.setdefault((h, cell, rep, ctrl), []).append(load_record(rec))
         return out
 
     def integrity_check(self) -> list[str]:
