@@ -88,9 +88,12 @@ def test_a_pool_whose_manager_thread_died_is_replaced(tmp_path: Path,
                                                       reference: dict) -> None:
     # The manager thread dies while it breaks the pool (as "dictionary changed size during
     # iteration" can kill it when a submit races with it): no future of that pool is ever
-    # set. The sweep takes the pool for broken after STALL_S (5 s) and goes on.
+    # set. The sweep takes the pool for broken after STALL_S (5 s; 1 s here, the test is of
+    # what follows, not of the wait) and goes on.
     def dies(self: object, cause: object) -> None:
         raise RuntimeError("injected: the manager thread died")
+
+    monkeypatch.setattr(executors, "STALL_S", 1.0)
 
     monkeypatch.setattr(cf_process._ExecutorManagerThread, "terminate_broken", dies)
     seen: list[BaseException] = []
