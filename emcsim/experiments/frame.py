@@ -40,6 +40,15 @@ LEVELS = ("episode", "car")
 RECORD_METRES = {"path_length": "path_length_m", "min_clearance": "min_clearance_m"}
 
 
+def _immutable(value: Any) -> bool:
+    """Whether the rows of a frame can share ``value``: a scalar, or a tuple of such (a
+    dict is decoded again for each row, so that changing one row's cannot change
+    another's)."""
+    if isinstance(value, tuple):
+        return all(_immutable(v) for v in value)
+    return value is None or isinstance(value, str | int | float)
+
+
 def _proper(value: Any) -> Any:
     """An axis value as a value: lists as tuples (hashable, so ``groupby`` and ``unique``
     work on them), scalars as they are."""
@@ -84,7 +93,7 @@ def episodes_frame(path: str | os.PathLike[str], scenario_hash: str | None = Non
                          + ", ".join(repr(v) for v in LEVELS))
     out = []
     # a sweep's overrides are one JSON text a cell: each decoded once, its values proper
-    # (immutable tuples, so the rows of a cell can share them)
+    # (tuples for lists), and shared by the cell's rows when every value is immutable
     cells: dict[str, tuple[tuple[str, Any], ...]] = {}
     with ResultStore(path, create=False) as store:
         cars = store.car_records(scenario_hash) if level == "car" else {}
@@ -92,9 +101,11 @@ def episodes_frame(path: str | os.PathLike[str], scenario_hash: str | None = Non
                 scenario_hash):
             items = cells.get(ov)
             if items is None:
-                items = cells[ov] = tuple((k, _proper(v)) for k, v in json.loads(ov).items())
-            row: dict[str, Any] = {"sweep_hash": h, "cell": cell, "replication": rep,
-                                   "controller": ctrl, "seed": seed, "cell_hash": ch}
+                items = tuple((k, _proper(v)) for k, v in json.loads(ov).items())
+                if all(_immutable(v) for _, v in items):
+                    cells[ov] = items
+            row: dict[str, Any] = dict(zip(KEY_COLUMNS, (h, cell, rep, ctrl, seed, ch),
+                                           strict=True))
             row.update(items)
             rec = fleet_defaults(load_record(text))
             if level == "car":
