@@ -22,6 +22,7 @@ def test_source_hash_is_stable_and_selects_the_cache_folder(monkeypatch) -> None
     assert h == _numba_cache.source_hash()
     assert len(h) == 16
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.delenv("EMCSIM_CACHE_DIR", raising=False)  # a user's own root wins
     monkeypatch.setenv("XDG_CACHE_HOME", "/tmp/emcsim-test-cache")
     old = numba.config.CACHE_DIR
     try:
