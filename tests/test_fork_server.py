@@ -1,12 +1,12 @@
 """Local workers forked from the warm fork server (emcsim.experiments.fork_server).
 
 A pool forks its workers from the fork server when the driver's environment is the one the
-server started with (pytest's PYTEST_CURRENT_TEST aside), and spawns them otherwise (a
-worker sees its driver's environment either way); forked, spawned and in-process runs store
-the same records; a forked worker that crashes is replaced as a spawned one is. Each runs
-its driver in a fresh process: the fork server is started once a process, under the
-environment of its first pool. The driver-death and Ctrl-C guarantees are tested for both
-ways in tests/test_hardening_processes.py.
+server started with (pytest's PYTEST_CURRENT_TEST and emcsim's fault-injection variables
+aside), and spawns them otherwise (a worker sees its driver's environment either way);
+forked, spawned and in-process runs store the same records; a forked worker that crashes
+is replaced as a spawned one is. Each runs its driver in a fresh process: the fork server is
+started once a process, under the environment of its first pool. The driver-death and
+Ctrl-C guarantees are tested for both ways in tests/test_hardening_processes.py.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -75,6 +76,15 @@ if __name__ == "__main__":
         out["inert_unset"] = [start(ex), ex.submit(parent_and, "PYTEST_CURRENT_TEST").result()[1]]
     finally:
         executors.shutdown_pool(ex)
+    # a fault-injection variable is read when a task starts: forked, and it acts there
+    os.environ["EMCSIM_TEST_CRASH_ONCE"] = str(d / "crashed")
+    s = run_sweep(tiny_sweep(), d / "hooked.db", workers=2, batch_size=2, progress=False)
+    ex = executors.worker_pool(2)
+    try:
+        out["hook"] = [start(ex), s.restarts >= 1, (d / "crashed").exists()]
+    finally:
+        executors.shutdown_pool(ex)
+    del os.environ["EMCSIM_TEST_CRASH_ONCE"]
     os.environ["EMCSIM_TEST_FORK_VAR"] = "seen"
     ex = executors.worker_pool(2)
     try:
@@ -91,7 +101,7 @@ if __name__ == "__main__":
     except ConfigError as exc:
         out["refused"] = "the fork server cannot be used" in str(exc)
     out["same"] = [stored_records(d / f"{k}.db") == stored_records(d / "inline.db")
-                   for k in ("forked", "spawned")]
+                   for k in ("forked", "hooked", "spawned")]
     print(json.dumps(out))
 """
 
@@ -116,9 +126,18 @@ def test_pools_fork_from_the_fork_server_unless_the_environment_changed(
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert got == {"first": "forkserver", "parent_is_driver": False,  # the server's child
                    "inert": "forkserver", "inert_sees": "another test (call)",
-                   "inert_unset": ["forkserver", None],
+                   "inert_unset": ["forkserver", None], "hook": ["forkserver", True, True],
                    "changed": "spawn", "changed_sees": True, "refused": True,
-                   "same": [True, True]}, got
+                   "same": [True, True, True]}, got
+
+
+def test_the_fault_hooks_are_every_test_variable_emcsim_reads() -> None:
+    """Each ``EMCSIM_TEST_*`` variable emcsim's source names is a fault hook, read when a
+    task starts: one that configured a worker at its start could not be inert."""
+    named = {m for p in (REPO / "emcsim").rglob("*.py")
+             for m in re.findall(r"\b(EMCSIM_TEST_[A-Z_]+)\b", p.read_text())}
+    assert named == set(fork_server.FAULT_HOOKS)
+    assert set(fork_server.FAULT_HOOKS) < fork_server.INERT
 
 
 def test_the_start_variable_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:

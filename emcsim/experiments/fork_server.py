@@ -14,11 +14,13 @@ another thread can be copied held (the reason the driver itself is never forked:
 threads and numba/LLVM state). It was started with the driver's environment of that time; a
 pool asked for under another environment (a variable set or changed since) is spawned, so a
 worker always sees its driver's environment as a spawned one would. The variables of
-:data:`INERT` configure nothing (pytest's ``PYTEST_CURRENT_TEST``, the running test's id,
-rewritten at each phase of every test): a change of them alone keeps the fork server, and a
+:data:`INERT` configure nothing at a worker's start (pytest's ``PYTEST_CURRENT_TEST``, the
+running test's id, rewritten at each phase of every test, and emcsim's fault-injection
+variables, read when a task starts): a change of them alone keeps the fork server, and a
 forked worker takes the driver's values of them when it starts (:func:`adopt_inert`), so its
 environment is still its driver's. Without that exception every pool after a test suite's
-first spawned its workers (74 spawned workers in emcsim's own suite, 109 CPU s). Elsewhere
+first spawned its workers (74 spawned workers in emcsim's own suite, 109 CPU s; 24 more
+under the fault-injection variables). Elsewhere
 than on Linux pools are spawned (Windows has no fork server; on macOS forking a process that
 has loaded the system's frameworks is not safe). ``EMCSIM_WORKER_START=spawn`` spawns every
 pool (and ``=forkserver`` refuses to run where the fork server cannot be used).
@@ -40,7 +42,7 @@ import threading
 
 from emcsim.validation import ConfigError
 
-__all__ = ["INERT", "PRELOAD", "START_VARIABLE", "adopt_inert", "forget_server_pipe",
+__all__ = ["FAULT_HOOKS", "INERT", "PRELOAD", "START_VARIABLE", "adopt_inert", "forget_server_pipe",
            "forkserver_available", "inert_values", "pool_context", "start_fork_server",
            "start_method"]
 
@@ -51,10 +53,16 @@ _lock = threading.Lock()
 #: The environment the fork server was started with (None: not started by this module),
 #: without the :data:`INERT` variables.
 _server_env: dict[str, str] | None = None
-#: Environment variables that configure nothing a worker does, so a change of them alone
-#: does not make the driver's environment another one than the fork server's: pytest sets
-#: ``PYTEST_CURRENT_TEST`` to the running test's id and phase (for introspection only).
-INERT = frozenset({"PYTEST_CURRENT_TEST"})
+#: emcsim's fault-injection variables (:func:`emcsim.experiments.batch._test_hooks`): a
+#: worker reads them from ``os.environ`` when a task starts, never at import.
+FAULT_HOOKS = ("EMCSIM_TEST_CRASH_ONCE", "EMCSIM_TEST_TASK_DELAY_S", "EMCSIM_TEST_TASK_GATE",
+               "EMCSIM_TEST_PREPARE_S")
+#: Environment variables that configure nothing a worker does at its start, so a change of
+#: them alone does not make the driver's environment another one than the fork server's:
+#: pytest sets ``PYTEST_CURRENT_TEST`` to the running test's id and phase (for introspection
+#: only), and the :data:`FAULT_HOOKS` are read when they are used (a forked worker has the
+#: driver's values of them by then, :func:`adopt_inert`).
+INERT = frozenset({"PYTEST_CURRENT_TEST", *FAULT_HOOKS})
 
 
 def _configuring() -> dict[str, str]:
