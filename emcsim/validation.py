@@ -9,6 +9,7 @@ the TOML/CLI edge.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import tomllib
@@ -137,34 +138,34 @@ def _base_type(tp: Any) -> Any:
 
 
 def _check_scalar(name: str, value: Any, tp: Any, meta: dict[str, Any]) -> Any:
-    v = show(value)
+    given = value  # shown as given in a message (only when one is raised)
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{name}: {v} is not a boolean; allowed: true or false")
+            raise ConfigError(f"{name}: {show(given)} is not a boolean; allowed: true or false")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{name}: {v} is not an integer; allowed: an integer, "
+            raise ConfigError(f"{name}: {show(given)} is not an integer; allowed: an integer, "
                               f"{_allowed(meta)}")
     elif tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{name}: {v} is not a number; allowed: {_allowed(meta)}")
+            raise ConfigError(f"{name}: {show(given)} is not a number; allowed: {_allowed(meta)}")
         try:
             value = float(value)
         except OverflowError:
-            raise ConfigError(f"{name}: {v} is out of range; allowed: "
+            raise ConfigError(f"{name}: {show(given)} is out of range; allowed: "
                               f"{_allowed(meta)}") from None
         if not math.isfinite(value):
-            raise ConfigError(f"{name}: {v} is not finite; allowed: {_allowed(meta)}")
+            raise ConfigError(f"{name}: {show(given)} is not finite; allowed: {_allowed(meta)}")
     elif tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{name}: {v} is not a string; allowed: {_allowed(meta)}")
+            raise ConfigError(f"{name}: {show(given)} is not a string; allowed: {_allowed(meta)}")
     if meta["choices"] is not None and value not in meta["choices"]:
-        raise ConfigError(f"{name}: {v} is not allowed; allowed: {_allowed(meta)}")
+        raise ConfigError(f"{name}: {show(given)} is not allowed; allowed: {_allowed(meta)}")
     if meta["lo"] is not None and value < meta["lo"]:
-        raise ConfigError(f"{name}: {v} is out of range; allowed: {_allowed(meta)}")
+        raise ConfigError(f"{name}: {show(given)} is out of range; allowed: {_allowed(meta)}")
     if meta["hi"] is not None and value > meta["hi"]:
-        raise ConfigError(f"{name}: {v} is out of range; allowed: {_allowed(meta)}")
+        raise ConfigError(f"{name}: {show(given)} is out of range; allowed: {_allowed(meta)}")
     return value
 
 
@@ -191,18 +192,25 @@ def _check_field(name: str, value: Any, annotation: Any, meta: dict[str, Any]) -
     return _check_scalar(name, value, kind, meta)
 
 
+@functools.cache
+def _field_types(cls: type) -> tuple[tuple[str, Any, dict[str, Any]], ...]:
+    """A section class's fields: (name, evaluated annotation, metadata) each, worked out once
+    a class, as they cannot change (``typing.get_type_hints`` evaluated the postponed
+    annotations again at every section built: 0.27 ms a section, most of the 2.3 ms that
+    building a cell scenario took)."""
+    hints = typing.get_type_hints(cls)
+    return tuple((f.name, hints[f.name], dict(f.metadata)) for f in dataclasses.fields(cls))
+
+
 class _Section:
     """Mixin: validation of every field on construction, dict round trip."""
 
     _section: typing.ClassVar[str] = ""
 
     def __post_init__(self) -> None:
-        hints = typing.get_type_hints(type(self))
-        for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            value = getattr(self, f.name)
-            checked = _check_field(f"{self._section}.{f.name}", value, hints[f.name],
-                                   dict(f.metadata))
-            object.__setattr__(self, f.name, checked)
+        for name, hint, meta in _field_types(type(self)):
+            checked = _check_field(f"{self._section}.{name}", getattr(self, name), hint, meta)
+            object.__setattr__(self, name, checked)
         self._check()
 
     def _check(self) -> None:
