@@ -20,10 +20,10 @@ variables, read when a task starts): a change of them alone keeps the fork serve
 forked worker takes the driver's values of them when it starts (:func:`adopt_inert`), so its
 environment is still its driver's. Without that exception every pool after a test suite's
 first spawned its workers (74 spawned workers in emcsim's own suite, 109 CPU s; 24 more
-under the fault-injection variables). Elsewhere
-than on Linux pools are spawned (Windows has no fork server; on macOS forking a process that
-has loaded the system's frameworks is not safe). ``EMCSIM_WORKER_START=spawn`` spawns every
-pool (and ``=forkserver`` refuses to run where the fork server cannot be used).
+under the fault-injection variables). Elsewhere than on Linux pools are spawned (Windows
+has no fork server; on macOS forking a process that has loaded the system's frameworks is
+not safe). ``EMCSIM_WORKER_START=spawn`` spawns every pool (and ``=forkserver`` refuses to
+run where the fork server cannot be used).
 
 The driver-death guarantees of :func:`~emcsim.experiments.executors.worker_init` hold for
 forked workers too: a forked worker closes its copy of the fork server's liveness pipe
