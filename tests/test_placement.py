@@ -69,6 +69,37 @@ def test_voronoi_regions_order_is_by_point() -> None:
         assert np.allclose(c.centroid.coords[0], 0.5 + 0.25 * np.sign(p - 0.5))
 
 
+def _matched_by_containment(pts: np.ndarray) -> list[shapely.Polygon]:
+    """The cells of shapely's unordered diagram, clipped to the unit square, each found as
+    the one that contains its site (the rule before GEOS's ``ordered`` output was used)."""
+    box = shapely.box(0.0, 0.0, 1.0, 1.0)
+    cells = shapely.intersection(
+        np.asarray(shapely.get_parts(shapely.voronoi_polygons(shapely.multipoints(pts),
+                                                              extend_to=box))), box)
+    return [next(c for c in cells if c.contains(shapely.Point(p))) for p in pts]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_voronoi_regions_are_the_cells_that_contain_their_sites(seed: int,
+                                                                monkeypatch) -> None:
+    """GEOS's ordered cells are, geometry for geometry, the cells found by containment;
+    and when the ordered cells fail their check, the matching gives the same cells."""
+    import emcsim.network.placement as placement
+
+    rng = stream(seed, "test-voronoi-order")
+    for n in rng.integers(2, 60, 25):
+        pts = rng.random((int(n), 2))
+        want = _matched_by_containment(pts)
+        got = voronoi_regions(pts)
+        assert all(shapely.equals_identical(a, b) for a, b in zip(got, want, strict=True))
+        with monkeypatch.context() as m:  # the ordered cells fail their check
+            m.setattr(placement.shapely, "contains_xy",
+                      lambda g, x, y: np.zeros(len(g), dtype=bool))
+            matched = voronoi_regions(pts)
+        assert all(shapely.equals_identical(a, b)
+                   for a, b in zip(matched, want, strict=True))
+
+
 def test_voronoi_regions_rejects_bad_points() -> None:
     with pytest.raises(ValueError, match="^points"):
         voronoi_regions(np.array([[0.2, 0.2], [0.2, 0.2]]))

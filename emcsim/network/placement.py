@@ -10,6 +10,7 @@ district's own sites are :mod:`emcsim.network.layout`'s (``network.placement = "
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable
 
 import numpy as np
@@ -68,8 +69,9 @@ def voronoi_regions(points: np.ndarray, extent: tuple[float, float] = (1.0, 1.0)
     """Voronoi cell of each point, clipped to ``[0, width] x [0, height]`` (``extent``, the
     unit square by default), in point order.
 
-    Cells are matched to points by containment (a site lies in the interior
-    of its own cell), not by the order of shapely's output.
+    GEOS gives the cells in the order of the points (``ordered``); each point is checked
+    to lie in the interior of its cell. Should one not, the cells are matched to the points
+    by containment instead, which finds every point in exactly one cell or raises.
 
     Parameters
     ----------
@@ -97,8 +99,12 @@ def voronoi_regions(points: np.ndarray, extent: tuple[float, float] = (1.0, 1.0)
         return []
     if n == 1:
         return [box]
-    diagram = shapely.voronoi_polygons(shapely.multipoints(pts), extend_to=box)
+    # GEOS orders the cells as the sites (``ordered``): the cell of each site is then checked
+    # by one containment test a site instead of matched through a tree (the same cells)
+    diagram = shapely.voronoi_polygons(shapely.multipoints(pts), extend_to=box, ordered=True)
     cells = shapely.intersection(np.asarray(shapely.get_parts(diagram)), box)
+    if len(cells) == n and shapely.contains_xy(cells, pts[:, 0], pts[:, 1]).all():
+        return list(cells)
     sites = shapely.points(pts)
     tree = shapely.STRtree(cells)
     site_idx, cell_idx = tree.query(sites, predicate="within")
@@ -112,8 +118,22 @@ def voronoi_regions(points: np.ndarray, extent: tuple[float, float] = (1.0, 1.0)
     return [cells[j] for j in order]
 
 
+#: :func:`_free_region` of each map (weak keys: a map's region lives as long as the map).
+_FREE: weakref.WeakKeyDictionary[Map, dict[float, shapely.Geometry]] = weakref.WeakKeyDictionary()
+
+
 def _free_region(m: Map, margin: float) -> shapely.Geometry:
-    """The extent minus obstacles, eroded by ``margin`` (mitred corners)."""
+    """The extent minus obstacles, eroded by ``margin`` (mitred corners), prepared; built
+    once a map and margin (every episode of a cell places its servers on the same map)."""
+    regions = _FREE.setdefault(m, {})
+    if margin not in regions:
+        region = _build_free_region(m, margin)
+        shapely.prepare(region)
+        regions[margin] = region
+    return regions[margin]
+
+
+def _build_free_region(m: Map, margin: float) -> shapely.Geometry:
     inner = shapely.box(margin, margin, m.width - margin, m.height - margin)
     if m.geometry.is_empty:
         return inner
@@ -154,7 +174,6 @@ def place_voronoi(m: Map, n: int, rng: np.random.Generator, iterations: int = 30
     if n < 1:
         return pts
     free = _free_region(m, FREE_MARGIN)
-    shapely.prepare(free)
     for _it in range(iterations):
         cells = voronoi_regions(pts, (m.width, m.height))
         cent = shapely.get_coordinates(shapely.centroid(cells))
