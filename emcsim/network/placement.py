@@ -15,7 +15,6 @@ from collections.abc import Callable
 
 import numpy as np
 import shapely
-import shapely.ops
 
 from emcsim.world.maps import Map
 
@@ -93,7 +92,8 @@ def voronoi_regions(points: np.ndarray, extent: tuple[float, float] = (1.0, 1.0)
               or not np.isfinite(pts).all()):
         raise ValueError(f"points: {pts!r} has a point outside [0, {w:g}] x [0, {h:g}]; "
                          "allowed: points in the extent")
-    if len(np.unique(pts, axis=0)) != n:
+    srt = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+    if (srt[1:] == srt[:-1]).all(axis=1).any():
         raise ValueError("points: duplicate points; allowed: distinct points")
     if n == 0:
         return []
@@ -178,9 +178,12 @@ def place_voronoi(m: Map, n: int, rng: np.random.Generator, iterations: int = 30
         cells = voronoi_regions(pts, (m.width, m.height))
         cent = shapely.get_coordinates(shapely.centroid(cells))
         bad = np.flatnonzero(~shapely.contains_xy(free, cent[:, 0], cent[:, 1]))
-        for k in bad:
-            near, _ = shapely.ops.nearest_points(free, shapely.Point(cent[k]))
-            cent[k] = (near.x, near.y)
+        if len(bad):  # each one's nearest point of ``free``: its shortest line's first end
+            lines = shapely.shortest_line(free, shapely.points(cent[bad]))
+            if shapely.is_missing(lines).any():
+                raise ValueError(f"map {m.map_id}: no free space {FREE_MARGIN:g} from its "
+                                 "obstacles and walls to place servers in")
+            cent[bad] = shapely.get_coordinates(lines)[0::2]
         moved = np.abs(cent - pts).max()
         pts = cent
         if moved <= 1e-12:
