@@ -289,6 +289,9 @@ def test_the_visiting_order_is_numpy_s_stable_argsort() -> None:
 
 
 def test_plan_servers_and_step_and_plan_equal_plan_tick_and_execute_step() -> None:
+    """One scratch type a kernel (a server's scratch, ``sort=True``, for the kernels under
+    test; one of 50 samples for the reference): each compiled once on a cold cache. A
+    scratch without ``row`` and ``rank`` gives the same values (the test above)."""
     from emcsim.control.mpc import (
         execute_step,
         make_scratch,
@@ -306,7 +309,7 @@ def test_plan_servers_and_step_and_plan_equal_plan_tick_and_execute_step() -> No
             counts = rng.integers(1, 41, rng.integers(1, 6))
             offs = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
             idx = rng.integers(0, a.bx.shape[0], offs[-1])
-            sc = make_scratch(h, max(int(offs[-1]), 10))
+            sc = make_scratch(h, max(int(offs[-1]), 10), sort=True)
             seg = np.empty((h, 2))
             j0, c0, b0, near = plan_at(a, x, y, th, idx[: offs[1]], seg, sc)
             assert (j0, c0, b0) == plan_tick(a, x, y, th, idx[: offs[1]], make_scratch(h, 50))
@@ -321,7 +324,7 @@ def test_plan_servers_and_step_and_plan_equal_plan_tick_and_execute_step() -> No
             stepped = execute_step(a, x, y, th, j0, b0, make_scratch(h, 10))
             assert got[:7] == stepped
             if stepped[5] == -1:  # still running: the next plan at the new pose
-                assert got[7:10] == plan_tick(a, *stepped[:3], nxt, make_scratch(h, 10))
+                assert got[7:10] == plan_tick(a, *stepped[:3], nxt, make_scratch(h, 50))
 
 
 def test_frechet_with_the_row_in_registers_is_the_rolling_row() -> None:
