@@ -83,7 +83,8 @@ def _matched_by_containment(pts: np.ndarray) -> list[shapely.Polygon]:
 def test_voronoi_regions_are_the_cells_that_contain_their_sites(seed: int,
                                                                 monkeypatch) -> None:
     """GEOS's ordered cells are, geometry for geometry, the cells found by containment;
-    and when the ordered cells fail their check, the matching gives the same cells."""
+    and when the ordered cells fail their check, or GEOS cannot order them, the matching
+    gives the same cells."""
     import emcsim.network.placement as placement
 
     rng = stream(seed, "test-voronoi-order")
@@ -96,8 +97,11 @@ def test_voronoi_regions_are_the_cells_that_contain_their_sites(seed: int,
             m.setattr(placement.shapely, "contains_xy",
                       lambda g, x, y: np.zeros(len(g), dtype=bool))
             matched = voronoi_regions(pts)
-        assert all(shapely.equals_identical(a, b)
-                   for a, b in zip(matched, want, strict=True))
+        with monkeypatch.context() as m:  # a GEOS before 3.12: no ordered cells
+            m.setattr(placement, "_ORDERED", False)
+            unordered = voronoi_regions(pts)
+        for cells in (matched, unordered):
+            assert all(shapely.equals_identical(a, b) for a, b in zip(cells, want, strict=True))
 
 
 def test_voronoi_regions_rejects_bad_points() -> None:

@@ -26,6 +26,10 @@ inside an obstacle is put back into free space."""
 
 _UNIT = shapely.box(0.0, 0.0, 1.0, 1.0)
 
+#: Whether GEOS can give a Voronoi diagram's cells in the order of its sites (GEOS >= 3.12,
+#: shapely >= 2.1); without, :func:`voronoi_regions` matches cells to sites by containment.
+_ORDERED = shapely.geos_version >= (3, 12, 0)
+
 
 def place_uniform(m: Map, n: int, rng: np.random.Generator) -> np.ndarray:
     """Uniform positions in the free space of the map's extent.
@@ -68,9 +72,10 @@ def voronoi_regions(points: np.ndarray, extent: tuple[float, float] = (1.0, 1.0)
     """Voronoi cell of each point, clipped to ``[0, width] x [0, height]`` (``extent``, the
     unit square by default), in point order.
 
-    GEOS gives the cells in the order of the points (``ordered``); each point is checked
-    to lie in the interior of its cell. Should one not, the cells are matched to the points
-    by containment instead, which finds every point in exactly one cell or raises.
+    GEOS gives the cells in the order of the points (``ordered``, GEOS >= 3.12); each point
+    is checked to lie in the interior of its cell. Should one not (or with an older GEOS),
+    the cells are matched to the points by containment instead, which finds every point in
+    exactly one cell or raises.
 
     Parameters
     ----------
@@ -101,9 +106,10 @@ def voronoi_regions(points: np.ndarray, extent: tuple[float, float] = (1.0, 1.0)
         return [box]
     # GEOS orders the cells as the sites (``ordered``): the cell of each site is then checked
     # by one containment test a site instead of matched through a tree (the same cells)
-    diagram = shapely.voronoi_polygons(shapely.multipoints(pts), extend_to=box, ordered=True)
+    diagram = (shapely.voronoi_polygons(shapely.multipoints(pts), extend_to=box, ordered=True)
+               if _ORDERED else shapely.voronoi_polygons(shapely.multipoints(pts), extend_to=box))
     cells = shapely.intersection(np.asarray(shapely.get_parts(diagram)), box)
-    if len(cells) == n and shapely.contains_xy(cells, pts[:, 0], pts[:, 1]).all():
+    if _ORDERED and len(cells) == n and shapely.contains_xy(cells, pts[:, 0], pts[:, 1]).all():
         return list(cells)
     sites = shapely.points(pts)
     tree = shapely.STRtree(cells)
