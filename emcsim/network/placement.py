@@ -106,8 +106,7 @@ def voronoi_regions(points: np.ndarray, extent: tuple[float, float] = (1.0, 1.0)
         return [box]
     # GEOS orders the cells as the sites (``ordered``): the cell of each site is then checked
     # by one containment test a site instead of matched through a tree (the same cells)
-    diagram = (shapely.voronoi_polygons(shapely.multipoints(pts), extend_to=box, ordered=True)
-               if _ORDERED else shapely.voronoi_polygons(shapely.multipoints(pts), extend_to=box))
+    diagram = shapely.voronoi_polygons(shapely.multipoints(pts), extend_to=box, ordered=_ORDERED)
     cells = shapely.intersection(np.asarray(shapely.get_parts(diagram)), box)
     if _ORDERED and len(cells) == n and shapely.contains_xy(cells, pts[:, 0], pts[:, 1]).all():
         return list(cells)
@@ -125,21 +124,20 @@ def voronoi_regions(points: np.ndarray, extent: tuple[float, float] = (1.0, 1.0)
 
 
 #: :func:`_free_region` of each map (weak keys: a map's region lives as long as the map).
-_FREE: weakref.WeakKeyDictionary[Map, dict[float, shapely.Geometry]] = weakref.WeakKeyDictionary()
+_FREE: weakref.WeakKeyDictionary[Map, shapely.Geometry] = weakref.WeakKeyDictionary()
 
 
-def _free_region(m: Map, margin: float) -> shapely.Geometry:
-    """The extent minus obstacles, eroded by ``margin`` (mitred corners), prepared; built
-    once a map and margin (every episode of a cell places its servers on the same map)."""
-    regions = _FREE.setdefault(m, {})
-    if margin not in regions:
-        region = _build_free_region(m, margin)
+def _free_region(m: Map) -> shapely.Geometry:
+    """The extent minus obstacles, eroded by :data:`FREE_MARGIN` (mitred corners), prepared;
+    built once a map (every episode of a cell places its servers on the same map)."""
+    region = _FREE.get(m)
+    if region is None:
+        region = _FREE[m] = _eroded_free_space(m, FREE_MARGIN)
         shapely.prepare(region)
-        regions[margin] = region
-    return regions[margin]
+    return region
 
 
-def _build_free_region(m: Map, margin: float) -> shapely.Geometry:
+def _eroded_free_space(m: Map, margin: float) -> shapely.Geometry:
     inner = shapely.box(margin, margin, m.width - margin, m.height - margin)
     if m.geometry.is_empty:
         return inner
@@ -179,7 +177,7 @@ def place_voronoi(m: Map, n: int, rng: np.random.Generator, iterations: int = 30
     pts = place_uniform(m, n, rng)
     if n < 1:
         return pts
-    free = _free_region(m, FREE_MARGIN)
+    free = _free_region(m)
     for _it in range(iterations):
         cells = voronoi_regions(pts, (m.width, m.height))
         cent = shapely.get_coordinates(shapely.centroid(cells))
