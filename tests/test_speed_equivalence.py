@@ -477,6 +477,46 @@ def test_the_array_path_gives_what_the_list_path_gives(overrides: dict, monkeypa
 
 
 @pytest.mark.parametrize("overrides", [
+    {"network.n_servers": 1, "network.latency": 0, "network.capacities": [20]},
+    {"network.n_servers": 20, "network.latency": 4, "network.capacities": [5, 10, 20, 40]},
+    {"network.n_servers": 20, "network.latency": 2, "network.capacities": [5, 10, 20, 40]},
+], ids=["ideal server", "20 servers, latency 4", "20 servers, latency 2"])
+def test_a_lone_cars_downlinks_scheduled_on_arrival_are_the_send_events(
+        overrides: dict, monkeypatch) -> None:
+    """A lone car's replies that do not arrive together (zero downlinks, lost ones, several
+    instants) are scheduled on the requests' arrival
+    (``AgentProcess._downlinks_ahead``), at the instants their send event would give them:
+    the outcomes are those of the send event's own deliveries (``_send_rows``), and the
+    zero downlinks, several instants and lost replies were all met."""
+    from emcsim.sim import agent as agent_mod
+
+    sc = Scenario().with_overrides({"network.placement": "uniform", "mpc.max_ticks": 300,
+                                    **overrides})
+    ahead = agent_mod.AgentProcess._downlinks_ahead
+    met = {"ahead": 0, "zero": 0, "instants": 0, "lost": 0}
+
+    def counted(self, tick, k: int, now: float, wait: float) -> bool:
+        dl = self._dlat[:k].tolist()
+        done = ahead(self, tick, k, now, wait)
+        met["ahead"] += done
+        met["zero"] += 0.0 in dl
+        met["instants"] += len({d for d in dl if 0.0 < d < math.inf}) > 1
+        met["lost"] += math.inf in dl
+        return done
+
+    monkeypatch.setattr(agent_mod.AgentProcess, "_downlinks_ahead", counted)
+    digs = [outcomes_digest(sc, seed) for seed in range(3)]
+    assert met["ahead"] > 50
+    if overrides["network.latency"] == 0:
+        assert met["zero"] == met["ahead"]
+    else:
+        assert met["instants"] > 10 and met["lost"] > 0
+    monkeypatch.setattr(agent_mod.AgentProcess, "_downlinks_ahead",
+                        lambda self, tick, k, now, wait: False)  # the send event's path
+    assert [outcomes_digest(sc, seed) for seed in range(3)] == digs
+
+
+@pytest.mark.parametrize("overrides", [
     {"network.coverage_range": 0.35, "network.latency": 1},
     {"network.coverage_range": 0.35, "network.agents": 3, "network.agent_stagger_s": 0.5,
      "network.request_model": "anytime"},

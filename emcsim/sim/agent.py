@@ -32,7 +32,9 @@ local plan; the kernels are called through their compiled entry points; random d
 from per-stream blocks. A lone agent's servers see nothing else before the send time, so its
 replies are evaluated on arrival and the send time is no event of its own: the delivery is
 scheduled at the instant it would have had (:meth:`AgentProcess._serve_ahead`), three events
-a tick.
+a tick; replies that do not arrive together get each instant's delivery scheduled then too
+(:meth:`AgentProcess._downlinks_ahead`). The deadline's event is one object for all of an
+agent's ticks, scheduled anew each tick.
 """
 
 from __future__ import annotations
@@ -100,6 +102,7 @@ class AgentProcess(ListPath):
         self.pose0, self.local, self.period, self.trace = pose0, local, period, trace
         self.sc_agent, self.sc_server = sc_agent, sc_server
         self.out = EmpcOutcome()
+        self._rtts = self.out.net.rtts  # the replies' round trips, s
         #: the servers' samples are drawn inside the kernels: uniform, or from the
         #: observation history (the Laplace rule's counts live in Python)
         self.kernel_samples = fleet.laplace is None and (fleet.plain or fleet.prior is not None)
@@ -231,8 +234,25 @@ class AgentProcess(ListPath):
         """:meth:`_arrive_alone` of requests whose kernel call the decision before made
         (:func:`~emcsim.sim.agent_kernels.decide_serve` for exclusive servers,
         :func:`~emcsim.sim.agent_kernels.decide_enter` for FIFO ones; its values in
-        ``tick.served``)."""
-        self._served(tick, self.env.now, *tick.served)
+        ``tick.served``).
+
+        The usual case, every request served, nothing to count or refill, and the replies
+        arriving together at an instant that is ``now`` plus a delay in floating point, is
+        :meth:`_served` and :meth:`_deliver_ahead` inlined: the tick becomes the delivery's
+        event. Anything else goes through :meth:`_served`."""
+        now = self.env._now  # Environment.now's value, without its property call
+        r, st, m, down, qw, nw = tick.served
+        if not (r or qw or nw) and st == -1 and m and down >= 0.0 and tick.callbacks is None:
+            t_send = tick.t_send
+            at = (now + (t_send - now if t_send > now else 0.0)) + down
+            delay = at - now
+            if now + delay == at:
+                tick.pending = 0
+                tick.nr = tick.sent = m
+                tick.callbacks = [self._deliver_rows]
+                self.env.schedule(tick, NORMAL, delay)
+                return
+        self._served(tick, now, r, st, m, down, qw, nw)
 
     def _arrive_groups(self, tick: Tick, lat: list[float]) -> None:
         """Requests of ``tick`` with uplink latencies ``lat`` that differ, whose computations
@@ -304,7 +324,8 @@ class AgentProcess(ListPath):
 
     def _deliver_ahead(self, tick: Tick, m: int, down: float, now: float, wait: float) -> None:
         """The delivery of :meth:`_serve_ahead`'s ``m`` replies (downlink ``down``, -1:
-        they do not arrive together), whose send time is ``wait`` s from now."""
+        they do not arrive together, :meth:`_downlinks_ahead`), whose send time is
+        ``wait`` s from now."""
         if down >= 0.0:
             at = (now + wait) + down
             delay = at - now
@@ -316,7 +337,53 @@ class AgentProcess(ListPath):
                 else:
                     Call(self.env, delay, partial(self._deliver_rows, tick, 0, m))
                 return
+        elif self._downlinks_ahead(tick, m, now, wait):
+            return
         Call(self.env, wait, partial(self._send_rows, tick, m, down))
+
+    def _downlinks_ahead(self, tick: Tick, k: int, now: float, wait: float) -> bool:
+        """:meth:`_downlinks` of reply rows ``0 .. k - 1`` done now, ``wait`` s before
+        their send time, for :meth:`_deliver_ahead`, in the same order (nothing else is
+        scheduled in between: one agent): the lost are counted, the replies with a zero
+        downlink are one delivery at the send time (the send event's, which delivered
+        them), and each later instant's delivery is scheduled at the instant the send
+        event's would have, ``(now + wait) + down`` in SimPy's arithmetic. Returns False,
+        having done nothing, where such an instant is not ``now`` plus a delay in floating
+        point: the send time then keeps its own event."""
+        downs: dict[float, list[int]] = {}
+        zero = []
+        lost = 0
+        for r, down in enumerate(self._dlat[:k].tolist()):
+            if down == _INF:
+                lost += 1
+            elif down == 0.0:
+                zero.append(r)
+            elif down in downs:
+                downs[down].append(r)
+            else:
+                downs[down] = [r]
+        at_send = now + wait
+        delays = []
+        for down in downs:
+            at = at_send + down
+            delay = at - now
+            if now + delay != at:
+                return False
+            delays.append(delay)
+        if lost:
+            self.out.net.downlink_lost += lost
+        env = self.env
+        if zero:
+            n = len(zero)
+            if tick.callbacks is None and zero[-1] == n - 1:  # rows 0 .. n - 1: the tick
+                tick.sent = n  # is free to be their delivery's event
+                tick.callbacks = [self._deliver_rows]
+                env.schedule(tick, NORMAL, wait)
+            else:
+                Call(env, wait, partial(self._deliver_list, tick, zero))
+        for delay, rows in zip(delays, downs.values(), strict=True):
+            Call(env, delay, partial(self._deliver_list, tick, rows))
+        return True
 
     def _send_rows(self, tick: Tick, m: int, down: float, _: Event | None = None) -> None:
         """The tick's ``m`` evaluated replies leave now: one delivery after ``down`` s (the
@@ -376,12 +443,12 @@ class AgentProcess(ListPath):
         brings its first ``sent`` rows (:meth:`_deliver_ahead`)."""
         if hi < 0:
             hi = tick.sent
-        now = self.env.now  # _in_time, inlined
+        now = self.env._now  # _in_time, inlined (and Environment.now's value)
         n = hi - lo
         if tick.decided or now > tick.deadline:
             self.out.net.downlink_late += n
             return
-        self.out.net.rtts.extend([now - tick.t0] * n)
+        self._rtts.extend([now - tick.t0] * n)
         na = tick.na
         if na != lo:  # the kernels set order[r] = r for the rows they wrote
             self._order[na:na + n] = self._rows[lo:hi]
@@ -452,6 +519,7 @@ class AgentProcess(ListPath):
         entered = False  # the next tick's requests were entered in the decision's kernel
         down = 0.0
         schedule = env.schedule
+        decision = None  # the deadline's event, one object for every tick
         no_servers: list[int] = []
         no_srv = self._srv[:0]
         # counters kept in locals in the loop (and the decisions' in the kernels' ``stats``,
@@ -462,7 +530,7 @@ class AgentProcess(ListPath):
         if n_ticks:
             near = kernels.first_plan(ctx, x, y, th)
         for t in range(n_ticks):
-            t0 = env.now
+            t0 = env._now  # Environment.now's value, without its property call
             deadline = t0 + period
             t_send = deadline - guard
             if has_servers:
@@ -514,24 +582,29 @@ class AgentProcess(ListPath):
                 tick = Tick(env, (x, y, th), t0, deadline, t_send, previous, t & 1, near,
                             no_servers, no_srv)
             samples += c_local
-            yield Decision(env, period)
+            if decision is None:
+                decision = Decision(env, period)
+            else:  # the tick before's, processed: scheduled anew (Decision.again, inlined)
+                decision.callbacks = []
+                schedule(decision, DECISION_PRIORITY, period)
+            yield decision
             tick.decided = True
             na = tick.na
             # the replies in time, the decision's step, and the next tick's local plan at
             # the new pose
             if ahead:  # and the next tick's requests, and their arrival (decide_serve)
-                t1 = env.now
+                t1 = env._now
                 (j, nx, ny, nth, c, reason, near, key, code, up, early, st, m, down, qw,
                  nw) = decide_serve(ctx, x, y, th, tick.near, t + 1, na, t1,
                                     (t1 + period) - guard)
                 entered = early >= 0
             elif ahead_bank:  # and their entry into the FIFO bank (decide_enter)
-                t1 = env.now
+                t1 = env._now
                 (j, nx, ny, nth, c, reason, near, key, code, up, entered, early, st, m, down,
                  qw, nw) = decide_enter(ctx, bank.ctx, x, y, th, tick.near, t + 1, na, t1,
                                         (t1 + period) - guard)
             elif fused_up:  # and the next tick's requests, to a cell of the fleet's table
-                t1 = env.now
+                t1 = env._now
                 j, nx, ny, nth, c, reason, near, key, code, up = decide_up(
                     ctx, x, y, th, tick.near, t + 1, na, t1, (t1 + period) - guard)
             else:
