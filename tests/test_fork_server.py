@@ -228,3 +228,38 @@ def test_workers_busy_in_compiled_code_die_with_their_driver(tmp_path: Path,
             with contextlib.suppress(Exception):
                 os.kill(k, 9)
 
+
+
+
+_BESIDE = """
+import os, sys
+import emcsim._numba_cache
+import emcsim.experiments.fork_preload as fp  # (its own warm-up, on the suite's cache)
+out = sys.argv[1]
+
+class Kernels:
+    @property
+    def decide_serve(self):
+        with open(out, "w") as f:
+            f.write(str(os.getpid()))
+
+fp._episode_kernels = Kernels
+for cached in (True, False):
+    emcsim._numba_cache.kernels_cached = lambda: cached
+    pid = fp._compile_beside()
+    if pid is None:
+        print("none", os.path.exists(out))
+    else:
+        _, status = os.waitpid(pid, 0)
+        print(os.waitstatus_to_exitcode(status), int(open(out).read()) == pid)
+"""
+
+
+def test_a_cold_fork_server_compiles_the_decision_kernel_in_a_helper(tmp_path: Path) -> None:
+    """On a cold kernel cache the fork server's warm-up forks a helper process that reads
+    (so compiles into numba's cache) the E-MPC decision kernel while the server compiles
+    the rest, and waits for it; on a warm one it forks none."""
+    out = tmp_path / "helper.pid"
+    got = subprocess.run([sys.executable, "-c", _BESIDE, str(out)], capture_output=True,
+                         text=True, timeout=120, check=True, cwd=REPO).stdout.split()
+    assert got == ["none", "False", "0", "True"]

@@ -25,10 +25,10 @@ from emcsim.network.fleet import Fleet
 from emcsim.network.layout import fleet_for
 from emcsim.seed_words import indexed_stream
 from emcsim.sim.agent import AgentProcess, EmpcOutcome
-from emcsim.sim.agent_entries import kernels_for
+from emcsim.sim.agent_entries import AgentKernels, kernels_for
 from emcsim.sim.result import EpisodeTrace
 
-__all__ = ["EmpcOutcome", "agent_phases", "agent_starts", "run_empc"]
+__all__ = ["EmpcOutcome", "agent_phases", "agent_starts", "episode_kernels", "run_empc"]
 
 
 def agent_phases(scenario: Scenario, seed: int, agents: int) -> np.ndarray:
@@ -100,11 +100,26 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
                       agents=len(local))
     if on_fleet is not None:
         on_fleet(fleet)
-    h = world.library.H
-    agents = []
-    procs = []
+    agents = _agents(env, scenario, a, world, fleet, local, trace, routes)
     if starts is None:
         starts = agent_starts(scenario, seed, len(local))
+    procs = [env.process(ag.run(float(starts[k]))) for k, ag in enumerate(agents)]
+    env.run(until=simpy.AllOf(env, procs))  # background streams never end by themselves
+    tr = None
+    if trace:
+        o = agents[0].out
+        tr = EpisodeTrace(np.array(o.poses), np.array(o.chosen, dtype=np.int64),
+                          np.array(o.step_cost), o.server_requests, o.server_replies,
+                          np.array(o.replies_per_tick, dtype=np.int64))
+    return [ag.out for ag in agents], tr
+
+
+def _agents(env: simpy.Environment, scenario: Scenario, a: EngineArrays, world, fleet: Fleet,
+            local: list[np.ndarray], trace: bool,
+            routes: list[tuple[EngineArrays, np.ndarray]] | None) -> list[AgentProcess]:
+    """The episode's agent processes (not started), sharing one :class:`AgentKernels`."""
+    h = world.library.H
+    agents = []
     kernels = None
     # shared (calls are synchronous), with the sort's ranks whatever the fleet's batch, so
     # that the agents' kernels see one type in every cell
@@ -118,12 +133,14 @@ def run_empc(scenario: Scenario, a: EngineArrays, world, seed: int,
             kernels = ag.kernels = kernels_for(a, ag.ctx, ag.pose0, fleet, ag.kernel_samples,
                                                sc_server)
         agents.append(ag)
-        procs.append(env.process(ag.run(float(starts[k]))))
-    env.run(until=simpy.AllOf(env, procs))  # background streams never end by themselves
-    tr = None
-    if trace:
-        o = agents[0].out
-        tr = EpisodeTrace(np.array(o.poses), np.array(o.chosen, dtype=np.int64),
-                          np.array(o.step_cost), o.server_requests, o.server_replies,
-                          np.array(o.replies_per_tick, dtype=np.int64))
-    return [ag.out for ag in agents], tr
+    return agents
+
+
+def episode_kernels(scenario: Scenario, a: EngineArrays, world, seed: int,
+                    local: np.ndarray) -> AgentKernels:
+    """The kernels that :func:`run_empc` of one car (its ``local`` samples, the route ``a``)
+    would call, each resolved when first read, without running the episode: for compiling
+    some of them ahead in another process (:mod:`emcsim.experiments.fork_preload`)."""
+    env = simpy.Environment()
+    fleet = fleet_for(env, scenario, world, seed, None, agents=1)
+    return _agents(env, scenario, a, world, fleet, [local], False, None)[0].kernels
