@@ -52,8 +52,8 @@ from emcsim.experiments.fork_server import (
     pool_context,
 )
 
-__all__ = ["FIRST_WORKER_S", "ClusterError", "SweepError", "check_scheduler", "kept_pools",
-           "max_workers", "shutdown_pool", "worker_init", "worker_pool"]
+__all__ = ["FIRST_WORKER_S", "ClusterError", "SweepError", "check_scheduler", "die_with_parent",
+           "kept_pools", "max_workers", "shutdown_pool", "worker_init", "worker_pool"]
 
 
 def max_workers() -> int:
@@ -90,15 +90,22 @@ def worker_init(driver_pid: int, parent_signal: bool = True, forked: bool = Fals
     if forked:
         forget_server_pipe()  # else the fork server would outlive the driver
         adopt_inert(inert or {})
-    if (parent_signal or forked) and sys.platform.startswith("linux"):
-        with contextlib.suppress(Exception):
-            import ctypes
-
-            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)
+    if parent_signal or forked:
+        die_with_parent()
     if not _alive(parent, driver_pid):  # gone before the signal was set up
         os._exit(1)
     threading.Thread(target=_watch_driver, args=(parent, driver_pid), daemon=True,
                      name="emcsim-driver-watch").start()
+
+
+def die_with_parent() -> None:
+    """On Linux, have the kernel send this process SIGKILL when its parent dies
+    (``PR_SET_PDEATHSIG``); elsewhere, or where that fails, nothing."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)
 
 
 def _alive(parent: int, driver_pid: int) -> bool:

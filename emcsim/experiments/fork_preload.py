@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import sys
 import warnings
 
 import emcsim.experiments.batch  # noqa: F401 - the worker's task code, imported once here
@@ -59,11 +58,9 @@ def _compile_beside() -> int | None:
     if pid == 0:  # the helper: never returns, and dies with this process (Linux)
         code = 1
         with _quiet():
-            if sys.platform.startswith("linux"):
-                import ctypes
-                import signal
+            from emcsim.experiments.executors import die_with_parent
 
-                ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)
+            die_with_parent()
             _episode_kernels().decide_serve  # noqa: B018 - resolved: compiled and cached
             code = 0
         os._exit(code)

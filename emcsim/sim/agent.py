@@ -33,8 +33,9 @@ from per-stream blocks. A lone agent's servers see nothing else before the send 
 replies are evaluated on arrival and the send time is no event of its own: the delivery is
 scheduled at the instant it would have had (:meth:`AgentProcess._serve_ahead`), three events
 a tick; replies that do not arrive together get each instant's delivery scheduled then too
-(:meth:`AgentProcess._downlinks_ahead`). The deadline's event is one object for all of an
-agent's ticks, scheduled anew each tick.
+(:meth:`~emcsim.sim.deliveries.Deliveries._downlinks_ahead`; the replies' deliveries are
+:mod:`emcsim.sim.deliveries`). The deadline's event is one object for all of an agent's ticks,
+scheduled anew each tick.
 """
 
 from __future__ import annotations
@@ -56,16 +57,15 @@ from emcsim.network.fleet import Fleet, split_ends
 from emcsim.sim import agent_kernels as ak
 from emcsim.sim.agent_arrays import agent_arrays, prior_fields
 from emcsim.sim.agent_entries import AgentKernels, bank_decide_entry, bank_entries
+from emcsim.sim.deliveries import Deliveries
 from emcsim.sim.list_path import EARLY as _EARLY
 from emcsim.sim.list_path import ListPath
 from emcsim.sim.tick import DECISION_PRIORITY, Call, Decision, EmpcOutcome, Tick
 
 __all__ = ["DECISION_PRIORITY", "AgentProcess", "EmpcOutcome"]  # two from emcsim.sim.tick
 
-_INF = math.inf
 
-
-class AgentProcess(ListPath):
+class AgentProcess(ListPath, Deliveries):
     """One agent's replan loop (:meth:`run`, a SimPy process) and its requests' callbacks.
 
     Parameters
@@ -236,23 +236,20 @@ class AgentProcess(ListPath):
         :func:`~emcsim.sim.agent_kernels.decide_enter` for FIFO ones; its values in
         ``tick.served``).
 
-        The usual case, every request served, nothing to count or refill, and the replies
-        arriving together at an instant that is ``now`` plus a delay in floating point, is
-        :meth:`_served` and :meth:`_deliver_ahead` inlined: the tick becomes the delivery's
-        event. Anything else goes through :meth:`_served`."""
+        Where nothing is left to enter, count or refill (the usual case), this is
+        :meth:`_served`'s last step inlined: the replies' delivery
+        (:meth:`_deliver_ahead`)."""
         now = self.env._now  # Environment.now's value, without its property call
         r, st, m, down, qw, nw = tick.served
-        if not (r or qw or nw) and st == -1 and m and down >= 0.0 and tick.callbacks is None:
+        if r or st >= 0 or qw or nw:
+            self._served(tick, now, r, st, m, down, qw, nw)
+            return
+        tick.pending = 0
+        tick.nr = m
+        if m:
             t_send = tick.t_send
-            at = (now + (t_send - now if t_send > now else 0.0)) + down
-            delay = at - now
-            if now + delay == at:
-                tick.pending = 0
-                tick.nr = tick.sent = m
-                tick.callbacks = [self._deliver_rows]
-                self.env.schedule(tick, NORMAL, delay)
-                return
-        self._served(tick, now, r, st, m, down, qw, nw)
+            self._deliver_ahead(tick, m, down if st == -1 else -1.0, now,
+                                t_send - now if t_send > now else 0.0)
 
     def _arrive_groups(self, tick: Tick, lat: list[float]) -> None:
         """Requests of ``tick`` with uplink latencies ``lat`` that differ, whose computations
@@ -322,77 +319,6 @@ class AgentProcess(ListPath):
         if m:
             self._deliver_ahead(tick, m, down, now, wait)
 
-    def _deliver_ahead(self, tick: Tick, m: int, down: float, now: float, wait: float) -> None:
-        """The delivery of :meth:`_serve_ahead`'s ``m`` replies (downlink ``down``, -1:
-        they do not arrive together, :meth:`_downlinks_ahead`), whose send time is
-        ``wait`` s from now."""
-        if down >= 0.0:
-            at = (now + wait) + down
-            delay = at - now
-            if now + delay == at:
-                if tick.callbacks is None:  # the tick is free to be the delivery's event
-                    tick.sent = m
-                    tick.callbacks = [self._deliver_rows]
-                    self.env.schedule(tick, NORMAL, delay)
-                else:
-                    Call(self.env, delay, partial(self._deliver_rows, tick, 0, m))
-                return
-        elif self._downlinks_ahead(tick, m, now, wait):
-            return
-        Call(self.env, wait, partial(self._send_rows, tick, m, down))
-
-    def _downlinks_ahead(self, tick: Tick, k: int, now: float, wait: float) -> bool:
-        """:meth:`_downlinks` of reply rows ``0 .. k - 1`` done now, ``wait`` s before
-        their send time, for :meth:`_deliver_ahead`, in the same order (nothing else is
-        scheduled in between: one agent): the lost are counted, the replies with a zero
-        downlink are one delivery at the send time (the send event's, which delivered
-        them), and each later instant's delivery is scheduled at the instant the send
-        event's would have, ``(now + wait) + down`` in SimPy's arithmetic. Returns False,
-        having done nothing, where such an instant is not ``now`` plus a delay in floating
-        point: the send time then keeps its own event."""
-        downs: dict[float, list[int]] = {}
-        zero = []
-        lost = 0
-        for r, down in enumerate(self._dlat[:k].tolist()):
-            if down == _INF:
-                lost += 1
-            elif down == 0.0:
-                zero.append(r)
-            elif down in downs:
-                downs[down].append(r)
-            else:
-                downs[down] = [r]
-        at_send = now + wait
-        delays = []
-        for down in downs:
-            at = at_send + down
-            delay = at - now
-            if now + delay != at:
-                return False
-            delays.append(delay)
-        if lost:
-            self.out.net.downlink_lost += lost
-        env = self.env
-        if zero:
-            n = len(zero)
-            if tick.callbacks is None and zero[-1] == n - 1:  # rows 0 .. n - 1: the tick
-                tick.sent = n  # is free to be their delivery's event
-                tick.callbacks = [self._deliver_rows]
-                env.schedule(tick, NORMAL, wait)
-            else:
-                Call(env, wait, partial(self._deliver_list, tick, zero))
-        for delay, rows in zip(delays, downs.values(), strict=True):
-            Call(env, delay, partial(self._deliver_list, tick, rows))
-        return True
-
-    def _send_rows(self, tick: Tick, m: int, down: float, _: Event | None = None) -> None:
-        """The tick's ``m`` evaluated replies leave now: one delivery after ``down`` s (the
-        usual case), or (``down < 0``) one per instant by :meth:`_downlinks`."""
-        if down >= 0.0:
-            Call(self.env, down, partial(self._deliver_rows, tick, 0, m))
-        else:
-            self._downlinks(tick, 0, m)
-
     def _serve_batch(self, tick: Tick, k: int, refill: int = -1) -> tuple[int, float]:
         """The kernel calls of :meth:`_send_batch` (refilling rows as asked): the replies,
         and their common downlink latency (-1 where they do not arrive together:
@@ -418,60 +344,6 @@ class AgentProcess(ListPath):
         tick.pending = 0
         tick.nr = m
         return m, (down if st == -1 else -1.0)
-
-    def _downlinks(self, tick: Tick, o: int, k: int) -> None:
-        """Deliveries of reply rows ``o .. o + k - 1`` whose downlink latencies
-        (``dlat``) differ, are lost or zero: one event per instant (replies arriving
-        together are one event), in row order."""
-        downs: dict[float, list[int]] = {}
-        for r, down in enumerate(self._dlat[o:o + k].tolist(), start=o):
-            if down == _INF:
-                self.out.net.downlink_lost += 1
-            elif down == 0.0:
-                self._deliver_rows(tick, r, r + 1)
-            elif down in downs:
-                downs[down].append(r)
-            else:
-                downs[down] = [r]
-        for down, rows in downs.items():
-            Call(self.env, down, partial(self._deliver_list, tick, rows))
-
-    def _deliver_rows(self, tick: Tick, lo: int = 0, hi: int = -1,
-                      _: Event | None = None) -> None:
-        """Reply rows ``lo .. hi - 1`` of ``tick`` arrive now: in time, or discarded (too
-        late to matter). Called with the tick alone, the tick is the delivery's event and
-        brings its first ``sent`` rows (:meth:`_deliver_ahead`)."""
-        if hi < 0:
-            hi = tick.sent
-        now = self.env._now  # _in_time, inlined (and Environment.now's value)
-        n = hi - lo
-        if tick.decided or now > tick.deadline:
-            self.out.net.downlink_late += n
-            return
-        self._rtts.extend([now - tick.t0] * n)
-        na = tick.na
-        if na != lo:  # the kernels set order[r] = r for the rows they wrote
-            self._order[na:na + n] = self._rows[lo:hi]
-        tick.na = na + n
-
-    def _deliver_list(self, tick: Tick, rows: list[int], _: Event | None = None) -> None:
-        """:meth:`_deliver_rows` of the reply rows ``rows``."""
-        if not self._in_time(tick, len(rows)):
-            return
-        na = tick.na
-        for q, r in enumerate(rows, start=na):
-            self._order[q] = r
-        tick.na = na + len(rows)
-
-    def _in_time(self, tick: Tick, n: int) -> bool:
-        """``n`` replies of ``tick`` arrive now: in time (their round trips are kept), or
-        too late to matter (counted and discarded)."""
-        now = self.env.now
-        if tick.decided or now > tick.deadline:
-            self.out.net.downlink_late += n
-            return False
-        self.out.net.rtts.extend([now - tick.t0] * n)
-        return True
 
     # -- the replan loop -----------------------------------------------------
     def run(self, start_delay: float) -> simpy.events.Generator:
@@ -584,7 +456,7 @@ class AgentProcess(ListPath):
             samples += c_local
             if decision is None:
                 decision = Decision(env, period)
-            else:  # the tick before's, processed: scheduled anew (Decision.again, inlined)
+            else:  # the tick before's, processed: scheduled anew (a new one, as Decision says)
                 decision.callbacks = []
                 schedule(decision, DECISION_PRIORITY, period)
             yield decision

@@ -30,21 +30,17 @@ DECISION_PRIORITY = 2
 class Decision(Event):
     """A timeout processed after all normal events of the same instant.
 
-    One object serves an agent's every tick: once SimPy has processed it (``callbacks``
-    is None again), :meth:`again` schedules it anew, as a new one would be (its place
-    among the events of an instant is its scheduling's, not its creation's)."""
+    One object can serve an agent's every tick: once SimPy has processed it (``callbacks``
+    is None again), setting ``callbacks = []`` and scheduling it at
+    :data:`DECISION_PRIORITY` makes it a new one (its place among the events of an instant
+    is its scheduling's, not its creation's)."""
 
     def __init__(self, env: simpy.Environment, delay: float) -> None:
         self.env = env  # Event.__init__ inlined, and the two fields that Timeout sets
+        self.callbacks = []
         self._ok = True
         self._value = None
-        self.again(delay)
-
-    def again(self, delay: float) -> Decision:
-        """Schedule the processed decision ``delay`` s from now; returns it (to yield)."""
-        self.callbacks = []
-        self.env.schedule(self, DECISION_PRIORITY, delay)
-        return self
+        env.schedule(self, DECISION_PRIORITY, delay)
 
 
 class Call(Event):
